@@ -1,0 +1,1 @@
+//! The `rigd` command line.

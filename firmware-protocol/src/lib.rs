@@ -1,0 +1,17 @@
+//! Sans-IO codecs for everything that talks to rigd over a wire.
+//!
+//! Nothing here does I/O, allocates (unless the `alloc` feature is on) or panics on input: each
+//! decoder takes bytes and hands back typed values, and each encoder writes bytes. The drivers in
+//! `rig-daemon` own the ports; the emulators in its tests speak through these same codecs.
+//!
+//! # Layout
+//! - [`witmotion`]: the WT9011DCL-BT50 accelerometer's frames (`55 61`, `55 71`, classic `55 5x`)
+//!   and the streaming decoder that finds them in any chunking.
+#![no_std]
+#![forbid(unsafe_code)]
+#![warn(missing_docs)]
+
+#[cfg(feature = "alloc")]
+extern crate alloc;
+
+pub mod witmotion;
