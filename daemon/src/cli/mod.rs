@@ -1,1 +1,59 @@
-//! The `rigd` command line.
+//! The `rigd` command line: one module per subcommand, each with its clap arguments and a `run`.
+
+use clap::{Parser, Subcommand};
+
+pub mod analyze;
+pub mod sim;
+pub mod stats;
+pub mod synth;
+
+/// rigd: controller daemon for the vibrating urea-discharge test rig.
+#[derive(Debug, Parser)]
+#[command(name = "rigd", version, about, long_about = None)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Estimate vibration frequency and amplitude from a recorded accelerometer capture.
+    Analyze(analyze::Args),
+    /// Generate a synthetic accelerometer capture with known truth.
+    Synth(synth::Args),
+    /// Descriptive statistics, Levene, ANOVA, Tukey and friends on discharge masses.
+    Stats(stats::Args),
+    /// The DEM digital twin.
+    Sim(sim::Args),
+}
+
+/// An error for the user: printed as one line, exit code 1 (2 for usage errors, from clap).
+#[derive(Debug)]
+pub struct CliError(pub String);
+
+impl std::fmt::Display for CliError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for CliError {}
+
+impl CliError {
+    /// An error from anything displayable.
+    pub fn new(message: impl std::fmt::Display) -> Self {
+        Self(message.to_string())
+    }
+}
+
+/// Run the parsed command line.
+pub fn run(cli: Cli) -> Result<(), CliError> {
+    match cli.command {
+        Command::Analyze(args) => analyze::run(args),
+        Command::Synth(args) => synth::run(args),
+        Command::Stats(args) => stats::run(args),
+        Command::Sim(args) => sim::run(args),
+    }
+}
