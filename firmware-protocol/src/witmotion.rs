@@ -124,7 +124,11 @@ pub fn to_counts(value: f64, full_scale: f64) -> i16 {
         i16::MIN
     } else {
         // Round half away from zero; `as` truncates toward zero (core has no `f64::round`).
-        let rounded = if scaled >= 0.0 { scaled + 0.5 } else { scaled - 0.5 };
+        let rounded = if scaled >= 0.0 {
+            scaled + 0.5
+        } else {
+            scaled - 0.5
+        };
         rounded as i16
     }
 }
@@ -392,10 +396,7 @@ impl StreamDecoder {
         let mut i = 0;
         while i < n {
             if data[i] != HEADER {
-                let skip = data[i..]
-                    .iter()
-                    .position(|&b| b == HEADER)
-                    .unwrap_or(n - i);
+                let skip = data[i..].iter().position(|&b| b == HEADER).unwrap_or(n - i);
                 self.stats.discarded_bytes += skip as u64;
                 i += skip;
                 continue;
@@ -478,7 +479,11 @@ mod tests {
         assert_eq!(f.gyro_raw, [0, 0, 0]);
         assert_eq!(f.angle_raw, [-104, 13, 12792]);
         let g = f.acc_g();
-        assert!((g[2] - 1.008).abs() < 1e-3, "z should read about 1 g: {}", g[2]);
+        assert!(
+            (g[2] - 1.008).abs() < 1e-3,
+            "z should read about 1 g: {}",
+            g[2]
+        );
         assert_eq!(f.encode(), REAL_REST_FRAME);
     }
 
