@@ -11,6 +11,15 @@
 //! [`StreamDecoder`] takes byte chunks of any size (a BLE notification of 1–4 frames, a serial
 //! read split anywhere), resynchronises after garbage, tells the families apart and counts what
 //! it had to discard. It never allocates and consumes every byte it is given.
+//!
+//! The host's side of the conversation, the `FF AA` commands, is in [`command`] (re-exported
+//! here): a typed encoder, and a streaming decoder for emulators. [`RegisterReply`] has helpers
+//! that interpret the `55 71` answers to register reads (temperature, battery, rate, bandwidth,
+//! firmware, magnetometer).
+
+pub mod command;
+
+pub use command::{reg, Bandwidth, Command, CommandDecoder, CommandStats, Rate};
 
 /// Full scale of the accelerometer, in g (the range is fixed on this sensor).
 pub const ACC_FULL_SCALE_G: f64 = 16.0;
@@ -169,6 +178,75 @@ impl RegisterReply {
     pub fn value_of(&self, register: u16) -> Option<i16> {
         let offset = register.checked_sub(self.start_register)?;
         self.values.get(usize::from(offset)).copied()
+    }
+
+    /// The unsigned value of `register` (the same 16 bits), if this reply covers it.
+    pub fn unsigned_value_of(&self, register: u16) -> Option<u16> {
+        self.value_of(register).map(|v| v as u16)
+    }
+
+    /// A reply to `ReadRegister(register)` as the sensor would send it: `values` start at
+    /// `register`.
+    pub fn new(register: u8, values: [i16; 4]) -> Self {
+        Self {
+            start_register: u16::from(register),
+            values,
+        }
+    }
+
+    /// Temperature in °C ([`reg::TEMPERATURE`], hundredths of a degree), if covered.
+    pub fn temperature_c(&self) -> Option<f64> {
+        self.value_of(u16::from(reg::TEMPERATURE))
+            .map(|v| f64::from(v) / 100.0)
+    }
+
+    /// Battery voltage in volts ([`reg::BATTERY`], hundredths of a volt), if covered.
+    pub fn battery_v(&self) -> Option<f64> {
+        self.unsigned_value_of(u16::from(reg::BATTERY))
+            .map(|v| f64::from(v) / 100.0)
+    }
+
+    /// The raw output-rate code ([`reg::RATE`]), if covered.
+    pub fn rate_code(&self) -> Option<u16> {
+        self.unsigned_value_of(u16::from(reg::RATE))
+    }
+
+    /// The output rate, if covered and one of the typed codes (see [`Rate`]).
+    pub fn rate(&self) -> Option<Rate> {
+        self.rate_code().and_then(Rate::from_code)
+    }
+
+    /// The raw bandwidth code ([`reg::BANDWIDTH`]), if covered.
+    pub fn bandwidth_code(&self) -> Option<u16> {
+        self.unsigned_value_of(u16::from(reg::BANDWIDTH))
+    }
+
+    /// The low-pass bandwidth, if covered and a known code.
+    pub fn bandwidth(&self) -> Option<Bandwidth> {
+        self.bandwidth_code().and_then(Bandwidth::from_code)
+    }
+
+    /// The two firmware words ([`reg::FIRMWARE_0`], [`reg::FIRMWARE_1`]), if both are covered.
+    pub fn firmware_words(&self) -> Option<[u16; 2]> {
+        Some([
+            self.unsigned_value_of(u16::from(reg::FIRMWARE_0))?,
+            self.unsigned_value_of(u16::from(reg::FIRMWARE_1))?,
+        ])
+    }
+
+    /// The firmware version as one number (second word high, first word low), if covered.
+    pub fn firmware_version(&self) -> Option<u32> {
+        self.firmware_words()
+            .map(|[lo, hi]| u32::from(hi) << 16 | u32::from(lo))
+    }
+
+    /// Raw magnetic field x, y, z ([`reg::MAG_X`]..=[`reg::MAG_Z`]), if all three are covered.
+    pub fn magnetometer_raw(&self) -> Option<[i16; 3]> {
+        Some([
+            self.value_of(u16::from(reg::MAG_X))?,
+            self.value_of(u16::from(reg::MAG_Y))?,
+            self.value_of(u16::from(reg::MAG_Z))?,
+        ])
     }
 }
 
@@ -543,6 +621,40 @@ mod tests {
         assert_eq!(reply.value_of(0x03), Some(0x0B));
         assert_eq!(reply.value_of(0x07), None);
         assert_eq!(reply.value_of(0x02), None);
+    }
+
+    #[test]
+    fn register_reply_helpers_interpret_the_documented_scales() {
+        let temp = RegisterReply::new(reg::TEMPERATURE, [2345, -1, 0, 0]);
+        assert_eq!(temp.temperature_c(), Some(23.45));
+        assert_eq!(temp.battery_v(), None);
+        let cold = RegisterReply::new(reg::TEMPERATURE, [-512, 0, 0, 0]);
+        assert_eq!(cold.temperature_c(), Some(-5.12));
+        let bat = RegisterReply::new(reg::BATTERY, [398, 0, 0, 0]);
+        assert_eq!(bat.battery_v(), Some(3.98));
+        let rate = RegisterReply::new(reg::RATE, [0x0B, 0, 0, 0]);
+        assert_eq!(rate.rate(), Some(Rate::Hz200));
+        let rate_a = RegisterReply::new(reg::RATE, [0x0A, 0, 0, 0]);
+        assert_eq!((rate_a.rate_code(), rate_a.rate()), (Some(0x0A), None));
+        let bw = RegisterReply::new(reg::BANDWIDTH, [0x04, 0, 0, 0]);
+        assert_eq!(bw.bandwidth(), Some(Bandwidth::Hz20));
+        let fw = RegisterReply::new(reg::FIRMWARE_0, [0x1234, 0x0001, 0, 0]);
+        assert_eq!(fw.firmware_words(), Some([0x1234, 0x0001]));
+        assert_eq!(fw.firmware_version(), Some(0x0001_1234));
+        // A reply starting at 0x2F does not cover 0x2E.
+        let fw_half = RegisterReply::new(reg::FIRMWARE_1, [1, 0, 0, 0]);
+        assert_eq!(fw_half.firmware_words(), None);
+        let mag = RegisterReply::new(reg::MAG_X, [100, -200, 300, 7]);
+        assert_eq!(mag.magnetometer_raw(), Some([100, -200, 300]));
+        let mag_late = RegisterReply::new(reg::MAG_Y, [100, -200, 300, 7]);
+        assert_eq!(mag_late.magnetometer_raw(), None);
+        // Through the decoder, as the sensor sends it.
+        let (frames, n, _) = decode_all(&temp.encode());
+        assert_eq!(n, 1);
+        let Some(Frame::Register(r)) = frames[0] else {
+            panic!("expected a register reply, got {:?}", frames[0]);
+        };
+        assert_eq!(r.temperature_c(), Some(23.45));
     }
 
     #[test]
