@@ -6,7 +6,12 @@
 //!
 //! # Layout
 //! - [`witmotion`]: the WT9011DCL-BT50 accelerometer's frames (`55 61`, `55 71`, classic `55 5x`)
-//!   and the streaming decoder that finds them in any chunking.
+//!   and the streaming decoder that finds them in any chunking; the `FF AA` commands
+//!   ([`witmotion::command`]).
+//! - [`balance`]: Mettler Toledo MT-SICS and A&D balance replies and commands, and a bounded
+//!   CR/LF line splitter.
+//! - [`mcu`]: the versioned rigd ↔ bench-MCU message set (motor PWM, load-cell ADC, heartbeat
+//!   watchdog), framed as postcard + CRC-16 + COBS.
 #![no_std]
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
@@ -14,4 +19,6 @@
 #[cfg(feature = "alloc")]
 extern crate alloc;
 
+pub mod balance;
+pub mod mcu;
 pub mod witmotion;
