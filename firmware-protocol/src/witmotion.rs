@@ -443,7 +443,16 @@ impl StreamDecoder {
         self.stats.bytes_in += chunk.len() as u64;
         let mut input = chunk;
         while self.pending_len > 0 && !input.is_empty() {
-            let take = input.len().min(PENDING_CAP - self.pending_len);
+            // Take only what completes the held candidate frame, so that the rest of the chunk
+            // goes through the fast path below instead of through this copy.
+            let take = input
+                .len()
+                .min(
+                    self.needed_for_pending()
+                        .saturating_sub(self.pending_len)
+                        .max(1),
+                )
+                .min(PENDING_CAP - self.pending_len);
             self.pending[self.pending_len..self.pending_len + take].copy_from_slice(&input[..take]);
             self.pending_len += take;
             input = &input[take..];
@@ -458,6 +467,19 @@ impl StreamDecoder {
             // `scan` leaves at most one incomplete frame, shorter than the longest frame.
             self.pending[..tail.len()].copy_from_slice(tail);
             self.pending_len = tail.len();
+        }
+    }
+
+    /// Length of the frame that the held bytes start (they always start at a `0x55`): 2 while
+    /// the kind byte is unknown.
+    fn needed_for_pending(&self) -> usize {
+        if self.pending_len < 2 {
+            return 2;
+        }
+        match self.pending[1] {
+            KIND_STREAM | KIND_REGISTER => LONG_FRAME_LEN,
+            0x50..=0x5A => CLASSIC_FRAME_LEN,
+            _ => 2,
         }
     }
 
