@@ -408,7 +408,8 @@ pub struct FirmwareVersion {
 ///
 /// Feed it every decoded host message with [`McuModel::handle`] and call [`McuModel::tick`]
 /// often (at least every 10 ms); apply [`McuModel::duty_permille`] to the PWM. Replies go to
-/// the `out` callback.
+/// the `out` callback. Streaming `LoadCellSample` and the unasked once-a-second `Status`
+/// ([`McuModel::status`]) are left to the firmware's main loop.
 #[derive(Debug, Clone)]
 pub struct McuModel {
     firmware: FirmwareVersion,
