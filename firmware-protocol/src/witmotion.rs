@@ -405,6 +405,11 @@ const PENDING_CAP: usize = 2 * LONG_FRAME_LEN;
 ///
 /// Feed it chunks with [`StreamDecoder::push`]; each complete frame is handed to the callback in
 /// order. At most one incomplete frame (19 bytes) is held between calls.
+///
+/// `55 61` frames carry no checksum: a stream joined mid-frame (a serial port opened while the
+/// sensor streams) can yield one bogus frame where data bytes happen to read `55 61`; the next
+/// real header is then found again (one real frame is lost), unless the same two bytes repeat at
+/// the same offset of every frame. Frames that start a BLE notification are always aligned.
 #[derive(Debug, Clone)]
 pub struct StreamDecoder {
     pending: [u8; PENDING_CAP],
@@ -677,6 +682,35 @@ mod tests {
             panic!("expected a register reply, got {:?}", frames[0]);
         };
         assert_eq!(r.temperature_c(), Some(23.45));
+    }
+
+    #[test]
+    fn joining_mid_frame_on_a_false_header_costs_one_frame_then_realigns() {
+        // Frame A's ax reads 55 61; the stream starts at A's third byte.
+        let a = StreamFrame {
+            acc_raw: [0x6155, 1, 2],
+            ..StreamFrame::default()
+        }
+        .encode();
+        let b = StreamFrame {
+            acc_raw: [10, 20, 30],
+            ..StreamFrame::default()
+        }
+        .encode();
+        let c = StreamFrame {
+            acc_raw: [40, 50, 60],
+            ..StreamFrame::default()
+        }
+        .encode();
+        let mut stream = [0u8; 58];
+        stream[..18].copy_from_slice(&a[2..]);
+        stream[18..38].copy_from_slice(&b);
+        stream[38..58].copy_from_slice(&c);
+        let (frames, n, stats) = decode_all(&stream);
+        assert_eq!(n, 2);
+        assert_ne!(frames[0], Some(Frame::Stream(StreamFrame::decode(&b))));
+        assert_eq!(frames[1], Some(Frame::Stream(StreamFrame::decode(&c))));
+        assert_eq!(stats.discarded_bytes, 18);
     }
 
     #[test]
