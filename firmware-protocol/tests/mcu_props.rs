@@ -1,8 +1,9 @@
 //! Property tests for the rig-MCU framing: round trips, totality, split invariance.
 
 use firmware_protocol::mcu::{
-    decode_frame, encode, FaultKind, FrameDecoder, FrameError, HostToMcu, McuToHost,
-    FRAME_BUFFER_LEN, MAX_FRAME_LEN,
+    decode_frame, encode, FaultKind, FirmwareVersion, FrameDecoder, FrameError, HostToMcu,
+    McuModel, McuToHost, FRAME_BUFFER_LEN, HEARTBEAT_TIMEOUT_MS, MAX_DUTY_PERMILLE, MAX_FRAME_LEN,
+    PROTOCOL_VERSION,
 };
 use proptest::prelude::*;
 
@@ -161,6 +162,65 @@ proptest! {
         // CRC-16 detects every single-bit error; a flip to 0x00 splits the frame instead.
         if !body.contains(&0) {
             prop_assert!(decode_frame::<McuToHost>(&mut body).is_err());
+        }
+    }
+}
+
+/// One step of a random host/MCU timeline.
+#[derive(Debug, Clone)]
+enum Step {
+    Tick,
+    Message(HostToMcu),
+}
+
+fn arb_step() -> impl Strategy<Value = (u64, Step)> {
+    let msg = prop_oneof![
+        3 => any::<u32>().prop_map(|seq| HostToMcu::Heartbeat { seq }),
+        3 => (any::<u32>(), prop_oneof![0u16..=1000, any::<u16>()])
+            .prop_map(|(seq, duty_permille)| HostToMcu::SetDuty { seq, duty_permille }),
+        1 => any::<u32>().prop_map(|seq| HostToMcu::Stop { seq }),
+        1 => prop_oneof![Just(PROTOCOL_VERSION), any::<u16>()]
+            .prop_map(|v| HostToMcu::Hello { protocol_version: v }),
+        1 => Just(HostToMcu::GetStatus),
+    ];
+    (
+        0u64..300_000,
+        prop_oneof![1 => Just(Step::Tick), 3 => msg.prop_map(Step::Message)],
+    )
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+
+    /// Safety: the reference MCU never drives the motor with a heartbeat older than 500 ms (as
+    /// of its last tick or message), never above full duty, and answers every seq-carrying
+    /// message with exactly one Ack or Fault for that seq.
+    #[test]
+    fn mcu_model_never_runs_on_a_stale_heartbeat(steps in prop::collection::vec(arb_step(), 1..80)) {
+        let mut mcu = McuModel::new(FirmwareVersion::default());
+        let mut now = 0u64;
+        let mut last_hb: Option<u64> = None;
+        for (dt, step) in steps {
+            now += dt;
+            let mut replies = Vec::new();
+            match &step {
+                Step::Tick => mcu.tick(now, |m| replies.push(m)),
+                Step::Message(m) => {
+                    if let HostToMcu::Heartbeat { .. } = m { last_hb = Some(now); }
+                    mcu.handle(m, now, |r| replies.push(r));
+                }
+            }
+            prop_assert!(mcu.duty_permille() <= MAX_DUTY_PERMILLE);
+            if mcu.duty_permille() > 0 {
+                let age_us = last_hb.map(|t| now - t);
+                prop_assert!(age_us.is_some_and(|a| a <= u64::from(HEARTBEAT_TIMEOUT_MS) * 1000),
+                    "duty {} with heartbeat age {:?} us", mcu.duty_permille(), age_us);
+            }
+            if let Step::Message(HostToMcu::SetDuty { seq, .. } | HostToMcu::Stop { seq } | HostToMcu::Heartbeat { seq }) = step {
+                let answers = replies.iter().filter(|r| matches!(r,
+                    McuToHost::Ack { seq: s } | McuToHost::Fault { seq: Some(s), .. } if *s == seq)).count();
+                prop_assert_eq!(answers, 1, "replies {:?}", replies);
+            }
         }
     }
 }
