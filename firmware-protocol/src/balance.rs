@@ -1023,6 +1023,16 @@ pub fn write_and(reply: &BalanceReply, out: &mut [u8]) -> Result<usize, BalanceE
     }
 }
 
+#[cfg(feature = "alloc")]
+impl<const N: usize> LineSplitter<N> {
+    /// Split `chunk` and return its complete lines (`alloc` feature).
+    pub fn push_collect(&mut self, chunk: &[u8]) -> alloc::vec::Vec<alloc::vec::Vec<u8>> {
+        let mut out = alloc::vec::Vec::new();
+        self.push(chunk, |l| out.push(l.to_vec()));
+        out
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1295,5 +1305,14 @@ mod tests {
         });
         assert_eq!(n, 1);
         assert_eq!(sp.stats().overlong_lines, 1);
+    }
+
+    #[cfg(feature = "alloc")]
+    #[test]
+    fn push_collect_returns_the_lines() {
+        let mut sp = LineSplitter::<32>::new();
+        let got = sp.push_collect(b"S S 1 g\r\nZ A\r\nS");
+        assert_eq!(got, [b"S S 1 g".to_vec(), b"Z A".to_vec()]);
+        assert_eq!(sp.pending(), b"S");
     }
 }

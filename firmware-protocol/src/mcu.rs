@@ -529,6 +529,16 @@ impl McuModel {
     }
 }
 
+#[cfg(feature = "alloc")]
+impl<T: DeserializeOwned> FrameDecoder<T> {
+    /// Decode `chunk` and return one result per frame that ended in it (`alloc` feature).
+    pub fn push_collect(&mut self, chunk: &[u8]) -> alloc::vec::Vec<Result<T, FrameError>> {
+        let mut out = alloc::vec::Vec::new();
+        self.push(chunk, |r| out.push(r));
+        out
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -755,5 +765,14 @@ mod tests {
             })
         );
         assert_eq!(mcu.duty_permille(), 0);
+    }
+
+    #[cfg(feature = "alloc")]
+    #[test]
+    fn push_collect_returns_the_results() {
+        let mut dec = FrameDecoder::<McuToHost>::new();
+        let f = encode(&McuToHost::Ack { seq: 5 }).unwrap();
+        let got = dec.push_collect(f.as_bytes());
+        assert_eq!(got, [Ok(McuToHost::Ack { seq: 5 })]);
     }
 }

@@ -550,6 +550,16 @@ impl StreamDecoder {
     }
 }
 
+#[cfg(feature = "alloc")]
+impl StreamDecoder {
+    /// Decode `chunk` and return its frames (`alloc` feature).
+    pub fn push_collect(&mut self, chunk: &[u8]) -> alloc::vec::Vec<Frame> {
+        let mut out = alloc::vec::Vec::new();
+        self.push(chunk, |f| out.push(f));
+        out
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -718,5 +728,14 @@ mod tests {
         let f = StreamFrame::from_physical([17.0, -16.0, f64::NAN], [0.0; 3], [0.0; 3]);
         assert_eq!(f.acc_raw, [i16::MAX, i16::MIN, 0]);
         assert_eq!(f.acc_clipped(), [true, true, false]);
+    }
+
+    #[cfg(feature = "alloc")]
+    #[test]
+    fn push_collect_returns_the_frames() {
+        let mut dec = StreamDecoder::new();
+        assert!(dec.push_collect(&REAL_REST_FRAME[..7]).is_empty());
+        let frames = dec.push_collect(&REAL_REST_FRAME[7..]);
+        assert_eq!(frames.len(), 1);
     }
 }

@@ -386,6 +386,16 @@ impl CommandDecoder {
     }
 }
 
+#[cfg(feature = "alloc")]
+impl CommandDecoder {
+    /// Decode `chunk` and return its commands (`alloc` feature).
+    pub fn push_collect(&mut self, chunk: &[u8]) -> alloc::vec::Vec<Command> {
+        let mut out = alloc::vec::Vec::new();
+        self.push(chunk, |c| out.push(c));
+        out
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -526,5 +536,13 @@ mod tests {
         dec.push(&[0xFF, 0xFF, 0xAA, 0x00, 0x00, 0x00], |c| got = Some(c));
         assert_eq!(got, Some(Command::Save));
         assert_eq!(dec.stats().discarded_bytes, 1);
+    }
+
+    #[cfg(feature = "alloc")]
+    #[test]
+    fn push_collect_returns_the_commands() {
+        let mut dec = CommandDecoder::new();
+        let got = dec.push_collect(&[0xFF, 0xAA, 0x00, 0x00, 0x00, 0xFF, 0xAA, 0x69, 0x88, 0xB5]);
+        assert_eq!(got, [Command::Save, Command::Unlock]);
     }
 }
