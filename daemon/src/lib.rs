@@ -5,6 +5,7 @@
 //! - [`analysis`]: vibration frequency and amplitude from an [`accel::AccelRecord`].
 //! - [`capture`]: recorded captures (rig-capture/1, raw bytes, WitMotion CSV), read and written.
 //! - [`cli`]: the `rigd` command line, one module per subcommand.
+//! - [`stats`]: descriptive statistics, Levene, ANOVA, Tukey, Welch, Games–Howell (`rigd stats`).
 //! - [`synth`]: synthetic captures with known truth, for tests and demos.
 #![forbid(unsafe_code)]
 
@@ -12,4 +13,5 @@ pub mod accel;
 pub mod analysis;
 pub mod capture;
 pub mod cli;
+pub mod stats;
 pub mod synth;

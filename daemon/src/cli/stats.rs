@@ -1,12 +1,56 @@
-//! `rigd stats` (not yet implemented).
+//! `rigd stats`: descriptive statistics, tests of equal variances, one-way ANOVA, Tukey HSD with
+//! letters, Welch's ANOVA and Games–Howell for a tidy CSV of (group, value) rows.
+//!
+//! The analysis itself is [`crate::stats`]; this module reads the input and prints the result.
+//! Other data sources (a stored campaign) call [`render`] with their own pairs.
+
+use std::path::PathBuf;
 
 use super::CliError;
+use crate::stats::analyze_pairs;
+use crate::stats::input::read_tidy_csv_file;
 
 /// Arguments of `rigd stats`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Tidy CSV, one row per observation (e.g. one row per run), with a header row.
+    pub file: PathBuf,
+    /// Print one JSON object instead of the tables.
+    #[arg(long)]
+    pub json: bool,
+    /// Column holding the group (treatment) names.
+    #[arg(long, default_value = "treatment", value_name = "COL")]
+    pub group: String,
+    /// Column holding the numeric values (discharged mass).
+    #[arg(long, default_value = "mass_g", value_name = "COL")]
+    pub value: String,
+}
 
 /// Run `rigd stats`.
-pub fn run(_args: Args) -> Result<(), CliError> {
-    Err(CliError::new("rigd stats: not implemented yet"))
+pub fn run(args: Args) -> Result<(), CliError> {
+    let pairs = read_tidy_csv_file(&args.file, &args.group, &args.value).map_err(CliError::new)?;
+    let source = args.file.display().to_string();
+    let title = format!("{} by {} ({source})", args.value, args.group);
+    let out = render(&pairs, &source, &title, args.json)?;
+    print!("{out}");
+    Ok(())
+}
+
+/// Analyse `(group, value)` pairs and render the report: JSON (one object and a newline) or the
+/// text tables under `title`. `source` names the data in error messages (a file, a campaign).
+pub fn render(
+    pairs: &[(String, f64)],
+    source: &str,
+    title: &str,
+    json: bool,
+) -> Result<String, CliError> {
+    let report = analyze_pairs(pairs).map_err(|e| CliError::new(format!("{source}: {e}")))?;
+    if json {
+        let mut s = serde_json::to_string_pretty(&report)
+            .map_err(|e| CliError::new(format!("{source}: cannot encode JSON: {e}")))?;
+        s.push('\n');
+        Ok(s)
+    } else {
+        Ok(report.to_text(title))
+    }
 }

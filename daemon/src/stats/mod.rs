@@ -1,0 +1,211 @@
+//! Statistics of discharge masses (or any one-factor data): the analysis behind `rigd stats`.
+//!
+//! Owns, as pure functions without I/O:
+//! - [`descriptive`]: per-group n, mean, sample SD, t-based 95 % CI, CV %;
+//! - [`variance`]: Levene's test (mean-centred) and Brown–Forsythe (median-centred);
+//! - [`anova`]: one-way ANOVA with the full table, and Welch's ANOVA;
+//! - [`posthoc`]: Tukey HSD (Tukey–Kramer for unequal n) and Games–Howell, with adjusted p and
+//!   simultaneous 95 % intervals;
+//! - [`letters`]: compact letter display (insert-and-absorb);
+//! - [`studentized_range`]: the studentized range distribution (CDF, upper tail, quantile);
+//! - [`report`]: everything above for one data set ([`analyze_pairs`], [`analyze_groups`]) and
+//!   its text rendering; the JSON form is the serde serialisation of [`StatsReport`].
+//!
+//! Reading a tidy CSV into `(group, value)` pairs lives apart in [`input`] (the only I/O here).
+//!
+//! Groups keep the order in which they first appear in the data; pairs `(a, b)` run over
+//! `a` before `b` in that order, and a pair's difference is `mean(a) − mean(b)`.
+
+pub mod anova;
+pub mod descriptive;
+pub mod input;
+pub mod letters;
+pub mod posthoc;
+pub mod report;
+pub mod studentized_range;
+pub mod variance;
+
+pub use report::{analyze_groups, analyze_pairs, StatsReport, Undefined};
+
+use thiserror::Error;
+
+/// Why a data set cannot be analysed, or a statistic is undefined for it.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum StatsError {
+    /// Fewer than two groups: nothing to compare.
+    #[error("need at least 2 groups to compare, found {found}")]
+    TooFewGroups {
+        /// Number of groups found.
+        found: usize,
+    },
+    /// A group with fewer than two values has no sample variance.
+    #[error("group \"{group}\" has {n} value(s); every group needs at least 2")]
+    GroupTooSmall {
+        /// The group's name.
+        group: String,
+        /// Its number of values.
+        n: usize,
+    },
+    /// A value is NaN or infinite.
+    #[error("group \"{group}\": value #{index} is not finite ({value})")]
+    NonFinite {
+        /// The group's name.
+        group: String,
+        /// 1-based position of the value within its group.
+        index: usize,
+        /// The value.
+        value: f64,
+    },
+    /// The statistic cannot be computed for these data (e.g. a zero variance in a denominator).
+    #[error("{statistic} is undefined: {reason}")]
+    Undefined {
+        /// Which statistic.
+        statistic: &'static str,
+        /// Why.
+        reason: String,
+    },
+    /// An internal distribution call failed (should not happen for validated data).
+    #[error("{0}")]
+    Distribution(String),
+}
+
+impl From<studentized_range::StudentizedRangeError> for StatsError {
+    fn from(e: studentized_range::StudentizedRangeError) -> Self {
+        StatsError::Distribution(e.to_string())
+    }
+}
+
+/// One group of observations.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Group {
+    /// The group's name (a treatment).
+    pub name: String,
+    /// Its observations.
+    pub values: Vec<f64>,
+}
+
+impl Group {
+    /// A group from a name and values.
+    pub fn new(name: impl Into<String>, values: Vec<f64>) -> Self {
+        Self {
+            name: name.into(),
+            values,
+        }
+    }
+}
+
+/// Groups from `(group, value)` pairs, in order of first appearance.
+pub fn groups_from_pairs(pairs: &[(String, f64)]) -> Vec<Group> {
+    let mut groups: Vec<Group> = Vec::new();
+    for (name, value) in pairs {
+        match groups.iter_mut().find(|g| &g.name == name) {
+            Some(g) => g.values.push(*value),
+            None => groups.push(Group::new(name.clone(), vec![*value])),
+        }
+    }
+    groups
+}
+
+/// Check the structural requirements shared by every test: at least two groups, each with at
+/// least two values, all finite.
+pub fn validate(groups: &[Group]) -> Result<(), StatsError> {
+    for g in groups {
+        if let Some((i, v)) = g.values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(StatsError::NonFinite {
+                group: g.name.clone(),
+                index: i + 1,
+                value: *v,
+            });
+        }
+    }
+    if groups.len() < 2 {
+        return Err(StatsError::TooFewGroups {
+            found: groups.len(),
+        });
+    }
+    if let Some(g) = groups.iter().find(|g| g.values.len() < 2) {
+        return Err(StatsError::GroupTooSmall {
+            group: g.name.clone(),
+            n: g.values.len(),
+        });
+    }
+    Ok(())
+}
+
+/// Arithmetic mean (two-pass corrected); `values` must be non-empty.
+pub(crate) fn mean(values: &[f64]) -> f64 {
+    let n = values.len() as f64;
+    let m = values.iter().sum::<f64>() / n;
+    // One correction pass removes most of the rounding of the first.
+    m + values.iter().map(|x| x - m).sum::<f64>() / n
+}
+
+/// Sum of squared deviations from `m`.
+pub(crate) fn sum_sq_dev(values: &[f64], m: f64) -> f64 {
+    values.iter().map(|x| (x - m) * (x - m)).sum()
+}
+
+/// Median; `values` must be non-empty.
+pub(crate) fn median(values: &[f64]) -> f64 {
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// Upper tail of F(d1, d2) at `f`.
+pub(crate) fn f_sf(f: f64, d1: f64, d2: f64) -> Result<f64, StatsError> {
+    use statrs::distribution::{ContinuousCDF, FisherSnedecor};
+    let dist = FisherSnedecor::new(d1, d2).map_err(|e| StatsError::Distribution(e.to_string()))?;
+    Ok(dist.sf(f).clamp(0.0, 1.0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn groups_keep_first_appearance_order() {
+        let pairs = vec![
+            ("b".to_string(), 1.0),
+            ("a".to_string(), 2.0),
+            ("b".to_string(), 3.0),
+        ];
+        let g = groups_from_pairs(&pairs);
+        assert_eq!(g.len(), 2);
+        assert_eq!(g[0], Group::new("b", vec![1.0, 3.0]));
+        assert_eq!(g[1], Group::new("a", vec![2.0]));
+    }
+
+    #[test]
+    fn validation_names_the_problem() {
+        let one = vec![Group::new("x", vec![1.0, 2.0])];
+        assert_eq!(validate(&one), Err(StatsError::TooFewGroups { found: 1 }));
+        let small = vec![Group::new("x", vec![1.0, 2.0]), Group::new("y", vec![1.0])];
+        assert_eq!(
+            validate(&small),
+            Err(StatsError::GroupTooSmall {
+                group: "y".into(),
+                n: 1
+            })
+        );
+        let nan = vec![
+            Group::new("x", vec![1.0, f64::NAN]),
+            Group::new("y", vec![1.0, 2.0]),
+        ];
+        assert!(matches!(
+            validate(&nan),
+            Err(StatsError::NonFinite { index: 2, .. })
+        ));
+    }
+
+    #[test]
+    fn median_of_even_and_odd() {
+        assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(&[4.0, 1.0, 3.0, 2.0]), 2.5);
+    }
+}
