@@ -1,0 +1,206 @@
+//! End-to-end: `rigd stats` on the study's bench data and on bad input, through the built binary.
+
+use std::path::PathBuf;
+
+use rig_e2e::rigd;
+use serde_json::Value;
+
+fn fixture(name: &str) -> String {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../daemon/tests/fixtures/stats")
+        .join(name)
+        .display()
+        .to_string()
+}
+
+/// A scratch CSV with `content`; the name is unique to this process and test.
+fn scratch(name: &str, content: &str) -> String {
+    let path = std::env::temp_dir().join(format!("rigd-stats-e2e-{}-{name}", std::process::id()));
+    std::fs::write(&path, content).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    path.display().to_string()
+}
+
+fn stdout(out: &std::process::Output) -> String {
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn stderr(out: &std::process::Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn human_report_shows_table_14_anova_levene_and_tukey() {
+    let out = rigd(&["stats", &fixture("bench-discharge-masses.csv")]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = stdout(&out);
+    for needle in [
+        "566.808",
+        "20.565",
+        "557.183–576.432",
+        "3.628",
+        "492.435",
+        "484.184–500.686",
+        "464.305",
+        "454.954–473.656",
+        "4.303",
+        "148.54",
+        "F(2, 57)",
+        "W(2, 57) = 0.0850, p = 0.919",
+        "59.584 to 89.161",
+        "102.502",
+        "28.130",
+        "Welch",
+        "Games–Howell",
+    ] {
+        assert!(text.contains(needle), "missing {needle:?} in\n{text}");
+    }
+    assert!(!text.contains("NaN"));
+    // Letters column of Table 14.
+    let letter_of = |name: &str| {
+        text.lines()
+            .find(|l| l.starts_with(name))
+            .and_then(|l| l.split_whitespace().last())
+            .map(str::to_string)
+    };
+    assert_eq!(letter_of("58.33Hz/1.2mm").as_deref(), Some("a"));
+    assert_eq!(letter_of("29.17Hz/0.2mm").as_deref(), Some("b"));
+    assert_eq!(letter_of("no-vibration").as_deref(), Some("c"));
+}
+
+#[test]
+fn json_report_has_the_documented_keys() {
+    let out = rigd(&["stats", &fixture("bench-discharge-masses.csv"), "--json"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: Value = serde_json::from_str(&stdout(&out)).unwrap_or_else(|e| panic!("{e}"));
+    let g = &v["groups"][0];
+    assert_eq!(g["name"], "58.33Hz/1.2mm");
+    assert_eq!(g["n"], 20);
+    assert!((g["mean"].as_f64().unwrap_or(0.0) - 566.8075).abs() < 1e-9);
+    assert!(g["sd"].is_f64() && g["cv_percent"].is_f64());
+    assert_eq!(g["ci95"].as_array().map(Vec::len), Some(2));
+    assert_eq!(v["levene"]["center"], "mean");
+    assert!((v["levene"]["statistic"].as_f64().unwrap_or(0.0) - 0.0850).abs() < 5e-5);
+    assert!(v["brown_forsythe"]["statistic"].is_f64() && v["brown_forsythe"]["p"].is_f64());
+    for key in [
+        "f",
+        "df_between",
+        "df_within",
+        "p",
+        "ss_between",
+        "ss_within",
+    ] {
+        assert!(v["anova"][key].is_number(), "anova.{key}");
+    }
+    assert_eq!(v["anova"]["df_within"], 57.0);
+    for key in ["f", "df1", "df2", "p"] {
+        assert!(v["welch"][key].is_number(), "welch.{key}");
+    }
+    for list in ["tukey", "games_howell"] {
+        let pairs = v[list].as_array().unwrap_or_else(|| panic!("{list}"));
+        assert_eq!(pairs.len(), 3);
+        for key in ["a", "b", "diff", "p", "lower", "upper"] {
+            assert!(!pairs[0][key].is_null(), "{list}.{key}");
+        }
+    }
+    assert_eq!(v["tukey"][0]["a"], "58.33Hz/1.2mm");
+    assert_eq!(v["tukey"][0]["b"], "29.17Hz/0.2mm");
+    assert_eq!(v["letters"]["no-vibration"], "c");
+    assert_eq!(v["undefined"].as_array().map(Vec::len), Some(0));
+}
+
+#[test]
+fn other_columns_are_chosen_with_group_and_value() {
+    let file = fixture("warpbreaks-subset.csv");
+    let out = rigd(&[
+        "stats", &file, "--json", "--group", "tension", "--value", "breaks",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: Value = serde_json::from_str(&stdout(&out)).unwrap_or_else(|e| panic!("{e}"));
+    let names: Vec<&str> = v["groups"]
+        .as_array()
+        .map(|g| g.iter().filter_map(|x| x["name"].as_str()).collect())
+        .unwrap_or_default();
+    assert_eq!(names, vec!["low, tension", "medium \"M\"", "high"]);
+    let ns: Vec<u64> = v["groups"]
+        .as_array()
+        .map(|g| g.iter().filter_map(|x| x["n"].as_u64()).collect())
+        .unwrap_or_default();
+    assert_eq!(ns, vec![18, 9, 13]);
+}
+
+/// Runs `rigd stats` on `args` and returns its one-line error.
+fn one_line_error(args: &[&str]) -> String {
+    let out = rigd(args);
+    assert!(!out.status.success(), "expected failure for {args:?}");
+    assert_eq!(out.status.code(), Some(1), "{args:?}");
+    let err = stderr(&out);
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "one line: {err}");
+    assert!(err.starts_with("rigd: "), "{err}");
+    assert!(
+        stdout(&out).is_empty(),
+        "nothing on stdout: {}",
+        stdout(&out)
+    );
+    err
+}
+
+#[test]
+fn bad_input_gives_one_line_errors() {
+    let missing = std::env::temp_dir().join("rigd-stats-e2e-does-not-exist.csv");
+    let missing = missing.display().to_string();
+    let e = one_line_error(&["stats", &missing]);
+    assert!(e.contains(&missing) && e.contains("cannot read"), "{e}");
+
+    let f = scratch("nocol.csv", "treatment,mass\na,1\na,2\nb,3\nb,4\n");
+    let e = one_line_error(&["stats", &f]);
+    assert!(e.contains(&f) && e.contains("no column \"mass_g\""), "{e}");
+
+    let f = scratch("nan.csv", "treatment,mass_g\na,1\na,2\nb,3\nb,heavy\n");
+    let e = one_line_error(&["stats", &f]);
+    assert!(
+        e.contains("line 5") && e.contains("\"mass_g\"") && e.contains("heavy"),
+        "{e}"
+    );
+
+    let f = scratch("empty.csv", "treatment,mass_g\na,1\na,\nb,3\nb,4\n");
+    let e = one_line_error(&["stats", &f]);
+    assert!(
+        e.contains("line 3") && e.contains("\"mass_g\"") && e.contains("empty"),
+        "{e}"
+    );
+
+    let f = scratch("small.csv", "treatment,mass_g\na,1\na,2\nb,3\n");
+    let e = one_line_error(&["stats", &f]);
+    assert!(e.contains("\"b\"") && e.contains("at least 2"), "{e}");
+
+    let f = scratch("one.csv", "treatment,mass_g\na,1\na,2\na,3\n");
+    let e = one_line_error(&["stats", &f]);
+    assert!(e.contains("at least 2 groups"), "{e}");
+
+    let f = scratch("ragged.csv", "treatment,mass_g\na,1\na\n");
+    let e = one_line_error(&["stats", &f]);
+    assert!(e.contains("line 3"), "{e}");
+}
+
+#[test]
+fn constant_data_say_undefined_instead_of_nan() {
+    let f = scratch("const.csv", "treatment,mass_g\na,5\na,5\nb,5\nb,5\n");
+    let out = rigd(&["stats", &f, "--json"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = stdout(&out);
+    assert!(!text.contains("NaN") && !text.contains("inf"), "{text}");
+    let v: Value = serde_json::from_str(&text).unwrap_or_else(|e| panic!("{e}"));
+    assert!(v["anova"].is_null() && v["tukey"].is_null());
+    let keys: Vec<&str> = v["undefined"]
+        .as_array()
+        .map(|u| u.iter().filter_map(|x| x["key"].as_str()).collect())
+        .unwrap_or_default();
+    assert!(
+        keys.contains(&"anova") && keys.contains(&"welch"),
+        "{keys:?}"
+    );
+    let out = rigd(&["stats", &f]);
+    assert!(out.status.success());
+    assert!(stdout(&out).contains("undefined"));
+}
