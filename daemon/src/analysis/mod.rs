@@ -1,45 +1,1040 @@
 //! Vibration analysis: from accelerometer samples to frequency and displacement amplitude.
 //!
-//! (Interface stub: the estimators arrive with the analysis work.)
+//! This module owns everything between an [`AccelRecord`] and a [`VibrationReport`]:
+//!
+//! 1. **Sample rate** ([`timing`]): frames carry no timestamps, so samples are counted against
+//!    host arrival times; the rate is the slope of the lower envelope of (sample index, arrival
+//!    time), which bursty, late arrival cannot bias. Steps in that envelope are lost
+//!    notifications: later samples move along the sampling grid by the lost count.
+//! 2. **Frequency**: the strongest peak of the Hann-windowed spectrum (rustfft, three axes
+//!    summed, Gaussian interpolation), refined by the least-squares sine fit.
+//! 3. **Amplitude, two ways**: (a) [`spectrum::integrate`], frequency-domain (ω-arithmetic)
+//!    double integration band-limited around the tone, which also drops the drift; unbiased at
+//!    3–4 samples a cycle, where the trapezoid rule reads about half. (b) [`sinefit`], a
+//!    clipping-aware four-parameter least-squares sine fit (IEEE Std 1057) per window of 16
+//!    cycles, each window with its own frequency and phase, clipped samples left out, gravity and
+//!    bias in the constant term; the windows are combined after rejecting outliers.
+//! 4. **Direction**: per-axis complex amplitudes form a 3×2 matrix whose largest singular value
+//!    is the major semi-axis of the displacement ellipse, the "principal direction".
+//! 5. **Data quality**: clipped fraction, aliasing risk, lost and garbled frames, sensor bandwidth,
+//!    plain-word warnings.
+//!
+//! The headline is the sine fit, unless it failed or the motion is not a steady sine (large fit
+//! residual) and nothing is clipped: then the integration. See the README, "Vibration analysis".
+//!
+//! For a live tachometer, [`analyze_window`] analyses the last seconds of a growing record; a
+//! few seconds at 200 Hz cost well under a millisecond.
 
-use crate::accel::AccelRecord;
+// Index loops over the three axes read better than iterator chains in this numeric code.
+#![allow(clippy::needless_range_loop)]
+
+pub mod linalg;
+pub mod sinefit;
+pub mod spectrum;
+pub mod timing;
+
+use crate::accel::{AccelRecord, Arrival};
+use firmware_protocol::witmotion::STANDARD_GRAVITY_MS2;
+use linalg::{ellipse_axes, median, orient, quantile};
 use serde::Serialize;
+use std::f64::consts::{SQRT_2, TAU};
+pub use timing::{Gap, RateSource, Timeline};
 
-/// Knobs of the analysis.
-#[derive(Debug, Clone, Default)]
-pub struct AnalysisOptions {}
+/// Fewest samples the analysis accepts.
+pub const MIN_SAMPLES: usize = 32;
+/// Fewest cycles of the tone the analysis accepts.
+pub const MIN_CYCLES: f64 = 4.0;
+
+/// Which amplitude estimator.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Estimator {
+    /// Frequency-domain (ω-arithmetic) double integration.
+    Integration,
+    /// Windowed, clipping-aware least-squares sine fit.
+    SineFit,
+}
+
+impl Estimator {
+    /// The name used in JSON and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Estimator::Integration => "integration",
+            Estimator::SineFit => "sine_fit",
+        }
+    }
+}
+
+impl std::fmt::Display for Estimator {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Estimator {
+    type Err = AnalysisError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.trim().to_ascii_lowercase().replace('-', "_").as_str() {
+            "integration" => Ok(Estimator::Integration),
+            "sine_fit" | "sinefit" | "fit" => Ok(Estimator::SineFit),
+            other => Err(AnalysisError::InvalidOption {
+                option: "estimator",
+                reason: format!("{other:?} is not integration or sine_fit"),
+            }),
+        }
+    }
+}
+
+/// Knobs of the analysis. `AnalysisOptions::default()` is what `rigd analyze` uses.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AnalysisOptions {
+    /// Use this sample rate instead of estimating it, Hz.
+    pub sample_rate_hz: Option<f64>,
+    /// Lowest vibration frequency searched, Hz (below it: drift). Default 3 Hz.
+    pub min_frequency_hz: f64,
+    /// Highest vibration frequency searched, Hz (default: 95 % of Nyquist).
+    pub max_frequency_hz: Option<f64>,
+    /// Sine-fit window length in cycles of the tone (default 16; at least 48 samples, at most
+    /// 2 s).
+    pub window_cycles: f64,
+    /// Force the headline estimator instead of choosing by data quality.
+    pub headline: Option<Estimator>,
+    /// Smallest spectral peak-to-median power ratio accepted as a tone (default 100 = 20 dB).
+    pub min_peak_to_noise: f64,
+}
+
+impl Default for AnalysisOptions {
+    fn default() -> Self {
+        Self {
+            sample_rate_hz: None,
+            min_frequency_hz: 3.0,
+            max_frequency_hz: None,
+            window_cycles: 16.0,
+            headline: None,
+            min_peak_to_noise: 100.0,
+        }
+    }
+}
 
 /// What went wrong analysing a record.
-#[derive(Debug, thiserror::Error)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum AnalysisError {
     /// The record has no samples.
     #[error("no accelerometer samples")]
     NoSamples,
+    /// Too few samples to analyse.
+    #[error("only {samples} accelerometer samples; at least {needed} needed")]
+    TooFewSamples {
+        /// Samples present.
+        samples: usize,
+        /// Samples needed.
+        needed: usize,
+    },
+    /// A sample is NaN or infinite.
+    #[error("sample {index} is not a finite number")]
+    NonFiniteSample {
+        /// Its index in the record.
+        index: usize,
+    },
+    /// The record's per-sample vectors disagree in length.
+    #[error("record has {samples} samples but {clipped} clipping flags")]
+    InconsistentRecord {
+        /// Samples.
+        samples: usize,
+        /// Clipping flags.
+        clipped: usize,
+    },
+    /// No host arrival times and no nominal rate: the rate is unknown.
+    #[error(
+        "sample rate unknown: the capture has no arrival times and no nominal rate (give --rate)"
+    )]
+    NoRate,
+    /// An option is out of range.
+    #[error("option {option}: {reason}")]
+    InvalidOption {
+        /// The option.
+        option: &'static str,
+        /// What is wrong.
+        reason: String,
+    },
+    /// Every sample is clipped.
+    #[error("every sample is clipped at ±16 g: the amplitude cannot be measured")]
+    AllClipped,
+    /// Too much clipping for the sine fit, and the integration is unreliable with clipping.
+    #[error("{percent:.0} % of samples are clipped at ±16 g: too few unclipped samples to fit")]
+    TooMuchClipping {
+        /// Clipped share, %.
+        percent: f64,
+    },
+    /// No clear spectral peak: no vibration, or it is drowned in noise.
+    #[error("no clear vibration tone between {lo_hz:.1} and {hi_hz:.1} Hz (peak only {peak_to_noise_db:.1} dB above the noise; need {needed_db:.0} dB)")]
+    NoTone {
+        /// Band searched, Hz.
+        lo_hz: f64,
+        /// Band searched, Hz.
+        hi_hz: f64,
+        /// Peak over median power, dB.
+        peak_to_noise_db: f64,
+        /// Threshold, dB.
+        needed_db: f64,
+    },
+    /// The tone sits at or next to the Nyquist frequency: the rate cannot resolve it.
+    #[error("tone at {frequency_hz:.2} Hz is too close to the Nyquist frequency {nyquist_hz:.2} Hz of the {rate_hz:.2} Hz sample rate: it cannot be resolved (raise the sensor rate)")]
+    ToneNearNyquist {
+        /// Apparent tone, Hz.
+        frequency_hz: f64,
+        /// Nyquist frequency, Hz.
+        nyquist_hz: f64,
+        /// Sample rate, Hz.
+        rate_hz: f64,
+    },
+    /// The capture is too short for the tone.
+    #[error("capture of {duration_s:.2} s holds only {cycles:.1} cycles of the {frequency_hz:.2} Hz tone; at least {needed} needed")]
+    TooFewCycles {
+        /// Capture length, s.
+        duration_s: f64,
+        /// Tone, Hz.
+        frequency_hz: f64,
+        /// Cycles present.
+        cycles: f64,
+        /// Cycles needed.
+        needed: f64,
+    },
+    /// Neither estimator produced a result.
+    #[error("amplitude estimation failed: {0}")]
+    EstimationFailed(String),
+}
+
+/// A value per sensor axis.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct Axes {
+    /// Sensor x.
+    pub x: f64,
+    /// Sensor y.
+    pub y: f64,
+    /// Sensor z.
+    pub z: f64,
+}
+
+impl Axes {
+    /// From an array x, y, z.
+    pub fn from_array(v: [f64; 3]) -> Self {
+        Self {
+            x: v[0],
+            y: v[1],
+            z: v[2],
+        }
+    }
+    /// As an array x, y, z.
+    pub fn to_array(self) -> [f64; 3] {
+        [self.x, self.y, self.z]
+    }
+}
+
+/// Displacement from one estimator.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EstimatorResult {
+    /// Peak displacement along the principal direction (major semi-axis), mm.
+    pub amplitude_mm: f64,
+    /// Minor semi-axis of the displacement ellipse, mm.
+    pub minor_amplitude_mm: f64,
+    /// Peak-to-peak displacement along the principal direction, mm.
+    pub displacement_pp_mm: f64,
+    /// RMS displacement along the principal direction, mm.
+    pub displacement_rms_mm: f64,
+    /// Peak displacement per sensor axis, mm.
+    pub axes: Axes,
+    /// Principal direction, unit vector in sensor axes (largest component positive).
+    pub direction: [f64; 3],
+    /// The frequency this estimator used, Hz.
+    pub frequency_hz: f64,
+    /// Sine fit only: windows combined.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub windows_used: Option<usize>,
+    /// Sine fit only: windows tried.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub windows_total: Option<usize>,
+    /// Sine fit only: median RMS residual of the windows, g.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub residual_rms_g: Option<f64>,
+    /// Sine fit only: standard deviation of the window amplitudes, % of their mean.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub window_spread_percent: Option<f64>,
+}
+
+impl EstimatorResult {
+    fn new(major: f64, minor: f64, axes: [f64; 3], direction: [f64; 3], f_hz: f64) -> Self {
+        Self {
+            amplitude_mm: major,
+            minor_amplitude_mm: minor,
+            displacement_pp_mm: 2.0 * major,
+            displacement_rms_mm: major / SQRT_2,
+            axes: Axes::from_array(axes),
+            direction,
+            frequency_hz: f_hz,
+            windows_used: None,
+            windows_total: None,
+            residual_rms_g: None,
+            window_spread_percent: None,
+        }
+    }
+}
+
+/// Both estimators' results (`null` when one failed).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Estimators {
+    /// Frequency-domain double integration.
+    pub integration: Option<EstimatorResult>,
+    /// Windowed least-squares sine fit.
+    pub sine_fit: Option<EstimatorResult>,
+}
+
+/// How likely aliasing is to corrupt the result.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Risk {
+    /// Nothing suspicious.
+    Low,
+    /// Worth knowing.
+    Moderate,
+    /// The result may be wrong.
+    High,
+}
+
+/// Aliasing assessment.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Aliasing {
+    /// Overall risk.
+    pub risk: Risk,
+    /// Samples per cycle of the tone.
+    pub samples_per_cycle: f64,
+    /// Nyquist frequency, Hz.
+    pub nyquist_hz: f64,
+    /// Why, in plain words.
+    pub reasons: Vec<String>,
 }
 
 /// The result of analysing one record; serialised as `rigd analyze --json` prints it.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct VibrationReport {
-    /// Estimated true sample rate, Hz.
+    /// Sample rate used, Hz (estimated from arrival times unless `sample_rate_source` says not).
     pub sample_rate_hz: f64,
+    /// Where the rate came from.
+    pub sample_rate_source: RateSource,
+    /// The rate the sensor was set to, Hz.
+    pub nominal_rate_hz: Option<f64>,
+    /// (rate / nominal − 1) × 100.
+    pub rate_offset_percent: Option<f64>,
+    /// Vibration frequency, Hz.
+    pub frequency_hz: f64,
+    /// Motor speed, r/min (60 × frequency).
+    pub speed_rpm: f64,
+    /// Peak displacement along the principal direction (major semi-axis), mm: the headline.
+    pub amplitude_mm: f64,
+    /// Minor semi-axis of the displacement ellipse, mm.
+    pub minor_amplitude_mm: f64,
+    /// Peak-to-peak displacement along the principal direction, mm.
+    pub displacement_pp_mm: f64,
+    /// RMS displacement along the principal direction, mm.
+    pub displacement_rms_mm: f64,
+    /// Peak vibration acceleration (2πf)²·A, gravity excluded, m/s².
+    pub peak_accel_ms2: f64,
+    /// RMS velocity along the principal direction, 2πf·A/√2, mm/s.
+    pub rms_velocity_mm_s: f64,
+    /// Principal direction, unit vector in sensor axes.
+    pub direction: [f64; 3],
+    /// Peak displacement per sensor axis, mm.
+    pub axes: Axes,
+    /// Which estimator the headline figures come from.
+    pub headline: Estimator,
+    /// Each estimator's figures.
+    pub estimators: Estimators,
+    /// Half the 5–95 % range of the sine-fit window frequencies, % of the mean.
+    pub speed_wander_percent: Option<f64>,
+    /// Fraction of samples with at least one axis at ±16 g.
+    pub clipped_fraction: f64,
+    /// Samples received.
+    pub samples: usize,
+    /// Time spanned by the samples, s.
+    pub duration_s: f64,
+    /// Samples missing, from steps in the arrival-time envelope.
+    pub lost_samples: usize,
+    /// Places where samples went missing.
+    pub gaps: usize,
+    /// Frames the decoder could not use (discarded bytes / 20, plus checksum errors).
+    pub garbled_frames: u64,
+    /// The sensor's bandwidth, Hz, when the record says.
+    pub bandwidth_hz: Option<f64>,
+    /// Aliasing risk.
+    pub aliasing: Aliasing,
+    /// Mean acceleration per axis (gravity on the tilted sensor plus bias), g.
+    pub mean_acc_g: Axes,
+    /// Tone's spectral peak over the median noise power, dB.
+    pub peak_to_noise_db: f64,
     /// Plain-word warnings about data quality.
     pub warnings: Vec<String>,
 }
 
 impl std::fmt::Display for VibrationReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        writeln!(f, "sample rate  {:.3} Hz", self.sample_rate_hz)
+        let d = self.direction;
+        writeln!(
+            f,
+            "vibration     {:.3} Hz = {:.0} r/min",
+            self.frequency_hz, self.speed_rpm
+        )?;
+        writeln!(
+            f,
+            "amplitude     {:.4} mm peak, {:.4} mm peak-to-peak, {:.4} mm RMS ({})",
+            self.amplitude_mm, self.displacement_pp_mm, self.displacement_rms_mm, self.headline
+        )?;
+        writeln!(
+            f,
+            "direction     ({:.2}, {:.2}, {:.2}); minor semi-axis {:.4} mm",
+            d[0], d[1], d[2], self.minor_amplitude_mm
+        )?;
+        writeln!(
+            f,
+            "per axis      x {:.4}  y {:.4}  z {:.4} mm peak",
+            self.axes.x, self.axes.y, self.axes.z
+        )?;
+        writeln!(
+            f,
+            "acceleration  {:.2} m/s² peak; velocity {:.2} mm/s RMS",
+            self.peak_accel_ms2, self.rms_velocity_mm_s
+        )?;
+        let est = |e: &Option<EstimatorResult>| {
+            e.as_ref()
+                .map(|r| format!("{:.4} mm", r.amplitude_mm))
+                .unwrap_or_else(|| "failed".to_string())
+        };
+        writeln!(
+            f,
+            "estimators    sine fit {}, integration {}",
+            est(&self.estimators.sine_fit),
+            est(&self.estimators.integration)
+        )?;
+        let src = match self.sample_rate_source {
+            RateSource::ArrivalTimes => "from arrival times",
+            RateSource::Nominal => "nominal, assumed",
+            RateSource::Given => "given",
+        };
+        write!(f, "sample rate   {:.3} Hz ({src}", self.sample_rate_hz)?;
+        if let (Some(n), Some(o)) = (self.nominal_rate_hz, self.rate_offset_percent) {
+            write!(f, "; nominal {n} Hz, {o:+.2} %")?;
+        }
+        writeln!(
+            f,
+            "), {} samples over {:.2} s",
+            self.samples, self.duration_s
+        )?;
+        writeln!(
+            f,
+            "quality       {:.1} % clipped, {} lost, {} garbled, aliasing risk {:?} ({:.2} samples a cycle)",
+            100.0 * self.clipped_fraction,
+            self.lost_samples,
+            self.garbled_frames,
+            self.aliasing.risk,
+            self.aliasing.samples_per_cycle
+        )?;
+        for w in &self.warnings {
+            writeln!(f, "warning: {w}")?;
+        }
+        Ok(())
     }
+}
+
+fn check_options(o: &AnalysisOptions) -> Result<(), AnalysisError> {
+    let bad = |option, reason: String| Err(AnalysisError::InvalidOption { option, reason });
+    if let Some(r) = o.sample_rate_hz {
+        if !(r.is_finite() && r > 0.0) {
+            return bad("sample_rate_hz", format!("{r} is not a positive rate"));
+        }
+    }
+    if !(o.min_frequency_hz.is_finite() && o.min_frequency_hz >= 0.0) {
+        return bad(
+            "min_frequency_hz",
+            format!("{} is not a frequency", o.min_frequency_hz),
+        );
+    }
+    if let Some(m) = o.max_frequency_hz {
+        if !(m.is_finite() && m > o.min_frequency_hz) {
+            return bad(
+                "max_frequency_hz",
+                format!("{m} is not above min_frequency_hz"),
+            );
+        }
+    }
+    if !(o.window_cycles.is_finite() && o.window_cycles >= 2.0) {
+        return bad(
+            "window_cycles",
+            format!("{} (need at least 2)", o.window_cycles),
+        );
+    }
+    if !(o.min_peak_to_noise.is_finite() && o.min_peak_to_noise >= 1.0) {
+        return bad(
+            "min_peak_to_noise",
+            format!("{} (need at least 1)", o.min_peak_to_noise),
+        );
+    }
+    Ok(())
+}
+
+fn mean(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        0.0
+    } else {
+        v.iter().sum::<f64>() / v.len() as f64
+    }
+}
+
+fn fmt_db(ratio: f64) -> f64 {
+    10.0 * ratio.max(1e-30).log10()
+}
+
+/// The sine fit combined over windows.
+fn combine_windows(
+    fits: &[sinefit::WindowFit],
+    total: usize,
+) -> Option<(EstimatorResult, Vec<f64>, usize)> {
+    if fits.is_empty() {
+        return None;
+    }
+    let to_mm = |omega: f64| STANDARD_GRAVITY_MS2 / (omega * omega) * 1e3;
+    struct W {
+        major: f64,
+        minor: f64,
+        dir: [f64; 3],
+        axes: [f64; 3],
+        f_hz: f64,
+        resid: f64,
+        acc_major: f64,
+    }
+    let ws: Vec<W> = fits
+        .iter()
+        .map(|w| {
+            let k = to_mm(w.omega);
+            let m = w.acc_g.map(|r| [r[0] * k, r[1] * k]);
+            let (s1, s2, dir) = ellipse_axes(m);
+            let (acc1, _, _) = ellipse_axes(w.acc_g);
+            W {
+                major: s1,
+                minor: s2,
+                dir,
+                axes: m.map(|r| (r[0] * r[0] + r[1] * r[1]).sqrt()),
+                f_hz: w.omega / TAU,
+                resid: w.residual_rms_g,
+                acc_major: acc1,
+            }
+        })
+        .collect();
+    let resid: Vec<f64> = ws.iter().map(|w| w.resid).collect();
+    let acc: Vec<f64> = ws.iter().map(|w| w.acc_major).collect();
+    let med_r = median(&resid)?;
+    let med_acc = median(&acc)?;
+    let r_limit = 3.0 * med_r + 2e-3 * med_acc + 1e-9;
+    let after_r: Vec<&W> = ws.iter().filter(|w| w.resid <= r_limit).collect();
+    let majors: Vec<f64> = after_r.iter().map(|w| w.major).collect();
+    let med_a = median(&majors)?;
+    let dev: Vec<f64> = majors.iter().map(|a| (a - med_a).abs()).collect();
+    let mad = median(&dev)?;
+    let a_limit = (5.0 * 1.4826 * mad).max(3e-3 * med_a);
+    let kept: Vec<&&W> = after_r
+        .iter()
+        .filter(|w| (w.major - med_a).abs() <= a_limit)
+        .collect();
+    if kept.is_empty() || kept.len() * 3 < fits.len() {
+        return None;
+    }
+    let major = mean(&kept.iter().map(|w| w.major).collect::<Vec<_>>());
+    let minor = mean(&kept.iter().map(|w| w.minor).collect::<Vec<_>>());
+    let axes = [0, 1, 2].map(|i| mean(&kept.iter().map(|w| w.axes[i]).collect::<Vec<_>>()));
+    let mut dir = [0.0; 3];
+    let ref_dir = kept[0].dir;
+    for w in &kept {
+        let sign = if w.dir.iter().zip(ref_dir).map(|(a, b)| a * b).sum::<f64>() < 0.0 {
+            -1.0
+        } else {
+            1.0
+        };
+        for i in 0..3 {
+            dir[i] += sign * w.dir[i];
+        }
+    }
+    let dn = dir.iter().map(|c| c * c).sum::<f64>().sqrt();
+    let dir = if dn > 0.0 {
+        orient(dir.map(|c| c / dn))
+    } else {
+        ref_dir
+    };
+    let freqs: Vec<f64> = kept.iter().map(|w| w.f_hz).collect();
+    let f_hz = mean(&freqs);
+    let sd = {
+        let m = major;
+        let v = kept.iter().map(|w| (w.major - m).powi(2)).sum::<f64>() / kept.len() as f64;
+        v.sqrt()
+    };
+    let mut r = EstimatorResult::new(major, minor, axes, dir, f_hz);
+    r.windows_used = Some(kept.len());
+    r.windows_total = Some(total);
+    r.residual_rms_g = median(&kept.iter().map(|w| w.resid).collect::<Vec<_>>());
+    r.window_spread_percent = Some(if major > 0.0 { 100.0 * sd / major } else { 0.0 });
+    Some((r, freqs, kept.len()))
 }
 
 /// Analyse a whole record.
 pub fn analyze(
     record: &AccelRecord,
-    _options: &AnalysisOptions,
+    options: &AnalysisOptions,
 ) -> Result<VibrationReport, AnalysisError> {
-    if record.is_empty() {
+    check_options(options)?;
+    let n = record.len();
+    if n == 0 {
         return Err(AnalysisError::NoSamples);
     }
-    Err(AnalysisError::NoSamples)
+    if n < MIN_SAMPLES {
+        return Err(AnalysisError::TooFewSamples {
+            samples: n,
+            needed: MIN_SAMPLES,
+        });
+    }
+    if record.clipped.len() != n {
+        return Err(AnalysisError::InconsistentRecord {
+            samples: n,
+            clipped: record.clipped.len(),
+        });
+    }
+    if let Some(index) = record
+        .acc_g
+        .iter()
+        .position(|s| s.iter().any(|v| !v.is_finite()))
+    {
+        return Err(AnalysisError::NonFiniteSample { index });
+    }
+    let nominal = record.nominal_rate_hz.filter(|r| r.is_finite() && *r > 0.0);
+    let mut warnings = Vec::new();
+
+    // 1. Sample rate and lost samples.
+    let timeline = if let Some(rate) = options.sample_rate_hz {
+        Timeline::uniform(n, rate, RateSource::Given)
+    } else {
+        match timing::from_arrivals(record).filter(|t| t.rate_hz.is_finite() && t.rate_hz > 0.0) {
+            Some(t) => t,
+            None => {
+                let rate = nominal.ok_or(AnalysisError::NoRate)?;
+                warnings.push(format!(
+                    "no usable arrival times: the nominal {rate} Hz rate is assumed; real sensors run 0.5–1 % slow, so frequency may read up to 1 % high and amplitude up to 2 % low"
+                ));
+                Timeline::uniform(n, rate, RateSource::Nominal)
+            }
+        }
+    };
+    let rate = timeline.rate_hz;
+    let nyquist = 0.5 * rate;
+    let rate_offset_percent = nominal.map(|nom| 100.0 * (rate / nom - 1.0));
+    if let Some(off) = rate_offset_percent {
+        if timeline.source == RateSource::ArrivalTimes && off.abs() > 3.0 {
+            warnings.push(format!(
+                "the sample rate from arrival times ({rate:.2} Hz) is {off:+.1} % off the nominal rate: check the sensor's rate setting"
+            ));
+        }
+    }
+    let grid_len = timeline.grid_len();
+    let duration_s = grid_len as f64 / rate;
+
+    // 2. Clipping.
+    let clipped_samples = record
+        .clipped
+        .iter()
+        .filter(|c| c.iter().any(|&x| x))
+        .count();
+    let clipped_fraction = clipped_samples as f64 / n as f64;
+    if clipped_samples == n {
+        return Err(AnalysisError::AllClipped);
+    }
+
+    // 3. Spectrum and coarse frequency.
+    let series = spectrum::uniform_series(record, &timeline);
+    let sp = spectrum::spectra(&series, rate);
+    let f_lo = options.min_frequency_hz.max(3.0 * sp.df());
+    let f_hi = options
+        .max_frequency_hz
+        .unwrap_or(f64::INFINITY)
+        .min(0.98 * nyquist);
+    let peak = spectrum::find_peak(&sp, f_lo, f_hi).ok_or(AnalysisError::NoTone {
+        lo_hz: f_lo,
+        hi_hz: f_hi.max(f_lo),
+        peak_to_noise_db: 0.0,
+        needed_db: fmt_db(options.min_peak_to_noise),
+    })?;
+    if peak.peak_to_noise < options.min_peak_to_noise {
+        return Err(AnalysisError::NoTone {
+            lo_hz: f_lo,
+            hi_hz: f_hi,
+            peak_to_noise_db: fmt_db(peak.peak_to_noise),
+            needed_db: fmt_db(options.min_peak_to_noise),
+        });
+    }
+    if peak.frequency_hz > 0.95 * nyquist
+        || (peak.at_upper_edge && options.max_frequency_hz.is_none())
+    {
+        return Err(AnalysisError::ToneNearNyquist {
+            frequency_hz: peak.frequency_hz,
+            nyquist_hz: nyquist,
+            rate_hz: rate,
+        });
+    }
+    let cycles = duration_s * peak.frequency_hz;
+    if cycles < MIN_CYCLES {
+        return Err(AnalysisError::TooFewCycles {
+            duration_s,
+            frequency_hz: peak.frequency_hz,
+            cycles,
+            needed: MIN_CYCLES,
+        });
+    }
+
+    // 4. Windowed sine fit.
+    let per_cycle = rate / peak.frequency_hz;
+    let window = ((options.window_cycles * per_cycle).round() as usize)
+        .max(48)
+        .min((2.0 * rate).round().max(48.0) as usize)
+        .min(grid_len);
+    let (fits, total) =
+        sinefit::fit_windows(record, &timeline, TAU * peak.frequency_hz, window, 0.03);
+    let sine = combine_windows(&fits, total);
+    if sine.is_none() && !fits.is_empty() {
+        warnings.push(format!(
+            "the sine fit is unreliable: its {} windows disagree too much",
+            fits.len()
+        ));
+    }
+
+    // 5. Integration around the (refined) tone.
+    let f_ref = sine
+        .as_ref()
+        .map(|s| s.0.frequency_hz)
+        .unwrap_or(peak.frequency_hz);
+    let integration = spectrum::integrate(&sp, f_ref)
+        .map(|b| EstimatorResult::new(b.major_mm, b.minor_mm, b.axes_mm, b.direction, f_ref));
+
+    // 6. Headline by data quality.
+    let (sine_result, wander) = match &sine {
+        Some((r, freqs, _)) => {
+            let lo = quantile(freqs, 0.05).unwrap_or(r.frequency_hz);
+            let hi = quantile(freqs, 0.95).unwrap_or(r.frequency_hz);
+            (Some(r.clone()), Some(50.0 * (hi - lo) / r.frequency_hz))
+        }
+        None => (None, None),
+    };
+    let steady_sine = sine_result.as_ref().is_some_and(|r| {
+        // Residual small next to the signal's RMS acceleration (major axis).
+        let acc_rms_g =
+            r.amplitude_mm * 1e-3 * (TAU * r.frequency_hz).powi(2) / STANDARD_GRAVITY_MS2 / SQRT_2;
+        r.residual_rms_g.unwrap_or(0.0) < 0.3 * acc_rms_g
+    });
+    let lost = timeline.lost_samples();
+    let auto = if sine_result.is_some() && (steady_sine || clipped_samples > 0 || lost > 0) {
+        Estimator::SineFit
+    } else if integration.is_some() {
+        Estimator::Integration
+    } else {
+        Estimator::SineFit
+    };
+    let headline = options.headline.unwrap_or(auto);
+    let head = match headline {
+        Estimator::SineFit => sine_result.clone().or_else(|| integration.clone()),
+        Estimator::Integration => integration.clone().or_else(|| sine_result.clone()),
+    };
+    let head = match head {
+        Some(h) => h,
+        None if clipped_samples > 0 => {
+            return Err(AnalysisError::TooMuchClipping {
+                percent: 100.0 * clipped_fraction,
+            })
+        }
+        None => {
+            return Err(AnalysisError::EstimationFailed(
+                "neither the sine fit nor the integration gave an amplitude".into(),
+            ))
+        }
+    };
+    let headline = if Some(&head) == sine_result.as_ref() {
+        Estimator::SineFit
+    } else {
+        Estimator::Integration
+    };
+    if options.headline.is_some_and(|h| h != headline) {
+        warnings.push(format!(
+            "the requested {} estimator failed; the headline is the {}",
+            options.headline.map(|h| h.name()).unwrap_or(""),
+            headline
+        ));
+    }
+    let frequency_hz = sine_result
+        .as_ref()
+        .map(|r| r.frequency_hz)
+        .unwrap_or(peak.frequency_hz);
+    let omega = TAU * frequency_hz;
+    let a_mm = head.amplitude_mm;
+
+    // 7. Data quality and warnings.
+    if clipped_samples > 0 {
+        warnings.push(format!(
+            "{:.1} % of samples are clipped at ±16 g (the crest is cut off): the sine fit leaves them out; the integration reads low and clipping harmonics alias",
+            100.0 * clipped_fraction
+        ));
+    }
+    if lost > 0 {
+        warnings.push(format!(
+            "{lost} samples lost in {} gaps (steps in the arrival-time envelope): the sine fit skips the windows they spoil",
+            timeline.gaps.len()
+        ));
+    }
+    let d = record.decode;
+    let garbled_frames = d.discarded_bytes.div_ceil(20) + d.checksum_errors;
+    if garbled_frames > 0 {
+        warnings.push(format!(
+            "the decoder discarded {} bytes and {} checksum errors (about {garbled_frames} garbled frames)",
+            d.discarded_bytes, d.checksum_errors
+        ));
+    }
+    let spc = rate / frequency_hz;
+    let mut reasons = Vec::new();
+    let mut risk = Risk::Low;
+    if spc < 2.5 {
+        risk = Risk::High;
+        reasons.push(format!(
+            "only {spc:.2} samples a cycle: a tone above Nyquist would look the same"
+        ));
+    } else if spc < 4.0 {
+        risk = Risk::Moderate;
+        reasons.push(format!(
+            "{spc:.2} samples a cycle: harmonics fold back below Nyquist"
+        ));
+    }
+    if clipped_samples > 0 {
+        risk = risk.max(Risk::Moderate);
+        reasons.push("clipping makes harmonics that alias".to_string());
+    }
+    match record.bandwidth_hz.filter(|b| b.is_finite() && *b > 0.0) {
+        Some(bw) if bw > nyquist => {
+            risk = risk.max(Risk::Moderate);
+            reasons.push(format!(
+                "sensor bandwidth {bw} Hz is above Nyquist {nyquist:.1} Hz: content above Nyquist folds back"
+            ));
+        }
+        Some(bw) if bw < frequency_hz => warnings.push(format!(
+            "the sensor bandwidth {bw} Hz is below the {frequency_hz:.1} Hz tone: its filter attenuates the vibration heavily and every amplitude here reads low (not corrected); set the bandwidth to at least 98 Hz"
+        )),
+        Some(bw) if bw < 2.5 * frequency_hz => warnings.push(format!(
+            "the sensor bandwidth {bw} Hz is less than 2.5 × the {frequency_hz:.1} Hz tone: its filter may attenuate the amplitude by a few % (not corrected)"
+        )),
+        Some(_) => {}
+        None => warnings.push(
+            "sensor bandwidth unknown: a low setting (20 Hz is common) attenuates a 58 Hz vibration heavily; record it in the capture header".to_string(),
+        ),
+    }
+    if risk == Risk::High {
+        warnings.push(format!("aliasing risk is high: {}", reasons.join("; ")));
+    }
+    if let Some(w) = wander {
+        if w > 0.5 {
+            warnings.push(format!(
+                "the motor speed wanders by about ±{w:.1} % over the capture"
+            ));
+        }
+    }
+    if let (Some(s), Some(i)) = (&sine_result, &integration) {
+        let diff = 100.0 * (i.amplitude_mm / s.amplitude_mm - 1.0);
+        if clipped_samples == 0 && lost == 0 && diff.abs() > 3.0 {
+            warnings.push(format!(
+                "the estimators disagree: integration {:.4} mm vs sine fit {:.4} mm ({diff:+.1} %)",
+                i.amplitude_mm, s.amplitude_mm
+            ));
+        }
+    }
+    if fmt_db(peak.peak_to_noise) < 30.0 {
+        warnings.push(format!(
+            "weak tone: only {:.0} dB above the noise",
+            fmt_db(peak.peak_to_noise)
+        ));
+    }
+    if duration_s < 5.0 && options.sample_rate_hz.is_none() {
+        warnings.push(format!(
+            "short capture ({duration_s:.1} s): the rate estimate is rough"
+        ));
+    }
+
+    let mean_acc = [0, 1, 2].map(|i| mean(&record.acc_g.iter().map(|s| s[i]).collect::<Vec<_>>()));
+    let report = VibrationReport {
+        sample_rate_hz: rate,
+        sample_rate_source: timeline.source,
+        nominal_rate_hz: nominal,
+        rate_offset_percent,
+        frequency_hz,
+        speed_rpm: 60.0 * frequency_hz,
+        amplitude_mm: a_mm,
+        minor_amplitude_mm: head.minor_amplitude_mm,
+        displacement_pp_mm: 2.0 * a_mm,
+        displacement_rms_mm: a_mm / SQRT_2,
+        peak_accel_ms2: omega * omega * a_mm * 1e-3,
+        rms_velocity_mm_s: omega * a_mm / SQRT_2,
+        direction: head.direction,
+        axes: head.axes,
+        headline,
+        estimators: Estimators {
+            integration,
+            sine_fit: sine_result,
+        },
+        speed_wander_percent: wander,
+        clipped_fraction,
+        samples: n,
+        duration_s,
+        lost_samples: lost,
+        gaps: timeline.gaps.len(),
+        garbled_frames,
+        bandwidth_hz: record.bandwidth_hz,
+        aliasing: Aliasing {
+            risk,
+            samples_per_cycle: spc,
+            nyquist_hz: nyquist,
+            reasons,
+        },
+        mean_acc_g: Axes::from_array(mean_acc),
+        peak_to_noise_db: fmt_db(peak.peak_to_noise),
+        warnings,
+    };
+    finite_or_error(report)
+}
+
+/// Every number of an estimator result.
+fn estimator_numbers(r: &EstimatorResult) -> Vec<f64> {
+    let mut v = vec![
+        r.amplitude_mm,
+        r.minor_amplitude_mm,
+        r.displacement_pp_mm,
+        r.displacement_rms_mm,
+        r.frequency_hz,
+    ];
+    v.extend(r.axes.to_array());
+    v.extend(r.direction);
+    v.extend(r.residual_rms_g);
+    v.extend(r.window_spread_percent);
+    v
+}
+
+impl VibrationReport {
+    /// Every number in the report (for the never-NaN guard).
+    fn numbers(&self) -> Vec<f64> {
+        let mut v = vec![
+            self.sample_rate_hz,
+            self.frequency_hz,
+            self.speed_rpm,
+            self.amplitude_mm,
+            self.minor_amplitude_mm,
+            self.displacement_pp_mm,
+            self.displacement_rms_mm,
+            self.peak_accel_ms2,
+            self.rms_velocity_mm_s,
+            self.clipped_fraction,
+            self.duration_s,
+            self.peak_to_noise_db,
+            self.aliasing.samples_per_cycle,
+            self.aliasing.nyquist_hz,
+        ];
+        v.extend(self.nominal_rate_hz);
+        v.extend(self.rate_offset_percent);
+        v.extend(self.speed_wander_percent);
+        v.extend(self.bandwidth_hz);
+        v.extend(self.direction);
+        v.extend(self.axes.to_array());
+        v.extend(self.mean_acc_g.to_array());
+        for e in [&self.estimators.integration, &self.estimators.sine_fit]
+            .into_iter()
+            .flatten()
+        {
+            v.extend(estimator_numbers(e));
+        }
+        v
+    }
+}
+
+/// Last guard: every number in the report is finite (never NaN in the output).
+fn finite_or_error(report: VibrationReport) -> Result<VibrationReport, AnalysisError> {
+    if report.numbers().iter().all(|v| v.is_finite()) {
+        Ok(report)
+    } else {
+        Err(AnalysisError::EstimationFailed(
+            "a figure came out as NaN or infinite".into(),
+        ))
+    }
+}
+
+/// The samples `range` of a record as a record of their own (arrivals inside the range kept,
+/// re-indexed; decoder counters not carried over).
+pub fn slice_record(record: &AccelRecord, range: std::ops::Range<usize>) -> AccelRecord {
+    let end = range.end.min(record.len());
+    let start = range.start.min(end);
+    let arrivals = record
+        .arrivals
+        .iter()
+        .filter(|a| a.first_sample >= start && a.first_sample + a.samples <= end)
+        .map(|a| Arrival {
+            first_sample: a.first_sample - start,
+            samples: a.samples,
+            t_host_s: a.t_host_s,
+        })
+        .collect();
+    AccelRecord {
+        acc_g: record.acc_g[start..end].to_vec(),
+        clipped: record
+            .clipped
+            .get(start..end)
+            .map(<[_]>::to_vec)
+            .unwrap_or_default(),
+        arrivals,
+        nominal_rate_hz: record.nominal_rate_hz,
+        bandwidth_hz: record.bandwidth_hz,
+        decode: Default::default(),
+    }
+}
+
+/// Analyse the last `window_s` seconds of a (growing) record: the live estimate, e.g. once a
+/// second for a tachometer (speed_rpm). The window is cut by host arrival time when the record
+/// has arrivals, else by `options.sample_rate_hz` or the nominal rate. Pass the rate of a longer
+/// analysis in `options.sample_rate_hz` for the best accuracy on short windows.
+pub fn analyze_window(
+    record: &AccelRecord,
+    window_s: f64,
+    options: &AnalysisOptions,
+) -> Result<VibrationReport, AnalysisError> {
+    if !(window_s.is_finite() && window_s > 0.0) {
+        return Err(AnalysisError::InvalidOption {
+            option: "window_s",
+            reason: format!("{window_s} is not a positive duration"),
+        });
+    }
+    let n = record.len();
+    let start = match record.arrivals.last() {
+        Some(last) if options.sample_rate_hz.is_none() => {
+            let t_from = last.t_host_s - window_s;
+            record
+                .arrivals
+                .iter()
+                .find(|a| a.t_host_s >= t_from)
+                .map(|a| a.first_sample)
+                .unwrap_or(0)
+        }
+        _ => {
+            let rate = options
+                .sample_rate_hz
+                .or(record.nominal_rate_hz)
+                .filter(|r| r.is_finite() && *r > 0.0)
+                .ok_or(AnalysisError::NoRate)?;
+            n.saturating_sub((window_s * rate).round() as usize)
+        }
+    };
+    analyze(&slice_record(record, start..n), options)
 }

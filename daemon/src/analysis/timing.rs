@@ -1,0 +1,322 @@
+//! The true sample rate and lost samples, from sample counts against host arrival times.
+//!
+//! Frames carry no timestamps. Each arrival says "by host time t, samples up to index k had come
+//! in". Sampling happened at t0 + k/R and the host can only be later, never earlier, so the points
+//! (k, t) lie on or above the line t = t0 + k/R: the line is the lower envelope. We take the edge
+//! of the lower convex hull above the mean sample index (the linear-programming fit of
+//! "arrival ≥ sampling" that minimises the total latency), which is immune to bursty, late arrival.
+//!
+//! A lost notification shifts every later point up by its samples/R: a step in the envelope.
+//! Steps are found on per-block envelope floors (a block is 0.5 s of samples): medians of three
+//! blocks either side, so that one block delayed by a host stall is ignored; the rate is first
+//! de-biased with the median floor-to-floor difference, so a step is not confused with a slope.
+//! The samples after a step are moved along the sampling grid by the lost count, and the hull is
+//! fitted again.
+
+use super::linalg::median;
+use crate::accel::{AccelRecord, Arrival};
+
+/// Where the sample rate came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RateSource {
+    /// Estimated from host arrival times.
+    ArrivalTimes,
+    /// The nominal rate (no usable arrival times).
+    Nominal,
+    /// Given by the caller.
+    Given,
+}
+
+/// A run of samples lost between two received samples.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct Gap {
+    /// Index (in the record) of the first sample after the gap.
+    pub before_sample: usize,
+    /// Samples missing there.
+    pub lost: usize,
+}
+
+/// Sample rate and the position of every received sample on the sensor's sampling grid.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Timeline {
+    /// Sample rate, Hz.
+    pub rate_hz: f64,
+    /// Where it came from.
+    pub source: RateSource,
+    /// Per received sample: its index on the sampling grid (its record index plus the samples
+    /// lost before it). Strictly increasing.
+    pub grid_index: Vec<usize>,
+    /// The gaps found.
+    pub gaps: Vec<Gap>,
+    /// Median arrival latency above the envelope, s (when from arrival times).
+    pub median_latency_s: Option<f64>,
+    /// Largest arrival latency above the envelope, s.
+    pub max_latency_s: Option<f64>,
+}
+
+impl Timeline {
+    /// A gap-free timeline at `rate_hz`.
+    pub fn uniform(samples: usize, rate_hz: f64, source: RateSource) -> Self {
+        Self {
+            rate_hz,
+            source,
+            grid_index: (0..samples).collect(),
+            gaps: Vec::new(),
+            median_latency_s: None,
+            max_latency_s: None,
+        }
+    }
+
+    /// Total samples lost in gaps.
+    pub fn lost_samples(&self) -> usize {
+        self.gaps.iter().map(|g| g.lost).sum()
+    }
+
+    /// Length of the sampling grid (received + lost).
+    pub fn grid_len(&self) -> usize {
+        self.grid_index.last().map(|&g| g + 1).unwrap_or(0)
+    }
+}
+
+/// Line t = offset + slope·x under all points, touching the lower hull above the mean x.
+fn lower_envelope(points: &[(f64, f64)]) -> Option<(f64, f64)> {
+    if points.len() < 2 {
+        return None;
+    }
+    let cross = |o: (f64, f64), a: (f64, f64), b: (f64, f64)| {
+        (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0)
+    };
+    let mut hull: Vec<(f64, f64)> = Vec::with_capacity(64);
+    for &p in points {
+        while hull.len() >= 2 && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0 {
+            hull.pop();
+        }
+        hull.push(p);
+    }
+    let mean_x = points.iter().map(|p| p.0).sum::<f64>() / points.len() as f64;
+    let j = hull
+        .windows(2)
+        .position(|w| w[0].0 <= mean_x && mean_x <= w[1].0)
+        .unwrap_or(0);
+    let (a, b) = (*hull.get(j)?, *hull.get(j + 1)?);
+    let slope = (b.1 - a.1) / (b.0 - a.0);
+    (slope.is_finite() && slope > 0.0).then_some((a.1 - slope * a.0, slope))
+}
+
+/// Steps up in the arrival-latency floor: `(arrival index after which samples were lost, lost)`.
+fn find_steps(points: &[(f64, f64)], slope: f64, block_samples: f64) -> Vec<(usize, usize)> {
+    let resid: Vec<f64> = points.iter().map(|&(x, t)| t - slope * x).collect();
+    // Blocks of arrivals by sample index.
+    let mut blocks: Vec<(usize, usize, f64)> = Vec::new(); // (first arrival, end, floor)
+    let mut start = 0;
+    while start < points.len() {
+        let limit = points[start].0 + block_samples;
+        let mut end = start;
+        let mut floor = f64::INFINITY;
+        while end < points.len() && points[end].0 < limit {
+            floor = floor.min(resid[end]);
+            end += 1;
+        }
+        blocks.push((start, end, floor));
+        start = end;
+    }
+    let nb = blocks.len();
+    if nb < 5 {
+        return Vec::new();
+    }
+    let floors: Vec<f64> = blocks.iter().map(|b| b.2).collect();
+    let mut jumps = vec![0.0; nb];
+    for b in 2..nb - 1 {
+        let left = median(&floors[b.saturating_sub(3)..b]).unwrap_or(0.0);
+        let right = median(&floors[b..(b + 3).min(nb)]).unwrap_or(0.0);
+        jumps[b] = right - left;
+    }
+    let threshold = 0.6 * slope;
+    let mut steps = Vec::new();
+    for b in 2..nb - 1 {
+        let j = jumps[b];
+        let lo = b.saturating_sub(2);
+        let hi = (b + 3).min(nb);
+        let is_max = (lo..hi).all(|o| jumps[o] < j || (jumps[o] == j && o >= b));
+        if j > threshold && is_max {
+            let left = median(&floors[b.saturating_sub(3)..b]).unwrap_or(0.0);
+            let cut = left + 0.5 * j;
+            // The loss came after the last arrival still near the old floor.
+            let search_lo = blocks[b.saturating_sub(1)].0;
+            let search_hi = blocks[(b + 1).min(nb - 1)].1;
+            let last_low = (search_lo..search_hi).rev().find(|&i| resid[i] < cut);
+            let after = last_low.unwrap_or(blocks[b].0.saturating_sub(1));
+            let lost = (j / slope).round().max(1.0) as usize;
+            steps.push((after, lost));
+        }
+    }
+    steps
+}
+
+/// Estimate the timeline from the record's arrivals; `None` when they cannot give a rate.
+pub fn from_arrivals(record: &AccelRecord) -> Option<Timeline> {
+    let arrivals: Vec<&Arrival> = record
+        .arrivals
+        .iter()
+        .filter(|a| a.samples > 0 && a.t_host_s.is_finite())
+        .collect();
+    if arrivals.len() < 8 {
+        return None;
+    }
+    let n = record.len();
+    let last_index = |a: &Arrival| (a.first_sample + a.samples).min(n).saturating_sub(1);
+    // Keep arrivals in order of sample index (they are, from any recorder).
+    let base: Vec<(f64, f64)> = arrivals
+        .iter()
+        .map(|a| (last_index(a) as f64, a.t_host_s))
+        .collect();
+    if base.windows(2).any(|w| w[1].0 <= w[0].0) {
+        return None;
+    }
+    let (_, slope0) = lower_envelope(&base)?;
+    let rate0 = 1.0 / slope0;
+    let block = (0.5 * rate0).max(32.0);
+    // De-bias the slope with the median floor-to-floor change (robust to a few steps).
+    let slope1 = {
+        let resid: Vec<(f64, f64)> = base.iter().map(|&(x, t)| (x, t - slope0 * x)).collect();
+        let mut floors = Vec::new();
+        let mut i = 0;
+        while i < resid.len() {
+            let limit = resid[i].0 + block;
+            let mut f = f64::INFINITY;
+            while i < resid.len() && resid[i].0 < limit {
+                f = f.min(resid[i].1);
+                i += 1;
+            }
+            floors.push(f);
+        }
+        let diffs: Vec<f64> = floors.windows(2).map(|w| w[1] - w[0]).collect();
+        slope0 + median(&diffs).unwrap_or(0.0) / block
+    };
+    let mut steps = find_steps(&base, slope1, block);
+    let mut shifted = base.clone();
+    let mut slope = slope1;
+    let mut offset = 0.0;
+    for _pass in 0..3 {
+        let mut lost_before = 0usize;
+        let mut si = 0;
+        steps.sort_unstable();
+        for (i, p) in shifted.iter_mut().enumerate() {
+            while si < steps.len() && steps[si].0 < i {
+                lost_before += steps[si].1;
+                si += 1;
+            }
+            p.0 = base[i].0 + lost_before as f64;
+        }
+        let (o, s) = lower_envelope(&shifted)?;
+        offset = o;
+        slope = s;
+        let more: Vec<(usize, usize)> = find_steps(&shifted, slope, block);
+        if more.is_empty() {
+            break;
+        }
+        steps.extend(more);
+    }
+    // Per sample grid index.
+    let mut grid_index = Vec::with_capacity(n);
+    let mut gaps = Vec::new();
+    let mut lost_before = 0;
+    let mut si = 0;
+    steps.sort_unstable();
+    for (ai, a) in arrivals.iter().enumerate() {
+        let first = a.first_sample.min(n);
+        let mut lost_here = 0;
+        while si < steps.len() && steps[si].0 < ai {
+            lost_here += steps[si].1;
+            si += 1;
+        }
+        if lost_here > 0 {
+            gaps.push(Gap {
+                before_sample: first,
+                lost: lost_here,
+            });
+            lost_before += lost_here;
+        }
+        while grid_index.len() < (first + a.samples).min(n) {
+            grid_index.push(grid_index.len() + lost_before);
+        }
+    }
+    while grid_index.len() < n {
+        grid_index.push(grid_index.len() + lost_before);
+    }
+    let lat: Vec<f64> = shifted
+        .iter()
+        .map(|&(x, t)| t - offset - slope * x)
+        .collect();
+    Some(Timeline {
+        rate_hz: 1.0 / slope,
+        source: RateSource::ArrivalTimes,
+        grid_index,
+        gaps,
+        median_latency_s: median(&lat),
+        max_latency_s: lat.iter().cloned().reduce(f64::max),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn record_with(arrivals: &[(usize, f64)]) -> AccelRecord {
+        let mut r = AccelRecord::new(Some(200.0));
+        for &(count, t) in arrivals {
+            for _ in 0..count {
+                r.push_g([0.0, 0.0, 1.0], [false; 3]);
+            }
+            r.mark_arrival(t);
+        }
+        r
+    }
+
+    #[test]
+    fn envelope_recovers_rate_under_late_bursty_arrival() {
+        let rate = 198.6;
+        let mut arr = Vec::new();
+        let mut k = 0usize;
+        let mut x = 12345u64;
+        let mut rnd = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64
+        };
+        while k < 6000 {
+            k += 4;
+            let late = 0.001 + 0.01 * rnd() + if rnd() < 0.02 { 0.2 * rnd() } else { 0.0 };
+            arr.push((4, (k - 1) as f64 / rate + late));
+        }
+        // Monotone host clock.
+        for i in 1..arr.len() {
+            if arr[i].1 < arr[i - 1].1 {
+                arr[i].1 = arr[i - 1].1;
+            }
+        }
+        let tl = from_arrivals(&record_with(&arr)).unwrap();
+        assert!((tl.rate_hz / rate - 1.0).abs() < 2e-4, "{}", tl.rate_hz);
+        assert!(tl.gaps.is_empty(), "{:?}", tl.gaps);
+    }
+
+    #[test]
+    fn a_lost_notification_is_a_step() {
+        let rate = 200.0;
+        let mut arr = Vec::new();
+        for g in 0..2000usize {
+            if g == 1000 || g == 1001 {
+                continue; // two notifications of two samples lost
+            }
+            let jitter = 0.001 * ((g * 7919) % 5) as f64;
+            arr.push((2, (2 * g + 1) as f64 / rate + 0.002 + jitter));
+        }
+        let tl = from_arrivals(&record_with(&arr)).unwrap();
+        assert_eq!(tl.lost_samples(), 4, "{:?}", tl.gaps);
+        assert!((tl.rate_hz / rate - 1.0).abs() < 1e-4, "{}", tl.rate_hz);
+        assert_eq!(tl.grid_index.len(), arr.len() * 2);
+        assert!(tl.grid_index.windows(2).all(|w| w[1] > w[0]));
+    }
+}
