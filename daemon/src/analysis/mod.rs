@@ -658,10 +658,11 @@ pub fn analyze(
     let series = spectrum::uniform_series(record, &timeline);
     let sp = spectrum::spectra(&series, rate);
     let f_lo = options.min_frequency_hz.max(3.0 * sp.df());
+    // Search up to Nyquist, so that a tone there is seen (and refused) rather than missed.
     let f_hi = options
         .max_frequency_hz
         .unwrap_or(f64::INFINITY)
-        .min(0.98 * nyquist);
+        .min(nyquist - 2.0 * sp.df());
     let peak = spectrum::find_peak(&sp, f_lo, f_hi).ok_or(AnalysisError::NoTone {
         lo_hz: f_lo,
         hi_hz: f_hi.max(f_lo),
@@ -676,9 +677,7 @@ pub fn analyze(
             needed_db: fmt_db(options.min_peak_to_noise),
         });
     }
-    if peak.frequency_hz > 0.95 * nyquist
-        || (peak.at_upper_edge && options.max_frequency_hz.is_none())
-    {
+    if peak.frequency_hz > 0.95 * nyquist {
         return Err(AnalysisError::ToneNearNyquist {
             frequency_hz: peak.frequency_hz,
             nyquist_hz: nyquist,
