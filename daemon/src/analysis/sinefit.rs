@@ -30,16 +30,44 @@ pub struct WindowFit {
 }
 
 struct Window {
+    /// Time from the window centre, s.
     t: Vec<f64>,
+    /// Grid steps from the window's first sample.
+    step: Vec<usize>,
+    /// Time of the first sample from the centre, s.
+    t_first: f64,
+    /// Grid spacing, s.
+    dt: f64,
     y: [Vec<f64>; 3],
     ok: [Vec<bool>; 3],
+}
+
+impl Window {
+    /// (sin ωt, cos ωt) per sample, by complex rotation along the sampling grid (one sin_cos
+    /// per window instead of one per sample).
+    fn phasors(&self, omega: f64) -> Vec<(f64, f64)> {
+        let (mut s, mut c) = (omega * self.t_first).sin_cos();
+        let (rs, rc) = (omega * self.dt).sin_cos();
+        let mut at = 0usize;
+        let mut out = Vec::with_capacity(self.step.len());
+        for &g in &self.step {
+            while at < g {
+                let ns = s * rc + c * rs;
+                c = c * rc - s * rs;
+                s = ns;
+                at += 1;
+            }
+            out.push((s, c));
+        }
+        out
+    }
 }
 
 /// Linear 3-parameter fit per axis at fixed ω: parameters and total squared residual.
 fn linear_fit(w: &Window, omega: f64) -> Option<([[f64; 3]; 3], f64)> {
     let mut params = [[0.0; 3]; 3];
     let mut cost = 0.0;
-    let cs: Vec<(f64, f64)> = w.t.iter().map(|&t| (omega * t).sin_cos()).collect();
+    let cs = w.phasors(omega);
     for axis in 0..3 {
         let mut a = [0.0; 9];
         let mut b = [0.0; 3];
@@ -68,8 +96,7 @@ fn linear_fit(w: &Window, omega: f64) -> Option<([[f64; 3]; 3], f64)> {
 
 fn cost_of(w: &Window, p: &[[f64; 3]; 3], omega: f64) -> f64 {
     let mut cost = 0.0;
-    for (n, &t) in w.t.iter().enumerate() {
-        let (s, c) = (omega * t).sin_cos();
+    for (n, &(s, c)) in w.phasors(omega).iter().enumerate() {
         for axis in 0..3 {
             if w.ok[axis][n] {
                 let r = w.y[axis][n] - (p[axis][0] * c + p[axis][1] * s + p[axis][2]);
@@ -82,11 +109,13 @@ fn cost_of(w: &Window, p: &[[f64; 3]; 3], omega: f64) -> f64 {
 
 /// Four-parameter (shared ω) Gauss–Newton fit of one window.
 fn fit_window(w: &Window, omega0: f64, search: f64) -> Option<([[f64; 3]; 3], f64, f64)> {
-    // Coarse grid of ω (steps of 0.25 %) for a start inside the basin of convergence.
-    let steps = (search / 0.0025).ceil() as i32;
+    // Coarse grid of ω for a start inside the basin of convergence: a window of 16 cycles
+    // slips a quarter cycle per 1.5 % of frequency error, so 0.75 % steps land well inside it.
+    const STEP: f64 = 0.0075;
+    let steps = (search / STEP).ceil() as i32;
     let mut best: Option<([[f64; 3]; 3], f64, f64)> = None;
     for j in -steps..=steps {
-        let om = omega0 * (1.0 + 0.0025 * f64::from(j));
+        let om = omega0 * (1.0 + STEP * f64::from(j));
         if let Some((p, c)) = linear_fit(w, om) {
             if best.as_ref().is_none_or(|b| c < b.2) {
                 best = Some((p, om, c));
@@ -97,8 +126,8 @@ fn fit_window(w: &Window, omega0: f64, search: f64) -> Option<([[f64; 3]; 3], f6
     for _iter in 0..12 {
         let mut jtj = [0.0; 100];
         let mut jtr = [0.0; 10];
-        for (n, &t) in w.t.iter().enumerate() {
-            let (s, c) = (omega * t).sin_cos();
+        let cs = w.phasors(omega);
+        for (n, (&t, &(s, c))) in w.t.iter().zip(&cs).enumerate() {
             for axis in 0..3 {
                 if !w.ok[axis][n] {
                     continue;
@@ -170,13 +199,22 @@ pub fn fit_windows(
         let center = 0.5 * (g_lo + g_hi) as f64;
         let mut w = Window {
             t: Vec::with_capacity(g_hi - g_lo),
+            step: Vec::with_capacity(g_hi - g_lo),
+            t_first: 0.0,
+            dt: 1.0 / rate,
             y: [Vec::new(), Vec::new(), Vec::new()],
             ok: [Vec::new(), Vec::new(), Vec::new()],
         };
+        let mut first_g = g_lo;
         while k < n && timeline.grid_index[k] < g_hi {
             let g = timeline.grid_index[k];
             if g >= g_lo {
+                if w.t.is_empty() {
+                    w.t_first = (g as f64 - center) / rate;
+                    first_g = g;
+                }
                 w.t.push((g as f64 - center) / rate);
+                w.step.push(g - first_g);
                 for axis in 0..3 {
                     w.y[axis].push(record.acc_g[k][axis]);
                     w.ok[axis].push(!record.clipped[k][axis]);
