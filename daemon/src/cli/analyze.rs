@@ -1,12 +1,97 @@
-//! `rigd analyze` (not yet implemented).
+//! `rigd analyze`: read a recorded capture (any format [`crate::capture`] knows), run the
+//! vibration analysis, print the report (text, or one JSON object with `--json`).
 
 use super::CliError;
+use crate::analysis::{self, AnalysisOptions};
+use crate::capture::{self, Capture, Format, ReadOptions};
+use serde_json::{Map, Value};
+use std::path::PathBuf;
 
 /// Arguments of `rigd analyze`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// The capture: rig-capture/1 JSON Lines, a raw byte capture or a WitMotion CSV export.
+    pub capture: PathBuf,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
+    /// Read the capture as this format instead of detecting it.
+    #[arg(long, value_enum)]
+    pub format: Option<Format>,
+    /// The sensor's nominal sample rate, Hz (needed for raw captures and CSVs without times;
+    /// overrides a rig-capture header's rate_hz).
+    #[arg(long, value_name = "HZ")]
+    pub rate: Option<f64>,
+}
 
 /// Run `rigd analyze`.
-pub fn run(_args: Args) -> Result<(), CliError> {
-    Err(CliError::new("rigd analyze: not implemented yet"))
+pub fn run(args: Args) -> Result<(), CliError> {
+    let output = analyze_to_string(&args)?;
+    print!("{output}");
+    Ok(())
+}
+
+/// What `rigd analyze` prints, built without printing (for tests and embedding).
+pub fn analyze_to_string(args: &Args) -> Result<String, CliError> {
+    let options = ReadOptions {
+        format: args.format,
+        rate_hz: args.rate,
+    };
+    let label = args.capture.display().to_string();
+    let capture = capture::read_capture(&args.capture, &options).map_err(CliError::new)?;
+    let mut report = analysis::analyze(&capture.record, &AnalysisOptions::default())
+        .map_err(|e| CliError::new(format!("{label}: {e}")))?;
+    let capture_warnings: Vec<String> = capture
+        .warnings
+        .iter()
+        .map(|w| format!("capture {w}"))
+        .collect();
+    report.warnings.splice(0..0, capture_warnings);
+    if args.json {
+        let mut value = serde_json::to_value(&report)
+            .map_err(|e| CliError::new(format!("{label}: cannot serialise the report: {e}")))?;
+        if let Value::Object(map) = &mut value {
+            map.insert("source".into(), source_json(&label, &capture));
+        }
+        let mut text = serde_json::to_string_pretty(&value)
+            .map_err(|e| CliError::new(format!("{label}: cannot serialise the report: {e}")))?;
+        text.push('\n');
+        Ok(text)
+    } else {
+        let mut text = format!("capture      {label}: {}\n", capture.summary());
+        text.push_str(&report.to_string());
+        if !text.ends_with('\n') {
+            text.push('\n');
+        }
+        Ok(text)
+    }
+}
+
+/// The `source` object of the JSON output: where the data came from.
+fn source_json(label: &str, capture: &Capture) -> Value {
+    let mut m = Map::new();
+    m.insert("path".into(), Value::from(label));
+    m.insert("format".into(), Value::from(capture.format.name()));
+    m.insert("detected".into(), Value::from(capture.detected));
+    m.insert("samples".into(), Value::from(capture.record.len()));
+    let unit = match capture.format {
+        Format::RigCapture => "chunks",
+        Format::Raw => "bytes",
+        Format::WitmotionCsv => "rows",
+    };
+    m.insert(unit.into(), Value::from(capture.units_read));
+    m.insert(
+        "arrivals".into(),
+        Value::from(capture.record.arrivals.len()),
+    );
+    let mut other = Map::new();
+    for line in &capture.other_lines {
+        let n = other.get(&line.dev).and_then(Value::as_u64).unwrap_or(0);
+        other.insert(line.dev.clone(), Value::from(n + 1));
+    }
+    m.insert("other_device_lines".into(), Value::Object(other));
+    if let Some(header) = &capture.header {
+        m.insert("header".into(), Value::Object(header.to_json()));
+    }
+    Value::Object(m)
 }
