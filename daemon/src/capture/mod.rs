@@ -494,4 +494,71 @@ mod tests {
         assert_eq!(left.len(), 1, "temporary file left behind");
         std::fs::remove_dir_all(&dir).unwrap();
     }
+
+    mod never_panics {
+        use super::super::*;
+        use proptest::prelude::*;
+
+        fn check(bytes: &[u8]) {
+            for format in [
+                None,
+                Some(Format::RigCapture),
+                Some(Format::Raw),
+                Some(Format::WitmotionCsv),
+            ] {
+                for rate_hz in [None, Some(200.0)] {
+                    let opts = ReadOptions { format, rate_hz };
+                    match read_capture_bytes("p", bytes, &opts) {
+                        Ok(cap) => {
+                            assert!(!cap.record.is_empty());
+                            assert_eq!(cap.record.acc_g.len(), cap.record.clipped.len());
+                            assert!(cap.record.acc_g.iter().flatten().all(|x| x.is_finite()));
+                            assert!(cap.record.arrivals.iter().all(|a| a.t_host_s.is_finite()));
+                        }
+                        Err(e) => {
+                            let msg = e.to_string();
+                            assert!(msg.starts_with('p'), "{msg}");
+                            assert!(!msg.contains('\n'), "{msg}");
+                        }
+                    }
+                }
+            }
+        }
+
+        proptest! {
+            #[test]
+            fn arbitrary_bytes(bytes in proptest::collection::vec(any::<u8>(), 0..400)) {
+                check(&bytes);
+            }
+
+            #[test]
+            fn rig_capture_with_arbitrary_lines(lines in proptest::collection::vec(
+                prop_oneof![
+                    Just("{\"t\":0.01,\"dev\":\"imu\",\"hex\":\"5561fcffefff110800000000000098ff0d00f831\"}".to_owned()),
+                    Just("{\"t\":0.5,\"dev\":\"balance\",\"text\":\"S S 1 g\"}".to_owned()),
+                    "[ -~]{0,60}",
+                    "\\{\"t\":[0-9.e-]{0,6},\"hex\":\"[0-9a-fA-Fxz]{0,44}\"\\}",
+                ], 0..12), cut in 0usize..8) {
+                let mut text = String::from("{\"capture\":\"rig-capture/1\",\"rate_hz\":200}\n");
+                for l in &lines {
+                    text.push_str(l);
+                    text.push('\n');
+                }
+                let keep = text.len().saturating_sub(cut);
+                let text = text.as_bytes()[..keep].to_vec();
+                check(&text);
+            }
+
+            #[test]
+            fn csv_with_arbitrary_rows(rows in proptest::collection::vec(
+                "[0-9 .,:;eE+-]{0,30}", 0..10)) {
+                let mut text = String::from("Time;AccX(g);AccY(g);AccZ(g)\n");
+                for r in &rows {
+                    text.push_str(r);
+                    text.push('\n');
+                }
+                check(text.as_bytes());
+            }
+        }
+    }
 }
