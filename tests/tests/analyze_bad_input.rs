@@ -149,7 +149,7 @@ fn raw_capture_needs_a_rate_and_unknown_bytes_are_refused() {
         line.contains("--rate") && line.starts_with(&format!("rigd: {raw}:")),
         "{line}"
     );
-    let line = fails(&[&raw, "--rate=-200"]);
+    let line = fails(&[&raw, "--rate", "-200"]);
     assert!(line.contains("--rate must be a positive"), "{line}");
 
     let junk = dir.join("junk.bin");

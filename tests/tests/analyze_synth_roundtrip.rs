@@ -254,7 +254,13 @@ fn to_witmotion_csv(path: &Path) -> String {
         "Time\tDevice name\tChip Time()\tAcceleration X(g)\tAcceleration Y(g)\tAcceleration Z(g)\tAngular velocity X(°/s)\tAngular velocity Y(°/s)\tAngular velocity Z(°/s)\tAngle X(°)\tAngle Y(°)\tAngle Z(°)\n",
     );
     let base_ms = (10 * 3600 + 15 * 60) * 1000;
+    // Frames may straddle chunks (serial reads split anywhere): a frame belongs to the chunk
+    // that completes it. Synthetic streams carry no garbage, so frames start at byte 0.
+    let mut pending: Vec<u8> = Vec::new();
     for (t, bytes) in chunks(path) {
+        pending.extend_from_slice(&bytes);
+        let whole = pending.len() / 20 * 20;
+        let frames: Vec<u8> = pending.drain(..whole).collect();
         let ms = base_ms + (t * 1000.0).round() as i64;
         let clock = format!(
             "{:02}:{:02}:{:02}.{:03}",
@@ -263,10 +269,8 @@ fn to_witmotion_csv(path: &Path) -> String {
             ms / 1000 % 60,
             ms % 1000
         );
-        for frame in bytes
-            .chunks_exact(20)
-            .filter(|f| f[0] == 0x55 && f[1] == 0x61)
-        {
+        for frame in frames.chunks_exact(20) {
+            assert_eq!(&frame[..2], &[0x55, 0x61]);
             let g = |k: usize| {
                 f64::from(i16::from_le_bytes([frame[2 + 2 * k], frame[3 + 2 * k]])) / 32768.0 * 16.0
             };
@@ -301,48 +305,60 @@ fn witmotion_csv_export() {
 #[test]
 fn tones_the_rate_cannot_resolve_and_no_tone() {
     let dir = scratch("unresolvable");
-    for (name, args) in [
-        (
-            "nyquist",
-            vec![
-                "--freq",
-                "99.5",
-                "--amplitude-mm",
-                "0.05",
-                "--rate",
-                "200",
-                "--true-rate",
-                "200",
-                "--seconds",
-                "10",
-            ],
-        ),
-        ("still", vec!["--preset", "still", "--seconds", "10"]),
-    ] {
+    let run = |name: &str, args: &[&str]| {
         let out = dir.join(format!("{name}.jsonl"));
         let mut all = vec!["synth", "--out", out.to_str().unwrap()];
-        all.extend(args.iter().copied());
+        all.extend_from_slice(args);
         let o = rig_e2e::rigd(&all);
         assert!(o.status.success(), "{o:?}");
-        let o = rig_e2e::rigd(&["analyze", out.to_str().unwrap(), "--json"]);
-        let stderr = String::from_utf8_lossy(&o.stderr);
-        assert!(!stderr.contains("panicked"), "{stderr}");
-        if o.status.success() {
-            // Analysed after all: then it must say so in its warnings and carry no NaN.
-            let text = String::from_utf8(o.stdout).unwrap();
-            assert!(!text.contains("NaN"), "{text}");
-            let report: Value = serde_json::from_str(&text).unwrap();
-            assert!(
-                !report["warnings"].as_array().unwrap().is_empty(),
-                "{name}: no warning on {report}"
-            );
-        } else {
-            assert_eq!(o.status.code(), Some(1), "{name}: {o:?}");
-            assert_eq!(stderr.lines().count(), 1, "{name}: {stderr}");
-            assert!(
-                stderr.starts_with(&format!("rigd: {}: ", out.display())),
-                "{name}: {stderr}"
-            );
-        }
+        (
+            out.clone(),
+            rig_e2e::rigd(&["analyze", out.to_str().unwrap(), "--json"]),
+        )
+    };
+    // Just under Nyquist: 2.01 samples a cycle cannot be resolved. An error naming the file.
+    let (out, o) = run(
+        "nyquist",
+        &[
+            "--freq",
+            "99.5",
+            "--amplitude-mm",
+            "0.05",
+            "--rate",
+            "200",
+            "--true-rate",
+            "200",
+            "--seconds",
+            "10",
+        ],
+    );
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{o:?}");
+    assert!(o.stdout.is_empty());
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.starts_with(&format!("rigd: {}: ", out.display())),
+        "{stderr}"
+    );
+
+    // No vibration at all: either refused in one line or analysed with a warning; never NaN.
+    let (out, o) = run("still", &["--preset", "still", "--seconds", "10"]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    if o.status.success() {
+        let text = String::from_utf8(o.stdout).unwrap();
+        assert!(!text.contains("NaN"), "{text}");
+        let report: Value = serde_json::from_str(&text).unwrap();
+        assert!(
+            !report["warnings"].as_array().unwrap().is_empty(),
+            "{report}"
+        );
+    } else {
+        assert_eq!(o.status.code(), Some(1), "{o:?}");
+        assert_eq!(stderr.lines().count(), 1, "{stderr}");
+        assert!(
+            stderr.starts_with(&format!("rigd: {}: ", out.display())),
+            "{stderr}"
+        );
     }
 }

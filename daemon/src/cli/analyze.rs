@@ -20,7 +20,7 @@ pub struct Args {
     pub format: Option<Format>,
     /// The sensor's nominal sample rate, Hz (needed for raw captures and CSVs without times;
     /// overrides a rig-capture header's rate_hz).
-    #[arg(long, value_name = "HZ")]
+    #[arg(long, value_name = "HZ", allow_negative_numbers = true)]
     pub rate: Option<f64>,
 }
 
