@@ -30,7 +30,9 @@ pub mod csv;
 pub mod raw;
 pub mod rig;
 
-pub use rig::{CaptureHeader, CaptureWriter, Fsync, OtherDeviceLine, RigCaptureReader};
+pub use rig::{
+    CaptureHeader, CaptureLine, CaptureWriter, Fsync, OtherDeviceLine, RigCaptureReader,
+};
 
 /// The capture formats rigd reads.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, clap::ValueEnum)]
