@@ -362,3 +362,44 @@ fn tones_the_rate_cannot_resolve_and_no_tone() {
         );
     }
 }
+
+#[test]
+fn capture_on_standard_input() {
+    use std::io::Write;
+    use std::process::{Command, Stdio};
+    let dir = scratch("stdin");
+    let (path, truth) = synth(&dir, "low", &["--preset", "low", "--seconds", "10"]);
+    let mut child = Command::new(rig_e2e::rigd_path())
+        .args(["analyze", "-", "--json"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("rigd starts");
+    let bytes = std::fs::read(&path).unwrap();
+    child.stdin.take().unwrap().write_all(&bytes).unwrap();
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success(), "{o:?}");
+    let report: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(report["source"]["path"], "<stdin>");
+    check_against_truth(&report, &truth, 0.01, "stdin");
+
+    // Bad input on stdin is named <stdin>.
+    let mut child = Command::new(rig_e2e::rigd_path())
+        .args(["analyze", "-"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("rigd starts");
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(b"{\"capture\":\"rig-capture/1\"}\n{\"t\":1,\"hex\":\"55\"\n{}\n")
+        .unwrap();
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(stderr.starts_with("rigd: <stdin>:2:"), "{stderr}");
+}

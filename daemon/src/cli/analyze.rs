@@ -5,12 +5,17 @@ use super::CliError;
 use crate::analysis::{self, AnalysisOptions};
 use crate::capture::{self, Capture, Format, ReadOptions};
 use serde_json::{Map, Value};
+use std::io::Read;
 use std::path::PathBuf;
+
+/// How standard input is named in messages.
+pub const STDIN_LABEL: &str = "<stdin>";
 
 /// Arguments of `rigd analyze`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// The capture: rig-capture/1 JSON Lines, a raw byte capture or a WitMotion CSV export.
+    /// The capture: rig-capture/1 JSON Lines, a raw byte capture or a WitMotion CSV export
+    /// (`-` reads standard input).
     pub capture: PathBuf,
     /// Print one JSON object instead of text.
     #[arg(long)]
@@ -37,8 +42,23 @@ pub fn analyze_to_string(args: &Args) -> Result<String, CliError> {
         format: args.format,
         rate_hz: args.rate,
     };
-    let label = args.capture.display().to_string();
-    let capture = capture::read_capture(&args.capture, &options).map_err(CliError::new)?;
+    let from_stdin = args.capture.as_os_str() == "-";
+    let label = if from_stdin {
+        STDIN_LABEL.to_owned()
+    } else {
+        args.capture.display().to_string()
+    };
+    let capture = if from_stdin {
+        let mut bytes = Vec::new();
+        std::io::stdin()
+            .lock()
+            .read_to_end(&mut bytes)
+            .map_err(|e| CliError::new(format!("{label}: cannot read: {e}")))?;
+        capture::read_capture_bytes(&label, &bytes, &options)
+    } else {
+        capture::read_capture(&args.capture, &options)
+    }
+    .map_err(CliError::new)?;
     let mut report = analysis::analyze(&capture.record, &AnalysisOptions::default())
         .map_err(|e| CliError::new(format!("{label}: {e}")))?;
     let capture_warnings: Vec<String> = capture
