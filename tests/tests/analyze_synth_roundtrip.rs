@@ -245,6 +245,23 @@ fn raw_byte_capture_with_rate() {
     let forced = analyze(&raw_path, &["--rate", "200", "--format", "raw"]);
     assert_eq!(forced["source"]["detected"], false);
     assert_eq!(forced["frequency_hz"], report["frequency_hz"]);
+    // The bandwidth a raw capture cannot record reaches the analysis from the flag.
+    assert_eq!(report["bandwidth_hz"], Value::Null);
+    let with_bw = analyze(&raw_path, &["--rate", "200", "--bandwidth", "98"]);
+    assert_eq!(with_bw["bandwidth_hz"], 98.0);
+    let o = rig_e2e::rigd(&[
+        "analyze",
+        raw_path.to_str().unwrap(),
+        "--rate",
+        "200",
+        "--bandwidth",
+        "-5",
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{o:?}");
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("--bandwidth must be positive")
+            || String::from_utf8_lossy(&o.stderr).contains("--bandwidth must be a positive")
+    );
 }
 
 /// A WitMotion-style tab-separated export of a synthetic capture (4 decimals in g, the PC's

@@ -27,6 +27,10 @@ pub struct Args {
     /// overrides a rig-capture header's rate_hz).
     #[arg(long, value_name = "HZ", allow_negative_numbers = true)]
     pub rate: Option<f64>,
+    /// The sensor's low-pass bandwidth setting, Hz, for captures whose header does not say
+    /// (raw, CSV); overrides a rig-capture header's bandwidth_hz.
+    #[arg(long, value_name = "HZ", allow_negative_numbers = true)]
+    pub bandwidth: Option<f64>,
 }
 
 /// Run `rigd analyze`.
@@ -59,6 +63,15 @@ pub fn analyze_to_string(args: &Args) -> Result<String, CliError> {
         capture::read_capture(&args.capture, &options)
     }
     .map_err(CliError::new)?;
+    let mut capture = capture;
+    if let Some(bw) = args.bandwidth {
+        if !(bw.is_finite() && bw > 0.0) {
+            return Err(CliError::new(format!(
+                "{label}: --bandwidth must be a positive number of Hz, not {bw}"
+            )));
+        }
+        capture.record.bandwidth_hz = Some(bw);
+    }
     let mut report = analysis::analyze(&capture.record, &AnalysisOptions::default())
         .map_err(|e| CliError::new(format!("{label}: {e}")))?;
     let capture_warnings: Vec<String> = capture
