@@ -305,7 +305,20 @@ fn witmotion_csv_export() {
     for preset in ["low", "high"] {
         let (path, truth) = synth(&dir, preset, &["--preset", preset, "--link", "serial"]);
         let csv_path = dir.join(format!("{preset}.txt"));
-        std::fs::write(&csv_path, to_witmotion_csv(&path)).unwrap();
+        let csv = to_witmotion_csv(&path);
+        let bytes = if preset == "high" {
+            // As the Chinese-locale Windows software writes it: CRLF, `°` in GBK (A1 E3).
+            let mut out = Vec::new();
+            for part in csv.replace('\n', "\r\n").split('°') {
+                out.extend_from_slice(part.as_bytes());
+                out.extend_from_slice(&[0xA1, 0xE3]);
+            }
+            out.truncate(out.len() - 2);
+            out
+        } else {
+            csv.into_bytes()
+        };
+        std::fs::write(&csv_path, bytes).unwrap();
         let report = analyze(&csv_path, &[]);
         check_against_truth(&report, &truth, 0.01, preset);
         assert_eq!(report["source"]["format"], "witmotion-csv");

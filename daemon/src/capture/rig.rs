@@ -969,4 +969,59 @@ mod tests {
         drop(w);
         std::fs::remove_file(&path).unwrap();
     }
+
+    #[test]
+    fn custom_imu_dev_name() {
+        let f = encode_hex(&frame(1.0));
+        let text = format!(
+            "{{\"capture\":\"rig-capture/1\",\"dev\":\"imu0\"}}\n{{\"t\":0.1,\"dev\":\"imu0\",\"hex\":\"{f}\"}}\n{{\"t\":0.2,\"dev\":\"imu\",\"hex\":\"{f}\"}}\n"
+        );
+        let cap = read(&text).unwrap();
+        assert_eq!(cap.record.len(), 1);
+        assert_eq!(cap.other_lines.len(), 1);
+        assert_eq!(cap.other_lines[0].dev, "imu");
+        assert_eq!(cap.other_lines[0].t_host_s, Some(0.2));
+    }
+
+    mod round_trip {
+        use super::*;
+        use proptest::prelude::*;
+
+        proptest! {
+            #[test]
+            fn any_chunks_come_back(chunks in proptest::collection::vec(
+                (0u32..10_000_000, proptest::collection::vec(any::<u8>(), 0..90)), 0..40),
+                texts in proptest::collection::vec("[ -~]{0,20}", 0..5)) {
+                let mut out = Vec::new();
+                let mut w = CaptureWriter::new(&mut out, &header()).unwrap();
+                for (i, (t_us, bytes)) in chunks.iter().enumerate() {
+                    w.write_chunk(f64::from(*t_us) * 1e-6, bytes).unwrap();
+                    if let Some(text) = texts.get(i) {
+                        w.write_text(f64::from(*t_us) * 1e-6, "balance", text).unwrap();
+                    }
+                }
+                drop(w);
+                let mut r = RigCaptureReader::new("p", &out[..]).unwrap();
+                prop_assert_eq!(r.header(), &header());
+                let mut got_chunks = Vec::new();
+                let mut got_texts = Vec::new();
+                while let Some(line) = r.next_line().unwrap() {
+                    match line {
+                        CaptureLine::Chunk { t_host_s, bytes, .. } => got_chunks.push((t_host_s, bytes)),
+                        CaptureLine::Other(o) => {
+                            prop_assert_eq!(&o.dev, "balance");
+                            got_texts.push(o.fields["text"].as_str().unwrap().to_owned());
+                        }
+                    }
+                }
+                prop_assert_eq!(got_chunks.len(), chunks.len());
+                for ((t, b), (t_us, bytes)) in got_chunks.iter().zip(&chunks) {
+                    prop_assert!((t - f64::from(*t_us) * 1e-6).abs() < 1e-9);
+                    prop_assert_eq!(b, bytes);
+                }
+                let n = texts.len().min(chunks.len());
+                prop_assert_eq!(&got_texts[..], &texts[..n]);
+            }
+        }
+    }
 }
