@@ -333,12 +333,16 @@ pub fn read_capture_bytes(
 }
 
 /// Tell the format from the content: rig-capture/1 if the first non-blank character opens a
-/// JSON object; WitMotion CSV if it is text; raw if the bytes hold WitMotion frames.
+/// JSON object; raw if it is a hex dump; WitMotion CSV if it is other text; raw if the bytes
+/// hold WitMotion frames.
 pub fn detect_format(bytes: &[u8]) -> Option<Format> {
     let body = strip_utf8_bom(bytes);
     let first = body.iter().copied().find(|b| !b.is_ascii_whitespace())?;
     if first == b'{' {
         return Some(Format::RigCapture);
+    }
+    if raw::is_hex_text(bytes) {
+        return Some(Format::Raw);
     }
     if csv::looks_like_text(bytes) {
         return Some(Format::WitmotionCsv);

@@ -1,6 +1,8 @@
 //! Raw byte captures: the sensor's byte stream as received (e.g. `cat /dev/ttyUSB0 > x.bin`),
 //! 20-byte `55 61` or classic 11-byte `55 5x` frames, garbage and cut frames included.
 //!
+//! A hex dump of such a stream (`55 61 fc ff …`, white space anywhere) is read the same way.
+//!
 //! There are no host times in such a file, so the analysis can only put the samples on the
 //! nominal rate's time axis: the rate must be given (`--rate HZ`), and the true rate (real units
 //! run 0.5–1 % under nominal) cannot be measured from it.
@@ -20,6 +22,8 @@ pub(crate) fn read(
             what: "a raw byte capture".into(),
         });
     };
+    let decoded = hex_text(bytes);
+    let bytes = decoded.as_deref().unwrap_or(bytes);
     let mut recorder = ByteStreamRecorder::new(Some(rate_hz));
     recorder.push_chunk(None, bytes);
     let record = recorder.finish();
@@ -45,6 +49,34 @@ pub(crate) fn read(
         units_read: bytes.len(),
         warnings: Vec::new(),
     })
+}
+
+/// Is this a hex dump: only hex digits (an even number, at least one) and white space?
+pub fn is_hex_text(bytes: &[u8]) -> bool {
+    let mut digits = 0usize;
+    for &b in bytes {
+        if b.is_ascii_hexdigit() {
+            digits += 1;
+        } else if !b.is_ascii_whitespace() {
+            return false;
+        }
+    }
+    digits > 0 && digits & 1 == 0
+}
+
+/// A hex dump of the stream (`55 61 fc ff …` or `5561fcff…`, any white space) decoded to
+/// bytes; `None` if `bytes` is not such a dump.
+pub fn hex_text(bytes: &[u8]) -> Option<Vec<u8>> {
+    if !is_hex_text(bytes) {
+        return None;
+    }
+    let digits: Vec<u8> = bytes
+        .iter()
+        .copied()
+        .filter(|b| !b.is_ascii_whitespace())
+        .collect();
+    let text = std::str::from_utf8(&digits).ok()?;
+    super::rig::decode_hex(text).ok()
 }
 
 #[cfg(test)]
@@ -114,5 +146,28 @@ mod tests {
         let e = read_capture_bytes("r.bin", &[0x12; 100], &opts).unwrap_err();
         assert!(matches!(e, CaptureError::NoAccelFrames { .. }), "{e}");
         assert!(e.to_string().contains("100 bytes"));
+    }
+
+    #[test]
+    fn hex_dump_text_is_a_raw_capture() {
+        let f = StreamFrame::from_physical([0.0, 0.0, 1.0], [0.0; 3], [0.0; 3]).encode();
+        let mut text = String::new();
+        for _ in 0..5 {
+            for b in f {
+                text.push_str(&format!("{b:02X} "));
+            }
+            text.push('\n');
+        }
+        assert_eq!(
+            crate::capture::detect_format(text.as_bytes()),
+            Some(Format::Raw)
+        );
+        let cap = read_capture_bytes("d.txt", text.as_bytes(), &opts(Some(50.0))).unwrap();
+        assert_eq!(cap.format, Format::Raw);
+        assert_eq!(cap.record.len(), 5);
+        assert!((cap.record.acc_g[4][2] - 1.0).abs() < 1e-3);
+        assert_eq!(super::hex_text(b"55 6"), None);
+        assert_eq!(super::hex_text(b"   "), None);
+        assert_eq!(super::hex_text(b"ax,ay"), None);
     }
 }
