@@ -88,13 +88,11 @@ pub fn run(args: Args) -> Result<(), CliError> {
 
     let mut header = CaptureHeader::new(crate::capture::rig::DEFAULT_IMU_DEV);
     header.sensor = Some(SYNTH_SENSOR.into());
-    header.link = Some(
-        match capture.spec.link {
-            Link::Ble => "ble",
-            Link::Serial => "serial",
-        }
-        .into(),
-    );
+    let link_name = match capture.spec.link {
+        Link::Ble => "ble",
+        Link::Serial => "serial",
+    };
+    header.link = Some(link_name.into());
     header.rate_hz = Some(capture.spec.nominal_rate_hz);
     header.bandwidth_hz = capture.spec.bandwidth_hz;
     header.extra.insert("synthetic".into(), Value::Bool(true));
@@ -127,13 +125,12 @@ pub fn run(args: Args) -> Result<(), CliError> {
     };
     say(format!(
         "wrote {out_label}: {} chunks, {bytes_total} bytes of {} frames, {} s at {} Hz nominal \
-         ({} Hz true), {:?} link",
+         ({} Hz true), {link_name} link",
         capture.chunks.len(),
         capture.truth.samples,
         capture.spec.duration_s,
         capture.spec.nominal_rate_hz,
         capture.spec.true_rate_hz,
-        capture.spec.link,
     ));
     match &args.truth {
         Some(path) => {
