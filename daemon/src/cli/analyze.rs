@@ -52,7 +52,15 @@ pub fn analyze_to_string(args: &Args) -> Result<String, CliError> {
     } else {
         args.capture.display().to_string()
     };
-    let capture = if from_stdin {
+    let bandwidth_hz = match args.bandwidth {
+        Some(bw) if !(bw.is_finite() && bw > 0.0) => {
+            return Err(CliError::new(format!(
+                "{label}: --bandwidth must be a positive number of Hz, not {bw}"
+            )))
+        }
+        other => other,
+    };
+    let mut capture = if from_stdin {
         let mut bytes = Vec::new();
         std::io::stdin()
             .lock()
@@ -63,14 +71,8 @@ pub fn analyze_to_string(args: &Args) -> Result<String, CliError> {
         capture::read_capture(&args.capture, &options)
     }
     .map_err(CliError::new)?;
-    let mut capture = capture;
-    if let Some(bw) = args.bandwidth {
-        if !(bw.is_finite() && bw > 0.0) {
-            return Err(CliError::new(format!(
-                "{label}: --bandwidth must be a positive number of Hz, not {bw}"
-            )));
-        }
-        capture.record.bandwidth_hz = Some(bw);
+    if bandwidth_hz.is_some() {
+        capture.record.bandwidth_hz = bandwidth_hz;
     }
     let mut report = analysis::analyze(&capture.record, &AnalysisOptions::default())
         .map_err(|e| CliError::new(format!("{label}: {e}")))?;
