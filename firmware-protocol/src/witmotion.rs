@@ -461,6 +461,20 @@ impl StreamDecoder {
             self.pending[self.pending_len..self.pending_len + take].copy_from_slice(&input[..take]);
             self.pending_len += take;
             input = &input[take..];
+            if self.pending_len == LONG_FRAME_LEN {
+                // The held 20-byte frame is complete (the kind byte was checked when it was
+                // held): hand it out without rescanning.
+                let frame = &self.pending[..LONG_FRAME_LEN];
+                if frame[1] == KIND_STREAM {
+                    self.stats.stream_frames += 1;
+                    on_frame(Frame::Stream(StreamFrame::decode(frame)));
+                } else {
+                    self.stats.register_frames += 1;
+                    on_frame(Frame::Register(RegisterReply::decode(frame)));
+                }
+                self.pending_len = 0;
+                continue;
+            }
             let window = self.pending;
             let consumed = self.scan(&window[..self.pending_len], &mut on_frame);
             self.pending.copy_within(consumed..self.pending_len, 0);
