@@ -23,8 +23,9 @@
 //! - **Hello.** After opening the port the host sends `Hello { protocol_version }`; the MCU
 //!   answers `Version`. If the versions differ the MCU also sends
 //!   `Fault { kind: ProtocolMismatch }` and refuses every non-zero `SetDuty` until a matching
-//!   `Hello`. The host must refuse to run against an MCU of another version. `GetVersion`
-//!   returns `Version` at any time.
+//!   `Hello`; the same holds from power-up until the first matching `Hello`. The host must
+//!   refuse to run against an MCU of another version. `GetVersion` returns `Version` at any
+//!   time.
 //! - **Heartbeat.** The host sends `Heartbeat { seq }` every [`HEARTBEAT_INTERVAL_MS`] (100 ms)
 //!   for as long as the motor may run. The MCU stops the motor (duty 0) when no valid heartbeat
 //!   frame has arrived for [`HEARTBEAT_TIMEOUT_MS`] (500 ms), latches `watchdog_tripped` and
