@@ -203,7 +203,18 @@ pub enum Unit {
 
 impl Unit {
     /// The unit for its symbol (case-sensitive for SI prefixes, as balances send them).
+    ///
+    /// Any other printable symbol of up to 24 bytes is kept as [`Unit::Other`], except one that
+    /// starts like a number (digit, sign, point) or holds a space or comma: those would not
+    /// read back as a unit.
     pub fn parse(symbol: &str) -> Option<Self> {
+        let first = symbol.bytes().next()?;
+        if first.is_ascii_digit()
+            || matches!(first, b'+' | b'-' | b'.')
+            || symbol.bytes().any(|b| b == b' ' || b == b',')
+        {
+            return None;
+        }
         Some(match symbol {
             "g" => Unit::Gram,
             "mg" => Unit::Milligram,
@@ -426,6 +437,12 @@ pub enum BalanceParseError {
         /// 1-based column where the unit was expected.
         column: usize,
     },
+    /// A unit that is not a unit symbol (starts like a number, holds a comma).
+    #[error("balance line: unit at column {column} is not a unit symbol")]
+    BadUnit {
+        /// 1-based column.
+        column: usize,
+    },
     /// A unit or serial number too long to hold.
     #[error("balance line: field at column {column} is too long")]
     FieldTooLong {
@@ -530,7 +547,10 @@ fn unit_field(text: &str, column: usize) -> Result<Unit, BalanceParseError> {
     if text.is_empty() {
         return Err(BalanceParseError::MissingUnit { column });
     }
-    Unit::parse(text).ok_or(BalanceParseError::FieldTooLong { column })
+    if text.len() > ShortText::CAPACITY {
+        return Err(BalanceParseError::FieldTooLong { column });
+    }
+    Unit::parse(text).ok_or(BalanceParseError::BadUnit { column })
 }
 
 /// Parse one MT-SICS reply line (terminator optional).
@@ -680,10 +700,10 @@ pub fn parse_and(line: &[u8]) -> Result<BalanceReply, BalanceParseError> {
     let value = if sign_negative { -magnitude } else { magnitude };
     let unit_text = body[i..].trim_matches(' ');
     let unit_col = body_col + i + (body[i..].len() - body[i..].trim_start_matches(' ').len());
-    let unit = unit_field(unit_text, unit_col)?;
     if unit_text.contains(' ') {
         return Err(BalanceParseError::TrailingText { column: unit_col });
     }
+    let unit = unit_field(unit_text, unit_col)?;
     Ok(BalanceReply::Reading(BalanceReading {
         value,
         unit,
@@ -1203,6 +1223,26 @@ mod tests {
             Err(BalanceParseError::TrailingText { column: 9 })
         );
         assert!(parse_and(b"ST,+ g").is_err());
+    }
+
+    #[test]
+    fn units_that_look_like_numbers_are_refused() {
+        // Found by the balance_lines fuzz target: "0.0" was taken as a unit, and the line
+        // written back from it did not parse.
+        assert_eq!(
+            parse_and(b"US ,.00 0.0"),
+            Err(BalanceParseError::BadUnit { column: 9 })
+        );
+        assert_eq!(
+            parse_mt_sics(b"S S 1.0 -g"),
+            Err(BalanceParseError::BadUnit { column: 9 })
+        );
+        assert_eq!(Unit::parse("a,b"), None);
+        assert_eq!(Unit::parse("dwt").map(|u| u.grams_per_unit()), Some(None));
+        assert!(matches!(
+            parse_mt_sics(b"S S 1 abcdefghijklmnopqrstuvwxyz"),
+            Err(BalanceParseError::FieldTooLong { column: 7 })
+        ));
     }
 
     #[test]

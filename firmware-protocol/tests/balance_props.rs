@@ -80,6 +80,52 @@ fn arb_mt_status() -> impl Strategy<Value = BalanceReply> {
     ]
 }
 
+fn spaces() -> impl Strategy<Value = String> {
+    "[ ]{0,6}"
+}
+
+fn number() -> impl Strategy<Value = String> {
+    "[+\\-]?[0-9]{0,9}(\\.[0-9]{0,5})?"
+}
+
+fn unit_text() -> impl Strategy<Value = String> {
+    prop_oneof![
+        prop::sample::select(vec![
+            "g", "mg", "kg", "ct", "lb", "oz", "ozt", "PC", "%", "dwt", "", "0.0", "-g", "a,b"
+        ])
+        .prop_map(String::from),
+        "[!-~]{1,4}",
+    ]
+}
+
+/// Lines shaped like MT-SICS replies, valid or nearly so.
+fn reply_like_mt_sics() -> impl Strategy<Value = String> {
+    (
+        prop::sample::select(vec![
+            "S", "SI", "SIR", "T", "TI", "Z", "ZI", "I4", "ES", "ET", "EL", "X",
+        ]),
+        prop::sample::select(vec!["S", "D", "A", "I", "L", "+", "-", "", "Q"]),
+        number(),
+        unit_text(),
+        (spaces(), spaces(), spaces()),
+    )
+        .prop_map(|(id, st, v, u, (a, b, c))| {
+            format!("{id} {a}{st} {b}{v} {c}{u}").trim_end().to_string()
+        })
+}
+
+/// Lines shaped like A&D replies, valid or nearly so.
+fn reply_like_and() -> impl Strategy<Value = String> {
+    (
+        prop::sample::select(vec!["ST", "US", "QT", "OL", "EC", "XX"]),
+        spaces(),
+        prop_oneof![number(), "E[0-9]{1,3}".prop_map(String::from)],
+        spaces(),
+        unit_text(),
+    )
+        .prop_map(|(h, a, v, b, u)| format!("{h}{a},{a}{v}{b}{u}"))
+}
+
 /// Treat -0.0 and 0.0 alike (a zero count has no sign on the wire).
 fn same(a: &BalanceReading, b: &BalanceReading) -> bool {
     a.value == b.value && a.unit == b.unit && a.stable == b.stable && a.decimals == b.decimals
@@ -151,6 +197,21 @@ proptest! {
         for r in [parse_line(text.as_bytes()), parse_mt_sics(text.as_bytes()), parse_and(text.as_bytes())].into_iter().flatten() {
             if let BalanceReply::Reading(x) | BalanceReply::Tared(x) = r {
                 prop_assert!(x.value.is_finite());
+            }
+        }
+    }
+
+    #[test]
+    fn whatever_parses_writes_back_to_the_same_reply(mt in reply_like_mt_sics(), and in reply_like_and()) {
+        let mut buf = [0u8; 128];
+        if let Ok(reply) = parse_mt_sics(mt.as_bytes()) {
+            if let Ok(n) = write_mt_sics(&reply, &mut buf) {
+                prop_assert_eq!(parse_mt_sics(&buf[..n]), Ok(reply), "{:?} -> {:?}", mt, String::from_utf8_lossy(&buf[..n]));
+            }
+        }
+        if let Ok(reply) = parse_and(and.as_bytes()) {
+            if let Ok(n) = write_and(&reply, &mut buf) {
+                prop_assert_eq!(parse_and(&buf[..n]), Ok(reply), "{:?} -> {:?}", and, String::from_utf8_lossy(&buf[..n]));
             }
         }
     }
