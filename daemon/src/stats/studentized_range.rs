@@ -142,10 +142,11 @@ impl StudentizedRange {
         }
         let nu = self.df;
         // Mixing density of u = ln S, S = sqrt(χ²_ν/ν):
-        // g(u) = 2 (ν/2)^{ν/2} / Γ(ν/2) · exp(ν u − ν e^{2u}/2), mode at u = 0.
-        let log_norm = std::f64::consts::LN_2 + 0.5 * nu * (0.5 * nu).ln() - ln_gamma(0.5 * nu);
-        let c0 = -0.5 * nu; // exponent at the mode
-        let log_g = |u: f64| log_norm + nu * u - 0.5 * nu * (2.0 * u).exp();
+        // g(u) = 2 (ν/2)^{ν/2} / Γ(ν/2) · exp(ν u − ν e^{2u}/2), mode at u = 0, written as
+        // g(0) · exp(shape(u)) with shape(u) = ν (u − (e^{2u} − 1)/2) ≤ 0 so that nothing
+        // cancels for large ν.
+        let log_g0 = std::f64::consts::LN_2 + log_gamma_excess(0.5 * nu);
+        let shape = |u: f64| nu * (u - 0.5 * (2.0 * u).exp_m1());
         let (u_lo, u_hi) = mixing_bounds(nu, MIXING_DROP);
         let sigma = 1.0 / (2.0 * nu).sqrt();
         let mut breaks = vec![u_lo];
@@ -157,11 +158,11 @@ impl StudentizedRange {
         }
         breaks.push(u_hi);
         let integrand = |u: f64| {
-            let lg = log_g(u);
-            if lg - (log_norm + c0) < -MIXING_DROP - 5.0 {
+            let c = shape(u);
+            if c < -MIXING_DROP - 5.0 {
                 return 0.0;
             }
-            lg.exp() * range_probability(grid, self.k, q * u.exp(), tail)
+            (log_g0 + c).exp() * range_probability(grid, self.k, q * u.exp(), tail)
         };
         adaptive_gauss_kronrod(&integrand, &breaks, OUTER_ABS_TOL, OUTER_REL_TOL)
     }
@@ -254,10 +255,23 @@ fn range_probability(grid: &InnerGrid, k: usize, w: f64, tail: Tail) -> f64 {
     (k as f64 * sum).clamp(0.0, 1.0)
 }
 
+/// `x ln x − x − ln Γ(x)`, by Stirling's series for large x (where the direct form cancels).
+fn log_gamma_excess(x: f64) -> f64 {
+    if x < 30.0 {
+        x * x.ln() - x - ln_gamma(x)
+    } else {
+        let inv = 1.0 / x;
+        let inv2 = inv * inv;
+        0.5 * x.ln()
+            - 0.5 * (2.0 * std::f64::consts::PI).ln()
+            - inv * (1.0 / 12.0 - inv2 * (1.0 / 360.0 - inv2 * (1.0 / 1260.0 - inv2 / 1680.0)))
+    }
+}
+
 /// `u_lo < 0 < u_hi` where `ν u − ν (e^{2u} − 1)/2 = −drop` (the log mixing density has dropped
 /// by `drop` from its mode).
 fn mixing_bounds(nu: f64, drop: f64) -> (f64, f64) {
-    let c = |u: f64| nu * u - 0.5 * nu * ((2.0 * u).exp() - 1.0) + drop;
+    let c = |u: f64| nu * (u - 0.5 * (2.0 * u).exp_m1()) + drop;
     // c(0) = drop > 0; c decreases on both sides.
     let mut lo = -1.0;
     while c(lo) > 0.0 {
@@ -510,6 +524,28 @@ mod tests {
                     (got - expect).abs() < 1e-9,
                     "ν {nu} q {q}: {got} vs {expect}"
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn stirling_branch_is_continuous() {
+        let direct = |x: f64| x * x.ln() - x - ln_gamma(x);
+        for x in [30.0, 45.5, 80.0] {
+            assert!((log_gamma_excess(x) - direct(x)).abs() < 1e-11, "x {x}");
+        }
+    }
+
+    #[test]
+    fn huge_df_approaches_infinite_df() {
+        let inf = StudentizedRange::new(4, f64::INFINITY).unwrap_or_else(|e| panic!("{e}"));
+        for nu in [1e5, 1e8, 1e12] {
+            let d = StudentizedRange::new(4, nu).unwrap_or_else(|e| panic!("{e}"));
+            for q in [1.0, 3.6, 6.0] {
+                let (a, b) = (d.cdf(q), inf.cdf(q));
+                let (a, b) = (a.unwrap_or(f64::NAN), b.unwrap_or(f64::NAN));
+                // P differs from the ∞ limit by O(1/ν).
+                assert!((a - b).abs() < 1e-9 + 10.0 / nu, "ν {nu} q {q}: {a} vs {b}");
             }
         }
     }
