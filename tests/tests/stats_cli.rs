@@ -68,6 +68,23 @@ fn human_report_shows_table_14_anova_levene_and_tukey() {
 }
 
 #[test]
+fn fixture_is_the_shared_reference_when_present() {
+    // CI has ../shared beside the clone; a local checkout may not.
+    let shared = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../shared/reference/bench-discharge-masses.csv");
+    let Ok(reference) = std::fs::read(&shared) else {
+        eprintln!("{} not present; skipped", shared.display());
+        return;
+    };
+    let copy = std::fs::read(fixture("bench-discharge-masses.csv")).unwrap_or_default();
+    assert_eq!(copy, reference, "fixture differs from {}", shared.display());
+    let a = rigd(&["stats", &shared.display().to_string(), "--json"]);
+    let b = rigd(&["stats", &fixture("bench-discharge-masses.csv"), "--json"]);
+    assert!(a.status.success() && b.status.success());
+    assert_eq!(stdout(&a), stdout(&b));
+}
+
+#[test]
 fn json_report_has_the_documented_keys() {
     let out = rigd(&["stats", &fixture("bench-discharge-masses.csv"), "--json"]);
     assert!(out.status.success(), "{}", stderr(&out));

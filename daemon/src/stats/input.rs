@@ -220,6 +220,13 @@ mod tests {
     }
 
     #[test]
+    fn byte_order_mark_and_crlf_are_accepted() {
+        let p =
+            read("\u{feff}treatment,mass_g\r\na,1\r\nb,2.5\r\n").unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(p, vec![("a".to_string(), 1.0), ("b".to_string(), 2.5)]);
+    }
+
+    #[test]
     fn errors_name_line_and_column() {
         let e = read("treatment,mass_g\na,1\na,abc\n")
             .map(|_| ())
