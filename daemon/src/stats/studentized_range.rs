@@ -15,7 +15,8 @@
 //! written in `u = ln s` where the mixing density is log-concave, uses adaptive Gauss–Kronrod
 //! (7/15) quadrature. The upper tail is integrated directly, as
 //! `1 − W(w) = k ∫ φ(z) [Φ(z)^{k−1} − (Φ(z) − Φ(z − w))^{k−1}] dz` evaluated without
-//! cancellation, so small p-values keep their relative accuracy. The quantile is found by a
+//! cancellation, so small p-values keep their relative accuracy (to about 1e-15, where the inner
+//! grid ends; below that only the absolute accuracy holds). The quantile is found by a
 //! bracketing root-finder (Brent) on whichever tail is smaller.
 //!
 //! Accuracy: agrees with `scipy.stats.studentized_range` to better than 1e-6 in probability for
@@ -525,6 +526,18 @@ mod tests {
                     "ν {nu} q {q}: {got} vs {expect}"
                 );
             }
+        }
+        // Tiny upper tails keep their relative accuracy (Tukey p-values like 1e-17).
+        let t = StudentsT::new(0.0, 1.0, 57.0).unwrap_or_else(|e| panic!("{e}"));
+        let d = StudentizedRange::new(2, 57.0).unwrap_or_else(|e| panic!("{e}"));
+        // The inner grid ends at z = 8, so relative accuracy fades below about 1e-15.
+        for (q, rel) in [(8.0, 1e-6), (12.0, 1e-6), (14.0, 1e-5), (17.0, 1e-3)] {
+            let expect = 2.0 * t.sf(q / std::f64::consts::SQRT_2);
+            let got = d.sf(q).unwrap_or_else(|e| panic!("{e}"));
+            assert!(
+                ((got - expect) / expect).abs() < rel,
+                "q {q}: {got:e} vs {expect:e}"
+            );
         }
     }
 
