@@ -10,8 +10,8 @@
 //!
 //! where `W` is the CDF of the range of `k` standard normals and `f_ν` the density of `S`
 //! (Copenhaver & Holland 1988; the formulation R's `ptukey` also integrates). Here the inner
-//! integral uses composite 12-point Gauss–Legendre quadrature over a fixed grid on
-//! `z ∈ [−8.25, 8.25]` (the normal CDFs at the nodes are computed once), and the outer integral,
+//! integral uses composite 10-point Gauss–Legendre quadrature (16 panels) over a fixed grid on
+//! `z ∈ [−8, 8]` (the normal CDFs at the nodes are computed once), and the outer integral,
 //! written in `u = ln s` where the mixing density is log-concave, uses adaptive Gauss–Kronrod
 //! (7/15) quadrature. The upper tail is integrated directly, as
 //! `1 − W(w) = k ∫ φ(z) [Φ(z)^{k−1} − (Φ(z) − Φ(z − w))^{k−1}] dz` evaluated without
