@@ -129,3 +129,60 @@ fn two_groups_reduce_to_t_tests() {
         diff + half
     );
 }
+
+/// No nulls (serde_json's rendering of NaN/∞) anywhere except where documented.
+fn assert_no_hidden_nan(v: &serde_json::Value, path: &str) -> Result<(), TestCaseError> {
+    match v {
+        serde_json::Value::Null => {
+            prop_assert!(path.ends_with(".cv_percent"), "null at {}", path);
+        }
+        serde_json::Value::Array(a) => {
+            for (i, x) in a.iter().enumerate() {
+                assert_no_hidden_nan(x, &format!("{path}[{i}]"))?;
+            }
+        }
+        serde_json::Value::Object(o) => {
+            for (k, x) in o {
+                assert_no_hidden_nan(x, &format!("{path}.{k}"))?;
+            }
+        }
+        serde_json::Value::Number(n) => {
+            prop_assert!(n.as_f64().is_some_and(f64::is_finite), "{} at {}", n, path);
+        }
+        _ => {}
+    }
+    Ok(())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 32, ..ProptestConfig::default() })]
+
+    /// Ties, constant groups, n = 2 groups, zero means, large and small scales: the report is
+    /// either a structural error or a JSON object whose nulls are all explained.
+    #[test]
+    fn never_nan_in_the_report(
+        raw in prop::collection::vec(prop::collection::vec(-2i32..3, 2..6), 2..5),
+        scale_exp in -30i32..60,
+    ) {
+        let scale = 10f64.powi(scale_exp);
+        let groups: Vec<Group> = raw
+            .iter()
+            .enumerate()
+            .map(|(i, v)| Group::new(format!("g{i}"), v.iter().map(|&x| f64::from(x) * scale).collect()))
+            .collect();
+        let r = analyze_groups(&groups).map_err(|e| TestCaseError::fail(e.to_string()))?;
+        let json = serde_json::to_value(&r).map_err(|e| TestCaseError::fail(e.to_string()))?;
+        let undefined: Vec<String> = r.undefined.iter().map(|u| u.key.to_string()).collect();
+        if let serde_json::Value::Object(o) = &json {
+            for (k, x) in o {
+                if x.is_null() {
+                    prop_assert!(undefined.contains(k) || k == "letters", "{} null but not listed", k);
+                } else {
+                    assert_no_hidden_nan(x, k)?;
+                }
+            }
+        }
+        let text = r.to_text("t");
+        prop_assert!(!text.contains("NaN") && !text.contains("inf"), "{}", text);
+    }
+}

@@ -56,6 +56,16 @@ pub enum StatsError {
         /// The value.
         value: f64,
     },
+    /// A value so large in magnitude that sums of squares would overflow.
+    #[error("group \"{group}\": value #{index} ({value:e}) is too large to analyse (limit {MAX_MAGNITUDE:e})")]
+    TooLarge {
+        /// The group's name.
+        group: String,
+        /// 1-based position of the value within its group.
+        index: usize,
+        /// The value.
+        value: f64,
+    },
     /// The statistic cannot be computed for these data (e.g. a zero variance in a denominator).
     #[error("{statistic} is undefined: {reason}")]
     Undefined {
@@ -106,16 +116,28 @@ pub fn groups_from_pairs(pairs: &[(String, f64)]) -> Vec<Group> {
     groups
 }
 
+/// Largest magnitude of a value accepted (squares and sums of squares stay finite).
+pub const MAX_MAGNITUDE: f64 = 1e100;
+
 /// Check the structural requirements shared by every test: at least two groups, each with at
-/// least two values, all finite.
+/// least two values, all finite and at most [`MAX_MAGNITUDE`] in magnitude.
 pub fn validate(groups: &[Group]) -> Result<(), StatsError> {
     for g in groups {
-        if let Some((i, v)) = g.values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-            return Err(StatsError::NonFinite {
-                group: g.name.clone(),
-                index: i + 1,
-                value: *v,
-            });
+        for (i, v) in g.values.iter().enumerate() {
+            if !v.is_finite() {
+                return Err(StatsError::NonFinite {
+                    group: g.name.clone(),
+                    index: i + 1,
+                    value: *v,
+                });
+            }
+            if v.abs() > MAX_MAGNITUDE {
+                return Err(StatsError::TooLarge {
+                    group: g.name.clone(),
+                    index: i + 1,
+                    value: *v,
+                });
+            }
         }
     }
     if groups.len() < 2 {
@@ -201,6 +223,15 @@ mod tests {
             validate(&nan),
             Err(StatsError::NonFinite { index: 2, .. })
         ));
+        let huge = vec![
+            Group::new("x", vec![1.0, 2.0]),
+            Group::new("y", vec![1e200, 2.0]),
+        ];
+        let e = validate(&huge).map(|_| ()).unwrap_err().to_string();
+        assert_eq!(
+            e,
+            "group \"y\": value #1 (1e200) is too large to analyse (limit 1e100)"
+        );
     }
 
     #[test]
