@@ -319,3 +319,25 @@ fn live_window_tracks_the_speed() {
         w1.amplitude_mm
     );
 }
+
+/// Lost notifications are counted exactly and cost no accuracy, over seeds and both links.
+#[test]
+fn lost_samples_counted_over_seeds_and_links() {
+    for link in [Link::Ble, Link::Serial] {
+        for seed in 20..24 {
+            let spec = SynthSpec {
+                seed,
+                link,
+                lost_notifications: 8,
+                ..SynthPreset::Wander.spec()
+            };
+            let (cap, r) = run(&spec);
+            assert_eq!(
+                r.lost_samples, cap.truth.lost_samples,
+                "{link:?} seed {seed}"
+            );
+            assert!(rel(r.sample_rate_hz, cap.truth.sample_rate_hz) < 5e-5);
+            check("wander, 8 lost", &cap.truth, &r, 0.02, 0.02);
+        }
+    }
+}

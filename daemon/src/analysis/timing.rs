@@ -104,8 +104,19 @@ fn lower_envelope(points: &[(f64, f64)]) -> Option<(f64, f64)> {
     (slope.is_finite() && slope > 0.0).then_some((a.1 - slope * a.0, slope))
 }
 
-/// Steps up in the arrival-latency floor: `(arrival index after which samples were lost, lost)`.
-fn find_steps(points: &[(f64, f64)], slope: f64, block_samples: f64) -> Vec<(usize, usize)> {
+/// A step up in the arrival-latency floor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+struct Step {
+    /// Index of the arrival after which the samples were lost.
+    after: usize,
+    /// Samples lost.
+    lost: usize,
+    /// Arrivals `[lo, hi)` around the step whose side of it is uncertain: left out of the hull.
+    uncertain: (usize, usize),
+}
+
+/// Steps up in the arrival-latency floor of `points` (sample index, arrival time).
+fn find_steps(points: &[(f64, f64)], slope: f64, block_samples: f64) -> Vec<Step> {
     let resid: Vec<f64> = points.iter().map(|&(x, t)| t - slope * x).collect();
     // Blocks of arrivals by sample index.
     let mut blocks: Vec<(usize, usize, f64)> = Vec::new(); // (first arrival, end, floor)
@@ -121,34 +132,53 @@ fn find_steps(points: &[(f64, f64)], slope: f64, block_samples: f64) -> Vec<(usi
         blocks.push((start, end, floor));
         start = end;
     }
+    // A short last block has an unreliable floor: fold it into the one before.
+    if blocks.len() >= 2 {
+        let (s_last, e_last, f_last) = blocks[blocks.len() - 1];
+        let span = points[e_last - 1].0 - points[s_last].0;
+        if span < 0.5 * block_samples {
+            blocks.pop();
+            if let Some(prev) = blocks.last_mut() {
+                prev.1 = e_last;
+                prev.2 = prev.2.min(f_last);
+            }
+        }
+    }
     let nb = blocks.len();
-    if nb < 5 {
+    // Three full blocks each side of a step.
+    if nb < 6 {
         return Vec::new();
     }
     let floors: Vec<f64> = blocks.iter().map(|b| b.2).collect();
     let mut jumps = vec![0.0; nb];
-    for b in 2..nb - 1 {
+    for b in 3..=nb - 3 {
         let left = median(&floors[b.saturating_sub(3)..b]).unwrap_or(0.0);
         let right = median(&floors[b..(b + 3).min(nb)]).unwrap_or(0.0);
         jumps[b] = right - left;
     }
     let threshold = 0.6 * slope;
     let mut steps = Vec::new();
-    for b in 2..nb - 1 {
+    for b in 3..=nb - 3 {
         let j = jumps[b];
         let lo = b.saturating_sub(2);
         let hi = (b + 3).min(nb);
         let is_max = (lo..hi).all(|o| jumps[o] < j || (jumps[o] == j && o >= b));
         if j > threshold && is_max {
-            let left = median(&floors[b.saturating_sub(3)..b]).unwrap_or(0.0);
-            let cut = left + 0.5 * j;
-            // The loss came after the last arrival still near the old floor.
-            let search_lo = blocks[b.saturating_sub(1)].0;
-            let search_hi = blocks[(b + 1).min(nb - 1)].1;
+            let right = median(&floors[b..(b + 3).min(nb)]).unwrap_or(0.0);
+            // The loss came after the last arrival clearly below the new floor. Placing it late
+            // is harmless to the rate (a late point is just late); placing it early would shift
+            // old points below the envelope.
+            let cut = right - 0.2 * j;
+            let search_lo = blocks[b - 1].0;
+            let search_hi = blocks[b + 1].1;
             let last_low = (search_lo..search_hi).rev().find(|&i| resid[i] < cut);
             let after = last_low.unwrap_or(blocks[b].0.saturating_sub(1));
             let lost = (j / slope).round().max(1.0) as usize;
-            steps.push((after, lost));
+            steps.push(Step {
+                after,
+                lost,
+                uncertain: (search_lo, search_hi),
+            });
         }
     }
     steps
@@ -203,16 +233,27 @@ pub fn from_arrivals(record: &AccelRecord) -> Option<Timeline> {
         let mut si = 0;
         steps.sort_unstable();
         for (i, p) in shifted.iter_mut().enumerate() {
-            while si < steps.len() && steps[si].0 < i {
-                lost_before += steps[si].1;
+            while si < steps.len() && steps[si].after < i {
+                lost_before += steps[si].lost;
                 si += 1;
             }
             p.0 = base[i].0 + lost_before as f64;
         }
-        let (o, s) = lower_envelope(&shifted)?;
+        // The hull leaves out the arrivals near a step.
+        let certain: Vec<(f64, f64)> = shifted
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| {
+                !steps
+                    .iter()
+                    .any(|st| st.uncertain.0 <= *i && *i < st.uncertain.1)
+            })
+            .map(|(_, &p)| p)
+            .collect();
+        let (o, s) = lower_envelope(&certain).or_else(|| lower_envelope(&shifted))?;
         offset = o;
         slope = s;
-        let more: Vec<(usize, usize)> = find_steps(&shifted, slope, block);
+        let more = find_steps(&shifted, slope, block);
         if more.is_empty() {
             break;
         }
@@ -227,8 +268,8 @@ pub fn from_arrivals(record: &AccelRecord) -> Option<Timeline> {
     for (ai, a) in arrivals.iter().enumerate() {
         let first = a.first_sample.min(n);
         let mut lost_here = 0;
-        while si < steps.len() && steps[si].0 < ai {
-            lost_here += steps[si].1;
+        while si < steps.len() && steps[si].after < ai {
+            lost_here += steps[si].lost;
             si += 1;
         }
         if lost_here > 0 {
