@@ -20,7 +20,8 @@
 //!    plain-word warnings.
 //!
 //! The headline is the sine fit, unless it failed or the motion is not a steady sine (large fit
-//! residual) and nothing is clipped: then the integration. See the README, "Vibration analysis".
+//! residual, or window amplitudes that disagree by over 10 %) and nothing is clipped or lost:
+//! then the integration. See the README, "Vibration analysis".
 //!
 //! For a live tachometer, [`analyze_window`] analyses the last seconds of a growing record; a
 //! few seconds at 200 Hz cost well under a millisecond.
@@ -497,6 +498,7 @@ fn fmt_db(ratio: f64) -> f64 {
 fn combine_windows(
     fits: &[sinefit::WindowFit],
     total: usize,
+    duration_s: f64,
 ) -> Option<(EstimatorResult, Vec<f64>, usize)> {
     if fits.is_empty() {
         return None;
@@ -508,6 +510,7 @@ fn combine_windows(
         dir: [f64; 3],
         axes: [f64; 3],
         f_hz: f64,
+        t_s: f64,
         resid: f64,
         acc_major: f64,
     }
@@ -524,6 +527,7 @@ fn combine_windows(
                 dir,
                 axes: m.map(|r| (r[0] * r[0] + r[1] * r[1]).sqrt()),
                 f_hz: w.omega / TAU,
+                t_s: w.t_center_s,
                 resid: w.residual_rms_g,
                 acc_major: acc1,
             }
@@ -569,7 +573,22 @@ fn combine_windows(
         ref_dir
     };
     let freqs: Vec<f64> = kept.iter().map(|w| w.f_hz).collect();
-    let f_hz = mean(&freqs);
+    // Mean frequency over time (total phase / time): the window frequencies integrated along
+    // time, rejected windows bridged linearly, so that a rejected window under speed wander does
+    // not bias the mean.
+    let f_hz = {
+        let (first, last) = (kept[0], kept[kept.len() - 1]);
+        let span = duration_s.max(last.t_s);
+        let mut area = first.f_hz * first.t_s + last.f_hz * (span - last.t_s);
+        for pair in kept.windows(2) {
+            area += 0.5 * (pair[0].f_hz + pair[1].f_hz) * (pair[1].t_s - pair[0].t_s);
+        }
+        if span > 0.0 && area.is_finite() && area > 0.0 {
+            area / span
+        } else {
+            mean(&freqs)
+        }
+    };
     let sd = {
         let m = major;
         let v = kept.iter().map(|w| (w.major - m).powi(2)).sum::<f64>() / kept.len() as f64;
@@ -702,7 +721,7 @@ pub fn analyze(
         .min(grid_len);
     let (fits, total) =
         sinefit::fit_windows(record, &timeline, TAU * peak.frequency_hz, window, 0.03);
-    let sine = combine_windows(&fits, total);
+    let sine = combine_windows(&fits, total, duration_s);
     if sine.is_none() && !fits.is_empty() {
         warnings.push(format!(
             "the sine fit is unreliable: its {} windows disagree too much",
@@ -731,7 +750,9 @@ pub fn analyze(
         // Residual small next to the signal's RMS acceleration (major axis).
         let acc_rms_g =
             r.amplitude_mm * 1e-3 * (TAU * r.frequency_hz).powi(2) / STANDARD_GRAVITY_MS2 / SQRT_2;
+        // ...and the window amplitudes agree (no beating or amplitude modulation).
         r.residual_rms_g.unwrap_or(0.0) < 0.3 * acc_rms_g
+            && r.window_spread_percent.unwrap_or(0.0) < 10.0
     });
     let lost = timeline.lost_samples();
     let auto = if sine_result.is_some() && (steady_sine || clipped_samples > 0 || lost > 0) {
