@@ -64,6 +64,34 @@ fn every_sample_clipped() {
 }
 
 #[test]
+fn clipped_beyond_fitting_is_an_error() {
+    // 5 mm at 58.33 Hz is 68 g: 85 % of samples clipped, too few left per window.
+    let cap = generate(&SynthSpec {
+        frequency_hz: 58.33,
+        amplitude_mm: 5.0,
+        ..SynthSpec::default()
+    });
+    let err = analyze(&cap.record(), &opts()).unwrap_err();
+    assert!(
+        matches!(err, AnalysisError::TooMuchClipping { .. }),
+        "{err}"
+    );
+    assert!(err.to_string().contains("clipped"));
+    // 3 mm (41 g, 74 % clipped) is still measured by the sine fit.
+    let cap = generate(&SynthSpec {
+        frequency_hz: 58.33,
+        amplitude_mm: 3.0,
+        ..SynthSpec::default()
+    });
+    let r = analyze(&cap.record(), &opts()).expect("3 mm");
+    assert!(
+        (r.amplitude_mm / 3.0 - 1.0).abs() < 0.01,
+        "{}",
+        r.amplitude_mm
+    );
+}
+
+#[test]
 fn nan_sample_is_named() {
     let mut r = generate(&SynthSpec {
         duration_s: 2.0,

@@ -43,6 +43,8 @@ pub use timing::{Gap, RateSource, Timeline};
 
 /// Fewest samples the analysis accepts.
 pub const MIN_SAMPLES: usize = 32;
+/// Clipped share above which the integration alone is not trusted (the sine fit must succeed).
+pub const HEAVY_CLIPPING: f64 = 0.05;
 /// Fewest cycles of the tone the analysis accepts.
 pub const MIN_CYCLES: f64 = 4.0;
 
@@ -763,6 +765,12 @@ pub fn analyze(
         Estimator::SineFit
     };
     let headline = options.headline.unwrap_or(auto);
+    // The integration of a heavily clipped wave is no measurement: refuse rather than mislead.
+    if sine_result.is_none() && clipped_fraction > HEAVY_CLIPPING {
+        return Err(AnalysisError::TooMuchClipping {
+            percent: 100.0 * clipped_fraction,
+        });
+    }
     let head = match headline {
         Estimator::SineFit => sine_result.clone().or_else(|| integration.clone()),
         Estimator::Integration => integration.clone().or_else(|| sine_result.clone()),
