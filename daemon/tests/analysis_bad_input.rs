@@ -119,6 +119,24 @@ fn no_arrivals_and_no_nominal_rate() {
 }
 
 #[test]
+fn arrival_times_in_the_wrong_unit_fall_back_to_nominal() {
+    let mut r = generate(&SynthPreset::Low.spec()).record();
+    for a in &mut r.arrivals {
+        a.t_host_s *= 1000.0; // milliseconds taken for seconds
+    }
+    let rep = analyze(&r, &opts()).expect("nominal fallback");
+    assert!(
+        rep.warnings.iter().any(|w| w.contains("not used")),
+        "{:?}",
+        rep.warnings
+    );
+    assert_eq!(rep.sample_rate_hz, 200.0);
+    r.nominal_rate_hz = None;
+    let err = analyze(&r, &opts()).unwrap_err();
+    assert!(matches!(err, AnalysisError::RateTooLow { .. }), "{err}");
+}
+
+#[test]
 fn too_short_for_the_tone() {
     // 0.2 s of a 15 Hz tone: three cycles.
     let cap = generate(&SynthSpec {

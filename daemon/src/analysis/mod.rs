@@ -161,6 +161,14 @@ pub enum AnalysisError {
         /// What is wrong.
         reason: String,
     },
+    /// The sample rate is too low for any vibration above the lowest searched frequency.
+    #[error("sample rate {rate_hz:.3} Hz is too low to measure vibration above {min_frequency_hz:.1} Hz")]
+    RateTooLow {
+        /// Sample rate, Hz.
+        rate_hz: f64,
+        /// Lowest frequency searched, Hz.
+        min_frequency_hz: f64,
+    },
     /// Every sample is clipped.
     #[error("every sample is clipped at ±16 g: the amplitude cannot be measured")]
     AllClipped,
@@ -641,6 +649,16 @@ pub fn analyze(
         Timeline::uniform(n, rate, RateSource::Given)
     } else {
         match timing::from_arrivals(record).filter(|t| t.rate_hz.is_finite() && t.rate_hz > 0.0) {
+            // Arrival times far off the nominal rate are not to be trusted (wrong time unit,
+            // times of a logger rather than of arrival): the nominal rate is the better guess.
+            Some(t) if nominal.is_some_and(|nom| (t.rate_hz / nom - 1.0).abs() > 0.25) => {
+                let nom = nominal.unwrap_or(t.rate_hz);
+                warnings.push(format!(
+                    "the arrival times give {:.2} Hz, far from the nominal {nom} Hz: they are not used and the nominal rate is assumed",
+                    t.rate_hz
+                ));
+                Timeline::uniform(n, nom, RateSource::Nominal)
+            }
             Some(t) => t,
             None => {
                 let rate = nominal.ok_or(AnalysisError::NoRate)?;
@@ -679,6 +697,12 @@ pub fn analyze(
     let series = spectrum::uniform_series(record, &timeline);
     let sp = spectrum::spectra(&series, rate);
     let f_lo = options.min_frequency_hz.max(3.0 * sp.df());
+    if nyquist < 1.5 * f_lo {
+        return Err(AnalysisError::RateTooLow {
+            rate_hz: rate,
+            min_frequency_hz: f_lo,
+        });
+    }
     // Search up to Nyquist, so that a tone there is seen (and refused) rather than missed.
     let f_hi = options
         .max_frequency_hz
