@@ -166,7 +166,8 @@ fn speed_wander_and_lost_notifications() {
             ..SynthPreset::Wander.spec()
         };
         let (cap, r) = run(&spec);
-        check("wander", &cap.truth, &r, 0.02, 0.02);
+        // Issue 2 asks for 2 %; the frequency is held to 0.2 %, what a tachometer needs.
+        check("wander", &cap.truth, &r, 0.02, 0.002);
         assert!(cap.truth.lost_samples > 0);
         assert_eq!(r.lost_samples, cap.truth.lost_samples, "lost samples");
         assert_eq!(r.gaps, cap.truth.lost_notifications);
@@ -337,7 +338,7 @@ fn lost_samples_counted_over_seeds_and_links() {
                 "{link:?} seed {seed}"
             );
             assert!(rel(r.sample_rate_hz, cap.truth.sample_rate_hz) < 5e-5);
-            check("wander, 8 lost", &cap.truth, &r, 0.02, 0.02);
+            check("wander, 8 lost", &cap.truth, &r, 0.02, 0.002);
         }
     }
 }

@@ -274,6 +274,28 @@ proptest! {
         }
     }
 
+    /// A real capture with arbitrary, inconsistent arrival records (hand-built, not from a
+    /// recorder): never a panic, never NaN.
+    #[test]
+    fn arbitrary_arrivals_never_panic(
+        arrivals in prop::collection::vec((0usize..7000, 0usize..10, -1.0f64..40.0), 0..300),
+        cut in 0usize..6000,
+    ) {
+        let mut record = generate(&SynthSpec { duration_s: 30.0, ..SynthSpec::default() }).record();
+        record.arrivals = arrivals
+            .iter()
+            .map(|&(first_sample, samples, t_host_s)| rig_daemon::accel::Arrival { first_sample, samples, t_host_s })
+            .collect();
+        for r in [analyze(&record, &AnalysisOptions::default()), analyze_window(&record, 2.0, &AnalysisOptions::default())] {
+            if let Ok(rep) = r {
+                let json = serde_json::to_value(&rep).expect("json");
+                prop_assert!(no_unexpected_null(&json, ""));
+            }
+        }
+        let sliced = rig_daemon::analysis::slice_record(&record, cut..cut + 500);
+        let _ = analyze(&sliced, &AnalysisOptions::default());
+    }
+
     /// Arbitrary tones with sane parameters: finite figures whenever it succeeds.
     #[test]
     fn tones_give_finite_reports(f in 0.5f64..120.0, a in 0.0f64..3.0, d in 0.3f64..4.0, seed in 0u64..1000) {
