@@ -281,16 +281,20 @@ proptest! {
         arrivals in prop::collection::vec((0usize..7000, 0usize..10, -1.0f64..40.0), 0..300),
         cut in 0usize..6000,
     ) {
-        let mut record = generate(&SynthSpec { duration_s: 30.0, ..SynthSpec::default() }).record();
+        let mut record = generate(&SynthSpec::default()).record();
         record.arrivals = arrivals
             .iter()
-            .map(|&(first_sample, samples, t_host_s)| rig_daemon::accel::Arrival { first_sample, samples, t_host_s })
+            .map(|&(first_sample, samples, t_host_s)| rig_daemon::accel::Arrival {
+                first_sample,
+                samples,
+                t_host_s,
+            })
             .collect();
-        for r in [analyze(&record, &AnalysisOptions::default()), analyze_window(&record, 2.0, &AnalysisOptions::default())] {
-            if let Ok(rep) = r {
-                let json = serde_json::to_value(&rep).expect("json");
-                prop_assert!(no_unexpected_null(&json, ""));
-            }
+        let whole = analyze(&record, &AnalysisOptions::default());
+        let window = analyze_window(&record, 2.0, &AnalysisOptions::default());
+        for rep in [whole, window].into_iter().flatten() {
+            let json = serde_json::to_value(&rep).expect("json");
+            prop_assert!(no_unexpected_null(&json, ""));
         }
         let sliced = rig_daemon::analysis::slice_record(&record, cut..cut + 500);
         let _ = analyze(&sliced, &AnalysisOptions::default());
