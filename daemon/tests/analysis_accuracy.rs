@@ -166,7 +166,8 @@ fn speed_wander_and_lost_notifications() {
             ..SynthPreset::Wander.spec()
         };
         let (cap, r) = run(&spec);
-        check("wander", &cap.truth, &r, 0.02, 0.02);
+        // Issue 2 asks for 2 %; the frequency is held to 0.2 %, what a tachometer needs.
+        check("wander", &cap.truth, &r, 0.02, 0.002);
         assert!(cap.truth.lost_samples > 0);
         assert_eq!(r.lost_samples, cap.truth.lost_samples, "lost samples");
         assert_eq!(r.gaps, cap.truth.lost_notifications);
@@ -318,4 +319,26 @@ fn live_window_tracks_the_speed() {
         "{}",
         w1.amplitude_mm
     );
+}
+
+/// Lost notifications are counted exactly and cost no accuracy, over seeds and both links.
+#[test]
+fn lost_samples_counted_over_seeds_and_links() {
+    for link in [Link::Ble, Link::Serial] {
+        for seed in 20..24 {
+            let spec = SynthSpec {
+                seed,
+                link,
+                lost_notifications: 8,
+                ..SynthPreset::Wander.spec()
+            };
+            let (cap, r) = run(&spec);
+            assert_eq!(
+                r.lost_samples, cap.truth.lost_samples,
+                "{link:?} seed {seed}"
+            );
+            assert!(rel(r.sample_rate_hz, cap.truth.sample_rate_hz) < 5e-5);
+            check("wander, 8 lost", &cap.truth, &r, 0.02, 0.002);
+        }
+    }
 }

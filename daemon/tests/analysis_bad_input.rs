@@ -64,6 +64,34 @@ fn every_sample_clipped() {
 }
 
 #[test]
+fn clipped_beyond_fitting_is_an_error() {
+    // 5 mm at 58.33 Hz is 68 g: 85 % of samples clipped, too few left per window.
+    let cap = generate(&SynthSpec {
+        frequency_hz: 58.33,
+        amplitude_mm: 5.0,
+        ..SynthSpec::default()
+    });
+    let err = analyze(&cap.record(), &opts()).unwrap_err();
+    assert!(
+        matches!(err, AnalysisError::TooMuchClipping { .. }),
+        "{err}"
+    );
+    assert!(err.to_string().contains("clipped"));
+    // 3 mm (41 g, 74 % clipped) is still measured by the sine fit.
+    let cap = generate(&SynthSpec {
+        frequency_hz: 58.33,
+        amplitude_mm: 3.0,
+        ..SynthSpec::default()
+    });
+    let r = analyze(&cap.record(), &opts()).expect("3 mm");
+    assert!(
+        (r.amplitude_mm / 3.0 - 1.0).abs() < 0.01,
+        "{}",
+        r.amplitude_mm
+    );
+}
+
+#[test]
 fn nan_sample_is_named() {
     let mut r = generate(&SynthSpec {
         duration_s: 2.0,
@@ -88,6 +116,24 @@ fn no_arrivals_and_no_nominal_rate() {
     assert!(rep.warnings.iter().any(|w| w.contains("nominal")));
     // The nominal-rate bias: frequency reads high by the rate error.
     assert!(rep.frequency_hz > 29.17 * 1.005);
+}
+
+#[test]
+fn arrival_times_in_the_wrong_unit_fall_back_to_nominal() {
+    let mut r = generate(&SynthPreset::Low.spec()).record();
+    for a in &mut r.arrivals {
+        a.t_host_s *= 1000.0; // milliseconds taken for seconds
+    }
+    let rep = analyze(&r, &opts()).expect("nominal fallback");
+    assert!(
+        rep.warnings.iter().any(|w| w.contains("not used")),
+        "{:?}",
+        rep.warnings
+    );
+    assert_eq!(rep.sample_rate_hz, 200.0);
+    r.nominal_rate_hz = None;
+    let err = analyze(&r, &opts()).unwrap_err();
+    assert!(matches!(err, AnalysisError::RateTooLow { .. }), "{err}");
 }
 
 #[test]
@@ -226,6 +272,32 @@ proptest! {
             prop_assert!(no_unexpected_null(&json, ""), "{json}");
             prop_assert!(rep.amplitude_mm.is_finite() && rep.frequency_hz.is_finite());
         }
+    }
+
+    /// A real capture with arbitrary, inconsistent arrival records (hand-built, not from a
+    /// recorder): never a panic, never NaN.
+    #[test]
+    fn arbitrary_arrivals_never_panic(
+        arrivals in prop::collection::vec((0usize..7000, 0usize..10, -1.0f64..40.0), 0..300),
+        cut in 0usize..6000,
+    ) {
+        let mut record = generate(&SynthSpec::default()).record();
+        record.arrivals = arrivals
+            .iter()
+            .map(|&(first_sample, samples, t_host_s)| rig_daemon::accel::Arrival {
+                first_sample,
+                samples,
+                t_host_s,
+            })
+            .collect();
+        let whole = analyze(&record, &AnalysisOptions::default());
+        let window = analyze_window(&record, 2.0, &AnalysisOptions::default());
+        for rep in [whole, window].into_iter().flatten() {
+            let json = serde_json::to_value(&rep).expect("json");
+            prop_assert!(no_unexpected_null(&json, ""));
+        }
+        let sliced = rig_daemon::analysis::slice_record(&record, cut..cut + 500);
+        let _ = analyze(&sliced, &AnalysisOptions::default());
     }
 
     /// Arbitrary tones with sane parameters: finite figures whenever it succeeds.
