@@ -1,6 +1,11 @@
 //! rig-daemon: the composition root of rigd, the controller of the vibrating urea-discharge rig.
 //!
 //! # Layout
+//! - [`acquisition`]: runs the devices, records rig-capture/1, closed-loop speed control.
+//! - [`clock`]: real, N× faster and as-fast-as-possible clocks.
+//! - [`devices`]: device traits and real drivers.
+//! - [`emulators`]: device emulators on PTYs, driven through the real drivers in tests.
+//! - [`rig`]: the simulated, replay and hardware rigs.
 //! - [`accel`]: accelerometer samples as received, the one input of the analysis.
 //! - [`analysis`]: vibration frequency and amplitude from an [`accel::AccelRecord`].
 //! - [`capture`]: recorded captures (rig-capture/1, raw bytes, WitMotion CSV), read and written.
@@ -9,7 +14,12 @@
 #![forbid(unsafe_code)]
 
 pub mod accel;
+pub mod acquisition;
 pub mod analysis;
 pub mod capture;
 pub mod cli;
+pub mod clock;
+pub mod devices;
+pub mod emulators;
+pub mod rig;
 pub mod synth;

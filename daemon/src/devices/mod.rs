@@ -1,0 +1,307 @@
+//! Device traits of the rig, one small trait per capability (as embedded-hal does), the shared
+//! error type with its [`ErrorKind`], and the real drivers.
+//!
+//! # Async, deliberately
+//! The traits are `async` (through `async_trait`, so they can be boxed as `dyn Trait` and chosen
+//! at run time from the configuration). The acquisition core and the web dashboard run on tokio,
+//! the BLE stack (btleplug) is async only, and every device must be waited on together with a
+//! timeout, a stop signal and the other devices: sync traits would need a thread per device and
+//! could not be cancelled. Everything that takes time sleeps on a [`Clock`], so the simulated and
+//! replay rigs run faster than real time through the same code.
+//!
+//! # Safety of the motor
+//! [`Motor::stop`] is always safe and idempotent. [`Motor::stopper`] gives a synchronous
+//! [`MotorStopper`] that works from `Drop`, a panic or a signal handler; [`MotorGuard`] calls it
+//! when dropped, so holding a guard for the life of a run stops the motor on every exit path
+//! short of SIGKILL (for that: the rig MCU's heartbeat watchdog, or the systemd unit's
+//! `ExecStopPost` for the Pi backend).
+//!
+//! # Layout
+//! - [`rpi_pwm`]: the motor on a Raspberry Pi hardware PWM channel (rppal).
+//! - [`witmotion_serial`]: the WT9011DCL over a serial port (tokio-serial).
+//! - [`balance_serial`]: MT-SICS and A&D balances over a serial port.
+//! - [`hx711`]: an HX711 load cell clocked by SPI (rppal).
+//! - [`speed_table`]: the duty-to-speed table of the motor.
+
+use crate::clock::Clock;
+use async_trait::async_trait;
+use std::sync::Arc;
+
+pub mod rpi_pwm;
+pub mod speed_table;
+pub mod witmotion_serial;
+
+/// What kind of failure a device reported; match on this, not on the message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum ErrorKind {
+    /// The device or its bus is not there (wrong port, not a Raspberry Pi, no adapter).
+    NotPresent,
+    /// An I/O error on the port or bus.
+    Io,
+    /// The device did not answer in time.
+    Timeout,
+    /// The device answered something that is not its protocol (garbage, wrong frame).
+    Protocol,
+    /// A setting read back differs from what was written.
+    ConfigMismatch,
+    /// The link dropped.
+    Disconnected,
+    /// No data for longer than the stale limit.
+    Stale,
+    /// The balance is over its range.
+    Overload,
+    /// The balance is under its range (pan removed).
+    Underload,
+    /// The device refused the command (MT-SICS `I`, `ES`, `ET`, `EL`).
+    Refused,
+    /// No stable reading came in time.
+    Unstable,
+    /// A value out of range was asked for (negative speed, NaN).
+    InvalidArgument,
+    /// The device or backend cannot do this.
+    Unsupported,
+}
+
+/// An error from a device: which device, what kind, and a one-line detail.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{device}: {detail}")]
+pub struct DeviceError {
+    /// The device's name as configured, e.g. `motor backend rpi-pwm`.
+    pub device: String,
+    /// The kind of failure.
+    pub kind: ErrorKind,
+    /// What happened and what to check.
+    pub detail: String,
+}
+
+impl DeviceError {
+    /// A new error.
+    pub fn new(device: impl Into<String>, kind: ErrorKind, detail: impl Into<String>) -> Self {
+        Self {
+            device: device.into(),
+            kind,
+            detail: detail.into(),
+        }
+    }
+
+    /// The kind of failure.
+    pub fn kind(&self) -> ErrorKind {
+        self.kind
+    }
+}
+
+/// Result of a device call.
+pub type DeviceResult<T> = Result<T, DeviceError>;
+
+/// A synchronous, thread-safe "stop the motor now" handle; calling it twice is harmless.
+#[derive(Clone)]
+pub struct MotorStopper(Arc<dyn Fn() + Send + Sync>);
+
+impl MotorStopper {
+    /// A stopper that runs `f`.
+    pub fn new(f: impl Fn() + Send + Sync + 'static) -> Self {
+        Self(Arc::new(f))
+    }
+
+    /// Stop the motor (best effort, never panics by contract of the drivers).
+    pub fn stop(&self) {
+        (self.0)()
+    }
+}
+
+impl std::fmt::Debug for MotorStopper {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("MotorStopper")
+    }
+}
+
+/// Stops the motor when dropped: hold one for the whole time the motor may run.
+#[derive(Debug)]
+pub struct MotorGuard {
+    stopper: MotorStopper,
+}
+
+impl MotorGuard {
+    /// A guard for the motor behind `stopper`.
+    pub fn new(stopper: MotorStopper) -> Self {
+        Self { stopper }
+    }
+}
+
+impl Drop for MotorGuard {
+    fn drop(&mut self) {
+        self.stopper.stop();
+    }
+}
+
+/// The vibration motor.
+#[async_trait]
+pub trait Motor: Send {
+    /// The device name used in errors and listings.
+    fn name(&self) -> String;
+
+    /// Set the PWM duty (0..=1) at once, clamped to the configured duty limits; 0 stops.
+    async fn set_duty(&mut self, duty: f64) -> DeviceResult<()>;
+
+    /// The duty now applied (read back from the hardware where it can be).
+    async fn duty(&mut self) -> DeviceResult<f64>;
+
+    /// The open-loop duty expected to give `rpm` (the configured duty-to-speed table).
+    fn duty_for_rpm(&self, rpm: f64) -> f64;
+
+    /// Seconds the soft-start ramp takes from standstill to full duty.
+    fn ramp_s(&self) -> f64 {
+        2.0
+    }
+
+    /// Stop the motor: duty 0. Always safe, idempotent, also when never started.
+    async fn stop(&mut self) -> DeviceResult<()>;
+
+    /// A synchronous stop handle for guards and signal handlers.
+    fn stopper(&self) -> MotorStopper;
+
+    /// Set the target speed in r/min (0 = stop) with a soft-start ramp: the duty moves in steps
+    /// of 50 ms from where it is to the table's duty for `rpm`, at a rate of full scale per
+    /// [`Motor::ramp_s`]. Returns when the ramp is done. Stopping (`rpm == 0`) is immediate.
+    async fn set_target_rpm(&mut self, rpm: f64, clock: &Clock) -> DeviceResult<()> {
+        if !rpm.is_finite() || rpm < 0.0 {
+            return Err(DeviceError::new(
+                self.name(),
+                ErrorKind::InvalidArgument,
+                format!("target speed {rpm} r/min: must be 0 or positive"),
+            ));
+        }
+        if rpm == 0.0 {
+            return self.stop().await;
+        }
+        let target = self.duty_for_rpm(rpm);
+        let mut duty = self.duty().await?;
+        let step = 0.05 / self.ramp_s().max(0.05);
+        while (target - duty).abs() > 1e-9 {
+            duty = if target > duty {
+                (duty + step).min(target)
+            } else {
+                (duty - step).max(target)
+            };
+            self.set_duty(duty).await?;
+            clock.sleep_s(0.05).await;
+        }
+        Ok(())
+    }
+}
+
+/// Rate and bandwidth the accelerometer is set to, as read back from it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AccelSettings {
+    /// Output rate, Hz (200 for rate code 0x0B).
+    pub rate_hz: f64,
+    /// Low-pass bandwidth, Hz (256 for code 0x00).
+    pub bandwidth_hz: f64,
+}
+
+impl AccelSettings {
+    /// What rigd asks for: 200 Hz, 256 Hz bandwidth.
+    pub const RIG_DEFAULT: Self = Self {
+        rate_hz: 200.0,
+        bandwidth_hz: 256.0,
+    };
+}
+
+/// One accelerometer sample with its index in the stream and estimated sampling time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AccelSample {
+    /// Index since connect (0, 1, 2, …; lost frames are not counted).
+    pub index: u64,
+    /// Estimated sampling time, rig seconds (arrival time less the later samples of the chunk at
+    /// the nominal rate).
+    pub t_est_s: f64,
+    /// Raw accelerometer counts, x y z (32768 = 16 g).
+    pub acc_raw: [i16; 3],
+}
+
+/// One chunk as received (a notification, a serial read) with the samples decoded from it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AccelChunk {
+    /// Arrival time, rig seconds.
+    pub t_host_s: f64,
+    /// The bytes as received (what the recorder writes).
+    pub bytes: Vec<u8>,
+    /// Samples completed by this chunk.
+    pub samples: Vec<AccelSample>,
+}
+
+/// Battery, temperature and firmware of the accelerometer; `None` where the unit does not say.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct AccelInfo {
+    /// Battery voltage, V.
+    pub battery_v: Option<f64>,
+    /// Sensor temperature, °C.
+    pub temperature_c: Option<f64>,
+    /// Firmware version registers, as the unit reports them.
+    pub firmware: Option<String>,
+}
+
+/// The accelerometer on the hopper.
+#[async_trait]
+pub trait Accelerometer: Send {
+    /// The device name used in errors and listings.
+    fn name(&self) -> String;
+
+    /// Open the link (BLE connect, serial open).
+    async fn connect(&mut self) -> DeviceResult<()>;
+
+    /// Set rate and bandwidth, then read both back; returns what the sensor reports.
+    async fn configure(&mut self, wanted: AccelSettings) -> DeviceResult<AccelSettings>;
+
+    /// The next received chunk (waits for it).
+    async fn next_chunk(&mut self) -> DeviceResult<AccelChunk>;
+
+    /// Battery, temperature, firmware.
+    async fn info(&mut self) -> DeviceResult<AccelInfo>;
+
+    /// Close the link; harmless when not connected.
+    async fn disconnect(&mut self) -> DeviceResult<()>;
+}
+
+/// One balance reading.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct BalanceReading {
+    /// When it was read, rig seconds.
+    pub t_s: f64,
+    /// Net mass, g.
+    pub mass_g: f64,
+    /// Did the balance call it stable?
+    pub stable: bool,
+    /// The reply as received (recorded verbatim), e.g. `S S     100.00 g`.
+    pub raw: String,
+}
+
+/// The balance (or load cell) under the collection tray.
+#[async_trait]
+pub trait Balance: Send {
+    /// The device name used in errors and listings.
+    fn name(&self) -> String;
+
+    /// Zero the balance with what is on it.
+    async fn tare(&mut self) -> DeviceResult<()>;
+
+    /// A reading the balance calls stable (waits for one, within the driver's timeout).
+    async fn read_stable(&mut self) -> DeviceResult<BalanceReading>;
+
+    /// The reading now, stable or not (poll this to stream).
+    async fn read(&mut self) -> DeviceResult<BalanceReading>;
+}
+
+/// The metering-wheel drive.
+#[async_trait]
+pub trait MeteringDrive: Send {
+    /// The device name used in errors and listings.
+    fn name(&self) -> String;
+
+    /// Set the wheel speed, r/min (0 = stop).
+    async fn set_speed_rpm(&mut self, rpm: f64) -> DeviceResult<()>;
+
+    /// The wheel speed now, r/min.
+    async fn speed_rpm(&mut self) -> DeviceResult<f64>;
+}

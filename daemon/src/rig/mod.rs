@@ -1,0 +1,60 @@
+//! Rigs: the set of four devices a run uses, built from the configuration (`hardware`), the
+//! simulated bench ([`sim`], the default) or a recorded capture ([`replay`]).
+
+use crate::clock::Clock;
+use crate::devices::{Accelerometer, Balance, MeteringDrive, Motor};
+
+pub mod replay;
+pub mod rng;
+pub mod sim;
+
+/// Which rig a run is on.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RigChoice {
+    /// The simulated bench.
+    Sim(sim::SimConfig),
+    /// Play a recorded rig-capture/1 file back.
+    Replay(std::path::PathBuf),
+    /// The devices of the configuration.
+    Hardware(rig_config::DevicesConfig),
+}
+
+/// The four devices of a run.
+pub struct Rig {
+    /// `sim`, `replay` or `hardware`.
+    pub kind: &'static str,
+    /// The vibration motor.
+    pub motor: Box<dyn Motor>,
+    /// The accelerometer.
+    pub accelerometer: Box<dyn Accelerometer>,
+    /// The balance.
+    pub balance: Box<dyn Balance>,
+    /// The metering drive.
+    pub metering: Box<dyn MeteringDrive>,
+    /// The simulated bench behind the devices (sim rig only): load the hopper, read the truth.
+    pub bench: Option<sim::SimBench>,
+}
+
+impl std::fmt::Debug for Rig {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Rig")
+            .field("kind", &self.kind)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Rig {
+    /// The simulated rig on `clock`.
+    pub fn sim(cfg: sim::SimConfig, clock: Clock) -> Self {
+        let bench = sim::SimBench::new(cfg, clock);
+        let (m, a, b, w) = bench.devices();
+        Self {
+            kind: "sim",
+            motor: Box::new(m),
+            accelerometer: Box::new(a),
+            balance: Box::new(b),
+            metering: Box::new(w),
+            bench: Some(bench),
+        }
+    }
+}
