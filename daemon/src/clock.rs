@@ -165,6 +165,6 @@ mod tests {
         });
         let wall_s = wall.elapsed().as_secs_f64();
         assert!(rig_s >= 10.0, "{rig_s}");
-        assert!(wall_s >= 0.099 && wall_s < 2.0, "{wall_s}");
+        assert!((0.099..2.0).contains(&wall_s), "{wall_s}");
     }
 }

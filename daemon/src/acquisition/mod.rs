@@ -354,7 +354,12 @@ async fn run(
     header.insert("closed_loop".into(), json!(plan.closed_loop));
     let mut rec = Recorder::create(out, header)?;
 
-    let t0 = clock.now_s();
+    // Replayed chunks carry the original run's times (its start is 0): keep them as they are.
+    let t0 = if rig.kind == "replay" {
+        0.0
+    } else {
+        clock.now_s()
+    };
     let end_t = t0 + plan.seconds;
     let (atx, mut arx) = mpsc::channel(256);
     let (btx, mut brx) = mpsc::channel(64);
@@ -440,9 +445,15 @@ async fn run_loop(
     let mut ramp_end = 0.0;
     let mut duty = 0.0;
     if plan.target_rpm > 0.0 {
+        // The ramp's end in data terms: it starts at 0 s of the run and takes its nominal
+        // length, whatever the clock did, so that a replay on another clock trims at the same
+        // seconds.
+        let from = rig.motor.duty().await?;
+        let to = rig.motor.duty_for_rpm(plan.target_rpm);
+        let step = 0.05 / rig.motor.ramp_s().max(0.05);
         rig.motor.set_target_rpm(plan.target_rpm, &clock).await?;
         duty = rig.motor.duty().await?;
-        ramp_end = clock.now_s() - t0;
+        ramp_end = ((to - from).abs() / step).ceil() * 0.05;
     }
     rec.other(
         ramp_end,
@@ -467,8 +478,9 @@ async fn run_loop(
                 let Some(ev) = ev else { break };
                 match ev {
                     AccelEvent::Chunk(c) => {
-                        let t = c.t_host_s - t0;
-                        while t >= next_tick && next_tick <= run_s {
+                        // Rounded as the recorder writes it, so that a replay sees the same times.
+                        let t = recorder::round_t(c.t_host_s - t0);
+                        while t >= next_tick && next_tick < run_s {
                             let est = tick(rig, plan, &clock, next_tick, ramp_end, &rate, &window, &mut duty).await?;
                             rec.other(next_tick, "control", json!({
                                 "target_rpm": plan.target_rpm,
@@ -490,8 +502,9 @@ async fn run_loop(
                         if let Some(last) = c.samples.last() {
                             rate.push(last.index, t);
                         }
-                        for s in &c.samples {
-                            window.push((s.t_est_s - t0, s.acc_raw));
+                        let n = c.samples.len();
+                        for (k, s) in c.samples.iter().enumerate() {
+                            window.push((t - (n - 1 - k) as f64 / got.rate_hz, s.acc_raw));
                         }
                         let keep_from = t - 1.5;
                         if window.first().is_some_and(|w| w.0 < keep_from - 1.0) {

@@ -74,10 +74,10 @@ fn fit_energy(x: &[(f64, f64)], f_hz: f64) -> f64 {
     for &(t, y) in x {
         let (s, c) = (w * t).sin_cos();
         let r = [s, c, 1.0];
-        for i in 0..3 {
-            v[i] += r[i] * y;
-            for j in 0..3 {
-                m[i][j] += r[i] * r[j];
+        for (i, ri) in r.iter().enumerate() {
+            v[i] += ri * y;
+            for (j, rj) in r.iter().enumerate() {
+                m[i][j] += ri * rj;
             }
         }
     }
@@ -98,8 +98,9 @@ fn solve3(mut m: [[f64; 3]; 3], mut v: [f64; 3]) -> Option<[f64; 3]> {
         for row in 0..3 {
             if row != col {
                 let f = m[row][col] / m[col][col];
-                for k in 0..3 {
-                    m[row][k] -= f * m[col][k];
+                let pivot_row = m[col];
+                for (x, p) in m[row].iter_mut().zip(pivot_row) {
+                    *x -= f * p;
                 }
                 v[row] -= f * v[col];
             }
@@ -117,7 +118,7 @@ pub fn estimate_tone(
     f_lo_hz: f64,
     f_hi_hz: f64,
 ) -> Option<ToneEstimate> {
-    if samples.len() < 32 || !(rate_hz > 0.0) {
+    if samples.len() < 32 || rate_hz.is_nan() || rate_hz <= 0.0 {
         return None;
     }
     let g = |r: i16| f64::from(r) / 32768.0 * ACC_FULL_SCALE_G;
@@ -166,7 +167,7 @@ pub fn estimate_tone(
     }
     let f_hz = 0.5 * (a + b);
     let peak_g = fit_energy(&x, f_hz).sqrt();
-    if !(peak_g > 0.05) || !f_hz.is_finite() {
+    if peak_g.is_nan() || peak_g <= 0.05 || !f_hz.is_finite() {
         return None;
     }
     let w = std::f64::consts::TAU * f_hz;

@@ -3,6 +3,8 @@
 use clap::{Parser, Subcommand};
 
 pub mod analyze;
+pub mod devices;
+pub mod record;
 pub mod sim;
 pub mod stats;
 pub mod synth;
@@ -27,6 +29,10 @@ pub enum Command {
     Stats(stats::Args),
     /// The DEM digital twin.
     Sim(sim::Args),
+    /// List and probe the configured rig devices.
+    Devices(devices::Args),
+    /// Run the motor and record the raw streams to a rig-capture/1 file.
+    Record(record::Args),
 }
 
 /// An error for the user: printed as one line, exit code 1 (2 for usage errors, from clap).
@@ -55,5 +61,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Synth(args) => synth::run(args),
         Command::Stats(args) => stats::run(args),
         Command::Sim(args) => sim::run(args),
+        Command::Devices(args) => devices::run(args),
+        Command::Record(args) => record::run(args),
     }
 }

@@ -27,6 +27,8 @@ use crate::clock::Clock;
 use async_trait::async_trait;
 use std::sync::Arc;
 
+pub mod balance_serial;
+pub mod hx711;
 pub mod rpi_pwm;
 pub mod speed_table;
 pub mod witmotion_serial;

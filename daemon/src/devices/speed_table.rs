@@ -1,7 +1,7 @@
 //! The motor's duty-to-speed table: piecewise-linear, both ways.
 
 /// `(duty, r/min)` points, duty increasing, speed not falling.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct SpeedTable {
     points: Vec<(f64, f64)>,
 }
@@ -15,7 +15,7 @@ impl SpeedTable {
 
     /// The duty expected to give `rpm`, clamped to the table's ends; 0 for `rpm <= 0`.
     pub fn duty_for_rpm(&self, rpm: f64) -> f64 {
-        if !(rpm > 0.0) || self.points.len() < 2 {
+        if rpm.is_nan() || rpm <= 0.0 || self.points.len() < 2 {
             return 0.0;
         }
         for w in self.points.windows(2) {

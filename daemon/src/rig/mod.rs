@@ -4,6 +4,7 @@
 use crate::clock::Clock;
 use crate::devices::{Accelerometer, Balance, MeteringDrive, Motor};
 
+pub mod hardware;
 pub mod replay;
 pub mod rng;
 pub mod sim;
@@ -56,5 +57,23 @@ impl Rig {
             metering: Box::new(w),
             bench: Some(bench),
         }
+    }
+
+    /// The replay rig for a capture file, on `clock`.
+    pub fn replay(
+        path: &std::path::Path,
+        clock: Clock,
+        speed_table: Vec<(f64, f64)>,
+    ) -> Result<Self, replay::ReplayError> {
+        let rec = replay::Recording::load(path)?;
+        let (m, a, b, w) = replay::devices(rec, clock, speed_table);
+        Ok(Self {
+            kind: "replay",
+            motor: Box::new(m),
+            accelerometer: Box::new(a),
+            balance: Box::new(b),
+            metering: Box::new(w),
+            bench: None,
+        })
     }
 }

@@ -1,0 +1,130 @@
+//! `rigd record` and `rigd devices` end to end: the built binary on the simulated rig.
+
+use rig_e2e::{rigd, rigd_path};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+#[test]
+fn record_on_sim_holds_speed_and_writes_capture() {
+    let dir = std::env::temp_dir().join(format!("rigd-hw-rec-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("run.jsonl");
+    let o = rigd(&[
+        "record",
+        "--seconds",
+        "12",
+        "--rpm",
+        "3500",
+        "--out",
+        out.to_str().unwrap(),
+        "--rig",
+        "sim",
+        "--speed",
+        "max",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let achieved = v["achieved_rpm"].as_f64().unwrap();
+    assert!((achieved - 3500.0).abs() <= 35.0, "{achieved}");
+    assert!(String::from_utf8_lossy(&o.stderr).contains("motor stopped"));
+    // Replay it: same control trace.
+    let out2 = dir.join("replay.jsonl");
+    let o2 = rigd(&[
+        "record",
+        "--seconds",
+        "12",
+        "--rpm",
+        "3500",
+        "--out",
+        out2.to_str().unwrap(),
+        "--rig",
+        "replay",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(
+        o2.status.success(),
+        "{}",
+        String::from_utf8_lossy(&o2.stderr)
+    );
+    let v2: serde_json::Value = serde_json::from_slice(&o2.stdout).unwrap();
+    assert_eq!(v["estimates"], v2["estimates"]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn sigterm_stops_the_motor_and_completes_the_capture() {
+    let dir = std::env::temp_dir().join(format!("rigd-hw-term-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("run.jsonl");
+    let child = Command::new(rigd_path())
+        .args([
+            "record",
+            "--seconds",
+            "600",
+            "--rpm",
+            "3500",
+            "--out",
+            out.to_str().unwrap(),
+            "--speed",
+            "1",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait until the capture has data, then SIGTERM.
+    let start = Instant::now();
+    while std::fs::metadata(&out).map(|m| m.len()).unwrap_or(0) < 100
+        && start.elapsed() < Duration::from_secs(20)
+    {
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    std::thread::sleep(Duration::from_millis(1500));
+    let pid = child.id().to_string();
+    let killed = Command::new("kill").args(["-TERM", &pid]).status().unwrap();
+    assert!(killed.success());
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("motor stopped"));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("interrupted"));
+    let text = std::fs::read_to_string(&out).unwrap();
+    assert!(
+        text.lines()
+            .last()
+            .unwrap()
+            .contains("\"interrupted\":true"),
+        "capture ends with the end event"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_device_config_names_the_device() {
+    let dir = std::env::temp_dir().join(format!("rigd-hw-cfg-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = dir.join("rig.toml");
+    std::fs::write(&cfg, "[devices.motor]\nbackend = \"rpi-pwm\"\npin = 7\n").unwrap();
+    let o = rigd(&["devices", "--config", cfg.to_str().unwrap()]);
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.starts_with("rigd: ") && e.contains("devices.motor") && e.contains("GPIO 7"),
+        "{e}"
+    );
+    std::fs::write(&cfg, "[devices.motor]\nbackend = \"rpi-pwm\"\npin = 18\n").unwrap();
+    let o = rigd(&["devices", "--config", cfg.to_str().unwrap(), "--probe"]);
+    if !std::path::Path::new("/sys/firmware/devicetree/base/model").exists() {
+        assert!(!o.status.success());
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            e.contains("motor backend rpi-pwm: this machine is not a Raspberry Pi (GPIO18)"),
+            "{e}"
+        );
+    }
+    let o = rigd(&["devices", "--probe"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("probe accelerometer  ok: 200 Hz"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
