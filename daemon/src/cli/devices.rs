@@ -42,7 +42,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
         .map_err(|e| CliError::new(format!("cannot start the runtime: {e}")))?;
     rt.block_on(async {
         let clock = Clock::real();
-        let mut rig = crate::rig::hardware::build(d, clock, 1).map_err(CliError::new)?;
+        let mut rig = crate::rig::hardware::build(d, clock, 1).await.map_err(CliError::new)?;
         let mut failures = Vec::new();
         match rig.motor.stop().await {
             Ok(()) => println!("probe motor          ok: {} (stopped)", rig.motor.name()),

@@ -105,6 +105,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
             }
             Which::Replay(p) => Rig::replay(p, clock, table).map_err(CliError::new)?,
             Which::Hardware => crate::rig::hardware::build(&cfg.devices, clock, args.seed)
+                .await
                 .map_err(CliError::new)?,
         };
         let (tx, rx) = tokio::sync::watch::channel(false);

@@ -29,6 +29,7 @@ use std::sync::Arc;
 
 pub mod balance_serial;
 pub mod hx711;
+pub mod mcu;
 pub mod rpi_pwm;
 pub mod speed_table;
 pub mod witmotion_serial;

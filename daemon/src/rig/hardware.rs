@@ -7,6 +7,7 @@ use super::Rig;
 use crate::clock::Clock;
 use crate::devices::balance_serial::{Protocol, SerialBalance};
 use crate::devices::hx711::Hx711;
+use crate::devices::mcu::McuLink;
 use crate::devices::rpi_pwm::RpiPwmMotor;
 use crate::devices::speed_table::SpeedTable;
 use crate::devices::witmotion_serial::Wt9011Serial;
@@ -25,7 +26,13 @@ fn not_yet(device: &str, what: &str) -> DeviceError {
 }
 
 /// Build the rig the configuration describes. Fails with the first device that cannot be opened.
-pub fn build(cfg: &DevicesConfig, clock: Clock, seed: u64) -> DeviceResult<Rig> {
+pub async fn build(cfg: &DevicesConfig, clock: Clock, seed: u64) -> DeviceResult<Rig> {
+    let mcu = match &cfg.mcu {
+        Some(m) if cfg.motor.backend == MotorBackend::Mcu => {
+            Some(McuLink::open_port(&m.port, m.baud, clock).await?)
+        }
+        _ => None,
+    };
     let m = &cfg.motor;
     let sim_cfg = SimConfig {
         seed,
@@ -53,7 +60,21 @@ pub fn build(cfg: &DevicesConfig, clock: Clock, seed: u64) -> DeviceResult<Rig> 
             m.ramp_s,
             SpeedTable::new(m.speed_table.clone()),
         )?),
-        MotorBackend::Mcu => return Err(not_yet("motor backend mcu", "the rig-MCU driver")),
+        MotorBackend::Mcu => match &mcu {
+            Some(link) => Box::new(link.motor(
+                m.duty_min,
+                m.duty_max,
+                m.ramp_s,
+                SpeedTable::new(m.speed_table.clone()),
+            )),
+            None => {
+                return Err(DeviceError::new(
+                    "motor backend mcu",
+                    ErrorKind::NotPresent,
+                    "no [devices.mcu] port configured",
+                ))
+            }
+        },
         _ => {
             uses_sim = true;
             Box::new(sm)
@@ -91,14 +112,21 @@ pub fn build(cfg: &DevicesConfig, clock: Clock, seed: u64) -> DeviceResult<Rig> 
             *tare_counts,
             clock,
         )?),
-        BalanceBackend::Mcu => return Err(not_yet("balance backend mcu", "the rig-MCU driver")),
+        BalanceBackend::Mcu => {
+            return Err(not_yet("balance backend mcu", "the MCU load-cell balance"))
+        }
         _ => {
             uses_sim = true;
             Box::new(sb)
         }
     };
     let metering: Box<dyn MeteringDrive> = match cfg.metering.backend {
-        MeteringBackend::Mcu => return Err(not_yet("metering backend mcu", "the rig-MCU driver")),
+        MeteringBackend::Mcu => {
+            return Err(not_yet(
+                "metering backend mcu",
+                "metering through the MCU (not in MCU protocol version 1)",
+            ))
+        }
         MeteringBackend::None => Box::new(ManualMetering { rpm: 0.0 }),
         _ => {
             uses_sim = true;

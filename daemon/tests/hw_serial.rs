@@ -1,0 +1,302 @@
+//! The real serial drivers against the emulators on PTY pairs.
+
+use firmware_protocol::witmotion::{Frame, StreamDecoder};
+use rig_daemon::acquisition::{record, RecordPlan};
+use rig_daemon::clock::{Clock, ClockMode};
+use rig_daemon::devices::balance_serial::{Protocol, SerialBalance};
+use rig_daemon::devices::witmotion_serial::{Link, Opener, Wt9011Serial};
+use rig_daemon::devices::{AccelSettings, Accelerometer, Balance, ErrorKind};
+use rig_daemon::emulators::{balance, pty, wt9011};
+use rig_daemon::rig::sim::{SimBench, SimConfig};
+use rig_daemon::rig::Rig;
+use std::sync::{Arc, Mutex};
+
+/// An opener that opens whatever PTY path the harness offers now, through tokio-serial.
+fn opener(path: Arc<Mutex<String>>) -> Opener {
+    Box::new(move || {
+        let p = path.lock().map(|p| p.clone()).unwrap_or_default();
+        let port =
+            tokio_serial::SerialStream::open(&tokio_serial::new(&p, 115_200)).map_err(|e| {
+                rig_daemon::devices::DeviceError::new(
+                    "test accelerometer",
+                    ErrorKind::NotPresent,
+                    e.to_string(),
+                )
+            })?;
+        Ok(Box::new(port) as Box<dyn Link>)
+    })
+}
+
+/// Yaw counters of every frame in the capture's imu lines.
+fn counters_in_capture(text: &str) -> Vec<i16> {
+    let mut dec = StreamDecoder::new();
+    let mut out = Vec::new();
+    for line in text.lines().skip(1) {
+        let v: serde_json::Value = serde_json::from_str(line).unwrap();
+        if v["dev"] == "imu" {
+            let bytes =
+                rig_daemon::acquisition::recorder::from_hex(v["hex"].as_str().unwrap()).unwrap();
+            dec.push(&bytes, |f| {
+                if let Frame::Stream(s) = f {
+                    out.push(s.angle_raw[2])
+                }
+            });
+        }
+    }
+    out
+}
+
+fn sim_rig_with(accel: Box<dyn Accelerometer>, clock: Clock) -> Rig {
+    let bench = SimBench::new(SimConfig::default(), clock);
+    let (m, _, b, w) = bench.devices();
+    Rig {
+        kind: "hardware",
+        motor: Box::new(m),
+        accelerometer: accel,
+        balance: Box::new(b),
+        metering: Box::new(w),
+        bench: Some(bench),
+    }
+}
+
+#[test]
+fn serial_stream_200_hz_for_30_s_loses_no_frame() {
+    let mode = ClockMode::Faster(10.0);
+    let rt = mode.runtime().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("serial.jsonl");
+    let (summary, log) = rt.block_on(async {
+        let clock = Clock::start(mode);
+        let pair = pty::open().unwrap();
+        let path = Arc::new(Mutex::new(pair.path.clone()));
+        let log = Arc::new(Mutex::new(wt9011::Wt9011Log::default()));
+        let program = wt9011::Wt9011Program {
+            time_scale: 10.0,
+            ..Default::default()
+        };
+        tokio::spawn(wt9011::run(pair.master, program, Arc::clone(&log)));
+        let accel = Wt9011Serial::with_opener("accelerometer pty".into(), opener(path), clock);
+        let mut rig = sim_rig_with(Box::new(accel), clock);
+        let (_tx, rx) = tokio::sync::watch::channel(false);
+        let plan = RecordPlan {
+            seconds: 30.0,
+            ..RecordPlan::default()
+        };
+        let s = record(&mut rig, &plan, &out, clock, rx).await.unwrap();
+        drop(pair.slave_keepalive);
+        let l = log.lock().unwrap().clone();
+        (s, l)
+    });
+    assert_eq!((summary.rate_hz, summary.bandwidth_hz), (200.0, 256.0));
+    assert!(
+        log.commands.contains(&(0x03, 0x0B, 0x00)),
+        "{:?}",
+        log.commands
+    );
+    assert!(log.commands.contains(&(0x1F, 0x00, 0x00)));
+    assert!(log.commands.contains(&(0x69, 0x88, 0xB5)), "unlock first");
+    let text = std::fs::read_to_string(&out).unwrap();
+    let c = counters_in_capture(&text);
+    assert!(c.len() as f64 > 29.0 * 198.6, "{} frames", c.len());
+    for w in c.windows(2) {
+        assert_eq!(
+            w[1],
+            (w[0] + 1) & 0x7FFF,
+            "frame lost between {} and {}",
+            w[0],
+            w[1]
+        );
+    }
+    assert_eq!(summary.samples as usize, c.len());
+    assert!(summary.gaps.is_empty());
+}
+
+#[test]
+fn link_dropped_and_restored_reports_the_gap() {
+    let mode = ClockMode::Faster(10.0);
+    let rt = mode.runtime().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("drop.jsonl");
+    let summary = rt.block_on(async {
+        let clock = Clock::start(mode);
+        let first = pty::open().unwrap();
+        let path = Arc::new(Mutex::new(first.path.clone()));
+        let harness_path = Arc::clone(&path);
+        tokio::spawn(async move {
+            let log = Arc::new(Mutex::new(wt9011::Wt9011Log::default()));
+            // 1000 frames at 10× (≈ 5 rig s at 200 Hz), then the link drops.
+            let p1 = wt9011::Wt9011Program {
+                time_scale: 10.0,
+                drop_after_frames: Some(1000),
+                ..Default::default()
+            };
+            wt9011::run(first.master, p1, Arc::clone(&log)).await;
+            drop(first.slave_keepalive);
+            // Down for 1 rig s, then a new port (as a re-plugged USB adapter would be).
+            tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+            let second = pty::open().unwrap();
+            *harness_path.lock().unwrap() = second.path.clone();
+            let next = log.lock().unwrap().next_index;
+            let p2 = wt9011::Wt9011Program {
+                time_scale: 10.0,
+                first_index: next,
+                ..Default::default()
+            };
+            let _keep = second.slave_keepalive;
+            wt9011::run(second.master, p2, log).await;
+        });
+        let accel = Wt9011Serial::with_opener("accelerometer pty".into(), opener(path), clock);
+        let mut rig = sim_rig_with(Box::new(accel), clock);
+        let (_tx, rx) = tokio::sync::watch::channel(false);
+        let plan = RecordPlan {
+            seconds: 12.0,
+            ..RecordPlan::default()
+        };
+        record(&mut rig, &plan, &out, clock, rx).await.unwrap()
+    });
+    assert_eq!(summary.gaps.len(), 1, "{:?}", summary.gaps);
+    let g = &summary.gaps[0];
+    assert!(g.to_s - g.from_s >= 0.9 && g.to_s - g.from_s < 5.0, "{g:?}");
+    assert!(g.reason.contains("link lost"), "{g:?}");
+    let text = std::fs::read_to_string(&out).unwrap();
+    assert!(text.contains("\"event\":\"gap\""));
+    // After the reconnect the sensor was configured again and streams at 200 Hz.
+    let c = counters_in_capture(&text);
+    assert!(c.len() as f64 > 9.0 * 198.6, "{}", c.len());
+}
+
+#[test]
+fn no_data_for_2_s_is_stale_and_mismatch_is_reported() {
+    let mode = ClockMode::Faster(10.0);
+    let rt = mode.runtime().unwrap();
+    rt.block_on(async {
+        let clock = Clock::start(mode);
+        let pair = pty::open().unwrap();
+        let log = Arc::new(Mutex::new(wt9011::Wt9011Log::default()));
+        // A unit that ignores the bandwidth command and stalls for 5 rig s after 300 frames.
+        let program = wt9011::Wt9011Program {
+            time_scale: 10.0,
+            ignore_bandwidth: true,
+            stall: Some((300, 0.5)),
+            ..Default::default()
+        };
+        tokio::spawn(wt9011::run(pair.master, program, log));
+        let mut accel = Wt9011Serial::new(&pair.path, 115_200, clock);
+        accel.connect().await.unwrap();
+        let got = accel.configure(AccelSettings::RIG_DEFAULT).await.unwrap();
+        assert_eq!(got.rate_hz, 200.0);
+        assert_eq!(
+            got.bandwidth_hz, 20.0,
+            "the read-back shows the unit kept 20 Hz"
+        );
+        let info = accel.info().await.unwrap();
+        assert_eq!(info.temperature_c, Some(23.5));
+        assert_eq!(info.battery_v, Some(3.95));
+        let mut samples = 0;
+        let err = loop {
+            match accel.next_chunk().await {
+                Ok(c) => samples += c.samples.len(),
+                Err(e) => break e,
+            }
+        };
+        assert_eq!(err.kind(), ErrorKind::Stale, "{err}");
+        assert!((290..=300).contains(&samples), "{samples}");
+        // The stall lasts 5 rig s: stale once more at most, then the stream resumes.
+        let mut resumed = None;
+        for _ in 0..3 {
+            match accel.next_chunk().await {
+                Ok(c) => {
+                    resumed = Some(c);
+                    break;
+                }
+                Err(e) => assert_eq!(e.kind(), ErrorKind::Stale),
+            }
+        }
+        let c = resumed.expect("stream resumes after the stall");
+        assert!(!c.samples.is_empty());
+        drop(pair.slave_keepalive);
+    });
+}
+
+#[test]
+fn wrong_port_names_the_device() {
+    let rt = ClockMode::Real.runtime().unwrap();
+    rt.block_on(async {
+        let mut a = Wt9011Serial::new("/dev/does-not-exist-rigd", 115_200, Clock::real());
+        let e = a.connect().await.unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::NotPresent);
+        assert!(e.to_string().contains("/dev/does-not-exist-rigd"), "{e}");
+    });
+}
+
+fn balance_case(protocol: Protocol) {
+    let mode = ClockMode::Faster(20.0);
+    let rt = mode.runtime().unwrap();
+    rt.block_on(async {
+        let clock = Clock::start(mode);
+        let pair = pty::open().unwrap();
+        let state = Arc::new(Mutex::new(balance::BalanceState {
+            gross_g: 212.5,
+            ..Default::default()
+        }));
+        tokio::spawn(balance::run(pair.master, protocol, Arc::clone(&state)));
+        let mut b = SerialBalance::open(protocol, &pair.path, 9600, clock).unwrap();
+        b.tare().await.unwrap();
+        state.lock().unwrap().gross_g = 779.31;
+        let r = b.read_stable().await.unwrap();
+        assert!((r.mass_g - 566.81).abs() < 1e-9 && r.stable, "{r:?}");
+        state.lock().unwrap().stable = false;
+        let r = b.read().await.unwrap();
+        assert!(!r.stable);
+        let e = b.read_stable().await.unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::Unstable, "{e}");
+        {
+            let mut s = state.lock().unwrap();
+            s.stable = true;
+            s.overload = true;
+        }
+        let e = b.read().await.unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::Overload, "{e}");
+        assert!(e.to_string().contains("overload"));
+        {
+            let mut s = state.lock().unwrap();
+            s.overload = false;
+            s.refuse = true;
+        }
+        let e = b.tare().await.unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::Refused, "{e}");
+        {
+            let mut s = state.lock().unwrap();
+            s.refuse = false;
+            s.garbage = true;
+        }
+        let e = b.read().await.unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::Protocol, "{e}");
+        drop(pair.slave_keepalive);
+    });
+}
+
+#[test]
+fn mt_sics_balance_over_pty() {
+    balance_case(Protocol::MtSics);
+}
+
+#[test]
+fn and_balance_over_pty() {
+    balance_case(Protocol::And);
+}
+
+#[test]
+fn silent_balance_times_out() {
+    let mode = ClockMode::Faster(20.0);
+    let rt = mode.runtime().unwrap();
+    rt.block_on(async {
+        let clock = Clock::start(mode);
+        let pair = pty::open().unwrap();
+        let mut b = SerialBalance::open(Protocol::MtSics, &pair.path, 9600, clock).unwrap();
+        let e = b.read().await.unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::Timeout, "{e}");
+        assert!(e.to_string().contains(&pair.path));
+        drop(pair);
+    });
+}
