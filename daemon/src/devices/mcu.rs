@@ -70,7 +70,13 @@ async fn io_task(
     let mut decoder: FrameDecoder<McuToHost> = FrameDecoder::new();
     let mut buf = [0u8; 256];
     let period_s = f64::from(HEARTBEAT_INTERVAL_MS) / 1000.0;
-    let mut next_beat = clock.now_s();
+    // First heartbeat at once, so that it precedes any SetDuty on the wire.
+    if let Ok(f) = encode(&HostToMcu::Heartbeat {
+        seq: seq.fetch_add(1, Ordering::SeqCst),
+    }) {
+        let _ = wr.write_all(f.as_bytes()).await;
+    }
+    let mut next_beat = clock.now_s() + period_s;
     let fail = |why: String| {
         lock(&shared).closed = Some(why);
         notify.notify_waiters();

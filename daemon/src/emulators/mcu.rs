@@ -12,8 +12,8 @@ use tokio::time::{Duration, Instant};
 /// What the emulator did, for the tests.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct McuLog {
-    /// Every duty change: (seconds since the emulator started, permille).
-    pub duty_changes: Vec<(f64, u16)>,
+    /// Every duty change: (when, permille).
+    pub duty_changes: Vec<(std::time::Instant, u16)>,
     /// Host messages received.
     pub received: Vec<HostToMcu>,
     /// Times the watchdog stopped the motor.
@@ -67,7 +67,7 @@ pub async fn run<L: AsyncRead + AsyncWrite + Unpin>(link: L, log: Arc<Mutex<McuL
         if duty != last_duty {
             last_duty = duty;
             if let Ok(mut l) = log.lock() {
-                l.duty_changes.push((start.elapsed().as_secs_f64(), duty));
+                l.duty_changes.push((std::time::Instant::now(), duty));
                 if duty == 0 && model.watchdog_tripped() {
                     l.watchdog_trips += 1;
                 }
