@@ -21,6 +21,7 @@
 //! - [`witmotion_serial`]: the WT9011DCL over a serial port (tokio-serial).
 //! - [`balance_serial`]: MT-SICS and A&D balances over a serial port.
 //! - [`hx711`]: an HX711 load cell clocked by SPI (rppal).
+//! - [`mcu`]: the rig microcontroller (motor PWM behind a heartbeat watchdog).
 //! - [`speed_table`]: the duty-to-speed table of the motor.
 
 use crate::clock::Clock;
