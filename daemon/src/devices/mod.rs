@@ -19,6 +19,7 @@
 //! # Layout
 //! - [`rpi_pwm`]: the motor on a Raspberry Pi hardware PWM channel (rppal).
 //! - [`witmotion_serial`]: the WT9011DCL over a serial port (tokio-serial).
+//! - `witmotion_ble` (feature `ble`, on by default): the WT9011DCL-BT50 over BLE (btleplug).
 //! - [`balance_serial`]: MT-SICS and A&D balances over a serial port.
 //! - [`hx711`]: an HX711 load cell clocked by SPI (rppal).
 //! - [`mcu`]: the rig microcontroller (motor PWM behind a heartbeat watchdog).
@@ -33,6 +34,8 @@ pub mod hx711;
 pub mod mcu;
 pub mod rpi_pwm;
 pub mod speed_table;
+#[cfg(feature = "ble")]
+pub mod witmotion_ble;
 pub mod witmotion_serial;
 
 /// What kind of failure a device reported; match on this, not on the message.

@@ -84,10 +84,20 @@ pub async fn build(cfg: &DevicesConfig, clock: Clock, seed: u64) -> DeviceResult
         AccelBackend::Wt9011Serial { port, baud } => {
             Box::new(Wt9011Serial::new(port, *baud, clock))
         }
+        #[cfg(feature = "ble")]
+        AccelBackend::Wt9011Ble {
+            name_prefix,
+            address,
+        } => Box::new(crate::devices::witmotion_ble::Wt9011Ble::new(
+            name_prefix,
+            address.as_deref(),
+            clock,
+        )),
+        #[cfg(not(feature = "ble"))]
         AccelBackend::Wt9011Ble { .. } => {
             return Err(not_yet(
                 "accelerometer backend wt9011-ble",
-                "BLE (btleplug)",
+                "BLE (build with feature `ble`)",
             ))
         }
         _ => {
