@@ -496,6 +496,10 @@ async fn run_loop(
                         if t >= run_s {
                             break;
                         }
+                        if t < 0.0 {
+                            // Arrived while the sensor was being configured, before the capture.
+                            continue;
+                        }
                         rec.imu(t, &c.bytes)?;
                         summary.chunks += 1;
                         summary.samples += c.samples.len() as u64;

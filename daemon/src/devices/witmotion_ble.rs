@@ -73,6 +73,8 @@ pub struct Wt9011Ble {
     stream: Option<Notifications>,
     decoder: StreamDecoder,
     replies: Vec<RegisterReply>,
+    /// Chunks with samples that arrived while waiting for a register reply.
+    held: std::collections::VecDeque<AccelChunk>,
     nominal_rate_hz: f64,
     next_index: u64,
 }
@@ -91,6 +93,7 @@ impl Wt9011Ble {
             stream: None,
             decoder: StreamDecoder::new(),
             replies: Vec::new(),
+            held: std::collections::VecDeque::new(),
             nominal_rate_hz: 200.0,
             next_index: 0,
         }
@@ -184,7 +187,11 @@ impl Wt9011Ble {
                     format!("no reply to read of register 0x{reg:02X} within 1 s"),
                 ));
             }
-            self.receive(left).await?;
+            if let Some(c) = self.receive(left).await? {
+                if !c.samples.is_empty() {
+                    self.held.push_back(c);
+                }
+            }
         }
     }
 }
@@ -319,6 +326,7 @@ impl Accelerometer for Wt9011Ble {
         self.write = Some(write);
         self.peripheral = Some(found);
         self.decoder.reset();
+        self.held.clear();
         Ok(())
     }
 
@@ -359,6 +367,9 @@ impl Accelerometer for Wt9011Ble {
     }
 
     async fn next_chunk(&mut self) -> DeviceResult<AccelChunk> {
+        if let Some(c) = self.held.pop_front() {
+            return Ok(c);
+        }
         let deadline = self.clock.now_s() + STALE_AFTER_S;
         loop {
             let left = deadline - self.clock.now_s();

@@ -97,6 +97,8 @@ pub struct Wt9011Serial {
     nominal_rate_hz: f64,
     next_index: u64,
     replies: Vec<RegisterReply>,
+    /// Chunks with samples that arrived while waiting for a register reply.
+    held: std::collections::VecDeque<AccelChunk>,
 }
 
 impl Wt9011Serial {
@@ -130,6 +132,7 @@ impl Wt9011Serial {
             nominal_rate_hz: 200.0,
             next_index: 0,
             replies: Vec::new(),
+            held: std::collections::VecDeque::new(),
         }
     }
 
@@ -231,7 +234,11 @@ impl Wt9011Serial {
                     format!("no reply to read of register 0x{reg:02X} within {REPLY_TIMEOUT_S} s; is it a WT9011 at 115200 baud?"),
                 ));
             }
-            self.read_some(left).await?;
+            if let Some(c) = self.read_some(left).await? {
+                if !c.samples.is_empty() {
+                    self.held.push_back(c);
+                }
+            }
         }
     }
 }
@@ -245,6 +252,7 @@ impl Accelerometer for Wt9011Serial {
     async fn connect(&mut self) -> DeviceResult<()> {
         self.link = Some((self.open)()?);
         self.decoder.reset();
+        self.held.clear();
         Ok(())
     }
 
@@ -293,6 +301,9 @@ impl Accelerometer for Wt9011Serial {
     }
 
     async fn next_chunk(&mut self) -> DeviceResult<AccelChunk> {
+        if let Some(c) = self.held.pop_front() {
+            return Ok(c);
+        }
         let deadline = self.clock.now_s() + STALE_AFTER_S;
         loop {
             let left = deadline - self.clock.now_s();
