@@ -300,3 +300,47 @@ fn silent_balance_times_out() {
         drop(pair);
     });
 }
+
+#[test]
+fn stale_stream_is_recorded_as_an_event() {
+    let mode = ClockMode::Faster(10.0);
+    let rt = mode.runtime().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("stale.jsonl");
+    let summary = rt.block_on(async {
+        let clock = Clock::start(mode);
+        let pair = pty::open().unwrap();
+        let log = Arc::new(Mutex::new(wt9011::Wt9011Log::default()));
+        // 5 rig s of silence after 600 frames (≈ 3 s at 200 Hz).
+        let program = wt9011::Wt9011Program {
+            time_scale: 10.0,
+            stall: Some((600, 0.5)),
+            ..Default::default()
+        };
+        tokio::spawn(wt9011::run(pair.master, program, log));
+        let accel = Wt9011Serial::new(&pair.path, 115_200, clock);
+        let mut rig = sim_rig_with(Box::new(accel), clock);
+        let (_tx, rx) = tokio::sync::watch::channel(false);
+        let plan = RecordPlan {
+            seconds: 12.0,
+            ..RecordPlan::default()
+        };
+        let s = record(&mut rig, &plan, &out, clock, rx).await.unwrap();
+        drop(pair.slave_keepalive);
+        s
+    });
+    assert!(
+        summary.warnings.iter().any(|w| w.contains("stale")),
+        "{:?}",
+        summary.warnings
+    );
+    let text = std::fs::read_to_string(&out).unwrap();
+    assert!(text.contains("\"event\":\"stale\""));
+    // Data resumed after the stall and was recorded.
+    let last_imu_t = text
+        .lines()
+        .filter(|l| l.contains("\"dev\":\"imu\"") && !l.contains("capture"))
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok()?["t"].as_f64())
+        .fold(0.0, f64::max);
+    assert!(last_imu_t > 10.0, "{last_imu_t}");
+}

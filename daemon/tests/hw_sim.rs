@@ -218,3 +218,54 @@ fn replay_rejects_a_broken_capture() {
     });
     assert!(e.contains("line 2") && e.contains("hex"), "{e}");
 }
+
+/// The replicate procedure as the campaign runner drives it, through the public API:
+/// load → settle → tare → run 30 s (motor + wheel, recorded) → stop → weigh.
+#[test]
+fn replicate_procedure_on_the_sim_rig() {
+    let dir = tempfile::tempdir().unwrap();
+    let rt = ClockMode::AsFastAsPossible.runtime().unwrap();
+    let masses: Vec<f64> = rt.block_on(async {
+        let clock = Clock::start(ClockMode::AsFastAsPossible);
+        let mut rig = Rig::sim(
+            SimConfig {
+                seed: 42,
+                hopper_g: 0.0,
+                ..SimConfig::default()
+            },
+            clock,
+        );
+        let bench = rig.bench.clone().unwrap();
+        let mut masses = Vec::new();
+        for k in 0..3 {
+            bench.empty_tray();
+            bench.load_hopper_g(1000.0);
+            clock.sleep_s(150.0).await; // leave 2–3 min
+            rig.balance.tare().await.unwrap();
+            let (_tx, rx) = tokio::sync::watch::channel(false);
+            let plan = RecordPlan {
+                seconds: 30.0,
+                target_rpm: 3500.0,
+                metering_rpm: 30.0,
+                ..RecordPlan::default()
+            };
+            let out = dir.path().join(format!("rep{k}.jsonl"));
+            let s = record(&mut rig, &plan, &out, clock, rx).await.unwrap();
+            assert!((s.achieved_rpm.unwrap() - 3500.0).abs() <= 35.0);
+            let weighed = rig.balance.read_stable().await.unwrap();
+            masses.push(weighed.mass_g);
+            // Whatever stayed in the hopper is emptied before the next load.
+            let left = bench.hopper_g();
+            bench.load_hopper_g(-left);
+        }
+        masses
+    });
+    for m in &masses {
+        // 566.808 g mean, SD 20.6 g: well inside ±5 SD, and different replicate to replicate.
+        assert!((m - 566.808).abs() < 5.0 * 20.565, "{masses:?}");
+    }
+    assert!(
+        masses.windows(2).all(|w| (w[0] - w[1]).abs() > 1e-6),
+        "{masses:?}"
+    );
+}

@@ -218,10 +218,16 @@ async fn accel_task(
     settings: AccelSettings,
     clock: Clock,
     tx: mpsc::Sender<AccelEvent>,
+    mut quit: watch::Receiver<bool>,
 ) -> Box<dyn Accelerometer> {
     let mut last_t = clock.now_s();
     loop {
-        match dev.next_chunk().await {
+        let next = tokio::select! {
+            biased;
+            _ = quit.changed() => break,
+            r = dev.next_chunk() => r,
+        };
+        match next {
             Ok(c) => {
                 last_t = c.t_host_s;
                 if tx.send(AccelEvent::Chunk(c)).await.is_err() {
@@ -237,7 +243,7 @@ async fn accel_task(
                 let _ = dev.disconnect().await;
                 let mut attempt = 0;
                 loop {
-                    if tx.is_closed() {
+                    if tx.is_closed() || *quit.borrow() {
                         return dev;
                     }
                     clock.sleep_s(backoff_s(attempt)).await;
@@ -270,12 +276,19 @@ async fn balance_task(
     period_s: f64,
     clock: Clock,
     tx: mpsc::Sender<DeviceResult<BalanceReading>>,
+    mut quit: watch::Receiver<bool>,
 ) -> Box<dyn Balance> {
     let mut next = clock.now_s();
     loop {
         next += period_s;
-        clock.sleep_until_s(next).await;
-        let r = dev.read().await;
+        let r = tokio::select! {
+            biased;
+            _ = quit.changed() => break,
+            r = async {
+                clock.sleep_until_s(next).await;
+                dev.read().await
+            } => r,
+        };
         if tx.send(r).await.is_err() {
             break;
         }
@@ -365,12 +378,14 @@ async fn run(
     let (btx, mut brx) = mpsc::channel(64);
     let accel = std::mem::replace(&mut rig.accelerometer, Box::new(InUse));
     let balance = std::mem::replace(&mut rig.balance, Box::new(InUse));
-    let a_task = tokio::spawn(accel_task(accel, got, clock, atx));
+    let (quit_tx, quit_rx) = watch::channel(false);
+    let a_task = tokio::spawn(accel_task(accel, got, clock, atx, quit_rx.clone()));
     let b_task = tokio::spawn(balance_task(
         balance,
         plan.balance_period_s.max(0.01),
         clock,
         btx,
+        quit_rx,
     ));
 
     let loop_result = run_loop(
@@ -387,11 +402,10 @@ async fn run(
         &mut warnings,
     )
     .await;
-    // Give the devices back (the tasks end once their channel is closed).
+    // Give the devices back: the tasks end at their next await point and return them.
+    let _ = quit_tx.send(true);
     drop(arx);
     drop(brx);
-    a_task.abort();
-    b_task.abort();
     let _ = rig.metering.set_speed_rpm(0.0).await;
     let _ = rig.motor.stop().await;
     if let Ok(a) = a_task.await {
