@@ -123,6 +123,31 @@ fn bad_device_config_names_the_device() {
             "{e}"
         );
     }
+    std::fs::write(
+        &cfg,
+        "[devices.accelerometer]\nbackend = \"wt9011-serial\"\nport = \"/dev/rigd-no-such-port\"\n",
+    )
+    .unwrap();
+    let o = rigd(&["devices", "--config", cfg.to_str().unwrap(), "--probe"]);
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("accelerometer wt9011-serial /dev/rigd-no-such-port")
+            && e.contains("cannot open serial port"),
+        "{e}"
+    );
+    std::fs::write(
+        &cfg,
+        "[devices.balance]\nbackend = \"mt-sics\"\nport = \"/dev/rigd-no-such-port\"\n",
+    )
+    .unwrap();
+    let o = rigd(&["devices", "--config", cfg.to_str().unwrap(), "--probe"]);
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("balance backend mt-sics /dev/rigd-no-such-port"),
+        "{e}"
+    );
     let o = rigd(&["devices", "--probe"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(String::from_utf8_lossy(&o.stdout).contains("probe accelerometer  ok: 200 Hz"));

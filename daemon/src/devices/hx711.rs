@@ -153,6 +153,27 @@ mod tests {
     }
 
     #[test]
+    fn off_a_pi_says_so() {
+        if std::path::Path::new("/dev/spidev0.0").exists() {
+            return; // an SPI bus is there: nothing to assert without an HX711
+        }
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        let e = rt.block_on(async { Hx711::open(0, 0.01, 0, Clock::real()).err() });
+        let e = e
+            .map(|e| (e.kind(), e.to_string()))
+            .unwrap_or((ErrorKind::Io, String::new()));
+        assert_eq!(e.0, ErrorKind::NotPresent);
+        assert!(
+            e.1.contains("balance backend hx711") && e.1.contains("SPI bus 0"),
+            "{}",
+            e.1
+        );
+    }
+
+    #[test]
     fn decodes_signed_24_bit() {
         for v in [0, 1, -1, 8_388_607, -8_388_608, 123_456, -654_321] {
             assert_eq!(decode(&encode(v)), v);
