@@ -2,16 +2,26 @@
 //!
 //! # Layout
 //! - [`accel`]: accelerometer samples as received, the one input of the analysis.
+//! - [`acquisition`]: runs the devices, records rig-capture/1, closed-loop speed control.
 //! - [`analysis`]: vibration frequency and amplitude from an [`accel::AccelRecord`].
 //! - [`capture`]: recorded captures (rig-capture/1, raw bytes, WitMotion CSV), read and written.
 //! - [`cli`]: the `rigd` command line, one module per subcommand.
+//! - [`clock`]: real, N× faster and as-fast-as-possible clocks.
+//! - [`devices`]: device traits and real drivers.
+//! - [`emulators`]: device emulators on PTYs, driven through the real drivers in tests.
+//! - [`rig`]: the simulated, replay and hardware rigs.
 //! - [`stats`]: descriptive statistics, Levene, ANOVA, Tukey, Welch, Games–Howell (`rigd stats`).
 //! - [`synth`]: synthetic captures with known truth, for tests and demos.
 #![forbid(unsafe_code)]
 
 pub mod accel;
+pub mod acquisition;
 pub mod analysis;
 pub mod capture;
 pub mod cli;
+pub mod clock;
+pub mod devices;
+pub mod emulators;
+pub mod rig;
 pub mod stats;
 pub mod synth;
