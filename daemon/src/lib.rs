@@ -10,6 +10,7 @@
 //! - [`devices`]: device traits and real drivers.
 //! - [`emulators`]: device emulators on PTYs, driven through the real drivers in tests.
 //! - [`rig`]: the simulated, replay and hardware rigs.
+//! - [`rng`]: the seedable PRNG of every simulation (synthetic captures, the simulated rig).
 //! - [`stats`]: descriptive statistics, Levene, ANOVA, Tukey, Welch, Games–Howell (`rigd stats`).
 //! - [`synth`]: synthetic captures with known truth, for tests and demos.
 #![forbid(unsafe_code)]
@@ -23,5 +24,6 @@ pub mod clock;
 pub mod devices;
 pub mod emulators;
 pub mod rig;
+pub mod rng;
 pub mod stats;
 pub mod synth;

@@ -1,7 +1,8 @@
 //! The btleplug driver, for real, against a fake BlueZ on a private D-Bus: python3-dbusmock's
 //! `bluez5` template plus the sensor's GATT objects (tests/support/fake_bluez.py). Needs
 //! `dbus-daemon` and python3-dbusmock (Debian: dbus, python3-dbusmock; `.ci/run` installs
-//! them); without them the test says so and passes vacuously.
+//! them). Without them the test says so and passes, except when the environment variable `CI`
+//! is set: CI installs them, so there a missing tool fails the test instead of hiding it.
 #![cfg(feature = "ble")]
 
 use firmware_protocol::witmotion::{Frame, StreamDecoder};
@@ -32,7 +33,13 @@ fn have_tools() -> bool {
 #[test]
 fn ble_stream_through_btleplug_on_fake_bluez() {
     if !have_tools() {
-        eprintln!("SKIPPED: needs /usr/bin/dbus-daemon and python3-dbusmock");
+        let why =
+            "needs /usr/bin/dbus-daemon and python3-dbusmock (Debian: dbus, python3-dbusmock)";
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI is set but the fake BlueZ cannot run: {why}; .ci/run installs them"
+        );
+        eprintln!("SKIPPED: {why}");
         return;
     }
     let mut daemon = Command::new("/usr/bin/dbus-daemon")

@@ -3,7 +3,7 @@
 use firmware_protocol::witmotion::{Frame, StreamDecoder};
 use rig_daemon::acquisition::{record, RecordPlan};
 use rig_daemon::clock::{Clock, ClockMode};
-use rig_daemon::devices::balance_serial::{Protocol, SerialBalance};
+use rig_daemon::devices::balance_serial::{Dialect, SerialBalance};
 use rig_daemon::devices::witmotion_serial::{Link, Opener, Wt9011Serial};
 use rig_daemon::devices::{AccelSettings, Accelerometer, Balance, ErrorKind};
 use rig_daemon::emulators::{balance, pty, wt9011};
@@ -34,8 +34,7 @@ fn counters_in_capture(text: &str) -> Vec<i16> {
     for line in text.lines().skip(1) {
         let v: serde_json::Value = serde_json::from_str(line).unwrap();
         if v["dev"] == "imu" {
-            let bytes =
-                rig_daemon::acquisition::recorder::from_hex(v["hex"].as_str().unwrap()).unwrap();
+            let bytes = rig_daemon::capture::rig::decode_hex(v["hex"].as_str().unwrap()).unwrap();
             dec.push(&bytes, |f| {
                 if let Frame::Stream(s) = f {
                     out.push(s.angle_raw[2])
@@ -229,7 +228,7 @@ fn wrong_port_names_the_device() {
     });
 }
 
-fn balance_case(protocol: Protocol) {
+fn balance_case(protocol: Dialect) {
     let mode = ClockMode::Faster(20.0);
     let rt = mode.runtime().unwrap();
     rt.block_on(async {
@@ -278,12 +277,12 @@ fn balance_case(protocol: Protocol) {
 
 #[test]
 fn mt_sics_balance_over_pty() {
-    balance_case(Protocol::MtSics);
+    balance_case(Dialect::MtSics);
 }
 
 #[test]
 fn and_balance_over_pty() {
-    balance_case(Protocol::And);
+    balance_case(Dialect::And);
 }
 
 #[test]
@@ -293,7 +292,7 @@ fn silent_balance_times_out() {
     rt.block_on(async {
         let clock = Clock::start(mode);
         let pair = pty::open().unwrap();
-        let mut b = SerialBalance::open(Protocol::MtSics, &pair.path, 9600, clock).unwrap();
+        let mut b = SerialBalance::open(Dialect::MtSics, &pair.path, 9600, clock).unwrap();
         let e = b.read().await.unwrap_err();
         assert_eq!(e.kind(), ErrorKind::Timeout, "{e}");
         assert!(e.to_string().contains(&pair.path));

@@ -1,6 +1,7 @@
 //! The acquisition core: runs the devices of a [`Rig`] for a fixed time, records every stream
-//! as rig-capture/1, estimates frequency and amplitude every second and holds the motor speed in
-//! closed loop.
+//! as rig-capture/1 (with [`crate::capture::CaptureWriter`], the format `rigd analyze` reads),
+//! estimates frequency and amplitude every second ([`tacho`], on [`crate::analysis`]) and holds
+//! the motor speed in closed loop.
 //!
 //! One tokio task per streaming device (accelerometer, balance) feeds a bounded channel; the run
 //! loop owns the motor and the recorder. Control and live estimates are driven by the *data*:
@@ -12,6 +13,7 @@
 //! motor: normal end, error, panic, task cancellation) and watches a stop signal (Ctrl-C and
 //! SIGTERM in `rigd record`).
 
+use crate::capture::{CaptureHeader, CaptureWriter};
 use crate::clock::Clock;
 use crate::devices::{
     AccelChunk, AccelSettings, Accelerometer, Balance, BalanceReading, DeviceError, DeviceResult,
@@ -19,15 +21,24 @@ use crate::devices::{
 };
 use crate::rig::Rig;
 use serde::Serialize;
-use serde_json::json;
-use std::path::Path;
+use serde_json::{json, Map, Value};
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
 use tokio::sync::{mpsc, watch};
 
-pub mod recorder;
 pub mod tacho;
 
-use recorder::{Recorder, RecorderError};
-use tacho::{estimate_tone, RateEstimator};
+use tacho::Tachometer;
+
+/// Length of the window of each live estimate, s.
+pub const LIVE_WINDOW_S: f64 = 1.0;
+
+/// Round a time to the microseconds the capture keeps, so that a replay of the capture sees
+/// exactly the times the run used.
+fn round_us(t_s: f64) -> f64 {
+    (t_s * 1e6).round() / 1e6
+}
 
 /// What a recording run does.
 #[derive(Debug, Clone, PartialEq)]
@@ -125,11 +136,65 @@ pub enum AcquisitionError {
     #[error(transparent)]
     Device(#[from] DeviceError),
     /// Writing the capture failed.
-    #[error(transparent)]
-    Recorder(#[from] RecorderError),
+    #[error("capture {path}: {source}")]
+    Capture {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
     /// A plan value is out of range.
     #[error("record plan: {0}")]
     Plan(String),
+}
+
+/// The capture being written: [`CaptureWriter`] on a buffered file, errors naming the file.
+struct Recorder {
+    path: PathBuf,
+    out: CaptureWriter<BufWriter<File>>,
+}
+
+impl Recorder {
+    fn create(path: &Path, header: &CaptureHeader) -> Result<Self, AcquisitionError> {
+        let fail = |source| AcquisitionError::Capture {
+            path: path.to_path_buf(),
+            source,
+        };
+        let file = File::create(path).map_err(fail)?;
+        let out = CaptureWriter::new(BufWriter::new(file), header).map_err(fail)?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            out,
+        })
+    }
+
+    fn fail(&self, source: std::io::Error) -> AcquisitionError {
+        AcquisitionError::Capture {
+            path: self.path.clone(),
+            source,
+        }
+    }
+
+    /// One accelerometer chunk as received, at `t_s` (already rounded with [`round_us`]).
+    fn imu(&mut self, t_s: f64, bytes: &[u8]) -> Result<(), AcquisitionError> {
+        self.out.write_chunk(t_s, bytes).map_err(|e| self.fail(e))
+    }
+
+    /// A line of another device (`balance`, `control`, `motor`, `event`).
+    fn other(&mut self, t_s: f64, dev: &str, fields: Value) -> Result<(), AcquisitionError> {
+        let fields = match fields {
+            Value::Object(m) => m,
+            _ => Map::new(),
+        };
+        self.out
+            .write_device_line(t_s.max(0.0), dev, fields)
+            .map_err(|e| self.fail(e))
+    }
+
+    /// Flush and fsync: a checkpoint (once a second) and the end of the run.
+    fn sync(&mut self) -> Result<(), AcquisitionError> {
+        self.out.flush_and_sync().map_err(|e| self.fail(e))
+    }
 }
 
 enum AccelEvent {
@@ -356,16 +421,23 @@ async fn run(
         tracing::warn!("{msg}");
         warnings.push(msg);
     }
-    let mut header = plan.header.clone();
-    header.insert("rig".into(), json!(rig.kind));
-    header.insert("sensor".into(), json!("WT9011DCL-BT50"));
-    header.insert("rate_hz".into(), json!(got.rate_hz));
-    header.insert("bandwidth_hz".into(), json!(got.bandwidth_hz));
-    header.insert("target_rpm".into(), json!(plan.target_rpm));
-    header.insert("metering_rpm".into(), json!(plan.metering_rpm));
-    header.insert("seconds".into(), json!(plan.seconds));
-    header.insert("closed_loop".into(), json!(plan.closed_loop));
-    let mut rec = Recorder::create(out, header)?;
+    let mut header = CaptureHeader::new(crate::capture::rig::DEFAULT_IMU_DEV);
+    header.sensor = Some("WT9011DCL-BT50".into());
+    header.rate_hz = Some(got.rate_hz);
+    header.bandwidth_hz = Some(got.bandwidth_hz);
+    header.extra = plan.header.clone();
+    header.extra.insert("rig".into(), json!(rig.kind));
+    header
+        .extra
+        .insert("target_rpm".into(), json!(plan.target_rpm));
+    header
+        .extra
+        .insert("metering_rpm".into(), json!(plan.metering_rpm));
+    header.extra.insert("seconds".into(), json!(plan.seconds));
+    header
+        .extra
+        .insert("closed_loop".into(), json!(plan.closed_loop));
+    let mut rec = Recorder::create(out, &header)?;
 
     // Replayed chunks carry the original run's times (its start is 0): keep them as they are.
     let t0 = if rig.kind == "replay" {
@@ -415,13 +487,25 @@ async fn run(
         rig.balance = b;
     }
     let _ = rig.accelerometer.disconnect().await;
-    let mut summary = loop_result?;
+    let mut summary = match loop_result {
+        Ok(s) => s,
+        Err(e) => {
+            // Keep what was recorded up to the failure, then report the failure.
+            let _ = rec.other(
+                clock.now_s() - t0,
+                "event",
+                json!({"event": "end", "error": e.to_string()}),
+            );
+            let _ = rec.sync();
+            return Err(e);
+        }
+    };
     rec.other(
         clock.now_s() - t0,
         "event",
         json!({"event": "end", "interrupted": summary.interrupted}),
     )?;
-    rec.finish()?;
+    rec.sync()?;
     summary.warnings.extend(warnings);
     Ok(summary)
 }
@@ -474,8 +558,7 @@ async fn run_loop(
         "motor",
         json!({"event": "ramp done", "duty": duty, "target_rpm": plan.target_rpm}),
     )?;
-    let mut rate = RateEstimator::new(got.rate_hz);
-    let mut window: Vec<(f64, [i16; 3])> = Vec::new();
+    let mut tacho = Tachometer::new(got.rate_hz);
     let mut next_tick = 1.0;
     let run_s = end_t - t0;
     let hard_stop = end_t + 3.0;
@@ -492,18 +575,23 @@ async fn run_loop(
                 let Some(ev) = ev else { break };
                 match ev {
                     AccelEvent::Chunk(c) => {
-                        // Rounded as the recorder writes it, so that a replay sees the same times.
-                        let t = recorder::round_t(c.t_host_s - t0);
+                        // Rounded as the capture keeps it, so that a replay sees the same times.
+                        let t = round_us(c.t_host_s - t0);
                         while t >= next_tick && next_tick < run_s {
-                            let est = tick(rig, plan, &clock, next_tick, ramp_end, &rate, &window, &mut duty).await?;
-                            rec.other(next_tick, "control", json!({
+                            let (est, no_tone) = tick(rig, plan, next_tick, ramp_end, &tacho, &mut duty).await?;
+                            let mut line = json!({
                                 "target_rpm": plan.target_rpm,
                                 "measured_rpm": est.speed_rpm,
                                 "frequency_hz": est.frequency_hz,
                                 "amplitude_mm": est.amplitude_mm,
                                 "duty": est.duty,
                                 "sample_rate_hz": est.sample_rate_hz,
-                            }))?;
+                            });
+                            if let (Some(why), Value::Object(m)) = (no_tone, &mut line) {
+                                m.insert("no_tone".into(), json!(why));
+                            }
+                            rec.other(next_tick, "control", line)?;
+                            rec.sync()?;
                             summary.estimates.push(est);
                             next_tick += 1.0;
                         }
@@ -517,17 +605,7 @@ async fn run_loop(
                         rec.imu(t, &c.bytes)?;
                         summary.chunks += 1;
                         summary.samples += c.samples.len() as u64;
-                        if let Some(last) = c.samples.last() {
-                            rate.push(last.index, t);
-                        }
-                        let n = c.samples.len();
-                        for (k, s) in c.samples.iter().enumerate() {
-                            window.push((t - (n - 1 - k) as f64 / got.rate_hz, s.acc_raw));
-                        }
-                        let keep_from = t - 1.5;
-                        if window.first().is_some_and(|w| w.0 < keep_from - 1.0) {
-                            window.retain(|w| w.0 >= keep_from);
-                        }
+                        tacho.push(t, &c.samples);
                     }
                     AccelEvent::Gap(g) => {
                         let g = Gap { from_s: g.from_s - t0, to_s: g.to_s - t0, reason: g.reason };
@@ -550,7 +628,7 @@ async fn run_loop(
                 match r {
                     Some(Ok(r)) => {
                         let t = r.t_s - t0;
-                        if t < run_s {
+                        if (0.0..run_s).contains(&t) {
                             rec.other(t, "balance", json!({"text": r.raw, "mass_g": r.mass_g, "stable": r.stable}))?;
                             summary.last_balance = Some(BalanceReading { t_s: t, ..r });
                         }
@@ -581,26 +659,27 @@ async fn run_loop(
     Ok(summary)
 }
 
-#[allow(clippy::too_many_arguments)]
+/// The second-`t_s` estimate and trim. The estimate is `None` when the analysis finds no tone
+/// (motor off: "no clear vibration tone") or cannot analyse the window (too few samples after a
+/// gap, the ramp's sweep); the reason comes back beside it for the control line. Neither stops
+/// the run: the loop just does not trim that second.
 async fn tick(
     rig: &mut Rig,
     plan: &RecordPlan,
-    _clock: &Clock,
     t_s: f64,
     ramp_end: f64,
-    rate: &RateEstimator,
-    window: &[(f64, [i16; 3])],
+    tacho: &Tachometer,
     duty: &mut f64,
-) -> Result<LiveEstimate, AcquisitionError> {
-    let fs = rate.rate_hz();
-    let samples: Vec<[i16; 3]> = window
-        .iter()
-        .filter(|w| w.0 >= t_s - 1.0 && w.0 < t_s)
-        .map(|w| w.1)
-        .collect();
-    let tone = estimate_tone(&samples, fs, 5.0, 95.0);
+) -> Result<(LiveEstimate, Option<String>), AcquisitionError> {
+    let fs = tacho.rate_hz();
+    let (tone, no_tone) = match tacho.estimate(LIVE_WINDOW_S) {
+        Ok(t) => (Some(t), None),
+        Err(e) => (None, Some(e.to_string())),
+    };
     let speed = tone.map(|t| t.frequency_hz * 60.0);
-    if plan.closed_loop && plan.target_rpm > 0.0 && t_s >= ramp_end + 1.0 {
+    // Trim only on a window that starts 1 s after the ramp (the motor's lag has settled): a
+    // window over the end of the ramp reads low and the trim would overshoot.
+    if plan.closed_loop && plan.target_rpm > 0.0 && t_s - LIVE_WINDOW_S >= ramp_end + 1.0 {
         if let Some(meas) = speed.filter(|s| *s > 0.2 * plan.target_rpm) {
             let m = &rig.motor;
             let correction = m.duty_for_rpm(plan.target_rpm) - m.duty_for_rpm(meas);
@@ -609,12 +688,13 @@ async fn tick(
             *duty = rig.motor.duty().await?;
         }
     }
-    Ok(LiveEstimate {
+    let estimate = LiveEstimate {
         t_s,
         frequency_hz: tone.map(|t| t.frequency_hz),
         speed_rpm: speed,
         amplitude_mm: tone.map(|t| t.amplitude_mm),
         duty: *duty,
         sample_rate_hz: fs,
-    })
+    };
+    Ok((estimate, no_tone))
 }

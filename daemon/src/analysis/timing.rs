@@ -186,15 +186,20 @@ fn find_steps(points: &[(f64, f64)], slope: f64, block_samples: f64) -> Vec<Step
 
 /// Estimate the timeline from the record's arrivals; `None` when they cannot give a rate.
 pub fn from_arrivals(record: &AccelRecord) -> Option<Timeline> {
-    let arrivals: Vec<&Arrival> = record
-        .arrivals
+    from_arrival_list(&record.arrivals, record.len())
+}
+
+/// [`from_arrivals`] for arrivals without their samples (e.g. a live rate estimate that keeps
+/// only sample counts): `samples` is the number of samples the arrivals cover.
+pub fn from_arrival_list(arrivals: &[Arrival], samples: usize) -> Option<Timeline> {
+    let arrivals: Vec<&Arrival> = arrivals
         .iter()
         .filter(|a| a.samples > 0 && a.t_host_s.is_finite())
         .collect();
     if arrivals.len() < 8 {
         return None;
     }
-    let n = record.len();
+    let n = samples;
     let last_index = |a: &Arrival| (a.first_sample + a.samples).min(n).saturating_sub(1);
     // Keep arrivals in order of sample index (they are, from any recorder).
     let base: Vec<(f64, f64)> = arrivals

@@ -1,153 +1,86 @@
 //! Balances over a serial port: Mettler Toledo MT-SICS and A&D.
 //!
-//! MT-SICS: `S` (stable), `SI` (immediate), `T` (tare), `Z` (zero), CR LF; replies
-//! `S S     100.00 g` (status S stable, D dynamic), `S I` not executable, `S +` overload,
-//! `S -` underload, `ES`/`ET`/`EL` errors. A&D: `S`, `Q`, `T`, CR LF; replies
-//! `ST,+00123.45  g` (ST stable, US unstable, OL overload, QT count), `EC,Exx` errors.
-//! Every reply becomes a reading or a typed [`DeviceError`] (overload, refused, protocol).
-//! (The reply parsing here is small and local; it moves onto `firmware_protocol`'s balance
-//! parsers once those land.)
+//! The wire format is `firmware_protocol::balance`'s: commands are [`MtSicsCommand`] /
+//! [`AndCommand`] bytes, replies are split by its [`LineSplitter`] and parsed by
+//! [`parse_mt_sics`] / [`parse_and`] into a [`BalanceReply`]. This module owns the I/O around
+//! them (port, reply timeout, waiting for stability) and turns every reply into a reading or a
+//! typed [`DeviceError`]: overload, underload, refused (an error or "not executable" reply), or
+//! protocol (a line that is not a reply of the configured dialect, a count instead of a mass).
+//!
+//! Commands used: MT-SICS `SI` (read now), `S` (stable), `T` (tare); A&D `Q`, `S`, `T`.
 
 use super::witmotion_serial::Link;
 use super::{Balance, BalanceReading, DeviceError, DeviceResult, ErrorKind};
 use crate::clock::Clock;
 use async_trait::async_trait;
+pub use firmware_protocol::balance::Dialect;
+use firmware_protocol::balance::{
+    parse_and, parse_mt_sics, AndCommand, BalanceReply, BalanceStatus, LineSplitter, MtSicsCommand,
+    ACK,
+};
+use std::collections::VecDeque;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
 /// Reply timeout, rig seconds.
 pub const REPLY_TIMEOUT_S: f64 = 2.0;
 /// How long [`Balance::read_stable`] waits for stability, rig seconds.
 pub const STABLE_TIMEOUT_S: f64 = 10.0;
+/// Longest reply line kept, bytes (longer ones are garbage).
+pub const MAX_LINE: usize = 128;
 
-/// The balance's protocol.
+/// What a command asks for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Protocol {
-    /// Mettler Toledo MT-SICS level 0/1.
-    MtSics,
-    /// A&D (GX/GF/FX series).
-    And,
+enum Ask {
+    /// The weight now.
+    Read,
+    /// The next stable weight.
+    ReadStable,
+    /// Tare.
+    Tare,
 }
 
-/// A parsed reply.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Reply {
-    /// A weight.
-    Weight {
-        /// Mass, g.
-        mass_g: f64,
-        /// Stable?
-        stable: bool,
-    },
-    /// Command done (tare, zero).
-    Ack,
-    /// The balance says overload.
-    Overload,
-    /// The balance says underload.
-    Underload,
-    /// The balance refused the command (with its code).
-    Refused(String),
-}
-
-fn to_grams(value: f64, unit: &str) -> Option<f64> {
-    match unit {
-        "g" => Some(value),
-        "kg" => Some(value * 1000.0),
-        "mg" => Some(value / 1000.0),
-        _ => None,
-    }
-}
-
-/// Parse one MT-SICS reply line (without CR LF); `Err` says why it is not MT-SICS.
-pub fn parse_mt_sics(line: &str) -> Result<Reply, String> {
-    let t: Vec<&str> = line.split_whitespace().collect();
-    match t.as_slice() {
-        ["ES"] | ["ET"] | ["EL"] => Ok(Reply::Refused(t[0].to_string())),
-        [_, "I"] => Ok(Reply::Refused(format!("{} I (not executable now)", t[0]))),
-        [_, "+"] => Ok(Reply::Overload),
-        [_, "-"] => Ok(Reply::Underload),
-        ["Z", "A"] | ["T", "A"] => Ok(Reply::Ack),
-        [id, status @ ("S" | "D"), value, unit] if matches!(*id, "S" | "SI" | "T") => {
-            let v: f64 = value
-                .parse()
-                .map_err(|_| format!("value {value:?} is not a number"))?;
-            let g = to_grams(v, unit).ok_or_else(|| format!("unit {unit:?} is not a mass unit"))?;
-            if *id == "T" {
-                return Ok(Reply::Ack);
-            }
-            Ok(Reply::Weight {
-                mass_g: g,
-                stable: *status == "S",
-            })
+impl Ask {
+    fn bytes(self, dialect: Dialect) -> &'static [u8] {
+        match (dialect, self) {
+            (Dialect::MtSics, Ask::Read) => MtSicsCommand::WeighImmediately.encode(),
+            (Dialect::MtSics, Ask::ReadStable) => MtSicsCommand::WeighStable.encode(),
+            (Dialect::MtSics, Ask::Tare) => MtSicsCommand::Tare.encode(),
+            (Dialect::And, Ask::Read) => AndCommand::WeighImmediately.encode(),
+            (Dialect::And, Ask::ReadStable) => AndCommand::WeighStable.encode(),
+            (Dialect::And, Ask::Tare) => AndCommand::Tare.encode(),
         }
-        _ => Err(format!("{line:?} is not an MT-SICS reply")),
+    }
+
+    /// The command word, as sent without its CR LF.
+    fn word(self, dialect: Dialect) -> &'static str {
+        std::str::from_utf8(self.bytes(dialect))
+            .unwrap_or("?")
+            .trim_end()
     }
 }
 
-/// Parse one A&D reply line.
-pub fn parse_and(line: &str) -> Result<Reply, String> {
-    let l = line.trim();
-    if l == "\u{6}" || l.is_empty() {
-        return Ok(Reply::Ack);
-    }
-    if let Some(code) = l.strip_prefix("EC,") {
-        return Ok(Reply::Refused(code.to_string()));
-    }
-    let (head, rest) = l
-        .split_once(',')
-        .ok_or_else(|| format!("{line:?} is not an A&D reply"))?;
-    match head {
-        "OL" => {
-            if rest.trim_start().starts_with('-') {
-                Ok(Reply::Underload)
-            } else {
-                Ok(Reply::Overload)
-            }
-        }
-        "ST" | "US" | "QT" => {
-            let rest = rest.trim();
-            let split = rest
-                .find(|c: char| !(c.is_ascii_digit() || c == '.' || c == '+' || c == '-'))
-                .unwrap_or(rest.len());
-            let (num, unit) = rest.split_at(split);
-            let v: f64 = num
-                .parse()
-                .map_err(|_| format!("value {num:?} is not a number"))?;
-            let unit = unit.trim();
-            if head == "QT" {
-                return Err(format!(
-                    "{line:?}: the balance is in counting mode (PC), set it to grams"
-                ));
-            }
-            let g = to_grams(v, unit).ok_or_else(|| format!("unit {unit:?} is not a mass unit"))?;
-            Ok(Reply::Weight {
-                mass_g: g,
-                stable: head == "ST",
-            })
-        }
-        _ => Err(format!("{line:?} is not an A&D reply")),
+/// The backend name of a dialect in rig-config and messages.
+pub fn backend_name(dialect: Dialect) -> &'static str {
+    match dialect {
+        Dialect::MtSics => "mt-sics",
+        Dialect::And => "and",
     }
 }
 
 /// A balance on a serial link.
 pub struct SerialBalance {
     name: String,
-    protocol: Protocol,
+    dialect: Dialect,
     link: Box<dyn Link>,
     clock: Clock,
-    buf: Vec<u8>,
+    splitter: LineSplitter<MAX_LINE>,
+    lines: VecDeque<Vec<u8>>,
 }
 
 impl SerialBalance {
     /// Open the port.
-    pub fn open(protocol: Protocol, path: &str, baud: u32, clock: Clock) -> DeviceResult<Self> {
-        let name = format!(
-            "balance backend {} {path}",
-            if protocol == Protocol::MtSics {
-                "mt-sics"
-            } else {
-                "and"
-            }
-        );
+    pub fn open(dialect: Dialect, path: &str, baud: u32, clock: Clock) -> DeviceResult<Self> {
+        let name = format!("balance backend {} {path}", backend_name(dialect));
         let port =
             tokio_serial::SerialStream::open(&tokio_serial::new(path, baud)).map_err(|e| {
                 DeviceError::new(
@@ -156,17 +89,18 @@ impl SerialBalance {
                     format!("cannot open serial port: {e}; check the port path and permissions"),
                 )
             })?;
-        Ok(Self::with_link(protocol, name, Box::new(port), clock))
+        Ok(Self::with_link(dialect, name, Box::new(port), clock))
     }
 
     /// A balance over any link (tests: a PTY pair end).
-    pub fn with_link(protocol: Protocol, name: String, link: Box<dyn Link>, clock: Clock) -> Self {
+    pub fn with_link(dialect: Dialect, name: String, link: Box<dyn Link>, clock: Clock) -> Self {
         Self {
             name,
-            protocol,
+            dialect,
             link,
             clock,
-            buf: Vec::new(),
+            splitter: LineSplitter::new(),
+            lines: VecDeque::new(),
         }
     }
 
@@ -174,84 +108,126 @@ impl SerialBalance {
         DeviceError::new(self.name.clone(), kind, detail)
     }
 
-    async fn command(&mut self, cmd: &str) -> DeviceResult<Reply> {
-        self.buf.clear();
-        let bytes = format!("{cmd}\r\n");
-        let name = self.name.clone();
-        self.link.write_all(bytes.as_bytes()).await.map_err(|e| {
-            DeviceError::new(name.clone(), ErrorKind::Disconnected, format!("write: {e}"))
-        })?;
+    /// Send `ask` and wait for one reply line; the reply and the line as received.
+    async fn command(&mut self, ask: Ask) -> DeviceResult<(BalanceReply, String)> {
+        // Whatever came in before this command answers an earlier one (or nothing).
+        self.lines.clear();
+        self.splitter.reset();
+        let word = ask.word(self.dialect);
+        self.link
+            .write_all(ask.bytes(self.dialect))
+            .await
+            .map_err(|e| self.err(ErrorKind::Disconnected, format!("write: {e}")))?;
         let _ = self.link.flush().await;
         let deadline = self.clock.now_s() + REPLY_TIMEOUT_S;
         loop {
-            if let Some(pos) = self.buf.iter().position(|&b| b == b'\n' || b == 0x06) {
-                let line: Vec<u8> = self.buf.drain(..=pos).collect();
-                let text = String::from_utf8_lossy(&line);
-                let text = text.trim_end_matches(['\r', '\n']);
-                if text.trim().is_empty() && line != [0x06] {
-                    continue;
-                }
-                let parsed = match self.protocol {
-                    Protocol::MtSics => parse_mt_sics(text),
-                    Protocol::And => parse_and(text),
+            if let Some(line) = self.lines.pop_front() {
+                let parsed = match self.dialect {
+                    Dialect::MtSics => parse_mt_sics(&line),
+                    Dialect::And => parse_and(&line),
                 };
-                return parsed.map_err(|why| {
-                    self.err(
+                let text = String::from_utf8_lossy(&line).trim().to_string();
+                return match parsed {
+                    Ok(reply) => Ok((reply, text)),
+                    Err(why) => Err(self.err(
                         ErrorKind::Protocol,
-                        format!("{why}; is it the right protocol and baud rate?"),
-                    )
-                });
+                        format!(
+                            "reply {text:?} to {word:?}: {why}; is it the right protocol ({}) and baud rate?",
+                            backend_name(self.dialect)
+                        ),
+                    )),
+                };
+            }
+            // A&D may send its acknowledge byte alone, without CR LF.
+            if self.dialect == Dialect::And && self.splitter.pending() == [ACK] {
+                self.splitter.reset();
+                return Ok((BalanceReply::Acknowledged, "<ACK>".into()));
             }
             let left = deadline - self.clock.now_s();
             let mut chunk = [0u8; 256];
-            match self.clock.timeout(left.max(0.0), self.link.read(&mut chunk)).await {
-                None => return Err(self.err(ErrorKind::Timeout, format!("no reply to {cmd:?} within {REPLY_TIMEOUT_S} s; check cable, port and baud rate"))),
+            match self
+                .clock
+                .timeout(left.max(0.0), self.link.read(&mut chunk))
+                .await
+            {
+                None => {
+                    return Err(self.err(
+                        ErrorKind::Timeout,
+                        format!(
+                            "no reply to {word:?} within {REPLY_TIMEOUT_S} s; check cable, port and baud rate"
+                        ),
+                    ))
+                }
                 Some(Ok(0)) => return Err(self.err(ErrorKind::Disconnected, "link closed")),
                 Some(Ok(n)) => {
-                    self.buf.extend_from_slice(&chunk[..n]);
-                    if self.buf.len() > 4096 {
-                        return Err(self.err(ErrorKind::Protocol, "more than 4 KiB without a line end: garbage on the line?"));
+                    let lines = &mut self.lines;
+                    let before = self.splitter.stats().overlong_lines;
+                    self.splitter
+                        .push(&chunk[..n], |l| lines.push_back(l.to_vec()));
+                    if self.splitter.stats().overlong_lines > before && self.lines.is_empty() {
+                        return Err(self.err(
+                            ErrorKind::Protocol,
+                            format!(
+                                "a line longer than {MAX_LINE} bytes in reply to {word:?}: garbage on the line?"
+                            ),
+                        ));
                     }
                 }
-                Some(Err(e)) => return Err(self.err(ErrorKind::Disconnected, format!("read: {e}"))),
+                Some(Err(e)) => {
+                    return Err(self.err(ErrorKind::Disconnected, format!("read: {e}")))
+                }
             }
         }
     }
 
-    fn reading(&self, reply: Reply, raw_cmd: &str) -> DeviceResult<BalanceReading> {
+    /// A weight reply as a reading; anything else as the error it means.
+    fn reading(&self, reply: BalanceReply, raw: String, ask: Ask) -> DeviceResult<BalanceReading> {
         match reply {
-            Reply::Weight { mass_g, stable } => Ok(BalanceReading {
-                t_s: self.clock.now_s(),
-                mass_g,
-                stable,
-                raw: match self.protocol {
-                    Protocol::MtSics => {
-                        format!("S {} {:>10.2} g", if stable { "S" } else { "D" }, mass_g)
-                    }
-                    Protocol::And => {
-                        format!("{},{:+09.2}  g", if stable { "ST" } else { "US" }, mass_g)
-                    }
-                },
-            }),
-            other => Err(self.reply_error(other, raw_cmd)),
+            BalanceReply::Reading(r) => match r.grams() {
+                Some(mass_g) => Ok(BalanceReading {
+                    t_s: self.clock.now_s(),
+                    mass_g,
+                    stable: r.stable,
+                    raw,
+                }),
+                None => Err(self.err(
+                    ErrorKind::Protocol,
+                    format!(
+                        "{raw:?}: the balance reports in {:?}, not a mass; set it to grams",
+                        r.unit.symbol()
+                    ),
+                )),
+            },
+            other => Err(self.reply_error(other, &raw, ask)),
         }
     }
 
-    fn reply_error(&self, reply: Reply, cmd: &str) -> DeviceError {
+    fn reply_error(&self, reply: BalanceReply, raw: &str, ask: Ask) -> DeviceError {
+        let word = ask.word(self.dialect);
         match reply {
-            Reply::Overload => self.err(ErrorKind::Overload, "overload: take mass off the pan"),
-            Reply::Underload => self.err(ErrorKind::Underload, "underload: is the pan in place?"),
-            Reply::Refused(code) => self.err(
-                ErrorKind::Refused,
-                format!("command {cmd:?} refused ({code})"),
-            ),
-            Reply::Ack => self.err(
+            BalanceReply::Status { status, .. } => match status {
+                BalanceStatus::Overload => {
+                    self.err(ErrorKind::Overload, "overload: take mass off the pan")
+                }
+                BalanceStatus::Underload => {
+                    self.err(ErrorKind::Underload, "underload: is the pan in place?")
+                }
+                BalanceStatus::NotExecutable => self.err(
+                    ErrorKind::Refused,
+                    format!("command {word:?} not executable now ({raw})"),
+                ),
+                BalanceStatus::Error(kind) => self.err(
+                    ErrorKind::Refused,
+                    format!("command {word:?} refused ({raw}: {kind:?})"),
+                ),
+            },
+            BalanceReply::Reading(_) => self.err(
                 ErrorKind::Protocol,
-                format!("acknowledgement where a weight was expected for {cmd:?}"),
+                format!("weight {raw:?} where an acknowledgement was expected for {word:?}"),
             ),
-            Reply::Weight { .. } => self.err(
+            _ => self.err(
                 ErrorKind::Protocol,
-                format!("weight where an acknowledgement was expected for {cmd:?}"),
+                format!("{raw:?} where a weight was expected for {word:?}"),
             ),
         }
     }
@@ -264,17 +240,18 @@ impl Balance for SerialBalance {
     }
 
     async fn tare(&mut self) -> DeviceResult<()> {
-        match self.command("T").await? {
-            Reply::Ack => Ok(()),
-            other => Err(self.reply_error(other, "T")),
+        let (reply, raw) = self.command(Ask::Tare).await?;
+        match reply {
+            BalanceReply::Tared(_) | BalanceReply::Zeroed | BalanceReply::Acknowledged => Ok(()),
+            other => Err(self.reply_error(other, &raw, Ask::Tare)),
         }
     }
 
     async fn read_stable(&mut self) -> DeviceResult<BalanceReading> {
         let deadline = self.clock.now_s() + STABLE_TIMEOUT_S;
         loop {
-            let r = self.command("S").await?;
-            let reading = self.reading(r, "S")?;
+            let (reply, raw) = self.command(Ask::ReadStable).await?;
+            let reading = self.reading(reply, raw, Ask::ReadStable)?;
             if reading.stable {
                 return Ok(reading);
             }
@@ -289,63 +266,97 @@ impl Balance for SerialBalance {
     }
 
     async fn read(&mut self) -> DeviceResult<BalanceReading> {
-        let cmd = if self.protocol == Protocol::MtSics {
-            "SI"
-        } else {
-            "Q"
-        };
-        let r = self.command(cmd).await?;
-        self.reading(r, cmd)
+        let (reply, raw) = self.command(Ask::Read).await?;
+        self.reading(reply, raw, Ask::Read)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::clock::ClockMode;
 
-    #[test]
-    fn mt_sics_replies() {
-        assert_eq!(
-            parse_mt_sics("S S     100.00 g"),
-            Ok(Reply::Weight {
-                mass_g: 100.0,
-                stable: true
-            })
-        );
-        assert_eq!(
-            parse_mt_sics("S D      0.566 kg"),
-            Ok(Reply::Weight {
-                mass_g: 566.0,
-                stable: false
-            })
-        );
-        assert_eq!(parse_mt_sics("S +"), Ok(Reply::Overload));
-        assert_eq!(parse_mt_sics("S -"), Ok(Reply::Underload));
-        assert!(matches!(parse_mt_sics("S I"), Ok(Reply::Refused(_))));
-        assert!(matches!(parse_mt_sics("EL"), Ok(Reply::Refused(_))));
-        assert_eq!(parse_mt_sics("T S      12.00 g"), Ok(Reply::Ack));
-        assert!(parse_mt_sics("hello").is_err());
+    /// One command against canned reply bytes on an in-memory link.
+    fn ask(dialect: Dialect, reply: &[u8], what: Ask) -> (DeviceResult<BalanceReading>, Vec<u8>) {
+        let rt = ClockMode::Faster(50.0).runtime().unwrap();
+        rt.block_on(async {
+            let clock = Clock::start(ClockMode::Faster(50.0));
+            let (ours, mut theirs) = tokio::io::duplex(1024);
+            theirs.write_all(reply).await.unwrap();
+            let mut b =
+                SerialBalance::with_link(dialect, "balance test".into(), Box::new(ours), clock);
+            let r = match what {
+                Ask::Tare => b.tare().await.map(|()| BalanceReading {
+                    t_s: 0.0,
+                    mass_g: 0.0,
+                    stable: true,
+                    raw: "tared".into(),
+                }),
+                Ask::Read => b.read().await,
+                Ask::ReadStable => b.read_stable().await,
+            };
+            drop(b);
+            let mut sent = Vec::new();
+            let _ = theirs.read_to_end(&mut sent).await;
+            (r, sent)
+        })
     }
 
     #[test]
-    fn and_replies() {
-        assert_eq!(
-            parse_and("ST,+00123.45  g"),
-            Ok(Reply::Weight {
-                mass_g: 123.45,
-                stable: true
-            })
-        );
-        assert_eq!(
-            parse_and("US,-00001.20  g"),
-            Ok(Reply::Weight {
-                mass_g: -1.2,
-                stable: false
-            })
-        );
-        assert_eq!(parse_and("OL,+9999999  g"), Ok(Reply::Overload));
-        assert!(matches!(parse_and("EC,E11"), Ok(Reply::Refused(_))));
-        assert!(parse_and("QT,+00000123 PC").is_err());
-        assert!(parse_and("garbage").is_err());
+    fn mt_sics_replies_become_readings_and_typed_errors() {
+        let (r, sent) = ask(Dialect::MtSics, b"S D      0.566 kg\r\n", Ask::Read);
+        let r = r.unwrap();
+        assert_eq!(sent, b"SI\r\n");
+        assert!((r.mass_g - 566.0).abs() < 1e-9 && !r.stable, "{r:?}");
+        assert_eq!(r.raw, "S D      0.566 kg");
+        let (e, _) = ask(Dialect::MtSics, b"S +\r\n", Ask::Read);
+        assert_eq!(e.unwrap_err().kind(), ErrorKind::Overload);
+        let (e, _) = ask(Dialect::MtSics, b"S -\r\n", Ask::Read);
+        assert_eq!(e.unwrap_err().kind(), ErrorKind::Underload);
+        let (e, _) = ask(Dialect::MtSics, b"S I\r\n", Ask::Read);
+        assert_eq!(e.unwrap_err().kind(), ErrorKind::Refused);
+        let (e, _) = ask(Dialect::MtSics, b"EL\r\n", Ask::Tare);
+        assert_eq!(e.unwrap_err().kind(), ErrorKind::Refused);
+        let (ok, sent) = ask(Dialect::MtSics, b"T S      12.00 g\r\n", Ask::Tare);
+        assert!(ok.is_ok() && sent == b"T\r\n");
+        let (e, _) = ask(Dialect::MtSics, b"hello\r\n", Ask::Read);
+        let e = e.unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::Protocol);
+        assert!(e.to_string().contains("hello"), "{e}");
+    }
+
+    #[test]
+    fn and_replies_become_readings_and_typed_errors() {
+        let (r, sent) = ask(Dialect::And, b"ST,+00123.45  g\r\n", Ask::ReadStable);
+        let r = r.unwrap();
+        assert_eq!(sent, b"S\r\n");
+        assert!((r.mass_g - 123.45).abs() < 1e-9 && r.stable, "{r:?}");
+        let (e, _) = ask(Dialect::And, b"OL,+9999999E+19\r\n", Ask::Read);
+        assert_eq!(e.unwrap_err().kind(), ErrorKind::Overload);
+        let (e, _) = ask(Dialect::And, b"EC,E11\r\n", Ask::Tare);
+        assert_eq!(e.unwrap_err().kind(), ErrorKind::Refused);
+        // Counting mode is not a mass.
+        let (e, _) = ask(Dialect::And, b"QT,+00000123 PC\r\n", Ask::Read);
+        let e = e.unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::Protocol);
+        assert!(e.to_string().contains("grams"), "{e}");
+        // The acknowledge byte, with or without CR LF.
+        let (ok, sent) = ask(Dialect::And, &[ACK], Ask::Tare);
+        assert!(ok.is_ok() && sent == b"T\r\n", "{ok:?}");
+        let (ok, _) = ask(Dialect::And, b"\x06\r\n", Ask::Tare);
+        assert!(ok.is_ok(), "{ok:?}");
+        // An MT-SICS reply to an A&D driver: wrong dialect configured.
+        let (e, _) = ask(Dialect::And, b"S S     100.00 g\r\n", Ask::Read);
+        let e = e.unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::Protocol);
+        assert!(e.to_string().contains("right protocol (and)"), "{e}");
+    }
+
+    #[test]
+    fn a_line_that_never_ends_is_garbage() {
+        let (e, _) = ask(Dialect::MtSics, &[b'x'; 400], Ask::Read);
+        let e = e.unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::Protocol, "{e}");
+        assert!(e.to_string().contains("longer than"), "{e}");
     }
 }

@@ -5,7 +5,7 @@
 use super::sim::{SimBench, SimConfig};
 use super::Rig;
 use crate::clock::Clock;
-use crate::devices::balance_serial::{Protocol, SerialBalance};
+use crate::devices::balance_serial::{Dialect, SerialBalance};
 use crate::devices::hx711::Hx711;
 use crate::devices::mcu::McuLink;
 use crate::devices::rpi_pwm::RpiPwmMotor;
@@ -107,10 +107,10 @@ pub async fn build(cfg: &DevicesConfig, clock: Clock, seed: u64) -> DeviceResult
     };
     let balance: Box<dyn Balance> = match &cfg.balance.backend {
         BalanceBackend::MtSics { port, baud } => {
-            Box::new(SerialBalance::open(Protocol::MtSics, port, *baud, clock)?)
+            Box::new(SerialBalance::open(Dialect::MtSics, port, *baud, clock)?)
         }
         BalanceBackend::And { port, baud } => {
-            Box::new(SerialBalance::open(Protocol::And, port, *baud, clock)?)
+            Box::new(SerialBalance::open(Dialect::And, port, *baud, clock)?)
         }
         BalanceBackend::Hx711 {
             spi_bus,

@@ -6,7 +6,6 @@ use crate::devices::{Accelerometer, Balance, MeteringDrive, Motor};
 
 pub mod hardware;
 pub mod replay;
-pub mod rng;
 pub mod sim;
 
 /// Which rig a run is on.

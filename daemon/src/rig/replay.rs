@@ -5,7 +5,8 @@
 //! them (they cannot change the recording). Because the acquisition core is driven by the data,
 //! a replay reproduces the original run's estimates and control trace exactly.
 
-use crate::acquisition::recorder::from_hex;
+use crate::capture::rig::{CaptureLine, RigCaptureReader};
+use crate::capture::CaptureError;
 use crate::clock::Clock;
 use crate::devices::{
     AccelChunk, AccelInfo, AccelSample, AccelSettings, Accelerometer, Balance, BalanceReading,
@@ -13,9 +14,15 @@ use crate::devices::{
 };
 use async_trait::async_trait;
 use firmware_protocol::witmotion::{Frame, StreamDecoder};
+use std::io::BufRead;
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
+
+/// Rate assumed when the header does not say, Hz.
+const DEFAULT_RATE_HZ: f64 = 200.0;
+/// Bandwidth assumed when the header does not say, Hz.
+const DEFAULT_BANDWIDTH_HZ: f64 = 256.0;
 
 /// Why a capture cannot be replayed.
 #[derive(Debug, thiserror::Error)]
@@ -39,6 +46,28 @@ pub enum ReplayError {
         /// What is wrong.
         detail: String,
     },
+    /// The capture reader refused the file as a whole (empty, not a capture).
+    #[error("replay: {0}")]
+    Capture(CaptureError),
+}
+
+impl From<CaptureError> for ReplayError {
+    fn from(e: CaptureError) -> Self {
+        match e {
+            CaptureError::Malformed { at, problem } => match at.line {
+                Some(line) => ReplayError::Format {
+                    path: at.path,
+                    line,
+                    detail: match at.column {
+                        Some(c) => format!("column {c}: {problem}"),
+                        None => problem,
+                    },
+                },
+                None => ReplayError::Capture(CaptureError::Malformed { at, problem }),
+            },
+            other => ReplayError::Capture(other),
+        }
+    }
 }
 
 /// A recorded capture in memory.
@@ -58,89 +87,64 @@ impl Recording {
     /// Read a capture file.
     pub fn load(path: &Path) -> Result<Self, ReplayError> {
         let shown = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ReplayError::Read {
+        let file = std::fs::File::open(path).map_err(|source| ReplayError::Read {
             path: shown.clone(),
             source,
         })?;
-        Self::parse(&text, &shown)
+        Self::read(std::io::BufReader::new(file), &shown)
     }
 
     /// Parse capture text; `origin` names it in errors.
     pub fn parse(text: &str, origin: &str) -> Result<Self, ReplayError> {
-        let fail = |line: usize, detail: String| ReplayError::Format {
-            path: origin.to_string(),
-            line,
-            detail,
-        };
+        Self::read(text.as_bytes(), origin)
+    }
+
+    /// Read a capture with [`RigCaptureReader`]: the accelerometer's chunks and the balance
+    /// lines (`{"t":..,"dev":"balance","text":..,"mass_g":..,"stable":..}`); other lines
+    /// (control, events) are what the replayed run will produce again, and are skipped.
+    pub fn read(input: impl BufRead, origin: &str) -> Result<Self, ReplayError> {
+        let mut reader = RigCaptureReader::new(origin, input)?;
+        let header = reader.header();
         let mut rec = Recording {
-            rate_hz: 200.0,
-            bandwidth_hz: 256.0,
+            rate_hz: header.rate_hz.unwrap_or(DEFAULT_RATE_HZ),
+            bandwidth_hz: header.bandwidth_hz.unwrap_or(DEFAULT_BANDWIDTH_HZ),
             ..Default::default()
         };
-        let mut saw_header = false;
-        for (k, line) in text.lines().enumerate() {
-            let n = k + 1;
-            if line.trim().is_empty() {
-                continue;
-            }
-            let v: serde_json::Value =
-                serde_json::from_str(line).map_err(|e| fail(n, format!("not JSON: {e}")))?;
-            if let Some(c) = v.get("capture") {
-                if c != "rig-capture/1" {
-                    return Err(fail(
-                        n,
-                        format!("capture {c}: only rig-capture/1 can be replayed"),
-                    ));
-                }
-                rec.rate_hz = v.get("rate_hz").and_then(|r| r.as_f64()).unwrap_or(200.0);
-                rec.bandwidth_hz = v
-                    .get("bandwidth_hz")
-                    .and_then(|r| r.as_f64())
-                    .unwrap_or(256.0);
-                saw_header = true;
-                continue;
-            }
-            if !saw_header {
-                return Err(fail(n, "no rig-capture/1 header before the data".into()));
-            }
-            let t = v
-                .get("t")
-                .and_then(|t| t.as_f64())
-                .filter(|t| t.is_finite());
-            match v.get("dev").and_then(|d| d.as_str()) {
-                Some("imu") => {
-                    let t = t.ok_or_else(|| fail(n, "imu line without a time `t`".into()))?;
-                    let hex = v
-                        .get("hex")
-                        .and_then(|h| h.as_str())
-                        .ok_or_else(|| fail(n, "imu line without `hex`".into()))?;
-                    let bytes = from_hex(hex).ok_or_else(|| fail(n, "`hex` is not hex".into()))?;
-                    rec.imu.push((t, bytes));
-                }
-                Some("balance") => {
-                    let t = t.ok_or_else(|| fail(n, "balance line without a time `t`".into()))?;
-                    let raw = v
-                        .get("text")
-                        .and_then(|x| x.as_str())
-                        .unwrap_or_default()
-                        .to_string();
-                    let mass_g = v.get("mass_g").and_then(|m| m.as_f64()).unwrap_or(f64::NAN);
-                    if !mass_g.is_finite() {
+        while let Some(line) = reader.next_line()? {
+            match line {
+                CaptureLine::Chunk {
+                    t_host_s, bytes, ..
+                } => rec.imu.push((t_host_s, bytes)),
+                CaptureLine::Other(o) if o.dev == "balance" => {
+                    let t_s = o.t_host_s.ok_or_else(|| ReplayError::Format {
+                        path: origin.to_string(),
+                        line: o.line,
+                        detail: "balance line without a time `t`".into(),
+                    })?;
+                    let Some(mass_g) = o
+                        .fields
+                        .get("mass_g")
+                        .and_then(|m| m.as_f64())
+                        .filter(|m| m.is_finite())
+                    else {
                         continue;
-                    }
-                    let stable = v.get("stable").and_then(|s| s.as_bool()).unwrap_or(false);
+                    };
+                    let field = |k: &str| o.fields.get(k);
                     rec.balance.push(BalanceReading {
-                        t_s: t,
+                        t_s,
                         mass_g,
-                        stable,
-                        raw,
+                        stable: field("stable").and_then(|s| s.as_bool()).unwrap_or(false),
+                        raw: field("text")
+                            .and_then(|x| x.as_str())
+                            .unwrap_or_default()
+                            .to_string(),
                     });
                 }
-                _ => {}
+                CaptureLine::Other(_) => {}
             }
         }
-        if !saw_header {
-            return Err(fail(1, "no rig-capture/1 header".into()));
+        for w in reader.take_warnings() {
+            tracing::warn!("replay: {w}");
         }
         Ok(rec)
     }

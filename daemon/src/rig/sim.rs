@@ -17,14 +17,15 @@
 //!   interpolated between the study's CVs (4.303 %, 3.580 %, 3.628 %);
 //! - balance: tray mass less tare, 0.01 g resolution, stable once no mass arrived for 1 s.
 
-use super::rng::SimRng;
 use crate::clock::Clock;
 use crate::devices::speed_table::SpeedTable;
 use crate::devices::{
     AccelChunk, AccelInfo, AccelSample, AccelSettings, Accelerometer, Balance, BalanceReading,
     DeviceError, DeviceResult, ErrorKind, MeteringDrive, Motor, MotorStopper,
 };
+use crate::rng::SplitMix64;
 use async_trait::async_trait;
+use firmware_protocol::balance::{write_mt_sics, BalanceReply, Unit};
 use firmware_protocol::witmotion::{StreamFrame, STANDARD_GRAVITY_MS2};
 use std::sync::{Arc, Mutex, MutexGuard};
 
@@ -109,7 +110,7 @@ pub fn cv_at(rpm: f64) -> f64 {
 struct State {
     cfg: SimConfig,
     table: SpeedTable,
-    rng: SimRng,
+    rng: SplitMix64,
     t_s: f64,
     duty: f64,
     motor_rpm: f64,
@@ -195,7 +196,7 @@ impl SimBench {
     pub fn new(cfg: SimConfig, clock: Clock) -> Self {
         let state = State {
             table: SpeedTable::new(cfg.speed_table.clone()),
-            rng: SimRng::new(cfg.seed),
+            rng: SplitMix64::new(cfg.seed),
             t_s: clock.now_s(),
             duty: 0.0,
             motor_rpm: 0.0,
@@ -468,7 +469,19 @@ impl SimBalance {
         let s = self.bench.advanced();
         let mass_g = ((s.tray_g - s.tare_g) * 100.0).round() / 100.0;
         let stable = s.t_s - s.last_mass_in_s >= 1.0;
-        let raw = format!("S {} {:>10.2} g", if stable { "S" } else { "D" }, mass_g);
+        // The reply an MT-SICS balance would give, as its codec writes it.
+        let reply = BalanceReply::Reading(firmware_protocol::balance::BalanceReading {
+            value: mass_g,
+            unit: Unit::Gram,
+            stable,
+            decimals: 2,
+        });
+        let mut buf = [0u8; 64];
+        let raw = write_mt_sics(&reply, &mut buf)
+            .ok()
+            .and_then(|n| std::str::from_utf8(&buf[..n]).ok())
+            .map(|t| t.trim_end().to_string())
+            .unwrap_or_default();
         BalanceReading {
             t_s: s.t_s,
             mass_g,

@@ -19,9 +19,7 @@
 // Index loops over the three axes read better than iterator chains in this numeric code.
 #![allow(clippy::needless_range_loop)]
 
-mod rng;
-
-pub use rng::SplitMix64;
+pub use crate::rng::SplitMix64;
 
 use crate::accel::{AccelRecord, ByteStreamRecorder};
 use crate::analysis::Axes;
