@@ -1,5 +1,28 @@
-//! The discrete-element digital twin of the vibrating urea hopper.
+//! The discrete-element (DEM) digital twin of the vibrating urea hopper.
 //!
 //! # Layout
-//! (the DEM engine arrives with its own issue.)
+//! - [`material`]: materials, per-pair interactions, derived Hertz–Mindlin constants, Rayleigh step.
+//! - [`contact`]: the contact laws (Hertz–Mindlin no-slip, JKR, rolling friction) as one kernel.
+//! - [`geometry`]: walls (planes, boxes, cylinders, STL meshes) and their kinematic motion.
+//! - [`engine`]: the simulation: state, neighbour list, time loop, checks.
+//! - [`io`]: LAMMPS data files, VTK and CSV output, checkpoints.
+//! - [`bench`]: the LIGGGHTS peer benchmark case.
 #![forbid(unsafe_code)]
+
+pub mod bench;
+pub mod contact;
+pub mod engine;
+pub mod error;
+pub mod geometry;
+pub mod io;
+pub mod material;
+pub mod math;
+mod par;
+
+pub use contact::{History, RollingModel};
+pub use engine::{
+    Counters, LeavePolicy, Load, ParticleInit, Particles, SimConfig, Simulation, TimeStep,
+};
+pub use error::SimError;
+pub use geometry::{Motion, Rotation, Shape, Sinusoid, TriMesh, Wall};
+pub use material::{Interaction, Material, MaterialTable, PairCoeffs};

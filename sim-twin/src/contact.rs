@@ -1,0 +1,281 @@
+//! The contact laws: Hertz–Mindlin (no slip) with restitution damping and tangential history,
+//! Hertz–Mindlin with JKR cohesion (EDEM's form), and the two rolling-friction models.
+//!
+//! One kernel, [`contact_force`], serves particle–particle and particle–wall contacts: the caller
+//! supplies the geometry ([`ContactGeom`]) and the pair's [`PairCoeffs`]; the kernel updates the
+//! contact's [`History`] and returns the force and torque on the particle.
+//!
+//! Conventions: `n` is the unit normal pointing from the other body towards this particle, `δ` is
+//! the overlap (> 0 when pressed together; JKR keeps attraction down to the cut-off δc < 0).
+//! Friction bound: |Ft| ≤ μs·Fn with Fn the total normal force (elastic + damping) clamped at 0;
+//! with JKR the bound is μs·max(Fn + 3πγR*, 0) (Thornton–Yin's "Fn + 2·F_pull-off", so friction
+//! survives under adhesive tension). Rolling friction uses the same Fn as the friction bound.
+
+use crate::material::PairCoeffs;
+use crate::math::{add, cross, dot, norm, norm2, scale, sub, V3};
+
+/// Rolling-friction model (one for the whole simulation).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RollingModel {
+    /// No rolling resistance.
+    None,
+    /// EDEM's standard (type A) constant directional torque τi = −μr Fn Ri ω̂i. Like EDEM's, it
+    /// flips sign with ω at rest (chatter); use [`RollingModel::Epsd`] where that matters.
+    ConstantTorque,
+    /// Elastic–plastic spring–dashpot (Ai et al. 2011, model C): a rolling spring
+    /// kr = 2.25 Sn μr² R*² on the relative rolling rotation, capped at μr Fn R*, with a dashpot of
+    /// `damping_ratio` × 2√(Ir kr) while the spring is below the cap. At rest the spring holds
+    /// the torque, so it does not chatter.
+    Epsd {
+        /// Rolling viscous damping ratio ηr (Ai et al. use 0.3).
+        damping_ratio: f64,
+    },
+}
+
+/// What a contact remembers from step to step.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct History {
+    /// Tangential spring displacement ξt, m (in the tangent plane).
+    pub tangential_m: V3,
+    /// EPSD rolling spring torque, N·m (unused by the other rolling models).
+    pub rolling_nm: V3,
+}
+
+impl History {
+    /// Forget the contact (it has opened).
+    #[inline(always)]
+    pub fn clear(&mut self) {
+        *self = History::default();
+    }
+}
+
+/// Geometry and kinematics of one contact, seen from the particle the force acts on.
+#[derive(Debug, Clone, Copy)]
+pub struct ContactGeom {
+    /// Unit normal, from the other body towards this particle.
+    pub n: V3,
+    /// Overlap δ, m.
+    pub overlap_m: f64,
+    /// Reduced radius R*, m (wall: the particle radius).
+    pub r_star_m: f64,
+    /// Reduced mass m*, kg (wall: the particle mass).
+    pub m_star_kg: f64,
+    /// Distance from this particle's centre to the contact point, m.
+    pub arm_m: f64,
+    /// This particle's radius Ri, m (type A torque arm).
+    pub radius_m: f64,
+    /// Velocity of this particle's surface minus the other's, at the contact point, m/s.
+    pub v_rel: V3,
+    /// This particle's angular velocity, rad/s.
+    pub omega: V3,
+    /// This particle's angular velocity minus the other body's, rad/s.
+    pub omega_rel: V3,
+    /// Effective rolling inertia Ir, kg·m² (EPSD only).
+    pub rolling_inertia: f64,
+}
+
+/// Force and torque on the particle from one contact.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ContactOut {
+    /// Force, N.
+    pub force: V3,
+    /// Torque about the particle centre, N·m.
+    pub torque: V3,
+    /// Normal force (signed: < 0 attractive), N.
+    pub normal_force_n: f64,
+}
+
+/// JKR contact radius a (m) for overlap δ (m), on the stable branch, by Newton on √a.
+/// `k` = √(4πγ/E*). Returns `None` below the cut-off branch turning point (no real root).
+#[inline]
+pub fn jkr_contact_radius_m(overlap_m: f64, r_star_m: f64, k: f64) -> Option<f64> {
+    // δ = s⁴/R − k s with s = √a; f(s) convex, start right of the root (see module docs).
+    let s_turn = (k * r_star_m / 4.0).cbrt();
+    let mut s = if overlap_m > 0.0 {
+        (2.0 * r_star_m * overlap_m)
+            .sqrt()
+            .sqrt()
+            .max((2.0 * k * r_star_m).cbrt())
+    } else {
+        (2.0 * k * r_star_m).cbrt()
+    };
+    for _ in 0..40 {
+        let s3 = s * s * s;
+        let f = s3 * s / r_star_m - k * s - overlap_m;
+        let fp = 4.0 * s3 / r_star_m - k;
+        if fp <= 0.0 {
+            return None;
+        }
+        let ds = f / fp;
+        s -= ds;
+        if ds.abs() <= 1e-13 * s {
+            break;
+        }
+    }
+    if s < s_turn || !s.is_finite() {
+        return None;
+    }
+    Some(s * s)
+}
+
+/// JKR force (N, > 0 repulsive) at contact radius `a_m`.
+#[inline]
+pub fn jkr_force_n(a_m: f64, r_star_m: f64, e_star_pa: f64, surface_energy: f64) -> f64 {
+    let pi = std::f64::consts::PI;
+    -4.0 * (pi * surface_energy * e_star_pa).sqrt() * a_m.powf(1.5)
+        + 4.0 * e_star_pa * a_m * a_m * a_m / (3.0 * r_star_m)
+}
+
+/// Evaluate one contact: updates `hist` (tangential spring, rolling spring) and returns the
+/// force and torque on the particle. The caller decides the contact exists (δ > 0, or δ > δc
+/// with JKR) and clears the history when it opens.
+#[inline(always)]
+pub fn contact_force(
+    c: &PairCoeffs,
+    rolling: RollingModel,
+    g: &ContactGeom,
+    hist: &mut History,
+    dt_s: f64,
+) -> ContactOut {
+    let n = g.n;
+    let delta = g.overlap_m;
+    let r_star = g.r_star_m;
+    let gamma = c.surface_energy_j_per_m2;
+
+    // normal: elastic part and contact radius
+    let (f_el, a, bound_offset) = if gamma > 0.0 {
+        let k = (4.0 * std::f64::consts::PI * gamma / c.e_star_pa).sqrt();
+        match jkr_contact_radius_m(delta, r_star, k) {
+            Some(a) if a >= c.jkr_cutoff_radius_m(r_star) => (
+                jkr_force_n(a, r_star, c.e_star_pa, gamma),
+                a,
+                3.0 * std::f64::consts::PI * gamma * r_star,
+            ),
+            _ => return ContactOut::default(),
+        }
+    } else {
+        if delta <= 0.0 {
+            return ContactOut::default();
+        }
+        let a = (r_star * delta).sqrt();
+        (4.0 / 3.0 * c.e_star_pa * a * delta, a, 0.0)
+    };
+    let sn = 2.0 * c.e_star_pa * a;
+    let damp_n = c.damping_factor * (sn * g.m_star_kg).sqrt();
+    let vn = dot(g.v_rel, n);
+    let fn_total = f_el - damp_n * vn;
+    let fn_bound = (fn_total + bound_offset).max(0.0);
+
+    // tangential: spring history kept in the tangent plane, magnitude preserved
+    let vt = sub(g.v_rel, scale(n, vn));
+    let st = 8.0 * c.g_star_pa * a;
+    let damp_t = c.damping_factor * c.st_over_sn_sqrt * (sn * g.m_star_kg).sqrt();
+    let mut xi = hist.tangential_m;
+    let xi_n = dot(xi, n);
+    if xi_n != 0.0 {
+        let before = norm2(xi);
+        xi = sub(xi, scale(n, xi_n));
+        let after = norm2(xi);
+        if after > 0.0 {
+            xi = scale(xi, (before / after).sqrt());
+        }
+    }
+    xi = add(xi, scale(vt, dt_s));
+    let mut ft = sub(scale(xi, -st), scale(vt, damp_t));
+    let ft_max = c.static_friction * fn_bound;
+    let ft2 = norm2(ft);
+    if ft2 > ft_max * ft_max {
+        let ftn = ft2.sqrt();
+        ft = scale(ft, ft_max / ftn);
+        // spring consistent with the sliding force (LIGGGHTS's choice)
+        xi = if st > 0.0 {
+            scale(add(ft, scale(vt, damp_t)), -1.0 / st)
+        } else {
+            [0.0; 3]
+        };
+    }
+    hist.tangential_m = xi;
+
+    let force = add(scale(n, fn_total), ft);
+    // contact point at −arm·n from the centre
+    let mut torque = cross(scale(n, -g.arm_m), ft);
+
+    match rolling {
+        RollingModel::None => {}
+        RollingModel::ConstantTorque => {
+            let w = norm(g.omega);
+            if w > 0.0 && c.rolling_friction > 0.0 {
+                let s = -c.rolling_friction * fn_bound * g.radius_m / w;
+                torque = add(torque, scale(g.omega, s));
+            }
+        }
+        RollingModel::Epsd { damping_ratio } => {
+            if c.rolling_friction > 0.0 {
+                let wr = g.omega_rel;
+                let wr_t = sub(wr, scale(n, dot(wr, n)));
+                let kr = 2.25 * sn * c.rolling_friction * c.rolling_friction * r_star * r_star;
+                let mut m = hist.rolling_nm;
+                let mn = dot(m, n);
+                if mn != 0.0 {
+                    let before = norm2(m);
+                    m = sub(m, scale(n, mn));
+                    let after = norm2(m);
+                    if after > 0.0 {
+                        m = scale(m, (before / after).sqrt());
+                    }
+                }
+                m = sub(m, scale(wr_t, kr * dt_s));
+                let m_max = c.rolling_friction * fn_bound * r_star;
+                let mm = norm(m);
+                let mut total = m;
+                if mm > m_max {
+                    m = if mm > 0.0 { scale(m, m_max / mm) } else { m };
+                    total = m;
+                } else {
+                    let cr = damping_ratio * 2.0 * (g.rolling_inertia * kr).sqrt();
+                    total = sub(total, scale(wr_t, cr));
+                }
+                hist.rolling_nm = m;
+                torque = add(torque, total);
+            }
+        }
+    }
+    ContactOut {
+        force,
+        torque,
+        normal_force_n: fn_total,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn jkr_radius_inverts_overlap() {
+        let (r, e, gm) = (4.2375e-4, 4.667e7, 0.3);
+        let k = (4.0 * std::f64::consts::PI * gm / e).sqrt();
+        for &a in &[2e-6, 1e-5, 3e-5, 1e-4] {
+            let d = a * a / r - (k * k * a).sqrt();
+            let got = jkr_contact_radius_m(d, r, k).unwrap();
+            assert!((got / a - 1.0).abs() < 1e-9, "{a} {got}");
+        }
+    }
+
+    #[test]
+    fn jkr_pull_out_at_cutoff_is_three_halves_pi_gamma_r() {
+        let mut t = crate::material::MaterialTable::study();
+        let it = crate::material::Interaction {
+            surface_energy_j_per_m2: 0.3,
+            ..crate::material::Interaction::urea_urea()
+        };
+        t.set_interaction(0, 0, it).unwrap();
+        let c = t.coeffs(0, 0);
+        let r = 4.2375e-4;
+        let ac = c.jkr_cutoff_radius_m(r);
+        let f = jkr_force_n(ac, r, c.e_star_pa, 0.3);
+        let want = -1.5 * std::f64::consts::PI * 0.3 * r;
+        assert!((f / want - 1.0).abs() < 1e-6, "{f} vs {want}");
+        assert!((f / -0.60e-3 - 1.0).abs() < 0.02, "{f}");
+    }
+}

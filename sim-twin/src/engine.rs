@@ -1,0 +1,1223 @@
+//! The time loop: structure-of-arrays particle state, the sorted-grid Verlet neighbour list with
+//! contact history kept across rebuilds, the parallel force pass, velocity-Verlet integration
+//! with quaternion orientation, and the per-step checks (NaN, domain, Rayleigh step).
+//!
+//! Parallelism: each particle sums the forces on itself over a full (both-ways) neighbour list,
+//! so every force is computed by one thread in a fixed order: results are bit-identical for a
+//! given input whatever the thread count. Steps that do not rebuild the list allocate nothing;
+//! a rebuild reuses its buffers and only grows them when the list gets longer.
+
+use rayon::prelude::*;
+
+use crate::contact::{contact_force, ContactGeom, History, RollingModel};
+use crate::error::{check_nonneg, SimError};
+use crate::geometry::{Pose, Wall, WallHit, MAX_MESH_HITS};
+use crate::material::{rayleigh_time_step_s, MaterialTable};
+use crate::math::{add, axpy, cross, dot, finite3, norm2, quat_integrate, scale, sub, V3};
+use crate::par::{for_rows, Layout};
+
+/// How the time step is chosen.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum TimeStep {
+    /// This fraction of the Rayleigh step (the study: 0.2).
+    RayleighFraction(f64),
+    /// A fixed step, s (refused above the Rayleigh step).
+    Fixed(f64),
+}
+
+/// What to do with a particle outside the domain.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LeavePolicy {
+    /// Stop with [`SimError::LeftDomain`].
+    Error,
+    /// Remove it and count its mass as discharged.
+    Remove,
+}
+
+/// Simulation-wide settings.
+#[derive(Debug, Clone)]
+pub struct SimConfig {
+    /// Gravity, m/s².
+    pub gravity_m_per_s2: V3,
+    /// Time step choice.
+    pub time_step: TimeStep,
+    /// Neighbour-list skin, m (rebuild when a particle moved half of it).
+    pub skin_m: f64,
+    /// Domain lower corner, m.
+    pub domain_lo: V3,
+    /// Domain upper corner, m.
+    pub domain_hi: V3,
+    /// Rolling-friction model.
+    pub rolling: RollingModel,
+    /// Particles outside the domain.
+    pub on_leave: LeavePolicy,
+    /// Remove particles whose centre falls below this height (an outlet), m.
+    pub remove_below_z_m: Option<f64>,
+    /// Largest initial overlap allowed, as a fraction of the smaller radius.
+    pub max_initial_overlap_fraction: f64,
+    /// Reorder particles along the grid at start-up (cache locality); ids keep the input order.
+    pub sort_particles: bool,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            gravity_m_per_s2: [0.0, 0.0, -9.81],
+            time_step: TimeStep::RayleighFraction(0.2),
+            skin_m: 0.4e-3,
+            domain_lo: [-1.0; 3],
+            domain_hi: [1.0; 3],
+            rolling: RollingModel::ConstantTorque,
+            on_leave: LeavePolicy::Error,
+            remove_below_z_m: None,
+            max_initial_overlap_fraction: 0.05,
+            sort_particles: true,
+        }
+    }
+}
+
+/// One particle's initial state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ParticleInit {
+    /// Centre, m.
+    pub position: V3,
+    /// Velocity, m/s.
+    pub velocity: V3,
+    /// Angular velocity, rad/s.
+    pub omega: V3,
+    /// Radius, m.
+    pub radius_m: f64,
+    /// Material index.
+    pub material: usize,
+}
+
+impl ParticleInit {
+    /// A particle at rest.
+    pub fn at_rest(position: V3, radius_m: f64, material: usize) -> Self {
+        Self {
+            position,
+            velocity: [0.0; 3],
+            omega: [0.0; 3],
+            radius_m,
+            material,
+        }
+    }
+}
+
+/// Force and torque on a particle from its contacts.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Load {
+    /// Contact force, N (gravity not included).
+    pub force: V3,
+    /// Contact torque, N·m.
+    pub torque: V3,
+}
+
+/// The particle state, one array per quantity.
+#[derive(Debug, Clone, Default)]
+pub struct Particles {
+    /// Caller's id (input index, or the LAMMPS atom id).
+    pub id: Vec<u64>,
+    /// Centres, m.
+    pub position: Vec<V3>,
+    /// Velocities, m/s.
+    pub velocity: Vec<V3>,
+    /// Angular velocities, rad/s.
+    pub omega: Vec<V3>,
+    /// Orientation quaternions [w, x, y, z].
+    pub orientation: Vec<[f64; 4]>,
+    /// Radii, m.
+    pub radius: Vec<f64>,
+    /// Masses, kg.
+    pub mass: Vec<f64>,
+    /// 1 / mass.
+    pub inv_mass: Vec<f64>,
+    /// 1 / moment of inertia (solid sphere, 2/5 m r²).
+    pub inv_inertia: Vec<f64>,
+    /// Material indices.
+    pub material: Vec<u16>,
+    /// False once removed.
+    pub active: Vec<bool>,
+}
+
+impl Particles {
+    /// Number of particle slots (removed ones included).
+    pub fn len(&self) -> usize {
+        self.position.len()
+    }
+    /// True without particles.
+    pub fn is_empty(&self) -> bool {
+        self.position.is_empty()
+    }
+    fn push(&mut self, id: u64, p: &ParticleInit, density: f64) {
+        let r = p.radius_m;
+        let m = density * 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
+        self.id.push(id);
+        self.position.push(p.position);
+        self.velocity.push(p.velocity);
+        self.omega.push(p.omega);
+        self.orientation.push([1.0, 0.0, 0.0, 0.0]);
+        self.radius.push(r);
+        self.mass.push(m);
+        self.inv_mass.push(1.0 / m);
+        self.inv_inertia.push(1.0 / (0.4 * m * r * r));
+        self.material.push(p.material as u16);
+        self.active.push(true);
+    }
+    fn permute(&mut self, order: &[usize]) {
+        fn p<T: Copy>(v: &mut Vec<T>, o: &[usize]) {
+            let nv: Vec<T> = o.iter().map(|&i| v[i]).collect();
+            *v = nv;
+        }
+        p(&mut self.id, order);
+        p(&mut self.position, order);
+        p(&mut self.velocity, order);
+        p(&mut self.omega, order);
+        p(&mut self.orientation, order);
+        p(&mut self.radius, order);
+        p(&mut self.mass, order);
+        p(&mut self.inv_mass, order);
+        p(&mut self.inv_inertia, order);
+        p(&mut self.material, order);
+        p(&mut self.active, order);
+    }
+}
+
+/// Uniform grid over the domain, particles sorted by cell (counting sort).
+#[derive(Debug, Clone, Default)]
+struct Grid {
+    lo: V3,
+    inv_h: f64,
+    dims: [usize; 3],
+    cell_start: Vec<u32>,
+    sorted: Vec<u32>,
+    cell_of: Vec<u32>,
+}
+
+impl Grid {
+    fn setup(&mut self, lo: V3, hi: V3, h: f64) {
+        let mut h = h;
+        loop {
+            let dims = [0, 1, 2].map(|k| (((hi[k] - lo[k]) / h).ceil() as usize).max(1));
+            if dims[0].saturating_mul(dims[1]).saturating_mul(dims[2]) <= 1 << 25 {
+                self.dims = dims;
+                break;
+            }
+            h *= 1.25;
+        }
+        self.lo = lo;
+        self.inv_h = 1.0 / h;
+    }
+    #[inline(always)]
+    fn coords(&self, p: V3) -> [usize; 3] {
+        [0, 1, 2]
+            .map(|k| (((p[k] - self.lo[k]) * self.inv_h).max(0.0) as usize).min(self.dims[k] - 1))
+    }
+    fn build(&mut self, pos: &[V3], active: &[bool]) {
+        let ncell = self.dims[0] * self.dims[1] * self.dims[2];
+        self.cell_start.clear();
+        self.cell_start.resize(ncell + 1, 0);
+        self.cell_of.clear();
+        for (p, &a) in pos.iter().zip(active) {
+            let c = if a {
+                let [x, y, z] = self.coords(*p);
+                (x + self.dims[0] * (y + self.dims[1] * z)) as u32
+            } else {
+                u32::MAX
+            };
+            self.cell_of.push(c);
+            if a {
+                self.cell_start[c as usize + 1] += 1;
+            }
+        }
+        for k in 0..ncell {
+            self.cell_start[k + 1] += self.cell_start[k];
+        }
+        let total = self.cell_start[ncell] as usize;
+        self.sorted.clear();
+        self.sorted.resize(total, 0);
+        // fill from per-cell cursors kept in a temporary pass over cell_start (stable order)
+        let mut cursor = std::mem::take(&mut self.cell_of);
+        // reuse: convert cell ids into destination slots
+        let mut next = self.cell_start.clone();
+        for (i, c) in cursor.iter_mut().enumerate() {
+            if *c != u32::MAX {
+                let slot = next[*c as usize];
+                next[*c as usize] += 1;
+                self.sorted[slot as usize] = i as u32;
+            }
+        }
+        self.cell_of = cursor;
+    }
+    /// Call `f(j)` for every particle in the 27 cells around `p`.
+    #[inline(always)]
+    fn for_near(&self, p: V3, mut f: impl FnMut(usize)) {
+        let [cx, cy, cz] = self.coords(p);
+        let [nx, ny, nz] = self.dims;
+        for z in cz.saturating_sub(1)..=(cz + 1).min(nz - 1) {
+            for y in cy.saturating_sub(1)..=(cy + 1).min(ny - 1) {
+                let row = nx * (y + ny * z);
+                let x0 = cx.saturating_sub(1);
+                let x1 = (cx + 1).min(nx - 1);
+                let s = self.cell_start[row + x0] as usize;
+                let e = self.cell_start[row + x1 + 1] as usize;
+                for &j in &self.sorted[s..e] {
+                    f(j as usize);
+                }
+            }
+        }
+    }
+}
+
+/// Counters and totals of a running simulation.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Counters {
+    /// Neighbour-list rebuilds.
+    pub rebuilds: u64,
+    /// Particles removed (outlet or domain).
+    pub removed: u64,
+    /// Mass removed, kg.
+    pub removed_mass_kg: f64,
+}
+
+/// A DEM simulation.
+#[derive(Debug)]
+pub struct Simulation {
+    cfg: SimConfig,
+    materials: MaterialTable,
+    walls: Vec<Wall>,
+    poses: Vec<Pose>,
+    /// Particle state (read it freely; change it through the methods).
+    particles: Particles,
+    load: Vec<Load>,
+    dt_s: f64,
+    rayleigh_s: f64,
+    step: u64,
+    time_s: f64,
+    // neighbour list (CSR, rows sorted by j) and its history
+    off: Vec<u32>,
+    idx: Vec<u32>,
+    hist: Vec<History>,
+    old_off: Vec<u32>,
+    old_idx: Vec<u32>,
+    old_hist: Vec<History>,
+    counts: Vec<u32>,
+    // wall history: WALL_SLOTS per wall and particle
+    whist: Vec<History>,
+    grid: Grid,
+    x_at_build: Vec<V3>,
+    max_gap_m: f64,
+    need_rebuild: bool,
+    counters: Counters,
+}
+
+/// History slots per wall and particle (a mesh keeps one per separate contact).
+const WALL_SLOTS: usize = 1;
+
+impl Simulation {
+    /// Build a simulation; checks parameters, the time step and initial overlaps.
+    pub fn new(
+        cfg: SimConfig,
+        materials: MaterialTable,
+        particles: &[ParticleInit],
+        walls: Vec<Wall>,
+    ) -> Result<Self, SimError> {
+        check_nonneg("skin_m", cfg.skin_m, true)?;
+        check_nonneg(
+            "max_initial_overlap_fraction",
+            cfg.max_initial_overlap_fraction,
+            false,
+        )?;
+        if !finite3(cfg.gravity_m_per_s2) || !finite3(cfg.domain_lo) || !finite3(cfg.domain_hi) {
+            return Err(SimError::Config(
+                "gravity and domain corners must be finite".into(),
+            ));
+        }
+        if (0..3).any(|k| cfg.domain_hi[k] <= cfg.domain_lo[k]) {
+            return Err(SimError::Config(
+                "domain_hi must exceed domain_lo on every axis".into(),
+            ));
+        }
+        if let RollingModel::Epsd { damping_ratio } = cfg.rolling {
+            check_nonneg("rolling damping_ratio", damping_ratio, false)?;
+        }
+        for w in &walls {
+            if w.material >= materials.len() {
+                return Err(SimError::Config(format!(
+                    "wall {}: material {} not in the table ({} materials)",
+                    w.name,
+                    w.material,
+                    materials.len()
+                )));
+            }
+        }
+        let mut p = Particles::default();
+        for (k, pi) in particles.iter().enumerate() {
+            Self::check_init(k, pi, &materials)?;
+            let m = materials
+                .material(pi.material)
+                .map(|m| m.density_kg_per_m3)
+                .unwrap_or(1.0);
+            p.push(k as u64, pi, m);
+        }
+        let mut sim = Self {
+            poses: walls.iter().map(|w| w.motion.pose(0.0)).collect(),
+            walls,
+            cfg,
+            materials,
+            particles: p,
+            load: Vec::new(),
+            dt_s: 0.0,
+            rayleigh_s: f64::INFINITY,
+            step: 0,
+            time_s: 0.0,
+            off: vec![0],
+            idx: Vec::new(),
+            hist: Vec::new(),
+            old_off: vec![0],
+            old_idx: Vec::new(),
+            old_hist: Vec::new(),
+            counts: Vec::new(),
+            whist: Vec::new(),
+            grid: Grid::default(),
+            x_at_build: Vec::new(),
+            max_gap_m: 0.0,
+            need_rebuild: true,
+            counters: Counters::default(),
+        };
+        sim.max_gap_m = sim.jkr_max_gap();
+        sim.set_time_step()?;
+        sim.check_domain_initial()?;
+        sim.setup_grid();
+        if sim.cfg.sort_particles && !sim.particles.is_empty() {
+            sim.grid
+                .build(&sim.particles.position, &sim.particles.active);
+            let order: Vec<usize> = sim.grid.sorted.iter().map(|&i| i as usize).collect();
+            if order.len() == sim.particles.len() {
+                sim.particles.permute(&order);
+            }
+        }
+        sim.whist = vec![History::default(); sim.particles.len() * sim.walls.len() * WALL_SLOTS];
+        sim.load = vec![Load::default(); sim.particles.len()];
+        sim.rebuild();
+        sim.check_overlaps()?;
+        sim.compute_forces();
+        Ok(sim)
+    }
+
+    fn check_init(k: usize, pi: &ParticleInit, materials: &MaterialTable) -> Result<(), SimError> {
+        check_nonneg(format!("particle {k} radius_m"), pi.radius_m, true)?;
+        if !finite3(pi.position) || !finite3(pi.velocity) || !finite3(pi.omega) {
+            return Err(SimError::Config(format!(
+                "particle {k}: position, velocity and omega must be finite"
+            )));
+        }
+        if pi.material >= materials.len() {
+            return Err(SimError::Config(format!(
+                "particle {k}: material {} not in the table ({} materials)",
+                pi.material,
+                materials.len()
+            )));
+        }
+        Ok(())
+    }
+
+    fn jkr_max_gap(&self) -> f64 {
+        let n = self.materials.len();
+        let rmax = self.particles.radius.iter().cloned().fold(0.0, f64::max);
+        let mut g: f64 = 0.0;
+        for a in 0..n {
+            for b in 0..n {
+                // δc grows (in magnitude) with R*; R* ≤ rmax (wall) bounds it
+                g = g.max(
+                    -self
+                        .materials
+                        .coeffs(a, b)
+                        .jkr_cutoff_overlap_m(rmax.max(1e-12)),
+                );
+            }
+        }
+        g
+    }
+
+    fn set_time_step(&mut self) -> Result<(), SimError> {
+        let mut tr = f64::INFINITY;
+        let mut rr = 0.0;
+        for (r, &m) in self.particles.radius.iter().zip(&self.particles.material) {
+            if let Some(mat) = self.materials.material(m as usize) {
+                let t = rayleigh_time_step_s(*r, mat);
+                if t < tr {
+                    tr = t;
+                    rr = *r;
+                }
+            }
+        }
+        self.rayleigh_s = tr;
+        self.dt_s = match self.cfg.time_step {
+            TimeStep::RayleighFraction(f) => {
+                if !(f > 0.0 && f <= 1.0) {
+                    return Err(SimError::InvalidParameter {
+                        what: "time_step Rayleigh fraction".into(),
+                        value: f,
+                        hint: "must be in (0, 1]",
+                    });
+                }
+                if tr.is_finite() {
+                    f * tr
+                } else {
+                    1e-6
+                }
+            }
+            TimeStep::Fixed(dt) => {
+                check_nonneg("time_step_s", dt, true)?;
+                if dt > tr {
+                    return Err(SimError::StepTooLarge {
+                        dt_s: dt,
+                        rayleigh_s: tr,
+                        radius_m: rr,
+                    });
+                }
+                dt
+            }
+        };
+        Ok(())
+    }
+
+    fn check_domain_initial(&self) -> Result<(), SimError> {
+        for (i, x) in self.particles.position.iter().enumerate() {
+            if (0..3).any(|k| x[k] < self.cfg.domain_lo[k] || x[k] > self.cfg.domain_hi[k]) {
+                return Err(SimError::LeftDomain {
+                    step: 0,
+                    particle: i,
+                    position: *x,
+                    lo: self.cfg.domain_lo,
+                    hi: self.cfg.domain_hi,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    fn setup_grid(&mut self) {
+        let rmax = self
+            .particles
+            .radius
+            .iter()
+            .cloned()
+            .fold(0.0, f64::max)
+            .max(1e-6);
+        let h = 2.0 * (rmax + self.max_gap_m) + self.cfg.skin_m;
+        self.grid.setup(self.cfg.domain_lo, self.cfg.domain_hi, h);
+    }
+
+    fn check_overlaps(&self) -> Result<(), SimError> {
+        let p = &self.particles;
+        for i in 0..p.len() {
+            for k in self.off[i] as usize..self.off[i + 1] as usize {
+                let j = self.idx[k] as usize;
+                if j <= i {
+                    continue;
+                }
+                let d = norm2(sub(p.position[i], p.position[j])).sqrt();
+                let ov = p.radius[i] + p.radius[j] - d;
+                let rmin = p.radius[i].min(p.radius[j]);
+                if ov > self.cfg.max_initial_overlap_fraction * rmin {
+                    return Err(SimError::InitialOverlap {
+                        i: p.id[i] as usize,
+                        j: p.id[j] as usize,
+                        overlap_m: ov,
+                        percent: 100.0 * ov / rmin,
+                        limit_percent: 100.0 * self.cfg.max_initial_overlap_fraction,
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Rebuild the neighbour list, carrying contact history over.
+    fn rebuild(&mut self) {
+        let n = self.particles.len();
+        self.grid
+            .build(&self.particles.position, &self.particles.active);
+        std::mem::swap(&mut self.off, &mut self.old_off);
+        std::mem::swap(&mut self.idx, &mut self.old_idx);
+        std::mem::swap(&mut self.hist, &mut self.old_hist);
+        let p = &self.particles;
+        let grid = &self.grid;
+        let extra = self.cfg.skin_m + self.max_gap_m;
+        let near = |i: usize, mut f: &mut dyn FnMut(usize)| {
+            if !p.active[i] {
+                return;
+            }
+            let xi = p.position[i];
+            let ri = p.radius[i];
+            grid.for_near(xi, |j| {
+                if j != i {
+                    let c = ri + p.radius[j] + extra;
+                    if norm2(sub(xi, p.position[j])) < c * c {
+                        (&mut f)(j);
+                    }
+                }
+            });
+        };
+        self.counts.clear();
+        self.counts.resize(n, 0);
+        self.counts
+            .par_iter_mut()
+            .enumerate()
+            .with_min_len(256)
+            .for_each(|(i, c)| {
+                let mut k = 0u32;
+                near(i, &mut |_| k += 1);
+                *c = k;
+            });
+        self.off.clear();
+        self.off.push(0);
+        let mut acc = 0u32;
+        for &c in &self.counts {
+            acc += c;
+            self.off.push(acc);
+        }
+        self.idx.clear();
+        self.idx.resize(acc as usize, 0);
+        self.hist.clear();
+        self.hist.resize(acc as usize, History::default());
+        let old_off = &self.old_off;
+        let old_idx = &self.old_idx;
+        let old_hist = &self.old_hist;
+        let old_n = old_off.len() - 1;
+        let mut dummy: Vec<()> = vec![(); n];
+        for_rows(
+            0,
+            &mut dummy,
+            &mut self.idx,
+            Layout::Csr(&self.off),
+            &mut self.hist,
+            Layout::Csr(&self.off),
+            128,
+            &|i, _, row, hrow| {
+                let mut k = 0;
+                near(i, &mut |j| {
+                    row[k] = j as u32;
+                    k += 1;
+                });
+                row.sort_unstable();
+                if i < old_n {
+                    let (s, e) = (old_off[i] as usize, old_off[i + 1] as usize);
+                    let orow = &old_idx[s..e];
+                    let ohist = &old_hist[s..e];
+                    let mut a = 0;
+                    for (b, &j) in row.iter().enumerate() {
+                        while a < orow.len() && orow[a] < j {
+                            a += 1;
+                        }
+                        if a < orow.len() && orow[a] == j {
+                            hrow[b] = ohist[a];
+                        }
+                    }
+                }
+            },
+        );
+        self.x_at_build.clear();
+        self.x_at_build.extend_from_slice(&self.particles.position);
+        self.counters.rebuilds += 1;
+        self.need_rebuild = false;
+    }
+
+    /// Contact forces and torques on every particle (gravity is added by the integrator).
+    fn compute_forces(&mut self) {
+        let p = &self.particles;
+        let mats = &self.materials;
+        let walls = &self.walls;
+        let poses = &self.poses;
+        let idx = &self.idx;
+        let rolling = self.cfg.rolling;
+        let dt = self.dt_s;
+        let gap = self.max_gap_m;
+        let nw = walls.len() * WALL_SLOTS;
+        let epsd = matches!(rolling, RollingModel::Epsd { .. });
+        let off = &self.off;
+        for_rows(
+            0,
+            &mut self.load,
+            &mut self.hist,
+            Layout::Csr(off),
+            &mut self.whist,
+            Layout::Stride(nw),
+            128,
+            &|i, load, hrow, wrow| {
+                let mut f = [0.0; 3];
+                let mut t = [0.0; 3];
+                if !p.active[i] {
+                    *load = Load::default();
+                    return;
+                }
+                let xi = p.position[i];
+                let vi = p.velocity[i];
+                let wi = p.omega[i];
+                let ri = p.radius[i];
+                let mi = p.mass[i];
+                let mat_i = p.material[i] as usize;
+                let ir_i = 1.4 * mi * ri * ri;
+                let row = &idx[off[i] as usize..off[i + 1] as usize];
+                for (h, &j) in hrow.iter_mut().zip(row) {
+                    let j = j as usize;
+                    let d = sub(xi, p.position[j]);
+                    let d2 = norm2(d);
+                    let rj = p.radius[j];
+                    let rs = ri + rj;
+                    let reach = rs + gap;
+                    if d2 >= reach * reach || d2 == 0.0 {
+                        h.clear();
+                        continue;
+                    }
+                    let dist = d2.sqrt();
+                    let n = scale(d, 1.0 / dist);
+                    let delta = rs - dist;
+                    let c = mats.coeffs(mat_i, p.material[j] as usize);
+                    if delta <= 0.0 && c.surface_energy_j_per_m2 <= 0.0 {
+                        h.clear();
+                        continue;
+                    }
+                    let mj = p.mass[j];
+                    let arm_i = ri - 0.5 * delta;
+                    let arm_j = rj - 0.5 * delta;
+                    let wj = p.omega[j];
+                    let vci = add(vi, cross(wi, scale(n, -arm_i)));
+                    let vcj = add(p.velocity[j], cross(wj, scale(n, arm_j)));
+                    let rolling_inertia = if epsd {
+                        let ir_j = 1.4 * mj * rj * rj;
+                        ir_i * ir_j / (ir_i + ir_j)
+                    } else {
+                        0.0
+                    };
+                    let g = ContactGeom {
+                        n,
+                        overlap_m: delta,
+                        r_star_m: ri * rj / rs,
+                        m_star_kg: mi * mj / (mi + mj),
+                        arm_m: arm_i,
+                        radius_m: ri,
+                        v_rel: sub(vci, vcj),
+                        omega: wi,
+                        omega_rel: sub(wi, wj),
+                        rolling_inertia,
+                    };
+                    let out = contact_force(c, rolling, &g, h, dt);
+                    if out.normal_force_n == 0.0 && out.force == [0.0; 3] {
+                        h.clear();
+                    }
+                    f = add(f, out.force);
+                    t = add(t, out.torque);
+                }
+                let mut hits = [WallHit {
+                    n: [0.0; 3],
+                    distance_m: 0.0,
+                }; MAX_MESH_HITS];
+                for (w, (wall, pose)) in walls.iter().zip(poses).enumerate() {
+                    let nh = wall.shape.hits(pose, xi, ri + gap, &mut hits);
+                    let c = mats.coeffs(mat_i, wall.material);
+                    let slot = &mut wrow[w * WALL_SLOTS];
+                    if nh == 0 {
+                        slot.clear();
+                        continue;
+                    }
+                    for (k, hit) in hits.iter().take(nh).enumerate() {
+                        let delta = ri - hit.distance_m;
+                        if delta <= 0.0 && c.surface_energy_j_per_m2 <= 0.0 {
+                            if k == 0 {
+                                slot.clear();
+                            }
+                            continue;
+                        }
+                        let arm = hit.distance_m.max(0.0);
+                        let pc = sub(xi, scale(hit.n, arm));
+                        let vw = pose.velocity_at(pc);
+                        let vci = add(vi, cross(wi, scale(hit.n, -arm)));
+                        let g = ContactGeom {
+                            n: hit.n,
+                            overlap_m: delta,
+                            r_star_m: ri,
+                            m_star_kg: mi,
+                            arm_m: arm,
+                            radius_m: ri,
+                            v_rel: sub(vci, vw),
+                            omega: wi,
+                            omega_rel: sub(wi, pose.angular_velocity()),
+                            rolling_inertia: ir_i,
+                        };
+                        // secondary mesh contacts (edges, corners) carry no tangential history
+                        let mut tmp = History::default();
+                        let h = if k == 0 { &mut *slot } else { &mut tmp };
+                        let out = contact_force(c, rolling, &g, h, dt);
+                        f = add(f, out.force);
+                        t = add(t, out.torque);
+                    }
+                }
+                *load = Load {
+                    force: f,
+                    torque: t,
+                };
+            },
+        );
+    }
+
+    /// Advance one step. Errors name the step and the particle (by its id).
+    pub fn step(&mut self) -> Result<(), SimError> {
+        let dt = self.dt_s;
+        let g = self.cfg.gravity_m_per_s2;
+        let half = 0.5 * dt;
+        let step_no = self.step + 1;
+        let lo = self.cfg.domain_lo;
+        let hi = self.cfg.domain_hi;
+        let zmin = self.cfg.remove_below_z_m.unwrap_or(f64::NEG_INFINITY);
+        // (1) half kick, drift; (2) checks, in one parallel pass
+        let p = &mut self.particles;
+        let load = &self.load;
+        let xb = &self.x_at_build;
+        let (max_d2, bad) = (
+            p.position.par_iter_mut(),
+            p.velocity.par_iter_mut(),
+            p.omega.par_iter_mut(),
+            p.orientation.par_iter_mut(),
+            p.inv_mass.par_iter(),
+            p.inv_inertia.par_iter(),
+            p.active.par_iter(),
+            load.par_iter(),
+            xb.par_iter(),
+        )
+            .into_par_iter()
+            .enumerate()
+            .with_min_len(512)
+            .map(|(i, (x, v, w, q, im, ii, a, l, x0))| {
+                if !*a {
+                    return (0.0, None);
+                }
+                axpy(v, half, add(scale(l.force, *im), g));
+                axpy(x, dt, *v);
+                axpy(w, half * ii, l.torque);
+                quat_integrate(q, *w, dt);
+                if !finite3(*x) {
+                    return (0.0, Some((i, 0u8)));
+                }
+                if (0..3).any(|k| x[k] < lo[k] || x[k] > hi[k]) || x[2] < zmin {
+                    return (0.0, Some((i, 1u8)));
+                }
+                (norm2(sub(*x, *x0)), None)
+            })
+            .reduce(
+                || (0.0, None),
+                |a, b| {
+                    (
+                        a.0.max(b.0),
+                        match (a.1, b.1) {
+                            (Some(x), Some(y)) => Some(if x.0 <= y.0 { x } else { y }),
+                            (x, None) => x,
+                            (None, y) => y,
+                        },
+                    )
+                },
+            );
+        self.step = step_no;
+        self.time_s += dt;
+        for (pose, w) in self.poses.iter_mut().zip(&self.walls) {
+            *pose = w.motion.pose(self.time_s);
+        }
+        if let Some((i, kind)) = bad {
+            if kind == 0 {
+                return Err(SimError::NonFinite {
+                    step: step_no,
+                    particle: self.particles.id[i] as usize,
+                    quantity: "position",
+                });
+            }
+            self.handle_leavers(step_no)?;
+        }
+        let skin_half = 0.5 * self.cfg.skin_m;
+        if self.need_rebuild || max_d2 > skin_half * skin_half {
+            self.rebuild();
+        }
+        self.compute_forces();
+        // (3) second half kick and NaN check
+        let p = &mut self.particles;
+        let load = &self.load;
+        let bad = (
+            p.velocity.par_iter_mut(),
+            p.omega.par_iter_mut(),
+            p.inv_mass.par_iter(),
+            p.inv_inertia.par_iter(),
+            p.active.par_iter(),
+            load.par_iter(),
+        )
+            .into_par_iter()
+            .enumerate()
+            .with_min_len(512)
+            .map(|(i, (v, w, im, ii, a, l))| {
+                if !*a {
+                    return None;
+                }
+                axpy(v, half, add(scale(l.force, *im), g));
+                axpy(w, half * ii, l.torque);
+                if !finite3(*v) {
+                    Some((i, "velocity"))
+                } else if !finite3(*w) {
+                    Some((i, "angular velocity"))
+                } else {
+                    None
+                }
+            })
+            .reduce(
+                || None,
+                |a, b| match (a, b) {
+                    (Some(x), Some(y)) => Some(if x.0 <= y.0 { x } else { y }),
+                    (x, None) => x,
+                    (None, y) => y,
+                },
+            );
+        if let Some((i, q)) = bad {
+            return Err(SimError::NonFinite {
+                step: step_no,
+                particle: self.particles.id[i] as usize,
+                quantity: q,
+            });
+        }
+        Ok(())
+    }
+
+    fn handle_leavers(&mut self, step_no: u64) -> Result<(), SimError> {
+        let lo = self.cfg.domain_lo;
+        let hi = self.cfg.domain_hi;
+        let zmin = self.cfg.remove_below_z_m.unwrap_or(f64::NEG_INFINITY);
+        for i in 0..self.particles.len() {
+            if !self.particles.active[i] {
+                continue;
+            }
+            let x = self.particles.position[i];
+            let outside = (0..3).any(|k| x[k] < lo[k] || x[k] > hi[k]);
+            if (outside && self.cfg.on_leave == LeavePolicy::Error) && x[2] >= zmin {
+                return Err(SimError::LeftDomain {
+                    step: step_no,
+                    particle: self.particles.id[i] as usize,
+                    position: x,
+                    lo,
+                    hi,
+                });
+            }
+            if outside || x[2] < zmin {
+                self.particles.active[i] = false;
+                self.particles.velocity[i] = [0.0; 3];
+                self.particles.omega[i] = [0.0; 3];
+                self.load[i] = Load::default();
+                self.counters.removed += 1;
+                self.counters.removed_mass_kg += self.particles.mass[i];
+                self.need_rebuild = true;
+            }
+        }
+        Ok(())
+    }
+
+    /// Run `n` steps.
+    pub fn run_steps(&mut self, n: u64) -> Result<(), SimError> {
+        for _ in 0..n {
+            self.step()?;
+        }
+        Ok(())
+    }
+
+    /// Add particles (a factory); refuses ones overlapping existing particles or each other
+    /// by more than the configured fraction. Returns their indices.
+    pub fn add_particles(
+        &mut self,
+        new: &[ParticleInit],
+    ) -> Result<std::ops::Range<usize>, SimError> {
+        let start = self.particles.len();
+        for (k, pi) in new.iter().enumerate() {
+            Self::check_init(start + k, pi, &self.materials)?;
+            if (0..3).any(|a| {
+                pi.position[a] < self.cfg.domain_lo[a] || pi.position[a] > self.cfg.domain_hi[a]
+            }) {
+                return Err(SimError::LeftDomain {
+                    step: self.step,
+                    particle: start + k,
+                    position: pi.position,
+                    lo: self.cfg.domain_lo,
+                    hi: self.cfg.domain_hi,
+                });
+            }
+            let mat = self.materials.material(pi.material).map(|m| m.clone());
+            if let Some(m) = mat {
+                let tr = rayleigh_time_step_s(pi.radius_m, &m);
+                if self.dt_s > tr {
+                    return Err(SimError::StepTooLarge {
+                        dt_s: self.dt_s,
+                        rayleigh_s: tr,
+                        radius_m: pi.radius_m,
+                    });
+                }
+            }
+        }
+        let rmax_old = self.particles.radius.iter().cloned().fold(0.0, f64::max);
+        for (k, pi) in new.iter().enumerate() {
+            let d = self
+                .materials
+                .material(pi.material)
+                .map(|m| m.density_kg_per_m3)
+                .unwrap_or(1.0);
+            self.particles.push((start + k) as u64, pi, d);
+        }
+        self.load.resize(self.particles.len(), Load::default());
+        self.whist.resize(
+            self.particles.len() * self.walls.len() * WALL_SLOTS,
+            History::default(),
+        );
+        let rmax = self.particles.radius.iter().cloned().fold(0.0, f64::max);
+        if rmax > rmax_old {
+            self.max_gap_m = self.jkr_max_gap();
+            self.setup_grid();
+        }
+        self.rebuild();
+        // overlap check of the new ones against everything
+        let p = &self.particles;
+        for i in start..p.len() {
+            for k in self.off[i] as usize..self.off[i + 1] as usize {
+                let j = self.idx[k] as usize;
+                let dd = norm2(sub(p.position[i], p.position[j])).sqrt();
+                let ov = p.radius[i] + p.radius[j] - dd;
+                let rmin = p.radius[i].min(p.radius[j]);
+                if ov > self.cfg.max_initial_overlap_fraction * rmin {
+                    let e = SimError::InitialOverlap {
+                        i,
+                        j: p.id[j] as usize,
+                        overlap_m: ov,
+                        percent: 100.0 * ov / rmin,
+                        limit_percent: 100.0 * self.cfg.max_initial_overlap_fraction,
+                    };
+                    self.truncate(start);
+                    return Err(e);
+                }
+            }
+        }
+        self.compute_forces();
+        Ok(start..self.particles.len())
+    }
+
+    fn truncate(&mut self, n: usize) {
+        let p = &mut self.particles;
+        p.id.truncate(n);
+        p.position.truncate(n);
+        p.velocity.truncate(n);
+        p.omega.truncate(n);
+        p.orientation.truncate(n);
+        p.radius.truncate(n);
+        p.mass.truncate(n);
+        p.inv_mass.truncate(n);
+        p.inv_inertia.truncate(n);
+        p.material.truncate(n);
+        p.active.truncate(n);
+        self.load.truncate(n);
+        self.whist.truncate(n * self.walls.len() * WALL_SLOTS);
+        self.rebuild();
+    }
+
+    /// Move a wall to a new place or give it a new motion (e.g. the benchmark's column collapse).
+    pub fn set_wall(&mut self, k: usize, wall: Wall) -> Result<(), SimError> {
+        if k >= self.walls.len() {
+            return Err(SimError::Config(format!(
+                "no wall {k} ({} walls)",
+                self.walls.len()
+            )));
+        }
+        if wall.material >= self.materials.len() {
+            return Err(SimError::Config(format!(
+                "wall {}: material {} not in the table",
+                wall.name, wall.material
+            )));
+        }
+        self.poses[k] = wall.motion.pose(self.time_s);
+        self.walls[k] = wall;
+        let nw = self.walls.len() * WALL_SLOTS;
+        for row in self.whist.chunks_mut(nw) {
+            for s in &mut row[k * WALL_SLOTS..(k + 1) * WALL_SLOTS] {
+                s.clear();
+            }
+        }
+        Ok(())
+    }
+
+    /// Set a particle's velocity and angular velocity (tests, scripted motion).
+    pub fn set_particle_velocity(
+        &mut self,
+        i: usize,
+        velocity: V3,
+        omega: V3,
+    ) -> Result<(), SimError> {
+        if i >= self.particles.len() || !finite3(velocity) || !finite3(omega) {
+            return Err(SimError::Config(format!(
+                "set_particle_velocity: no particle {i} or non-finite value"
+            )));
+        }
+        self.particles.velocity[i] = velocity;
+        self.particles.omega[i] = omega;
+        Ok(())
+    }
+
+    /// Set a particle's position (scripted motion); the next step rebuilds the neighbour list.
+    pub fn set_particle_position(&mut self, i: usize, position: V3) -> Result<(), SimError> {
+        if i >= self.particles.len() || !finite3(position) {
+            return Err(SimError::Config(format!(
+                "set_particle_position: no particle {i} or non-finite value"
+            )));
+        }
+        self.particles.position[i] = position;
+        self.need_rebuild = true;
+        Ok(())
+    }
+
+    /// Recompute the contact loads for the current state without advancing (after scripted moves).
+    pub fn refresh_loads(&mut self) {
+        self.rebuild();
+        self.compute_forces();
+    }
+
+    /// The particle state.
+    pub fn particles(&self) -> &Particles {
+        &self.particles
+    }
+    /// Contact loads of the last step, per particle.
+    pub fn loads(&self) -> &[Load] {
+        &self.load
+    }
+    /// The walls.
+    pub fn walls(&self) -> &[Wall] {
+        &self.walls
+    }
+    /// The material table.
+    pub fn materials(&self) -> &MaterialTable {
+        &self.materials
+    }
+    /// Settings.
+    pub fn config(&self) -> &SimConfig {
+        &self.cfg
+    }
+    /// The step in use, s.
+    pub fn dt_s(&self) -> f64 {
+        self.dt_s
+    }
+    /// The Rayleigh step of the smallest/softest particle, s.
+    pub fn rayleigh_step_s(&self) -> f64 {
+        self.rayleigh_s
+    }
+    /// Steps done.
+    pub fn step_count(&self) -> u64 {
+        self.step
+    }
+    /// Simulated time, s.
+    pub fn time_s(&self) -> f64 {
+        self.time_s
+    }
+    /// Counters (rebuilds, removals).
+    pub fn counters(&self) -> Counters {
+        self.counters
+    }
+    /// Number of active particles.
+    pub fn active_count(&self) -> usize {
+        self.particles.active.iter().filter(|a| **a).count()
+    }
+    /// Mean particle–particle contacts per active particle (δ > 0).
+    pub fn mean_contacts(&self) -> f64 {
+        let p = &self.particles;
+        let mut c = 0usize;
+        for i in 0..p.len() {
+            for k in self.off[i] as usize..self.off[i + 1] as usize {
+                let j = self.idx[k] as usize;
+                let rs = p.radius[i] + p.radius[j];
+                if norm2(sub(p.position[i], p.position[j])) < rs * rs {
+                    c += 1;
+                }
+            }
+        }
+        c as f64 / self.active_count().max(1) as f64
+    }
+
+    /// Memory held by the state, lists and histories, bytes (capacities, not lengths).
+    pub fn memory_bytes(&self) -> usize {
+        use std::mem::size_of;
+        let p = &self.particles;
+        let v3 = size_of::<V3>();
+        p.id.capacity() * 8
+            + (p.position.capacity() + p.velocity.capacity() + p.omega.capacity()) * v3
+            + p.orientation.capacity() * 32
+            + (p.radius.capacity()
+                + p.mass.capacity()
+                + p.inv_mass.capacity()
+                + p.inv_inertia.capacity())
+                * 8
+            + p.material.capacity() * 2
+            + p.active.capacity()
+            + self.load.capacity() * size_of::<Load>()
+            + (self.off.capacity()
+                + self.old_off.capacity()
+                + self.idx.capacity()
+                + self.old_idx.capacity()
+                + self.counts.capacity())
+                * 4
+            + (self.hist.capacity() + self.old_hist.capacity() + self.whist.capacity())
+                * size_of::<History>()
+            + (self.grid.cell_start.capacity()
+                + self.grid.sorted.capacity()
+                + self.grid.cell_of.capacity())
+                * 4
+            + self.x_at_build.capacity() * v3
+    }
+
+    /// Total energy, J: translational + rotational kinetic, gravitational (relative to z = 0) and
+    /// the elastic energy stored in Hertz contacts (8/15 E* √R* δ^{5/2}; tangential springs
+    /// and JKR surface terms not included).
+    pub fn energy_j(&self) -> f64 {
+        let p = &self.particles;
+        let g = self.cfg.gravity_m_per_s2;
+        let mut e = 0.0;
+        for i in 0..p.len() {
+            if !p.active[i] {
+                continue;
+            }
+            let m = p.mass[i];
+            e += 0.5 * m * norm2(p.velocity[i]) + 0.5 / p.inv_inertia[i] * norm2(p.omega[i])
+                - m * dot(g, p.position[i]);
+            for k in self.off[i] as usize..self.off[i + 1] as usize {
+                let j = self.idx[k] as usize;
+                if j < i {
+                    continue;
+                }
+                let rs = p.radius[i] + p.radius[j];
+                let d = norm2(sub(p.position[i], p.position[j])).sqrt();
+                let delta = rs - d;
+                if delta > 0.0 {
+                    let c = self
+                        .materials
+                        .coeffs(p.material[i] as usize, p.material[j] as usize);
+                    e += 8.0 / 15.0
+                        * c.e_star_pa
+                        * (p.radius[i] * p.radius[j] / rs).sqrt()
+                        * delta.powf(2.5);
+                }
+            }
+            let mut hits = [WallHit {
+                n: [0.0; 3],
+                distance_m: 0.0,
+            }; MAX_MESH_HITS];
+            for (wall, pose) in self.walls.iter().zip(&self.poses) {
+                let nh = wall.shape.hits(pose, p.position[i], p.radius[i], &mut hits);
+                let c = self.materials.coeffs(p.material[i] as usize, wall.material);
+                for h in hits.iter().take(nh) {
+                    let delta = p.radius[i] - h.distance_m;
+                    if delta > 0.0 {
+                        e += 8.0 / 15.0 * c.e_star_pa * p.radius[i].sqrt() * delta.powf(2.5);
+                    }
+                }
+            }
+        }
+        e
+    }
+}

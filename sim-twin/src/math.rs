@@ -1,0 +1,113 @@
+//! Small fixed-size vector helpers (`[f64; 3]`) used by the contact kernels.
+
+/// A 3-vector in metres, metres per second, newtons, … (units given by the field using it).
+pub type V3 = [f64; 3];
+
+#[inline(always)]
+pub(crate) fn add(a: V3, b: V3) -> V3 {
+    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+}
+#[inline(always)]
+pub(crate) fn sub(a: V3, b: V3) -> V3 {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+#[inline(always)]
+pub(crate) fn scale(a: V3, s: f64) -> V3 {
+    [a[0] * s, a[1] * s, a[2] * s]
+}
+#[inline(always)]
+pub(crate) fn dot(a: V3, b: V3) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+#[inline(always)]
+pub(crate) fn cross(a: V3, b: V3) -> V3 {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+#[inline(always)]
+pub(crate) fn norm2(a: V3) -> f64 {
+    dot(a, a)
+}
+#[inline(always)]
+pub(crate) fn norm(a: V3) -> f64 {
+    dot(a, a).sqrt()
+}
+#[inline(always)]
+pub(crate) fn axpy(acc: &mut V3, s: f64, a: V3) {
+    acc[0] += s * a[0];
+    acc[1] += s * a[1];
+    acc[2] += s * a[2];
+}
+/// Unit vector, or `None` for a (near-)zero vector or a non-finite one.
+pub(crate) fn unit(a: V3) -> Option<V3> {
+    let n = norm(a);
+    if n > 0.0 && n.is_finite() {
+        Some(scale(a, 1.0 / n))
+    } else {
+        None
+    }
+}
+pub(crate) fn finite3(a: V3) -> bool {
+    a[0].is_finite() && a[1].is_finite() && a[2].is_finite()
+}
+
+/// A rotation matrix (row-major) for angle `theta_rad` about unit `axis` (Rodrigues).
+pub(crate) fn rotation_matrix(axis: V3, theta_rad: f64) -> [[f64; 3]; 3] {
+    let (s, c) = theta_rad.sin_cos();
+    let t = 1.0 - c;
+    let [x, y, z] = axis;
+    [
+        [t * x * x + c, t * x * y - s * z, t * x * z + s * y],
+        [t * x * y + s * z, t * y * y + c, t * y * z - s * x],
+        [t * x * z - s * y, t * y * z + s * x, t * z * z + c],
+    ]
+}
+#[inline(always)]
+pub(crate) fn mat_mul(m: &[[f64; 3]; 3], v: V3) -> V3 {
+    [dot(m[0], v), dot(m[1], v), dot(m[2], v)]
+}
+#[inline(always)]
+pub(crate) fn mat_t_mul(m: &[[f64; 3]; 3], v: V3) -> V3 {
+    [
+        m[0][0] * v[0] + m[1][0] * v[1] + m[2][0] * v[2],
+        m[0][1] * v[0] + m[1][1] * v[1] + m[2][1] * v[2],
+        m[0][2] * v[0] + m[1][2] * v[1] + m[2][2] * v[2],
+    ]
+}
+
+/// Quaternion `q ← q + dt/2 · (0, ω) ⊗ q`, renormalised (`q = [w, x, y, z]`).
+#[inline(always)]
+pub(crate) fn quat_integrate(q: &mut [f64; 4], omega: V3, dt: f64) {
+    let [w, x, y, z] = *q;
+    let [ox, oy, oz] = omega;
+    let h = 0.5 * dt;
+    let nw = w + h * (-ox * x - oy * y - oz * z);
+    let nx = x + h * (ox * w + oy * z - oz * y);
+    let ny = y + h * (-ox * z + oy * w + oz * x);
+    let nz = z + h * (ox * y - oy * x + oz * w);
+    let n = (nw * nw + nx * nx + ny * ny + nz * nz).sqrt();
+    if n > 0.0 {
+        *q = [nw / n, nx / n, ny / n, nz / n];
+    }
+}
+
+/// splitmix64: a tiny deterministic generator for seeds (factory jitter, test beds).
+#[derive(Debug, Clone)]
+pub struct SplitMix64(pub u64);
+impl SplitMix64 {
+    /// Next 64 random bits.
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    /// Uniform in [0, 1).
+    pub fn next_f64(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+}

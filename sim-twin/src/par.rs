@@ -1,0 +1,64 @@
+//! Deterministic data-parallel helpers: split per-particle arrays and their variable-length
+//! (CSR) or fixed-stride rows into disjoint pieces for rayon, without allocating.
+
+/// How the rows of the third slice are laid out.
+#[derive(Clone, Copy)]
+pub(crate) enum Layout<'a> {
+    /// Row i is `off[i]..off[i+1]`.
+    Csr(&'a [u32]),
+    /// Row i is `i*w..(i+1)*w`.
+    Stride(usize),
+}
+
+impl Layout<'_> {
+    #[inline(always)]
+    fn start(&self, i: usize) -> usize {
+        match self {
+            Layout::Csr(o) => o[i] as usize,
+            Layout::Stride(w) => i * w,
+        }
+    }
+}
+
+/// Call `f(i, &mut a[i], row_b(i), row_c(i))` for every i in `lo..lo+a.len()`, in parallel.
+/// Each call sees only its own rows; the result does not depend on the thread count.
+pub(crate) fn for_rows<T, U, V, F>(
+    lo: usize,
+    a: &mut [T],
+    b: &mut [U],
+    lb: Layout<'_>,
+    c: &mut [V],
+    lc: Layout<'_>,
+    grain: usize,
+    f: &F,
+) where
+    T: Send,
+    U: Send,
+    V: Send,
+    F: Fn(usize, &mut T, &mut [U], &mut [V]) + Sync,
+{
+    let n = a.len();
+    if n <= grain {
+        let mut b = b;
+        let mut c = c;
+        for (k, ak) in a.iter_mut().enumerate() {
+            let i = lo + k;
+            let bl = lb.start(i + 1) - lb.start(i);
+            let cl = lc.start(i + 1) - lc.start(i);
+            let (br, brest) = std::mem::take(&mut b).split_at_mut(bl);
+            let (cr, crest) = std::mem::take(&mut c).split_at_mut(cl);
+            b = brest;
+            c = crest;
+            f(i, ak, br, cr);
+        }
+        return;
+    }
+    let mid = n / 2;
+    let (a0, a1) = a.split_at_mut(mid);
+    let (b0, b1) = b.split_at_mut(lb.start(lo + mid) - lb.start(lo));
+    let (c0, c1) = c.split_at_mut(lc.start(lo + mid) - lc.start(lo));
+    rayon::join(
+        || for_rows(lo, a0, b0, lb, c0, lc, grain, f),
+        || for_rows(lo + mid, a1, b1, lb, c1, lc, grain, f),
+    );
+}
