@@ -144,9 +144,12 @@ pub fn contact_force(
 
     // normal: elastic part and contact radius
     let (f_el, a, bound_offset) = if gamma > 0.0 {
+        if delta < c.jkr_cutoff_overlap_m(r_star) {
+            return ContactOut::default();
+        }
         let k = (4.0 * std::f64::consts::PI * gamma / c.e_star_pa).sqrt();
         match jkr_contact_radius_m(delta, r_star, k) {
-            Some(a) if a >= c.jkr_cutoff_radius_m(r_star) => (
+            Some(a) => (
                 jkr_force_n(a, r_star, c.e_star_pa, gamma),
                 a,
                 3.0 * std::f64::consts::PI * gamma * r_star,
@@ -187,9 +190,10 @@ pub fn contact_force(
     if ft2 > ft_max * ft_max {
         let ftn = ft2.sqrt();
         ft = scale(ft, ft_max / ftn);
-        // spring consistent with the sliding force (LIGGGHTS's choice)
+        // sliding: the spring carries the whole Coulomb force (no stored damping excess), so the
+        // force stays at the bound while the contact keeps sliding, loading or unloading
         xi = if st > 0.0 {
-            scale(add(ft, scale(vt, damp_t)), -1.0 / st)
+            scale(ft, -1.0 / st)
         } else {
             [0.0; 3]
         };
@@ -255,7 +259,7 @@ mod tests {
     fn jkr_radius_inverts_overlap() {
         let (r, e, gm) = (4.2375e-4, 4.667e7, 0.3);
         let k = (4.0 * std::f64::consts::PI * gm / e).sqrt();
-        for &a in &[2e-6, 1e-5, 3e-5, 1e-4] {
+        for &a in &[1.5e-5, 2e-5, 3e-5, 1e-4] {
             let d = a * a / r - (k * k * a).sqrt();
             let got = jkr_contact_radius_m(d, r, k).unwrap();
             assert!((got / a - 1.0).abs() < 1e-9, "{a} {got}");

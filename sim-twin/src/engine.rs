@@ -546,7 +546,7 @@ impl Simulation {
         let p = &self.particles;
         let grid = &self.grid;
         let extra = self.cfg.skin_m + self.max_gap_m;
-        let near = |i: usize, mut f: &mut dyn FnMut(usize)| {
+        let near = |i: usize, f: &mut dyn FnMut(usize)| {
             if !p.active[i] {
                 return;
             }
@@ -556,7 +556,7 @@ impl Simulation {
                 if j != i {
                     let c = ri + p.radius[j] + extra;
                     if norm2(sub(xi, p.position[j])) < c * c {
-                        (&mut f)(j);
+                        f(j);
                     }
                 }
             });
@@ -945,7 +945,7 @@ impl Simulation {
                     hi: self.cfg.domain_hi,
                 });
             }
-            let mat = self.materials.material(pi.material).map(|m| m.clone());
+            let mat = self.materials.material(pi.material).cloned();
             if let Some(m) = mat {
                 let tr = rayleigh_time_step_s(pi.radius_m, &m);
                 if self.dt_s > tr {

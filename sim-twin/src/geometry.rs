@@ -136,7 +136,7 @@ impl Wall {
             .ok_or_else(|| SimError::Config(format!("wall {name}: zero or non-finite axis")))?;
         check_v3(name, "origin", origin)?;
         crate::error::check_nonneg(format!("wall {name} radius_m"), radius_m, true)?;
-        if !(extent_m.0 < extent_m.1) {
+        if extent_m.0.partial_cmp(&extent_m.1) != Some(std::cmp::Ordering::Less) {
             return Err(SimError::Config(format!(
                 "wall {name}: cylinder extent must be increasing"
             )));
@@ -262,14 +262,14 @@ impl Motion {
 
 impl Pose {
     #[inline(always)]
-    fn to_body(&self, p: V3) -> V3 {
+    fn to_body(self, p: V3) -> V3 {
         add(
             mat_t_mul(&self.rot, sub(sub(p, self.offset), self.center)),
             self.center,
         )
     }
     #[inline(always)]
-    fn to_world_dir(&self, d: V3) -> V3 {
+    fn to_world_dir(self, d: V3) -> V3 {
         mat_mul(&self.rot, d)
     }
     /// Velocity of the wall material at world point `p`, m/s.
@@ -401,7 +401,7 @@ impl TriMesh {
             let longest = norm(sub(t[1], t[0]))
                 .max(norm(sub(t[2], t[1])))
                 .max(norm(sub(t[0], t[2])));
-            if !(area2 > 1e-9 * longest * longest) {
+            if area2.partial_cmp(&(1e-9 * longest * longest)) != Some(std::cmp::Ordering::Greater) {
                 return Err(SimError::Mesh {
                     source_name: source_name.into(),
                     message: format!("triangle {k} is degenerate (zero area: repeated or collinear vertices); repair the mesh"),

@@ -20,6 +20,7 @@ impl Layout<'_> {
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 /// Call `f(i, &mut a[i], row_b(i), row_c(i))` for every i in `lo..lo+a.len()`, in parallel.
 /// Each call sees only its own rows; the result does not depend on the thread count.
 pub(crate) fn for_rows<T, U, V, F>(

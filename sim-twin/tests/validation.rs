@@ -1,0 +1,512 @@
+//! Validation of the contact laws against their analytical results (issue 5), each with its
+//! tolerance. All run in well under a second or two in the debug test profile.
+
+use sim_twin::{
+    Interaction, Material, MaterialTable, ParticleInit, RollingModel, SimConfig, SimError,
+    Simulation, TimeStep, Wall,
+};
+
+const R: f64 = 0.8475e-3;
+
+fn table(it_pp: Interaction, it_pw: Interaction) -> MaterialTable {
+    let mut t = MaterialTable::study();
+    t.set_interaction(0, 0, it_pp).unwrap();
+    t.set_interaction(0, 1, it_pw).unwrap();
+    t
+}
+
+fn cfg(dt: f64, rolling: RollingModel, gravity: bool) -> SimConfig {
+    SimConfig {
+        gravity_m_per_s2: if gravity { [0.0, 0.0, -9.81] } else { [0.0; 3] },
+        time_step: TimeStep::Fixed(dt),
+        domain_lo: [-0.05; 3],
+        domain_hi: [0.05; 3],
+        rolling,
+        ..SimConfig::default()
+    }
+}
+
+fn it(e: f64, mu: f64, mur: f64, gamma: f64) -> Interaction {
+    Interaction {
+        restitution: e,
+        static_friction: mu,
+        rolling_friction: mur,
+        surface_energy_j_per_m2: gamma,
+    }
+}
+
+/// Head-on impact of two urea spheres at relative speed `v`; returns (restitution, contact time).
+fn pair_impact(e: f64, v: f64, dt: f64) -> (f64, f64) {
+    let t = table(it(e, 0.3, 0.0, 0.0), Interaction::urea_pp());
+    let gap = 1e-6;
+    let a = ParticleInit {
+        velocity: [0.5 * v, 0.0, 0.0],
+        ..ParticleInit::at_rest([-R - gap, 0.0, 0.0], R, 0)
+    };
+    let b = ParticleInit {
+        velocity: [-0.5 * v, 0.0, 0.0],
+        ..ParticleInit::at_rest([R + gap, 0.0, 0.0], R, 0)
+    };
+    let mut sim = Simulation::new(cfg(dt, RollingModel::None, false), t, &[a, b], vec![]).unwrap();
+    let mut in_contact = 0u64;
+    let mut started = false;
+    for _ in 0..200_000 {
+        sim.step().unwrap();
+        let p = sim.particles();
+        let d = (p.position[1][0] - p.position[0][0]).abs();
+        if d < 2.0 * R {
+            in_contact += 1;
+            started = true;
+        } else if started {
+            break;
+        }
+    }
+    let p = sim.particles();
+    // ids are kept; sorting may swap the two slots, so use the x order
+    let (l, r) = if p.position[0][0] < p.position[1][0] {
+        (0, 1)
+    } else {
+        (1, 0)
+    };
+    let rel = p.velocity[r][0] - p.velocity[l][0];
+    (rel / v, in_contact as f64 * dt)
+}
+
+fn hertz_duration(v: f64) -> f64 {
+    let t = MaterialTable::study();
+    let c = t.coeffs(0, 0);
+    let m = 1236.0 * 4.0 / 3.0 * std::f64::consts::PI * R.powi(3);
+    let m_star = 0.5 * m;
+    let r_star = 0.5 * R;
+    2.8683 * (m_star * m_star / (r_star * c.e_star_pa * c.e_star_pa * v)).powf(0.2)
+}
+
+#[test]
+fn normal_impact_restitution_within_1_percent() {
+    for &e in &[0.24, 0.39, 0.9] {
+        let (got, _) = pair_impact(e, 1.0, 2e-7);
+        assert!((got / e - 1.0).abs() < 0.01, "e = {e}: got {got}");
+    }
+}
+
+#[test]
+fn contact_duration_within_2_percent_of_hertz() {
+    let v = 1.0;
+    let th = hertz_duration(v);
+    // elastic and weakly damped contacts: Hertz's duration
+    for &e in &[1.0, 0.9] {
+        let (_, tc) = pair_impact(e, v, 2e-7);
+        assert!((tc / th - 1.0).abs() < 0.02, "e = {e}: {tc} vs Hertz {th}");
+    }
+    // strongly damped contacts last longer (a property of the model, documented)
+    let (_, tc) = pair_impact(0.24, v, 2e-7);
+    assert!(tc > th * 1.05, "{tc} vs {th}");
+}
+
+/// Sphere hitting a z = 0 plane at (vt, −vn); returns (tangential impulse / compressive normal
+/// impulse, ωR/Δvt, contact-point slip after). The compressive normal impulse sums max(Fn, 0):
+/// the damping makes Fn slightly attractive at the end of unloading, and the Coulomb bound uses
+/// max(Fn, 0).
+fn oblique(vt: f64, vn: f64, mu: f64) -> (f64, f64, f64) {
+    let t = table(Interaction::urea_urea(), it(0.5, mu, 0.0, 0.0));
+    let p = ParticleInit {
+        velocity: [vt, 0.0, -vn],
+        ..ParticleInit::at_rest([0.0, 0.0, R + 1e-6], R, 0)
+    };
+    let wall = Wall::plane("floor", [0.0; 3], [0.0, 0.0, 1.0], 1).unwrap();
+    let dt = 2e-7;
+    let mut sim = Simulation::new(cfg(dt, RollingModel::None, false), t, &[p], vec![wall]).unwrap();
+    let mut started = false;
+    let (mut jn, mut jt) = (0.0, 0.0);
+    for _ in 0..100_000 {
+        sim.step().unwrap();
+        let f = sim.loads()[0].force;
+        jn += f[2].max(0.0) * dt;
+        jt += -f[0] * dt;
+        let z = sim.particles().position[0][2];
+        if z < R {
+            started = true;
+        } else if started {
+            break;
+        }
+    }
+    let p = sim.particles();
+    let v = p.velocity[0];
+    let w = p.omega[0];
+    let dvt = vt - v[0];
+    assert!(
+        (p.mass[0] * dvt / jt - 1.0).abs() < 1e-9,
+        "impulse bookkeeping"
+    );
+    // for motion along +x, friction spins the sphere about +y; contact-point slip = v + ω R
+    let slip = v[0] + w[1] * R;
+    (jt / jn, w[1] * R / dvt, slip)
+}
+
+#[test]
+fn oblique_impact_sliding_follows_coulomb_exactly() {
+    let mu = 0.3;
+    let (ratio, spin, slip) = oblique(2.0, 0.5, mu);
+    assert!((ratio / mu - 1.0).abs() < 1e-3, "Jt/Jn = {ratio}, μ = {mu}");
+    // solid sphere: ω R = (5/2) Δvt, less the torque arm's R − δ (δ/R ≈ 1 % at 0.5 m/s)
+    assert!((spin / 2.5 - 1.0).abs() < 1e-2, "ωR/Δvt = {spin}");
+    assert!(slip > 0.0, "still sliding at the end: {slip}");
+}
+
+#[test]
+fn oblique_impact_sticking_trend() {
+    let mu = 0.3;
+    let mut last = 0.0;
+    let mut ratios = vec![];
+    for &vt in &[0.02, 0.1, 0.3, 1.0, 2.0] {
+        let (ratio, _, _) = oblique(vt, 0.5, mu);
+        ratios.push(ratio);
+        assert!(
+            ratio >= last - 1e-9,
+            "Jt/Jn should grow with incidence: {ratios:?}"
+        );
+        assert!(ratio <= mu * (1.0 + 1e-3), "never above μ: {ratios:?}");
+        last = ratio;
+    }
+    // small incidence: sticking, well below the Coulomb limit
+    assert!(ratios[0] < 0.8 * mu, "{ratios:?}");
+    assert!((ratios[4] / mu - 1.0).abs() < 1e-3, "{ratios:?}");
+}
+
+fn jkr_sim(gamma: f64, gap: f64) -> Simulation {
+    let t = table(it(0.39, 0.3, 0.0, gamma), Interaction::urea_pp());
+    let a = ParticleInit::at_rest([-R - 0.5 * gap, 0.0, 0.0], R, 0);
+    let b = ParticleInit::at_rest([R + 0.5 * gap, 0.0, 0.0], R, 0);
+    let mut c = cfg(3.76e-6, RollingModel::None, false);
+    c.sort_particles = false;
+    Simulation::new(c, t, &[a, b], vec![]).unwrap()
+}
+
+fn jkr_equilibrium(gamma: f64) -> f64 {
+    let t = MaterialTable::study();
+    let e = t.coeffs(0, 0).e_star_pa;
+    let r = 0.5 * R;
+    let a0 = (9.0 * std::f64::consts::PI * gamma * r * r / e).cbrt();
+    a0 * a0 / r - (4.0 * std::f64::consts::PI * gamma * a0 / e).sqrt()
+}
+
+#[test]
+fn jkr_pair_settles_to_equilibrium_overlap() {
+    let gamma = 0.3;
+    // start just inside the attraction range (gap 0.3 µm < |δc| ≈ 0.66 µm)
+    let mut sim = jkr_sim(gamma, 0.3e-6);
+    sim.run_steps(20_000).unwrap();
+    let p = sim.particles();
+    let overlap = 2.0 * R - (p.position[1][0] - p.position[0][0]).abs();
+    let want = jkr_equilibrium(gamma);
+    assert!(
+        (overlap / want - 1.0).abs() < 0.01,
+        "overlap {overlap} vs JKR {want}"
+    );
+    let v = p.velocity[0][0].abs() + p.velocity[1][0].abs();
+    assert!(v < 1e-5, "at rest: {v}");
+}
+
+#[test]
+fn jkr_pull_off_within_2_percent() {
+    let gamma = 0.3;
+    let r_star = 0.5 * R;
+    let d0 = jkr_equilibrium(gamma);
+    let mut sim = jkr_sim(gamma, -d0);
+    // quasi-static separation: place the spheres at decreasing overlap, evaluate the loads
+    let mut min_f = 0.0f64;
+    let mut last_f = 0.0f64;
+    let mut last_overlap = d0;
+    let step = 1e-10;
+    for k in 0..100_000 {
+        let overlap = d0 - k as f64 * step;
+        let half = R - 0.5 * overlap;
+        sim.set_particle_position(0, [-half, 0.0, 0.0]).unwrap();
+        sim.set_particle_position(1, [half, 0.0, 0.0]).unwrap();
+        sim.refresh_loads();
+        let f = sim.loads()[1].force[0];
+        if f == 0.0 && min_f < 0.0 {
+            break;
+        }
+        min_f = min_f.min(f);
+        last_f = f;
+        last_overlap = overlap;
+    }
+    let c = MaterialTable::study();
+    let e_star = c.coeffs(0, 0).e_star_pa;
+    let cut = {
+        let mut t = MaterialTable::study();
+        t.set_interaction(0, 0, it(0.39, 0.3, 0.0, gamma)).unwrap();
+        t.coeffs(0, 0).jkr_cutoff_overlap_m(r_star)
+    };
+    assert!(
+        (last_overlap - cut).abs() < 2.0 * step,
+        "released at {last_overlap}, cut-off {cut}"
+    );
+    // stable-branch force at the cut-off overlap
+    let k = (4.0 * std::f64::consts::PI * gamma / e_star).sqrt();
+    let a_cut = sim_twin::contact::jkr_contact_radius_m(cut, r_star, k).unwrap();
+    let f_cut = sim_twin::contact::jkr_force_n(a_cut, r_star, e_star, gamma);
+    assert!(
+        (last_f / f_cut - 1.0).abs() < 0.02,
+        "force at release {last_f} vs {f_cut}"
+    );
+    let pi = std::f64::consts::PI;
+    // the largest tension the pair sustains: the curve's minimum, −3 π γ R* (load-controlled
+    // pull-off); the release force lies between EDEM's quoted F(a_c) = −1.5 π γ R* and −(5/3) π γ R*
+    let pull_off = -3.0 * pi * gamma * r_star;
+    assert!(
+        (min_f / pull_off - 1.0).abs() < 0.02,
+        "max tension {min_f} vs {pull_off}"
+    );
+    eprintln!(
+        "release force / (π γ R*) = {}",
+        last_f / (pi * gamma * r_star)
+    );
+}
+
+/// A sphere rolling on a PP plane from v0; returns (distance until it stops, its rest ω history).
+fn roll(model: RollingModel, v0: f64) -> (f64, Vec<f64>) {
+    let mur = 0.21;
+    let t = table(Interaction::urea_urea(), it(0.24, 0.57, mur, 0.0));
+    let m = 1236.0 * 4.0 / 3.0 * std::f64::consts::PI * R.powi(3);
+    let e_star = t.coeffs(0, 1).e_star_pa;
+    let delta = (3.0 * m * 9.81 / (4.0 * e_star * R.sqrt())).powf(2.0 / 3.0);
+    let p = ParticleInit {
+        velocity: [v0, 0.0, 0.0],
+        omega: [0.0, v0 / R, 0.0],
+        ..ParticleInit::at_rest([0.0, 0.0, R - delta], R, 0)
+    };
+    let wall = Wall::plane("floor", [0.0; 3], [0.0, 0.0, 1.0], 1).unwrap();
+    let mut sim = Simulation::new(cfg(3.76e-6, model, true), t, &[p], vec![wall]).unwrap();
+    let mut stop_x = None;
+    let mut rest = vec![];
+    for _ in 0..60_000 {
+        sim.step().unwrap();
+        let p = sim.particles();
+        if stop_x.is_none() && p.velocity[0][0] <= 0.0 {
+            stop_x = Some(p.position[0][0]);
+        }
+        if stop_x.is_some() {
+            rest.push(p.omega[0][1]);
+            if rest.len() > 20_000 {
+                break;
+            }
+        }
+    }
+    (stop_x.unwrap_or(f64::NAN), rest)
+}
+
+#[test]
+fn rolling_sphere_stops_within_2_percent_of_model() {
+    let v0 = 0.05;
+    // constant torque μr Fn R against rolling: a = (5/7) μr g, s = 7 v0² / (10 μr g)
+    let want = 7.0 * v0 * v0 / (10.0 * 0.21 * 9.81);
+    for model in [
+        RollingModel::ConstantTorque,
+        RollingModel::Epsd { damping_ratio: 0.3 },
+    ] {
+        let (s, _) = roll(model, v0);
+        assert!(
+            (s / want - 1.0).abs() < 0.02,
+            "{model:?}: stopped after {s} m, model {want} m"
+        );
+    }
+}
+
+#[test]
+fn epsd_does_not_chatter_at_rest_constant_torque_does() {
+    let flips = |w: &[f64]| w.windows(2).filter(|p| p[0] * p[1] < 0.0).count();
+    let (_, a) = roll(RollingModel::ConstantTorque, 0.05);
+    let (_, b) = roll(RollingModel::Epsd { damping_ratio: 0.3 }, 0.05);
+    let tail = |w: &[f64]| {
+        w[w.len() - 1000..]
+            .iter()
+            .map(|x| x.abs())
+            .fold(0.0, f64::max)
+    };
+    eprintln!(
+        "flips A {} EPSD {}; tail A {:e} EPSD {:e}",
+        flips(&a),
+        flips(&b),
+        tail(&a),
+        tail(&b)
+    );
+    assert!(flips(&a) > 10, "type A flips {}", flips(&a));
+    assert!(
+        tail(&b) < 0.1 * tail(&a).max(1e-30) || tail(&b) < 1e-6,
+        "EPSD rest |ω| {} vs type A {}",
+        tail(&b),
+        tail(&a)
+    );
+}
+
+#[test]
+fn energy_drift_below_1e_4_elastic_frictionless() {
+    let t = table(it(1.0, 0.0, 0.0, 0.0), it(1.0, 0.0, 0.0, 0.0));
+    let l = 8.0 * R;
+    let mut ps = vec![];
+    let mut rng = sim_twin::math::SplitMix64(7);
+    for ix in 0..2 {
+        for iy in 0..2 {
+            for iz in 0..2 {
+                let c = [
+                    (ix as f64 + 0.5) * l / 2.0,
+                    (iy as f64 + 0.5) * l / 2.0,
+                    (iz as f64 + 0.5) * l / 2.0,
+                ];
+                let v = [0, 1, 2].map(|_| 0.4 * (rng.next_f64() - 0.5));
+                ps.push(ParticleInit {
+                    velocity: v,
+                    ..ParticleInit::at_rest(c, R, 0)
+                });
+            }
+        }
+    }
+    let walls = Wall::box_inside("box", [0.0; 3], [l; 3], 1).unwrap();
+    let mut c = cfg(3.76e-6, RollingModel::None, true);
+    c.time_step = TimeStep::RayleighFraction(0.05);
+    let mut sim = Simulation::new(c, t, &ps, walls).unwrap();
+    let e0 = sim.energy_j();
+    for k in 0..10 {
+        sim.run_steps(10_000).unwrap();
+        eprintln!(
+            "{k} {:e} contacts {}",
+            (sim.energy_j() - e0) / e0,
+            sim.mean_contacts()
+        );
+    }
+    // compare at an instant without contacts (the elastic energy of a contact in progress
+    // carries the integrator's O(dt²) fluctuation, not drift)
+    let mut extra = 0;
+    while sim.mean_contacts() > 0.0 && extra < 20_000 {
+        sim.step().unwrap();
+        extra += 1;
+    }
+    let e1 = sim.energy_j();
+    assert!(
+        ((e1 - e0) / e0).abs() < 1e-4,
+        "relative drift {}",
+        (e1 - e0) / e0
+    );
+    assert!(sim.counters().rebuilds > 1);
+}
+
+#[test]
+fn bad_input_is_refused_clearly() {
+    let t = MaterialTable::study();
+    // overlapping particles
+    let a = ParticleInit::at_rest([0.0; 3], R, 0);
+    let b = ParticleInit::at_rest([R, 0.0, 0.0], R, 0);
+    let e = Simulation::new(
+        cfg(1e-6, RollingModel::None, false),
+        t.clone(),
+        &[a, b],
+        vec![],
+    )
+    .unwrap_err();
+    assert!(matches!(e, SimError::InitialOverlap { .. }), "{e}");
+    assert!(e.to_string().contains("overlap"), "{e}");
+    // step above Rayleigh
+    let e = Simulation::new(
+        cfg(5e-5, RollingModel::None, false),
+        t.clone(),
+        &[a],
+        vec![],
+    )
+    .unwrap_err();
+    assert!(
+        matches!(e, SimError::StepTooLarge { .. }) && e.to_string().contains("Rayleigh"),
+        "{e}"
+    );
+    // negative radius
+    let e = Simulation::new(
+        cfg(1e-6, RollingModel::None, false),
+        t.clone(),
+        &[ParticleInit::at_rest([0.0; 3], -R, 0)],
+        vec![],
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("radius_m"), "{e}");
+    // unknown material
+    assert!(Simulation::new(
+        cfg(1e-6, RollingModel::None, false),
+        t.clone(),
+        &[ParticleInit::at_rest([0.0; 3], R, 5)],
+        vec![]
+    )
+    .is_err());
+    // leaving the domain
+    let fast = ParticleInit {
+        velocity: [100.0, 0.0, 0.0],
+        ..a
+    };
+    let mut sim = Simulation::new(
+        cfg(1e-6, RollingModel::None, false),
+        t.clone(),
+        &[fast],
+        vec![],
+    )
+    .unwrap();
+    let e = sim.run_steps(10_000).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            SimError::LeftDomain {
+                particle: 0,
+                step: 500..=501,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    // a wall shaken absurdly hard makes non-finite forces: caught at once, particle named
+    let m = Material::urea();
+    assert!(m.youngs_modulus_pa() > 0.0);
+    let shaker = sim_twin::Motion {
+        translation: Some(sim_twin::Sinusoid {
+            direction: [0.0, 0.0, 1.0],
+            amplitude_m: 1e300,
+            frequency_hz: 1e300,
+            phase_rad: 0.0,
+        }),
+        rotation: None,
+    };
+    let wall = Wall::plane("floor", [0.0; 3], [0.0, 0.0, 1.0], 1)
+        .unwrap()
+        .with_motion(shaker)
+        .unwrap();
+    let on = ParticleInit::at_rest([0.0, 0.0, R * 0.999], R, 0);
+    let mut c = cfg(1e-6, RollingModel::None, false);
+    c.domain_lo = [-1e306; 3];
+    c.domain_hi = [1e306; 3];
+    let mut sim = Simulation::new(c, t, &[on], vec![wall]).unwrap();
+    let e = sim.run_steps(3).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            SimError::NonFinite {
+                particle: 0,
+                step: 1,
+                ..
+            }
+        ),
+        "{e}"
+    );
+}
+
+#[test]
+fn results_do_not_depend_on_thread_count() {
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut sim = sim_twin::bench::small_bed(300, 11).unwrap();
+            sim.run_steps(300).unwrap();
+            sim.particles().position.clone()
+        })
+    };
+    assert_eq!(run(1), run(2));
+}
