@@ -66,12 +66,18 @@ pub struct ContactGeom {
     pub radius_m: f64,
     /// Velocity of this particle's surface minus the other's, at the contact point, m/s.
     pub v_rel: V3,
-    /// This particle's angular velocity, rad/s.
-    pub omega: V3,
+    /// Unit vector of this particle's angular velocity (zero when at rest).
+    pub omega_hat: V3,
     /// This particle's angular velocity minus the other body's, rad/s.
     pub omega_rel: V3,
     /// Effective rolling inertia Ir, kg·m² (EPSD only).
     pub rolling_inertia: f64,
+    /// The other particle's centre-to-contact distance, m (0 for a wall).
+    pub arm_other_m: f64,
+    /// The other particle's radius, m (0 for a wall).
+    pub radius_other_m: f64,
+    /// Unit vector of the other particle's angular velocity (type A torque on it; zero for a wall).
+    pub omega_hat_other: V3,
 }
 
 /// Force and torque on the particle from one contact.
@@ -81,6 +87,8 @@ pub struct ContactOut {
     pub force: V3,
     /// Torque about the particle centre, N·m.
     pub torque: V3,
+    /// Torque on the other particle about its centre, N·m (its force is −`force`).
+    pub torque_other: V3,
     /// Normal force (signed: < 0 attractive), N.
     pub normal_force_n: f64,
 }
@@ -173,16 +181,9 @@ pub fn contact_force(
     let vt = sub(g.v_rel, scale(n, vn));
     let st = 8.0 * c.g_star_pa * a;
     let damp_t = c.damping_factor * c.st_over_sn_sqrt * (sn * g.m_star_kg).sqrt();
+    // keep the spring in the current tangent plane (projection; the normal turns little per step)
     let mut xi = hist.tangential_m;
-    let xi_n = dot(xi, n);
-    if xi_n != 0.0 {
-        let before = norm2(xi);
-        xi = sub(xi, scale(n, xi_n));
-        let after = norm2(xi);
-        if after > 0.0 {
-            xi = scale(xi, (before / after).sqrt());
-        }
-    }
+    xi = sub(xi, scale(n, dot(xi, n)));
     xi = add(xi, scale(vt, dt_s));
     let mut ft = sub(scale(xi, -st), scale(vt, damp_t));
     let ft_max = c.static_friction * fn_bound;
@@ -201,16 +202,19 @@ pub fn contact_force(
     hist.tangential_m = xi;
 
     let force = add(scale(n, fn_total), ft);
-    // contact point at −arm·n from the centre
-    let mut torque = cross(scale(n, -g.arm_m), ft);
+    // contact point at −arm·n from this centre, +arm_other·n from the other; the other body
+    // feels −ft there, so its torque is (arm_other/arm) times this one
+    let nxf = cross(n, ft);
+    let mut torque = scale(nxf, -g.arm_m);
+    let mut torque_other = scale(nxf, -g.arm_other_m);
 
     match rolling {
         RollingModel::None => {}
         RollingModel::ConstantTorque => {
-            let w = norm(g.omega);
-            if w > 0.0 && c.rolling_friction > 0.0 {
-                let s = -c.rolling_friction * fn_bound * g.radius_m / w;
-                torque = add(torque, scale(g.omega, s));
+            if c.rolling_friction > 0.0 {
+                let k = -c.rolling_friction * fn_bound;
+                torque = add(torque, scale(g.omega_hat, k * g.radius_m));
+                torque_other = add(torque_other, scale(g.omega_hat_other, k * g.radius_other_m));
             }
         }
         RollingModel::Epsd { damping_ratio } => {
@@ -219,15 +223,7 @@ pub fn contact_force(
                 let wr_t = sub(wr, scale(n, dot(wr, n)));
                 let kr = 2.25 * sn * c.rolling_friction * c.rolling_friction * r_star * r_star;
                 let mut m = hist.rolling_nm;
-                let mn = dot(m, n);
-                if mn != 0.0 {
-                    let before = norm2(m);
-                    m = sub(m, scale(n, mn));
-                    let after = norm2(m);
-                    if after > 0.0 {
-                        m = scale(m, (before / after).sqrt());
-                    }
-                }
+                m = sub(m, scale(n, dot(m, n)));
                 m = sub(m, scale(wr_t, kr * dt_s));
                 let m_max = c.rolling_friction * fn_bound * r_star;
                 let mm = norm(m);
@@ -241,12 +237,14 @@ pub fn contact_force(
                 }
                 hist.rolling_nm = m;
                 torque = add(torque, total);
+                torque_other = sub(torque_other, total);
             }
         }
     }
     ContactOut {
         force,
         torque,
+        torque_other,
         normal_force_n: fn_total,
     }
 }

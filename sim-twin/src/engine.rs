@@ -13,7 +13,7 @@ use crate::contact::{contact_force, ContactGeom, History, RollingModel};
 use crate::error::{check_nonneg, SimError};
 use crate::geometry::{Pose, Wall, WallHit, MAX_MESH_HITS};
 use crate::material::{rayleigh_time_step_s, MaterialTable};
-use crate::math::{add, axpy, cross, dot, finite3, norm2, quat_integrate, scale, sub, V3};
+use crate::math::{add, axpy, cross, dot, finite3, norm2, quat_integrate, scale, sub, unit, V3};
 use crate::par::{for_rows, Layout};
 
 /// How the time step is chosen.
@@ -278,6 +278,12 @@ pub struct Counters {
     pub removed: u64,
     /// Mass removed, kg.
     pub removed_mass_kg: f64,
+    /// Wall-clock seconds spent in neighbour-list rebuilds.
+    pub rebuild_s: f64,
+    /// Wall-clock seconds spent in the force pass (contacts, walls, gather).
+    pub force_s: f64,
+    /// Wall-clock seconds spent in `step` altogether (the rest is integration and checks).
+    pub step_s: f64,
 }
 
 /// A DEM simulation.
@@ -290,6 +296,8 @@ pub struct Simulation {
     /// Particle state (read it freely; change it through the methods).
     particles: Particles,
     load: Vec<Load>,
+    /// ω/|ω| per particle, refreshed each step for the type A rolling torque.
+    omega_hat: Vec<V3>,
     dt_s: f64,
     rayleigh_s: f64,
     step: u64,
@@ -297,13 +305,22 @@ pub struct Simulation {
     // neighbour list (CSR, rows sorted by j) and its history
     off: Vec<u32>,
     idx: Vec<u32>,
+    on: Vec<bool>,
     hist: Vec<History>,
+    pout: Vec<PairOut>,
     old_off: Vec<u32>,
     old_idx: Vec<u32>,
+    old_on: Vec<bool>,
     old_hist: Vec<History>,
     counts: Vec<u32>,
+    // reverse index: for particle j, the entries k (in owners' rows) with idx[k] == j
+    rev_off: Vec<u32>,
+    rev: Vec<u32>,
     // wall history: WALL_SLOTS per wall and particle
     whist: Vec<History>,
+    won: Vec<bool>,
+    /// Per particle: bit w set when wall w (< 64) may touch it before the next rebuild.
+    wmask: Vec<u64>,
     grid: Grid,
     x_at_build: Vec<V3>,
     max_gap_m: f64,
@@ -313,6 +330,15 @@ pub struct Simulation {
 
 /// History slots per wall and particle (a mesh keeps one per separate contact).
 const WALL_SLOTS: usize = 1;
+
+/// This step's result of a pair (i < j, in i's row) for the gather pass; valid where `on`.
+#[derive(Debug, Clone, Copy, Default)]
+struct PairOut {
+    /// Force on i (on j: −this).
+    force_i: V3,
+    /// Torque on j.
+    torque_j: V3,
+}
 
 impl Simulation {
     /// Build a simulation; checks parameters, the time step and initial overlaps.
@@ -367,18 +393,26 @@ impl Simulation {
             materials,
             particles: p,
             load: Vec::new(),
+            omega_hat: Vec::new(),
             dt_s: 0.0,
             rayleigh_s: f64::INFINITY,
             step: 0,
             time_s: 0.0,
             off: vec![0],
             idx: Vec::new(),
+            on: Vec::new(),
             hist: Vec::new(),
+            pout: Vec::new(),
             old_off: vec![0],
             old_idx: Vec::new(),
+            old_on: Vec::new(),
             old_hist: Vec::new(),
             counts: Vec::new(),
+            rev_off: Vec::new(),
+            rev: Vec::new(),
             whist: Vec::new(),
+            won: Vec::new(),
+            wmask: Vec::new(),
             grid: Grid::default(),
             x_at_build: Vec::new(),
             max_gap_m: 0.0,
@@ -398,7 +432,9 @@ impl Simulation {
             }
         }
         sim.whist = vec![History::default(); sim.particles.len() * sim.walls.len() * WALL_SLOTS];
+        sim.won = vec![false; sim.whist.len()];
         sim.load = vec![Load::default(); sim.particles.len()];
+        sim.refresh_omega_hat();
         sim.rebuild();
         sim.check_overlaps()?;
         sim.compute_forces();
@@ -542,6 +578,7 @@ impl Simulation {
             .build(&self.particles.position, &self.particles.active);
         std::mem::swap(&mut self.off, &mut self.old_off);
         std::mem::swap(&mut self.idx, &mut self.old_idx);
+        std::mem::swap(&mut self.on, &mut self.old_on);
         std::mem::swap(&mut self.hist, &mut self.old_hist);
         let p = &self.particles;
         let grid = &self.grid;
@@ -553,7 +590,7 @@ impl Simulation {
             let xi = p.position[i];
             let ri = p.radius[i];
             grid.for_near(xi, |j| {
-                if j != i {
+                if j > i {
                     let c = ri + p.radius[j] + extra;
                     if norm2(sub(xi, p.position[j])) < c * c {
                         f(j);
@@ -581,22 +618,27 @@ impl Simulation {
         }
         self.idx.clear();
         self.idx.resize(acc as usize, 0);
+        self.on.clear();
+        self.on.resize(acc as usize, false);
         self.hist.clear();
         self.hist.resize(acc as usize, History::default());
+        self.pout.clear();
+        self.pout.resize(acc as usize, PairOut::default());
         let old_off = &self.old_off;
         let old_idx = &self.old_idx;
+        let old_on = &self.old_on;
         let old_hist = &self.old_hist;
         let old_n = old_off.len() - 1;
         let mut dummy: Vec<()> = vec![(); n];
         for_rows(
             0,
             &mut dummy,
-            &mut self.idx,
+            &mut self.idx[..],
             Layout::Csr(&self.off),
-            &mut self.hist,
+            (&mut self.on[..], &mut self.hist[..]),
             Layout::Csr(&self.off),
             128,
-            &|i, _, row, hrow| {
+            &|i, _, row, (onrow, hrow)| {
                 let mut k = 0;
                 near(i, &mut |j| {
                     row[k] = j as u32;
@@ -607,6 +649,7 @@ impl Simulation {
                     let (s, e) = (old_off[i] as usize, old_off[i + 1] as usize);
                     let orow = &old_idx[s..e];
                     let ohist = &old_hist[s..e];
+                    let oon = &old_on[s..e];
                     let mut a = 0;
                     for (b, &j) in row.iter().enumerate() {
                         while a < orow.len() && orow[a] < j {
@@ -614,20 +657,93 @@ impl Simulation {
                         }
                         if a < orow.len() && orow[a] == j {
                             hrow[b] = ohist[a];
+                            onrow[b] = oon[a];
                         }
                     }
                 }
             },
         );
+        // wall candidates: static walls within reach + skin, moving walls always
+        self.wmask.clear();
+        self.wmask.resize(n, 0);
+        let walls = &self.walls;
+        let poses = &self.poses;
+        let reach_extra = self.max_gap_m + self.cfg.skin_m;
+        let nw = walls.len() * WALL_SLOTS;
+        let p = &self.particles;
+        for_rows(
+            0,
+            &mut self.wmask,
+            &mut self.won[..],
+            Layout::Stride(nw),
+            &mut self.whist[..],
+            Layout::Stride(nw),
+            256,
+            &|i, mask, wonrow: &mut [bool], wrow: &mut [History]| {
+                let mut hits = [WallHit {
+                    n: [0.0; 3],
+                    distance_m: 0.0,
+                }; MAX_MESH_HITS];
+                let mut m = 0u64;
+                for (w, (wall, pose)) in walls.iter().zip(poses).enumerate().take(64) {
+                    let moving =
+                        wall.motion.translation.is_some() || wall.motion.rotation.is_some();
+                    if moving
+                        || wall.shape.hits(
+                            pose,
+                            p.position[i],
+                            p.radius[i] + reach_extra,
+                            &mut hits,
+                        ) > 0
+                    {
+                        m |= 1 << w;
+                    } else if wonrow[w * WALL_SLOTS] {
+                        wonrow[w * WALL_SLOTS] = false;
+                        wrow[w * WALL_SLOTS].clear();
+                    }
+                }
+                *mask = m;
+            },
+        );
+        // reverse index (entries sorted by owner, so the gather order is fixed)
+        self.rev_off.clear();
+        self.rev_off.resize(n + 1, 0);
+        for &j in &self.idx {
+            self.rev_off[j as usize + 1] += 1;
+        }
+        for k in 0..n {
+            self.rev_off[k + 1] += self.rev_off[k];
+        }
+        self.rev.clear();
+        self.rev.resize(self.idx.len(), 0);
+        self.counts.clear();
+        self.counts.extend_from_slice(&self.rev_off[..n]);
+        for (k, &j) in self.idx.iter().enumerate() {
+            let c = &mut self.counts[j as usize];
+            self.rev[*c as usize] = k as u32;
+            *c += 1;
+        }
         self.x_at_build.clear();
         self.x_at_build.extend_from_slice(&self.particles.position);
         self.counters.rebuilds += 1;
         self.need_rebuild = false;
     }
 
+    fn refresh_omega_hat(&mut self) {
+        self.omega_hat.clear();
+        self.omega_hat.extend(
+            self.particles
+                .omega
+                .iter()
+                .map(|w| unit(*w).unwrap_or([0.0; 3])),
+        );
+    }
+
     /// Contact forces and torques on every particle (gravity is added by the integrator).
     fn compute_forces(&mut self) {
         let p = &self.particles;
+        let what = &self.omega_hat;
+        let wmask = &self.wmask;
         let mats = &self.materials;
         let walls = &self.walls;
         let poses = &self.poses;
@@ -641,12 +757,12 @@ impl Simulation {
         for_rows(
             0,
             &mut self.load,
-            &mut self.hist,
+            (&mut self.on[..], (&mut self.hist[..], &mut self.pout[..])),
             Layout::Csr(off),
-            &mut self.whist,
+            (&mut self.won[..], &mut self.whist[..]),
             Layout::Stride(nw),
             128,
-            &|i, load, hrow, wrow| {
+            &|i, load, (onrow, (hrow, orow)), (wonrow, wrow): (&mut [bool], &mut [History])| {
                 let mut f = [0.0; 3];
                 let mut t = [0.0; 3];
                 if !p.active[i] {
@@ -661,7 +777,7 @@ impl Simulation {
                 let mat_i = p.material[i] as usize;
                 let ir_i = 1.4 * mi * ri * ri;
                 let row = &idx[off[i] as usize..off[i + 1] as usize];
-                for (h, &j) in hrow.iter_mut().zip(row) {
+                for (k, &j) in row.iter().enumerate() {
                     let j = j as usize;
                     let d = sub(xi, p.position[j]);
                     let d2 = norm2(d);
@@ -669,7 +785,10 @@ impl Simulation {
                     let rs = ri + rj;
                     let reach = rs + gap;
                     if d2 >= reach * reach || d2 == 0.0 {
-                        h.clear();
+                        if onrow[k] {
+                            onrow[k] = false;
+                            hrow[k].clear();
+                        }
                         continue;
                     }
                     let dist = d2.sqrt();
@@ -677,7 +796,10 @@ impl Simulation {
                     let delta = rs - dist;
                     let c = mats.coeffs(mat_i, p.material[j] as usize);
                     if delta <= 0.0 && c.surface_energy_j_per_m2 <= 0.0 {
-                        h.clear();
+                        if onrow[k] {
+                            onrow[k] = false;
+                            hrow[k].clear();
+                        }
                         continue;
                     }
                     let mj = p.mass[j];
@@ -700,14 +822,24 @@ impl Simulation {
                         arm_m: arm_i,
                         radius_m: ri,
                         v_rel: sub(vci, vcj),
-                        omega: wi,
+                        omega_hat: what[i],
                         omega_rel: sub(wi, wj),
                         rolling_inertia,
+                        arm_other_m: arm_j,
+                        radius_other_m: rj,
+                        omega_hat_other: what[j],
                     };
-                    let out = contact_force(c, rolling, &g, h, dt);
+                    let out = contact_force(c, rolling, &g, &mut hrow[k], dt);
                     if out.normal_force_n == 0.0 && out.force == [0.0; 3] {
-                        h.clear();
+                        onrow[k] = false;
+                        hrow[k].clear();
+                        continue;
                     }
+                    orow[k] = PairOut {
+                        force_i: out.force,
+                        torque_j: out.torque_other,
+                    };
+                    onrow[k] = true;
                     f = add(f, out.force);
                     t = add(t, out.torque);
                 }
@@ -715,19 +847,39 @@ impl Simulation {
                     n: [0.0; 3],
                     distance_m: 0.0,
                 }; MAX_MESH_HITS];
-                for (w, (wall, pose)) in walls.iter().zip(poses).enumerate() {
+                let mut mask = wmask[i];
+                let nwall = walls.len();
+                let mut w_next = 64usize;
+                loop {
+                    // walls from the candidate mask, then every wall past the 64th
+                    let w = if mask != 0 {
+                        let w = mask.trailing_zeros() as usize;
+                        mask &= mask - 1;
+                        w
+                    } else if w_next < nwall {
+                        w_next += 1;
+                        w_next - 1
+                    } else {
+                        break;
+                    };
+                    let (wall, pose) = (&walls[w], &poses[w]);
                     let nh = wall.shape.hits(pose, xi, ri + gap, &mut hits);
-                    let c = mats.coeffs(mat_i, wall.material);
-                    let slot = &mut wrow[w * WALL_SLOTS];
+                    let flag = &mut wonrow[w * WALL_SLOTS];
                     if nh == 0 {
-                        slot.clear();
+                        if *flag {
+                            wrow[w * WALL_SLOTS].clear();
+                            *flag = false;
+                        }
                         continue;
                     }
+                    let slot = &mut wrow[w * WALL_SLOTS];
+                    let c = mats.coeffs(mat_i, wall.material);
                     for (k, hit) in hits.iter().take(nh).enumerate() {
                         let delta = ri - hit.distance_m;
                         if delta <= 0.0 && c.surface_energy_j_per_m2 <= 0.0 {
                             if k == 0 {
                                 slot.clear();
+                                *flag = false;
                             }
                             continue;
                         }
@@ -743,13 +895,21 @@ impl Simulation {
                             arm_m: arm,
                             radius_m: ri,
                             v_rel: sub(vci, vw),
-                            omega: wi,
+                            omega_hat: what[i],
                             omega_rel: sub(wi, pose.angular_velocity()),
                             rolling_inertia: ir_i,
+                            arm_other_m: 0.0,
+                            radius_other_m: 0.0,
+                            omega_hat_other: [0.0; 3],
                         };
                         // secondary mesh contacts (edges, corners) carry no tangential history
                         let mut tmp = History::default();
-                        let h = if k == 0 { &mut *slot } else { &mut tmp };
+                        let h = if k == 0 {
+                            *flag = true;
+                            &mut *slot
+                        } else {
+                            &mut tmp
+                        };
                         let out = contact_force(c, rolling, &g, h, dt);
                         f = add(f, out.force);
                         t = add(t, out.torque);
@@ -761,10 +921,29 @@ impl Simulation {
                 };
             },
         );
+        // gather: each particle adds what its lower-index neighbours computed for it
+        let on = &self.on;
+        let pout = &self.pout;
+        let rev_off = &self.rev_off;
+        let rev = &self.rev;
+        self.load
+            .par_iter_mut()
+            .enumerate()
+            .with_min_len(512)
+            .for_each(|(j, load)| {
+                for &k in &rev[rev_off[j] as usize..rev_off[j + 1] as usize] {
+                    if on[k as usize] {
+                        let s = &pout[k as usize];
+                        load.force = sub(load.force, s.force_i);
+                        load.torque = add(load.torque, s.torque_j);
+                    }
+                }
+            });
     }
 
     /// Advance one step. Errors name the step and the particle (by its id).
     pub fn step(&mut self) -> Result<(), SimError> {
+        let t_start = std::time::Instant::now();
         let dt = self.dt_s;
         let g = self.cfg.gravity_m_per_s2;
         let half = 0.5 * dt;
@@ -780,6 +959,7 @@ impl Simulation {
             p.position.par_iter_mut(),
             p.velocity.par_iter_mut(),
             p.omega.par_iter_mut(),
+            self.omega_hat.par_iter_mut(),
             p.orientation.par_iter_mut(),
             p.inv_mass.par_iter(),
             p.inv_inertia.par_iter(),
@@ -790,13 +970,19 @@ impl Simulation {
             .into_par_iter()
             .enumerate()
             .with_min_len(512)
-            .map(|(i, (x, v, w, q, im, ii, a, l, x0))| {
+            .map(|(i, (x, v, w, wh, q, im, ii, a, l, x0))| {
                 if !*a {
                     return (0.0, None);
                 }
                 axpy(v, half, add(scale(l.force, *im), g));
                 axpy(x, dt, *v);
                 axpy(w, half * ii, l.torque);
+                let wn = norm2(*w);
+                *wh = if wn > 0.0 {
+                    scale(*w, 1.0 / wn.sqrt())
+                } else {
+                    [0.0; 3]
+                };
                 quat_integrate(q, *w, dt);
                 if !finite3(*x) {
                     return (0.0, Some((i, 0u8)));
@@ -836,9 +1022,14 @@ impl Simulation {
         }
         let skin_half = 0.5 * self.cfg.skin_m;
         if self.need_rebuild || max_d2 > skin_half * skin_half {
+            let t0 = std::time::Instant::now();
             self.rebuild();
+            self.counters.rebuild_s += t0.elapsed().as_secs_f64();
         }
+        let t1 = std::time::Instant::now();
         self.compute_forces();
+        let t2 = std::time::Instant::now();
+        self.counters.force_s += (t2 - t1).as_secs_f64();
         // (3) second half kick and NaN check
         let p = &mut self.particles;
         let load = &self.load;
@@ -875,6 +1066,7 @@ impl Simulation {
                     (None, y) => y,
                 },
             );
+        self.counters.step_s += t_start.elapsed().as_secs_f64();
         if let Some((i, q)) = bad {
             return Err(SimError::NonFinite {
                 step: step_no,
@@ -967,10 +1159,12 @@ impl Simulation {
             self.particles.push((start + k) as u64, pi, d);
         }
         self.load.resize(self.particles.len(), Load::default());
+        self.refresh_omega_hat();
         self.whist.resize(
             self.particles.len() * self.walls.len() * WALL_SLOTS,
             History::default(),
         );
+        self.won.resize(self.whist.len(), false);
         let rmax = self.particles.radius.iter().cloned().fold(0.0, f64::max);
         if rmax > rmax_old {
             self.max_gap_m = self.jkr_max_gap();
@@ -979,9 +1173,12 @@ impl Simulation {
         self.rebuild();
         // overlap check of the new ones against everything
         let p = &self.particles;
-        for i in start..p.len() {
+        for i in 0..p.len() {
             for k in self.off[i] as usize..self.off[i + 1] as usize {
                 let j = self.idx[k] as usize;
+                if i < start && j < start {
+                    continue;
+                }
                 let dd = norm2(sub(p.position[i], p.position[j])).sqrt();
                 let ov = p.radius[i] + p.radius[j] - dd;
                 let rmin = p.radius[i].min(p.radius[j]);
@@ -1016,7 +1213,9 @@ impl Simulation {
         p.material.truncate(n);
         p.active.truncate(n);
         self.load.truncate(n);
+        self.omega_hat.truncate(n);
         self.whist.truncate(n * self.walls.len() * WALL_SLOTS);
+        self.won.truncate(n * self.walls.len() * WALL_SLOTS);
         self.rebuild();
     }
 
@@ -1042,6 +1241,12 @@ impl Simulation {
                 s.clear();
             }
         }
+        for row in self.won.chunks_mut(nw) {
+            for s in &mut row[k * WALL_SLOTS..(k + 1) * WALL_SLOTS] {
+                *s = false;
+            }
+        }
+        self.need_rebuild = true;
         Ok(())
     }
 
@@ -1059,6 +1264,7 @@ impl Simulation {
         }
         self.particles.velocity[i] = velocity;
         self.particles.omega[i] = omega;
+        self.omega_hat[i] = unit(omega).unwrap_or([0.0; 3]);
         Ok(())
     }
 
@@ -1137,7 +1343,7 @@ impl Simulation {
                 }
             }
         }
-        c as f64 / self.active_count().max(1) as f64
+        2.0 * c as f64 / self.active_count().max(1) as f64
     }
 
     /// Memory held by the state, lists and histories, bytes (capacities, not lengths).
@@ -1162,8 +1368,12 @@ impl Simulation {
                 + self.old_idx.capacity()
                 + self.counts.capacity())
                 * 4
-            + (self.hist.capacity() + self.old_hist.capacity() + self.whist.capacity())
-                * size_of::<History>()
+            + (self.hist.capacity() + self.old_hist.capacity()) * size_of::<History>()
+            + (self.on.capacity() + self.old_on.capacity())
+            + self.pout.capacity() * size_of::<PairOut>()
+            + (self.rev_off.capacity() + self.rev.capacity()) * 4
+            + self.whist.capacity() * size_of::<History>()
+            + self.won.capacity()
             + (self.grid.cell_start.capacity()
                 + self.grid.sorted.capacity()
                 + self.grid.cell_of.capacity())

@@ -222,6 +222,7 @@ pub struct Pose {
     offset: V3,
     lin_vel: V3,
     ang_vel: V3,
+    identity: bool,
 }
 
 impl Motion {
@@ -250,12 +251,14 @@ impl Motion {
                 [0.0; 3],
             ),
         };
+        let identity = self.translation.is_none() && self.rotation.is_none();
         Pose {
             rot,
             center,
             offset,
             lin_vel,
             ang_vel,
+            identity,
         }
     }
 }
@@ -263,6 +266,9 @@ impl Motion {
 impl Pose {
     #[inline(always)]
     fn to_body(self, p: V3) -> V3 {
+        if self.identity {
+            return p;
+        }
         add(
             mat_t_mul(&self.rot, sub(sub(p, self.offset), self.center)),
             self.center,
@@ -270,11 +276,17 @@ impl Pose {
     }
     #[inline(always)]
     fn to_world_dir(self, d: V3) -> V3 {
+        if self.identity {
+            return d;
+        }
         mat_mul(&self.rot, d)
     }
     /// Velocity of the wall material at world point `p`, m/s.
     #[inline(always)]
     pub fn velocity_at(&self, p: V3) -> V3 {
+        if self.identity {
+            return [0.0; 3];
+        }
         add(
             self.lin_vel,
             cross(self.ang_vel, sub(p, add(self.center, self.offset))),

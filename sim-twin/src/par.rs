@@ -1,7 +1,7 @@
 //! Deterministic data-parallel helpers: split per-particle arrays and their variable-length
 //! (CSR) or fixed-stride rows into disjoint pieces for rayon, without allocating.
 
-/// How the rows of the third slice are laid out.
+/// How the rows of a row slice are laid out.
 #[derive(Clone, Copy)]
 pub(crate) enum Layout<'a> {
     /// Row i is `off[i]..off[i+1]`.
@@ -20,23 +20,45 @@ impl Layout<'_> {
     }
 }
 
+/// Something that splits like a mutable slice: a slice, or a tuple of slices sharing rows.
+pub(crate) trait Rows: Send + Sized {
+    /// Split at element `at`.
+    fn split_rows(self, at: usize) -> (Self, Self);
+}
+
+impl<T: Send> Rows for &mut [T] {
+    #[inline(always)]
+    fn split_rows(self, at: usize) -> (Self, Self) {
+        self.split_at_mut(at)
+    }
+}
+
+impl<A: Rows, B: Rows> Rows for (A, B) {
+    #[inline(always)]
+    fn split_rows(self, at: usize) -> (Self, Self) {
+        let (a0, a1) = self.0.split_rows(at);
+        let (b0, b1) = self.1.split_rows(at);
+        ((a0, b0), (a1, b1))
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 /// Call `f(i, &mut a[i], row_b(i), row_c(i))` for every i in `lo..lo+a.len()`, in parallel.
 /// Each call sees only its own rows; the result does not depend on the thread count.
 pub(crate) fn for_rows<T, U, V, F>(
     lo: usize,
     a: &mut [T],
-    b: &mut [U],
+    b: U,
     lb: Layout<'_>,
-    c: &mut [V],
+    c: V,
     lc: Layout<'_>,
     grain: usize,
     f: &F,
 ) where
     T: Send,
-    U: Send,
-    V: Send,
-    F: Fn(usize, &mut T, &mut [U], &mut [V]) + Sync,
+    U: Rows,
+    V: Rows,
+    F: Fn(usize, &mut T, U, V) + Sync,
 {
     let n = a.len();
     if n <= grain {
@@ -44,10 +66,8 @@ pub(crate) fn for_rows<T, U, V, F>(
         let mut c = c;
         for (k, ak) in a.iter_mut().enumerate() {
             let i = lo + k;
-            let bl = lb.start(i + 1) - lb.start(i);
-            let cl = lc.start(i + 1) - lc.start(i);
-            let (br, brest) = std::mem::take(&mut b).split_at_mut(bl);
-            let (cr, crest) = std::mem::take(&mut c).split_at_mut(cl);
+            let (br, brest) = b.split_rows(lb.start(i + 1) - lb.start(i));
+            let (cr, crest) = c.split_rows(lc.start(i + 1) - lc.start(i));
             b = brest;
             c = crest;
             f(i, ak, br, cr);
@@ -56,8 +76,8 @@ pub(crate) fn for_rows<T, U, V, F>(
     }
     let mid = n / 2;
     let (a0, a1) = a.split_at_mut(mid);
-    let (b0, b1) = b.split_at_mut(lb.start(lo + mid) - lb.start(lo));
-    let (c0, c1) = c.split_at_mut(lc.start(lo + mid) - lc.start(lo));
+    let (b0, b1) = b.split_rows(lb.start(lo + mid) - lb.start(lo));
+    let (c0, c1) = c.split_rows(lc.start(lo + mid) - lc.start(lo));
     rayon::join(
         || for_rows(lo, a0, b0, lb, c0, lc, grain, f),
         || for_rows(lo + mid, a1, b1, lb, c1, lc, grain, f),
