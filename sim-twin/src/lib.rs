@@ -18,6 +18,7 @@ pub mod io;
 pub mod material;
 pub mod math;
 mod par;
+pub mod study;
 
 pub use contact::{History, RollingModel};
 pub use engine::{
