@@ -1,12 +1,289 @@
-//! `rigd sim` (not yet implemented).
+//! `rigd sim`: the DEM digital twin from the command line (`bench` against the LIGGGHTS peer
+//! case, `run` for a scenario with VTK/CSV output and a progress bar).
+
+use std::path::PathBuf;
 
 use super::CliError;
+use sim_twin::study::{self, Factory, HopperSpec, Output, Region};
+use sim_twin::{LeavePolicy, MaterialTable, SimConfig, Simulation, TimeStep, Wall};
 
 /// Arguments of `rigd sim`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: SimCommand,
+}
+
+/// The `rigd sim` subcommands.
+#[derive(Debug, clap::Subcommand)]
+pub enum SimCommand {
+    /// Time the engine on the LIGGGHTS peer case (settled bed from a LAMMPS data file).
+    Bench(BenchArgs),
+    /// Run a scenario and write VTK snapshots and a CSV of the monitored signals.
+    Run(RunArgs),
+}
+
+/// Arguments of `rigd sim bench`.
+#[derive(Debug, clap::Args)]
+pub struct BenchArgs {
+    /// Worker threads.
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
+    /// The settled bed (LAMMPS data file written by the peer case's in.settle).
+    #[arg(long)]
+    pub bed: PathBuf,
+    /// Untimed steps first.
+    #[arg(long, default_value_t = 1000)]
+    pub relax: u64,
+    /// Timed steps of the static bed.
+    #[arg(long, default_value_t = 5000)]
+    pub steps: u64,
+    /// Timed steps of the column collapse (+x wall moved from L to 3L).
+    #[arg(long, default_value_t = 5000)]
+    pub flow: u64,
+}
+
+/// Scenarios of `rigd sim run`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Scenario {
+    /// The study's hopper (300 × 200 × 250 mm, 50 mm outlet, fluted wheel), filled by a factory.
+    Hopper,
+    /// A flat-bottomed bin with a circular orifice (Beverloo check), filled by a factory.
+    Bin,
+}
+
+/// Arguments of `rigd sim run`.
+#[derive(Debug, clap::Args)]
+pub struct RunArgs {
+    /// Which scenario.
+    #[arg(long, value_enum, default_value_t = Scenario::Bin)]
+    pub scenario: Scenario,
+    /// Simulated time, s.
+    #[arg(long, default_value_t = 0.2)]
+    pub time_s: f64,
+    /// Mass the factory creates, kg (the study: 0.95).
+    #[arg(long, default_value_t = 0.01)]
+    pub mass_kg: f64,
+    /// Factory rate, kg/s (the study: 1.9).
+    #[arg(long, default_value_t = 1.9)]
+    pub rate_kg_per_s: f64,
+    /// Orifice diameter of the bin scenario, m.
+    #[arg(long, default_value_t = 0.012)]
+    pub orifice_m: f64,
+    /// Vibration frequency of the hopper, Hz (0: none).
+    #[arg(long, default_value_t = 58.33)]
+    pub frequency_hz: f64,
+    /// Vibration amplitude (peak) of the hopper, m.
+    #[arg(long, default_value_t = 1.2e-3)]
+    pub amplitude_m: f64,
+    /// Output folder (VTK snapshots, signals.csv).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// VTK snapshot every this many steps (0: none).
+    #[arg(long, default_value_t = 0)]
+    pub vtk_every: u64,
+    /// Signal sample every this many steps.
+    #[arg(long, default_value_t = 500)]
+    pub sample_every: u64,
+    /// Worker threads.
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
+    /// Seed of the factory.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+}
 
 /// Run `rigd sim`.
-pub fn run(_args: Args) -> Result<(), CliError> {
-    Err(CliError::new("rigd sim: not implemented yet"))
+pub fn run(args: Args) -> Result<(), CliError> {
+    match args.command {
+        SimCommand::Bench(a) => bench(a),
+        SimCommand::Run(a) => run_scenario(a),
+    }
+}
+
+fn pool(threads: usize) -> Result<rayon::ThreadPool, CliError> {
+    if threads == 0 {
+        return Err(CliError::new("--threads must be at least 1"));
+    }
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| CliError::new(format!("thread pool: {e}")))
+}
+
+fn bench(a: BenchArgs) -> Result<(), CliError> {
+    let data = sim_twin::io::read_lammps_data(&a.bed).map_err(CliError::new)?;
+    let pool = pool(a.threads)?;
+    let (f, c) = pool.install(|| -> Result<_, CliError> {
+        let mut sim = sim_twin::bench::peer_simulation(&data).map_err(CliError::new)?;
+        let f = sim_twin::bench::run_peer_phases(&mut sim, a.relax, a.steps, a.flow)
+            .map_err(CliError::new)?;
+        Ok((f, sim.counters()))
+    })?;
+    let t = a.threads;
+    println!(
+        "# rigd sim bench: N={} threads={t} relax={} static={} flow={} steps, dt 3.76e-6 s",
+        f.n, a.relax, a.steps, a.flow
+    );
+    println!(
+        "# contacts/particle {:.3}, rebuilds static/flow {}/{}, bytes/particle {:.0}",
+        f.contacts_per_particle, f.rebuilds.0, f.rebuilds.1, f.bytes_per_particle
+    );
+    println!(
+        "# time in step: force {:.1} %, rebuild {:.1} %",
+        100.0 * c.force_s / c.step_s.max(1e-12),
+        100.0 * c.rebuild_s / c.step_s.max(1e-12)
+    );
+    println!(
+        "rigd_pts_per_s_{t}thread_N{}={:.4e}",
+        f.n, f.static_pts_per_s
+    );
+    println!(
+        "rigd_pts_per_s_{t}thread_N{}_flow={:.4e}",
+        f.n, f.flow_pts_per_s
+    );
+    Ok(())
+}
+
+fn run_scenario(a: RunArgs) -> Result<(), CliError> {
+    if !(a.time_s > 0.0 && a.time_s.is_finite()) {
+        return Err(CliError::new(format!(
+            "--time-s must be positive, got {}",
+            a.time_s
+        )));
+    }
+    let r = 0.8475e-3;
+    let mats = MaterialTable::study();
+    let (walls, domain_lo, domain_hi, fill, regions) = match a.scenario {
+        Scenario::Hopper => {
+            let spec = HopperSpec {
+                vibration: (a.frequency_hz > 0.0).then_some((
+                    a.frequency_hz,
+                    a.amplitude_m,
+                    [0.0, 0.0, 1.0],
+                )),
+                ..HopperSpec::default()
+            };
+            let walls = study::hopper_walls(&spec, 1).map_err(CliError::new)?;
+            let (hx, hy) = (0.5 * spec.length_m, 0.5 * spec.width_m);
+            let fill = Region {
+                lo: [-hx + 0.01, -hy + 0.01, 0.15],
+                hi: [hx - 0.01, hy - 0.01, 0.24],
+            };
+            let regions = vec![
+                (
+                    "hopper".to_string(),
+                    Region {
+                        lo: [-hx, -hy, 0.0],
+                        hi: [hx, hy, spec.height_m],
+                    },
+                ),
+                (
+                    "outlet".to_string(),
+                    Region {
+                        lo: [-0.025, -0.025, -0.01],
+                        hi: [0.025, 0.025, 0.02],
+                    },
+                ),
+            ];
+            (
+                walls,
+                [-hx - 0.01, -hy - 0.01, -0.12],
+                [hx + 0.01, hy + 0.01, 0.3],
+                fill,
+                regions,
+            )
+        }
+        Scenario::Bin => {
+            let (l, h) = (0.06, 0.08);
+            let floor = study::floor_with_outlet(l, l, a.orifice_m, 48).map_err(CliError::new)?;
+            let mut walls =
+                Wall::box_inside("bin", [-0.5 * l, -0.5 * l, -0.05], [0.5 * l, 0.5 * l, h], 1)
+                    .map_err(CliError::new)?;
+            walls.retain(|w| w.name != "bin.zlo" && w.name != "bin.zhi");
+            walls.push(Wall::mesh("bin floor", floor, 1));
+            let fill = Region {
+                lo: [-0.5 * l + 0.002, -0.5 * l + 0.002, 0.02],
+                hi: [0.5 * l - 0.002, 0.5 * l - 0.002, h - 0.002],
+            };
+            let regions = vec![(
+                "bin".to_string(),
+                Region {
+                    lo: [-0.5 * l, -0.5 * l, 0.0],
+                    hi: [0.5 * l, 0.5 * l, h],
+                },
+            )];
+            (
+                walls,
+                [-0.5 * l - 0.01, -0.5 * l - 0.01, -0.04],
+                [0.5 * l + 0.01, 0.5 * l + 0.01, h + 0.01],
+                fill,
+                regions,
+            )
+        }
+    };
+    let cfg = SimConfig {
+        time_step: TimeStep::Fixed(sim_twin::bench::PEER_DT_S),
+        domain_lo,
+        domain_hi,
+        on_leave: LeavePolicy::Remove,
+        remove_below_z_m: Some(domain_lo[2] + 0.005),
+        ..SimConfig::default()
+    };
+    let pool = pool(a.threads)?;
+    let steps = (a.time_s / sim_twin::bench::PEER_DT_S).ceil() as u64;
+    let bar = indicatif::ProgressBar::new(1000);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:40} {percent:>3}% sim t {msg} | {per_sec} | ETA {eta}",
+        )
+        .map_err(|e| CliError::new(format!("progress bar: {e}")))?,
+    );
+    let out = Output {
+        dir: a.out.clone(),
+        vtk_every: a.vtk_every,
+        sample_every: a.sample_every.max(1),
+    };
+    let table = pool.install(|| -> Result<_, CliError> {
+        let mut sim = Simulation::new(cfg, mats, &[], walls).map_err(CliError::new)?;
+        let mut factory = Factory::new(
+            fill,
+            r,
+            0,
+            a.mass_kg,
+            a.rate_kg_per_s,
+            [0.0, 0.0, -0.5],
+            a.seed,
+        )
+        .map_err(CliError::new)?;
+        let t = study::run_scenario(
+            &mut sim,
+            steps,
+            Some(&mut factory),
+            &regions,
+            &out,
+            |t, frac| {
+                bar.set_position((frac * 1000.0) as u64);
+                bar.set_message(format!("{t:.4} s"));
+            },
+        )
+        .map_err(CliError::new)?;
+        Ok((t, sim.counters(), factory.created_kg()))
+    })?;
+    bar.finish_and_clear();
+    let (t, c, created) = table;
+    println!(
+        "# scenario {:?}: {steps} steps, created {:.4} kg, discharged {:.4} kg",
+        a.scenario, created, c.removed_mass_kg
+    );
+    if let Some(last) = t.rows.last() {
+        for (k, name) in t.columns.iter().enumerate() {
+            println!("{name}={:.6e}", last.get(k).copied().unwrap_or(f64::NAN));
+        }
+    }
+    if let Some(d) = &a.out {
+        println!("# wrote {}", d.join("signals.csv").display());
+    }
+    Ok(())
 }
