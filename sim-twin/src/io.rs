@@ -249,6 +249,21 @@ impl SignalTable {
     }
 }
 
+/// Write a checkpoint file (see [`Simulation::checkpoint_bytes`]).
+pub fn write_checkpoint(sim: &Simulation, path: &Path) -> Result<(), SimError> {
+    std::fs::write(path, sim.checkpoint_bytes()).map_err(io_err(path))
+}
+
+/// Restore a checkpoint file onto a simulation built with the same set-up.
+pub fn read_checkpoint(sim: &mut Simulation, path: &Path) -> Result<(), SimError> {
+    let b = std::fs::read(path).map_err(io_err(path))?;
+    sim.restore_checkpoint(&b).map_err(|e| SimError::Parse {
+        path: path.display().to_string(),
+        line: 0,
+        message: e.to_string(),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -46,11 +46,11 @@ pub fn sample_region(sim: &Simulation, r: &Region) -> RegionSample {
     let loads = sim.loads();
     let mut s = RegionSample::default();
     let mut speed = 0.0;
-    for i in 0..p.len() {
+    for (i, load) in loads.iter().enumerate().take(p.len()) {
         if p.active[i] && r.contains(p.position[i]) {
             s.mass_kg += p.mass[i];
             speed += norm(p.velocity[i]);
-            s.total_contact_force_n += norm(loads[i].force);
+            s.total_contact_force_n += norm(load.force);
             s.count += 1;
         }
     }

@@ -510,3 +510,18 @@ fn results_do_not_depend_on_thread_count() {
     };
     assert_eq!(run(1), run(2));
 }
+
+#[test]
+fn checkpoint_restart_is_bit_identical() {
+    let mut a = sim_twin::bench::small_bed(200, 5).unwrap();
+    a.run_steps(150).unwrap();
+    let ck = a.checkpoint_bytes();
+    a.run_steps(150).unwrap();
+    let mut b = sim_twin::bench::small_bed(200, 5).unwrap();
+    b.restore_checkpoint(&ck).unwrap();
+    b.run_steps(150).unwrap();
+    assert_eq!(a.particles().position, b.particles().position);
+    assert_eq!(a.particles().omega, b.particles().omega);
+    assert!(b.restore_checkpoint(&ck[..ck.len() / 2]).is_err());
+    assert!(b.restore_checkpoint(b"not a checkpoint").is_err());
+}
