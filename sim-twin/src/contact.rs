@@ -145,6 +145,27 @@ pub fn contact_force(
     hist: &mut History,
     dt_s: f64,
 ) -> ContactOut {
+    contact_force_split(
+        c,
+        rolling,
+        g,
+        &mut hist.tangential_m,
+        &mut hist.rolling_nm,
+        dt_s,
+    )
+}
+
+/// [`contact_force`] with the two springs held separately (the engine stores them in separate
+/// arrays so that models without a rolling spring never touch it).
+#[inline(always)]
+pub fn contact_force_split(
+    c: &PairCoeffs,
+    rolling: RollingModel,
+    g: &ContactGeom,
+    tangential_m: &mut V3,
+    rolling_nm: &mut V3,
+    dt_s: f64,
+) -> ContactOut {
     let n = g.n;
     let delta = g.overlap_m;
     let r_star = g.r_star_m;
@@ -182,7 +203,7 @@ pub fn contact_force(
     let st = 8.0 * c.g_star_pa * a;
     let damp_t = c.damping_factor * c.st_over_sn_sqrt * (sn * g.m_star_kg).sqrt();
     // keep the spring in the current tangent plane (projection; the normal turns little per step)
-    let mut xi = hist.tangential_m;
+    let mut xi = *tangential_m;
     xi = sub(xi, scale(n, dot(xi, n)));
     xi = add(xi, scale(vt, dt_s));
     let mut ft = sub(scale(xi, -st), scale(vt, damp_t));
@@ -199,7 +220,7 @@ pub fn contact_force(
             [0.0; 3]
         };
     }
-    hist.tangential_m = xi;
+    *tangential_m = xi;
 
     let force = add(scale(n, fn_total), ft);
     // contact point at −arm·n from this centre, +arm_other·n from the other; the other body
@@ -222,7 +243,7 @@ pub fn contact_force(
                 let wr = g.omega_rel;
                 let wr_t = sub(wr, scale(n, dot(wr, n)));
                 let kr = 2.25 * sn * c.rolling_friction * c.rolling_friction * r_star * r_star;
-                let mut m = hist.rolling_nm;
+                let mut m = *rolling_nm;
                 m = sub(m, scale(n, dot(m, n)));
                 m = sub(m, scale(wr_t, kr * dt_s));
                 let m_max = c.rolling_friction * fn_bound * r_star;
@@ -235,7 +256,7 @@ pub fn contact_force(
                     let cr = damping_ratio * 2.0 * (g.rolling_inertia * kr).sqrt();
                     total = sub(total, scale(wr_t, cr));
                 }
-                hist.rolling_nm = m;
+                *rolling_nm = m;
                 torque = add(torque, total);
                 torque_other = sub(torque_other, total);
             }

@@ -9,7 +9,7 @@
 
 use rayon::prelude::*;
 
-use crate::contact::{contact_force, ContactGeom, History, RollingModel};
+use crate::contact::{contact_force, contact_force_split, ContactGeom, History, RollingModel};
 use crate::error::{check_nonneg, SimError};
 use crate::geometry::{Pose, Wall, WallHit, MAX_MESH_HITS};
 use crate::material::{rayleigh_time_step_s, MaterialTable};
@@ -306,12 +306,14 @@ pub struct Simulation {
     off: Vec<u32>,
     idx: Vec<u32>,
     on: Vec<bool>,
-    hist: Vec<History>,
+    ht: Vec<V3>,
+    hr: Vec<V3>,
     pout: Vec<PairOut>,
     old_off: Vec<u32>,
     old_idx: Vec<u32>,
     old_on: Vec<bool>,
-    old_hist: Vec<History>,
+    old_ht: Vec<V3>,
+    old_hr: Vec<V3>,
     counts: Vec<u32>,
     // reverse index: for particle j, the entries k (in owners' rows) with idx[k] == j
     rev_off: Vec<u32>,
@@ -401,12 +403,14 @@ impl Simulation {
             off: vec![0],
             idx: Vec::new(),
             on: Vec::new(),
-            hist: Vec::new(),
+            ht: Vec::new(),
+            hr: Vec::new(),
             pout: Vec::new(),
             old_off: vec![0],
             old_idx: Vec::new(),
             old_on: Vec::new(),
-            old_hist: Vec::new(),
+            old_ht: Vec::new(),
+            old_hr: Vec::new(),
             counts: Vec::new(),
             rev_off: Vec::new(),
             rev: Vec::new(),
@@ -579,7 +583,8 @@ impl Simulation {
         std::mem::swap(&mut self.off, &mut self.old_off);
         std::mem::swap(&mut self.idx, &mut self.old_idx);
         std::mem::swap(&mut self.on, &mut self.old_on);
-        std::mem::swap(&mut self.hist, &mut self.old_hist);
+        std::mem::swap(&mut self.ht, &mut self.old_ht);
+        std::mem::swap(&mut self.hr, &mut self.old_hr);
         let p = &self.particles;
         let grid = &self.grid;
         let extra = self.cfg.skin_m + self.max_gap_m;
@@ -620,14 +625,23 @@ impl Simulation {
         self.idx.resize(acc as usize, 0);
         self.on.clear();
         self.on.resize(acc as usize, false);
-        self.hist.clear();
-        self.hist.resize(acc as usize, History::default());
+        let epsd = matches!(self.cfg.rolling, RollingModel::Epsd { .. });
+        self.ht.clear();
+        self.ht.resize(acc as usize, [0.0; 3]);
+        if epsd {
+            self.hr.clear();
+            self.hr.resize(acc as usize, [0.0; 3]);
+        } else if self.hr.len() != acc as usize {
+            // never read or written without a rolling spring: zeroed pages stay untouched
+            self.hr = vec![[0.0; 3]; acc as usize];
+        }
         self.pout.clear();
         self.pout.resize(acc as usize, PairOut::default());
         let old_off = &self.old_off;
         let old_idx = &self.old_idx;
         let old_on = &self.old_on;
-        let old_hist = &self.old_hist;
+        let old_ht = &self.old_ht;
+        let old_hr = &self.old_hr;
         let old_n = old_off.len() - 1;
         let mut dummy: Vec<()> = vec![(); n];
         for_rows(
@@ -635,10 +649,10 @@ impl Simulation {
             &mut dummy,
             &mut self.idx[..],
             Layout::Csr(&self.off),
-            (&mut self.on[..], &mut self.hist[..]),
+            (&mut self.on[..], (&mut self.ht[..], &mut self.hr[..])),
             Layout::Csr(&self.off),
             128,
-            &|i, _, row, (onrow, hrow)| {
+            &|i, _, row, (onrow, (htrow, hrrow))| {
                 let mut k = 0;
                 near(i, &mut |j| {
                     row[k] = j as u32;
@@ -648,7 +662,7 @@ impl Simulation {
                 if i < old_n {
                     let (s, e) = (old_off[i] as usize, old_off[i + 1] as usize);
                     let orow = &old_idx[s..e];
-                    let ohist = &old_hist[s..e];
+                    let oht = &old_ht[s..e];
                     let oon = &old_on[s..e];
                     let mut a = 0;
                     for (b, &j) in row.iter().enumerate() {
@@ -656,7 +670,10 @@ impl Simulation {
                             a += 1;
                         }
                         if a < orow.len() && orow[a] == j {
-                            hrow[b] = ohist[a];
+                            htrow[b] = oht[a];
+                            if epsd {
+                                hrrow[b] = old_hr[s + a];
+                            }
                             onrow[b] = oon[a];
                         }
                     }
@@ -757,12 +774,18 @@ impl Simulation {
         for_rows(
             0,
             &mut self.load,
-            (&mut self.on[..], (&mut self.hist[..], &mut self.pout[..])),
+            (
+                &mut self.on[..],
+                (&mut self.ht[..], (&mut self.hr[..], &mut self.pout[..])),
+            ),
             Layout::Csr(off),
             (&mut self.won[..], &mut self.whist[..]),
             Layout::Stride(nw),
             128,
-            &|i, load, (onrow, (hrow, orow)), (wonrow, wrow): (&mut [bool], &mut [History])| {
+            &|i,
+              load,
+              (onrow, (htrow, (hrrow, orow))),
+              (wonrow, wrow): (&mut [bool], &mut [History])| {
                 let mut f = [0.0; 3];
                 let mut t = [0.0; 3];
                 if !p.active[i] {
@@ -787,7 +810,10 @@ impl Simulation {
                     if d2 >= reach * reach || d2 == 0.0 {
                         if onrow[k] {
                             onrow[k] = false;
-                            hrow[k].clear();
+                            htrow[k] = [0.0; 3];
+                            if epsd {
+                                hrrow[k] = [0.0; 3];
+                            }
                         }
                         continue;
                     }
@@ -798,7 +824,10 @@ impl Simulation {
                     if delta <= 0.0 && c.surface_energy_j_per_m2 <= 0.0 {
                         if onrow[k] {
                             onrow[k] = false;
-                            hrow[k].clear();
+                            htrow[k] = [0.0; 3];
+                            if epsd {
+                                hrrow[k] = [0.0; 3];
+                            }
                         }
                         continue;
                     }
@@ -829,10 +858,13 @@ impl Simulation {
                         radius_other_m: rj,
                         omega_hat_other: what[j],
                     };
-                    let out = contact_force(c, rolling, &g, &mut hrow[k], dt);
+                    let out = contact_force_split(c, rolling, &g, &mut htrow[k], &mut hrrow[k], dt);
                     if out.normal_force_n == 0.0 && out.force == [0.0; 3] {
                         onrow[k] = false;
-                        hrow[k].clear();
+                        htrow[k] = [0.0; 3];
+                        if epsd {
+                            hrrow[k] = [0.0; 3];
+                        }
                         continue;
                     }
                     orow[k] = PairOut {
@@ -1368,7 +1400,12 @@ impl Simulation {
                 + self.old_idx.capacity()
                 + self.counts.capacity())
                 * 4
-            + (self.hist.capacity() + self.old_hist.capacity()) * size_of::<History>()
+            + (self.ht.capacity() + self.old_ht.capacity()) * size_of::<V3>()
+            + if matches!(self.cfg.rolling, RollingModel::Epsd { .. }) {
+                (self.hr.capacity() + self.old_hr.capacity()) * size_of::<V3>()
+            } else {
+                0 // allocated zeroed, never touched
+            }
             + (self.on.capacity() + self.old_on.capacity())
             + self.pout.capacity() * size_of::<PairOut>()
             + (self.rev_off.capacity() + self.rev.capacity()) * 4
@@ -1543,9 +1580,10 @@ impl Simulation {
         c.us(self.on.iter().map(|&x| x as u64));
         c.v3s(
             &self
-                .hist
+                .ht
                 .iter()
-                .flat_map(|h| [h.tangential_m, h.rolling_nm])
+                .zip(&self.hr)
+                .flat_map(|(t, r)| [*t, *r])
                 .collect::<Vec<_>>(),
         );
         c.v3s(
@@ -1672,13 +1710,8 @@ impl Simulation {
         self.off = off.iter().map(|&x| x as u32).collect();
         self.idx = idx.iter().map(|&x| x as u32).collect();
         self.on = on.iter().map(|&x| x != 0).collect();
-        self.hist = hist
-            .chunks(2)
-            .map(|c| History {
-                tangential_m: c[0],
-                rolling_nm: c[1],
-            })
-            .collect();
+        self.ht = hist.chunks(2).map(|c| c[0]).collect();
+        self.hr = hist.chunks(2).map(|c| c[1]).collect();
         self.pout = vec![PairOut::default(); self.idx.len()];
         self.whist = whist
             .chunks(2)
