@@ -1,6 +1,9 @@
 //! rigd's configuration: the TOML schema, its validation, treatments and campaign designs.
 //!
 //! # Layout
-//! (grows with the hardware and campaign work; for now the crate only owns the treatments of the
-//! study.)
+//! - [`treatment`]: treatments (speed, frequency, amplitude, tolerance); the study's three.
+//! - [`campaign`]: campaign designs in TOML, validation, run-order planning.
 #![forbid(unsafe_code)]
+
+pub mod campaign;
+pub mod treatment;
