@@ -3,6 +3,9 @@
 use clap::{Parser, Subcommand};
 
 pub mod analyze;
+pub mod campaign;
+pub mod export;
+pub mod runs;
 pub mod sim;
 pub mod stats;
 pub mod synth;
@@ -27,6 +30,12 @@ pub enum Command {
     Stats(stats::Args),
     /// The DEM digital twin.
     Sim(sim::Args),
+    /// Run a replicate campaign (default: the study's 3 treatments × 20) and manage stored ones.
+    Campaign(Box<campaign::Args>),
+    /// List stored runs, or show one.
+    Runs(runs::Args),
+    /// Export a campaign's runs as tidy CSV or JSON.
+    Export(export::Args),
 }
 
 /// An error for the user: printed as one line, exit code 1 (2 for usage errors, from clap).
@@ -55,5 +64,8 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Synth(args) => synth::run(args),
         Command::Stats(args) => stats::run(args),
         Command::Sim(args) => sim::run(args),
+        Command::Campaign(args) => campaign::run(*args),
+        Command::Runs(args) => runs::run(args),
+        Command::Export(args) => export::run(args),
     }
 }

@@ -1,0 +1,287 @@
+//! The campaign runner: runs a stored campaign's planned replicates in order, handles pause
+//! (after the current run, or now: the current run is aborted and repeated), resume and abort,
+//! repeats flagged runs, recovers after a crash, and reports progress.
+//!
+//! Crash safety comes from the store: every transition is committed before its commands run, and
+//! [`Store::claim`] marks a run left `running` by a dead process `interrupted` (its data kept),
+//! so the next [`run_campaign`] repeats that replicate.
+
+pub mod report;
+
+use crate::procedure::bench::{Bench, Operator};
+use crate::procedure::driver::{run_replicate, DriverError, ReplicateOutcome, ReplicateProgress};
+use crate::procedure::machine::Replicate;
+use crate::store::{
+    config_version, CampaignStatus, ControlRequest, PlannedRow, RunStart, Store, StoreError,
+};
+use rig_config::campaign::{CampaignError, CampaignSpec};
+
+/// What went wrong running a campaign.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum CampaignRunError {
+    /// The database failed.
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    /// Recording a run failed (drives were stopped).
+    #[error(transparent)]
+    Driver(#[from] DriverError),
+    /// The stored campaign's TOML no longer validates.
+    #[error("stored campaign: {0}")]
+    Spec(#[from] CampaignError),
+    /// The campaign is finished.
+    #[error("campaign {id} is {status}: nothing to resume")]
+    Finished {
+        /// Campaign id.
+        id: i64,
+        /// Its status.
+        status: &'static str,
+    },
+}
+
+/// How a call of [`run_campaign`] ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum CampaignOutcome {
+    /// Every planned run has a valid run (or used up its attempts).
+    Completed,
+    /// Paused; `rigd campaign resume` goes on.
+    Paused(String),
+    /// Aborted.
+    Aborted(String),
+}
+
+/// Where control requests come from besides the database (stdin, the web, tests).
+pub trait Control {
+    /// A pending request, if any.
+    fn poll(&mut self) -> Option<ControlRequest>;
+}
+
+/// No control source.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct NoControl;
+
+impl Control for NoControl {
+    fn poll(&mut self) -> Option<ControlRequest> {
+        None
+    }
+}
+
+/// Control requests from a channel.
+#[derive(Debug)]
+pub struct ChannelControl(pub std::sync::mpsc::Receiver<ControlRequest>);
+
+impl Control for ChannelControl {
+    fn poll(&mut self) -> Option<ControlRequest> {
+        self.0.try_recv().ok()
+    }
+}
+
+/// Told what the runner is doing.
+pub trait CampaignProgress {
+    /// Starting: `done` of `planned` runs already valid.
+    fn start(&mut self, _planned: u32, _done: u32) {}
+    /// A run begins.
+    fn run_started(&mut self, _planned: &PlannedRow, _attempt: u32, _run_id: i64) {}
+    /// Within a run.
+    fn replicate(&mut self, _p: ReplicateProgress) {}
+    /// A run ended; `line` says how.
+    fn run_finished(&mut self, _valid: bool, _line: &str) {}
+    /// The runner stops.
+    fn finish(&mut self, _outcome: &CampaignOutcome) {}
+}
+
+/// Reports nothing.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct NoProgress;
+
+impl CampaignProgress for NoProgress {}
+
+/// Everything the runner drives.
+pub struct RunnerParts<'a> {
+    /// The bench.
+    pub bench: &'a mut dyn Bench,
+    /// The operator.
+    pub operator: &'a mut dyn Operator,
+    /// Extra control source.
+    pub control: &'a mut dyn Control,
+    /// Progress reporting.
+    pub progress: &'a mut dyn CampaignProgress,
+}
+
+/// Run (or resume) campaign `id` in `store` until it completes, pauses or aborts.
+///
+/// `control_db` is a second connection to the same database, used to poll requests made by
+/// other processes (`rigd campaign pause`) while `store` records the run.
+pub fn run_campaign(
+    store: &mut Store,
+    control_db: &mut Store,
+    id: i64,
+    parts: RunnerParts<'_>,
+) -> Result<CampaignOutcome, CampaignRunError> {
+    let row = store.campaign(id)?;
+    match row.status {
+        CampaignStatus::Completed => {
+            return Err(CampaignRunError::Finished {
+                id,
+                status: "completed",
+            })
+        }
+        CampaignStatus::Aborted => {
+            return Err(CampaignRunError::Finished {
+                id,
+                status: "aborted",
+            })
+        }
+        _ => {}
+    }
+    let campaign = CampaignSpec::from_toml(&row.spec_toml)?.validate()?;
+    let treatments = store.treatments(id)?;
+    store.claim(id)?;
+    let cfg_version = config_version(&row.spec_toml);
+    let rig = parts.bench.describe();
+    let max_attempts = campaign.procedure.max_attempts;
+    let p0 = store.progress(id)?;
+    parts.progress.start(p0.planned, p0.done);
+
+    let outcome = loop {
+        // Requests that arrived between runs.
+        let mut pause_after = false;
+        let mut between: Option<ControlRequest> = parts.control.poll();
+        if between.is_none() {
+            between = control_db.take_request(id)?;
+        }
+        match between {
+            Some(ControlRequest::Abort) => break CampaignOutcome::Aborted("aborted".into()),
+            Some(ControlRequest::PauseAfterRun) | Some(ControlRequest::PauseNow) => {
+                break CampaignOutcome::Paused("paused between runs".into())
+            }
+            None => {}
+        }
+        let Some((planned, attempt)) = store.next_planned(id, max_attempts)? else {
+            break CampaignOutcome::Completed;
+        };
+        let Some(treatment) = treatments.iter().find(|t| t.name == planned.treatment) else {
+            break CampaignOutcome::Aborted(format!(
+                "planned run {} names treatment {:?}, which the campaign lacks",
+                planned.position, planned.treatment
+            ));
+        };
+        let run_id = store.begin_run(&RunStart {
+            campaign_id: id,
+            planned: &planned,
+            attempt,
+            treatment,
+            metadata: &campaign.metadata,
+            charge_kg: campaign.procedure.charge_kg,
+            settle_s: campaign.procedure.settle_s,
+            collect_s: campaign.procedure.collect_s,
+            rig: &rig,
+            config_version: &cfg_version,
+            t_unix_s: parts.bench.now_s(),
+        })?;
+        parts.progress.run_started(&planned, attempt, run_id);
+        parts.bench.prepare(treatment, run_id as u64);
+        let mut machine = Replicate::new(treatment.clone(), campaign.procedure);
+        let mut stop_request: Option<ControlRequest> = None;
+        let mut db_error: Option<StoreError> = None;
+        let outcome = {
+            let control = &mut *parts.control;
+            let progress = &mut *parts.progress;
+            let mut interrupt = || {
+                let req = match control.poll() {
+                    Some(r) => Some(r),
+                    None => match control_db.take_request(id) {
+                        Ok(r) => r,
+                        Err(e) => {
+                            db_error = Some(e);
+                            Some(ControlRequest::PauseNow)
+                        }
+                    },
+                };
+                match req {
+                    Some(ControlRequest::PauseAfterRun) => {
+                        pause_after = true;
+                        None
+                    }
+                    Some(r @ ControlRequest::PauseNow) => {
+                        stop_request = Some(r);
+                        Some("pause now: run aborted, to be repeated".to_string())
+                    }
+                    Some(r @ ControlRequest::Abort) => {
+                        stop_request = Some(r);
+                        Some("campaign aborted".to_string())
+                    }
+                    None => None,
+                }
+            };
+            let mut report = |p: ReplicateProgress| progress.replicate(p);
+            let mut sink = store.run_sink(run_id);
+            run_replicate(
+                &mut machine,
+                parts.bench,
+                parts.operator,
+                &mut sink,
+                &mut interrupt,
+                &mut report,
+            )?
+        };
+        if let Some(e) = db_error {
+            return Err(e.into());
+        }
+        let label = format!(
+            "run {run_id}: #{} {} replicate {} attempt {attempt}",
+            planned.position + 1,
+            planned.treatment,
+            planned.replicate
+        );
+        match outcome {
+            ReplicateOutcome::Recorded(rec) => {
+                let valid = !rec.flagged();
+                let line = match (rec.mass_g, valid) {
+                    (Some(m), true) => format!("{label}: {m:.2} g"),
+                    (m, _) => format!(
+                        "{label}: FLAGGED ({}){}",
+                        rec.check.reasons.join("; "),
+                        m.map(|m| format!(", {m:.2} g kept out of the statistics"))
+                            .unwrap_or_default()
+                    ),
+                };
+                parts.progress.run_finished(valid, &line);
+            }
+            ReplicateOutcome::Aborted { reason, fault } => {
+                store.abort_run(run_id, &reason, fault, parts.bench.now_s())?;
+                parts
+                    .progress
+                    .run_finished(false, &format!("{label}: aborted ({reason})"));
+                match stop_request {
+                    Some(ControlRequest::Abort) => {
+                        break CampaignOutcome::Aborted("aborted during a run".into())
+                    }
+                    Some(_) => {
+                        break CampaignOutcome::Paused(format!(
+                            "paused now; run {run_id} ({} replicate {}) will be repeated",
+                            planned.treatment, planned.replicate
+                        ))
+                    }
+                    None if fault => {
+                        break CampaignOutcome::Paused(format!(
+                            "run {run_id} aborted: {reason}; fix the bench and resume"
+                        ))
+                    }
+                    None => {}
+                }
+            }
+        }
+        if pause_after {
+            break CampaignOutcome::Paused("paused after the current run".into());
+        }
+    };
+    let (status, note) = match &outcome {
+        CampaignOutcome::Completed => (CampaignStatus::Completed, None),
+        CampaignOutcome::Paused(n) => (CampaignStatus::Paused, Some(n.as_str())),
+        CampaignOutcome::Aborted(n) => (CampaignStatus::Aborted, Some(n.as_str())),
+    };
+    store.set_status(id, status, note)?;
+    parts.progress.finish(&outcome);
+    Ok(outcome)
+}

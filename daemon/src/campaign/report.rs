@@ -1,0 +1,151 @@
+//! The end-of-campaign report: what ran, the statistics of the valid masses (a table like the
+//! study's Table 14, the ANOVA, the Tukey groups) and where the data are.
+
+use crate::store::{Store, StoreError};
+use serde::Serialize;
+use std::fmt::Write as _;
+
+/// The valid masses of a campaign as (treatment, g), grouped in the campaign's treatment order
+/// (so that tables list treatments as the campaign does, not in random run order).
+pub fn ordered_masses(store: &Store, id: i64) -> Result<Vec<(String, f64)>, StoreError> {
+    let order: Vec<String> = store.treatments(id)?.into_iter().map(|t| t.name).collect();
+    let mut pairs = store.valid_masses(id)?;
+    pairs.sort_by_key(|(t, _)| order.iter().position(|o| o == t).unwrap_or(usize::MAX));
+    Ok(pairs)
+}
+
+/// Where a campaign's data are.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DataLocation {
+    /// The database file.
+    pub database: String,
+    /// The raw-capture folder of the campaign.
+    pub captures: String,
+    /// Campaign id.
+    pub campaign_id: i64,
+}
+
+/// Where campaign `id`'s data are.
+pub fn data_location(store: &Store, id: i64) -> DataLocation {
+    let db = std::fs::canonicalize(store.path()).unwrap_or_else(|_| store.path().to_path_buf());
+    let captures = store.captures_dir().join(format!("campaign-{id}"));
+    let captures = std::fs::canonicalize(&captures).unwrap_or(captures);
+    DataLocation {
+        database: db.display().to_string(),
+        captures: captures.display().to_string(),
+        campaign_id: id,
+    }
+}
+
+/// The campaign's header and progress, as text.
+pub fn header(store: &Store, id: i64) -> Result<String, StoreError> {
+    let c = store.campaign(id)?;
+    let p = store.progress(id)?;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "Campaign {} \"{}\": {}{}",
+        c.id,
+        c.name,
+        c.status.as_str(),
+        c.status_note
+            .as_deref()
+            .map(|n| format!(" ({n})"))
+            .unwrap_or_default()
+    );
+    let _ = writeln!(
+        s,
+        "  {} of {} planned runs valid; {} runs in all ({} flagged, {} aborted, {} interrupted)",
+        p.done, p.planned, p.attempts, p.flagged, p.aborted, p.interrupted
+    );
+    let _ = writeln!(
+        s,
+        "  rig {}; run order {} (seed {}); {} replicates per treatment",
+        c.rig, c.run_order, c.seed, c.replicates
+    );
+    Ok(s)
+}
+
+/// The data-location footer, as text.
+pub fn footer(store: &Store, id: i64) -> String {
+    let loc = data_location(store, id);
+    let db = shell_quote(&loc.database);
+    format!(
+        "Data: database {} (campaign {id}); raw captures in {}\n  \
+         rigd runs --db {db} --campaign {id}\n  \
+         rigd export {id} --csv --db {db}\n  \
+         rigd stats --campaign {id} --db {db}\n",
+        loc.database, loc.captures
+    )
+}
+
+fn shell_quote(s: &str) -> String {
+    if s.chars()
+        .all(|c| c.is_ascii_alphanumeric() || "/._-+:@".contains(c))
+    {
+        s.to_string()
+    } else {
+        format!("'{}'", s.replace('\'', "'\\''"))
+    }
+}
+
+/// Per-treatment n, mean, sample SD and CV of the valid masses (until the statistics module is
+/// wired in).
+fn describe(pairs: &[(String, f64)]) -> Vec<(String, usize, f64, Option<f64>)> {
+    let mut names: Vec<&str> = Vec::new();
+    for (t, _) in pairs {
+        if !names.contains(&t.as_str()) {
+            names.push(t);
+        }
+    }
+    names
+        .into_iter()
+        .map(|name| {
+            let v: Vec<f64> = pairs
+                .iter()
+                .filter(|(t, _)| t == name)
+                .map(|(_, m)| *m)
+                .collect();
+            let n = v.len();
+            let mean = v.iter().sum::<f64>() / n as f64;
+            let sd = (n > 1).then(|| {
+                (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n as f64 - 1.0)).sqrt()
+            });
+            (name.to_string(), n, mean, sd)
+        })
+        .collect()
+}
+
+/// The statistics of the valid masses as text.
+pub fn statistics_text(pairs: &[(String, f64)]) -> String {
+    let mut s = String::new();
+    if pairs.is_empty() {
+        s.push_str("No valid runs yet: no statistics.\n");
+        return s;
+    }
+    let _ = writeln!(
+        s,
+        "{:<16} {:>3} {:>9} {:>8} {:>7}",
+        "Treatment", "n", "Mean/g", "SD/g", "CV/%"
+    );
+    for (name, n, mean, sd) in describe(pairs) {
+        let sd_s = sd.map(|x| format!("{x:.3}")).unwrap_or_else(|| "–".into());
+        let cv = sd
+            .filter(|_| mean > 0.0)
+            .map(|x| format!("{:.3}", 100.0 * x / mean))
+            .unwrap_or_else(|| "–".into());
+        let _ = writeln!(s, "{name:<16} {n:>3} {mean:>9.3} {sd_s:>8} {cv:>7}");
+    }
+    s
+}
+
+/// The statistics of the valid masses as JSON.
+pub fn statistics_json(pairs: &[(String, f64)]) -> serde_json::Value {
+    let groups: Vec<_> = describe(pairs)
+        .into_iter()
+        .map(
+            |(name, n, mean, sd)| serde_json::json!({"name": name, "n": n, "mean": mean, "sd": sd}),
+        )
+        .collect();
+    serde_json::json!({ "groups": groups })
+}

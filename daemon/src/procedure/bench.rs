@@ -1,0 +1,140 @@
+//! The port the replicate driver runs against: one [`Bench`] (clock, balance, motors, capture),
+//! one [`Operator`], and the data types they return.
+//!
+//! The simulated bench ([`super::sim_bench`]) and the real rig's device adapters implement
+//! [`Bench`]; nothing in the procedure knows which one it drives.
+
+use serde::Serialize;
+
+/// One balance reading.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct BalanceReading {
+    /// When, s on the bench clock (Unix seconds).
+    pub t_s: f64,
+    /// Reading, g.
+    pub mass_g: f64,
+    /// Did the balance report the reading stable?
+    pub stable: bool,
+}
+
+/// The excitation measured during a collection (from the accelerometer).
+#[derive(Debug, Clone, PartialEq, Default, Serialize)]
+pub struct Excitation {
+    /// Measured vibration frequency, Hz.
+    pub frequency_hz: Option<f64>,
+    /// Measured peak displacement amplitude, mm.
+    pub amplitude_mm: Option<f64>,
+    /// Data-quality flags of the measurement (clipping, gaps, low rate), plain words.
+    pub quality_flags: Vec<String>,
+}
+
+/// A raw capture to store as a file beside the database.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CaptureFile {
+    /// What it is: `accel`, `balance`, ...
+    pub kind: String,
+    /// File name extension without the dot.
+    pub extension: String,
+    /// Contents.
+    pub bytes: Vec<u8>,
+}
+
+/// What a capture produced.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct CaptureResult {
+    /// The measured excitation.
+    pub excitation: Excitation,
+    /// Raw files to keep.
+    pub files: Vec<CaptureFile>,
+}
+
+/// Lab conditions at the time of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct Environment {
+    /// Temperature, °C.
+    pub temperature_c: Option<f64>,
+    /// Relative humidity, %.
+    pub rh_percent: Option<f64>,
+}
+
+/// A device failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{device}: {message}")]
+pub struct BenchError {
+    /// Which device.
+    pub device: String,
+    /// What happened.
+    pub message: String,
+}
+
+impl BenchError {
+    /// An error of `device`.
+    pub fn new(device: impl Into<String>, message: impl Into<String>) -> Self {
+        Self {
+            device: device.into(),
+            message: message.into(),
+        }
+    }
+}
+
+/// The bench: clock, balance, hopper load cell, vibration motor, metering wheel, capture.
+pub trait Bench {
+    /// Bench clock, Unix seconds (a simulated bench's virtual time).
+    fn now_s(&self) -> f64;
+    /// Wait until the bench clock reads `t_s` (a simulated bench may jump).
+    fn wait_until(&mut self, t_s: f64);
+    /// How often to poll the balance and the motor, s.
+    fn poll_period_s(&self) -> f64;
+    /// A description for the record, e.g. `sim (seed 42, speed max)`.
+    fn describe(&self) -> String;
+    /// Called before each replicate: `run_key` identifies the attempt (a simulated bench seeds
+    /// its randomness with it).
+    fn prepare(&mut self, treatment: &rig_config::treatment::Treatment, run_key: u64);
+    /// A simulated bench loads the hopper itself and returns true; a real one returns false.
+    fn simulate_loading(&mut self, _charge_kg: f64) -> bool {
+        false
+    }
+    /// Read the balance once.
+    fn read_balance(&mut self) -> Result<BalanceReading, BenchError>;
+    /// Read the hopper load cell, kg; `None` when none is fitted.
+    fn hopper_mass_kg(&mut self) -> Result<Option<f64>, BenchError>;
+    /// Set the vibration motor's closed-loop speed, r/min (0 stops it).
+    fn set_vibration_rpm(&mut self, rpm: f64) -> Result<(), BenchError>;
+    /// The vibration motor's measured speed, r/min.
+    fn vibration_speed_rpm(&mut self) -> Result<f64, BenchError>;
+    /// Set the metering wheel's speed, r/min (0 stops it).
+    fn set_metering_rpm(&mut self, rpm: f64) -> Result<(), BenchError>;
+    /// The metering wheel's measured speed, r/min.
+    fn metering_speed_rpm(&mut self) -> Result<f64, BenchError>;
+    /// Start the accelerometer (and any other) capture.
+    fn start_capture(&mut self) -> Result<(), BenchError>;
+    /// Stop the capture and measure the excitation from it.
+    fn stop_capture(&mut self) -> Result<CaptureResult, BenchError>;
+    /// Lab conditions from sensors, if fitted.
+    fn environment(&mut self) -> Environment;
+}
+
+/// What the operator answered.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum OperatorAnswer {
+    /// The hopper is loaded.
+    Loaded,
+    /// Abort the run, with a reason.
+    Abort(String),
+}
+
+/// The person at the bench (CLI prompt, web button, or a stand-in).
+pub trait Operator {
+    /// Ask to load `charge_kg` of urea; blocks until answered.
+    fn confirm_load(&mut self, charge_kg: f64, what: &str) -> OperatorAnswer;
+}
+
+/// An operator who always confirms at once (for simulated benches and tests).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct AutoOperator;
+
+impl Operator for AutoOperator {
+    fn confirm_load(&mut self, _charge_kg: f64, _what: &str) -> OperatorAnswer {
+        OperatorAnswer::Loaded
+    }
+}

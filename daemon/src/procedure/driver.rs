@@ -1,0 +1,484 @@
+//! The driver loop: executes a [`Replicate`] against a [`Bench`], committing every transition to
+//! a [`RunSink`] before carrying out its commands.
+//!
+//! The driver owns the polling (balance, motor speed, hopper), the timing, and the data of the
+//! run (balance series, speeds, captures); the machine owns the decisions. Device faults abort
+//! the replicate (motor first); a sink failure stops the drives and ends the run with an error,
+//! since nothing may happen that is not recorded.
+
+use super::bench::{
+    BalanceReading, Bench, BenchError, CaptureFile, Environment, Excitation, Operator,
+    OperatorAnswer,
+};
+use super::curve::{rate_curve, temporal_cv_percent, RatePoint};
+use super::machine::{Command, Event, Measurements, Replicate, State, Transition};
+use rig_config::treatment::ExcitationCheck;
+use serde::Serialize;
+use std::collections::VecDeque;
+
+/// Balance readings are handed to the sink in batches of this many.
+const SAMPLE_BATCH: usize = 50;
+
+/// Where a run's record goes (the store implements it).
+pub trait RunSink {
+    /// Commit a state change (before its commands run).
+    fn transition(&mut self, transition: &Transition) -> Result<(), SinkError>;
+    /// Commit balance readings taken during the run.
+    fn balance_samples(&mut self, samples: &[BalanceReading]) -> Result<(), SinkError>;
+    /// Commit the finished run's record.
+    fn record(&mut self, record: &RunRecord) -> Result<(), SinkError>;
+}
+
+/// A sink could not commit.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct SinkError(pub String);
+
+/// What went wrong driving a replicate (device faults are not errors: they abort the run).
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum DriverError {
+    /// The record could not be committed; the drives were stopped.
+    #[error("recording the run failed (drives stopped): {0}")]
+    Sink(#[from] SinkError),
+}
+
+/// Everything recorded for a finished run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RunRecord {
+    /// Tare, final, collection times, hopper charge.
+    pub measurements: Measurements,
+    /// Discharged mass: stable final minus tare, g.
+    pub mass_g: Option<f64>,
+    /// Mean vibration-motor speed during collection, r/min.
+    pub achieved_speed_rpm: Option<f64>,
+    /// Mean metering-wheel speed during collection, r/min.
+    pub metering_speed_rpm: Option<f64>,
+    /// Measured excitation.
+    pub excitation: Excitation,
+    /// Excitation against the treatment's tolerance.
+    pub check: ExcitationCheck,
+    /// Discharge-rate curve.
+    pub rate_curve: Vec<RatePoint>,
+    /// Temporal CV of the discharge rate, %.
+    pub discharge_cv_percent: Option<f64>,
+    /// Raw captures to store.
+    #[serde(skip)]
+    pub captures: Vec<CaptureFile>,
+    /// Lab conditions from sensors.
+    pub environment: Environment,
+}
+
+impl RunRecord {
+    /// Flagged: excitation outside tolerance or no mass.
+    pub fn flagged(&self) -> bool {
+        !self.check.ok() || self.mass_g.is_none()
+    }
+}
+
+/// How a replicate ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ReplicateOutcome {
+    /// Recorded (possibly flagged).
+    Recorded(Box<RunRecord>),
+    /// Aborted.
+    Aborted {
+        /// Why.
+        reason: String,
+        /// Because a device failed or timed out (rather than on request)?
+        fault: bool,
+    },
+}
+
+/// Progress of a replicate, reported as it runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReplicateProgress {
+    /// Current state.
+    pub state: State,
+    /// Seconds left in the state, if it has a deadline (settle countdown, collection).
+    pub remaining_s: Option<f64>,
+}
+
+struct Ctx<'a, B: ?Sized, S: ?Sized> {
+    bench: &'a mut B,
+    operator: &'a mut dyn Operator,
+    sink: &'a mut S,
+    pending: VecDeque<Event>,
+    series: Vec<BalanceReading>,
+    unsent: usize,
+    speeds: Vec<f64>,
+    metering: Vec<f64>,
+    capture: Option<super::bench::CaptureResult>,
+    fault: Option<String>,
+    requested: bool,
+    stop_errors: Vec<String>,
+}
+
+impl<B: Bench + ?Sized, S: RunSink + ?Sized> Ctx<'_, B, S> {
+    fn flush(&mut self) -> Result<(), SinkError> {
+        if self.unsent > 0 {
+            let from = self.series.len() - self.unsent;
+            self.sink.balance_samples(&self.series[from..])?;
+            self.unsent = 0;
+        }
+        Ok(())
+    }
+
+    fn push_reading(&mut self, r: BalanceReading) -> Result<(), SinkError> {
+        self.series.push(r);
+        self.unsent += 1;
+        if self.unsent >= SAMPLE_BATCH {
+            self.flush()?;
+        }
+        Ok(())
+    }
+
+    /// Stop the drives, motor first, ignoring errors (used when the record itself failed).
+    fn emergency_stop(&mut self) {
+        let _ = self.bench.set_vibration_rpm(0.0);
+        let _ = self.bench.set_metering_rpm(0.0);
+    }
+
+    /// Read stable balance readings until one is stable or `timeout_s` passes.
+    fn stable_reading(
+        &mut self,
+        timeout_s: f64,
+        record: bool,
+    ) -> Result<Result<f64, String>, SinkError> {
+        let until = self.bench.now_s() + timeout_s;
+        loop {
+            match self.bench.read_balance() {
+                Ok(r) => {
+                    if record {
+                        self.push_reading(r)?;
+                    }
+                    if r.stable && r.mass_g.is_finite() {
+                        return Ok(Ok(r.mass_g));
+                    }
+                }
+                Err(e) => return Ok(Err(e.to_string())),
+            }
+            let now = self.bench.now_s();
+            if now >= until {
+                return Ok(Err(format!("balance not stable within {timeout_s} s")));
+            }
+            let next = now + self.bench.poll_period_s();
+            self.bench.wait_until(next);
+        }
+    }
+
+    fn execute(&mut self, machine: &Replicate, command: Command) -> Result<(), SinkError> {
+        let result: Result<Option<Event>, BenchError> = match command {
+            Command::PromptLoad { charge_kg } => {
+                if self.bench.simulate_loading(charge_kg) {
+                    Ok(Some(Event::LoadConfirmed))
+                } else {
+                    let what = format!(
+                        "load {charge_kg} kg of urea for {}",
+                        machine.treatment().name
+                    );
+                    match self.operator.confirm_load(charge_kg, &what) {
+                        OperatorAnswer::Loaded => Ok(Some(Event::LoadConfirmed)),
+                        OperatorAnswer::Abort(reason) => {
+                            self.requested = true;
+                            Ok(Some(Event::Abort { reason }))
+                        }
+                    }
+                }
+            }
+            Command::WatchHopper { .. } => {
+                self.bench.simulate_loading(machine.procedure().charge_kg);
+                Ok(None)
+            }
+            Command::ReadTare => {
+                let timeout = machine.procedure().stable_timeout_s;
+                match self.stable_reading(timeout, false)? {
+                    Ok(mass_g) => Ok(Some(Event::TareRead { mass_g })),
+                    Err(m) => Err(BenchError::new("balance", format!("tare: {m}"))),
+                }
+            }
+            Command::StartVibration { rpm } => self.bench.set_vibration_rpm(rpm).map(|_| None),
+            Command::StartCapture => self.bench.start_capture().map(|_| None),
+            Command::StartMetering { rpm } => self.bench.set_metering_rpm(rpm).map(|_| None),
+            Command::StopVibration => self.stop(|b| b.set_vibration_rpm(0.0)),
+            Command::StopMetering => self.stop(|b| b.set_metering_rpm(0.0)),
+            Command::StopCapture => match self.bench.stop_capture() {
+                Ok(c) => {
+                    self.capture = Some(c);
+                    Ok(None)
+                }
+                Err(e) => {
+                    self.stop_errors.push(e.to_string());
+                    Ok(None)
+                }
+            },
+            Command::AwaitStableBalance | Command::Record => Ok(None),
+        };
+        match result {
+            Ok(Some(event)) => self.pending.push_back(event),
+            Ok(None) => {}
+            Err(e) => {
+                let reason = format!("device fault: {e}");
+                self.fault = Some(reason.clone());
+                self.pending.push_front(Event::Abort { reason });
+            }
+        }
+        Ok(())
+    }
+
+    fn stop(
+        &mut self,
+        f: impl FnOnce(&mut B) -> Result<(), BenchError>,
+    ) -> Result<Option<Event>, BenchError> {
+        // A failing stop is recorded but never stops the other stops from running.
+        if let Err(e) = f(self.bench) {
+            self.stop_errors.push(e.to_string());
+        }
+        Ok(None)
+    }
+}
+
+/// Run one replicate to its end.
+///
+/// `interrupt` is polled between steps: `Some(reason)` aborts the run (pause-now, abort).
+/// `progress` is told the state and the time left in it.
+pub fn run_replicate<B: Bench + ?Sized, S: RunSink + ?Sized>(
+    machine: &mut Replicate,
+    bench: &mut B,
+    operator: &mut dyn Operator,
+    sink: &mut S,
+    interrupt: &mut dyn FnMut() -> Option<String>,
+    progress: &mut dyn FnMut(ReplicateProgress),
+) -> Result<ReplicateOutcome, DriverError> {
+    let mut ctx = Ctx {
+        bench,
+        operator,
+        sink,
+        pending: VecDeque::from([Event::Start]),
+        series: Vec::new(),
+        unsent: 0,
+        speeds: Vec::new(),
+        metering: Vec::new(),
+        capture: None,
+        fault: None,
+        requested: false,
+        stop_errors: Vec::new(),
+    };
+    let result = drive(machine, &mut ctx, interrupt, progress);
+    if result.is_err() {
+        ctx.emergency_stop();
+    }
+    result
+}
+
+fn drive<B: Bench + ?Sized, S: RunSink + ?Sized>(
+    machine: &mut Replicate,
+    ctx: &mut Ctx<'_, B, S>,
+    interrupt: &mut dyn FnMut() -> Option<String>,
+    progress: &mut dyn FnMut(ReplicateProgress),
+) -> Result<ReplicateOutcome, DriverError> {
+    loop {
+        if let Some(event) = ctx.pending.pop_front() {
+            let now = ctx.bench.now_s();
+            let step = machine.handle(now, event);
+            if let Some(tr) = &step.transition {
+                ctx.flush()?;
+                ctx.sink.transition(tr)?;
+                progress(ReplicateProgress {
+                    state: tr.to,
+                    remaining_s: machine.deadline_s().map(|d| (d - now).max(0.0)),
+                });
+            }
+            for command in step.commands {
+                ctx.execute(machine, command)?;
+            }
+            continue;
+        }
+        let state = machine.state();
+        if state == State::Done {
+            break;
+        }
+        if state == State::Aborted {
+            ctx.flush()?;
+            let reason = machine.abort_reason().unwrap_or("aborted").to_string();
+            return Ok(ReplicateOutcome::Aborted {
+                fault: ctx.fault.is_some() || !ctx.requested,
+                reason,
+            });
+        }
+        if let Some(reason) = interrupt() {
+            ctx.requested = true;
+            ctx.pending.push_back(Event::Abort { reason });
+            continue;
+        }
+        let period = ctx.bench.poll_period_s();
+        let now = ctx.bench.now_s();
+        let deadline = machine.deadline_s();
+        let next = deadline.map_or(now + period, |d| d.min(now + period).max(now));
+        match state {
+            State::Prepare | State::Tare | State::Done | State::Aborted => {
+                // Waiting on a command's event that never came: should not happen.
+                ctx.pending.push_back(Event::Abort {
+                    reason: format!("internal: no event in state {}", state.as_str()),
+                });
+            }
+            State::AwaitLoad => {
+                ctx.bench.wait_until(now + 1.0);
+                match ctx.bench.hopper_mass_kg() {
+                    Ok(Some(kg)) => ctx.pending.push_back(Event::HopperMass { kg }),
+                    Ok(None) => ctx.pending.push_back(Event::Abort {
+                        reason: "no hopper load cell to detect loading".into(),
+                    }),
+                    Err(e) => ctx.pending.push_back(Event::Abort {
+                        reason: format!("device fault: {e}"),
+                    }),
+                }
+            }
+            State::Settle => {
+                let step_end = deadline.map_or(now + 1.0, |d| d.min(now + 1.0));
+                ctx.bench.wait_until(step_end);
+                progress(ReplicateProgress {
+                    state,
+                    remaining_s: deadline.map(|d| (d - step_end).max(0.0)),
+                });
+                ctx.pending.push_back(Event::Tick);
+            }
+            State::SpinUp => {
+                ctx.bench.wait_until(next);
+                let set = machine.treatment().speed_rpm;
+                let tol = machine.treatment().tolerance;
+                let allowed = (set * tol.speed_percent / 100.0).max(tol.speed_floor_rpm);
+                match ctx.bench.vibration_speed_rpm() {
+                    Ok(rpm) if (rpm - set).abs() <= allowed => {
+                        ctx.pending.push_back(Event::SpeedReached { rpm })
+                    }
+                    Ok(_) => ctx.pending.push_back(Event::Tick),
+                    Err(e) => ctx.pending.push_back(Event::Abort {
+                        reason: format!("device fault: {e}"),
+                    }),
+                }
+            }
+            State::Collect => {
+                ctx.bench.wait_until(next);
+                let readings = (
+                    ctx.bench.read_balance(),
+                    ctx.bench.vibration_speed_rpm(),
+                    ctx.bench.metering_speed_rpm(),
+                );
+                match readings {
+                    (Ok(r), Ok(speed), Ok(wheel)) => {
+                        ctx.push_reading(r)?;
+                        ctx.speeds.push(speed);
+                        ctx.metering.push(wheel);
+                        let remaining = deadline.map(|d| (d - ctx.bench.now_s()).max(0.0));
+                        progress(ReplicateProgress {
+                            state,
+                            remaining_s: remaining,
+                        });
+                        ctx.pending.push_back(Event::Tick);
+                    }
+                    (Err(e), _, _) | (_, Err(e), _) | (_, _, Err(e)) => {
+                        ctx.fault = Some(e.to_string());
+                        ctx.pending.push_back(Event::Abort {
+                            reason: format!("device fault: {e}"),
+                        });
+                    }
+                }
+            }
+            State::Stopping => {
+                ctx.bench.wait_until(now + period);
+                let v = ctx.bench.vibration_speed_rpm().unwrap_or(f64::INFINITY);
+                let w = ctx.bench.metering_speed_rpm().unwrap_or(f64::INFINITY);
+                if v.abs() < 1.0 && w.abs() < 0.1 {
+                    ctx.pending.push_back(Event::DrivesStopped);
+                } else if now - machine.measurements().collect_end_s.unwrap_or(now)
+                    > machine.procedure().stable_timeout_s
+                {
+                    ctx.pending.push_back(Event::Abort {
+                        reason: format!("drives did not stop (motor {v:.0} r/min)"),
+                    });
+                }
+            }
+            State::AwaitStable => {
+                ctx.bench.wait_until(next);
+                match ctx.bench.read_balance() {
+                    Ok(r) => {
+                        ctx.push_reading(r)?;
+                        if r.stable && r.mass_g.is_finite() {
+                            ctx.pending
+                                .push_back(Event::BalanceStable { mass_g: r.mass_g });
+                        } else {
+                            ctx.pending.push_back(Event::Tick);
+                        }
+                    }
+                    Err(e) => ctx.pending.push_back(Event::Abort {
+                        reason: format!("device fault: {e}"),
+                    }),
+                }
+            }
+            State::Record => {
+                ctx.flush()?;
+                let record = build_record(machine, ctx);
+                ctx.sink.record(&record)?;
+                let step = machine.handle(ctx.bench.now_s(), Event::Recorded);
+                if let Some(tr) = &step.transition {
+                    ctx.sink.transition(tr)?;
+                    progress(ReplicateProgress {
+                        state: tr.to,
+                        remaining_s: None,
+                    });
+                }
+                return Ok(ReplicateOutcome::Recorded(Box::new(record)));
+            }
+        }
+    }
+    Err(DriverError::Sink(SinkError(
+        "replicate ended without a record".into(),
+    )))
+}
+
+fn mean(v: &[f64]) -> Option<f64> {
+    let finite: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+    (!finite.is_empty()).then(|| finite.iter().sum::<f64>() / finite.len() as f64)
+}
+
+fn build_record<B: Bench + ?Sized, S: RunSink + ?Sized>(
+    machine: &Replicate,
+    ctx: &mut Ctx<'_, B, S>,
+) -> RunRecord {
+    let m = *machine.measurements();
+    let capture = ctx.capture.take().unwrap_or_default();
+    let start = m.collect_start_s.unwrap_or(0.0);
+    let collect_s = machine.procedure().collect_s;
+    let tare = m.tare_g.unwrap_or(0.0);
+    let rel: Vec<(f64, f64)> = ctx
+        .series
+        .iter()
+        .map(|r| (r.t_s - start, r.mass_g - tare))
+        .filter(|(t, _)| *t <= collect_s + 1e-9)
+        .collect();
+    let achieved_speed_rpm = if machine.treatment().vibrates() {
+        mean(&ctx.speeds)
+    } else {
+        mean(&ctx.speeds).or(Some(0.0))
+    };
+    let mut excitation = capture.excitation;
+    for e in &ctx.stop_errors {
+        excitation.quality_flags.push(format!("stop: {e}"));
+    }
+    let check = machine
+        .treatment()
+        .check(achieved_speed_rpm, excitation.amplitude_mm);
+    RunRecord {
+        measurements: m,
+        mass_g: m.discharged_g(),
+        achieved_speed_rpm,
+        metering_speed_rpm: mean(&ctx.metering),
+        excitation,
+        check,
+        rate_curve: rate_curve(&rel, collect_s),
+        discharge_cv_percent: temporal_cv_percent(&rel, collect_s),
+        captures: capture.files,
+        environment: ctx.bench.environment(),
+    }
+}

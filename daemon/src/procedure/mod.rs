@@ -1,0 +1,19 @@
+//! The replicate procedure: one run of the lab's protocol, from loading the hopper to recording
+//! the discharged mass.
+//!
+//! - [`machine`]: the pure state machine (states, events, commands, timestamped transitions).
+//! - [`driver`]: the loop that executes it against a [`bench::Bench`], committing each
+//!   transition to a [`driver::RunSink`] before its commands take effect.
+//! - [`bench`]: the port (balance, motors, capture, clock) and operator interfaces.
+//! - [`curve`]: the discharge-rate curve and its temporal CV.
+//! - [`sim_bench`]: a simulated bench for running campaigns without hardware.
+
+pub mod bench;
+pub mod curve;
+pub mod driver;
+pub mod machine;
+pub mod sim_bench;
+
+pub use bench::{AutoOperator, Bench, Operator};
+pub use driver::{run_replicate, ReplicateOutcome, RunRecord, RunSink};
+pub use machine::{Command, Event, Replicate, State, Transition};
