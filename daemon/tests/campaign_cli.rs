@@ -1,0 +1,419 @@
+//! `rigd campaign`, `rigd runs`, `rigd export` as a user runs them: crash (SIGKILL) and resume,
+//! pause from another process, bad input, locked, read-only and newer-schema databases.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn rigd(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_rigd"))
+        .args(args)
+        .stdin(Stdio::null())
+        .output()
+        .expect("rigd runs")
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("rigd-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+fn count(db: &Path, sql: &str) -> i64 {
+    let conn =
+        rusqlite::Connection::open_with_flags(db, rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY)
+            .unwrap();
+    conn.query_row(sql, [], |r| r.get(0)).unwrap_or(-1)
+}
+
+/// Wait until `sql` counts at least 1, or panic after 60 s.
+fn wait_for(db: &Path, sql: &str) {
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(60) {
+        if db.exists() {
+            if let Ok(conn) = rusqlite::Connection::open_with_flags(
+                db,
+                rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY,
+            ) {
+                let n: i64 = conn.query_row(sql, [], |r| r.get(0)).unwrap_or(0);
+                if n > 0 {
+                    return;
+                }
+            }
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    panic!("timed out waiting for: {sql}");
+}
+
+#[test]
+fn sigkill_mid_campaign_then_resume_repeats_the_interrupted_replicate() {
+    let dir = temp_dir("crash");
+    let db = dir.join("rigd.sqlite");
+    let dbs = db.to_str().unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rigd"))
+        .args([
+            "campaign",
+            "--speed",
+            "400",
+            "--replicates",
+            "3",
+            "--settle-s",
+            "20",
+            "--seed",
+            "11",
+            "--db",
+            dbs,
+        ])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    wait_for(
+        &db,
+        "SELECT (SELECT COUNT(*) FROM runs WHERE status = 'completed') >= 2
+            AND EXISTS (SELECT 1 FROM runs WHERE status = 'running' AND state = 'collect'
+                        AND (SELECT COUNT(*) FROM balance_samples b WHERE b.run_id = runs.id) > 0)",
+    );
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let running = count(&db, "SELECT id FROM runs WHERE status = 'running'");
+    assert!(running > 0, "a run was left running");
+    let samples_before = count(
+        &db,
+        &format!("SELECT COUNT(*) FROM balance_samples WHERE run_id = {running}"),
+    );
+    let planned_of_running = count(
+        &db,
+        &format!("SELECT planned_run_id FROM runs WHERE id = {running}"),
+    );
+
+    let out = rigd(&["campaign", "resume", "--db", dbs]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let stdout = text(&out.stdout);
+    assert!(stdout.contains("completed"), "{stdout}");
+    assert!(stdout.contains("1 interrupted"), "{stdout}");
+
+    // The interrupted run stays, marked, with its data; its replicate was repeated.
+    assert_eq!(
+        count(
+            &db,
+            &format!("SELECT status = 'interrupted' FROM runs WHERE id = {running}")
+        ),
+        1
+    );
+    assert_eq!(
+        count(
+            &db,
+            &format!("SELECT COUNT(*) FROM balance_samples WHERE run_id = {running}")
+        ),
+        samples_before
+    );
+    assert_eq!(
+        count(
+            &db,
+            &format!(
+                "SELECT COUNT(*) FROM runs WHERE planned_run_id = {planned_of_running}
+                 AND status = 'completed' AND id > {running}"
+            )
+        ),
+        1
+    );
+    // Every planned replicate has a valid run; nothing committed was lost.
+    assert_eq!(
+        count(
+            &db,
+            "SELECT COUNT(*) FROM planned_runs p WHERE NOT EXISTS (SELECT 1 FROM runs r
+             WHERE r.planned_run_id = p.id AND r.status = 'completed' AND r.flagged = 0)"
+        ),
+        0
+    );
+    assert_eq!(count(&db, "SELECT COUNT(*) FROM planned_runs"), 9);
+    let again = rigd(&["campaign", "resume", "--db", dbs]);
+    assert!(!again.status.success());
+    assert!(text(&again.stderr).contains("no paused or interrupted campaign"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn pause_from_another_process_then_resume() {
+    let dir = temp_dir("pause");
+    let db = dir.join("rigd.sqlite");
+    let dbs = db.to_str().unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rigd"))
+        .args([
+            "campaign",
+            "--speed",
+            "400",
+            "--replicates",
+            "2",
+            "--settle-s",
+            "20",
+            "--seed",
+            "12",
+            "--db",
+            dbs,
+        ])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for(&db, "SELECT COUNT(*) FROM runs WHERE state = 'settle'");
+    let out = rigd(&["campaign", "pause", "--now", "--db", dbs]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let status = child.wait().unwrap();
+    assert!(status.success());
+    assert_eq!(count(&db, "SELECT status = 'paused' FROM campaigns"), 1);
+    assert_eq!(
+        count(
+            &db,
+            "SELECT COUNT(*) FROM runs WHERE status = 'aborted' AND abort_reason LIKE 'pause now%'"
+        ),
+        1
+    );
+    let out = rigd(&["campaign", "resume", "--db", dbs]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_eq!(count(&db, "SELECT status = 'completed' FROM campaigns"), 1);
+    assert_eq!(
+        count(&db, "SELECT COUNT(DISTINCT planned_run_id) FROM runs WHERE status = 'completed' AND flagged = 0"),
+        6
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn runs_and_export_show_what_was_recorded() {
+    let dir = temp_dir("export");
+    let db = dir.join("r.sqlite");
+    let dbs = db.to_str().unwrap();
+    let out = rigd(&[
+        "campaign",
+        "--replicates",
+        "2",
+        "--seed",
+        "5",
+        "--db",
+        dbs,
+        "--operator",
+        "Ann, B.",
+        "--urea-lot",
+        "L7",
+        "--fresh",
+        "--notes",
+        "first \"try\"",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let stdout = text(&out.stdout);
+    for needle in [
+        "58.33Hz/1.2mm",
+        "29.17Hz/0.2mm",
+        "no-vibration",
+        "Data: database",
+        "seed 5",
+    ] {
+        assert!(stdout.contains(needle), "{needle} missing from:\n{stdout}");
+    }
+
+    let list = rigd(&["runs", "--db", dbs]);
+    assert!(list.status.success());
+    let runs_n = count(&db, "SELECT COUNT(*) FROM runs") as usize;
+    assert_eq!(text(&list.stdout).lines().count(), runs_n + 1);
+
+    let csv = rigd(&["export", "1", "--csv", "--db", dbs]);
+    assert!(csv.status.success(), "{}", text(&csv.stderr));
+    let csv = text(&csv.stdout);
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    for col in [
+        "treatment",
+        "mass_g",
+        "replicate",
+        "achieved_speed_rpm",
+        "measured_amplitude_mm",
+        "flagged",
+        "operator",
+        "urea_lot",
+        "fresh_urea",
+        "temperature_c",
+        "rh_percent",
+        "hopper_charge_kg",
+        "metering_speed_rpm",
+        "software_version",
+        "config_version",
+        "discharge_cv_percent",
+        "captures",
+        "started_utc",
+        "notes",
+        "excitation_quality",
+    ] {
+        assert!(header.contains(&col), "no column {col}");
+    }
+    assert_eq!(csv.lines().count(), runs_n + 1);
+    assert!(csv.contains("\"Ann, B.\""));
+    assert!(csv.contains("\"first \"\"try\"\"\""));
+
+    let json = rigd(&["export", "1", "--json", "--valid", "--db", dbs]);
+    let v: serde_json::Value = serde_json::from_slice(&json.stdout).unwrap();
+    let rows = v.as_array().unwrap();
+    assert_eq!(rows.len(), 6);
+    assert!(rows
+        .iter()
+        .all(|r| r["flagged"] == 0 && r["mass_g"].as_f64().is_some()));
+
+    let id = rows[0]["run_id"].as_i64().unwrap().to_string();
+    let show = rigd(&["runs", "show", &id, "--json", "--db", dbs]);
+    let v: serde_json::Value = serde_json::from_slice(&show.stdout).unwrap();
+    assert_eq!(v["transitions"].as_array().unwrap().len(), 9);
+    assert!(v["balance"].as_array().unwrap().len() > 300);
+    assert_eq!(v["run"]["operator"], "Ann, B.");
+    let text_show = rigd(&["runs", "show", &id, "--db", dbs]);
+    assert!(text(&text_show.stdout).contains("collect → stopping"));
+
+    let missing = rigd(&["runs", "show", "999", "--db", dbs]);
+    assert!(!missing.status.success());
+    assert_eq!(
+        text(&missing.stderr).trim(),
+        "rigd: no run 999 in the database"
+    );
+    let missing = rigd(&["export", "42", "--csv", "--db", dbs]);
+    assert_eq!(
+        text(&missing.stderr).trim(),
+        "rigd: no campaign 42 in the database"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_input_is_refused_before_anything_is_written() {
+    let dir = temp_dir("bad");
+    let db = dir.join("r.sqlite");
+    let dbs = db.to_str().unwrap();
+    let cases: &[(&[&str], &str)] = &[
+        (
+            &["--treatment", "fast"],
+            "treatments[0]: unknown treatment \"fast\"",
+        ),
+        (
+            &["--replicates", "0"],
+            "replicates: replicates must be at least 1, got 0",
+        ),
+        (
+            &["--treatment", "no-vibration", "--treatment", "no-vibration"],
+            "treatments[1]: duplicate treatment \"no-vibration\"",
+        ),
+        (&["--settle-s=-1"], "procedure.settle_s"),
+        (&["--rig", "bench9"], "--rig \"bench9\": unknown rig"),
+    ];
+    for (extra, message) in cases {
+        let mut args = vec!["campaign", "--db", dbs];
+        args.extend_from_slice(extra);
+        let out = rigd(&args);
+        assert_eq!(out.status.code(), Some(1), "{extra:?}");
+        let err = text(&out.stderr);
+        assert!(err.starts_with("rigd: "), "{err}");
+        assert!(err.contains(message), "{extra:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "{err}");
+        assert!(!db.exists(), "{extra:?} created the database");
+    }
+    let toml = dir.join("c.toml");
+    std::fs::write(
+        &toml,
+        "replicates = 2\ntreatments = [\"58.33Hz/1.2mm\", \"x\"]\n",
+    )
+    .unwrap();
+    let out = rigd(&["campaign", "--db", dbs, "--config", toml.to_str().unwrap()]);
+    assert!(text(&out.stderr).contains("treatments[1]: unknown treatment \"x\""));
+    assert!(!db.exists());
+    let out = rigd(&["campaign", "--speed", "fast", "--db", dbs]);
+    assert_eq!(out.status.code(), Some(2));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn newer_schema_is_refused() {
+    let dir = temp_dir("newer");
+    let db = dir.join("r.sqlite");
+    {
+        let conn = rusqlite::Connection::open(&db).unwrap();
+        conn.pragma_update(None, "user_version", 99).unwrap();
+    }
+    let out = rigd(&[
+        "campaign",
+        "--replicates",
+        "1",
+        "--db",
+        db.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = text(&out.stderr);
+    assert!(
+        err.contains("schema version 99 is newer than this rigd supports"),
+        "{err}"
+    );
+    let conn = rusqlite::Connection::open(&db).unwrap();
+    let tables: i64 = conn
+        .query_row("SELECT COUNT(*) FROM sqlite_master", [], |r| r.get(0))
+        .unwrap();
+    assert_eq!(tables, 0, "nothing written");
+    let out = rigd(&["runs", "--db", db.to_str().unwrap()]);
+    assert!(text(&out.stderr).contains("newer"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn locked_database_gives_a_clear_error_and_writes_nothing() {
+    let dir = temp_dir("locked");
+    let db = dir.join("r.sqlite");
+    let dbs = db.to_str().unwrap();
+    // A first campaign creates the schema.
+    assert!(rigd(&["campaign", "--replicates", "1", "--db", dbs])
+        .status
+        .success());
+    let conn = rusqlite::Connection::open(&db).unwrap();
+    conn.execute_batch("BEGIN EXCLUSIVE").unwrap();
+    let out = rigd(&["campaign", "--replicates", "1", "--db", dbs]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = text(&out.stderr);
+    assert!(err.contains("locked by another process"), "{err}");
+    conn.execute_batch("ROLLBACK").unwrap();
+    assert_eq!(count(&db, "SELECT COUNT(*) FROM campaigns"), 1);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn read_only_database_gives_a_clear_error() {
+    let dir = temp_dir("ro");
+    let db = dir.join("r.sqlite");
+    let dbs = db.to_str().unwrap();
+    assert!(rigd(&["campaign", "--replicates", "1", "--db", dbs])
+        .status
+        .success());
+    let mut perms = std::fs::metadata(&db).unwrap().permissions();
+    perms.set_readonly(true);
+    std::fs::set_permissions(&db, perms).unwrap();
+    // Root ignores file modes: only check where read-only really is read-only.
+    if std::fs::OpenOptions::new().append(true).open(&db).is_err() {
+        let out = rigd(&["campaign", "--replicates", "1", "--db", dbs]);
+        assert_eq!(out.status.code(), Some(1));
+        assert!(
+            text(&out.stderr).contains("read-only"),
+            "{}",
+            text(&out.stderr)
+        );
+        assert_eq!(count(&db, "SELECT COUNT(*) FROM campaigns"), 1);
+        // Reading still works.
+        assert!(rigd(&["runs", "--db", dbs]).status.success());
+    }
+    let mut perms = std::fs::metadata(&db).unwrap().permissions();
+    #[allow(clippy::permissions_set_readonly_false)]
+    perms.set_readonly(false);
+    let _ = std::fs::set_permissions(&db, perms);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,0 +1,389 @@
+//! The campaign runner against the simulated bench, through the library: pause now, pause after
+//! the run, abort, flagged runs, device faults, resume.
+
+use rig_config::campaign::CampaignSpec;
+use rig_config::treatment::Treatment;
+use rig_daemon::campaign::{
+    run_campaign, CampaignOutcome, CampaignRunError, Control, NoControl, NoProgress, RunnerParts,
+};
+use rig_daemon::procedure::bench::{
+    AutoOperator, BalanceReading, Bench, BenchError, CaptureResult, Environment,
+};
+use rig_daemon::procedure::sim_bench::{SimBench, SimSpeed};
+use rig_daemon::store::{ControlRequest, Store};
+use std::path::PathBuf;
+
+fn temp_db(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("rigd-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join("rigd.sqlite")
+}
+
+fn new_campaign(path: &PathBuf, toml: &str, seed: u64) -> (Store, Store, i64) {
+    let spec = CampaignSpec::from_toml(toml).unwrap();
+    let c = spec.validate().unwrap();
+    let mut store = Store::open(path).unwrap();
+    let plan = c.plan(seed);
+    let id = store
+        .create_campaign(&c, &spec.to_toml().unwrap(), seed, "test", "sim", &plan)
+        .unwrap();
+    let control_db = Store::open(path).unwrap();
+    (store, control_db, id)
+}
+
+/// Sends `request` on the `at`-th poll.
+struct After {
+    polls: usize,
+    at: usize,
+    request: ControlRequest,
+}
+
+impl Control for After {
+    fn poll(&mut self) -> Option<ControlRequest> {
+        self.polls += 1;
+        (self.polls == self.at).then_some(self.request)
+    }
+}
+
+/// A bench around the simulated one that logs drive commands and can misbehave.
+struct Wrapped {
+    inner: SimBench,
+    log: Vec<String>,
+    amplitude_scale: f64,
+    balance_fails_after: Option<usize>,
+    balance_reads: usize,
+}
+
+impl Wrapped {
+    fn new(seed: u64) -> Self {
+        Self {
+            inner: SimBench::new(seed, SimSpeed::Max, 30.0),
+            log: Vec::new(),
+            amplitude_scale: 1.0,
+            balance_fails_after: None,
+            balance_reads: 0,
+        }
+    }
+}
+
+impl Bench for Wrapped {
+    fn now_s(&self) -> f64 {
+        self.inner.now_s()
+    }
+    fn wait_until(&mut self, t_s: f64) {
+        self.inner.wait_until(t_s)
+    }
+    fn poll_period_s(&self) -> f64 {
+        self.inner.poll_period_s()
+    }
+    fn describe(&self) -> String {
+        "wrapped sim".into()
+    }
+    fn prepare(&mut self, treatment: &Treatment, run_key: u64) {
+        self.inner.prepare(treatment, run_key)
+    }
+    fn simulate_loading(&mut self, charge_kg: f64) -> bool {
+        self.inner.simulate_loading(charge_kg)
+    }
+    fn read_balance(&mut self) -> Result<BalanceReading, BenchError> {
+        self.balance_reads += 1;
+        if self
+            .balance_fails_after
+            .is_some_and(|n| self.balance_reads > n)
+        {
+            return Err(BenchError::new("balance", "no reply"));
+        }
+        self.inner.read_balance()
+    }
+    fn hopper_mass_kg(&mut self) -> Result<Option<f64>, BenchError> {
+        self.inner.hopper_mass_kg()
+    }
+    fn set_vibration_rpm(&mut self, rpm: f64) -> Result<(), BenchError> {
+        self.log.push(format!("vibration {rpm}"));
+        self.inner.set_vibration_rpm(rpm)
+    }
+    fn vibration_speed_rpm(&mut self) -> Result<f64, BenchError> {
+        self.inner.vibration_speed_rpm()
+    }
+    fn set_metering_rpm(&mut self, rpm: f64) -> Result<(), BenchError> {
+        self.log.push(format!("metering {rpm}"));
+        self.inner.set_metering_rpm(rpm)
+    }
+    fn metering_speed_rpm(&mut self) -> Result<f64, BenchError> {
+        self.inner.metering_speed_rpm()
+    }
+    fn start_capture(&mut self) -> Result<(), BenchError> {
+        self.inner.start_capture()
+    }
+    fn stop_capture(&mut self) -> Result<CaptureResult, BenchError> {
+        let mut c = self.inner.stop_capture()?;
+        c.excitation.amplitude_mm = c.excitation.amplitude_mm.map(|a| a * self.amplitude_scale);
+        Ok(c)
+    }
+    fn environment(&mut self) -> Environment {
+        self.inner.environment()
+    }
+}
+
+fn run(
+    store: &mut Store,
+    control_db: &mut Store,
+    id: i64,
+    bench: &mut dyn Bench,
+    control: &mut dyn Control,
+) -> Result<CampaignOutcome, CampaignRunError> {
+    run_campaign(
+        store,
+        control_db,
+        id,
+        RunnerParts {
+            bench,
+            operator: &mut AutoOperator,
+            control,
+            progress: &mut NoProgress,
+        },
+    )
+}
+
+const SMALL: &str = "replicates = 2\n[procedure]\nsettle_s = 5\n";
+
+#[test]
+fn pause_now_aborts_the_run_motor_first_and_resume_repeats_it() {
+    let path = temp_db("pause-now");
+    let (mut store, mut cdb, id) = new_campaign(&path, SMALL, 3);
+    let mut bench = Wrapped::new(3);
+    // Polls happen every 0.1 s of virtual time: poll 600 is inside the second run.
+    let mut control = After {
+        polls: 0,
+        at: 600,
+        request: ControlRequest::PauseNow,
+    };
+    let out = run(&mut store, &mut cdb, id, &mut bench, &mut control).unwrap();
+    assert!(
+        matches!(out, CampaignOutcome::Paused(ref n) if n.contains("repeated")),
+        "{out:?}"
+    );
+    let runs = store.runs(Some(id)).unwrap();
+    let aborted: Vec<_> = runs.iter().filter(|r| r.status == "aborted").collect();
+    assert_eq!(aborted.len(), 1);
+    // Whatever ran was stopped, vibration before metering.
+    let stops: Vec<_> = bench.log.iter().rev().take(2).collect();
+    assert_eq!(stops, ["metering 0", "vibration 0"]);
+    let c = store.campaign(id).unwrap();
+    assert_eq!(c.status.as_str(), "paused");
+
+    let aborted_position = aborted[0].position;
+    let out = run(&mut store, &mut cdb, id, &mut bench, &mut NoControl).unwrap();
+    assert_eq!(out, CampaignOutcome::Completed);
+    let runs = store.runs(Some(id)).unwrap();
+    let repeat = runs
+        .iter()
+        .find(|r| r.position == aborted_position && r.status == "completed")
+        .expect("the aborted replicate is repeated");
+    assert_eq!(repeat.attempt, 2);
+    let p = store.progress(id).unwrap();
+    assert_eq!(p.done, 6);
+    assert_eq!(p.planned, 6);
+    assert_eq!(store.valid_masses(id).unwrap().len(), 6);
+}
+
+#[test]
+fn pause_after_run_finishes_the_run_first() {
+    let path = temp_db("pause-after");
+    let (mut store, mut cdb, id) = new_campaign(&path, SMALL, 4);
+    let mut bench = Wrapped::new(4);
+    let mut control = After {
+        polls: 0,
+        at: 100,
+        request: ControlRequest::PauseAfterRun,
+    };
+    let out = run(&mut store, &mut cdb, id, &mut bench, &mut control).unwrap();
+    assert!(matches!(out, CampaignOutcome::Paused(_)));
+    let runs = store.runs(Some(id)).unwrap();
+    assert_eq!(runs.len(), 1);
+    assert_eq!(runs[0].status, "completed");
+    assert_eq!(runs[0].state, "done");
+}
+
+#[test]
+fn abort_ends_the_campaign_for_good() {
+    let path = temp_db("abort");
+    let (mut store, mut cdb, id) = new_campaign(&path, SMALL, 5);
+    let mut bench = Wrapped::new(5);
+    let mut control = After {
+        polls: 0,
+        at: 1000,
+        request: ControlRequest::Abort,
+    };
+    let out = run(&mut store, &mut cdb, id, &mut bench, &mut control).unwrap();
+    assert!(matches!(out, CampaignOutcome::Aborted(_)));
+    assert_eq!(store.campaign(id).unwrap().status.as_str(), "aborted");
+    let err = run(&mut store, &mut cdb, id, &mut bench, &mut NoControl).unwrap_err();
+    assert!(
+        err.to_string().contains("aborted: nothing to resume"),
+        "{err}"
+    );
+}
+
+#[test]
+fn requests_from_another_connection_are_seen() {
+    let path = temp_db("db-request");
+    let (mut store, mut cdb, id) = new_campaign(&path, SMALL, 6);
+    let mut other = Store::open(&path).unwrap();
+    other.request(id, ControlRequest::PauseAfterRun).unwrap();
+    let mut bench = Wrapped::new(6);
+    // claim() discards requests made before the runner started; make one after.
+    let mut control = After {
+        polls: 0,
+        at: 0,
+        request: ControlRequest::Abort,
+    };
+    let out = run(&mut store, &mut cdb, id, &mut bench, &mut control).unwrap();
+    assert_eq!(out, CampaignOutcome::Completed);
+    // Now a request while paused-between-runs is honoured at the next run boundary.
+    let (mut store2, mut cdb2, id2) = new_campaign(&path, SMALL, 7);
+    struct Requester {
+        store: Store,
+        id: i64,
+        polls: usize,
+    }
+    impl Control for Requester {
+        fn poll(&mut self) -> Option<ControlRequest> {
+            self.polls += 1;
+            if self.polls == 50 {
+                self.store
+                    .request(self.id, ControlRequest::PauseNow)
+                    .unwrap();
+            }
+            None
+        }
+    }
+    let mut req = Requester {
+        store: Store::open(&path).unwrap(),
+        id: id2,
+        polls: 0,
+    };
+    let out = run(&mut store2, &mut cdb2, id2, &mut bench, &mut req).unwrap();
+    assert!(matches!(out, CampaignOutcome::Paused(_)), "{out:?}");
+    assert_eq!(store2.runs(Some(id2)).unwrap()[0].status, "aborted");
+}
+
+#[test]
+fn out_of_tolerance_runs_are_flagged_kept_and_repeated() {
+    let path = temp_db("flagged");
+    let (mut store, mut cdb, id) = new_campaign(
+        &path,
+        "replicates = 1\ntreatments = [\"58.33Hz/1.2mm\", \"no-vibration\"]\n[procedure]\nsettle_s = 1\nmax_attempts = 2\n",
+        8,
+    );
+    let mut bench = Wrapped::new(8);
+    bench.amplitude_scale = 0.5;
+    let out = run(&mut store, &mut cdb, id, &mut bench, &mut NoControl).unwrap();
+    assert_eq!(out, CampaignOutcome::Completed);
+    let runs = store.runs(Some(id)).unwrap();
+    let vib: Vec<_> = runs
+        .iter()
+        .filter(|r| r.treatment == "58.33Hz/1.2mm")
+        .collect();
+    assert_eq!(vib.len(), 2, "repeated up to max_attempts");
+    assert!(vib
+        .iter()
+        .all(|r| r.flagged == Some(true) && r.mass_g.is_some()));
+    let masses = store.valid_masses(id).unwrap();
+    assert_eq!(masses.len(), 1);
+    assert_eq!(masses[0].0, "no-vibration");
+    let p = store.progress(id).unwrap();
+    assert_eq!((p.done, p.planned, p.flagged), (1, 2, 2));
+    let row = store.run_row(vib[0].id).unwrap();
+    let reasons = row
+        .columns
+        .iter()
+        .position(|c| c == "flag_reasons")
+        .unwrap();
+    assert!(row.rows[0][reasons].as_str().unwrap().contains("amplitude"));
+}
+
+#[test]
+fn a_device_fault_aborts_the_run_and_pauses_the_campaign() {
+    let path = temp_db("fault");
+    let (mut store, mut cdb, id) = new_campaign(
+        &path,
+        "replicates = 1\ntreatments = [\"58.33Hz/1.2mm\"]\n[procedure]\nsettle_s = 1\n",
+        9,
+    );
+    let mut bench = Wrapped::new(9);
+    bench.balance_fails_after = Some(20);
+    let out = run(&mut store, &mut cdb, id, &mut bench, &mut NoControl).unwrap();
+    assert!(
+        matches!(out, CampaignOutcome::Paused(ref n) if n.contains("balance")),
+        "{out:?}"
+    );
+    let runs = store.runs(Some(id)).unwrap();
+    assert_eq!(runs[0].status, "aborted");
+    assert_eq!(bench.log.last().map(String::as_str), Some("metering 0"));
+    assert!(bench.log.iter().any(|l| l == "vibration 0"));
+    // The data taken before the fault are kept.
+    assert!(!store.balance_series(runs[0].id).unwrap().is_empty());
+    let tr = store.transitions(runs[0].id).unwrap();
+    assert_eq!(tr.last().unwrap().to, "aborted");
+    assert!(tr
+        .last()
+        .unwrap()
+        .reason
+        .as_deref()
+        .unwrap()
+        .contains("no reply"));
+}
+
+#[test]
+fn a_replicate_follows_the_protocol_and_collects_exactly_30_s() {
+    let path = temp_db("protocol");
+    let (mut store, mut cdb, id) = new_campaign(
+        &path,
+        "replicates = 1\ntreatments = [\"29.17Hz/0.2mm\"]\n",
+        10,
+    );
+    let mut bench = Wrapped::new(10);
+    run(&mut store, &mut cdb, id, &mut bench, &mut NoControl).unwrap();
+    let run_id = store.runs(Some(id)).unwrap()[0].id;
+    let tr = store.transitions(run_id).unwrap();
+    let states: Vec<&str> = tr.iter().map(|t| t.to.as_str()).collect();
+    assert_eq!(
+        states,
+        [
+            "await-load",
+            "settle",
+            "tare",
+            "spin-up",
+            "collect",
+            "stopping",
+            "await-stable",
+            "record",
+            "done"
+        ]
+    );
+    assert!(tr.windows(2).all(|w| w[0].t_unix_s <= w[1].t_unix_s));
+    let at = |s: &str| tr.iter().find(|t| t.to == s).unwrap().t_unix_s;
+    assert!((at("tare") - at("settle") - 150.0).abs() < 1e-6);
+    assert!((at("stopping") - at("collect") - 30.0).abs() < 1e-6);
+    let row = store.run_row(run_id).unwrap();
+    let get = |c: &str| row.rows[0][row.columns.iter().position(|x| x == c).unwrap()].clone();
+    let mass = get("mass_g").as_f64().unwrap();
+    let tare = get("tare_g").as_f64().unwrap();
+    let fin = get("final_g").as_f64().unwrap();
+    assert!((mass - (fin - tare)).abs() < 1e-9);
+    assert!(mass > 400.0 && mass < 600.0, "{mass}");
+    assert!(get("discharge_cv_percent").as_f64().unwrap() > 0.0);
+    assert!((get("achieved_speed_rpm").as_f64().unwrap() - 1750.0).abs() < 30.0);
+    assert!(get("temperature_c").as_f64().is_some());
+    assert!(get("software_version")
+        .as_str()
+        .unwrap()
+        .starts_with("rigd "));
+    let captures = get("captures");
+    let cap = captures.as_str().unwrap();
+    let bytes = std::fs::metadata(cap).unwrap().len();
+    assert!(bytes > 20 * 5000, "{bytes}");
+    assert!(store.rate_curve(run_id).unwrap().len() >= 25);
+}
