@@ -20,7 +20,7 @@ fn temp_db(name: &str) -> PathBuf {
     dir.join("rigd.sqlite")
 }
 
-fn new_campaign(path: &PathBuf, toml: &str, seed: u64) -> (Store, Store, i64) {
+fn new_campaign(path: &std::path::Path, toml: &str, seed: u64) -> (Store, Store, i64) {
     let spec = CampaignSpec::from_toml(toml).unwrap();
     let c = spec.validate().unwrap();
     let mut store = Store::open(path).unwrap();
