@@ -51,18 +51,21 @@ fn wait_for(db: &Path, sql: &str) {
     panic!("timed out waiting for: {sql}");
 }
 
-#[test]
-fn sigkill_mid_campaign_then_resume_repeats_the_interrupted_replicate() {
-    let dir = temp_dir("crash");
+/// Start a campaign, SIGKILL it while a run is collecting (after `completed` finished runs),
+/// resume, and check the interrupted replicate was kept, marked, and repeated.
+fn crash_and_resume(rig: &str, speed: &str, replicates: u32, completed: u32) {
+    let dir = temp_dir(&format!("crash-{rig}"));
     let db = dir.join("rigd.sqlite");
     let dbs = db.to_str().unwrap();
     let mut child = Command::new(env!("CARGO_BIN_EXE_rigd"))
         .args([
             "campaign",
+            "--rig",
+            rig,
             "--speed",
-            "400",
+            speed,
             "--replicates",
-            "3",
+            &replicates.to_string(),
             "--settle-s",
             "20",
             "--seed",
@@ -77,9 +80,11 @@ fn sigkill_mid_campaign_then_resume_repeats_the_interrupted_replicate() {
         .unwrap();
     wait_for(
         &db,
-        "SELECT (SELECT COUNT(*) FROM runs WHERE status = 'completed') >= 2
-            AND EXISTS (SELECT 1 FROM runs WHERE status = 'running' AND state = 'collect'
-                        AND (SELECT COUNT(*) FROM balance_samples b WHERE b.run_id = runs.id) > 0)",
+        &format!(
+            "SELECT (SELECT COUNT(*) FROM runs WHERE status = 'completed') >= {completed}
+                AND EXISTS (SELECT 1 FROM runs r WHERE status = 'running'
+                    AND (SELECT COUNT(*) FROM transitions t WHERE t.run_id = r.id) >= 2)"
+        ),
     );
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
@@ -89,6 +94,11 @@ fn sigkill_mid_campaign_then_resume_repeats_the_interrupted_replicate() {
         &db,
         &format!("SELECT COUNT(*) FROM balance_samples WHERE run_id = {running}"),
     );
+    let transitions_before = count(
+        &db,
+        &format!("SELECT COUNT(*) FROM transitions WHERE run_id = {running}"),
+    );
+    assert!(transitions_before >= 2);
     let planned_of_running = count(
         &db,
         &format!("SELECT planned_run_id FROM runs WHERE id = {running}"),
@@ -118,6 +128,13 @@ fn sigkill_mid_campaign_then_resume_repeats_the_interrupted_replicate() {
     assert_eq!(
         count(
             &db,
+            &format!("SELECT COUNT(*) FROM transitions WHERE run_id = {running}")
+        ),
+        transitions_before
+    );
+    assert_eq!(
+        count(
+            &db,
             &format!(
                 "SELECT COUNT(*) FROM runs WHERE planned_run_id = {planned_of_running}
                  AND status = 'completed' AND id > {running}"
@@ -134,11 +151,24 @@ fn sigkill_mid_campaign_then_resume_repeats_the_interrupted_replicate() {
         ),
         0
     );
-    assert_eq!(count(&db, "SELECT COUNT(*) FROM planned_runs"), 9);
+    assert_eq!(
+        count(&db, "SELECT COUNT(*) FROM planned_runs"),
+        3 * i64::from(replicates)
+    );
     let again = rigd(&["campaign", "resume", "--db", dbs]);
     assert!(!again.status.success());
     assert!(text(&again.stderr).contains("no paused or interrupted campaign"));
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn sigkill_mid_campaign_then_resume_repeats_the_interrupted_replicate() {
+    crash_and_resume("simple-sim", "400", 3, 2);
+}
+
+#[test]
+fn sigkill_on_the_device_level_sim_rig_then_resume() {
+    crash_and_resume("sim", "50", 1, 1);
 }
 
 #[test]
@@ -149,6 +179,8 @@ fn pause_from_another_process_then_resume() {
     let mut child = Command::new(env!("CARGO_BIN_EXE_rigd"))
         .args([
             "campaign",
+            "--rig",
+            "simple-sim",
             "--speed",
             "400",
             "--replicates",

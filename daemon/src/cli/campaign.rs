@@ -7,8 +7,10 @@ use crate::campaign::{
     run_campaign, CampaignOutcome, CampaignProgress, ChannelControl, Control, NoControl,
     RunnerParts,
 };
-use crate::procedure::bench::AutoOperator;
+use crate::clock::ClockMode;
+use crate::procedure::bench::{AutoOperator, Bench};
 use crate::procedure::driver::ReplicateProgress;
+use crate::procedure::rig_bench::RigBench;
 use crate::procedure::sim_bench::{SimBench, SimSpeed};
 use crate::store::{default_db_path, ControlRequest, PlannedRow, Store};
 use rig_config::campaign::{CampaignSpec, RunOrder};
@@ -99,7 +101,9 @@ pub struct ResumeArgs {
 /// Options of a new campaign.
 #[derive(Debug, Clone, clap::Args)]
 pub struct RunArgs {
-    /// The rig: `sim` (the simulated bench).
+    /// The rig: `sim` (the simulated rig: motor, accelerometer, balance, metering drive) or
+    /// `simple-sim` (a self-contained bench model whose amplitude follows the treatment, for
+    /// full-factorial designs).
     #[arg(long, default_value = "sim")]
     pub rig: String,
     /// Simulated rig: virtual clock speed, `max` or a factor (N × real time).
@@ -243,11 +247,32 @@ fn clock_seed() -> u64 {
 
 fn check_rig(rig: &str) -> Result<(), CliError> {
     match rig {
-        "sim" => Ok(()),
+        "sim" | "simple-sim" => Ok(()),
         other => Err(CliError::new(format!(
-            "--rig {other:?}: unknown rig (available: sim)"
+            "--rig {other:?}: unknown rig (available: sim, simple-sim)"
         ))),
     }
+}
+
+/// Build the bench for a rig kind.
+fn make_bench(
+    rig: &str,
+    seed: u64,
+    speed: SimSpeed,
+    collect_s: f64,
+) -> Result<Box<dyn Bench>, CliError> {
+    check_rig(rig)?;
+    if rig == "simple-sim" {
+        return Ok(Box::new(SimBench::new(seed, speed, collect_s)));
+    }
+    let mode = match speed {
+        SimSpeed::Max => ClockMode::AsFastAsPossible,
+        SimSpeed::Factor(1.0) => ClockMode::Real,
+        SimSpeed::Factor(f) => ClockMode::Faster(f),
+    };
+    RigBench::sim(seed, mode)
+        .map(|b| Box::new(b) as Box<dyn Bench>)
+        .map_err(|e| CliError::new(format!("starting the simulated rig: {e}")))
 }
 
 fn start(args: RunArgs) -> Result<(), CliError> {
@@ -261,8 +286,8 @@ fn start(args: RunArgs) -> Result<(), CliError> {
     let plan = campaign.plan(seed);
     let db_path = args.db.path()?;
     let mut store = Store::open(&db_path).map_err(CliError::new)?;
-    let bench = SimBench::new(seed, args.speed, campaign.procedure.collect_s);
-    let rig = crate::procedure::bench::Bench::describe(&bench);
+    let bench = make_bench(&args.rig, seed, args.speed, campaign.procedure.collect_s)?;
+    let rig = bench.describe();
     let id = store
         .create_campaign(&campaign, &spec_toml, seed, &rig, &args.rig, &plan)
         .map_err(CliError::new)?;
@@ -304,7 +329,12 @@ fn resume(args: ResumeArgs) -> Result<(), CliError> {
     let campaign = CampaignSpec::from_toml(&row.spec_toml)
         .and_then(|s| s.validate())
         .map_err(|e| CliError::new(format!("stored campaign {id}: {e}")))?;
-    let bench = SimBench::new(row.seed, args.speed, campaign.procedure.collect_s);
+    let bench = make_bench(
+        &row.rig_kind,
+        row.seed,
+        args.speed,
+        campaign.procedure.collect_s,
+    )?;
     eprintln!(
         "rigd: resuming campaign {id} \"{}\" ({})",
         row.name,
@@ -317,7 +347,7 @@ fn drive(
     mut store: Store,
     db_path: &std::path::Path,
     id: i64,
-    mut bench: SimBench,
+    mut bench: Box<dyn Bench>,
     json: bool,
 ) -> Result<(), CliError> {
     let mut control_db = Store::open(db_path).map_err(CliError::new)?;
@@ -354,7 +384,7 @@ fn drive(
         &mut control_db,
         id,
         RunnerParts {
-            bench: &mut bench,
+            bench: bench.as_mut(),
             operator: &mut operator,
             control: control.as_mut(),
             progress: &mut progress,

@@ -6,12 +6,14 @@
 //!   transition to a [`driver::RunSink`] before its commands take effect.
 //! - [`bench`]: the port (balance, motors, capture, clock) and operator interfaces.
 //! - [`curve`]: the discharge-rate curve and its temporal CV.
-//! - [`sim_bench`]: a simulated bench for running campaigns without hardware.
+//! - [`rig_bench`]: the port over a `rig::Rig`'s devices (the `hw` simulated rig, hardware).
+//! - [`sim_bench`]: a small self-contained simulated bench (independent amplitude settings).
 
 pub mod bench;
 pub mod curve;
 pub mod driver;
 pub mod machine;
+pub mod rig_bench;
 pub mod sim_bench;
 
 pub use bench::{AutoOperator, Bench, Operator};

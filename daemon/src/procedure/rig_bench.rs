@@ -1,0 +1,459 @@
+//! The [`Bench`] port over a [`Rig`]'s async devices (motor, accelerometer, balance, metering
+//! drive) and the shared [`Clock`]: how the replicate procedure runs on the `hw` simulated rig
+//! (and, unchanged, on hardware rigs).
+//!
+//! The driver is synchronous; this adapter owns a tokio runtime from [`ClockMode::runtime`] and
+//! blocks on each device call. The accelerometer streams in a background task from the first
+//! motor start; the motor speed is measured from the accelerometer's tone (as
+//! `acquisition` does) and the duty trimmed once a second towards the set point (closed loop).
+//! The measured excitation of a collection is the median of its per-second tone estimates.
+
+use super::bench::{
+    BalanceReading, Bench, BenchError, CaptureFile, CaptureResult, Environment, Excitation,
+};
+use crate::acquisition::tacho::{estimate_tone, RateEstimator};
+use crate::clock::{Clock, ClockMode};
+use crate::devices::{
+    AccelSettings, Accelerometer, Balance, DeviceError, MeteringDrive, Motor, MotorStopper,
+};
+use crate::rig::{sim, Rig};
+use rig_config::treatment::Treatment;
+use std::sync::{Arc, Mutex};
+
+/// What the accelerometer task has delivered.
+#[derive(Debug, Default)]
+struct Stream {
+    /// (rig s, raw sample) since the stream started.
+    samples: Vec<(f64, [i16; 3])>,
+    /// Raw bytes with the sample count before each chunk, for captures.
+    bytes: Vec<u8>,
+    /// Last error of the stream, if it stopped.
+    error: Option<String>,
+    /// True sample rate from sample indices and arrival times.
+    rate: Option<RateEstimator>,
+}
+
+fn bench_err(e: DeviceError) -> BenchError {
+    BenchError::new(e.device.clone(), e.detail.clone())
+}
+
+/// A [`Bench`] over a [`Rig`].
+pub struct RigBench {
+    rt: tokio::runtime::Runtime,
+    clock: Clock,
+    epoch_unix_s: f64,
+    describe: String,
+    motor: Box<dyn Motor>,
+    stopper: MotorStopper,
+    accelerometer: Option<Box<dyn Accelerometer>>,
+    balance: Box<dyn Balance>,
+    metering: Box<dyn MeteringDrive>,
+    sim: Option<sim::SimBench>,
+    stream: Arc<Mutex<Stream>>,
+    rate_hz: f64,
+    target_rpm: f64,
+    last_trim_s: f64,
+    last_speed: Option<(f64, f64)>,
+    /// Capture start: sample index, byte index, rig s, motor set point.
+    capture_from: Option<(usize, usize, f64, f64)>,
+}
+
+impl std::fmt::Debug for RigBench {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RigBench")
+            .field("describe", &self.describe)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Drop for RigBench {
+    fn drop(&mut self) {
+        // Whatever happened, the motor stops.
+        self.stopper.stop();
+    }
+}
+
+impl RigBench {
+    /// The `hw` simulated rig with `seed`, its clock in `mode`.
+    pub fn sim(seed: u64, mode: ClockMode) -> std::io::Result<Self> {
+        let rt = mode.runtime()?;
+        let clock = rt.block_on(async { Clock::start(mode) });
+        let cfg = sim::SimConfig {
+            seed,
+            hopper_g: 0.0,
+            ..sim::SimConfig::default()
+        };
+        let rig = {
+            let _guard = rt.enter();
+            Rig::sim(cfg, clock)
+        };
+        let speed = match mode {
+            ClockMode::AsFastAsPossible => "max".to_string(),
+            ClockMode::Real => "1".to_string(),
+            ClockMode::Faster(f) => format!("{f}"),
+        };
+        Ok(Self::new(
+            rt,
+            clock,
+            rig,
+            format!("sim (seed {seed}, speed {speed})"),
+        ))
+    }
+
+    /// A bench over `rig`, whose devices run on `clock` inside `rt`.
+    pub fn new(rt: tokio::runtime::Runtime, clock: Clock, rig: Rig, describe: String) -> Self {
+        let epoch_unix_s = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_secs_f64())
+            .unwrap_or(0.0);
+        let stopper = rig.motor.stopper();
+        Self {
+            rt,
+            clock,
+            epoch_unix_s,
+            describe,
+            motor: rig.motor,
+            stopper,
+            accelerometer: Some(rig.accelerometer),
+            balance: rig.balance,
+            metering: rig.metering,
+            sim: rig.bench,
+            stream: Arc::new(Mutex::new(Stream::default())),
+            rate_hz: AccelSettings::RIG_DEFAULT.rate_hz,
+            target_rpm: 0.0,
+            last_trim_s: f64::NEG_INFINITY,
+            last_speed: None,
+            capture_from: None,
+        }
+    }
+
+    fn rig_now(&self) -> f64 {
+        let _guard = self.rt.enter();
+        self.clock.now_s()
+    }
+
+    fn stream(&self) -> std::sync::MutexGuard<'_, Stream> {
+        self.stream.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Start the accelerometer stream (once).
+    fn ensure_stream(&mut self) -> Result<(), BenchError> {
+        let Some(mut accel) = self.accelerometer.take() else {
+            return Ok(());
+        };
+        let got = self.rt.block_on(async {
+            accel.connect().await?;
+            accel.configure(AccelSettings::RIG_DEFAULT).await
+        });
+        let got = got.map_err(bench_err)?;
+        self.rate_hz = got.rate_hz;
+        self.stream().rate = Some(RateEstimator::new(got.rate_hz));
+        let stream = Arc::clone(&self.stream);
+        self.rt.spawn(async move {
+            loop {
+                match accel.next_chunk().await {
+                    Ok(chunk) => {
+                        let mut s = stream.lock().unwrap_or_else(|e| e.into_inner());
+                        s.bytes.extend_from_slice(&chunk.bytes);
+                        if let (Some(r), Some(last)) = (s.rate.as_mut(), chunk.samples.last()) {
+                            r.push(last.index, chunk.t_host_s);
+                        }
+                        for x in &chunk.samples {
+                            s.samples.push((x.t_est_s, x.acc_raw));
+                        }
+                    }
+                    Err(e) => {
+                        let mut s = stream.lock().unwrap_or_else(|e| e.into_inner());
+                        s.error = Some(e.to_string());
+                        break;
+                    }
+                }
+            }
+        });
+        Ok(())
+    }
+
+    /// Tone over the last second of the stream.
+    fn last_second_tone(&self) -> Option<crate::acquisition::tacho::ToneEstimate> {
+        let now = self.rig_now();
+        let s = self.stream();
+        let window: Vec<[i16; 3]> = s
+            .samples
+            .iter()
+            .rev()
+            .take_while(|(t, _)| *t >= now - 1.0)
+            .map(|(_, x)| *x)
+            .collect::<Vec<_>>()
+            .into_iter()
+            .rev()
+            .collect();
+        drop(s);
+        let rate = self.true_rate_hz();
+        let (lo, hi) = band_hz(self.target_rpm);
+        estimate_tone(&window, rate, lo, hi)
+    }
+
+    /// The sensor's true sample rate, Hz (estimated; nominal until enough history).
+    fn true_rate_hz(&self) -> f64 {
+        self.stream()
+            .rate
+            .as_ref()
+            .map(RateEstimator::rate_hz)
+            .filter(|r| r.is_finite() && *r > 0.0)
+            .unwrap_or(self.rate_hz)
+    }
+
+    /// Outside a capture, keep only the last 2 s of the stream.
+    fn trim_stream(&mut self) {
+        if self.capture_from.is_some() {
+            return;
+        }
+        let now = self.rig_now();
+        let mut s = self.stream();
+        s.bytes.clear();
+        let keep_from = s.samples.partition_point(|(t, _)| *t < now - 2.0);
+        if keep_from > 0 {
+            s.samples.drain(..keep_from);
+        }
+    }
+}
+
+/// Where to look for the tone: ±25 % around the set point `rpm` (the whole 5–95 Hz band when
+/// the motor is off).
+fn band_hz(rpm: f64) -> (f64, f64) {
+    if rpm > 0.0 {
+        let f = rpm / 60.0;
+        ((0.75 * f).max(5.0), (1.25 * f).min(95.0))
+    } else {
+        (5.0, 95.0)
+    }
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    v.retain(|x| x.is_finite());
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    })
+}
+
+impl Bench for RigBench {
+    fn now_s(&self) -> f64 {
+        self.epoch_unix_s + self.rig_now()
+    }
+
+    fn wait_until(&mut self, t_s: f64) {
+        let target = t_s - self.epoch_unix_s;
+        let clock = self.clock;
+        self.rt.block_on(clock.sleep_until_s(target));
+    }
+
+    fn poll_period_s(&self) -> f64 {
+        0.1
+    }
+
+    fn describe(&self) -> String {
+        self.describe.clone()
+    }
+
+    fn prepare(&mut self, _treatment: &Treatment, _run_key: u64) {
+        if let Some(b) = &self.sim {
+            let _guard = self.rt.enter();
+            b.empty_tray();
+        }
+    }
+
+    fn simulate_loading(&mut self, charge_kg: f64) -> bool {
+        let Some(b) = self.sim.clone() else {
+            return false;
+        };
+        // The operator empties the pan and pours the charge in: about 40 s.
+        let t = self.now_s() + 40.0;
+        self.wait_until(t);
+        let _guard = self.rt.enter();
+        b.load_hopper_g(charge_kg * 1000.0);
+        true
+    }
+
+    fn read_balance(&mut self) -> Result<BalanceReading, BenchError> {
+        let r = self.rt.block_on(self.balance.read()).map_err(bench_err)?;
+        Ok(BalanceReading {
+            t_s: self.epoch_unix_s + r.t_s,
+            mass_g: r.mass_g,
+            stable: r.stable,
+        })
+    }
+
+    fn hopper_mass_kg(&mut self) -> Result<Option<f64>, BenchError> {
+        Ok(self.sim.as_ref().map(|b| {
+            let _guard = self.rt.enter();
+            b.hopper_g() / 1000.0
+        }))
+    }
+
+    fn set_vibration_rpm(&mut self, rpm: f64) -> Result<(), BenchError> {
+        self.target_rpm = rpm;
+        self.last_speed = None;
+        if rpm > 0.0 {
+            self.ensure_stream()?;
+        }
+        let clock = self.clock;
+        let result = self
+            .rt
+            .block_on(self.motor.set_target_rpm(rpm, &clock))
+            .map_err(bench_err);
+        if result.is_err() {
+            self.stopper.stop();
+        }
+        self.last_trim_s = self.rig_now();
+        result
+    }
+
+    fn vibration_speed_rpm(&mut self) -> Result<f64, BenchError> {
+        if let Some(e) = self.stream().error.clone() {
+            return Err(BenchError::new("accelerometer", e));
+        }
+        if self.accelerometer.is_some() {
+            // Never streamed: the motor has not run.
+            return Ok(0.0);
+        }
+        self.trim_stream();
+        let now = self.rig_now();
+        // A fresh estimate every 0.5 s is plenty (the tone fit is the costly part).
+        let speed = match self.last_speed {
+            Some((t, rpm)) if now - t < 0.5 => rpm,
+            _ => {
+                let rpm = self
+                    .last_second_tone()
+                    .map(|t| t.frequency_hz * 60.0)
+                    .unwrap_or(0.0);
+                self.last_speed = Some((now, rpm));
+                rpm
+            }
+        };
+        if self.target_rpm > 0.0 && now - self.last_trim_s >= 1.0 && speed > 0.2 * self.target_rpm {
+            self.last_trim_s = now;
+            let correction =
+                self.motor.duty_for_rpm(self.target_rpm) - self.motor.duty_for_rpm(speed);
+            let trim = self.rt.block_on(async {
+                let duty = self.motor.duty().await?;
+                self.motor
+                    .set_duty((duty + 0.7 * correction).clamp(0.0, 1.0))
+                    .await
+            });
+            trim.map_err(bench_err)?;
+        }
+        Ok(speed)
+    }
+
+    fn set_metering_rpm(&mut self, rpm: f64) -> Result<(), BenchError> {
+        self.rt
+            .block_on(self.metering.set_speed_rpm(rpm))
+            .map_err(bench_err)
+    }
+
+    fn metering_speed_rpm(&mut self) -> Result<f64, BenchError> {
+        self.rt
+            .block_on(self.metering.speed_rpm())
+            .map_err(bench_err)
+    }
+
+    fn start_capture(&mut self) -> Result<(), BenchError> {
+        self.trim_stream();
+        let now = self.rig_now();
+        let s = self.stream();
+        let from = (s.samples.len(), s.bytes.len(), now, self.target_rpm);
+        drop(s);
+        self.capture_from = Some(from);
+        Ok(())
+    }
+
+    fn stop_capture(&mut self) -> Result<CaptureResult, BenchError> {
+        let Some((from_sample, from_byte, t0, target_rpm)) = self.capture_from.take() else {
+            return Ok(CaptureResult::default());
+        };
+        let t1 = self.rig_now();
+        let s = self.stream();
+        let samples: Vec<(f64, [i16; 3])> = s.samples.get(from_sample..).unwrap_or(&[]).to_vec();
+        let bytes = s.bytes.get(from_byte..).unwrap_or(&[]).to_vec();
+        drop(s);
+        let mut flags = Vec::new();
+        let clipped = samples
+            .iter()
+            .filter(|(_, x)| {
+                x.iter()
+                    .any(|&c| firmware_protocol::witmotion::is_saturated(c))
+            })
+            .count();
+        if clipped > 0 {
+            flags.push(format!(
+                "{clipped} of {} samples clipped at ±16 g (left out of the tone fits)",
+                samples.len()
+            ));
+        }
+        let seconds = (t1 - t0).floor().max(0.0) as usize;
+        let rate = self.true_rate_hz();
+        let (mut freqs, mut amps, mut silent) = (Vec::new(), Vec::new(), 0usize);
+        for k in 0..seconds {
+            let lo = t0 + k as f64;
+            let window: Vec<[i16; 3]> = samples
+                .iter()
+                .filter(|(t, _)| *t >= lo && *t < lo + 1.0)
+                .map(|(_, x)| *x)
+                .collect();
+            let (lo, hi) = band_hz(target_rpm);
+            match estimate_tone(&window, rate, lo, hi) {
+                Some(t) => {
+                    freqs.push(t.frequency_hz);
+                    amps.push(t.amplitude_mm);
+                }
+                None => silent += 1,
+            }
+        }
+        let vibrating = target_rpm > 0.0 || !freqs.is_empty();
+        if vibrating && silent > 0 && !freqs.is_empty() {
+            flags.push(format!("{silent} of {seconds} s without a tone"));
+        }
+        // The sensor runs up to 1 % under its nominal rate.
+        let expected = (t1 - t0) * self.rate_hz * 0.99;
+        if vibrating && (samples.len() as f64) < 0.9 * expected {
+            flags.push(format!(
+                "{} samples, fewer than 90 % of the {expected:.0} expected",
+                samples.len()
+            ));
+        }
+        let amplitude_mm = if freqs.is_empty() {
+            // No tone: no vibration to speak of.
+            Some(0.0)
+        } else {
+            median(amps)
+        };
+        let files = if bytes.is_empty() {
+            Vec::new()
+        } else {
+            vec![CaptureFile {
+                kind: "accel-witmotion".into(),
+                extension: "bin".into(),
+                bytes,
+            }]
+        };
+        Ok(CaptureResult {
+            excitation: Excitation {
+                frequency_hz: median(freqs),
+                amplitude_mm,
+                quality_flags: flags,
+            },
+            files,
+        })
+    }
+
+    fn environment(&mut self) -> Environment {
+        Environment::default()
+    }
+}
