@@ -13,6 +13,7 @@
 //! - [`cli`]: the `rigd` command line, one module per subcommand.
 //! - [`procedure`]: the replicate state machine, its driver, the bench port, a simulated bench.
 //! - [`store`]: SQLite storage of campaigns, runs and captures.
+//! - [`stats`]: descriptive statistics, Levene, ANOVA, Tukey, Welch, Games–Howell (`rigd stats`).
 //! - [`synth`]: synthetic captures with known truth, for tests and demos.
 #![forbid(unsafe_code)]
 
@@ -27,5 +28,6 @@ pub mod devices;
 pub mod emulators;
 pub mod procedure;
 pub mod rig;
+pub mod stats;
 pub mod store;
 pub mod synth;

@@ -89,63 +89,26 @@ fn shell_quote(s: &str) -> String {
     }
 }
 
-/// Per-treatment n, mean, sample SD and CV of the valid masses (until the statistics module is
-/// wired in).
-fn describe(pairs: &[(String, f64)]) -> Vec<(String, usize, f64, Option<f64>)> {
-    let mut names: Vec<&str> = Vec::new();
-    for (t, _) in pairs {
-        if !names.contains(&t.as_str()) {
-            names.push(t);
-        }
-    }
-    names
-        .into_iter()
-        .map(|name| {
-            let v: Vec<f64> = pairs
-                .iter()
-                .filter(|(t, _)| t == name)
-                .map(|(_, m)| *m)
-                .collect();
-            let n = v.len();
-            let mean = v.iter().sum::<f64>() / n as f64;
-            let sd = (n > 1).then(|| {
-                (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n as f64 - 1.0)).sqrt()
-            });
-            (name.to_string(), n, mean, sd)
-        })
-        .collect()
-}
-
-/// The statistics of the valid masses as text.
-pub fn statistics_text(pairs: &[(String, f64)]) -> String {
-    let mut s = String::new();
+/// The statistics of the valid masses as text (the stats module's tables: per-treatment
+/// summary like the study's Table 14, Levene, ANOVA, Tukey with letter groups, Welch,
+/// Games–Howell); a one-line note when they cannot be computed yet.
+pub fn statistics_text(pairs: &[(String, f64)], id: i64) -> String {
     if pairs.is_empty() {
-        s.push_str("No valid runs yet: no statistics.\n");
-        return s;
+        return "No valid runs yet: no statistics.\n".to_string();
     }
-    let _ = writeln!(
-        s,
-        "{:<16} {:>3} {:>9} {:>8} {:>7}",
-        "Treatment", "n", "Mean/g", "SD/g", "CV/%"
-    );
-    for (name, n, mean, sd) in describe(pairs) {
-        let sd_s = sd.map(|x| format!("{x:.3}")).unwrap_or_else(|| "–".into());
-        let cv = sd
-            .filter(|_| mean > 0.0)
-            .map(|x| format!("{:.3}", 100.0 * x / mean))
-            .unwrap_or_else(|| "–".into());
-        let _ = writeln!(s, "{name:<16} {n:>3} {mean:>9.3} {sd_s:>8} {cv:>7}");
+    let title = format!("Discharged mass in campaign {id}'s valid runs, g");
+    match crate::cli::stats::render(pairs, &format!("campaign {id}"), &title, false) {
+        Ok(text) => text,
+        Err(e) => format!("Statistics not available: {e}\n"),
     }
-    s
 }
 
-/// The statistics of the valid masses as JSON.
+/// The statistics of the valid masses as JSON (the `rigd stats --json` object), or
+/// `{"error": ...}` when they cannot be computed.
 pub fn statistics_json(pairs: &[(String, f64)]) -> serde_json::Value {
-    let groups: Vec<_> = describe(pairs)
-        .into_iter()
-        .map(
-            |(name, n, mean, sd)| serde_json::json!({"name": name, "n": n, "mean": mean, "sd": sd}),
-        )
-        .collect();
-    serde_json::json!({ "groups": groups })
+    match crate::stats::analyze_pairs(pairs) {
+        Ok(report) => serde_json::to_value(&report)
+            .unwrap_or_else(|e| serde_json::json!({ "error": e.to_string() })),
+        Err(e) => serde_json::json!({ "error": e.to_string() }),
+    }
 }

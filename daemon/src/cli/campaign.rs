@@ -430,7 +430,7 @@ pub fn print_report(store: &Store, id: i64, json: bool) -> Result<(), CliError> 
     }
     print!("{}", report::header(store, id).map_err(CliError::new)?);
     println!();
-    print!("{}", report::statistics_text(&pairs));
+    print!("{}", report::statistics_text(&pairs, id));
     println!();
     print!("{}", report::footer(store, id));
     Ok(())
