@@ -1,0 +1,80 @@
+//! The main job end to end: `rigd campaign --rig sim --speed max` on a fresh database prints the
+//! Table-14-like summary, the ANOVA, the Tukey groups and where the data are, and the stored
+//! campaign feeds `rigd stats --campaign` and `rigd export`.
+
+use rig_e2e::rigd;
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+#[test]
+fn campaign_on_the_sim_rig_reports_table_anova_tukey_and_data() {
+    let dir = std::env::temp_dir().join(format!("rigd-e2e-campaign-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let db = dir.join("rigd.sqlite");
+    let dbs = db.to_str().unwrap();
+    // Fewer replicates than the study's 20 keep the debug-build suite quick; the command is the
+    // README's main one otherwise.
+    let out = rigd(&[
+        "campaign",
+        "--rig",
+        "sim",
+        "--speed",
+        "max",
+        "--seed",
+        "7",
+        "--replicates",
+        "4",
+        "--db",
+        dbs,
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let stdout = text(&out.stdout);
+    for needle in [
+        "58.33Hz/1.2mm",
+        "29.17Hz/0.2mm",
+        "no-vibration",
+        "95 % CI",
+        "One-way ANOVA",
+        "F(2, 9)",
+        "Tukey HSD",
+        "Data: database",
+        "12 of 12 planned runs valid",
+    ] {
+        assert!(
+            stdout.contains(needle),
+            "{needle:?} missing from:\n{stdout}"
+        );
+    }
+    assert!(db.exists());
+
+    let stats = rigd(&["stats", "--campaign", "1", "--db", dbs, "--json"]);
+    assert!(stats.status.success(), "{}", text(&stats.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&stats.stdout).unwrap();
+    let groups = v["groups"].as_array().unwrap();
+    assert_eq!(groups.len(), 3);
+    assert_eq!(groups[0]["name"], "58.33Hz/1.2mm");
+    let m0 = groups[0]["mean"].as_f64().unwrap();
+    let m2 = groups[2]["mean"].as_f64().unwrap();
+    assert!(m0 > m2 + 50.0, "vibration discharges more: {m0} vs {m2}");
+
+    // The export of the valid runs goes straight into `rigd stats FILE.csv`, same answer.
+    let csv = dir.join("runs.csv");
+    let exp = rigd(&[
+        "export",
+        "1",
+        "--csv",
+        "--valid",
+        "--db",
+        dbs,
+        "--out",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(exp.status.success(), "{}", text(&exp.stderr));
+    let from_csv = rigd(&["stats", csv.to_str().unwrap(), "--json"]);
+    assert!(from_csv.status.success(), "{}", text(&from_csv.stderr));
+    let w: serde_json::Value = serde_json::from_slice(&from_csv.stdout).unwrap();
+    assert_eq!(w["anova"]["f"], v["anova"]["f"]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
