@@ -457,3 +457,124 @@ impl Bench for RigBench {
         Environment::default()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::procedure::bench::AutoOperator;
+    use crate::procedure::driver::{
+        run_replicate, ReplicateOutcome, RunRecord, RunSink, SinkError,
+    };
+    use crate::procedure::machine::{Replicate, State, Transition};
+    use rig_config::campaign::ProcedureSpec;
+    use rig_config::treatment::study_treatments;
+
+    #[derive(Default)]
+    struct Memory {
+        states: Vec<State>,
+        samples: usize,
+    }
+
+    impl RunSink for Memory {
+        fn transition(&mut self, t: &Transition) -> Result<(), SinkError> {
+            self.states.push(t.to);
+            Ok(())
+        }
+        fn balance_samples(&mut self, s: &[BalanceReading]) -> Result<(), SinkError> {
+            self.samples += s.len();
+            Ok(())
+        }
+        fn record(&mut self, _r: &RunRecord) -> Result<(), SinkError> {
+            Ok(())
+        }
+    }
+
+    fn one(
+        treatment: usize,
+        interrupt_after: Option<usize>,
+    ) -> (ReplicateOutcome, Memory, RigBench) {
+        let mut bench = RigBench::sim(3, ClockMode::AsFastAsPossible).unwrap();
+        let t = study_treatments()[treatment].clone();
+        bench.prepare(&t, 1);
+        let procedure = ProcedureSpec {
+            settle_s: 5.0,
+            ..ProcedureSpec::default()
+        };
+        let mut machine = Replicate::new(t, procedure);
+        let mut sink = Memory::default();
+        let mut polls = 0;
+        let mut interrupt = || {
+            polls += 1;
+            interrupt_after
+                .filter(|n| polls == *n)
+                .map(|_| "operator".to_string())
+        };
+        let out = run_replicate(
+            &mut machine,
+            &mut bench,
+            &mut AutoOperator,
+            &mut sink,
+            &mut interrupt,
+            &mut |_| {},
+        )
+        .unwrap();
+        (out, sink, bench)
+    }
+
+    #[test]
+    fn measures_the_study_excitation_in_closed_loop() {
+        for (i, speed, amp) in [(0, 3500.0, 1.2), (1, 1750.0, 0.2)] {
+            let (out, sink, _) = one(i, None);
+            let ReplicateOutcome::Recorded(rec) = out else {
+                panic!("{out:?}");
+            };
+            assert_eq!(sink.states.last(), Some(&State::Done));
+            let s = rec.achieved_speed_rpm.unwrap();
+            assert!((s - speed).abs() < 0.01 * speed, "speed {s}");
+            let a = rec.excitation.amplitude_mm.unwrap();
+            assert!((a - amp).abs() < 0.1 * amp, "amplitude {a}");
+            let f = rec.excitation.frequency_hz.unwrap();
+            assert!((f * 60.0 - speed).abs() < 0.01 * speed, "frequency {f}");
+            assert!(rec.check.ok(), "{:?}", rec.check);
+            let m = rec.mass_g.unwrap();
+            assert!(m > 400.0 && m < 700.0, "{m}");
+            assert!(!rec.captures.is_empty());
+            assert!(sink.samples > 300);
+        }
+        // 1.2 mm at 58.33 Hz is 16.4 g: the crest clips, and the record says so.
+        let (out, _, _) = one(0, None);
+        let ReplicateOutcome::Recorded(rec) = out else {
+            panic!()
+        };
+        assert!(rec
+            .excitation
+            .quality_flags
+            .iter()
+            .any(|f| f.contains("clipped")));
+    }
+
+    #[test]
+    fn no_vibration_reads_no_tone_and_passes() {
+        let (out, _, _) = one(2, None);
+        let ReplicateOutcome::Recorded(rec) = out else {
+            panic!("{out:?}");
+        };
+        assert_eq!(rec.excitation.amplitude_mm, Some(0.0));
+        assert!(rec.check.ok());
+    }
+
+    #[test]
+    fn abort_during_collection_stops_the_motor() {
+        // Settle 5 s at 0.1 s polls, then spin-up and collect: poll 120 is mid-collection.
+        let (out, sink, bench) = one(0, Some(120));
+        assert!(
+            matches!(out, ReplicateOutcome::Aborted { fault: false, .. }),
+            "{out:?}"
+        );
+        assert_eq!(sink.states.last(), Some(&State::Aborted));
+        assert!(sink.states.contains(&State::Collect));
+        let sim = bench.sim.clone().unwrap();
+        let _g = bench.rt.enter();
+        assert_eq!(sim.duty(), 0.0);
+    }
+}
