@@ -449,3 +449,58 @@ fn read_only_database_gives_a_clear_error() {
     let _ = std::fs::set_permissions(&db, perms);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn json_report_list_and_status() {
+    let dir = temp_dir("json");
+    let db = dir.join("r.sqlite");
+    let dbs = db.to_str().unwrap();
+    let out = rigd(&[
+        "campaign",
+        "--rig",
+        "simple-sim",
+        "--replicates",
+        "3",
+        "--order",
+        "blocked",
+        "--seed",
+        "3",
+        "--json",
+        "--db",
+        dbs,
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["campaign"]["status"], "completed");
+    assert_eq!(v["campaign"]["run_order"], "blocked");
+    assert_eq!(v["campaign"]["seed"], 3);
+    assert_eq!(v["progress"]["planned"], 9);
+    assert_eq!(v["statistics"]["groups"].as_array().unwrap().len(), 3);
+    assert!(v["statistics"]["anova"]["f"].as_f64().unwrap() > 1.0);
+    assert!(v["data"]["database"]
+        .as_str()
+        .unwrap()
+        .ends_with("r.sqlite"));
+    // Blocked: each block of three runs holds each treatment once.
+    let conn = rusqlite::Connection::open(&db).unwrap();
+    let blocks: i64 = conn
+        .query_row(
+            "SELECT COUNT(*) FROM (SELECT block FROM planned_runs GROUP BY block
+             HAVING COUNT(DISTINCT treatment) = 3)",
+            [],
+            |r| r.get(0),
+        )
+        .unwrap();
+    assert_eq!(blocks, 3);
+
+    let list = rigd(&["campaign", "list", "--db", dbs]);
+    assert!(text(&list.stdout).contains("completed"));
+    let status = rigd(&["campaign", "status", "--db", dbs, "--campaign", "1"]);
+    assert!(text(&status.stdout).contains("9 of 9 planned runs valid"));
+    let resume = rigd(&["campaign", "resume", "--db", dbs, "--campaign", "1"]);
+    assert!(text(&resume.stderr).contains("campaign 1 is completed: nothing to resume"));
+    let missing = rigd(&["runs", "--db", dir.join("none.sqlite").to_str().unwrap()]);
+    assert!(text(&missing.stderr).contains("does not exist"));
+    assert!(!dir.join("none.sqlite").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
