@@ -3,8 +3,8 @@
 //! (and, unchanged, on hardware rigs).
 //!
 //! The driver is synchronous; this adapter owns a tokio runtime from [`ClockMode::runtime`] and
-//! blocks on each device call. The accelerometer streams in a background task from the first
-//! motor start; the motor speed is measured from the accelerometer's tone (as
+//! blocks on each device call. The accelerometer streams in a background task from each motor
+//! start to the end of the capture; the motor speed is measured from the accelerometer's tone (as
 //! `acquisition` does) and the duty trimmed once a second towards the set point (closed loop).
 //! The measured excitation of a collection is the median of its per-second tone estimates.
 
@@ -46,6 +46,8 @@ pub struct RigBench {
     motor: Box<dyn Motor>,
     stopper: MotorStopper,
     accelerometer: Option<Box<dyn Accelerometer>>,
+    task: Option<tokio::task::JoinHandle<Box<dyn Accelerometer>>>,
+    active: Arc<std::sync::atomic::AtomicBool>,
     balance: Box<dyn Balance>,
     metering: Box<dyn MeteringDrive>,
     sim: Option<sim::SimBench>,
@@ -115,6 +117,8 @@ impl RigBench {
             motor: rig.motor,
             stopper,
             accelerometer: Some(rig.accelerometer),
+            task: None,
+            active: Arc::new(std::sync::atomic::AtomicBool::new(false)),
             balance: rig.balance,
             metering: rig.metering,
             sim: rig.bench,
@@ -136,11 +140,23 @@ impl RigBench {
         self.stream.lock().unwrap_or_else(|e| e.into_inner())
     }
 
-    /// Start the accelerometer stream (once).
+    /// Start the accelerometer stream (if it is not running).
     fn ensure_stream(&mut self) -> Result<(), BenchError> {
-        let Some(mut accel) = self.accelerometer.take() else {
+        if self.task.is_some() {
             return Ok(());
+        }
+        let Some(mut accel) = self.accelerometer.take() else {
+            return Err(BenchError::new(
+                "accelerometer",
+                "lost after an earlier failure",
+            ));
         };
+        {
+            let mut s = self.stream();
+            s.samples.clear();
+            s.bytes.clear();
+            s.error = None;
+        }
         let got = self.rt.block_on(async {
             accel.connect().await?;
             accel.configure(AccelSettings::RIG_DEFAULT).await
@@ -149,8 +165,10 @@ impl RigBench {
         self.rate_hz = got.rate_hz;
         self.stream().rate = Some(RateEstimator::new(got.rate_hz));
         let stream = Arc::clone(&self.stream);
-        self.rt.spawn(async move {
-            loop {
+        let active = Arc::new(std::sync::atomic::AtomicBool::new(true));
+        self.active = Arc::clone(&active);
+        self.task = Some(self.rt.spawn(async move {
+            while active.load(std::sync::atomic::Ordering::Relaxed) {
                 match accel.next_chunk().await {
                     Ok(chunk) => {
                         let mut s = stream.lock().unwrap_or_else(|e| e.into_inner());
@@ -169,8 +187,23 @@ impl RigBench {
                     }
                 }
             }
-        });
+            let _ = accel.disconnect().await;
+            accel
+        }));
         Ok(())
+    }
+
+    /// Stop the accelerometer stream and take the sensor back (the simulated one costs time
+    /// while it streams, a real one battery).
+    fn stop_stream(&mut self) {
+        let Some(task) = self.task.take() else {
+            return;
+        };
+        self.active
+            .store(false, std::sync::atomic::Ordering::Relaxed);
+        if let Ok(accel) = self.rt.block_on(task) {
+            self.accelerometer = Some(accel);
+        }
     }
 
     /// Tone over the last second of the stream.
@@ -263,6 +296,7 @@ impl Bench for RigBench {
     }
 
     fn prepare(&mut self, _treatment: &Treatment, _run_key: u64) {
+        self.stop_stream();
         if let Some(b) = &self.sim {
             let _guard = self.rt.enter();
             b.empty_tray();
@@ -319,8 +353,8 @@ impl Bench for RigBench {
         if let Some(e) = self.stream().error.clone() {
             return Err(BenchError::new("accelerometer", e));
         }
-        if self.accelerometer.is_some() {
-            // Never streamed: the motor has not run.
+        if self.task.is_none() {
+            // Not streaming: the motor has not been started.
             return Ok(0.0);
         }
         self.trim_stream();
@@ -376,6 +410,7 @@ impl Bench for RigBench {
 
     fn stop_capture(&mut self) -> Result<CaptureResult, BenchError> {
         let Some((from_sample, from_byte, t0, target_rpm)) = self.capture_from.take() else {
+            self.stop_stream();
             return Ok(CaptureResult::default());
         };
         let t1 = self.rig_now();
@@ -383,6 +418,7 @@ impl Bench for RigBench {
         let samples: Vec<(f64, [i16; 3])> = s.samples.get(from_sample..).unwrap_or(&[]).to_vec();
         let bytes = s.bytes.get(from_byte..).unwrap_or(&[]).to_vec();
         drop(s);
+        self.stop_stream();
         let mut flags = Vec::new();
         let clipped = samples
             .iter()
