@@ -218,10 +218,16 @@ async fn accel_task(
     settings: AccelSettings,
     clock: Clock,
     tx: mpsc::Sender<AccelEvent>,
+    mut quit: watch::Receiver<bool>,
 ) -> Box<dyn Accelerometer> {
     let mut last_t = clock.now_s();
     loop {
-        match dev.next_chunk().await {
+        let next = tokio::select! {
+            biased;
+            _ = quit.changed() => break,
+            r = dev.next_chunk() => r,
+        };
+        match next {
             Ok(c) => {
                 last_t = c.t_host_s;
                 if tx.send(AccelEvent::Chunk(c)).await.is_err() {
@@ -237,7 +243,7 @@ async fn accel_task(
                 let _ = dev.disconnect().await;
                 let mut attempt = 0;
                 loop {
-                    if tx.is_closed() {
+                    if tx.is_closed() || *quit.borrow() {
                         return dev;
                     }
                     clock.sleep_s(backoff_s(attempt)).await;
@@ -270,12 +276,19 @@ async fn balance_task(
     period_s: f64,
     clock: Clock,
     tx: mpsc::Sender<DeviceResult<BalanceReading>>,
+    mut quit: watch::Receiver<bool>,
 ) -> Box<dyn Balance> {
     let mut next = clock.now_s();
     loop {
         next += period_s;
-        clock.sleep_until_s(next).await;
-        let r = dev.read().await;
+        let r = tokio::select! {
+            biased;
+            _ = quit.changed() => break,
+            r = async {
+                clock.sleep_until_s(next).await;
+                dev.read().await
+            } => r,
+        };
         if tx.send(r).await.is_err() {
             break;
         }
@@ -354,18 +367,25 @@ async fn run(
     header.insert("closed_loop".into(), json!(plan.closed_loop));
     let mut rec = Recorder::create(out, header)?;
 
-    let t0 = clock.now_s();
+    // Replayed chunks carry the original run's times (its start is 0): keep them as they are.
+    let t0 = if rig.kind == "replay" {
+        0.0
+    } else {
+        clock.now_s()
+    };
     let end_t = t0 + plan.seconds;
     let (atx, mut arx) = mpsc::channel(256);
     let (btx, mut brx) = mpsc::channel(64);
     let accel = std::mem::replace(&mut rig.accelerometer, Box::new(InUse));
     let balance = std::mem::replace(&mut rig.balance, Box::new(InUse));
-    let a_task = tokio::spawn(accel_task(accel, got, clock, atx));
+    let (quit_tx, quit_rx) = watch::channel(false);
+    let a_task = tokio::spawn(accel_task(accel, got, clock, atx, quit_rx.clone()));
     let b_task = tokio::spawn(balance_task(
         balance,
         plan.balance_period_s.max(0.01),
         clock,
         btx,
+        quit_rx,
     ));
 
     let loop_result = run_loop(
@@ -382,11 +402,10 @@ async fn run(
         &mut warnings,
     )
     .await;
-    // Give the devices back (the tasks end once their channel is closed).
+    // Give the devices back: the tasks end at their next await point and return them.
+    let _ = quit_tx.send(true);
     drop(arx);
     drop(brx);
-    a_task.abort();
-    b_task.abort();
     let _ = rig.metering.set_speed_rpm(0.0).await;
     let _ = rig.motor.stop().await;
     if let Ok(a) = a_task.await {
@@ -440,9 +459,15 @@ async fn run_loop(
     let mut ramp_end = 0.0;
     let mut duty = 0.0;
     if plan.target_rpm > 0.0 {
+        // The ramp's end in data terms: it starts at 0 s of the run and takes its nominal
+        // length, whatever the clock did, so that a replay on another clock trims at the same
+        // seconds.
+        let from = rig.motor.duty().await?;
+        let to = rig.motor.duty_for_rpm(plan.target_rpm);
+        let step = 0.05 / rig.motor.ramp_s().max(0.05);
         rig.motor.set_target_rpm(plan.target_rpm, &clock).await?;
         duty = rig.motor.duty().await?;
-        ramp_end = clock.now_s() - t0;
+        ramp_end = ((to - from).abs() / step).ceil() * 0.05;
     }
     rec.other(
         ramp_end,
@@ -467,8 +492,9 @@ async fn run_loop(
                 let Some(ev) = ev else { break };
                 match ev {
                     AccelEvent::Chunk(c) => {
-                        let t = c.t_host_s - t0;
-                        while t >= next_tick && next_tick <= run_s {
+                        // Rounded as the recorder writes it, so that a replay sees the same times.
+                        let t = recorder::round_t(c.t_host_s - t0);
+                        while t >= next_tick && next_tick < run_s {
                             let est = tick(rig, plan, &clock, next_tick, ramp_end, &rate, &window, &mut duty).await?;
                             rec.other(next_tick, "control", json!({
                                 "target_rpm": plan.target_rpm,
@@ -484,14 +510,19 @@ async fn run_loop(
                         if t >= run_s {
                             break;
                         }
+                        if t < 0.0 {
+                            // Arrived while the sensor was being configured, before the capture.
+                            continue;
+                        }
                         rec.imu(t, &c.bytes)?;
                         summary.chunks += 1;
                         summary.samples += c.samples.len() as u64;
                         if let Some(last) = c.samples.last() {
                             rate.push(last.index, t);
                         }
-                        for s in &c.samples {
-                            window.push((s.t_est_s - t0, s.acc_raw));
+                        let n = c.samples.len();
+                        for (k, s) in c.samples.iter().enumerate() {
+                            window.push((t - (n - 1 - k) as f64 / got.rate_hz, s.acc_raw));
                         }
                         let keep_from = t - 1.5;
                         if window.first().is_some_and(|w| w.0 < keep_from - 1.0) {

@@ -6,6 +6,8 @@ pub mod analyze;
 pub mod campaign;
 pub mod export;
 pub mod runs;
+pub mod devices;
+pub mod record;
 pub mod sim;
 pub mod stats;
 pub mod synth;
@@ -36,6 +38,10 @@ pub enum Command {
     Runs(runs::Args),
     /// Export a campaign's runs as tidy CSV or JSON.
     Export(export::Args),
+    /// List and probe the configured rig devices.
+    Devices(devices::Args),
+    /// Run the motor and record the raw streams to a rig-capture/1 file.
+    Record(record::Args),
 }
 
 /// An error for the user: printed as one line, exit code 1 (2 for usage errors, from clap).
@@ -67,5 +73,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Campaign(args) => campaign::run(*args),
         Command::Runs(args) => runs::run(args),
         Command::Export(args) => export::run(args),
+        Command::Devices(args) => devices::run(args),
+        Command::Record(args) => record::run(args),
     }
 }
