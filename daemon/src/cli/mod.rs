@@ -4,10 +4,10 @@ use clap::{Parser, Subcommand};
 
 pub mod analyze;
 pub mod campaign;
-pub mod export;
-pub mod runs;
 pub mod devices;
+pub mod export;
 pub mod record;
+pub mod runs;
 pub mod sim;
 pub mod stats;
 pub mod synth;
