@@ -3,8 +3,11 @@
 use clap::{Parser, Subcommand};
 
 pub mod analyze;
+pub mod campaign;
 pub mod devices;
+pub mod export;
 pub mod record;
+pub mod runs;
 pub mod sim;
 pub mod stats;
 pub mod synth;
@@ -29,6 +32,12 @@ pub enum Command {
     Stats(stats::Args),
     /// The DEM digital twin.
     Sim(sim::Args),
+    /// Run a replicate campaign (default: the study's 3 treatments × 20) and manage stored ones.
+    Campaign(Box<campaign::Args>),
+    /// List stored runs, or show one.
+    Runs(runs::Args),
+    /// Export a campaign's runs as tidy CSV or JSON.
+    Export(export::Args),
     /// List and probe the configured rig devices.
     Devices(devices::Args),
     /// Run the motor and record the raw streams to a rig-capture/1 file.
@@ -61,6 +70,9 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Synth(args) => synth::run(args),
         Command::Stats(args) => stats::run(args),
         Command::Sim(args) => sim::run(args),
+        Command::Campaign(args) => campaign::run(*args),
+        Command::Runs(args) => runs::run(args),
+        Command::Export(args) => export::run(args),
         Command::Devices(args) => devices::run(args),
         Command::Record(args) => record::run(args),
     }

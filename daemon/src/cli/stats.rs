@@ -12,9 +12,16 @@ use crate::stats::input::read_tidy_csv_file;
 
 /// Arguments of `rigd stats`.
 #[derive(Debug, clap::Args)]
+#[command(group(clap::ArgGroup::new("source").required(true).args(["file", "campaign"])))]
 pub struct Args {
     /// Tidy CSV, one row per observation (e.g. one row per run), with a header row.
-    pub file: PathBuf,
+    pub file: Option<PathBuf>,
+    /// A stored campaign instead of a CSV: its valid runs (completed, not flagged).
+    #[arg(long, value_name = "ID")]
+    pub campaign: Option<i64>,
+    /// The database of `--campaign`.
+    #[command(flatten)]
+    pub db: super::campaign::DbArgs,
     /// Print one JSON object instead of the tables.
     #[arg(long)]
     pub json: bool,
@@ -28,8 +35,19 @@ pub struct Args {
 
 /// Run `rigd stats`.
 pub fn run(args: Args) -> Result<(), CliError> {
-    let pairs = read_tidy_csv_file(&args.file, &args.group, &args.value).map_err(CliError::new)?;
-    let source = args.file.display().to_string();
+    if let Some(id) = args.campaign {
+        let store = crate::store::Store::open_read(&args.db.path()?).map_err(CliError::new)?;
+        let pairs = crate::campaign::report::ordered_masses(&store, id).map_err(CliError::new)?;
+        let source = format!("campaign {id}");
+        let title = format!("mass_g by treatment (campaign {id}, valid runs)");
+        print!("{}", render(&pairs, &source, &title, args.json)?);
+        return Ok(());
+    }
+    let Some(file) = args.file else {
+        return Err(CliError::new("give FILE.csv or --campaign ID"));
+    };
+    let pairs = read_tidy_csv_file(&file, &args.group, &args.value).map_err(CliError::new)?;
+    let source = file.display().to_string();
     let title = format!("{} by {} ({source})", args.value, args.group);
     let out = render(&pairs, &source, &title, args.json)?;
     print!("{out}");

@@ -1,0 +1,616 @@
+//! The [`Bench`] port over a [`Rig`]'s async devices (motor, accelerometer, balance, metering
+//! drive) and the shared [`Clock`]: how the replicate procedure runs on the `hw` simulated rig
+//! (and, unchanged, on hardware rigs).
+//!
+//! The driver is synchronous; this adapter owns a tokio runtime from [`ClockMode::runtime`] and
+//! blocks on each device call. The accelerometer streams in a background task from each motor
+//! start to the end of the capture; the motor speed is measured from the accelerometer's tone (as
+//! `acquisition` does) and the duty trimmed once a second towards the set point (closed loop).
+//! The measured excitation of a collection is the median of its per-second tone estimates.
+
+use super::bench::{
+    BalanceReading, Bench, BenchError, CaptureFile, CaptureResult, Environment, Excitation,
+};
+use crate::acquisition::tacho::{estimate_tone, RateEstimator};
+use crate::clock::{Clock, ClockMode};
+use crate::devices::{
+    AccelSettings, Accelerometer, Balance, DeviceError, MeteringDrive, Motor, MotorStopper,
+};
+use crate::rig::{sim, Rig};
+use rig_config::treatment::Treatment;
+use std::sync::{Arc, Mutex};
+
+/// What the accelerometer task has delivered.
+#[derive(Debug, Default)]
+struct Stream {
+    /// (rig s, raw sample) since the stream started.
+    samples: Vec<(f64, [i16; 3])>,
+    /// Raw bytes with the sample count before each chunk, for captures.
+    bytes: Vec<u8>,
+    /// Last error of the stream, if it stopped.
+    error: Option<String>,
+    /// True sample rate from sample indices and arrival times.
+    rate: Option<RateEstimator>,
+}
+
+fn bench_err(e: DeviceError) -> BenchError {
+    BenchError::new(e.device.clone(), e.detail.clone())
+}
+
+/// A [`Bench`] over a [`Rig`].
+pub struct RigBench {
+    rt: tokio::runtime::Runtime,
+    clock: Clock,
+    epoch_unix_s: f64,
+    describe: String,
+    motor: Box<dyn Motor>,
+    stopper: MotorStopper,
+    accelerometer: Option<Box<dyn Accelerometer>>,
+    task: Option<tokio::task::JoinHandle<Box<dyn Accelerometer>>>,
+    active: Arc<std::sync::atomic::AtomicBool>,
+    balance: Box<dyn Balance>,
+    metering: Box<dyn MeteringDrive>,
+    sim: Option<sim::SimBench>,
+    stream: Arc<Mutex<Stream>>,
+    rate_hz: f64,
+    target_rpm: f64,
+    last_trim_s: f64,
+    last_speed: Option<(f64, f64)>,
+    /// Capture start: sample index, byte index, rig s, motor set point.
+    capture_from: Option<(usize, usize, f64, f64)>,
+}
+
+impl std::fmt::Debug for RigBench {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RigBench")
+            .field("describe", &self.describe)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Drop for RigBench {
+    fn drop(&mut self) {
+        // Whatever happened, the motor stops.
+        self.stopper.stop();
+    }
+}
+
+impl RigBench {
+    /// The `hw` simulated rig with `seed`, its clock in `mode`.
+    pub fn sim(seed: u64, mode: ClockMode) -> std::io::Result<Self> {
+        let rt = mode.runtime()?;
+        let clock = rt.block_on(async { Clock::start(mode) });
+        let cfg = sim::SimConfig {
+            seed,
+            hopper_g: 0.0,
+            ..sim::SimConfig::default()
+        };
+        let rig = {
+            let _guard = rt.enter();
+            Rig::sim(cfg, clock)
+        };
+        let speed = match mode {
+            ClockMode::AsFastAsPossible => "max".to_string(),
+            ClockMode::Real => "1".to_string(),
+            ClockMode::Faster(f) => format!("{f}"),
+        };
+        Ok(Self::new(
+            rt,
+            clock,
+            rig,
+            format!("sim (seed {seed}, speed {speed})"),
+        ))
+    }
+
+    /// A bench over `rig`, whose devices run on `clock` inside `rt`.
+    pub fn new(rt: tokio::runtime::Runtime, clock: Clock, rig: Rig, describe: String) -> Self {
+        let epoch_unix_s = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_secs_f64())
+            .unwrap_or(0.0);
+        let stopper = rig.motor.stopper();
+        Self {
+            rt,
+            clock,
+            epoch_unix_s,
+            describe,
+            motor: rig.motor,
+            stopper,
+            accelerometer: Some(rig.accelerometer),
+            task: None,
+            active: Arc::new(std::sync::atomic::AtomicBool::new(false)),
+            balance: rig.balance,
+            metering: rig.metering,
+            sim: rig.bench,
+            stream: Arc::new(Mutex::new(Stream::default())),
+            rate_hz: AccelSettings::RIG_DEFAULT.rate_hz,
+            target_rpm: 0.0,
+            last_trim_s: f64::NEG_INFINITY,
+            last_speed: None,
+            capture_from: None,
+        }
+    }
+
+    fn rig_now(&self) -> f64 {
+        let _guard = self.rt.enter();
+        self.clock.now_s()
+    }
+
+    fn stream(&self) -> std::sync::MutexGuard<'_, Stream> {
+        self.stream.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Start the accelerometer stream (if it is not running).
+    fn ensure_stream(&mut self) -> Result<(), BenchError> {
+        if self.task.is_some() {
+            return Ok(());
+        }
+        let Some(mut accel) = self.accelerometer.take() else {
+            return Err(BenchError::new(
+                "accelerometer",
+                "lost after an earlier failure",
+            ));
+        };
+        {
+            let mut s = self.stream();
+            s.samples.clear();
+            s.bytes.clear();
+            s.error = None;
+        }
+        let got = self.rt.block_on(async {
+            accel.connect().await?;
+            accel.configure(AccelSettings::RIG_DEFAULT).await
+        });
+        let got = got.map_err(bench_err)?;
+        self.rate_hz = got.rate_hz;
+        self.stream().rate = Some(RateEstimator::new(got.rate_hz));
+        let stream = Arc::clone(&self.stream);
+        let active = Arc::new(std::sync::atomic::AtomicBool::new(true));
+        self.active = Arc::clone(&active);
+        self.task = Some(self.rt.spawn(async move {
+            while active.load(std::sync::atomic::Ordering::Relaxed) {
+                match accel.next_chunk().await {
+                    Ok(chunk) => {
+                        let mut s = stream.lock().unwrap_or_else(|e| e.into_inner());
+                        s.bytes.extend_from_slice(&chunk.bytes);
+                        if let (Some(r), Some(last)) = (s.rate.as_mut(), chunk.samples.last()) {
+                            r.push(last.index, chunk.t_host_s);
+                        }
+                        for x in &chunk.samples {
+                            s.samples.push((x.t_est_s, x.acc_raw));
+                        }
+                    }
+                    Err(e) => {
+                        let mut s = stream.lock().unwrap_or_else(|e| e.into_inner());
+                        s.error = Some(e.to_string());
+                        break;
+                    }
+                }
+            }
+            let _ = accel.disconnect().await;
+            accel
+        }));
+        Ok(())
+    }
+
+    /// Stop the accelerometer stream and take the sensor back (the simulated one costs time
+    /// while it streams, a real one battery).
+    fn stop_stream(&mut self) {
+        let Some(task) = self.task.take() else {
+            return;
+        };
+        self.active
+            .store(false, std::sync::atomic::Ordering::Relaxed);
+        if let Ok(accel) = self.rt.block_on(task) {
+            self.accelerometer = Some(accel);
+        }
+    }
+
+    /// Tone over the last second of the stream.
+    fn last_second_tone(&self) -> Option<crate::acquisition::tacho::ToneEstimate> {
+        let now = self.rig_now();
+        let s = self.stream();
+        let window: Vec<[i16; 3]> = s
+            .samples
+            .iter()
+            .rev()
+            .take_while(|(t, _)| *t >= now - 1.0)
+            .map(|(_, x)| *x)
+            .collect::<Vec<_>>()
+            .into_iter()
+            .rev()
+            .collect();
+        drop(s);
+        let rate = self.true_rate_hz();
+        let (lo, hi) = band_hz(self.target_rpm);
+        estimate_tone(&window, rate, lo, hi)
+    }
+
+    /// The sensor's true sample rate, Hz (estimated; nominal until enough history).
+    fn true_rate_hz(&self) -> f64 {
+        self.stream()
+            .rate
+            .as_ref()
+            .map(RateEstimator::rate_hz)
+            .filter(|r| r.is_finite() && *r > 0.0)
+            .unwrap_or(self.rate_hz)
+    }
+
+    /// Outside a capture, keep only the last 2 s of the stream.
+    fn trim_stream(&mut self) {
+        if self.capture_from.is_some() {
+            return;
+        }
+        let now = self.rig_now();
+        let mut s = self.stream();
+        s.bytes.clear();
+        let keep_from = s.samples.partition_point(|(t, _)| *t < now - 2.0);
+        if keep_from > 0 {
+            s.samples.drain(..keep_from);
+        }
+    }
+}
+
+/// Where to look for the tone: ±25 % around the set point `rpm` (the whole 5–95 Hz band when
+/// the motor is off).
+fn band_hz(rpm: f64) -> (f64, f64) {
+    if rpm > 0.0 {
+        let f = rpm / 60.0;
+        ((0.75 * f).max(5.0), (1.25 * f).min(95.0))
+    } else {
+        (5.0, 95.0)
+    }
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    v.retain(|x| x.is_finite());
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    })
+}
+
+impl Bench for RigBench {
+    fn now_s(&self) -> f64 {
+        self.epoch_unix_s + self.rig_now()
+    }
+
+    fn wait_until(&mut self, t_s: f64) {
+        let target = t_s - self.epoch_unix_s;
+        let clock = self.clock;
+        self.rt.block_on(clock.sleep_until_s(target));
+    }
+
+    fn poll_period_s(&self) -> f64 {
+        0.1
+    }
+
+    fn describe(&self) -> String {
+        self.describe.clone()
+    }
+
+    fn prepare(&mut self, _treatment: &Treatment, _run_key: u64) {
+        self.stop_stream();
+        if let Some(b) = &self.sim {
+            let _guard = self.rt.enter();
+            b.empty_tray();
+        }
+    }
+
+    fn simulate_loading(&mut self, charge_kg: f64) -> bool {
+        let Some(b) = self.sim.clone() else {
+            return false;
+        };
+        // The operator empties the pan and pours the charge in: about 40 s.
+        let t = self.now_s() + 40.0;
+        self.wait_until(t);
+        let _guard = self.rt.enter();
+        b.load_hopper_g(charge_kg * 1000.0);
+        true
+    }
+
+    fn read_balance(&mut self) -> Result<BalanceReading, BenchError> {
+        let r = self.rt.block_on(self.balance.read()).map_err(bench_err)?;
+        Ok(BalanceReading {
+            t_s: self.epoch_unix_s + r.t_s,
+            mass_g: r.mass_g,
+            stable: r.stable,
+        })
+    }
+
+    fn hopper_mass_kg(&mut self) -> Result<Option<f64>, BenchError> {
+        Ok(self.sim.as_ref().map(|b| {
+            let _guard = self.rt.enter();
+            b.hopper_g() / 1000.0
+        }))
+    }
+
+    fn set_vibration_rpm(&mut self, rpm: f64) -> Result<(), BenchError> {
+        self.target_rpm = rpm;
+        self.last_speed = None;
+        if rpm > 0.0 {
+            self.ensure_stream()?;
+        }
+        let clock = self.clock;
+        let result = self
+            .rt
+            .block_on(self.motor.set_target_rpm(rpm, &clock))
+            .map_err(bench_err);
+        if result.is_err() {
+            self.stopper.stop();
+        }
+        self.last_trim_s = self.rig_now();
+        result
+    }
+
+    fn vibration_speed_rpm(&mut self) -> Result<f64, BenchError> {
+        if let Some(e) = self.stream().error.clone() {
+            return Err(BenchError::new("accelerometer", e));
+        }
+        if self.task.is_none() {
+            // Not streaming: the motor has not been started.
+            return Ok(0.0);
+        }
+        self.trim_stream();
+        let now = self.rig_now();
+        // A fresh estimate every 0.5 s is plenty (the tone fit is the costly part).
+        let speed = match self.last_speed {
+            Some((t, rpm)) if now - t < 0.5 => rpm,
+            _ => {
+                let rpm = self
+                    .last_second_tone()
+                    .map(|t| t.frequency_hz * 60.0)
+                    .unwrap_or(0.0);
+                self.last_speed = Some((now, rpm));
+                rpm
+            }
+        };
+        if self.target_rpm > 0.0 && now - self.last_trim_s >= 1.0 && speed > 0.2 * self.target_rpm {
+            self.last_trim_s = now;
+            let correction =
+                self.motor.duty_for_rpm(self.target_rpm) - self.motor.duty_for_rpm(speed);
+            let trim = self.rt.block_on(async {
+                let duty = self.motor.duty().await?;
+                self.motor
+                    .set_duty((duty + 0.7 * correction).clamp(0.0, 1.0))
+                    .await
+            });
+            trim.map_err(bench_err)?;
+        }
+        Ok(speed)
+    }
+
+    fn set_metering_rpm(&mut self, rpm: f64) -> Result<(), BenchError> {
+        self.rt
+            .block_on(self.metering.set_speed_rpm(rpm))
+            .map_err(bench_err)
+    }
+
+    fn metering_speed_rpm(&mut self) -> Result<f64, BenchError> {
+        self.rt
+            .block_on(self.metering.speed_rpm())
+            .map_err(bench_err)
+    }
+
+    fn start_capture(&mut self) -> Result<(), BenchError> {
+        self.trim_stream();
+        let now = self.rig_now();
+        let s = self.stream();
+        let from = (s.samples.len(), s.bytes.len(), now, self.target_rpm);
+        drop(s);
+        self.capture_from = Some(from);
+        Ok(())
+    }
+
+    fn stop_capture(&mut self) -> Result<CaptureResult, BenchError> {
+        let Some((from_sample, from_byte, t0, target_rpm)) = self.capture_from.take() else {
+            self.stop_stream();
+            return Ok(CaptureResult::default());
+        };
+        let t1 = self.rig_now();
+        let s = self.stream();
+        let samples: Vec<(f64, [i16; 3])> = s.samples.get(from_sample..).unwrap_or(&[]).to_vec();
+        let bytes = s.bytes.get(from_byte..).unwrap_or(&[]).to_vec();
+        drop(s);
+        self.stop_stream();
+        let mut flags = Vec::new();
+        let clipped = samples
+            .iter()
+            .filter(|(_, x)| {
+                x.iter()
+                    .any(|&c| firmware_protocol::witmotion::is_saturated(c))
+            })
+            .count();
+        if clipped > 0 {
+            flags.push(format!(
+                "{clipped} of {} samples clipped at ±16 g (left out of the tone fits)",
+                samples.len()
+            ));
+        }
+        let seconds = (t1 - t0).floor().max(0.0) as usize;
+        let rate = self.true_rate_hz();
+        let (mut freqs, mut amps, mut silent) = (Vec::new(), Vec::new(), 0usize);
+        for k in 0..seconds {
+            let lo = t0 + k as f64;
+            let window: Vec<[i16; 3]> = samples
+                .iter()
+                .filter(|(t, _)| *t >= lo && *t < lo + 1.0)
+                .map(|(_, x)| *x)
+                .collect();
+            let (lo, hi) = band_hz(target_rpm);
+            match estimate_tone(&window, rate, lo, hi) {
+                Some(t) => {
+                    freqs.push(t.frequency_hz);
+                    amps.push(t.amplitude_mm);
+                }
+                None => silent += 1,
+            }
+        }
+        let vibrating = target_rpm > 0.0 || !freqs.is_empty();
+        if vibrating && silent > 0 && !freqs.is_empty() {
+            flags.push(format!("{silent} of {seconds} s without a tone"));
+        }
+        // The sensor runs up to 1 % under its nominal rate.
+        let expected = (t1 - t0) * self.rate_hz * 0.99;
+        if vibrating && (samples.len() as f64) < 0.9 * expected {
+            flags.push(format!(
+                "{} samples, fewer than 90 % of the {expected:.0} expected",
+                samples.len()
+            ));
+        }
+        let amplitude_mm = if freqs.is_empty() {
+            // No tone: no vibration to speak of.
+            Some(0.0)
+        } else {
+            median(amps)
+        };
+        let files = if bytes.is_empty() {
+            Vec::new()
+        } else {
+            vec![CaptureFile {
+                kind: "accel-witmotion".into(),
+                extension: "bin".into(),
+                bytes,
+            }]
+        };
+        Ok(CaptureResult {
+            excitation: Excitation {
+                frequency_hz: median(freqs),
+                amplitude_mm,
+                quality_flags: flags,
+            },
+            files,
+        })
+    }
+
+    fn environment(&mut self) -> Environment {
+        Environment::default()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::procedure::bench::AutoOperator;
+    use crate::procedure::driver::{
+        run_replicate, ReplicateOutcome, RunRecord, RunSink, SinkError,
+    };
+    use crate::procedure::machine::{Replicate, State, Transition};
+    use rig_config::campaign::ProcedureSpec;
+    use rig_config::treatment::study_treatments;
+
+    #[derive(Default)]
+    struct Memory {
+        states: Vec<State>,
+        samples: usize,
+    }
+
+    impl RunSink for Memory {
+        fn transition(&mut self, t: &Transition) -> Result<(), SinkError> {
+            self.states.push(t.to);
+            Ok(())
+        }
+        fn balance_samples(&mut self, s: &[BalanceReading]) -> Result<(), SinkError> {
+            self.samples += s.len();
+            Ok(())
+        }
+        fn record(&mut self, _r: &RunRecord) -> Result<(), SinkError> {
+            Ok(())
+        }
+    }
+
+    fn one(
+        treatment: usize,
+        interrupt_after: Option<usize>,
+    ) -> (ReplicateOutcome, Memory, RigBench) {
+        let mut bench = RigBench::sim(3, ClockMode::AsFastAsPossible).unwrap();
+        let t = study_treatments()[treatment].clone();
+        bench.prepare(&t, 1);
+        let procedure = ProcedureSpec {
+            settle_s: 5.0,
+            ..ProcedureSpec::default()
+        };
+        let mut machine = Replicate::new(t, procedure);
+        let mut sink = Memory::default();
+        let mut polls = 0;
+        let mut interrupt = || {
+            polls += 1;
+            interrupt_after
+                .filter(|n| polls == *n)
+                .map(|_| "operator".to_string())
+        };
+        let out = run_replicate(
+            &mut machine,
+            &mut bench,
+            &mut AutoOperator,
+            &mut sink,
+            &mut interrupt,
+            &mut |_| {},
+        )
+        .unwrap();
+        (out, sink, bench)
+    }
+
+    #[test]
+    fn measures_the_study_excitation_in_closed_loop() {
+        for (i, speed, amp) in [(0, 3500.0, 1.2), (1, 1750.0, 0.2)] {
+            let (out, sink, _) = one(i, None);
+            let ReplicateOutcome::Recorded(rec) = out else {
+                panic!("{out:?}");
+            };
+            assert_eq!(sink.states.last(), Some(&State::Done));
+            let s = rec.achieved_speed_rpm.unwrap();
+            assert!((s - speed).abs() < 0.01 * speed, "speed {s}");
+            let a = rec.excitation.amplitude_mm.unwrap();
+            assert!((a - amp).abs() < 0.1 * amp, "amplitude {a}");
+            let f = rec.excitation.frequency_hz.unwrap();
+            assert!((f * 60.0 - speed).abs() < 0.01 * speed, "frequency {f}");
+            assert!(rec.check.ok(), "{:?}", rec.check);
+            let m = rec.mass_g.unwrap();
+            assert!(m > 400.0 && m < 700.0, "{m}");
+            assert!(!rec.captures.is_empty());
+            assert!(sink.samples > 300);
+        }
+        // 1.2 mm at 58.33 Hz is 16.4 g: the crest clips, and the record says so.
+        let (out, _, _) = one(0, None);
+        let ReplicateOutcome::Recorded(rec) = out else {
+            panic!()
+        };
+        assert!(rec
+            .excitation
+            .quality_flags
+            .iter()
+            .any(|f| f.contains("clipped")));
+    }
+
+    #[test]
+    fn no_vibration_reads_no_tone_and_passes() {
+        let (out, _, _) = one(2, None);
+        let ReplicateOutcome::Recorded(rec) = out else {
+            panic!("{out:?}");
+        };
+        assert_eq!(rec.excitation.amplitude_mm, Some(0.0));
+        assert!(rec.check.ok());
+    }
+
+    #[test]
+    fn abort_during_collection_stops_the_motor() {
+        // Settle 5 s at 0.1 s polls, then spin-up and collect: poll 120 is mid-collection.
+        let (out, sink, bench) = one(0, Some(120));
+        assert!(
+            matches!(out, ReplicateOutcome::Aborted { fault: false, .. }),
+            "{out:?}"
+        );
+        assert_eq!(sink.states.last(), Some(&State::Aborted));
+        assert!(sink.states.contains(&State::Collect));
+        let sim = bench.sim.clone().unwrap();
+        let _g = bench.rt.enter();
+        assert_eq!(sim.duty(), 0.0);
+    }
+}
