@@ -75,6 +75,13 @@ fn campaign_on_the_sim_rig_reports_table_anova_tukey_and_data() {
     let from_csv = rigd(&["stats", csv.to_str().unwrap(), "--json"]);
     assert!(from_csv.status.success(), "{}", text(&from_csv.stderr));
     let w: serde_json::Value = serde_json::from_slice(&from_csv.stdout).unwrap();
-    assert_eq!(w["anova"]["f"], v["anova"]["f"]);
+    // The same data in a different order (the export is chronological, the report groups by
+    // treatment): the same F up to floating-point summation order.
+    let f_csv = w["anova"]["f"].as_f64().expect("anova.f from the CSV");
+    let f_db = v["anova"]["f"].as_f64().expect("anova.f from the database");
+    assert!(
+        (f_csv - f_db).abs() <= 1e-12 * f_db.abs(),
+        "F from the export {f_csv} vs from the database {f_db}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
