@@ -7,6 +7,7 @@
 //! - [`engine`]: the simulation: state, neighbour list, time loop, checks.
 //! - [`io`]: LAMMPS data files, VTK and CSV output, checkpoints.
 //! - [`bench`]: the LIGGGHTS peer benchmark case.
+//! - [`study`]: the study's set-up (factory, regions, hopper); [`validate`]: bulk validation cases.
 #![forbid(unsafe_code)]
 
 pub mod bench;
@@ -19,6 +20,7 @@ pub mod material;
 pub mod math;
 mod par;
 pub mod study;
+pub mod validate;
 
 pub use contact::{History, RollingModel};
 pub use engine::{
