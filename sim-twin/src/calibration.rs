@@ -5,11 +5,11 @@
 //! parameters (FACTS.md); the `ci` constructors are small, softer versions for tests.
 
 use crate::contact::RollingModel;
-use crate::engine::{LeavePolicy, SimConfig, Simulation, TimeStep};
+use crate::engine::{LeavePolicy, ParticleInit, SimConfig, Simulation, TimeStep};
 use crate::error::{check_nonneg, SimError};
 use crate::geometry::{Motion, Rotation, Wall};
 use crate::material::{rayleigh_time_step_s, Interaction, Material, MaterialTable};
-use crate::math::norm2;
+use crate::math::{norm2, sub, SplitMix64};
 use crate::study::{Factory, Region};
 
 /// Materials: 0 = urea (shear modulus `g_pa`), 1 = polypropylene (its G scaled by the same
@@ -375,7 +375,7 @@ pub fn sliding_angle(spec: &SlidingSpec) -> Result<SlidingResult, SimError> {
         return Err(SimError::Config("sliding test needs particles".into()));
     }
     let gen_s = spec.particles as f64 / spec.rate_per_s;
-    if gen_s >= spec.tilt_start_s {
+    if gen_s > spec.tilt_start_s {
         return Err(SimError::Config(format!(
             "generating {} particles at {}/s takes {gen_s} s, not before the tilt at {} s",
             spec.particles, spec.rate_per_s, spec.tilt_start_s
@@ -399,29 +399,35 @@ pub fn sliding_angle(spec: &SlidingSpec) -> Result<SlidingResult, SimError> {
     };
     let walls = vec![Wall::plane("plate", [0.0; 3], [0.0, 0.0, 1.0], 1)?];
     let mut sim = Simulation::new(cfg, mats, &[], walls)?;
-    let m = sphere_mass_kg(r);
+    // generation as EDEM's factory does it: particle k appears at t = k / rate (the first at
+    // t = 0), at a random free spot of the region above the plate
     let w = 7.0 * r;
-    let mut f = Factory::new(
-        Region {
-            lo: [xc - w, -w, 3.0 * r],
-            hi: [xc + w, w, 5.5 * r],
-        },
-        r,
-        0,
-        (spec.particles as f64 + 0.5) * m,
-        spec.rate_per_s * m,
-        [0.0; 3],
-        spec.seed,
-    )?;
+    let mut rng = SplitMix64(spec.seed);
     let tilt_steps = (spec.tilt_start_s / sim.dt_s()).round() as u64;
-    let ins = ((0.01 / sim.dt_s()).ceil() as u64).max(1);
-    for s in 0..tilt_steps {
-        if s % ins == 0 {
-            f.insert_due(&mut sim)?;
+    let mut created = 0usize;
+    for _ in 0..tilt_steps {
+        if created < spec.particles && sim.time_s() >= created as f64 / spec.rate_per_s {
+            let p = sim.particles();
+            let spot = (0..200).find_map(|_| {
+                let x = [
+                    xc + w * (2.0 * rng.next_f64() - 1.0),
+                    w * (2.0 * rng.next_f64() - 1.0),
+                    3.0 * r + 2.5 * r * rng.next_f64(),
+                ];
+                let free = (0..p.len())
+                    .all(|i| !p.active[i] || norm2(sub(p.position[i], x)) > (2.2 * r) * (2.2 * r));
+                free.then_some(x)
+            });
+            let x = spot.ok_or_else(|| {
+                SimError::Config(format!(
+                    "no free spot for particle {created}: fewer particles or a larger region"
+                ))
+            })?;
+            sim.add_particles(&[ParticleInit::at_rest(x, r, 0)])?;
+            created += 1;
         }
         sim.step()?;
     }
-    f.insert_due(&mut sim)?;
     let t0 = sim.time_s();
     let om = spec.tilt_rad_per_s;
     // Motion turns the body by ω t about the axis; pre-turn the body plane by −ω t0 so the

@@ -72,14 +72,14 @@ impl Default for BinDischargeSpec {
 }
 
 impl BinDischargeSpec {
-    /// A small version for CI: 16 d bin, ~3000 particles, G = 2e5 Pa.
+    /// A small version for CI: a 12 d bin, ~1 500 particles, G = 5e4 Pa.
     pub fn ci() -> Self {
         Self {
-            bin_width_d: 14.0,
-            fill_height_d: 16.0,
-            shear_modulus_pa: 2e5,
+            bin_width_d: 12.0,
+            fill_height_d: 12.0,
+            shear_modulus_pa: 5e4,
             settle_s: 0.6,
-            fit_fractions: (0.2, 0.5),
+            fit_fractions: (0.15, 0.45),
             ..Self::default()
         }
     }

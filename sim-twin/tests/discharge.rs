@@ -1,6 +1,7 @@
 //! Removal below an outlet and discharge through an orifice (issue 5's discharge checks).
 
 use sim_twin::study::floor_with_outlet;
+use sim_twin::validate::{bin_discharge, BinDischargeSpec};
 use sim_twin::{LeavePolicy, MaterialTable, ParticleInit, SimConfig, Simulation, TimeStep, Wall};
 
 /// Particles over an opening fall through and are removed below it, their mass counted exactly
@@ -69,4 +70,42 @@ fn particles_through_outlet_are_removed_and_counted_once() {
     assert_eq!(c2.removed, c.removed);
     assert_eq!(c2.removed_mass_kg, c.removed_mass_kg);
     assert_eq!(sim.active_count(), over_floor.len());
+}
+
+/// Scaled-down Beverloo check for CI (~1 500 spheres, D/d = 6 and 7.5 in a 12 d bin): the flow
+/// rate is within the band the small bin can give and grows with D about as (D − k d)^{5/2}.
+/// The small bin's walls and the calibrated (high) rolling friction keep it below Beverloo's C =
+/// 0.58 (see the README for the figures); the full check is `beverloo_full_within_15_percent`.
+#[test]
+fn bin_discharge_scaled_follows_beverloo_trend() {
+    let spec = BinDischargeSpec::ci();
+    let d = spec.particle_diameter_m;
+    let a = bin_discharge(&spec, 6.0 * d).unwrap();
+    let b = bin_discharge(&spec, 7.5 * d).unwrap();
+    for r in [&a, &b] {
+        let phi = r.bulk_density_kg_per_m3 / 1236.0;
+        assert!((0.55..0.72).contains(&phi), "packing fraction {phi}: {r:?}");
+        assert!(
+            (0.45..1.15).contains(&r.ratio()),
+            "measured/Beverloo {}: {r:?}",
+            r.ratio()
+        );
+        assert!(r.discharged_kg > 0.45 * r.bed_mass_kg);
+    }
+    let exponent = (b.measured_kg_per_s / a.measured_kg_per_s).ln()
+        / ((b.orifice_over_d - 1.5) / (a.orifice_over_d - 1.5)).ln();
+    assert!((2.0..3.6).contains(&exponent), "flow ~ (D − kd)^{exponent}");
+}
+
+/// The full check: three orifices in a 20 d bin, each within 15 % of Beverloo. Minutes in
+/// release (`rigd sim beverloo` runs the same); too slow for CI.
+#[test]
+#[ignore = "minutes in release; run with --ignored --release (figures in the README)"]
+fn beverloo_full_within_15_percent() {
+    let spec = BinDischargeSpec::default();
+    let d = spec.particle_diameter_m;
+    for k in [6.0, 8.0, 10.0] {
+        let r = bin_discharge(&spec, k * d).unwrap();
+        assert!((r.ratio() - 1.0).abs() < 0.15, "D/d {k}: {r:?}");
+    }
 }

@@ -1,0 +1,58 @@
+//! The study's calibration tests (angle of repose, sliding plate) in small, softer versions:
+//! each asserts the angle lies in a sensible band and moves the right way with the friction
+//! coefficient that controls it. The full runs (`rigd sim repose`, `rigd sim sliding`) and their
+//! figures are in the README.
+
+use sim_twin::calibration::{angle_of_repose, sliding_angle, ReposeSpec, SlidingSpec};
+
+#[test]
+fn repose_angle_in_band_and_grows_with_rolling_friction() {
+    let calibrated = angle_of_repose(&ReposeSpec::ci(300)).unwrap();
+    let mut low = ReposeSpec::ci(300);
+    low.particle_particle.rolling_friction = 0.2;
+    low.particle_wall.rolling_friction = 0.1;
+    let low = angle_of_repose(&low).unwrap();
+    assert_eq!(calibrated.particles, 300, "{calibrated:?}");
+    assert!(
+        (20.0..50.0).contains(&calibrated.angle_deg),
+        "calibrated pile angle {calibrated:?}"
+    );
+    assert!(
+        low.angle_deg < calibrated.angle_deg - 10.0,
+        "lower rolling friction must give a flatter pile: {low:?} vs {calibrated:?}"
+    );
+    assert!(calibrated.height_m > low.height_m && calibrated.radius_m < low.radius_m);
+}
+
+#[test]
+fn sliding_angle_in_band_and_grows_with_static_friction() {
+    let calibrated = sliding_angle(&SlidingSpec::ci()).unwrap();
+    let mut low = SlidingSpec::ci();
+    low.particle_wall.static_friction = 0.1;
+    let low = sliding_angle(&low).unwrap();
+    assert_eq!(calibrated.particles, 20, "{calibrated:?}");
+    assert!(
+        (10.0..30.0).contains(&calibrated.angle_deg),
+        "calibrated sliding angle {calibrated:?}"
+    );
+    assert!(
+        low.angle_deg < calibrated.angle_deg - 3.0,
+        "lower plate friction must slide earlier: {low:?} vs {calibrated:?}"
+    );
+    // sliding starts after the tilt does, and not before tan θ exceeds μs = 0.1 by much less
+    // than the calibrated case's margin
+    assert!(low.angle_deg > 0.1f64.atan().to_degrees() - 1.0, "{low:?}");
+}
+
+#[test]
+fn calibration_specs_refuse_bad_input() {
+    let mut s = SlidingSpec::ci();
+    s.rate_per_s = 10.0; // 20 particles take 2 s, after the tilt at 0.4 s
+    let e = sliding_angle(&s).unwrap_err().to_string();
+    assert!(e.contains("tilt"), "{e}");
+    let mut r = ReposeSpec::ci(300);
+    r.radius_m = f64::NAN;
+    assert!(angle_of_repose(&r).is_err());
+    let r = ReposeSpec::ci(10);
+    assert!(angle_of_repose(&r).unwrap_err().to_string().contains("50"));
+}
