@@ -190,12 +190,12 @@ pub fn angle_of_repose(spec: &ReposeSpec) -> Result<ReposeResult, SimError> {
     let max_steps = (spec.max_time_s / sim.dt_s()).ceil() as u64;
     let mut s = 0u64;
     loop {
-        if s % 100 == 0 {
+        if s.is_multiple_of(100) {
             f.insert_due(&mut sim)?;
         }
         sim.step()?;
         s += 1;
-        if s % check == 0
+        if s.is_multiple_of(check)
             && sim.time_s() > pour_s + 0.05
             && f.created_kg() >= (spec.particles as f64 - 0.5) * m
             && mean_speed(&sim) < spec.rest_speed_m_per_s
