@@ -1,5 +1,6 @@
 //! `rigd sim`: the DEM digital twin from the command line (`bench` against the LIGGGHTS peer
-//! case, `run` for a scenario with VTK/CSV output and a progress bar).
+//! case, `run` for a scenario with VTK/CSV output and a progress bar, `beverloo` for the
+//! bin-discharge check, `repose` and `sliding` for the study's two calibration tests).
 
 use std::path::PathBuf;
 
@@ -22,6 +23,96 @@ pub enum SimCommand {
     Bench(BenchArgs),
     /// Run a scenario and write VTK snapshots and a CSV of the monitored signals.
     Run(RunArgs),
+    /// Discharge a flat-bottomed bin through circular orifices; measured flow vs Beverloo.
+    Beverloo(BeverlooArgs),
+    /// The study's angle-of-repose test (particles poured onto a plate).
+    Repose(ReposeArgs),
+    /// The study's sliding-plate test (plate tilted about its hinge; critical angle).
+    Sliding(SlidingArgs),
+}
+
+/// Arguments of `rigd sim beverloo`.
+#[derive(Debug, clap::Args)]
+pub struct BeverlooArgs {
+    /// Orifice diameters in particle diameters (D/d), comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = vec![6.0, 8.0, 10.0])]
+    pub orifice_d: Vec<f64>,
+    /// The small CI-sized case (12 d bin, ~1 500 particles) instead of the full one.
+    #[arg(long)]
+    pub small: bool,
+    /// Particle diameter, m.
+    #[arg(long, default_value_t = 4e-3)]
+    pub particle_diameter_m: f64,
+    /// Particle shear modulus, Pa (scaled case; urea is 2.8e7).
+    #[arg(long)]
+    pub shear_modulus_pa: Option<f64>,
+    /// Urea–urea rolling friction (calibrated: 0.49).
+    #[arg(long)]
+    pub mu_r: Option<f64>,
+    /// Beverloo C.
+    #[arg(long, default_value_t = 0.58)]
+    pub c: f64,
+    /// Beverloo k.
+    #[arg(long, default_value_t = 1.5)]
+    pub k: f64,
+    /// Worker threads.
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
+}
+
+/// Arguments of `rigd sim repose`.
+#[derive(Debug, clap::Args)]
+pub struct ReposeArgs {
+    /// Particles poured (the study: 1000).
+    #[arg(long, default_value_t = 1000)]
+    pub particles: usize,
+    /// Particle shear modulus, Pa (the study: 2.8e7).
+    #[arg(long, default_value_t = 2.8e7)]
+    pub shear_modulus_pa: f64,
+    /// Urea–urea static friction (calibrated: 0.30).
+    #[arg(long, default_value_t = 0.30)]
+    pub mu_s: f64,
+    /// Urea–urea rolling friction (calibrated: 0.49).
+    #[arg(long, default_value_t = 0.49)]
+    pub mu_r: f64,
+    /// Urea–urea restitution (calibrated: 0.39).
+    #[arg(long, default_value_t = 0.39)]
+    pub restitution: f64,
+    /// Worker threads.
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
+}
+
+/// Arguments of `rigd sim sliding`.
+#[derive(Debug, clap::Args)]
+pub struct SlidingArgs {
+    /// Particles generated (the study: 50).
+    #[arg(long, default_value_t = 50)]
+    pub particles: usize,
+    /// Generation rate, particles/s (the study: 10).
+    #[arg(long, default_value_t = 10.0)]
+    pub rate_per_s: f64,
+    /// Tilt start, s (the study: 5).
+    #[arg(long, default_value_t = 5.0)]
+    pub tilt_start_s: f64,
+    /// Tilt rate, rad/s (the study: 1).
+    #[arg(long, default_value_t = 1.0)]
+    pub tilt_rad_per_s: f64,
+    /// Particle shear modulus, Pa (the study: 2.8e7).
+    #[arg(long, default_value_t = 2.8e7)]
+    pub shear_modulus_pa: f64,
+    /// Urea–PP static friction (calibrated: 0.57).
+    #[arg(long, default_value_t = 0.57)]
+    pub wall_mu_s: f64,
+    /// Urea–PP rolling friction (calibrated: 0.21).
+    #[arg(long, default_value_t = 0.21)]
+    pub wall_mu_r: f64,
+    /// Urea–PP restitution (calibrated: 0.24).
+    #[arg(long, default_value_t = 0.24)]
+    pub wall_restitution: f64,
+    /// Worker threads.
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
 }
 
 /// Arguments of `rigd sim bench`.
@@ -99,7 +190,125 @@ pub fn run(args: Args) -> Result<(), CliError> {
     match args.command {
         SimCommand::Bench(a) => bench(a),
         SimCommand::Run(a) => run_scenario(a),
+        SimCommand::Beverloo(a) => beverloo(a),
+        SimCommand::Repose(a) => repose(a),
+        SimCommand::Sliding(a) => sliding(a),
     }
+}
+
+fn beverloo(a: BeverlooArgs) -> Result<(), CliError> {
+    use sim_twin::validate::{bin_discharge, BinDischargeSpec};
+    let mut spec = if a.small {
+        BinDischargeSpec::ci()
+    } else {
+        BinDischargeSpec::default()
+    };
+    spec.particle_diameter_m = a.particle_diameter_m;
+    spec.beverloo_c = a.c;
+    spec.beverloo_k = a.k;
+    if let Some(g) = a.shear_modulus_pa {
+        spec.shear_modulus_pa = g;
+    }
+    if let Some(m) = a.mu_r {
+        spec.particle_particle.rolling_friction = m;
+    }
+    if a.orifice_d.is_empty() {
+        return Err(CliError::new("--orifice-d needs at least one D/d"));
+    }
+    let pool = pool(a.threads)?;
+    println!(
+        "# rigd sim beverloo: d {} m, bin {} d, fill {} d, G {} Pa, C {} k {}, flow fitted {:.0}-{:.0} % discharged",
+        spec.particle_diameter_m,
+        spec.bin_width_d,
+        spec.fill_height_d,
+        spec.shear_modulus_pa,
+        spec.beverloo_c,
+        spec.beverloo_k,
+        100.0 * spec.fit_fractions.0,
+        100.0 * spec.fit_fractions.1
+    );
+    let mut worst: f64 = 0.0;
+    for &k in &a.orifice_d {
+        let r = pool
+            .install(|| bin_discharge(&spec, k * spec.particle_diameter_m))
+            .map_err(CliError::new)?;
+        worst = worst.max((r.ratio() - 1.0).abs());
+        println!(
+            "D_over_d={:.2} D_m={:.4} particles={} bulk_density_kg_per_m3={:.1} measured_kg_per_s={:.5} beverloo_kg_per_s={:.5} ratio={:.3}",
+            r.orifice_over_d,
+            r.orifice_m,
+            r.particles,
+            r.bulk_density_kg_per_m3,
+            r.measured_kg_per_s,
+            r.beverloo_kg_per_s,
+            r.ratio()
+        );
+    }
+    println!(
+        "# largest deviation from Beverloo {:.1} % ({} the 15 % of issue 5)",
+        100.0 * worst,
+        if worst <= 0.15 { "within" } else { "outside" }
+    );
+    Ok(())
+}
+
+fn repose(a: ReposeArgs) -> Result<(), CliError> {
+    use sim_twin::calibration::{angle_of_repose, ReposeSpec};
+    let mut spec = ReposeSpec {
+        particles: a.particles,
+        shear_modulus_pa: a.shear_modulus_pa,
+        ..ReposeSpec::default()
+    };
+    spec.particle_particle.static_friction = a.mu_s;
+    spec.particle_particle.rolling_friction = a.mu_r;
+    spec.particle_particle.restitution = a.restitution;
+    let pool = pool(a.threads)?;
+    let r = pool
+        .install(|| angle_of_repose(&spec))
+        .map_err(CliError::new)?;
+    println!(
+        "# rigd sim repose: {} particles, G {} Pa, urea-urea e {} mu_s {} mu_r {}; pile at rest after {:.3} s ({} steps)",
+        r.particles, spec.shear_modulus_pa, a.restitution, a.mu_s, a.mu_r, r.time_s, r.steps
+    );
+    println!("pile_height_m={:.5}", r.height_m);
+    println!("pile_radius_m={:.5}", r.radius_m);
+    println!("angle_of_repose_deg={:.2}", r.angle_deg);
+    println!("# the study: EDEM 33.80 deg, physical 33.23 deg");
+    Ok(())
+}
+
+fn sliding(a: SlidingArgs) -> Result<(), CliError> {
+    use sim_twin::calibration::{sliding_angle, SlidingSpec};
+    let mut spec = SlidingSpec {
+        particles: a.particles,
+        rate_per_s: a.rate_per_s,
+        tilt_start_s: a.tilt_start_s,
+        tilt_rad_per_s: a.tilt_rad_per_s,
+        shear_modulus_pa: a.shear_modulus_pa,
+        ..SlidingSpec::default()
+    };
+    spec.particle_wall.static_friction = a.wall_mu_s;
+    spec.particle_wall.rolling_friction = a.wall_mu_r;
+    spec.particle_wall.restitution = a.wall_restitution;
+    let pool = pool(a.threads)?;
+    let r = pool
+        .install(|| sliding_angle(&spec))
+        .map_err(CliError::new)?;
+    println!(
+        "# rigd sim sliding: {} particles at {}/s, tilt {} rad/s from {} s, urea-PP e {} mu_s {} mu_r {}; onset at {:.4} s ({} steps)",
+        r.particles,
+        a.rate_per_s,
+        a.tilt_rad_per_s,
+        a.tilt_start_s,
+        a.wall_restitution,
+        a.wall_mu_s,
+        a.wall_mu_r,
+        r.time_s,
+        r.steps
+    );
+    println!("sliding_angle_deg={:.2}", r.angle_deg);
+    println!("# the study: EDEM 15.93 deg, physical 15.32 deg");
+    Ok(())
 }
 
 fn pool(threads: usize) -> Result<rayon::ThreadPool, CliError> {
