@@ -7,9 +7,11 @@
 //! - [`engine`]: the simulation: state, neighbour list, time loop, checks.
 //! - [`io`]: LAMMPS data files, VTK and CSV output, checkpoints.
 //! - [`bench`]: the LIGGGHTS peer benchmark case.
+//! - [`study`]: the study's set-up (factory, regions, hopper); [`validate`]: bulk validation cases.
 #![forbid(unsafe_code)]
 
 pub mod bench;
+pub mod calibration;
 pub mod contact;
 pub mod engine;
 pub mod error;
@@ -19,6 +21,7 @@ pub mod material;
 pub mod math;
 mod par;
 pub mod study;
+pub mod validate;
 
 pub use contact::{History, RollingModel};
 pub use engine::{
