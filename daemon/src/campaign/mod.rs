@@ -155,7 +155,8 @@ pub fn run_campaign(
             Some(ControlRequest::PauseAfterRun) | Some(ControlRequest::PauseNow) => {
                 break CampaignOutcome::Paused("paused between runs".into())
             }
-            None => {}
+            // Load confirmations answer the load prompt only (the store never hands them here).
+            Some(ControlRequest::ConfirmLoad) | None => {}
         }
         let Some((planned, attempt)) = store.next_planned(id, max_attempts)? else {
             break CampaignOutcome::Completed;
@@ -211,7 +212,7 @@ pub fn run_campaign(
                         stop_request = Some(r);
                         Some("campaign aborted".to_string())
                     }
-                    None => None,
+                    Some(ControlRequest::ConfirmLoad) | None => None,
                 }
             };
             let mut report = |p: ReplicateProgress| progress.replicate(p);

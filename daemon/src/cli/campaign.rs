@@ -1,21 +1,28 @@
 //! `rigd campaign`: run a campaign (default: the study's 3 treatments × 20 replicates) on a rig,
-//! and `rigd campaign resume|pause|abort|status|list` to manage stored ones.
+//! and `rigd campaign resume|pause|abort|confirm-load|status|list` to manage stored ones.
+//!
+//! On a rig that does not load its own hopper (`--rig hardware`, or `--confirm-load` on the
+//! simulated rig) each replicate prompts the operator on the terminal to load the charge; the
+//! answer comes from stdin (Enter; `p` pauses, `a` aborts) or from another process
+//! (`rigd campaign confirm-load`, a request in the database like `rigd campaign pause`).
 
 use super::CliError;
 use crate::campaign::report;
 use crate::campaign::{
-    run_campaign, CampaignOutcome, CampaignProgress, ChannelControl, Control, NoControl,
-    RunnerParts,
+    run_campaign, CampaignOutcome, CampaignProgress, Control, NoControl, RunnerParts,
 };
 use crate::clock::ClockMode;
-use crate::procedure::bench::{AutoOperator, Bench};
+use crate::procedure::bench::{AutoOperator, Bench, Operator, OperatorAnswer};
 use crate::procedure::driver::ReplicateProgress;
 use crate::procedure::rig_bench::RigBench;
 use crate::procedure::sim_bench::{SimBench, SimSpeed};
 use crate::store::{default_db_path, ControlRequest, PlannedRow, Store};
 use rig_config::campaign::{CampaignSpec, RunOrder};
+use std::cell::RefCell;
 use std::io::IsTerminal;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::rc::Rc;
+use std::sync::mpsc::{Receiver, TryRecvError};
 
 /// Arguments of `rigd campaign`.
 #[derive(Debug, clap::Args)]
@@ -38,6 +45,8 @@ pub enum Action {
     Pause(PauseArgs),
     /// Ask a running campaign to abort (its current run is aborted, motor stopped first).
     Abort(TargetArgs),
+    /// Tell a running campaign that waits at its load prompt that the hopper is loaded.
+    ConfirmLoad(TargetArgs),
     /// Show a campaign's progress and statistics so far.
     Status(TargetArgs),
     /// List the stored campaigns.
@@ -93,6 +102,12 @@ pub struct ResumeArgs {
     /// Simulated rig: virtual clock speed, `max` or a factor (N × real time).
     #[arg(long, default_value = "max")]
     pub speed: SimSpeed,
+    /// Hardware rig: the rig configuration (TOML with a [devices] section).
+    #[arg(long, value_name = "FILE")]
+    pub rig_config: Option<PathBuf>,
+    /// Simulated rig: have the operator confirm each load (as on the real bench).
+    #[arg(long)]
+    pub confirm_load: bool,
     /// Print the final report as JSON.
     #[arg(long)]
     pub json: bool,
@@ -101,11 +116,18 @@ pub struct ResumeArgs {
 /// Options of a new campaign.
 #[derive(Debug, Clone, clap::Args)]
 pub struct RunArgs {
-    /// The rig: `sim` (the simulated rig: motor, accelerometer, balance, metering drive) or
+    /// The rig: `sim` (the simulated rig: motor, accelerometer, balance, metering drive),
     /// `simple-sim` (a self-contained bench model whose amplitude follows the treatment, for
-    /// full-factorial designs).
+    /// full-factorial designs) or `hardware` (the devices of `--rig-config`, real clock).
     #[arg(long, default_value = "sim")]
     pub rig: String,
+    /// Hardware rig: the rig configuration (TOML with a [devices] section; see `rigd devices`).
+    #[arg(long, value_name = "FILE")]
+    pub rig_config: Option<PathBuf>,
+    /// Simulated rig: have the operator confirm each load (as on the real bench) instead of
+    /// the simulation loading the hopper itself.
+    #[arg(long)]
+    pub confirm_load: bool,
     /// Simulated rig: virtual clock speed, `max` or a factor (N × real time).
     #[arg(long, default_value = "max")]
     pub speed: SimSpeed,
@@ -177,6 +199,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
             },
         ),
         Some(Action::Abort(a)) => control(&a, ControlRequest::Abort),
+        Some(Action::ConfirmLoad(a)) => control(&a, ControlRequest::ConfirmLoad),
         Some(Action::Status(a)) => status(&a),
         Some(Action::List(a)) => list(&a),
     }
@@ -245,38 +268,98 @@ fn clock_seed() -> u64 {
         .unwrap_or(1)
 }
 
-fn check_rig(rig: &str) -> Result<(), CliError> {
-    match rig {
-        "sim" | "simple-sim" => Ok(()),
-        other => Err(CliError::new(format!(
-            "--rig {other:?}: unknown rig (available: sim, simple-sim)"
-        ))),
+/// Which rig, and how it is set up.
+#[derive(Debug, Clone)]
+struct RigChoice<'a> {
+    kind: &'a str,
+    speed: SimSpeed,
+    rig_config: Option<&'a Path>,
+    confirm_load: bool,
+}
+
+impl RigChoice<'_> {
+    /// Does the operator confirm each load?
+    fn operator_loads(&self) -> bool {
+        self.kind == "hardware" || self.confirm_load
     }
 }
 
-/// Build the bench for a rig kind.
-fn make_bench(
-    rig: &str,
-    seed: u64,
-    speed: SimSpeed,
-    collect_s: f64,
-) -> Result<Box<dyn Bench>, CliError> {
-    check_rig(rig)?;
-    if rig == "simple-sim" {
-        return Ok(Box::new(SimBench::new(seed, speed, collect_s)));
+fn check_rig(rig: &RigChoice<'_>) -> Result<(), CliError> {
+    match rig.kind {
+        "sim" | "hardware" => {}
+        "simple-sim" if !rig.confirm_load => {}
+        "simple-sim" => {
+            return Err(CliError::new(
+                "--confirm-load: not available with --rig simple-sim (use --rig sim)",
+            ))
+        }
+        other => {
+            return Err(CliError::new(format!(
+                "--rig {other:?}: unknown rig (available: sim, simple-sim, hardware)"
+            )))
+        }
     }
+    if rig.kind == "hardware" && rig.rig_config.is_none() {
+        return Err(CliError::new(
+            "--rig hardware needs --rig-config FILE (the [devices] of the bench)",
+        ));
+    }
+    if rig.kind != "hardware" && rig.rig_config.is_some() {
+        return Err(CliError::new(format!(
+            "--rig-config is for --rig hardware, not --rig {}",
+            rig.kind
+        )));
+    }
+    Ok(())
+}
+
+/// Build the hardware rig from a rig configuration, on the real clock.
+fn hardware_bench(path: &Path, seed: u64) -> Result<Box<dyn Bench>, CliError> {
+    let cfg = rig_config::RigConfig::load(path).map_err(CliError::new)?;
+    let mode = ClockMode::Real;
+    let rt = mode
+        .runtime()
+        .map_err(|e| CliError::new(format!("cannot start the runtime: {e}")))?;
+    let clock = rt.block_on(async { crate::clock::Clock::start(mode) });
+    let rig = rt
+        .block_on(crate::rig::hardware::build(&cfg.devices, clock, seed))
+        .map_err(|e| CliError::new(format!("{}: {e}", path.display())))?;
+    let mut bench = RigBench::new(rt, clock, rig, format!("hardware ({})", path.display()));
+    bench.set_operator_confirms_load(true);
+    Ok(Box::new(bench))
+}
+
+/// Build the bench for a rig kind.
+fn make_bench(rig: &RigChoice<'_>, seed: u64, collect_s: f64) -> Result<Box<dyn Bench>, CliError> {
+    check_rig(rig)?;
+    if rig.kind == "simple-sim" {
+        return Ok(Box::new(SimBench::new(seed, rig.speed, collect_s)));
+    }
+    if rig.kind == "hardware" {
+        if let Some(path) = rig.rig_config {
+            return hardware_bench(path, seed);
+        }
+    }
+    let speed = rig.speed;
     let mode = match speed {
         SimSpeed::Max => ClockMode::AsFastAsPossible,
         SimSpeed::Factor(1.0) => ClockMode::Real,
         SimSpeed::Factor(f) => ClockMode::Faster(f),
     };
-    RigBench::sim(seed, mode)
-        .map(|b| Box::new(b) as Box<dyn Bench>)
-        .map_err(|e| CliError::new(format!("starting the simulated rig: {e}")))
+    let mut bench = RigBench::sim(seed, mode)
+        .map_err(|e| CliError::new(format!("starting the simulated rig: {e}")))?;
+    bench.set_operator_confirms_load(rig.confirm_load);
+    Ok(Box::new(bench))
 }
 
 fn start(args: RunArgs) -> Result<(), CliError> {
-    check_rig(&args.rig)?;
+    let choice = RigChoice {
+        kind: &args.rig,
+        speed: args.speed,
+        rig_config: args.rig_config.as_deref(),
+        confirm_load: args.confirm_load,
+    };
+    check_rig(&choice)?;
     // Everything is validated before the database is touched.
     let mut spec = spec_from(&args)?;
     let campaign = spec.validate().map_err(CliError::new)?;
@@ -286,7 +369,7 @@ fn start(args: RunArgs) -> Result<(), CliError> {
     let plan = campaign.plan(seed);
     let db_path = args.db.path()?;
     let mut store = Store::open(&db_path).map_err(CliError::new)?;
-    let bench = make_bench(&args.rig, seed, args.speed, campaign.procedure.collect_s)?;
+    let bench = make_bench(&choice, seed, campaign.procedure.collect_s)?;
     let rig = bench.describe();
     let id = store
         .create_campaign(&campaign, &spec_toml, seed, &rig, &args.rig, &plan)
@@ -300,7 +383,14 @@ fn start(args: RunArgs) -> Result<(), CliError> {
         campaign.order.as_str()
     );
     eprintln!("rigd: database {}", db_path.display());
-    drive(store, &db_path, id, bench, args.json)
+    drive(
+        store,
+        &db_path,
+        id,
+        bench,
+        choice.operator_loads(),
+        args.json,
+    )
 }
 
 fn resume(args: ResumeArgs) -> Result<(), CliError> {
@@ -325,72 +415,200 @@ fn resume(args: ResumeArgs) -> Result<(), CliError> {
             })?,
     };
     let row = store.campaign(id).map_err(CliError::new)?;
-    check_rig(&row.rig_kind)?;
+    let choice = RigChoice {
+        kind: &row.rig_kind,
+        speed: args.speed,
+        rig_config: args.rig_config.as_deref(),
+        confirm_load: args.confirm_load,
+    };
+    check_rig(&choice)?;
     let campaign = CampaignSpec::from_toml(&row.spec_toml)
         .and_then(|s| s.validate())
         .map_err(|e| CliError::new(format!("stored campaign {id}: {e}")))?;
-    let bench = make_bench(
-        &row.rig_kind,
-        row.seed,
-        args.speed,
-        campaign.procedure.collect_s,
-    )?;
+    let bench = make_bench(&choice, row.seed, campaign.procedure.collect_s)?;
     eprintln!(
         "rigd: resuming campaign {id} \"{}\" ({})",
         row.name,
         row.status.as_str()
     );
-    drive(store, &db_path, id, bench, args.json)
+    drive(
+        store,
+        &db_path,
+        id,
+        bench,
+        choice.operator_loads(),
+        args.json,
+    )
+}
+
+/// Lines typed on stdin, read by a background thread; shared by the control and the load
+/// prompt (both on the runner's thread).
+type Lines = Rc<RefCell<Receiver<String>>>;
+
+fn stdin_lines() -> Lines {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let mut line = String::new();
+        while std::io::stdin().read_line(&mut line).is_ok_and(|n| n > 0) {
+            if tx.send(line.trim().to_string()).is_err() {
+                break;
+            }
+            line.clear();
+        }
+    });
+    Rc::new(RefCell::new(rx))
+}
+
+/// Control requests typed on stdin between load prompts.
+struct LineControl(Lines);
+
+impl Control for LineControl {
+    fn poll(&mut self) -> Option<ControlRequest> {
+        loop {
+            let line = self.0.borrow().try_recv().ok()?;
+            match line.as_str() {
+                "p" | "pause" => return Some(ControlRequest::PauseAfterRun),
+                "n" | "now" | "pause now" => return Some(ControlRequest::PauseNow),
+                "a" | "abort" => return Some(ControlRequest::Abort),
+                _ => {}
+            }
+        }
+    }
+}
+
+/// The operator at the terminal: prompts for each load and waits for Enter on stdin or a
+/// `rigd campaign confirm-load` request in the database. `p` or a pause request, `a` or an
+/// abort request, answer with an abort of the (not yet started) run, and the request is left in
+/// the database for the runner to act on between runs.
+struct TerminalOperator {
+    lines: Lines,
+    db: Store,
+    db_path: PathBuf,
+    campaign_id: i64,
+    /// Set when something failed: the load prompt aborts the run with it.
+    error: Option<String>,
+}
+
+impl TerminalOperator {
+    fn wait(&mut self, since_unix_s: f64) -> Result<OperatorAnswer, crate::store::StoreError> {
+        let id = self.campaign_id;
+        let mut stdin_open = true;
+        loop {
+            if stdin_open {
+                let next = self.lines.borrow().try_recv();
+                match next {
+                    Ok(line) => match line.as_str() {
+                        "" | "y" | "yes" | "ok" => {
+                            eprintln!("rigd: load confirmed on the terminal");
+                            return Ok(OperatorAnswer::Loaded);
+                        }
+                        "p" | "pause" | "n" => {
+                            self.db.request(id, ControlRequest::PauseNow)?;
+                        }
+                        "a" | "abort" => {
+                            self.db.request(id, ControlRequest::Abort)?;
+                        }
+                        other => eprintln!(
+                            "rigd: {other:?}: press Enter once the hopper is loaded (p = pause, a = abort)"
+                        ),
+                    },
+                    Err(TryRecvError::Empty) => {}
+                    Err(TryRecvError::Disconnected) => stdin_open = false,
+                }
+            }
+            if self.db.take_load_confirmation(id, since_unix_s)? {
+                eprintln!("rigd: load confirmed by rigd campaign confirm-load");
+                return Ok(OperatorAnswer::Loaded);
+            }
+            if let Some(r) = self.db.pending_request(id)? {
+                return Ok(OperatorAnswer::Abort(format!(
+                    "{} at the load prompt (nothing run; the replicate is repeated)",
+                    r.as_str()
+                )));
+            }
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+    }
+}
+
+impl Operator for TerminalOperator {
+    fn confirm_load(&mut self, charge_kg: f64, what: &str) -> OperatorAnswer {
+        let since = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_secs_f64())
+            .unwrap_or(0.0);
+        eprintln!("rigd: {what}");
+        eprintln!(
+            "rigd: Load {charge_kg:.1} kg of urea into the hopper, then press Enter (p = pause, a = abort)"
+        );
+        eprintln!(
+            "rigd: (or from another shell: rigd campaign confirm-load --db {})",
+            self.db_path.display()
+        );
+        match self.wait(since) {
+            Ok(a) => a,
+            Err(e) => {
+                let reason = format!("load prompt: {e}");
+                self.error = Some(reason.clone());
+                OperatorAnswer::Abort(reason)
+            }
+        }
+    }
 }
 
 fn drive(
     mut store: Store,
-    db_path: &std::path::Path,
+    db_path: &Path,
     id: i64,
     mut bench: Box<dyn Bench>,
+    operator_loads: bool,
     json: bool,
 ) -> Result<(), CliError> {
     let mut control_db = Store::open(db_path).map_err(CliError::new)?;
-    let mut control: Box<dyn Control> = if std::io::stdin().is_terminal() {
-        eprintln!(
-            "rigd: type p⏎ to pause after this run, n⏎ to pause now, a⏎ to abort; Ctrl-C = crash (resume repeats the run)"
-        );
-        let (tx, rx) = std::sync::mpsc::channel();
-        std::thread::spawn(move || {
-            let mut line = String::new();
-            while std::io::stdin().read_line(&mut line).is_ok_and(|n| n > 0) {
-                let req = match line.trim() {
-                    "p" | "pause" => Some(ControlRequest::PauseAfterRun),
-                    "n" | "now" | "pause now" => Some(ControlRequest::PauseNow),
-                    "a" | "abort" => Some(ControlRequest::Abort),
-                    _ => None,
-                };
-                if let Some(r) = req {
-                    if tx.send(r).is_err() {
-                        break;
-                    }
-                }
-                line.clear();
+    let terminal = std::io::stdin().is_terminal();
+    let lines = (terminal || operator_loads).then(stdin_lines);
+    let mut control: Box<dyn Control> = match &lines {
+        Some(l) => {
+            if terminal {
+                eprintln!(
+                    "rigd: type p⏎ to pause after this run, n⏎ to pause now, a⏎ to abort; Ctrl-C = crash (resume repeats the run)"
+                );
             }
-        });
-        Box::new(ChannelControl(rx))
-    } else {
-        Box::new(NoControl)
+            Box::new(LineControl(Rc::clone(l)))
+        }
+        None => Box::new(NoControl),
     };
     let mut progress = BarProgress::new();
-    let mut operator = AutoOperator;
+    let mut auto = AutoOperator;
+    let mut terminal_operator = match (&lines, operator_loads) {
+        (Some(l), true) => Some(TerminalOperator {
+            lines: Rc::clone(l),
+            db: Store::open(db_path).map_err(CliError::new)?,
+            db_path: db_path.to_path_buf(),
+            campaign_id: id,
+            error: None,
+        }),
+        _ => None,
+    };
+    let operator: &mut dyn Operator = match terminal_operator.as_mut() {
+        Some(t) => t,
+        None => &mut auto,
+    };
     let outcome = run_campaign(
         &mut store,
         &mut control_db,
         id,
         RunnerParts {
             bench: bench.as_mut(),
-            operator: &mut operator,
+            operator,
             control: control.as_mut(),
             progress: &mut progress,
         },
     )
     .map_err(CliError::new)?;
+    if let Some(e) = terminal_operator.as_ref().and_then(|t| t.error.as_ref()) {
+        eprintln!("rigd: {e}");
+    }
     print_report(&store, id, json)?;
     match outcome {
         CampaignOutcome::Completed => Ok(()),

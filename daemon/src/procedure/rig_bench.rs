@@ -51,6 +51,7 @@ pub struct RigBench {
     balance: Box<dyn Balance>,
     metering: Box<dyn MeteringDrive>,
     sim: Option<sim::SimBench>,
+    operator_loads: bool,
     stream: Arc<Mutex<Stream>>,
     rate_hz: f64,
     target_rpm: f64,
@@ -122,6 +123,7 @@ impl RigBench {
             balance: rig.balance,
             metering: rig.metering,
             sim: rig.bench,
+            operator_loads: false,
             stream: Arc::new(Mutex::new(Stream::default())),
             rate_hz: AccelSettings::RIG_DEFAULT.rate_hz,
             target_rpm: 0.0,
@@ -129,6 +131,12 @@ impl RigBench {
             last_speed: None,
             capture_from: None,
         }
+    }
+
+    /// Have the operator confirm each load even on a simulated bench: the simulated hopper is
+    /// still filled, but [`Bench::simulate_loading`] returns false so the procedure prompts.
+    pub fn set_operator_confirms_load(&mut self, on: bool) {
+        self.operator_loads = on;
     }
 
     fn rig_now(&self) -> f64 {
@@ -307,6 +315,12 @@ impl Bench for RigBench {
         let Some(b) = self.sim.clone() else {
             return false;
         };
+        if self.operator_loads {
+            // The pour is simulated; the operator's confirmation takes the time it takes.
+            let _guard = self.rt.enter();
+            b.load_hopper_g(charge_kg * 1000.0);
+            return false;
+        }
         // The operator empties the pan and pours the charge in: about 40 s.
         let t = self.now_s() + 40.0;
         self.wait_until(t);

@@ -160,6 +160,9 @@ pub enum ControlRequest {
     PauseNow,
     /// Abort the campaign: the current run is aborted.
     Abort,
+    /// The operator has loaded the hopper (answers the load prompt of the current run; taken
+    /// only by [`Store::take_load_confirmation`], never by [`Store::take_request`]).
+    ConfirmLoad,
 }
 
 impl ControlRequest {
@@ -169,6 +172,7 @@ impl ControlRequest {
             ControlRequest::PauseAfterRun => "pause-after-run",
             ControlRequest::PauseNow => "pause-now",
             ControlRequest::Abort => "abort",
+            ControlRequest::ConfirmLoad => "confirm-load",
         }
     }
 
@@ -177,6 +181,7 @@ impl ControlRequest {
             "pause-after-run" => Some(Self::PauseAfterRun),
             "pause-now" => Some(Self::PauseNow),
             "abort" => Some(Self::Abort),
+            "confirm-load" => Some(Self::ConfirmLoad),
             _ => None,
         }
     }
@@ -886,7 +891,8 @@ impl Store {
             .conn
             .query_row(
                 "SELECT id, request FROM control_requests
-                 WHERE campaign_id = ?1 AND handled = 0 ORDER BY id LIMIT 1",
+                 WHERE campaign_id = ?1 AND handled = 0 AND request != 'confirm-load'
+                 ORDER BY id LIMIT 1",
                 [id],
                 |r| Ok((r.get(0)?, r.get(1)?)),
             )
@@ -902,6 +908,53 @@ impl Store {
             )
             .map_err(|e| self.err(e))?;
         Ok(ControlRequest::parse(&req))
+    }
+
+    /// The oldest unhandled pause or abort request of a campaign, left unhandled (the load
+    /// prompt looks, and the runner takes it between runs).
+    pub fn pending_request(&self, id: i64) -> Result<Option<ControlRequest>, StoreError> {
+        let req: Option<String> = self
+            .conn
+            .query_row(
+                "SELECT request FROM control_requests
+                 WHERE campaign_id = ?1 AND handled = 0 AND request != 'confirm-load'
+                 ORDER BY id LIMIT 1",
+                [id],
+                |r| r.get(0),
+            )
+            .optional()
+            .map_err(|e| self.err(e))?;
+        Ok(req.as_deref().and_then(ControlRequest::parse))
+    }
+
+    /// Take the load confirmations of a campaign: marks every unhandled one handled and says
+    /// whether one was made at or after `since_unix_s` (older ones, made before the prompt,
+    /// are stale and discarded).
+    pub fn take_load_confirmation(
+        &mut self,
+        id: i64,
+        since_unix_s: f64,
+    ) -> Result<bool, StoreError> {
+        let newest: Option<f64> = self
+            .conn
+            .query_row(
+                "SELECT MAX(created_unix_s) FROM control_requests
+                 WHERE campaign_id = ?1 AND handled = 0 AND request = 'confirm-load'",
+                [id],
+                |r| r.get(0),
+            )
+            .map_err(|e| self.err(e))?;
+        let Some(newest) = newest else {
+            return Ok(false);
+        };
+        self.conn
+            .execute(
+                "UPDATE control_requests SET handled = 1
+                 WHERE campaign_id = ?1 AND handled = 0 AND request = 'confirm-load'",
+                [id],
+            )
+            .map_err(|e| self.err(e))?;
+        Ok(newest >= since_unix_s)
     }
 
     /// Progress counts of a campaign.

@@ -2,7 +2,7 @@
 //! `i` to `i + 1`. Append new migrations; never edit an old one.
 
 /// The migrations, in order.
-pub const MIGRATIONS: &[&str] = &[V1];
+pub const MIGRATIONS: &[&str] = &[V1, V2];
 
 /// Schema version 1.
 const V1: &str = r#"
@@ -136,4 +136,22 @@ CREATE TABLE campaign_events (
     event       TEXT    NOT NULL,
     detail      TEXT
 );
+"#;
+
+/// Schema version 2: control requests may also be `confirm-load` (the operator loaded the
+/// hopper; `rigd campaign confirm-load`). SQLite cannot alter a CHECK, so the table is rebuilt
+/// with its rows.
+const V2: &str = r#"
+CREATE TABLE control_requests_v2 (
+    id             INTEGER PRIMARY KEY,
+    campaign_id    INTEGER NOT NULL REFERENCES campaigns(id) ON DELETE CASCADE,
+    request        TEXT    NOT NULL
+        CHECK (request IN ('pause-after-run', 'pause-now', 'abort', 'confirm-load')),
+    created_unix_s REAL    NOT NULL,
+    handled        INTEGER NOT NULL DEFAULT 0
+);
+INSERT INTO control_requests_v2 (id, campaign_id, request, created_unix_s, handled)
+    SELECT id, campaign_id, request, created_unix_s, handled FROM control_requests;
+DROP TABLE control_requests;
+ALTER TABLE control_requests_v2 RENAME TO control_requests;
 "#;
