@@ -10,8 +10,7 @@
 //! [`ErrorKind::Disconnected`]; no notification for 2 s is [`ErrorKind::Stale`].
 
 use super::witmotion_serial::{
-    bandwidth_code, bandwidth_of_code, command, rate_code, rate_of_code, REG_BANDWIDTH,
-    REG_BATTERY, REG_RATE, REG_TEMPERATURE, REG_VERSION, STALE_AFTER_S, UNLOCK,
+    bandwidth_for_hz, bandwidth_hz_of_code, rate_for_hz, rate_hz_of_code, STALE_AFTER_S,
 };
 use super::{
     AccelChunk, AccelInfo, AccelSample, AccelSettings, Accelerometer, DeviceError, DeviceResult,
@@ -24,6 +23,7 @@ use btleplug::api::{
     WriteType,
 };
 use btleplug::platform::{Manager, Peripheral};
+use firmware_protocol::witmotion::{reg, Command};
 use firmware_protocol::witmotion::{Frame, RegisterReply, StreamDecoder};
 use futures_util::stream::{Stream, StreamExt};
 use std::pin::Pin;
@@ -170,7 +170,7 @@ impl Wt9011Ble {
 
     async fn read_register(&mut self, reg: u8) -> DeviceResult<RegisterReply> {
         self.replies.clear();
-        self.send(&command(0x27, reg, 0)).await?;
+        self.send(&Command::ReadRegister(reg).encode()).await?;
         let deadline = self.clock.now_s() + 1.0;
         loop {
             if let Some(p) = self
@@ -331,31 +331,31 @@ impl Accelerometer for Wt9011Ble {
     }
 
     async fn configure(&mut self, wanted: AccelSettings) -> DeviceResult<AccelSettings> {
-        let rate = rate_code(wanted.rate_hz).ok_or_else(|| {
+        let rate = rate_for_hz(wanted.rate_hz).ok_or_else(|| {
             self.err(
                 ErrorKind::InvalidArgument,
                 format!("rate {} Hz: use 10, 50, 100 or 200", wanted.rate_hz),
             )
         })?;
-        let bw = bandwidth_code(wanted.bandwidth_hz).ok_or_else(|| {
+        let bw = bandwidth_for_hz(wanted.bandwidth_hz).ok_or_else(|| {
             self.err(
                 ErrorKind::InvalidArgument,
                 format!("bandwidth {} Hz not settable", wanted.bandwidth_hz),
             )
         })?;
-        self.send(&UNLOCK).await?;
-        self.send(&command(REG_RATE, rate, 0)).await?;
-        self.send(&command(REG_BANDWIDTH, bw, 0)).await?;
-        let r = self.read_register(REG_RATE).await?.values[0];
-        let b = self.read_register(REG_BANDWIDTH).await?.values[0];
+        self.send(&Command::Unlock.encode()).await?;
+        self.send(&Command::SetRate(rate).encode()).await?;
+        self.send(&Command::SetBandwidth(bw).encode()).await?;
+        let r = self.read_register(reg::RATE).await?.values[0];
+        let b = self.read_register(reg::BANDWIDTH).await?.values[0];
         let got = AccelSettings {
-            rate_hz: rate_of_code(r).ok_or_else(|| {
+            rate_hz: rate_hz_of_code(r).ok_or_else(|| {
                 self.err(
                     ErrorKind::Protocol,
                     format!("rate register reads 0x{r:02X}"),
                 )
             })?,
-            bandwidth_hz: bandwidth_of_code(b).ok_or_else(|| {
+            bandwidth_hz: bandwidth_hz_of_code(b).ok_or_else(|| {
                 self.err(
                     ErrorKind::Protocol,
                     format!("bandwidth register reads 0x{b:02X}"),
@@ -389,9 +389,9 @@ impl Accelerometer for Wt9011Ble {
     }
 
     async fn info(&mut self) -> DeviceResult<AccelInfo> {
-        let t = self.read_register(REG_TEMPERATURE).await?;
-        let b = self.read_register(REG_BATTERY).await?;
-        let v = self.read_register(REG_VERSION).await?;
+        let t = self.read_register(reg::TEMPERATURE).await?;
+        let b = self.read_register(reg::BATTERY).await?;
+        let v = self.read_register(reg::FIRMWARE_0).await?;
         Ok(AccelInfo {
             temperature_c: Some(f64::from(t.values[0]) / 100.0),
             battery_v: Some(f64::from(b.values[0]) / 100.0),

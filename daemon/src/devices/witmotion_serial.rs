@@ -11,7 +11,9 @@ use super::{
 };
 use crate::clock::Clock;
 use async_trait::async_trait;
-use firmware_protocol::witmotion::{Frame, RegisterReply, StreamDecoder};
+use firmware_protocol::witmotion::{
+    reg, Bandwidth, Command, Frame, Rate, RegisterReply, StreamDecoder,
+};
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 
 /// No data for this long (rig seconds) makes the device stale.
@@ -19,66 +21,34 @@ pub const STALE_AFTER_S: f64 = 2.0;
 /// How long a register read-back may take, rig seconds.
 pub const REPLY_TIMEOUT_S: f64 = 1.0;
 
-/// Register of the output rate.
-pub const REG_RATE: u8 = 0x03;
-/// Register of the bandwidth.
-pub const REG_BANDWIDTH: u8 = 0x1F;
-/// Register of the temperature (/100 °C).
-pub const REG_TEMPERATURE: u8 = 0x40;
-/// Register of the battery voltage (V·100).
-pub const REG_BATTERY: u8 = 0x64;
-/// First firmware version register.
-pub const REG_VERSION: u8 = 0x2E;
-
-/// The `FF AA reg lo hi` command bytes.
-pub fn command(reg: u8, lo: u8, hi: u8) -> [u8; 5] {
-    [0xFF, 0xAA, reg, lo, hi]
+/// The typed rate whose nominal value is `rate_hz`, if the sensor has one.
+pub fn rate_for_hz(rate_hz: f64) -> Option<Rate> {
+    Rate::ALL
+        .into_iter()
+        .find(|r| (r.nominal_hz() - rate_hz).abs() < 1e-6)
 }
 
-/// The unlock command.
-pub const UNLOCK: [u8; 5] = [0xFF, 0xAA, 0x69, 0x88, 0xB5];
-
-/// Rate code for a rate in Hz (the codes FACTS.md lists), if there is one.
-pub fn rate_code(rate_hz: f64) -> Option<u8> {
-    [(10.0, 0x06), (50.0, 0x08), (100.0, 0x09), (200.0, 0x0B)]
-        .iter()
-        .find(|(r, _)| (r - rate_hz).abs() < 1e-6)
-        .map(|&(_, c)| c)
-}
-
-/// Rate in Hz of a rate code (0x0A reads as the 100 Hz measured on real units).
-pub fn rate_of_code(code: i16) -> Option<f64> {
-    match code {
-        0x01 => Some(0.2),
-        0x02 => Some(0.5),
-        0x03 => Some(1.0),
-        0x04 => Some(2.0),
-        0x05 => Some(5.0),
-        0x06 => Some(10.0),
-        0x07 => Some(20.0),
-        0x08 => Some(50.0),
-        0x09 | 0x0A => Some(100.0),
-        0x0B => Some(200.0),
-        _ => None,
+/// Rate in Hz of a read-back rate code. `0x0A` reads as the 100 Hz that real units deliver
+/// with it (see [`Rate`]).
+pub fn rate_hz_of_code(code: i16) -> Option<f64> {
+    match u16::try_from(code).ok()? {
+        0x0A => Some(100.0),
+        c => Rate::from_code(c).map(Rate::nominal_hz),
     }
 }
 
-/// Bandwidth code for a bandwidth in Hz.
-pub fn bandwidth_code(bw_hz: f64) -> Option<u8> {
-    BANDWIDTHS
-        .iter()
-        .position(|b| (b - bw_hz).abs() < 1e-6)
-        .map(|p| p as u8)
+/// The bandwidth setting of `bandwidth_hz`, if the sensor has one.
+pub fn bandwidth_for_hz(bandwidth_hz: f64) -> Option<Bandwidth> {
+    Bandwidth::ALL
+        .into_iter()
+        .find(|b| (f64::from(b.hz()) - bandwidth_hz).abs() < 1e-6)
 }
 
-/// Bandwidth in Hz of a code.
-pub fn bandwidth_of_code(code: i16) -> Option<f64> {
-    usize::try_from(code)
-        .ok()
-        .and_then(|c| BANDWIDTHS.get(c).copied())
+/// Bandwidth in Hz of a read-back bandwidth code.
+pub fn bandwidth_hz_of_code(code: i16) -> Option<f64> {
+    let code = u16::try_from(code).ok()?;
+    Bandwidth::from_code(code).map(|b| f64::from(b.hz()))
 }
-
-const BANDWIDTHS: [f64; 7] = [256.0, 188.0, 98.0, 42.0, 20.0, 10.0, 5.0];
 
 /// A byte link the driver can speak over: a serial port, or one end of a PTY pair in tests.
 pub trait Link: AsyncRead + AsyncWrite + Send + Unpin {}
@@ -217,7 +187,7 @@ impl Wt9011Serial {
     /// Ask for register `reg` and wait for its reply.
     async fn read_register(&mut self, reg: u8) -> DeviceResult<RegisterReply> {
         self.replies.clear();
-        self.send(&command(0x27, reg, 0x00)).await?;
+        self.send(&Command::ReadRegister(reg).encode()).await?;
         let deadline = self.clock.now_s() + REPLY_TIMEOUT_S;
         loop {
             if let Some(pos) = self
@@ -257,13 +227,13 @@ impl Accelerometer for Wt9011Serial {
     }
 
     async fn configure(&mut self, wanted: AccelSettings) -> DeviceResult<AccelSettings> {
-        let rate = rate_code(wanted.rate_hz).ok_or_else(|| {
+        let rate = rate_for_hz(wanted.rate_hz).ok_or_else(|| {
             self.err(
                 ErrorKind::InvalidArgument,
                 format!("rate {} Hz: use 10, 50, 100 or 200", wanted.rate_hz),
             )
         })?;
-        let bw = bandwidth_code(wanted.bandwidth_hz).ok_or_else(|| {
+        let bw = bandwidth_for_hz(wanted.bandwidth_hz).ok_or_else(|| {
             self.err(
                 ErrorKind::InvalidArgument,
                 format!(
@@ -272,24 +242,24 @@ impl Accelerometer for Wt9011Serial {
                 ),
             )
         })?;
-        self.send(&UNLOCK).await?;
+        self.send(&Command::Unlock.encode()).await?;
         self.clock.sleep_s(0.02).await;
-        self.send(&command(REG_RATE, rate, 0)).await?;
+        self.send(&Command::SetRate(rate).encode()).await?;
         self.clock.sleep_s(0.02).await;
-        self.send(&command(REG_BANDWIDTH, bw, 0)).await?;
+        self.send(&Command::SetBandwidth(bw).encode()).await?;
         self.clock.sleep_s(0.02).await;
-        let r = self.read_register(REG_RATE).await?;
-        let b = self.read_register(REG_BANDWIDTH).await?;
+        let r = self.read_register(reg::RATE).await?;
+        let b = self.read_register(reg::BANDWIDTH).await?;
         let rate_code_read = r.values[0];
         let bw_code_read = b.values[0];
         let got = AccelSettings {
-            rate_hz: rate_of_code(rate_code_read).ok_or_else(|| {
+            rate_hz: rate_hz_of_code(rate_code_read).ok_or_else(|| {
                 self.err(
                     ErrorKind::Protocol,
                     format!("rate register reads 0x{rate_code_read:02X}, not a rate code"),
                 )
             })?,
-            bandwidth_hz: bandwidth_of_code(bw_code_read).ok_or_else(|| {
+            bandwidth_hz: bandwidth_hz_of_code(bw_code_read).ok_or_else(|| {
                 self.err(
                     ErrorKind::Protocol,
                     format!("bandwidth register reads 0x{bw_code_read:02X}, not a bandwidth code"),
@@ -323,9 +293,9 @@ impl Accelerometer for Wt9011Serial {
     }
 
     async fn info(&mut self) -> DeviceResult<AccelInfo> {
-        let t = self.read_register(REG_TEMPERATURE).await?;
-        let b = self.read_register(REG_BATTERY).await?;
-        let v = self.read_register(REG_VERSION).await?;
+        let t = self.read_register(reg::TEMPERATURE).await?;
+        let b = self.read_register(reg::BATTERY).await?;
+        let v = self.read_register(reg::FIRMWARE_0).await?;
         Ok(AccelInfo {
             temperature_c: Some(f64::from(t.values[0]) / 100.0),
             battery_v: Some(f64::from(b.values[0]) / 100.0),
