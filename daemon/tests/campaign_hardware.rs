@@ -26,7 +26,7 @@ fn one_replicate_campaign_on_the_hardware_rig_over_emulators() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = dir.path().join("rig.toml");
     let db = dir.path().join("db.sqlite");
-    let (output, mcu_log, balance_state) = rt.block_on(async {
+    let (output, stderr, mcu_log, balance_state) = rt.block_on(async {
         let accel_pty = pty::open().unwrap();
         let balance_pty = pty::open().unwrap();
         let mcu_pty = pty::open().unwrap();
@@ -90,11 +90,26 @@ fn one_replicate_campaign_on_the_hardware_rig_over_emulators() {
             .stderr(Stdio::piped())
             .spawn()
             .unwrap();
-        // Confirm the load once the prompt is up (a line typed before it is a control line).
-        let mut stdin = child.stdin.take().unwrap();
-        tokio::time::sleep(Duration::from_secs(6)).await;
-        stdin.write_all(b"\n").unwrap();
-        stdin.flush().unwrap();
+        // Confirm the load once the prompt is up (a line typed before it is a control line):
+        // watch stderr for the prompt, answer Enter, keep stdin open until rigd exits.
+        let stdin = child.stdin.take().unwrap();
+        let stderr_pipe = child.stderr.take().unwrap();
+        let stderr_reader = std::thread::spawn(move || {
+            use std::io::BufRead;
+            let mut stdin = stdin;
+            let mut all = String::new();
+            for line in std::io::BufReader::new(stderr_pipe).lines() {
+                let Ok(line) = line else { break };
+                if line.contains("Load 1.0 kg of urea into the hopper") {
+                    let _ = stdin.write_all(b"\n");
+                    let _ = stdin.flush();
+                }
+                all.push_str(&line);
+                all.push('\n');
+            }
+            drop(stdin);
+            all
+        });
         let pid = child.id().to_string();
         let mut waiter = tokio::task::spawn_blocking(move || child.wait_with_output());
         let output = match tokio::time::timeout(Duration::from_secs(60), &mut waiter).await {
@@ -102,19 +117,18 @@ fn one_replicate_campaign_on_the_hardware_rig_over_emulators() {
             Err(_) => {
                 let _ = Command::new("kill").args(["-9", &pid]).status();
                 let o = waiter.await.unwrap().unwrap();
+                let err = stderr_reader.join().unwrap_or_default();
                 panic!(
-                    "rigd campaign hung for 60 s: {}\n{}",
-                    String::from_utf8_lossy(&o.stdout),
-                    String::from_utf8_lossy(&o.stderr)
+                    "rigd campaign hung for 60 s: {}\n{err}",
+                    String::from_utf8_lossy(&o.stdout)
                 );
             }
         };
-        drop(stdin);
+        let stderr = stderr_reader.join().unwrap_or_default();
         drop((accel_pty.slave_keepalive, balance_pty.slave_keepalive));
         drop(mcu_pty.slave_keepalive);
-        (output, mcu_log, balance_state)
+        (output, stderr, mcu_log, balance_state)
     });
-    let stderr = String::from_utf8_lossy(&output.stderr);
     let stdout = String::from_utf8_lossy(&output.stdout);
     assert!(
         output.status.success(),
