@@ -10,7 +10,7 @@
 //! [`ErrorKind::Disconnected`]; no notification for 2 s is [`ErrorKind::Stale`].
 
 use super::witmotion_serial::{
-    bandwidth_for_hz, bandwidth_hz_of_code, rate_for_hz, rate_hz_of_code, STALE_AFTER_S,
+    accel_info, bandwidth_for_hz, rate_for_hz, settings_from_readback, STALE_AFTER_S,
 };
 use super::{
     AccelChunk, AccelInfo, AccelSample, AccelSettings, Accelerometer, DeviceError, DeviceResult,
@@ -348,20 +348,7 @@ impl Accelerometer for Wt9011Ble {
         self.send(&Command::SetBandwidth(bw).encode()).await?;
         let r = self.read_register(reg::RATE).await?.values[0];
         let b = self.read_register(reg::BANDWIDTH).await?.values[0];
-        let got = AccelSettings {
-            rate_hz: rate_hz_of_code(r).ok_or_else(|| {
-                self.err(
-                    ErrorKind::Protocol,
-                    format!("rate register reads 0x{r:02X}"),
-                )
-            })?,
-            bandwidth_hz: bandwidth_hz_of_code(b).ok_or_else(|| {
-                self.err(
-                    ErrorKind::Protocol,
-                    format!("bandwidth register reads 0x{b:02X}"),
-                )
-            })?,
-        };
+        let got = settings_from_readback(r, b).map_err(|why| self.err(ErrorKind::Protocol, why))?;
         self.nominal_rate_hz = got.rate_hz;
         Ok(got)
     }
@@ -392,14 +379,7 @@ impl Accelerometer for Wt9011Ble {
         let t = self.read_register(reg::TEMPERATURE).await?;
         let b = self.read_register(reg::BATTERY).await?;
         let v = self.read_register(reg::FIRMWARE_0).await?;
-        Ok(AccelInfo {
-            temperature_c: Some(f64::from(t.values[0]) / 100.0),
-            battery_v: Some(f64::from(b.values[0]) / 100.0),
-            firmware: Some(format!(
-                "{:04X}.{:04X}",
-                v.values[0] as u16, v.values[1] as u16
-            )),
-        })
+        Ok(accel_info(&t, &b, &v))
     }
 
     async fn disconnect(&mut self) -> DeviceResult<()> {

@@ -50,6 +50,37 @@ pub fn bandwidth_hz_of_code(code: i16) -> Option<f64> {
     Bandwidth::from_code(code).map(|b| f64::from(b.hz()))
 }
 
+/// The settings a sensor reports in its rate and bandwidth registers, or what is wrong with them.
+pub fn settings_from_readback(
+    rate_code: i16,
+    bandwidth_code: i16,
+) -> Result<AccelSettings, String> {
+    Ok(AccelSettings {
+        rate_hz: rate_hz_of_code(rate_code)
+            .ok_or_else(|| format!("rate register reads 0x{rate_code:02X}, not a rate code"))?,
+        bandwidth_hz: bandwidth_hz_of_code(bandwidth_code).ok_or_else(|| {
+            format!("bandwidth register reads 0x{bandwidth_code:02X}, not a bandwidth code")
+        })?,
+    })
+}
+
+/// Temperature, battery and firmware from the replies to reads of [`reg::TEMPERATURE`],
+/// [`reg::BATTERY`] and [`reg::FIRMWARE_0`].
+pub fn accel_info(
+    temperature: &RegisterReply,
+    battery: &RegisterReply,
+    firmware: &RegisterReply,
+) -> AccelInfo {
+    AccelInfo {
+        temperature_c: Some(f64::from(temperature.values[0]) / 100.0),
+        battery_v: Some(f64::from(battery.values[0]) / 100.0),
+        firmware: Some(format!(
+            "{:04X}.{:04X}",
+            firmware.values[0] as u16, firmware.values[1] as u16
+        )),
+    }
+}
+
 /// A byte link the driver can speak over: a serial port, or one end of a PTY pair in tests.
 pub trait Link: AsyncRead + AsyncWrite + Send + Unpin {}
 impl<T: AsyncRead + AsyncWrite + Send + Unpin> Link for T {}
@@ -250,22 +281,8 @@ impl Accelerometer for Wt9011Serial {
         self.clock.sleep_s(0.02).await;
         let r = self.read_register(reg::RATE).await?;
         let b = self.read_register(reg::BANDWIDTH).await?;
-        let rate_code_read = r.values[0];
-        let bw_code_read = b.values[0];
-        let got = AccelSettings {
-            rate_hz: rate_hz_of_code(rate_code_read).ok_or_else(|| {
-                self.err(
-                    ErrorKind::Protocol,
-                    format!("rate register reads 0x{rate_code_read:02X}, not a rate code"),
-                )
-            })?,
-            bandwidth_hz: bandwidth_hz_of_code(bw_code_read).ok_or_else(|| {
-                self.err(
-                    ErrorKind::Protocol,
-                    format!("bandwidth register reads 0x{bw_code_read:02X}, not a bandwidth code"),
-                )
-            })?,
-        };
+        let got = settings_from_readback(r.values[0], b.values[0])
+            .map_err(|why| self.err(ErrorKind::Protocol, why))?;
         self.nominal_rate_hz = got.rate_hz;
         Ok(got)
     }
@@ -296,14 +313,7 @@ impl Accelerometer for Wt9011Serial {
         let t = self.read_register(reg::TEMPERATURE).await?;
         let b = self.read_register(reg::BATTERY).await?;
         let v = self.read_register(reg::FIRMWARE_0).await?;
-        Ok(AccelInfo {
-            temperature_c: Some(f64::from(t.values[0]) / 100.0),
-            battery_v: Some(f64::from(b.values[0]) / 100.0),
-            firmware: Some(format!(
-                "{:04X}.{:04X}",
-                v.values[0] as u16, v.values[1] as u16
-            )),
-        })
+        Ok(accel_info(&t, &b, &v))
     }
 
     async fn disconnect(&mut self) -> DeviceResult<()> {
