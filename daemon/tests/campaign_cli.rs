@@ -168,7 +168,113 @@ fn sigkill_mid_campaign_then_resume_repeats_the_interrupted_replicate() {
 
 #[test]
 fn sigkill_on_the_device_level_sim_rig_then_resume() {
-    crash_and_resume("sim", "50", 1, 1);
+    crash_and_resume("sim", "400", 1, 1);
+}
+
+/// `--speed N` runs the virtual clock N times faster than real time whatever N, in debug builds
+/// too (the rig's time waits for the simulation; the wall clock only holds it back).
+#[test]
+fn any_speed_factor_runs_the_device_level_sim_rig() {
+    for speed in ["5000", "max"] {
+        let dir = temp_dir(&format!("speed-{speed}"));
+        let db = dir.join("rigd.sqlite");
+        let dbs = db.to_str().unwrap();
+        let out = rigd(&[
+            "campaign",
+            "--rig",
+            "sim",
+            "--speed",
+            speed,
+            "--treatment",
+            "58.33Hz/1.2mm",
+            "--replicates",
+            "1",
+            "--settle-s",
+            "2",
+            "--seed",
+            "21",
+            "--db",
+            dbs,
+        ]);
+        assert!(
+            out.status.success(),
+            "--speed {speed}: {}",
+            text(&out.stderr)
+        );
+        assert!(
+            text(&out.stdout).contains("1 of 1 planned runs valid"),
+            "--speed {speed}: {}",
+            text(&out.stdout)
+        );
+        assert_eq!(
+            count(&db, "SELECT COUNT(*) FROM runs"),
+            1,
+            "--speed {speed}"
+        );
+        let rpm = count(
+            &db,
+            "SELECT CAST(ROUND(achieved_speed_rpm) AS INTEGER) FROM runs",
+        );
+        assert!((rpm - 3500).abs() <= 35, "--speed {speed}: {rpm} r/min");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
+
+/// A treatment the rig cannot give (the sim rig's amplitude follows its speed: 1.2 mm at
+/// 3500 r/min) is measured by the analysis of the run's capture, flagged with the reason, kept
+/// with its mass, left out of the statistics and repeated up to `max_attempts`.
+#[test]
+fn a_run_outside_the_treatments_excitation_is_flagged_kept_and_repeated() {
+    let dir = temp_dir("off-curve");
+    let db = dir.join("rigd.sqlite");
+    let dbs = db.to_str().unwrap();
+    let toml = dir.join("c.toml");
+    std::fs::write(
+        &toml,
+        "replicates = 1\n[[treatment]]\nname = \"3500rpm/0.2mm\"\nspeed_rpm = 3500\namplitude_mm = 0.2\n\
+         [procedure]\nsettle_s = 1\nmax_attempts = 2\n",
+    )
+    .unwrap();
+    let out = rigd(&[
+        "campaign",
+        "--rig",
+        "sim",
+        "--config",
+        toml.to_str().unwrap(),
+        "--seed",
+        "4",
+        "--db",
+        dbs,
+    ]);
+    let stdout = text(&out.stdout);
+    assert!(
+        stdout.contains("0 of 1 planned runs valid"),
+        "{stdout}\n{}",
+        text(&out.stderr)
+    );
+    let json = rigd(&["export", "1", "--json", "--db", dbs]);
+    let v: serde_json::Value = serde_json::from_slice(&json.stdout).unwrap();
+    let rows = v.as_array().unwrap();
+    assert_eq!(rows.len(), 2, "repeated once, then given up");
+    for r in rows {
+        assert_eq!(r["status"], "completed");
+        assert_eq!(r["flagged"], 1);
+        assert_eq!(r["amplitude_ok"], 0);
+        assert_eq!(r["speed_ok"], 1);
+        let a = r["measured_amplitude_mm"].as_f64().unwrap();
+        assert!((a - 1.2).abs() < 0.1, "measured {a} mm");
+        let reasons = r["flag_reasons"].as_str().unwrap();
+        assert!(
+            reasons.contains("amplitude") && reasons.contains("outside 0.200"),
+            "{reasons}"
+        );
+        assert!(r["mass_g"].as_f64().unwrap() > 400.0, "kept with its mass");
+        assert!(r["excitation_quality"]
+            .as_str()
+            .unwrap()
+            .contains("clipped"));
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -240,6 +346,10 @@ fn runs_and_export_show_what_was_recorded() {
         "--fresh",
         "--notes",
         "first \"try\"",
+        "--temperature-c",
+        "22.5",
+        "--rh-percent",
+        "41",
     ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let stdout = text(&out.stdout);
@@ -298,6 +408,93 @@ fn runs_and_export_show_what_was_recorded() {
     assert!(rows
         .iter()
         .all(|r| r["flagged"] == 0 && r["mass_g"].as_f64().is_some()));
+
+    // Every run carries its metadata, with where it came from.
+    for r in rows {
+        assert_eq!(r["operator"], "Ann, B.", "{r}");
+        assert_eq!(r["urea_lot"], "L7");
+        assert_eq!(r["fresh_urea"], 1);
+        assert_eq!(r["notes"], "first \"try\"");
+        assert_eq!(r["temperature_c"], 22.5);
+        assert_eq!(r["temperature_source"], "entered");
+        assert_eq!(r["rh_percent"], 41.0);
+        assert_eq!(r["rh_source"], "entered");
+        assert_eq!(r["hopper_charge_kg"], 1.0);
+        assert_eq!(r["hopper_charge_source"], "nominal");
+        let wheel = r["metering_speed_rpm"].as_f64().unwrap();
+        assert!((wheel - 30.0).abs() < 1.0, "{wheel}");
+        assert!(r["software_version"].as_str().unwrap().starts_with("rigd "));
+        assert!(r["config_version"].as_str().unwrap().starts_with("fnv1a:"));
+        assert_eq!(r["excitation_method"], "rigd analyze of the run's capture");
+        assert!(r["balance_readings"].as_i64().unwrap() > 300);
+        assert!(r["rate_curve_points"].as_i64().unwrap() >= 25);
+        assert!(r["discharge_cv_percent"].as_f64().unwrap() > 0.0);
+    }
+
+    // The time series, long format: one row per balance reading / rate-curve point.
+    let series = rigd(&["export", "1", "--csv", "--series", "balance", "--db", dbs]);
+    assert!(series.status.success(), "{}", text(&series.stderr));
+    let series = text(&series.stdout);
+    let header: Vec<&str> = series.lines().next().unwrap().split(',').collect();
+    for col in [
+        "run_id",
+        "treatment",
+        "replicate",
+        "t_unix_s",
+        "t_s",
+        "mass_g",
+        "discharged_g",
+        "stable",
+        "t_utc",
+    ] {
+        assert!(header.contains(&col), "no column {col} in {header:?}");
+    }
+    assert_eq!(
+        series.lines().count() as i64 - 1,
+        count(&db, "SELECT COUNT(*) FROM balance_samples")
+    );
+    let curve = rigd(&[
+        "export",
+        "1",
+        "--json",
+        "--valid",
+        "--series",
+        "rate-curve",
+        "--db",
+        dbs,
+    ]);
+    assert!(curve.status.success(), "{}", text(&curve.stderr));
+    let curve: serde_json::Value = serde_json::from_slice(&curve.stdout).unwrap();
+    let curve = curve.as_array().unwrap();
+    let points: i64 = rows
+        .iter()
+        .map(|r| r["rate_curve_points"].as_i64().unwrap())
+        .sum();
+    assert_eq!(curve.len() as i64, points);
+    // The stored temporal CV is SD / mean of the non-overlapping 2 s windows after the first
+    // 2 s: the curve's points at 3, 5, …, 29 s.
+    for r in rows {
+        let run = r["run_id"].as_i64().unwrap();
+        let rates: Vec<f64> = curve
+            .iter()
+            .filter(|p| p["run_id"] == run)
+            .filter(|p| {
+                let t = p["t_s"].as_f64().unwrap();
+                t > 2.0 && (t - 1.0) % 2.0 == 0.0
+            })
+            .map(|p| p["rate_g_per_s"].as_f64().unwrap())
+            .collect();
+        assert_eq!(rates.len(), 14, "run {run}");
+        let n = rates.len() as f64;
+        let mean = rates.iter().sum::<f64>() / n;
+        let sd = (rates.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+        let cv = r["discharge_cv_percent"].as_f64().unwrap();
+        assert!(
+            (100.0 * sd / mean - cv).abs() < 1e-9,
+            "run {run}: {cv} vs {}",
+            100.0 * sd / mean
+        );
+    }
 
     let id = rows[0]["run_id"].as_i64().unwrap().to_string();
     let show = rigd(&["runs", "show", &id, "--json", "--db", dbs]);
@@ -419,34 +616,124 @@ fn locked_database_gives_a_clear_error_and_writes_nothing() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// Is this process root (the owner of /proc/self is the effective uid)?
+fn running_as_root() -> bool {
+    use std::os::unix::fs::MetadataExt;
+    std::fs::metadata("/proc/self").is_ok_and(|m| m.uid() == 0)
+}
+
+/// `nobody` on Debian and most Linux systems.
+const NOBODY: u32 = 65534;
+
+/// A `rigd` command that runs as a user who cannot write `db`: this user when the file is
+/// read-only (mode 0444) to us, `nobody` when we are root (root ignores file modes). The binary
+/// is copied beside the database when `nobody` cannot reach the build's.
+fn rigd_without_write_access(dir: &Path) -> Command {
+    use std::os::unix::process::CommandExt;
+    if !running_as_root() {
+        return Command::new(env!("CARGO_BIN_EXE_rigd"));
+    }
+    let as_nobody = |bin: &Path| {
+        let mut c = Command::new(bin);
+        c.uid(NOBODY).gid(NOBODY).current_dir(dir);
+        c
+    };
+    let reachable = as_nobody(Path::new(env!("CARGO_BIN_EXE_rigd")))
+        .arg("--version")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if reachable {
+        return as_nobody(Path::new(env!("CARGO_BIN_EXE_rigd")));
+    }
+    use std::os::unix::fs::PermissionsExt;
+    let copy = dir.join("rigd");
+    std::fs::copy(env!("CARGO_BIN_EXE_rigd"), &copy).unwrap();
+    std::fs::set_permissions(&copy, std::fs::Permissions::from_mode(0o755)).unwrap();
+    as_nobody(&copy)
+}
+
 #[test]
-fn read_only_database_gives_a_clear_error() {
+fn read_only_database_gives_a_clear_error_and_writes_nothing() {
+    use std::os::unix::fs::PermissionsExt;
     let dir = temp_dir("ro");
     let db = dir.join("r.sqlite");
     let dbs = db.to_str().unwrap();
-    assert!(rigd(&["campaign", "--replicates", "1", "--db", dbs])
-        .status
-        .success());
-    let mut perms = std::fs::metadata(&db).unwrap().permissions();
-    perms.set_readonly(true);
-    std::fs::set_permissions(&db, perms).unwrap();
-    // Root ignores file modes: only check where read-only really is read-only.
-    if std::fs::OpenOptions::new().append(true).open(&db).is_err() {
-        let out = rigd(&["campaign", "--replicates", "1", "--db", dbs]);
-        assert_eq!(out.status.code(), Some(1));
-        assert!(
-            text(&out.stderr).contains("read-only"),
-            "{}",
-            text(&out.stderr)
-        );
-        assert_eq!(count(&db, "SELECT COUNT(*) FROM campaigns"), 1);
-        // Reading still works.
-        assert!(rigd(&["runs", "--db", dbs]).status.success());
-    }
-    let mut perms = std::fs::metadata(&db).unwrap().permissions();
-    #[allow(clippy::permissions_set_readonly_false)]
-    perms.set_readonly(false);
-    let _ = std::fs::set_permissions(&db, perms);
+    assert!(rigd(&[
+        "campaign",
+        "--rig",
+        "simple-sim",
+        "--replicates",
+        "1",
+        "--db",
+        dbs
+    ])
+    .status
+    .success());
+    // Everyone may read the folder and the file; nobody but root may write them.
+    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o755)).unwrap();
+    std::fs::set_permissions(&db, std::fs::Permissions::from_mode(0o444)).unwrap();
+    let before = std::fs::read(&db).unwrap();
+    let files_before: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+
+    let out = rigd_without_write_access(&dir)
+        .args([
+            "campaign",
+            "--rig",
+            "simple-sim",
+            "--replicates",
+            "1",
+            "--db",
+            dbs,
+        ])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let err = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert_eq!(err.lines().count(), 1, "one line: {err}");
+    assert_eq!(
+        err.trim_end(),
+        format!("rigd: database {dbs}: read-only (the file is not writable); nothing was written")
+    );
+    // Nothing written half-way: the file is byte for byte what it was, no file was added.
+    assert_eq!(std::fs::read(&db).unwrap(), before);
+    let mut files_after: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .filter(|n| n != "rigd")
+        .collect();
+    let mut files_before = files_before;
+    files_before.sort();
+    files_after.sort();
+    assert_eq!(files_after, files_before);
+    assert_eq!(count(&db, "SELECT COUNT(*) FROM campaigns"), 1);
+
+    // Pausing (a write) is refused the same way; reading still works.
+    let out = rigd_without_write_access(&dir)
+        .args(["campaign", "pause", "--db", dbs, "--campaign", "1"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        text(&out.stderr).contains("read-only"),
+        "{}",
+        text(&out.stderr)
+    );
+    let out = rigd_without_write_access(&dir)
+        .args(["runs", "--db", dbs])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let runs = count(&db, "SELECT COUNT(*) FROM runs") as usize;
+    assert_eq!(text(&out.stdout).lines().count(), 1 + runs);
+    assert_eq!(std::fs::read(&db).unwrap(), before);
+
+    std::fs::set_permissions(&db, std::fs::Permissions::from_mode(0o644)).unwrap();
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -502,5 +789,110 @@ fn json_report_list_and_status() {
     let missing = rigd(&["runs", "--db", dir.join("none.sqlite").to_str().unwrap()]);
     assert!(text(&missing.stderr).contains("does not exist"));
     assert!(!dir.join("none.sqlite").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// On a terminal, `rigd campaign` draws its indicatif progress: runs done of planned, the ETA,
+/// and the current run's state with its countdown.
+#[test]
+fn progress_on_a_terminal_shows_runs_eta_and_the_countdown() {
+    use tokio::io::AsyncReadExt;
+    let dir = temp_dir("progress");
+    let db = dir.join("rigd.sqlite");
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let _guard = rt.enter();
+    let mut pty = rig_daemon::emulators::pty::open().unwrap();
+    let stderr = std::fs::OpenOptions::new()
+        .write(true)
+        .open(&pty.path)
+        .unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rigd"))
+        .args([
+            "campaign",
+            "--rig",
+            "simple-sim",
+            "--speed",
+            "100",
+            "--replicates",
+            "1",
+            "--settle-s",
+            "20",
+            "--seed",
+            "2",
+            "--db",
+            db.to_str().unwrap(),
+        ])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::from(stderr))
+        .spawn()
+        .unwrap();
+    let mut seen = Vec::new();
+    rt.block_on(async {
+        let mut buf = [0u8; 4096];
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(120);
+        loop {
+            if child.try_wait().unwrap().is_some() {
+                break;
+            }
+            match tokio::time::timeout(Duration::from_millis(100), pty.master.read(&mut buf)).await
+            {
+                Ok(Ok(n)) if n > 0 => seen.extend_from_slice(&buf[..n]),
+                Ok(_) => break,
+                Err(_) => {}
+            }
+            assert!(
+                tokio::time::Instant::now() < deadline,
+                "rigd did not finish"
+            );
+        }
+    });
+    assert!(child.wait().unwrap().success());
+    let shown = text(&seen);
+    for needle in ["/3 runs", "ETA", ": settle", "s left", ": collect"] {
+        assert!(shown.contains(needle), "{needle:?} not drawn in:\n{shown}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Without `--db` the database is `$XDG_DATA_HOME/rigd/rigd.sqlite`, for writing and reading
+/// commands alike; captures go beside it.
+#[test]
+fn the_default_database_is_in_the_users_data_directory() {
+    let dir = temp_dir("xdg");
+    let run = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_rigd"))
+            .args(args)
+            .env("XDG_DATA_HOME", &dir)
+            .stdin(Stdio::null())
+            .output()
+            .unwrap()
+    };
+    let out = run(&[
+        "campaign",
+        "--rig",
+        "simple-sim",
+        "--replicates",
+        "1",
+        "--seed",
+        "8",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let db = dir.join("rigd").join("rigd.sqlite");
+    assert!(db.exists());
+    assert!(dir
+        .join("rigd")
+        .join("rigd-captures")
+        .join("campaign-1")
+        .is_dir());
+    let runs = run(&["runs"]);
+    assert!(runs.status.success(), "{}", text(&runs.stderr));
+    assert_eq!(
+        text(&runs.stdout).lines().count() as i64,
+        1 + count(&db, "SELECT COUNT(*) FROM runs")
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -381,9 +381,25 @@ fn a_replicate_follows_the_protocol_and_collects_exactly_30_s() {
         .as_str()
         .unwrap()
         .starts_with("rigd "));
+    // The files: the accelerometer capture (rig-capture/1, 30 s at ~198.6 Hz, hex) and the
+    // analysis report it gave.
     let captures = get("captures");
-    let cap = captures.as_str().unwrap();
-    let bytes = std::fs::metadata(cap).unwrap().len();
-    assert!(bytes > 20 * 5000, "{bytes}");
+    let files: Vec<&str> = captures.as_str().unwrap().split(';').collect();
+    assert_eq!(files.len(), 2, "{files:?}");
+    let accel = files.iter().find(|f| f.ends_with("-accel.jsonl")).unwrap();
+    let bytes = std::fs::metadata(accel).unwrap().len();
+    assert!(bytes > 2 * 20 * 5000, "{bytes}");
+    let report = files
+        .iter()
+        .find(|f| f.ends_with("-analysis.json"))
+        .unwrap();
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(report).unwrap()).unwrap();
+    assert_eq!(
+        get("measured_amplitude_mm").as_f64(),
+        report["amplitude_mm"].as_f64()
+    );
+    let a = report["amplitude_mm"].as_f64().unwrap();
+    assert!((a - 0.2).abs() < 0.02, "{a} mm");
     assert!(store.rate_curve(run_id).unwrap().len() >= 25);
 }

@@ -283,62 +283,8 @@ pub struct PlannedRun {
     pub block: u32,
 }
 
-/// The SplitMix64 generator: the campaign's stored-seed randomisation (its sequence is part of
-/// the campaign format: a seed gives the same order in every version of rigd).
-#[derive(Debug, Clone)]
-pub struct SplitMix64 {
-    state: u64,
-}
-
-impl SplitMix64 {
-    /// A generator from a seed.
-    pub fn new(seed: u64) -> Self {
-        Self { state: seed }
-    }
-
-    /// Next 64 random bits.
-    pub fn next_u64(&mut self) -> u64 {
-        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in [0, 1).
-    pub fn next_f64(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-
-    /// Uniform in 0..n (n > 0), without modulo bias.
-    pub fn below(&mut self, n: u64) -> u64 {
-        if n <= 1 {
-            return 0;
-        }
-        let zone = u64::MAX - (u64::MAX % n);
-        loop {
-            let v = self.next_u64();
-            if v < zone {
-                return v % n;
-            }
-        }
-    }
-
-    /// Standard normal deviate (Box–Muller).
-    pub fn normal(&mut self) -> f64 {
-        let u1 = 1.0 - self.next_f64(); // (0, 1]
-        let u2 = self.next_f64();
-        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
-    }
-
-    /// Fisher–Yates shuffle.
-    pub fn shuffle<T>(&mut self, items: &mut [T]) {
-        for i in (1..items.len()).rev() {
-            let j = self.below(i as u64 + 1) as usize;
-            items.swap(i, j);
-        }
-    }
-}
+/// The run-order generator (re-exported from [`crate::rng`], the workspace's one PRNG).
+pub use crate::rng::SplitMix64;
 
 fn positive(key: String, value: f64, allow_zero: bool) -> Result<(), CampaignError> {
     let ok = value.is_finite() && (value > 0.0 || (allow_zero && value == 0.0));
@@ -724,26 +670,30 @@ mod tests {
         assert_eq!(spec, back);
     }
 
+    /// Computed independently (a Python SplitMix64 + Fisher–Yates) from the generator's
+    /// definition.
+    const PINNED_42: &str = "29.17Hz/0.2mm 58.33Hz/1.2mm 58.33Hz/1.2mm 29.17Hz/0.2mm \
+        58.33Hz/1.2mm 29.17Hz/0.2mm 58.33Hz/1.2mm no-vibration 29.17Hz/0.2mm 29.17Hz/0.2mm \
+        29.17Hz/0.2mm 29.17Hz/0.2mm";
+    const PINNED_BLOCKED_7: &str =
+        "29.17Hz/0.2mm no-vibration 58.33Hz/1.2mm no-vibration 29.17Hz/0.2mm 58.33Hz/1.2mm";
+
     #[test]
-    fn rng_is_uniform_enough() {
-        let mut r = SplitMix64::new(1);
-        let mut counts = [0u32; 6];
-        for _ in 0..6000 {
-            counts[r.below(6) as usize] += 1;
-        }
-        assert!(
-            counts.iter().all(|&c| (850..1150).contains(&c)),
-            "{counts:?}"
-        );
-        let n = 20000;
-        let (mut s, mut s2) = (0.0, 0.0);
-        for _ in 0..n {
-            let x = r.normal();
-            s += x;
-            s2 += x * x;
-        }
-        let mean = s / n as f64;
-        assert!(mean.abs() < 0.03);
-        assert!((s2 / n as f64 - 1.0).abs() < 0.05);
+    fn a_stored_seed_gives_the_same_order_in_every_version() {
+        // Pinned: the run order of seed 42 (the README's main command) and of a blocked plan.
+        let c = CampaignSpec::default().validate().unwrap();
+        let order: Vec<String> = c
+            .plan(42)
+            .iter()
+            .take(12)
+            .map(|p| p.treatment.clone())
+            .collect();
+        assert_eq!(order.join(" "), PINNED_42);
+        let b = CampaignSpec::from_toml("order = \"blocked\"\nreplicates = 2\n")
+            .unwrap()
+            .validate()
+            .unwrap();
+        let order: Vec<String> = b.plan(7).iter().map(|p| p.treatment.clone()).collect();
+        assert_eq!(order.join(" "), PINNED_BLOCKED_7);
     }
 }

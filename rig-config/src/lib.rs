@@ -3,10 +3,12 @@
 //! # Layout
 //! - [`treatment`]: treatments (speed, frequency, amplitude, tolerance); the study's three.
 //! - [`campaign`]: campaign designs in TOML, validation, run-order planning.
+//! - [`rng`]: the workspace's one seedable PRNG (run orders, simulations).
 #![forbid(unsafe_code)]
 
 pub mod campaign;
 pub mod devices;
+pub mod rng;
 pub mod treatment;
 
 pub use devices::DevicesConfig;

@@ -83,5 +83,45 @@ fn campaign_on_the_sim_rig_reports_table_anova_tukey_and_data() {
         (f_csv - f_db).abs() <= 1e-12 * f_db.abs(),
         "F from the export {f_csv} vs from the database {f_db}"
     );
+
+    // The stored excitation of every run is `rigd analyze` of its stored capture.
+    let exp = rigd(&["export", "1", "--json", "--db", dbs]);
+    assert!(exp.status.success(), "{}", text(&exp.stderr));
+    let rows: serde_json::Value = serde_json::from_slice(&exp.stdout).unwrap();
+    let rows = rows.as_array().expect("an array of runs");
+    let mut analysed = 0;
+    for r in rows.iter().filter(|r| r["status"] == "completed") {
+        let files = r["captures"].as_str().unwrap_or_default();
+        let accel = files
+            .split(';')
+            .find(|p| p.ends_with("-accel.jsonl"))
+            .unwrap_or_else(|| panic!("run {} has no accelerometer capture: {files}", r["run_id"]));
+        let out = rigd(&["analyze", accel, "--json"]);
+        if r["treatment"] == "no-vibration" {
+            // Nothing vibrates: the analysis finds no tone, stored as 0 mm at 0 r/min.
+            assert!(!out.status.success());
+            assert!(
+                text(&out.stderr).contains("no clear vibration tone"),
+                "{}",
+                text(&out.stderr)
+            );
+            assert_eq!(r["measured_amplitude_mm"], 0.0);
+            assert_eq!(r["achieved_speed_rpm"], 0.0);
+            continue;
+        }
+        assert!(out.status.success(), "{accel}: {}", text(&out.stderr));
+        let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(
+            r["measured_amplitude_mm"], report["amplitude_mm"],
+            "run {}",
+            r["run_id"]
+        );
+        assert_eq!(r["measured_frequency_hz"], report["frequency_hz"]);
+        assert_eq!(r["measured_speed_rpm"], report["speed_rpm"]);
+        assert_eq!(r["achieved_speed_rpm"], report["speed_rpm"]);
+        assert_eq!(report["source"]["format"], "rig-capture/1");
+        analysed += 1;
+    }
+    assert!(analysed >= 8, "{analysed} runs analysed");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -17,7 +17,7 @@ use crate::procedure::driver::ReplicateProgress;
 use crate::procedure::rig_bench::RigBench;
 use crate::procedure::sim_bench::{SimBench, SimSpeed};
 use crate::store::{default_db_path, ControlRequest, PlannedRow, Store};
-use rig_config::campaign::{CampaignSpec, RunOrder};
+use rig_config::campaign::{CampaignSpec, LoadDetection, ProcedureSpec, RunOrder};
 use std::cell::RefCell;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -352,6 +352,17 @@ fn make_bench(rig: &RigChoice<'_>, seed: u64, collect_s: f64) -> Result<Box<dyn 
     Ok(Box::new(bench))
 }
 
+/// `procedure.load = "load-cell"` needs a rig with a hopper load cell.
+fn check_load_detection(bench: &dyn Bench, procedure: &ProcedureSpec) -> Result<(), CliError> {
+    if procedure.load == LoadDetection::LoadCell && !bench.has_hopper_load_cell() {
+        return Err(CliError::new(format!(
+            "procedure.load: \"load-cell\" needs a hopper load cell, and rig {} has none (use load = \"confirm\")",
+            bench.describe()
+        )));
+    }
+    Ok(())
+}
+
 fn start(args: RunArgs) -> Result<(), CliError> {
     let choice = RigChoice {
         kind: &args.rig,
@@ -368,8 +379,11 @@ fn start(args: RunArgs) -> Result<(), CliError> {
     let spec_toml = spec.to_toml().map_err(CliError::new)?;
     let plan = campaign.plan(seed);
     let db_path = args.db.path()?;
-    let mut store = Store::open(&db_path).map_err(CliError::new)?;
+    // The rig next (a hardware rig opens its ports), then the database: a rig that cannot run
+    // the campaign leaves no database behind.
     let bench = make_bench(&choice, seed, campaign.procedure.collect_s)?;
+    check_load_detection(bench.as_ref(), &campaign.procedure)?;
+    let mut store = Store::open(&db_path).map_err(CliError::new)?;
     let rig = bench.describe();
     let id = store
         .create_campaign(&campaign, &spec_toml, seed, &rig, &args.rig, &plan)
@@ -426,6 +440,7 @@ fn resume(args: ResumeArgs) -> Result<(), CliError> {
         .and_then(|s| s.validate())
         .map_err(|e| CliError::new(format!("stored campaign {id}: {e}")))?;
     let bench = make_bench(&choice, row.seed, campaign.procedure.collect_s)?;
+    check_load_detection(bench.as_ref(), &campaign.procedure)?;
     eprintln!(
         "rigd: resuming campaign {id} \"{}\" ({})",
         row.name,
@@ -532,6 +547,13 @@ impl TerminalOperator {
 }
 
 impl Operator for TerminalOperator {
+    fn announce_load(&mut self, charge_kg: f64, what: &str) {
+        eprintln!("rigd: {what}");
+        eprintln!(
+            "rigd: Load {charge_kg:.1} kg of urea into the hopper: the hopper load cell detects it (p = pause, a = abort)"
+        );
+    }
+
     fn confirm_load(&mut self, charge_kg: f64, what: &str) -> OperatorAnswer {
         let since = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
@@ -724,15 +746,20 @@ struct BarProgress {
     current: String,
 }
 
+/// The template of the campaign's progress bar: runs done of planned, ETA, the current run's
+/// state with its countdown.
+const BAR_TEMPLATE: &str =
+    "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} runs, ETA {eta} {msg}";
+
 impl BarProgress {
+    /// The bar on standard error (drawn only when it is a terminal).
     fn new() -> Self {
-        let bar = indicatif::ProgressBar::with_draw_target(
-            Some(0),
-            indicatif::ProgressDrawTarget::stderr(),
-        );
-        if let Ok(style) = indicatif::ProgressStyle::with_template(
-            "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} runs, ETA {eta} {msg}",
-        ) {
+        Self::with_target(indicatif::ProgressDrawTarget::stderr())
+    }
+
+    fn with_target(target: indicatif::ProgressDrawTarget) -> Self {
+        let bar = indicatif::ProgressBar::with_draw_target(Some(0), target);
+        if let Ok(style) = indicatif::ProgressStyle::with_template(BAR_TEMPLATE) {
             bar.set_style(style);
         }
         Self {
@@ -786,5 +813,40 @@ impl CampaignProgress for BarProgress {
 
     fn finish(&mut self, _outcome: &CampaignOutcome) {
         self.bar.finish_and_clear();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::procedure::machine::State;
+
+    #[test]
+    fn progress_counts_valid_runs_and_counts_the_settling_down() {
+        let mut p = BarProgress::with_target(indicatif::ProgressDrawTarget::hidden());
+        p.start(60, 2);
+        assert_eq!((p.bar.length(), p.bar.position()), (Some(60), 2));
+        let planned = PlannedRow {
+            id: 9,
+            position: 4,
+            treatment: "58.33Hz/1.2mm".into(),
+            replicate: 3,
+            block: 0,
+        };
+        p.run_started(&planned, 2, 7);
+        for (left, shown) in [(149.6, "150"), (120.2, "120"), (0.0, "0")] {
+            p.replicate(ReplicateProgress {
+                state: State::Settle,
+                remaining_s: Some(left),
+            });
+            assert_eq!(
+                p.bar.message(),
+                format!("run 7 58.33Hz/1.2mm #3 (attempt 2): settle {shown} s left")
+            );
+        }
+        p.run_finished(true, "ok");
+        p.run_finished(false, "run 8: FLAGGED");
+        assert_eq!(p.bar.position(), 3, "only valid runs advance the bar");
+        assert!(BAR_TEMPLATE.contains("ETA {eta}"));
     }
 }

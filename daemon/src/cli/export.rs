@@ -1,8 +1,10 @@
-//! `rigd export CAMPAIGN --csv|--json`: a tidy table, one row per run with all its metadata.
+//! `rigd export CAMPAIGN --csv|--json`: a tidy table, one row per run with all its metadata;
+//! `--series balance|rate-curve`: the runs' time series instead, one row per sample (balance
+//! readings, or points of the discharge-rate curve) with the run's identity in front.
 
 use super::campaign::DbArgs;
 use super::CliError;
-use crate::store::{Store, Table};
+use crate::store::{Series, Store, Table};
 use std::io::Write;
 use std::path::PathBuf;
 
@@ -21,6 +23,10 @@ pub struct Args {
     /// Only the runs that count (completed, not flagged): ready for `rigd stats`.
     #[arg(long)]
     pub valid: bool,
+    /// Export a time series instead of one row per run: every balance reading, or every point
+    /// of the discharge-rate curves (long format, one row per sample).
+    #[arg(long, value_enum, value_name = "SERIES")]
+    pub series: Option<Series>,
     /// Write to this file (atomically) instead of standard output.
     #[arg(long, short, value_name = "FILE")]
     pub out: Option<PathBuf>,
@@ -68,9 +74,11 @@ pub fn to_json(t: &Table) -> Result<String, serde_json::Error> {
 /// Run `rigd export`.
 pub fn run(args: Args) -> Result<(), CliError> {
     let store = Store::open_read(&args.db.path()?).map_err(CliError::new)?;
-    let table = store
-        .export(args.campaign, args.valid)
-        .map_err(CliError::new)?;
+    let table = match args.series {
+        None => store.export(args.campaign, args.valid),
+        Some(series) => store.export_series(args.campaign, series, args.valid),
+    }
+    .map_err(CliError::new)?;
     let text = if args.csv {
         to_csv(&table)
     } else {
@@ -85,16 +93,8 @@ pub fn run(args: Args) -> Result<(), CliError> {
                 .and_then(|_| out.flush())
                 .map_err(|e| CliError::new(format!("standard output: {e}")))
         }
-        Some(path) => {
-            let tmp = path.with_extension("rigd-tmp");
-            let write =
-                std::fs::write(&tmp, text.as_bytes()).and_then(|_| std::fs::rename(&tmp, &path));
-            if let Err(e) = write {
-                let _ = std::fs::remove_file(&tmp);
-                return Err(CliError::new(format!("{}: {e}", path.display())));
-            }
-            Ok(())
-        }
+        Some(path) => crate::capture::write_atomically(&path, |out| out.write_all(text.as_bytes()))
+            .map_err(|e| CliError::new(format!("{}: {e}", path.display()))),
     }
 }
 

@@ -1,5 +1,5 @@
 //! `rigd runs`: list stored runs; `rigd runs show ID`: one run in full (metadata, transitions,
-//! balance series, rate curve, captures).
+//! balance series, rate curve, stored files: the capture and its analysis).
 
 use super::campaign::DbArgs;
 use super::CliError;
@@ -96,6 +96,7 @@ fn show(args: ShowArgs) -> Result<(), CliError> {
     let transitions = store.transitions(args.id).map_err(CliError::new)?;
     let balance = store.balance_series(args.id).map_err(CliError::new)?;
     let curve = store.rate_curve(args.id).map_err(CliError::new)?;
+    let files = store.captures(args.id).map_err(CliError::new)?;
     let row = &table.rows[0];
     if args.json {
         let run: serde_json::Map<String, serde_json::Value> = table
@@ -110,8 +111,9 @@ fn show(args: ShowArgs) -> Result<(), CliError> {
                 "seq": t.seq, "from": t.from, "to": t.to, "t_unix_s": t.t_unix_s,
                 "t_utc": iso_utc(t.t_unix_s), "reason": t.reason,
             })).collect::<Vec<_>>(),
-            "balance": balance.iter().map(|(t, g, s)| serde_json::json!([t, g, s])).collect::<Vec<_>>(),
-            "rate_curve": curve.iter().map(|(t, r)| serde_json::json!({"t_s": t, "rate_g_per_s": r})).collect::<Vec<_>>(),
+            "balance": balance.iter().map(|b| serde_json::json!([b.t_unix_s, b.mass_g, b.stable])).collect::<Vec<_>>(),
+            "rate_curve": curve,
+            "files": files.iter().map(|(kind, path)| serde_json::json!({"kind": kind, "path": path.display().to_string()})).collect::<Vec<_>>(),
         });
         println!(
             "{}",
@@ -147,14 +149,14 @@ fn show(args: ShowArgs) -> Result<(), CliError> {
     if let (Some(first), Some(last)) = (balance.first(), balance.last()) {
         println!(
             "  {:.2} g at {} … {:.2} g at {}",
-            first.1,
-            iso_utc(first.0),
-            last.1,
-            iso_utc(last.0)
+            first.mass_g,
+            iso_utc(first.t_unix_s),
+            last.mass_g,
+            iso_utc(last.t_unix_s)
         );
     }
     if !curve.is_empty() {
-        let rates: Vec<f64> = curve.iter().map(|c| c.1).collect();
+        let rates: Vec<f64> = curve.iter().map(|c| c.rate_g_per_s).collect();
         let mean = rates.iter().sum::<f64>() / rates.len() as f64;
         let (lo, hi) = rates
             .iter()
@@ -165,6 +167,12 @@ fn show(args: ShowArgs) -> Result<(), CliError> {
             "discharge rate: {} points, mean {mean:.2} g/s, min {lo:.2}, max {hi:.2}",
             curve.len()
         );
+    }
+    if !files.is_empty() {
+        println!("\nfiles:");
+        for (kind, path) in &files {
+            println!("  {kind:<10} {}", path.display());
+        }
     }
     Ok(())
 }

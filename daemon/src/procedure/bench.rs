@@ -18,14 +18,25 @@ pub struct BalanceReading {
 }
 
 /// The excitation measured during a collection (from the accelerometer).
+///
+/// `frequency_hz`, `speed_rpm` and `amplitude_mm` are the full analysis of the run's capture
+/// ([`super::measure::measure_capture`], the same code as `rigd analyze`); `live_amplitude_mm`
+/// is the median of the closed loop's per-second estimates, kept for comparison.
 #[derive(Debug, Clone, PartialEq, Default, Serialize)]
 pub struct Excitation {
     /// Measured vibration frequency, Hz.
     pub frequency_hz: Option<f64>,
+    /// Measured motor speed (60 × frequency), r/min; 0 when nothing vibrates.
+    pub speed_rpm: Option<f64>,
     /// Measured peak displacement amplitude, mm.
     pub amplitude_mm: Option<f64>,
-    /// Data-quality flags of the measurement (clipping, gaps, low rate), plain words.
+    /// Data-quality flags of the measurement (clipping, gaps, low rate, analysis warnings),
+    /// plain words.
     pub quality_flags: Vec<String>,
+    /// How the figures were measured (e.g. `rigd analyze of the run's capture`).
+    pub method: Option<String>,
+    /// Median of the live per-second amplitude estimates during collection, mm.
+    pub live_amplitude_mm: Option<f64>,
 }
 
 /// A raw capture to store as a file beside the database.
@@ -48,7 +59,8 @@ pub struct CaptureResult {
     pub files: Vec<CaptureFile>,
 }
 
-/// Lab conditions at the time of a run.
+/// Lab conditions at the time of a run, from the bench's sensors (`None`: no such sensor; the
+/// values entered for the campaign are kept then).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct Environment {
     /// Temperature, °C.
@@ -90,6 +102,10 @@ pub trait Bench {
     /// Called before each replicate: `run_key` identifies the attempt (a simulated bench seeds
     /// its randomness with it).
     fn prepare(&mut self, treatment: &rig_config::treatment::Treatment, run_key: u64);
+    /// `wall_s` seconds of wall-clock time passed outside the bench (the operator at the load
+    /// prompt): a simulated bench paced on the wall clock moves its clock on by as much
+    /// (× its speed); real time and as-fast-as-possible benches ignore it.
+    fn real_time_passed(&mut self, _wall_s: f64) {}
     /// A simulated bench loads the hopper itself and returns true; a real one returns false.
     fn simulate_loading(&mut self, _charge_kg: f64) -> bool {
         false
@@ -98,6 +114,10 @@ pub trait Bench {
     fn read_balance(&mut self) -> Result<BalanceReading, BenchError>;
     /// Read the hopper load cell, kg; `None` when none is fitted.
     fn hopper_mass_kg(&mut self) -> Result<Option<f64>, BenchError>;
+    /// Is a hopper load cell fitted (so that loading can be detected instead of confirmed)?
+    fn has_hopper_load_cell(&self) -> bool {
+        false
+    }
     /// Set the vibration motor's closed-loop speed, r/min (0 stops it).
     fn set_vibration_rpm(&mut self, rpm: f64) -> Result<(), BenchError>;
     /// The vibration motor's measured speed, r/min.
@@ -127,6 +147,9 @@ pub enum OperatorAnswer {
 pub trait Operator {
     /// Ask to load `charge_kg` of urea; blocks until answered.
     fn confirm_load(&mut self, charge_kg: f64, what: &str) -> OperatorAnswer;
+    /// Tell the operator to load `charge_kg` of urea without waiting for an answer: the hopper
+    /// load cell detects the load.
+    fn announce_load(&mut self, _charge_kg: f64, _what: &str) {}
 }
 
 /// An operator who always confirms at once (for simulated benches and tests).

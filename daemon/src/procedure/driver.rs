@@ -50,8 +50,11 @@ pub struct RunRecord {
     pub measurements: Measurements,
     /// Discharged mass: stable final minus tare, g.
     pub mass_g: Option<f64>,
-    /// Mean vibration-motor speed during collection, r/min.
+    /// Achieved vibration-motor speed during collection, r/min: the analysis of the run's
+    /// capture (60 × its frequency), else the mean of the live estimates.
     pub achieved_speed_rpm: Option<f64>,
+    /// Mean of the closed loop's live speed estimates during collection, r/min.
+    pub live_speed_rpm: Option<f64>,
     /// Mean metering-wheel speed during collection, r/min.
     pub metering_speed_rpm: Option<f64>,
     /// Measured excitation.
@@ -177,7 +180,10 @@ impl<B: Bench + ?Sized, S: RunSink + ?Sized> Ctx<'_, B, S> {
                         "load {charge_kg} kg of urea for {}",
                         machine.treatment().name
                     );
-                    match self.operator.confirm_load(charge_kg, &what) {
+                    let asked = std::time::Instant::now();
+                    let answer = self.operator.confirm_load(charge_kg, &what);
+                    self.bench.real_time_passed(asked.elapsed().as_secs_f64());
+                    match answer {
                         OperatorAnswer::Loaded => Ok(Some(Event::LoadConfirmed)),
                         OperatorAnswer::Abort(reason) => {
                             self.requested = true;
@@ -187,7 +193,14 @@ impl<B: Bench + ?Sized, S: RunSink + ?Sized> Ctx<'_, B, S> {
                 }
             }
             Command::WatchHopper { .. } => {
-                self.bench.simulate_loading(machine.procedure().charge_kg);
+                let charge_kg = machine.procedure().charge_kg;
+                if !self.bench.simulate_loading(charge_kg) {
+                    let what = format!(
+                        "load {charge_kg} kg of urea for {} (the hopper load cell detects it)",
+                        machine.treatment().name
+                    );
+                    self.operator.announce_load(charge_kg, &what);
+                }
                 Ok(None)
             }
             Command::ReadTare => {
@@ -457,12 +470,13 @@ fn build_record<B: Bench + ?Sized, S: RunSink + ?Sized>(
         .map(|r| (r.t_s - start, r.mass_g - tare))
         .filter(|(t, _)| *t <= collect_s + 1e-9)
         .collect();
-    let achieved_speed_rpm = if machine.treatment().vibrates() {
-        mean(&ctx.speeds)
-    } else {
-        mean(&ctx.speeds).or(Some(0.0))
-    };
+    let live_speed_rpm = mean(&ctx.speeds);
     let mut excitation = capture.excitation;
+    let achieved_speed_rpm = match excitation.speed_rpm {
+        Some(rpm) => Some(rpm),
+        None if machine.treatment().vibrates() => live_speed_rpm,
+        None => live_speed_rpm.or(Some(0.0)),
+    };
     for e in &ctx.stop_errors {
         excitation.quality_flags.push(format!("stop: {e}"));
     }
@@ -473,6 +487,7 @@ fn build_record<B: Bench + ?Sized, S: RunSink + ?Sized>(
         measurements: m,
         mass_g: m.discharged_g(),
         achieved_speed_rpm,
+        live_speed_rpm,
         metering_speed_rpm: mean(&ctx.metering),
         excitation,
         check,
@@ -480,5 +495,166 @@ fn build_record<B: Bench + ?Sized, S: RunSink + ?Sized>(
         discharge_cv_percent: temporal_cv_percent(&rel, collect_s),
         captures: capture.files,
         environment: ctx.bench.environment(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::procedure::bench::AutoOperator;
+    use crate::procedure::sim_bench::{SimBench, SimSpeed};
+    use rig_config::campaign::{LoadDetection, ProcedureSpec};
+    use rig_config::treatment::study_treatments;
+
+    #[derive(Default)]
+    struct Memory {
+        transitions: Vec<Transition>,
+        samples: usize,
+    }
+
+    impl RunSink for Memory {
+        fn transition(&mut self, t: &Transition) -> Result<(), SinkError> {
+            self.transitions.push(t.clone());
+            Ok(())
+        }
+        fn balance_samples(&mut self, s: &[BalanceReading]) -> Result<(), SinkError> {
+            self.samples += s.len();
+            Ok(())
+        }
+        fn record(&mut self, _r: &RunRecord) -> Result<(), SinkError> {
+            Ok(())
+        }
+    }
+
+    /// The simple bench without its hopper load cell.
+    struct NoLoadCell(SimBench);
+
+    impl Bench for NoLoadCell {
+        fn now_s(&self) -> f64 {
+            self.0.now_s()
+        }
+        fn wait_until(&mut self, t_s: f64) {
+            self.0.wait_until(t_s)
+        }
+        fn poll_period_s(&self) -> f64 {
+            self.0.poll_period_s()
+        }
+        fn describe(&self) -> String {
+            "no load cell".into()
+        }
+        fn prepare(&mut self, t: &rig_config::treatment::Treatment, key: u64) {
+            self.0.prepare(t, key)
+        }
+        fn read_balance(&mut self) -> Result<BalanceReading, BenchError> {
+            self.0.read_balance()
+        }
+        fn hopper_mass_kg(&mut self) -> Result<Option<f64>, BenchError> {
+            Ok(None)
+        }
+        fn set_vibration_rpm(&mut self, rpm: f64) -> Result<(), BenchError> {
+            self.0.set_vibration_rpm(rpm)
+        }
+        fn vibration_speed_rpm(&mut self) -> Result<f64, BenchError> {
+            self.0.vibration_speed_rpm()
+        }
+        fn set_metering_rpm(&mut self, rpm: f64) -> Result<(), BenchError> {
+            self.0.set_metering_rpm(rpm)
+        }
+        fn metering_speed_rpm(&mut self) -> Result<f64, BenchError> {
+            self.0.metering_speed_rpm()
+        }
+        fn start_capture(&mut self) -> Result<(), BenchError> {
+            self.0.start_capture()
+        }
+        fn stop_capture(&mut self) -> Result<super::super::bench::CaptureResult, BenchError> {
+            self.0.stop_capture()
+        }
+        fn environment(&mut self) -> Environment {
+            self.0.environment()
+        }
+    }
+
+    fn replicate(
+        bench: &mut dyn Bench,
+        procedure: ProcedureSpec,
+        treatment: usize,
+    ) -> (ReplicateOutcome, Memory, Vec<ReplicateProgress>) {
+        let t = study_treatments()[treatment].clone();
+        bench.prepare(&t, 1);
+        let mut machine = Replicate::new(t, procedure);
+        let mut sink = Memory::default();
+        let mut seen = Vec::new();
+        let out = run_replicate(
+            &mut machine,
+            bench,
+            &mut AutoOperator,
+            &mut sink,
+            &mut || None,
+            &mut |p| seen.push(p),
+        )
+        .unwrap();
+        (out, sink, seen)
+    }
+
+    #[test]
+    fn settle_counts_down_every_second() {
+        let mut bench = SimBench::new(2, SimSpeed::Max, 30.0);
+        let procedure = ProcedureSpec {
+            settle_s: 12.0,
+            ..ProcedureSpec::default()
+        };
+        let (out, _, seen) = replicate(&mut bench, procedure, 2);
+        assert!(matches!(out, ReplicateOutcome::Recorded(_)), "{out:?}");
+        let left: Vec<f64> = seen
+            .iter()
+            .filter(|p| p.state == State::Settle)
+            .filter_map(|p| p.remaining_s)
+            .collect();
+        let want: Vec<f64> = (0..=12).rev().map(f64::from).collect();
+        assert_eq!(left.len(), want.len(), "{left:?}");
+        for (l, w) in left.iter().zip(&want) {
+            assert!((l - w).abs() < 1e-6, "{left:?}");
+        }
+        // The collection counts down too, to 0.
+        let collect: Vec<f64> = seen
+            .iter()
+            .filter(|p| p.state == State::Collect)
+            .filter_map(|p| p.remaining_s)
+            .collect();
+        assert!(collect.first().is_some_and(|&s| (s - 30.0).abs() < 1e-6));
+        assert!(collect.windows(2).all(|w| w[1] <= w[0]));
+        assert!(collect.last().is_some_and(|&s| s < 0.2), "{collect:?}");
+    }
+
+    #[test]
+    fn a_hopper_load_cell_detects_the_load() {
+        let mut bench = SimBench::new(3, SimSpeed::Max, 30.0);
+        assert!(bench.has_hopper_load_cell());
+        let procedure = ProcedureSpec {
+            load: LoadDetection::LoadCell,
+            settle_s: 5.0,
+            ..ProcedureSpec::default()
+        };
+        let (out, sink, _) = replicate(&mut bench, procedure, 1);
+        let ReplicateOutcome::Recorded(rec) = out else {
+            panic!("{out:?}");
+        };
+        let kg = rec.measurements.hopper_charge_kg.expect("charge read");
+        assert!((kg - 1.0).abs() < 0.02, "{kg}");
+        assert_eq!(sink.transitions[1].from, State::AwaitLoad);
+        assert_eq!(sink.transitions[1].to, State::Settle);
+        // The load was seen after the pour (30–50 s), not at once.
+        let waited = sink.transitions[1].t_s - sink.transitions[0].t_s;
+        assert!((30.0..=52.0).contains(&waited), "{waited}");
+
+        // Without a load cell the replicate cannot detect anything: aborted, said why.
+        let mut bench = NoLoadCell(SimBench::new(3, SimSpeed::Max, 30.0));
+        assert!(!bench.has_hopper_load_cell());
+        let (out, sink, _) = replicate(&mut bench, procedure, 1);
+        assert!(
+            matches!(&out, ReplicateOutcome::Aborted { reason, .. } if reason.contains("no hopper load cell")),
+            "{out:?}"
+        );
+        assert_eq!(sink.transitions.last().map(|t| t.to), Some(State::Aborted));
     }
 }

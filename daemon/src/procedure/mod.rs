@@ -6,6 +6,7 @@
 //!   transition to a [`driver::RunSink`] before its commands take effect.
 //! - [`bench`]: the port (balance, motors, capture, clock) and operator interfaces.
 //! - [`curve`]: the discharge-rate curve and its temporal CV.
+//! - [`measure`]: the run's excitation from the full analysis of its recorded capture.
 //! - [`rig_bench`]: the port over a `rig::Rig`'s devices (the `hw` simulated rig, hardware).
 //! - [`sim_bench`]: a small self-contained simulated bench (independent amplitude settings).
 
@@ -13,6 +14,7 @@ pub mod bench;
 pub mod curve;
 pub mod driver;
 pub mod machine;
+pub mod measure;
 pub mod rig_bench;
 pub mod sim_bench;
 

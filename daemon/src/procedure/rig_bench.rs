@@ -4,14 +4,30 @@
 //!
 //! The driver is synchronous; this adapter owns a tokio runtime from [`ClockMode::runtime`] and
 //! blocks on each device call. The accelerometer streams in a background task from each motor
-//! start to the end of the capture; the motor speed is measured from the accelerometer's tone (as
-//! `acquisition` does) and the duty trimmed once a second towards the set point (closed loop).
-//! The measured excitation of a collection is the median of its per-second tone estimates.
+//! start to the end of the capture; the motor speed is measured from the accelerometer's tone
+//! over the last second ([`crate::acquisition::tacho`], as `acquisition` does) and the duty
+//! trimmed once a second towards the set point (closed loop). The collection's chunks are kept
+//! as received, with their arrival times, and written as a rig-capture/1 file; the run's stored
+//! excitation is the full analysis of that file ([`super::measure::measure_capture`], the code
+//! of `rigd analyze`), its quality flags included.
+//!
+//! Time on the simulated rig: the devices always run on the virtual clock of
+//! [`ClockMode::AsFastAsPossible`] (tokio's paused clock: rig time only moves when every task
+//! waits, so the simulation is never outrun by its own clock, however slow the machine). For
+//! `--speed N` (and 1, real time) [`Bench::wait_until`] first sleeps on the wall clock until N ×
+//! the wall time since start reaches the target, then lets the virtual clock jump there: the run
+//! goes N times faster than real time when the machine keeps up, and simply slower than that when
+//! it does not, with the same results either way. (On a tokio clock scaled N× wall time every
+//! sleep lasts at least the timer's 1 ms of wall time, N ms of rig time: the simulated
+//! accelerometer, delivering every 10–30 ms, fell behind the clock above about 20–50×, the
+//! last-second tone windows came up empty, the closed loop saw no speed and the spin-up timed
+//! out.) The hardware rig runs on the real clock, unpaced.
 
-use super::bench::{
-    BalanceReading, Bench, BenchError, CaptureFile, CaptureResult, Environment, Excitation,
-};
+use super::bench::{BalanceReading, Bench, BenchError, CaptureResult, Environment, Excitation};
+use super::measure::{measure_capture, Measured, RunCapture};
 use crate::acquisition::tacho::{estimate_tone, RateEstimator};
+use crate::capture::rig::DEFAULT_IMU_DEV;
+use crate::capture::CaptureHeader;
 use crate::clock::{Clock, ClockMode};
 use crate::devices::{
     AccelSettings, Accelerometer, Balance, DeviceError, MeteringDrive, Motor, MotorStopper,
@@ -25,8 +41,8 @@ use std::sync::{Arc, Mutex};
 struct Stream {
     /// (rig s, raw sample) since the stream started.
     samples: Vec<(f64, [i16; 3])>,
-    /// Raw bytes with the sample count before each chunk, for captures.
-    bytes: Vec<u8>,
+    /// Chunks as received: (arrival, rig s; bytes), for captures.
+    chunks: Vec<(f64, Vec<u8>)>,
     /// Last error of the stream, if it stopped.
     error: Option<String>,
     /// True sample rate from sample indices and arrival times.
@@ -35,6 +51,28 @@ struct Stream {
 
 fn bench_err(e: DeviceError) -> BenchError {
     BenchError::new(e.device.clone(), e.detail.clone())
+}
+
+/// Wall-clock pacing of a virtual clock: rig time may reach `rig0_s + factor × (wall − wall0)`.
+#[derive(Debug, Clone, Copy)]
+struct Pace {
+    wall0: std::time::Instant,
+    rig0_s: f64,
+    factor: f64,
+}
+
+impl Pace {
+    /// Sleep (wall clock) until rig time `t_s` is due.
+    fn wait_for(&self, t_s: f64) {
+        let due_s = (t_s - self.rig0_s) / self.factor;
+        if !(due_s.is_finite() && due_s > 0.0) {
+            return;
+        }
+        let elapsed_s = self.wall0.elapsed().as_secs_f64();
+        if due_s > elapsed_s {
+            std::thread::sleep(std::time::Duration::from_secs_f64(due_s - elapsed_s));
+        }
+    }
 }
 
 /// A [`Bench`] over a [`Rig`].
@@ -52,13 +90,17 @@ pub struct RigBench {
     metering: Box<dyn MeteringDrive>,
     sim: Option<sim::SimBench>,
     operator_loads: bool,
+    hopper_load_cell: Option<Box<dyn Balance>>,
     stream: Arc<Mutex<Stream>>,
-    rate_hz: f64,
+    settings: AccelSettings,
     target_rpm: f64,
     last_trim_s: f64,
     last_speed: Option<(f64, f64)>,
-    /// Capture start: sample index, byte index, rig s, motor set point.
+    /// Capture start: sample index, chunk index, rig s, motor set point.
     capture_from: Option<(usize, usize, f64, f64)>,
+    /// Live amplitude estimates made during the capture, mm.
+    live_amplitudes_mm: Vec<f64>,
+    pace: Option<Pace>,
 }
 
 impl std::fmt::Debug for RigBench {
@@ -77,10 +119,13 @@ impl Drop for RigBench {
 }
 
 impl RigBench {
-    /// The `hw` simulated rig with `seed`, its clock in `mode`.
+    /// The simulated rig with `seed`, at the speed of `mode` (see the module docs: the devices
+    /// run on the paused virtual clock, paced on the wall clock unless `mode` is
+    /// [`ClockMode::AsFastAsPossible`]).
     pub fn sim(seed: u64, mode: ClockMode) -> std::io::Result<Self> {
-        let rt = mode.runtime()?;
-        let clock = rt.block_on(async { Clock::start(mode) });
+        let virtual_mode = ClockMode::AsFastAsPossible;
+        let rt = virtual_mode.runtime()?;
+        let clock = rt.block_on(async { Clock::start(virtual_mode) });
         let cfg = sim::SimConfig {
             seed,
             hopper_g: 0.0,
@@ -95,12 +140,19 @@ impl RigBench {
             ClockMode::Real => "1".to_string(),
             ClockMode::Faster(f) => format!("{f}"),
         };
-        Ok(Self::new(
-            rt,
-            clock,
-            rig,
-            format!("sim (seed {seed}, speed {speed})"),
-        ))
+        let mut bench = Self::new(rt, clock, rig, format!("sim (seed {seed}, speed {speed})"));
+        let factor = match mode {
+            ClockMode::AsFastAsPossible => None,
+            ClockMode::Real => Some(1.0),
+            ClockMode::Faster(f) if f.is_finite() && f > 0.0 => Some(f),
+            ClockMode::Faster(_) => None,
+        };
+        bench.pace = factor.map(|factor| Pace {
+            wall0: std::time::Instant::now(),
+            rig0_s: bench.rig_now(),
+            factor,
+        });
+        Ok(bench)
     }
 
     /// A bench over `rig`, whose devices run on `clock` inside `rt`.
@@ -124,13 +176,22 @@ impl RigBench {
             metering: rig.metering,
             sim: rig.bench,
             operator_loads: false,
+            hopper_load_cell: None,
             stream: Arc::new(Mutex::new(Stream::default())),
-            rate_hz: AccelSettings::RIG_DEFAULT.rate_hz,
+            settings: AccelSettings::RIG_DEFAULT,
             target_rpm: 0.0,
             last_trim_s: f64::NEG_INFINITY,
             last_speed: None,
             capture_from: None,
+            live_amplitudes_mm: Vec::new(),
+            pace: None,
         }
+    }
+
+    /// Fit a hopper load cell (read as a balance, g), so that loading can be detected
+    /// (`procedure.load = "load-cell"`). The simulated rig has its own.
+    pub fn set_hopper_load_cell(&mut self, cell: Box<dyn Balance>) {
+        self.hopper_load_cell = Some(cell);
     }
 
     /// Have the operator confirm each load even on a simulated bench: the simulated hopper is
@@ -162,7 +223,7 @@ impl RigBench {
         {
             let mut s = self.stream();
             s.samples.clear();
-            s.bytes.clear();
+            s.chunks.clear();
             s.error = None;
         }
         let got = self.rt.block_on(async {
@@ -170,7 +231,7 @@ impl RigBench {
             accel.configure(AccelSettings::RIG_DEFAULT).await
         });
         let got = got.map_err(bench_err)?;
-        self.rate_hz = got.rate_hz;
+        self.settings = got;
         self.stream().rate = Some(RateEstimator::new(got.rate_hz));
         let stream = Arc::clone(&self.stream);
         let active = Arc::new(std::sync::atomic::AtomicBool::new(true));
@@ -180,7 +241,7 @@ impl RigBench {
                 match accel.next_chunk().await {
                     Ok(chunk) => {
                         let mut s = stream.lock().unwrap_or_else(|e| e.into_inner());
-                        s.bytes.extend_from_slice(&chunk.bytes);
+                        s.chunks.push((chunk.t_host_s, chunk.bytes.clone()));
                         if let (Some(r), Some(last)) = (s.rate.as_mut(), chunk.samples.last()) {
                             r.push(last.index, chunk.t_host_s);
                         }
@@ -241,7 +302,7 @@ impl RigBench {
             .as_ref()
             .map(RateEstimator::rate_hz)
             .filter(|r| r.is_finite() && *r > 0.0)
-            .unwrap_or(self.rate_hz)
+            .unwrap_or(self.settings.rate_hz)
     }
 
     /// Outside a capture, keep only the last 2 s of the stream.
@@ -251,7 +312,7 @@ impl RigBench {
         }
         let now = self.rig_now();
         let mut s = self.stream();
-        s.bytes.clear();
+        s.chunks.clear();
         let keep_from = s.samples.partition_point(|(t, _)| *t < now - 2.0);
         if keep_from > 0 {
             s.samples.drain(..keep_from);
@@ -291,12 +352,25 @@ impl Bench for RigBench {
 
     fn wait_until(&mut self, t_s: f64) {
         let target = t_s - self.epoch_unix_s;
+        if let Some(pace) = &self.pace {
+            pace.wait_for(target);
+        }
         let clock = self.clock;
         self.rt.block_on(clock.sleep_until_s(target));
     }
 
     fn poll_period_s(&self) -> f64 {
         0.1
+    }
+
+    fn real_time_passed(&mut self, wall_s: f64) {
+        if let Some(pace) = self.pace {
+            if wall_s.is_finite() && wall_s > 0.0 {
+                let target = self.rig_now() + wall_s * pace.factor;
+                let clock = self.clock;
+                self.rt.block_on(clock.sleep_until_s(target));
+            }
+        }
     }
 
     fn describe(&self) -> String {
@@ -339,10 +413,18 @@ impl Bench for RigBench {
     }
 
     fn hopper_mass_kg(&mut self) -> Result<Option<f64>, BenchError> {
+        if let Some(cell) = self.hopper_load_cell.as_mut() {
+            let r = self.rt.block_on(cell.read()).map_err(bench_err)?;
+            return Ok(Some(r.mass_g / 1000.0));
+        }
         Ok(self.sim.as_ref().map(|b| {
             let _guard = self.rt.enter();
             b.hopper_g() / 1000.0
         }))
+    }
+
+    fn has_hopper_load_cell(&self) -> bool {
+        self.hopper_load_cell.is_some() || self.sim.is_some()
     }
 
     fn set_vibration_rpm(&mut self, rpm: f64) -> Result<(), BenchError> {
@@ -377,10 +459,11 @@ impl Bench for RigBench {
         let speed = match self.last_speed {
             Some((t, rpm)) if now - t < 0.5 => rpm,
             _ => {
-                let rpm = self
-                    .last_second_tone()
-                    .map(|t| t.frequency_hz * 60.0)
-                    .unwrap_or(0.0);
+                let tone = self.last_second_tone();
+                if let (Some(t), Some(_)) = (&tone, &self.capture_from) {
+                    self.live_amplitudes_mm.push(t.amplitude_mm);
+                }
+                let rpm = tone.map(|t| t.frequency_hz * 60.0).unwrap_or(0.0);
                 self.last_speed = Some((now, rpm));
                 rpm
             }
@@ -413,93 +496,78 @@ impl Bench for RigBench {
     }
 
     fn start_capture(&mut self) -> Result<(), BenchError> {
+        // Without vibration the motor never started the stream: the capture still records
+        // (what the accelerometer sees is the measurement of "no vibration").
+        self.ensure_stream()?;
         self.trim_stream();
         let now = self.rig_now();
         let s = self.stream();
-        let from = (s.samples.len(), s.bytes.len(), now, self.target_rpm);
+        let from = (s.samples.len(), s.chunks.len(), now, self.target_rpm);
         drop(s);
         self.capture_from = Some(from);
+        self.live_amplitudes_mm.clear();
         Ok(())
     }
 
     fn stop_capture(&mut self) -> Result<CaptureResult, BenchError> {
-        let Some((from_sample, from_byte, t0, target_rpm)) = self.capture_from.take() else {
+        let Some((from_sample, from_chunk, t0, target_rpm)) = self.capture_from.take() else {
             self.stop_stream();
             return Ok(CaptureResult::default());
         };
         let t1 = self.rig_now();
         let s = self.stream();
-        let samples: Vec<(f64, [i16; 3])> = s.samples.get(from_sample..).unwrap_or(&[]).to_vec();
-        let bytes = s.bytes.get(from_byte..).unwrap_or(&[]).to_vec();
+        let samples = s.samples.len().saturating_sub(from_sample);
+        let chunks: Vec<(f64, Vec<u8>)> = s.chunks.get(from_chunk..).unwrap_or(&[]).to_vec();
         drop(s);
         self.stop_stream();
-        let mut flags = Vec::new();
-        let clipped = samples
-            .iter()
-            .filter(|(_, x)| {
-                x.iter()
-                    .any(|&c| firmware_protocol::witmotion::is_saturated(c))
-            })
-            .count();
-        if clipped > 0 {
-            flags.push(format!(
-                "{clipped} of {} samples clipped at ±16 g (left out of the tone fits)",
-                samples.len()
-            ));
+        let mut header = CaptureHeader::new(DEFAULT_IMU_DEV);
+        header.sensor = Some("WT9011DCL-BT50".into());
+        header.link = Some(if self.sim.is_some() { "sim" } else { "device" }.into());
+        header.rate_hz = Some(self.settings.rate_hz);
+        header.bandwidth_hz = Some(self.settings.bandwidth_hz);
+        header
+            .extra
+            .insert("rig".into(), serde_json::Value::from(self.describe.clone()));
+        header.extra.insert(
+            "target_rpm".into(),
+            serde_json::Number::from_f64(target_rpm)
+                .map(serde_json::Value::Number)
+                .unwrap_or(serde_json::Value::Null),
+        );
+        let mut capture = RunCapture::new(&header);
+        for (t, bytes) in &chunks {
+            capture.chunk(t - t0, bytes);
         }
-        let seconds = (t1 - t0).floor().max(0.0) as usize;
-        let rate = self.true_rate_hz();
-        let (mut freqs, mut amps, mut silent) = (Vec::new(), Vec::new(), 0usize);
-        for k in 0..seconds {
-            let lo = t0 + k as f64;
-            let window: Vec<[i16; 3]> = samples
-                .iter()
-                .filter(|(t, _)| *t >= lo && *t < lo + 1.0)
-                .map(|(_, x)| *x)
-                .collect();
-            let (lo, hi) = band_hz(target_rpm);
-            match estimate_tone(&window, rate, lo, hi) {
-                Some(t) => {
-                    freqs.push(t.frequency_hz);
-                    amps.push(t.amplitude_mm);
-                }
-                None => silent += 1,
-            }
-        }
-        let vibrating = target_rpm > 0.0 || !freqs.is_empty();
-        if vibrating && silent > 0 && !freqs.is_empty() {
-            flags.push(format!("{silent} of {seconds} s without a tone"));
-        }
-        // The sensor runs up to 1 % under its nominal rate.
-        let expected = (t1 - t0) * self.rate_hz * 0.99;
-        if vibrating && (samples.len() as f64) < 0.9 * expected {
-            flags.push(format!(
-                "{} samples, fewer than 90 % of the {expected:.0} expected",
-                samples.len()
-            ));
-        }
-        let amplitude_mm = if freqs.is_empty() {
-            // No tone: no vibration to speak of.
-            Some(0.0)
-        } else {
-            median(amps)
-        };
-        let files = if bytes.is_empty() {
-            Vec::new()
-        } else {
-            vec![CaptureFile {
-                kind: "accel-witmotion".into(),
-                extension: "bin".into(),
-                bytes,
-            }]
-        };
-        Ok(CaptureResult {
-            excitation: Excitation {
-                frequency_hz: median(freqs),
-                amplitude_mm,
-                quality_flags: flags,
+        let vibrating = target_rpm > 0.0;
+        let mut measured = match capture.finish() {
+            Ok(bytes) if !chunks.is_empty() => measure_capture("run capture", bytes, vibrating),
+            Ok(_) => Measured {
+                excitation: Excitation {
+                    quality_flags: vec!["no accelerometer data during the collection".into()],
+                    ..Excitation::default()
+                },
+                files: Vec::new(),
             },
-            files,
+            Err(e) => Measured {
+                excitation: Excitation {
+                    quality_flags: vec![e],
+                    ..Excitation::default()
+                },
+                files: Vec::new(),
+            },
+        };
+        // The sensor runs up to 1 % under its nominal rate.
+        let expected = (t1 - t0) * self.settings.rate_hz * 0.99;
+        if vibrating && (samples as f64) < 0.9 * expected {
+            measured.excitation.quality_flags.push(format!(
+                "{samples} samples, fewer than 90 % of the {expected:.0} expected"
+            ));
+        }
+        measured.excitation.live_amplitude_mm =
+            median(std::mem::take(&mut self.live_amplitudes_mm));
+        Ok(CaptureResult {
+            excitation: measured.excitation,
+            files: measured.files,
         })
     }
 
@@ -601,6 +669,64 @@ mod tests {
             .quality_flags
             .iter()
             .any(|f| f.contains("clipped")));
+    }
+
+    #[test]
+    fn the_stored_excitation_is_rigd_analyze_of_the_stored_capture() {
+        let (out, _, _) = one(1, None);
+        let ReplicateOutcome::Recorded(rec) = out else {
+            panic!("{out:?}");
+        };
+        let file = rec
+            .captures
+            .iter()
+            .find(|c| c.kind == crate::procedure::measure::ACCEL_CAPTURE_KIND)
+            .expect("the accelerometer capture is kept");
+        assert_eq!(file.extension, "jsonl");
+        // What `rigd analyze FILE` does, on the stored bytes.
+        let cap = crate::capture::read_capture_bytes(
+            "stored",
+            &file.bytes,
+            &crate::capture::ReadOptions::default(),
+        )
+        .unwrap();
+        assert_eq!(cap.format, crate::capture::Format::RigCapture);
+        let report =
+            crate::analysis::analyze(&cap.record, &crate::analysis::AnalysisOptions::default())
+                .unwrap();
+        assert_eq!(rec.excitation.amplitude_mm, Some(report.amplitude_mm));
+        assert_eq!(rec.excitation.frequency_hz, Some(report.frequency_hz));
+        assert_eq!(rec.excitation.speed_rpm, Some(report.speed_rpm));
+        assert_eq!(rec.achieved_speed_rpm, Some(report.speed_rpm));
+        assert!(rec.captures.iter().any(|c| c.kind == "analysis"));
+        // About 30 s at the sensor's true rate, with arrival times (so the rate is measured).
+        assert!(
+            (report.duration_s - 30.0).abs() < 0.5,
+            "{}",
+            report.duration_s
+        );
+        assert!(
+            (report.sample_rate_hz - 198.6).abs() < 0.2,
+            "{}",
+            report.sample_rate_hz
+        );
+        // The live per-second estimates agree with the full analysis.
+        let live = rec.excitation.live_amplitude_mm.unwrap();
+        assert!(
+            (live - report.amplitude_mm).abs() < 0.05 * report.amplitude_mm,
+            "{live}"
+        );
+    }
+
+    #[test]
+    fn a_paced_clock_runs_no_faster_than_asked() {
+        let mut bench = RigBench::sim(4, ClockMode::Faster(40.0)).unwrap();
+        let wall = std::time::Instant::now();
+        let t = bench.now_s();
+        bench.wait_until(t + 4.0);
+        let wall_s = wall.elapsed().as_secs_f64();
+        assert!(wall_s >= 0.095, "4 rig s at 40x took {wall_s} s");
+        assert!((bench.now_s() - t - 4.0).abs() < 1e-6);
     }
 
     #[test]

@@ -16,16 +16,19 @@
 //! # Excitation
 //! The motor follows its set point with a 0.4 s time constant and settles within ±0.4 % of it;
 //! the amplitude scales with (speed/set)² and scatters 3 %; one run in 30 has a loose mount that
-//! drops the amplitude to 75 % (so that flagging is exercised). The measured amplitude is the
-//! model's plus 1 % measurement noise (it is not analysed from the capture); the capture itself is
-//! a WitMotion 0x61 byte stream at 200 Hz nominal (198.6 Hz true), clipped at ±16 g as the sensor
-//! does.
+//! drops the amplitude to 75 % (so that flagging is exercised). The accelerometer capture is a
+//! WitMotion 0x61 stream at 200 Hz nominal (198.6 Hz true), clipped at ±16 g as the sensor does,
+//! delivered in chunks of four frames a few milliseconds after the last was sampled, and
+//! recorded as rig-capture/1; the measured frequency, speed and amplitude are the full analysis
+//! of that capture ([`super::measure::measure_capture`], the code of `rigd analyze`), as on the
+//! device-level rigs.
 
-use super::bench::{
-    BalanceReading, Bench, BenchError, CaptureFile, CaptureResult, Environment, Excitation,
-};
-use firmware_protocol::witmotion::{StreamFrame, ACC_FULL_SCALE_G, STANDARD_GRAVITY_MS2};
-use rig_config::campaign::SplitMix64;
+use super::bench::{BalanceReading, Bench, BenchError, CaptureResult, Environment};
+use super::measure::{measure_capture, RunCapture};
+use crate::capture::rig::DEFAULT_IMU_DEV;
+use crate::capture::CaptureHeader;
+use crate::rng::SplitMix64;
+use firmware_protocol::witmotion::{StreamFrame, STANDARD_GRAVITY_MS2};
 use rig_config::treatment::Treatment;
 use std::time::Duration;
 
@@ -233,14 +236,20 @@ impl SimBench {
         self.cum_g = cum;
     }
 
+    /// The accelerometer capture of a collection from `from_s` to `to_s` as rig-capture/1.
     fn accel_capture(&self, from_s: f64, to_s: f64) -> Vec<u8> {
+        let mut header = CaptureHeader::new(DEFAULT_IMU_DEV);
+        header.sensor = Some("WT9011DCL-BT50 (simple-sim)".into());
+        header.link = Some("simple-sim".into());
+        header.rate_hz = Some(ACCEL_NOMINAL_HZ);
+        let mut capture = RunCapture::new(&header);
         let Some(tr) = &self.treatment else {
-            return Vec::new();
+            return capture.finish().unwrap_or_default();
         };
         let n = ((to_s - from_s).max(0.0) * ACCEL_TRUE_HZ) as usize;
         let mut rng = SplitMix64::new(self.seed ^ 0xACCE_1000 ^ n as u64);
-        let mut out = Vec::with_capacity(n * 20);
         let phase = rng.next_f64() * std::f64::consts::TAU;
+        let mut chunk = Vec::with_capacity(4 * 20);
         for i in 0..n {
             let t = from_s + i as f64 / ACCEL_TRUE_HZ;
             let rpm = self.motor.at(t);
@@ -263,9 +272,14 @@ impl SimBench {
                 [0.0; 3],
                 [0.0; 3],
             );
-            out.extend_from_slice(&frame.encode());
+            chunk.extend_from_slice(&frame.encode());
+            if chunk.len() == 4 * 20 || i + 1 == n {
+                let arrival = t - from_s + 0.002 + 0.006 * rng.next_f64();
+                capture.chunk(arrival, &chunk);
+                chunk.clear();
+            }
         }
-        out
+        capture.finish().unwrap_or_default()
     }
 }
 
@@ -340,6 +354,10 @@ impl Bench for SimBench {
         Ok(Some(left.max(0.0) + 0.001 * self.rng.normal()))
     }
 
+    fn has_hopper_load_cell(&self) -> bool {
+        true
+    }
+
     fn set_vibration_rpm(&mut self, rpm: f64) -> Result<(), BenchError> {
         if !rpm.is_finite() || rpm < 0.0 {
             return Err(BenchError::new(
@@ -397,38 +415,11 @@ impl Bench for SimBench {
             return Ok(CaptureResult::default());
         };
         let end = self.t();
-        let rpm = self.motor.at((start + end) / 2.0);
-        let true_amp = self.amplitude_at(rpm);
-        let mut flags = Vec::new();
-        let (frequency_hz, amplitude_mm) = if tr.vibrates() {
-            let f = rpm / 60.0;
-            let omega = std::f64::consts::TAU * f;
-            let peak_g = omega * omega * true_amp / 1000.0 / STANDARD_GRAVITY_MS2;
-            if peak_g + 1.0 > ACC_FULL_SCALE_G {
-                flags.push(format!(
-                    "crest clipped at ±{ACC_FULL_SCALE_G} g (peak {:.1} g with gravity); clipped samples left out of the fit",
-                    peak_g + 1.0
-                ));
-            }
-            (
-                Some(f * (1.0 + 0.0005 * self.rng.normal())),
-                Some(true_amp * (1.0 + 0.01 * self.rng.normal())),
-            )
-        } else {
-            (None, Some((0.002 * self.rng.normal()).abs()))
-        };
         let bytes = self.accel_capture(start, end);
+        let measured = measure_capture("simple-sim capture", bytes, tr.vibrates());
         Ok(CaptureResult {
-            excitation: Excitation {
-                frequency_hz,
-                amplitude_mm,
-                quality_flags: flags,
-            },
-            files: vec![CaptureFile {
-                kind: format!("accel-witmotion-{ACCEL_NOMINAL_HZ:.0}hz"),
-                extension: "bin".into(),
-                bytes,
-            }],
+            excitation: measured.excitation,
+            files: measured.files,
         })
     }
 

@@ -384,6 +384,157 @@ fn process_alive(pid: i64) -> bool {
     pid > 0 && Path::new(&format!("/proc/{pid}")).exists()
 }
 
+/// A failure inside a write transaction: SQLite's (mapped with the database path) or one of
+/// ours (a busy campaign, a missing row).
+#[derive(Debug)]
+enum TxError {
+    Sql(rusqlite::Error),
+    Store(StoreError),
+}
+
+impl From<rusqlite::Error> for TxError {
+    fn from(e: rusqlite::Error) -> Self {
+        TxError::Sql(e)
+    }
+}
+
+impl From<StoreError> for TxError {
+    fn from(e: StoreError) -> Self {
+        TxError::Store(e)
+    }
+}
+
+/// A row type read by one `SELECT` column list.
+trait FromRow: Sized {
+    /// The columns, in the order [`FromRow::from_row`] reads them.
+    const COLUMNS: &'static str;
+    /// Read one row.
+    fn from_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<Self>;
+}
+
+impl FromRow for CampaignRow {
+    const COLUMNS: &'static str = "id, name, created_unix_s, status, status_note, run_order, seed,
+        replicates, spec_toml, config_version, software_version, rig, rig_kind";
+    fn from_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<Self> {
+        Ok(CampaignRow {
+            id: r.get(0)?,
+            name: r.get(1)?,
+            created_unix_s: r.get(2)?,
+            status: CampaignStatus::parse(&r.get::<_, String>(3)?),
+            status_note: r.get(4)?,
+            run_order: r.get(5)?,
+            seed: r.get::<_, i64>(6)? as u64,
+            replicates: r.get(7)?,
+            spec_toml: r.get(8)?,
+            config_version: r.get(9)?,
+            software_version: r.get(10)?,
+            rig: r.get(11)?,
+            rig_kind: r.get(12)?,
+        })
+    }
+}
+
+impl FromRow for RunSummary {
+    const COLUMNS: &'static str = "r.id, r.campaign_id, p.position, r.treatment, p.replicate,
+        r.attempt, r.status, r.state, r.flagged, r.mass_g, r.started_unix_s";
+    fn from_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<Self> {
+        Ok(RunSummary {
+            id: r.get(0)?,
+            campaign_id: r.get(1)?,
+            position: r.get(2)?,
+            treatment: r.get(3)?,
+            replicate: r.get(4)?,
+            attempt: r.get(5)?,
+            status: r.get(6)?,
+            state: r.get(7)?,
+            flagged: r.get(8)?,
+            mass_g: r.get(9)?,
+            started_unix_s: r.get(10)?,
+        })
+    }
+}
+
+impl FromRow for StoredTransition {
+    const COLUMNS: &'static str = "seq, from_state, to_state, t_unix_s, reason";
+    fn from_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<Self> {
+        Ok(StoredTransition {
+            seq: r.get(0)?,
+            from: r.get(1)?,
+            to: r.get(2)?,
+            t_unix_s: r.get(3)?,
+            reason: r.get(4)?,
+        })
+    }
+}
+
+/// A planned run with the attempt number its next run would get.
+impl FromRow for (PlannedRow, u32) {
+    const COLUMNS: &'static str = "p.id, p.position, p.treatment, p.replicate, p.block,
+        (SELECT COUNT(*) FROM runs r WHERE r.planned_run_id = p.id) + 1";
+    fn from_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<Self> {
+        Ok((
+            PlannedRow {
+                id: r.get(0)?,
+                position: r.get(1)?,
+                treatment: r.get(2)?,
+                replicate: r.get(3)?,
+                block: r.get(4)?,
+            },
+            r.get(5)?,
+        ))
+    }
+}
+
+impl FromRow for Progress {
+    const COLUMNS: &'static str = "
+        (SELECT COUNT(*) FROM planned_runs WHERE campaign_id = ?1),
+        (SELECT COUNT(DISTINCT planned_run_id) FROM runs
+           WHERE campaign_id = ?1 AND status = 'completed' AND flagged = 0),
+        (SELECT COUNT(*) FROM runs WHERE campaign_id = ?1),
+        (SELECT COUNT(*) FROM runs WHERE campaign_id = ?1 AND flagged = 1),
+        (SELECT COUNT(*) FROM runs WHERE campaign_id = ?1 AND status = 'aborted'),
+        (SELECT COUNT(*) FROM runs WHERE campaign_id = ?1 AND status = 'interrupted')";
+    fn from_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<Self> {
+        Ok(Progress {
+            planned: r.get(0)?,
+            done: r.get(1)?,
+            attempts: r.get(2)?,
+            flagged: r.get(3)?,
+            aborted: r.get(4)?,
+            interrupted: r.get(5)?,
+        })
+    }
+}
+
+/// One balance reading of a stored series.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct StoredReading {
+    /// When, Unix s.
+    pub t_unix_s: f64,
+    /// Reading, g.
+    pub mass_g: f64,
+    /// Did the balance call it stable?
+    pub stable: bool,
+}
+
+/// One point of a stored discharge-rate curve.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct StoredRatePoint {
+    /// Window centre, s since the collection started.
+    pub t_s: f64,
+    /// Discharge rate, g/s.
+    pub rate_g_per_s: f64,
+}
+
+/// The time series a campaign export can hold, one row per sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Series {
+    /// Every balance reading of every run.
+    Balance,
+    /// The discharge-rate curve of every completed run.
+    RateCurve,
+}
+
 /// The open database.
 #[derive(Debug)]
 pub struct Store {
@@ -415,13 +566,43 @@ impl Store {
         }
         let flags = OpenFlags::SQLITE_OPEN_READ_WRITE | OpenFlags::SQLITE_OPEN_NO_MUTEX;
         match Self::open_with(path, flags, false) {
-            Err(StoreError::ReadOnly { .. }) => Self::open_with(
-                path,
-                OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX,
-                false,
-            ),
+            Err(StoreError::ReadOnly { .. }) => {
+                let read_only = OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX;
+                match Self::open_with(path, read_only, false) {
+                    Err(e) => Self::open_immutable(path).map_err(|_| e),
+                    ok => ok,
+                }
+            }
             other => other,
         }
+    }
+
+    /// Read a WAL database we may not write and whose folder we may not write either (so
+    /// SQLite cannot make its `-shm` file): as immutable, which is exact only when no `-wal`
+    /// file holds data beside it (a cleanly closed database has none).
+    fn open_immutable(path: &Path) -> Result<Self, StoreError> {
+        let mut wal = path.as_os_str().to_owned();
+        wal.push("-wal");
+        if std::fs::metadata(&wal).is_ok_and(|m| m.len() > 0) {
+            return Err(StoreError::Sqlite {
+                path: path.display().to_string(),
+                message: "read-only, with a write-ahead log that cannot be read".into(),
+            });
+        }
+        let uri = format!(
+            "file:{}?immutable=1",
+            path.display()
+                .to_string()
+                .replace('%', "%25")
+                .replace('?', "%3f")
+                .replace('#', "%23")
+        );
+        let flags = OpenFlags::SQLITE_OPEN_READ_ONLY
+            | OpenFlags::SQLITE_OPEN_URI
+            | OpenFlags::SQLITE_OPEN_NO_MUTEX;
+        let mut store = Self::open_with(Path::new(&uri), flags, false)?;
+        store.path = path.to_path_buf();
+        Ok(store)
     }
 
     fn open_with(path: &Path, flags: OpenFlags, write: bool) -> Result<Self, StoreError> {
@@ -474,6 +655,79 @@ impl Store {
         map_err(&self.path.display().to_string(), e)
     }
 
+    /// Run `f` in one write transaction (`BEGIN IMMEDIATE`: the write lock is taken first, so a
+    /// locked database fails before anything is done) and commit it; nothing is kept unless
+    /// all of it is.
+    fn write<T>(
+        &mut self,
+        f: impl FnOnce(&rusqlite::Transaction<'_>) -> Result<T, TxError>,
+    ) -> Result<T, StoreError> {
+        let path = self.path.display().to_string();
+        let run = || -> Result<T, TxError> {
+            let tx = self
+                .conn
+                .transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
+            let value = f(&tx)?;
+            tx.commit()?;
+            Ok(value)
+        };
+        run().map_err(|e| match e {
+            TxError::Sql(e) => map_err(&path, e),
+            TxError::Store(e) => e,
+        })
+    }
+
+    /// All rows of `SELECT {T::COLUMNS} {rest}`.
+    fn rows<T: FromRow>(
+        &self,
+        rest: &str,
+        params: impl rusqlite::Params,
+    ) -> Result<Vec<T>, StoreError> {
+        self.rows_with(
+            &format!("SELECT {} {rest}", T::COLUMNS),
+            params,
+            T::from_row,
+        )
+    }
+
+    /// The first row of `SELECT {T::COLUMNS} {rest}`, if any.
+    fn row<T: FromRow>(
+        &self,
+        rest: &str,
+        params: impl rusqlite::Params,
+    ) -> Result<Option<T>, StoreError> {
+        self.row_with(
+            &format!("SELECT {} {rest}", T::COLUMNS),
+            params,
+            T::from_row,
+        )
+    }
+
+    /// All rows of `sql`, each read by `map`.
+    fn rows_with<T>(
+        &self,
+        sql: &str,
+        params: impl rusqlite::Params,
+        map: impl FnMut(&rusqlite::Row<'_>) -> rusqlite::Result<T>,
+    ) -> Result<Vec<T>, StoreError> {
+        let mut st = self.conn.prepare(sql).map_err(|e| self.err(e))?;
+        let rows = st.query_map(params, map).map_err(|e| self.err(e))?;
+        rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
+    }
+
+    /// The first row of `sql`, if any, read by `map`.
+    fn row_with<T>(
+        &self,
+        sql: &str,
+        params: impl rusqlite::Params,
+        map: impl FnOnce(&rusqlite::Row<'_>) -> rusqlite::Result<T>,
+    ) -> Result<Option<T>, StoreError> {
+        self.conn
+            .query_row(sql, params, map)
+            .optional()
+            .map_err(|e| self.err(e))
+    }
+
     /// The database's path.
     pub fn path(&self) -> &Path {
         &self.path
@@ -499,9 +753,8 @@ impl Store {
 
     /// The schema version of the open database.
     pub fn schema_version(&self) -> Result<i64, StoreError> {
-        self.conn
-            .query_row("PRAGMA user_version", [], |r| r.get(0))
-            .map_err(|e| self.err(e))
+        self.row_with("PRAGMA user_version", [], |r| r.get(0))
+            .map(|v| v.unwrap_or(0))
     }
 
     fn migrate(&mut self, write: bool) -> Result<(), StoreError> {
@@ -525,21 +778,15 @@ impl Store {
                 ),
             });
         }
-        let path = self.path.display().to_string();
-        let tx = self
-            .conn
-            .transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)
-            .map_err(|e| map_err(&path, e))?;
-        // Re-read under the write lock: another process may have migrated meanwhile.
-        let found: i64 = tx
-            .query_row("PRAGMA user_version", [], |r| r.get(0))
-            .map_err(|e| map_err(&path, e))?;
-        for (i, sql) in schema::MIGRATIONS.iter().enumerate().skip(found as usize) {
-            tx.execute_batch(sql).map_err(|e| map_err(&path, e))?;
-            tx.pragma_update(None, "user_version", (i + 1) as i64)
-                .map_err(|e| map_err(&path, e))?;
-        }
-        tx.commit().map_err(|e| map_err(&path, e))
+        self.write(|tx| {
+            // Re-read under the write lock: another process may have migrated meanwhile.
+            let found: i64 = tx.query_row("PRAGMA user_version", [], |r| r.get(0))?;
+            for (i, sql) in schema::MIGRATIONS.iter().enumerate().skip(found as usize) {
+                tx.execute_batch(sql)?;
+                tx.pragma_update(None, "user_version", (i + 1) as i64)?;
+            }
+            Ok(())
+        })
     }
 
     /// Store a new campaign with its treatments and plan; returns its id.
@@ -552,38 +799,33 @@ impl Store {
         rig_kind: &str,
         plan: &[PlannedRun],
     ) -> Result<i64, StoreError> {
-        let path = self.path.display().to_string();
-        let e = |x| map_err(&path, x);
-        let tx = self
-            .conn
-            .transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)
-            .map_err(e)?;
-        tx.execute(
-            "INSERT INTO campaigns (name, created_unix_s, status, run_order, seed, replicates,
-                spec_toml, config_version, software_version, rig, rig_kind, runner_pid)
-             VALUES (?1, ?2, 'running', ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11)",
-            params![
-                campaign.name,
-                now_unix_s(),
-                campaign.order.as_str(),
-                seed as i64,
-                campaign.replicates,
-                spec_toml,
-                config_version(spec_toml),
-                software_version(),
-                rig,
-                rig_kind,
-                i64::from(std::process::id()),
-            ],
-        )
-        .map_err(e)?;
-        let id = tx.last_insert_rowid();
-        for (i, t) in campaign.treatments.iter().enumerate() {
-            let tol = serde_json::to_string(&t.tolerance).unwrap_or_default();
+        self.write(|tx| {
             tx.execute(
+                "INSERT INTO campaigns (name, created_unix_s, status, run_order, seed, replicates,
+                    spec_toml, config_version, software_version, rig, rig_kind, runner_pid)
+                 VALUES (?1, ?2, 'running', ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11)",
+                params![
+                    campaign.name,
+                    now_unix_s(),
+                    campaign.order.as_str(),
+                    seed as i64,
+                    campaign.replicates,
+                    spec_toml,
+                    config_version(spec_toml),
+                    software_version(),
+                    rig,
+                    rig_kind,
+                    i64::from(std::process::id()),
+                ],
+            )?;
+            let id = tx.last_insert_rowid();
+            let mut st = tx.prepare(
                 "INSERT INTO treatments (campaign_id, name, list_index, frequency_hz, speed_rpm,
                     amplitude_mm, tolerance_json) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
-                params![
+            )?;
+            for (i, t) in campaign.treatments.iter().enumerate() {
+                let tol = serde_json::to_string(&t.tolerance).unwrap_or_default();
+                st.execute(params![
                     id,
                     t.name,
                     i as i64,
@@ -591,136 +833,77 @@ impl Store {
                     t.speed_rpm,
                     t.amplitude_mm,
                     tol
-                ],
-            )
-            .map_err(e)?;
-        }
-        for p in plan {
-            tx.execute(
+                ])?;
+            }
+            let mut st = tx.prepare(
                 "INSERT INTO planned_runs (campaign_id, position, treatment, replicate, block)
                  VALUES (?1, ?2, ?3, ?4, ?5)",
-                params![id, p.position, p.treatment, p.replicate, p.block],
-            )
-            .map_err(e)?;
-        }
-        tx.execute(
-            "INSERT INTO campaign_events (campaign_id, t_unix_s, event) VALUES (?1, ?2, 'created')",
-            params![id, now_unix_s()],
-        )
-        .map_err(e)?;
-        tx.commit().map_err(e)?;
-        Ok(id)
+            )?;
+            for p in plan {
+                st.execute(params![id, p.position, p.treatment, p.replicate, p.block])?;
+            }
+            event(tx, id, "created", None)?;
+            Ok(id)
+        })
     }
 
     /// A campaign by id.
     pub fn campaign(&self, id: i64) -> Result<CampaignRow, StoreError> {
-        self.conn
-            .query_row(
-                "SELECT id, name, created_unix_s, status, status_note, run_order, seed, replicates,
-                    spec_toml, config_version, software_version, rig, rig_kind
-                 FROM campaigns WHERE id = ?1",
-                [id],
-                |r| {
-                    Ok(CampaignRow {
-                        id: r.get(0)?,
-                        name: r.get(1)?,
-                        created_unix_s: r.get(2)?,
-                        status: CampaignStatus::parse(&r.get::<_, String>(3)?),
-                        status_note: r.get(4)?,
-                        run_order: r.get(5)?,
-                        seed: r.get::<_, i64>(6)? as u64,
-                        replicates: r.get(7)?,
-                        spec_toml: r.get(8)?,
-                        config_version: r.get(9)?,
-                        software_version: r.get(10)?,
-                        rig: r.get(11)?,
-                        rig_kind: r.get(12)?,
-                    })
-                },
-            )
-            .optional()
-            .map_err(|e| self.err(e))?
+        self.row("FROM campaigns WHERE id = ?1", [id])?
             .ok_or(StoreError::NoCampaign(id))
     }
 
     /// All campaigns, newest first.
     pub fn campaigns(&self) -> Result<Vec<CampaignRow>, StoreError> {
-        let ids: Vec<i64> = {
-            let mut st = self
-                .conn
-                .prepare("SELECT id FROM campaigns ORDER BY id DESC")
-                .map_err(|e| self.err(e))?;
-            let rows = st.query_map([], |r| r.get(0)).map_err(|e| self.err(e))?;
-            rows.collect::<Result<_, _>>().map_err(|e| self.err(e))?
-        };
-        ids.into_iter().map(|id| self.campaign(id)).collect()
+        self.rows("FROM campaigns ORDER BY id DESC", [])
     }
 
     /// The newest campaign that is not completed or aborted.
     pub fn latest_unfinished(&self) -> Result<Option<i64>, StoreError> {
-        self.conn
-            .query_row(
-                "SELECT id FROM campaigns WHERE status IN ('running', 'paused', 'interrupted')
-                 ORDER BY id DESC LIMIT 1",
-                [],
-                |r| r.get(0),
-            )
-            .optional()
-            .map_err(|e| self.err(e))
+        self.row_with(
+            "SELECT id FROM campaigns WHERE status IN ('running', 'paused', 'interrupted')
+             ORDER BY id DESC LIMIT 1",
+            [],
+            |r| r.get(0),
+        )
     }
 
     /// Take a campaign over for running: refuses when another live process runs it; marks runs
     /// left `running` by a crashed process `interrupted`. Returns how many were interrupted.
     pub fn claim(&mut self, id: i64) -> Result<usize, StoreError> {
-        let path = self.path.display().to_string();
-        let e = |x| map_err(&path, x);
-        let tx = self
-            .conn
-            .transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)
-            .map_err(e)?;
-        let pid: Option<Option<i64>> = tx
-            .query_row(
-                "SELECT runner_pid FROM campaigns WHERE id = ?1",
-                [id],
-                |r| r.get(0),
-            )
-            .optional()
-            .map_err(e)?;
-        let Some(pid) = pid else {
-            return Err(StoreError::NoCampaign(id));
-        };
-        let me = i64::from(std::process::id());
-        if let Some(pid) = pid.filter(|p| *p != me && process_alive(*p)) {
-            return Err(StoreError::CampaignBusy { id, pid });
-        }
-        let now = now_unix_s();
-        let n = tx
-            .execute(
+        self.write(|tx| {
+            let pid: Option<Option<i64>> = tx
+                .query_row(
+                    "SELECT runner_pid FROM campaigns WHERE id = ?1",
+                    [id],
+                    |r| r.get(0),
+                )
+                .optional()?;
+            let Some(pid) = pid else {
+                return Err(StoreError::NoCampaign(id).into());
+            };
+            let me = i64::from(std::process::id());
+            if let Some(pid) = pid.filter(|p| *p != me && process_alive(*p)) {
+                return Err(StoreError::CampaignBusy { id, pid }.into());
+            }
+            let n = tx.execute(
                 "UPDATE runs SET status = 'interrupted', ended_unix_s = NULL
                  WHERE campaign_id = ?1 AND status = 'running'",
                 [id],
-            )
-            .map_err(e)?;
-        tx.execute(
-            "UPDATE campaigns SET status = 'running', status_note = NULL, runner_pid = ?2
-             WHERE id = ?1",
-            params![id, me],
-        )
-        .map_err(e)?;
-        tx.execute(
-            "UPDATE control_requests SET handled = 1 WHERE campaign_id = ?1",
-            [id],
-        )
-        .map_err(e)?;
-        let detail = (n > 0).then(|| format!("{n} interrupted run(s) to repeat"));
-        tx.execute(
-            "INSERT INTO campaign_events (campaign_id, t_unix_s, event, detail)
-             VALUES (?1, ?2, 'claimed', ?3)",
-            params![id, now, detail],
-        )
-        .map_err(e)?;
-        tx.commit().map_err(e)?;
-        Ok(n)
+            )?;
+            tx.execute(
+                "UPDATE campaigns SET status = 'running', status_note = NULL, runner_pid = ?2
+                 WHERE id = ?1",
+                params![id, me],
+            )?;
+            tx.execute(
+                "UPDATE control_requests SET handled = 1 WHERE campaign_id = ?1",
+                [id],
+            )?;
+            let detail = (n > 0).then(|| format!("{n} interrupted run(s) to repeat"));
+            event(tx, id, "claimed", detail.as_deref())?;
+            Ok(n)
+        })
     }
 
     /// Set a campaign's status and release it.
@@ -730,36 +913,25 @@ impl Store {
         status: CampaignStatus,
         note: Option<&str>,
     ) -> Result<(), StoreError> {
-        let path = self.path.display().to_string();
-        let e = |x| map_err(&path, x);
-        let tx = self.conn.transaction().map_err(e)?;
-        let release = status != CampaignStatus::Running;
-        tx.execute(
-            "UPDATE campaigns SET status = ?2, status_note = ?3,
-                runner_pid = CASE WHEN ?4 THEN NULL ELSE runner_pid END WHERE id = ?1",
-            params![id, status.as_str(), note, release],
-        )
-        .map_err(e)?;
-        tx.execute(
-            "INSERT INTO campaign_events (campaign_id, t_unix_s, event, detail)
-             VALUES (?1, ?2, ?3, ?4)",
-            params![id, now_unix_s(), status.as_str(), note],
-        )
-        .map_err(e)?;
-        tx.commit().map_err(e)
+        self.write(|tx| {
+            let release = status != CampaignStatus::Running;
+            tx.execute(
+                "UPDATE campaigns SET status = ?2, status_note = ?3,
+                    runner_pid = CASE WHEN ?4 THEN NULL ELSE runner_pid END WHERE id = ?1",
+                params![id, status.as_str(), note, release],
+            )?;
+            event(tx, id, status.as_str(), note)?;
+            Ok(())
+        })
     }
 
     /// The campaign's treatments in listed order.
     pub fn treatments(&self, id: i64) -> Result<Vec<Treatment>, StoreError> {
-        let mut st = self
-            .conn
-            .prepare(
-                "SELECT name, frequency_hz, speed_rpm, amplitude_mm, tolerance_json
-                 FROM treatments WHERE campaign_id = ?1 ORDER BY list_index",
-            )
-            .map_err(|e| self.err(e))?;
-        let rows = st
-            .query_map([id], |r| {
+        self.rows_with(
+            "SELECT name, frequency_hz, speed_rpm, amplitude_mm, tolerance_json
+             FROM treatments WHERE campaign_id = ?1 ORDER BY list_index",
+            [id],
+            |r| {
                 let tol: String = r.get(4)?;
                 Ok(Treatment {
                     name: r.get(0)?,
@@ -768,9 +940,8 @@ impl Store {
                     amplitude_mm: r.get(3)?,
                     tolerance: serde_json::from_str(&tol).unwrap_or_default(),
                 })
-            })
-            .map_err(|e| self.err(e))?;
-        rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
+            },
+        )
     }
 
     /// The next planned run still needing a valid run, with the attempt number it would get;
@@ -781,47 +952,31 @@ impl Store {
         id: i64,
         max_attempts: u32,
     ) -> Result<Option<(PlannedRow, u32)>, StoreError> {
-        self.conn
-            .query_row(
-                "SELECT p.id, p.position, p.treatment, p.replicate, p.block,
-                    (SELECT COUNT(*) FROM runs r WHERE r.planned_run_id = p.id) + 1
-                 FROM planned_runs p
-                 WHERE p.campaign_id = ?1
-                   AND NOT EXISTS (SELECT 1 FROM runs r WHERE r.planned_run_id = p.id
-                                   AND r.status = 'completed' AND r.flagged = 0)
-                   AND (SELECT COUNT(*) FROM runs r WHERE r.planned_run_id = p.id
-                        AND ((r.status = 'completed' AND r.flagged = 1)
-                             OR (r.status = 'aborted' AND r.abort_is_fault = 1))) < ?2
-                 ORDER BY p.position LIMIT 1",
-                params![id, max_attempts],
-                |r| {
-                    Ok((
-                        PlannedRow {
-                            id: r.get(0)?,
-                            position: r.get(1)?,
-                            treatment: r.get(2)?,
-                            replicate: r.get(3)?,
-                            block: r.get(4)?,
-                        },
-                        r.get(5)?,
-                    ))
-                },
-            )
-            .optional()
-            .map_err(|e| self.err(e))
+        self.row(
+            "FROM planned_runs p
+             WHERE p.campaign_id = ?1
+               AND NOT EXISTS (SELECT 1 FROM runs r WHERE r.planned_run_id = p.id
+                               AND r.status = 'completed' AND r.flagged = 0)
+               AND (SELECT COUNT(*) FROM runs r WHERE r.planned_run_id = p.id
+                    AND ((r.status = 'completed' AND r.flagged = 1)
+                         OR (r.status = 'aborted' AND r.abort_is_fault = 1))) < ?2
+             ORDER BY p.position LIMIT 1",
+            params![id, max_attempts],
+        )
     }
 
     /// Insert a new run in state `prepare`, status `running`; returns its id.
     pub fn begin_run(&mut self, s: &RunStart<'_>) -> Result<i64, StoreError> {
         let m = s.metadata;
-        self.conn
-            .execute(
+        let source = |v: Option<f64>| v.map(|_| "entered");
+        self.write(|tx| {
+            tx.execute(
                 "INSERT INTO runs (campaign_id, planned_run_id, attempt, status, state,
                     started_unix_s, treatment, hopper_charge_kg, operator, urea_lot, fresh_urea,
                     temperature_c, rh_percent, settle_s, collect_s, software_version,
-                    config_version, rig, notes)
+                    config_version, rig, notes, temperature_source, rh_source)
                  VALUES (?1, ?2, ?3, 'running', 'prepare', ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11,
-                    ?12, ?13, ?14, ?15, ?16, ?17)",
+                    ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19)",
                 params![
                     s.campaign_id,
                     s.planned.id,
@@ -840,10 +995,12 @@ impl Store {
                     s.config_version,
                     s.rig,
                     m.notes,
+                    source(m.temperature_c),
+                    source(m.rh_percent),
                 ],
-            )
-            .map_err(|e| self.err(e))?;
-        Ok(self.conn.last_insert_rowid())
+            )?;
+            Ok(tx.last_insert_rowid())
+        })
     }
 
     /// End a run as aborted.
@@ -854,14 +1011,14 @@ impl Store {
         fault: bool,
         t_unix_s: f64,
     ) -> Result<(), StoreError> {
-        self.conn
-            .execute(
+        self.write(|tx| {
+            tx.execute(
                 "UPDATE runs SET status = 'aborted', abort_reason = ?2, abort_is_fault = ?3,
                     ended_unix_s = ?4 WHERE id = ?1",
                 params![run_id, reason, fault, t_unix_s],
-            )
-            .map_err(|e| self.err(e))?;
-        Ok(())
+            )?;
+            Ok(())
+        })
     }
 
     /// A sink recording run `run_id`.
@@ -875,56 +1032,48 @@ impl Store {
     /// Ask the runner of a campaign to pause or abort.
     pub fn request(&mut self, id: i64, request: ControlRequest) -> Result<(), StoreError> {
         self.campaign(id)?;
-        self.conn
-            .execute(
+        self.write(|tx| {
+            tx.execute(
                 "INSERT INTO control_requests (campaign_id, request, created_unix_s)
                  VALUES (?1, ?2, ?3)",
                 params![id, request.as_str(), now_unix_s()],
-            )
-            .map_err(|e| self.err(e))?;
-        Ok(())
+            )?;
+            Ok(())
+        })
+    }
+
+    /// The oldest unhandled pause or abort request of a campaign: (id, request).
+    fn oldest_request(&self, id: i64) -> Result<Option<(i64, String)>, StoreError> {
+        self.row_with(
+            "SELECT id, request FROM control_requests
+             WHERE campaign_id = ?1 AND handled = 0 AND request != 'confirm-load'
+             ORDER BY id LIMIT 1",
+            [id],
+            |r| Ok((r.get(0)?, r.get(1)?)),
+        )
     }
 
     /// Take the oldest unhandled control request of a campaign (marks it handled).
     pub fn take_request(&mut self, id: i64) -> Result<Option<ControlRequest>, StoreError> {
-        let row: Option<(i64, String)> = self
-            .conn
-            .query_row(
-                "SELECT id, request FROM control_requests
-                 WHERE campaign_id = ?1 AND handled = 0 AND request != 'confirm-load'
-                 ORDER BY id LIMIT 1",
-                [id],
-                |r| Ok((r.get(0)?, r.get(1)?)),
-            )
-            .optional()
-            .map_err(|e| self.err(e))?;
-        let Some((rid, req)) = row else {
+        let Some((rid, req)) = self.oldest_request(id)? else {
             return Ok(None);
         };
-        self.conn
-            .execute(
+        self.write(|tx| {
+            tx.execute(
                 "UPDATE control_requests SET handled = 1 WHERE id = ?1",
                 [rid],
-            )
-            .map_err(|e| self.err(e))?;
+            )?;
+            Ok(())
+        })?;
         Ok(ControlRequest::parse(&req))
     }
 
     /// The oldest unhandled pause or abort request of a campaign, left unhandled (the load
     /// prompt looks, and the runner takes it between runs).
     pub fn pending_request(&self, id: i64) -> Result<Option<ControlRequest>, StoreError> {
-        let req: Option<String> = self
-            .conn
-            .query_row(
-                "SELECT request FROM control_requests
-                 WHERE campaign_id = ?1 AND handled = 0 AND request != 'confirm-load'
-                 ORDER BY id LIMIT 1",
-                [id],
-                |r| r.get(0),
-            )
-            .optional()
-            .map_err(|e| self.err(e))?;
-        Ok(req.as_deref().and_then(ControlRequest::parse))
+        Ok(self
+            .oldest_request(id)?
+            .and_then(|(_, req)| ControlRequest::parse(&req)))
     }
 
     /// Take the load confirmations of a campaign: marks every unhandled one handled and says
@@ -936,98 +1085,56 @@ impl Store {
         since_unix_s: f64,
     ) -> Result<bool, StoreError> {
         let newest: Option<f64> = self
-            .conn
-            .query_row(
+            .row_with(
                 "SELECT MAX(created_unix_s) FROM control_requests
                  WHERE campaign_id = ?1 AND handled = 0 AND request = 'confirm-load'",
                 [id],
                 |r| r.get(0),
-            )
-            .map_err(|e| self.err(e))?;
+            )?
+            .flatten();
         let Some(newest) = newest else {
             return Ok(false);
         };
-        self.conn
-            .execute(
+        self.write(|tx| {
+            tx.execute(
                 "UPDATE control_requests SET handled = 1
                  WHERE campaign_id = ?1 AND handled = 0 AND request = 'confirm-load'",
                 [id],
-            )
-            .map_err(|e| self.err(e))?;
+            )?;
+            Ok(())
+        })?;
         Ok(newest >= since_unix_s)
     }
 
     /// Progress counts of a campaign.
     pub fn progress(&self, id: i64) -> Result<Progress, StoreError> {
-        self.conn
-            .query_row(
-                "SELECT
-                   (SELECT COUNT(*) FROM planned_runs WHERE campaign_id = ?1),
-                   (SELECT COUNT(DISTINCT planned_run_id) FROM runs
-                      WHERE campaign_id = ?1 AND status = 'completed' AND flagged = 0),
-                   (SELECT COUNT(*) FROM runs WHERE campaign_id = ?1),
-                   (SELECT COUNT(*) FROM runs WHERE campaign_id = ?1 AND flagged = 1),
-                   (SELECT COUNT(*) FROM runs WHERE campaign_id = ?1 AND status = 'aborted'),
-                   (SELECT COUNT(*) FROM runs WHERE campaign_id = ?1 AND status = 'interrupted')",
-                [id],
-                |r| {
-                    Ok(Progress {
-                        planned: r.get(0)?,
-                        done: r.get(1)?,
-                        attempts: r.get(2)?,
-                        flagged: r.get(3)?,
-                        aborted: r.get(4)?,
-                        interrupted: r.get(5)?,
-                    })
-                },
-            )
-            .map_err(|e| self.err(e))
+        Ok(self.row("", [id])?.unwrap_or(Progress {
+            planned: 0,
+            done: 0,
+            attempts: 0,
+            flagged: 0,
+            aborted: 0,
+            interrupted: 0,
+        }))
     }
 
     /// Runs, optionally of one campaign, in order.
     pub fn runs(&self, campaign: Option<i64>) -> Result<Vec<RunSummary>, StoreError> {
-        let mut st = self
-            .conn
-            .prepare(
-                "SELECT r.id, r.campaign_id, p.position, r.treatment, p.replicate, r.attempt,
-                    r.status, r.state, r.flagged, r.mass_g, r.started_unix_s
-                 FROM runs r JOIN planned_runs p ON p.id = r.planned_run_id
-                 WHERE ?1 IS NULL OR r.campaign_id = ?1 ORDER BY r.id",
-            )
-            .map_err(|e| self.err(e))?;
-        let rows = st
-            .query_map([campaign], |r| {
-                Ok(RunSummary {
-                    id: r.get(0)?,
-                    campaign_id: r.get(1)?,
-                    position: r.get(2)?,
-                    treatment: r.get(3)?,
-                    replicate: r.get(4)?,
-                    attempt: r.get(5)?,
-                    status: r.get(6)?,
-                    state: r.get(7)?,
-                    flagged: r.get(8)?,
-                    mass_g: r.get(9)?,
-                    started_unix_s: r.get(10)?,
-                })
-            })
-            .map_err(|e| self.err(e))?;
-        rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
+        self.rows(
+            "FROM runs r JOIN planned_runs p ON p.id = r.planned_run_id
+             WHERE ?1 IS NULL OR r.campaign_id = ?1 ORDER BY r.id",
+            [campaign],
+        )
     }
 
     /// Valid masses (completed, not flagged) as (treatment, g), in run order.
     pub fn valid_masses(&self, campaign: i64) -> Result<Vec<(String, f64)>, StoreError> {
-        let mut st = self
-            .conn
-            .prepare(
-                "SELECT treatment, mass_g FROM runs WHERE campaign_id = ?1 AND status = 'completed'
-                 AND flagged = 0 AND mass_g IS NOT NULL ORDER BY id",
-            )
-            .map_err(|e| self.err(e))?;
-        let rows = st
-            .query_map([campaign], |r| Ok((r.get(0)?, r.get(1)?)))
-            .map_err(|e| self.err(e))?;
-        rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
+        self.rows_with(
+            "SELECT treatment, mass_g FROM runs WHERE campaign_id = ?1 AND status = 'completed'
+             AND flagged = 0 AND mass_g IS NOT NULL ORDER BY id",
+            [campaign],
+            |r| Ok((r.get(0)?, r.get(1)?)),
+        )
     }
 
     /// The tidy export: one row per run with all its metadata; `valid_only` keeps the runs
@@ -1036,11 +1143,42 @@ impl Store {
         self.campaign(campaign)?;
         let sql = format!(
             "{EXPORT_SELECT} WHERE r.campaign_id = ?1 {} ORDER BY r.id",
-            if valid_only {
-                "AND r.status = 'completed' AND r.flagged = 0"
-            } else {
-                ""
-            }
+            if valid_only { VALID } else { "" }
+        );
+        self.table(&sql, rusqlite::params![campaign])
+    }
+
+    /// A tidy export of a campaign's time series, one row per sample with the run's identity
+    /// (campaign, run, treatment, replicate, attempt, status, flagged) in front; `valid_only`
+    /// keeps the runs that count.
+    pub fn export_series(
+        &self,
+        campaign: i64,
+        series: Series,
+        valid_only: bool,
+    ) -> Result<Table, StoreError> {
+        self.campaign(campaign)?;
+        let (columns, from) = match series {
+            Series::Balance => (
+                "b.t_unix_s, b.t_unix_s - r.collect_start_unix_s AS t_s, b.mass_g,
+                 b.mass_g - r.tare_g AS discharged_g, b.stable",
+                "JOIN balance_samples b ON b.run_id = r.id",
+            ),
+            Series::RateCurve => (
+                "k.t_s, k.rate_g_per_s",
+                "JOIN rate_curve k ON k.run_id = r.id",
+            ),
+        };
+        let order = match series {
+            Series::Balance => "r.id, b.rowid",
+            Series::RateCurve => "r.id, k.t_s",
+        };
+        let sql = format!(
+            "SELECT r.campaign_id, r.id AS run_id, r.treatment, p.replicate, r.attempt,
+                r.status, r.flagged, {columns}
+             FROM runs r JOIN planned_runs p ON p.id = r.planned_run_id {from}
+             WHERE r.campaign_id = ?1 {} ORDER BY {order}",
+            if valid_only { VALID } else { "" }
         );
         self.table(&sql, rusqlite::params![campaign])
     }
@@ -1064,22 +1202,9 @@ impl Store {
         let dir = self.db_dir();
         let rows = st
             .query_map(params, |r| {
-                let mut row = Vec::with_capacity(n);
-                for i in 0..n {
-                    let v = match r.get_ref(i)? {
-                        rusqlite::types::ValueRef::Null => serde_json::Value::Null,
-                        rusqlite::types::ValueRef::Integer(x) => serde_json::Value::from(x),
-                        rusqlite::types::ValueRef::Real(x) => serde_json::Number::from_f64(x)
-                            .map(serde_json::Value::Number)
-                            .unwrap_or(serde_json::Value::Null),
-                        rusqlite::types::ValueRef::Text(t) => {
-                            serde_json::Value::from(String::from_utf8_lossy(t).into_owned())
-                        }
-                        rusqlite::types::ValueRef::Blob(_) => serde_json::Value::Null,
-                    };
-                    row.push(v);
-                }
-                Ok(row)
+                (0..n)
+                    .map(|i| Ok(json_value(r.get_ref(i)?)))
+                    .collect::<rusqlite::Result<Vec<_>>>()
             })
             .map_err(|e| self.err(e))?;
         let mut rows: Vec<Vec<serde_json::Value>> =
@@ -1120,52 +1245,47 @@ impl Store {
 
     /// A run's transitions in order.
     pub fn transitions(&self, run_id: i64) -> Result<Vec<StoredTransition>, StoreError> {
-        let mut st = self
-            .conn
-            .prepare(
-                "SELECT seq, from_state, to_state, t_unix_s, reason FROM transitions
-                 WHERE run_id = ?1 ORDER BY seq",
-            )
-            .map_err(|e| self.err(e))?;
-        let rows = st
-            .query_map([run_id], |r| {
-                Ok(StoredTransition {
-                    seq: r.get(0)?,
-                    from: r.get(1)?,
-                    to: r.get(2)?,
-                    t_unix_s: r.get(3)?,
-                    reason: r.get(4)?,
+        self.rows("FROM transitions WHERE run_id = ?1 ORDER BY seq", [run_id])
+    }
+
+    /// A run's balance series.
+    pub fn balance_series(&self, run_id: i64) -> Result<Vec<StoredReading>, StoreError> {
+        self.rows_with(
+            "SELECT t_unix_s, mass_g, stable FROM balance_samples WHERE run_id = ?1
+             ORDER BY rowid",
+            [run_id],
+            |r| {
+                Ok(StoredReading {
+                    t_unix_s: r.get(0)?,
+                    mass_g: r.get(1)?,
+                    stable: r.get(2)?,
                 })
-            })
-            .map_err(|e| self.err(e))?;
-        rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
+            },
+        )
     }
 
-    /// A run's balance series as (Unix s, g, stable).
-    pub fn balance_series(&self, run_id: i64) -> Result<Vec<(f64, f64, bool)>, StoreError> {
-        let mut st = self
-            .conn
-            .prepare(
-                "SELECT t_unix_s, mass_g, stable FROM balance_samples WHERE run_id = ?1
-                 ORDER BY rowid",
-            )
-            .map_err(|e| self.err(e))?;
-        let rows = st
-            .query_map([run_id], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
-            .map_err(|e| self.err(e))?;
-        rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
+    /// A run's discharge-rate curve.
+    pub fn rate_curve(&self, run_id: i64) -> Result<Vec<StoredRatePoint>, StoreError> {
+        self.rows_with(
+            "SELECT t_s, rate_g_per_s FROM rate_curve WHERE run_id = ?1 ORDER BY t_s",
+            [run_id],
+            |r| {
+                Ok(StoredRatePoint {
+                    t_s: r.get(0)?,
+                    rate_g_per_s: r.get(1)?,
+                })
+            },
+        )
     }
 
-    /// A run's discharge-rate curve as (s since collection start, g/s).
-    pub fn rate_curve(&self, run_id: i64) -> Result<Vec<(f64, f64)>, StoreError> {
-        let mut st = self
-            .conn
-            .prepare("SELECT t_s, rate_g_per_s FROM rate_curve WHERE run_id = ?1 ORDER BY t_s")
-            .map_err(|e| self.err(e))?;
-        let rows = st
-            .query_map([run_id], |r| Ok((r.get(0)?, r.get(1)?)))
-            .map_err(|e| self.err(e))?;
-        rows.collect::<Result<_, _>>().map_err(|e| self.err(e))
+    /// A run's stored files as (kind, absolute path).
+    pub fn captures(&self, run_id: i64) -> Result<Vec<(String, PathBuf)>, StoreError> {
+        let dir = self.db_dir();
+        self.rows_with(
+            "SELECT kind, path FROM captures WHERE run_id = ?1 ORDER BY id",
+            [run_id],
+            |r| Ok((r.get(0)?, dir.join(r.get::<_, String>(1)?))),
+        )
     }
 
     fn write_captures(
@@ -1211,6 +1331,7 @@ impl Store {
                 f.sync_all()
             });
             if let Err(e) = result {
+                let _ = std::fs::remove_file(&abs);
                 for (_, p, _) in &written {
                     let _ = std::fs::remove_file(self.db_dir().join(p));
                 }
@@ -1227,13 +1348,12 @@ impl Store {
 
     fn record_run(&mut self, run_id: i64, record: &RunRecord) -> Result<(), StoreError> {
         let campaign_id: i64 = self
-            .conn
-            .query_row(
+            .row_with(
                 "SELECT campaign_id FROM runs WHERE id = ?1",
                 [run_id],
                 |r| r.get(0),
-            )
-            .map_err(|e| self.err(e))?;
+            )?
+            .ok_or(StoreError::NoRun(run_id))?;
         let files = self.write_captures(run_id, campaign_id, record)?;
         let result = self.record_tx(run_id, record, &files);
         if result.is_err() {
@@ -1250,68 +1370,149 @@ impl Store {
         rec: &RunRecord,
         files: &[(String, String, usize)],
     ) -> Result<(), StoreError> {
-        let path = self.path.display().to_string();
-        let e = |x| map_err(&path, x);
-        let tx = self.conn.transaction().map_err(e)?;
         let m = &rec.measurements;
         let mut reasons = rec.check.reasons.clone();
         if rec.mass_g.is_none() {
             reasons.push("no discharged mass".into());
         }
-        let quality = serde_json::to_string(&rec.excitation.quality_flags).unwrap_or_default();
-        tx.execute(
-            "UPDATE runs SET status = 'completed', ended_unix_s = ?2, flagged = ?3,
-                flag_reasons = ?4, achieved_speed_rpm = ?5, measured_frequency_hz = ?6,
-                measured_amplitude_mm = ?7, excitation_quality = ?8, speed_ok = ?9,
-                amplitude_ok = ?10, tare_g = ?11, final_g = ?12, mass_g = ?13,
-                discharge_cv_percent = ?14, collect_start_unix_s = ?15,
-                collect_end_unix_s = ?16,
-                hopper_charge_kg = COALESCE(?17, hopper_charge_kg),
-                metering_speed_rpm = ?18,
-                temperature_c = COALESCE(?19, temperature_c),
-                rh_percent = COALESCE(?20, rh_percent)
-             WHERE id = ?1",
-            params![
-                run_id,
-                m.collect_end_s.or(m.collect_start_s),
-                rec.flagged(),
-                (!reasons.is_empty()).then(|| reasons.join("; ")),
-                rec.achieved_speed_rpm,
-                rec.excitation.frequency_hz,
-                rec.excitation.amplitude_mm,
-                quality,
-                rec.check.speed_ok,
-                rec.check.amplitude_ok,
-                m.tare_g,
-                m.final_g,
-                rec.mass_g,
-                rec.discharge_cv_percent,
-                m.collect_start_s,
-                m.collect_end_s,
-                m.hopper_charge_kg,
-                rec.metering_speed_rpm,
-                rec.environment.temperature_c,
-                rec.environment.rh_percent,
-            ],
-        )
-        .map_err(e)?;
-        {
-            let mut st = tx
-                .prepare("INSERT INTO rate_curve (run_id, t_s, rate_g_per_s) VALUES (?1, ?2, ?3)")
-                .map_err(e)?;
+        let x = &rec.excitation;
+        let quality = serde_json::to_string(&x.quality_flags).unwrap_or_default();
+        let env = &rec.environment;
+        let sensor = |v: Option<f64>| v.map(|_| "sensor");
+        self.write(|tx| {
+            tx.execute(
+                "UPDATE runs SET status = 'completed', ended_unix_s = ?2, flagged = ?3,
+                    flag_reasons = ?4, achieved_speed_rpm = ?5, measured_frequency_hz = ?6,
+                    measured_amplitude_mm = ?7, excitation_quality = ?8, speed_ok = ?9,
+                    amplitude_ok = ?10, tare_g = ?11, final_g = ?12, mass_g = ?13,
+                    discharge_cv_percent = ?14, collect_start_unix_s = ?15,
+                    collect_end_unix_s = ?16,
+                    hopper_charge_kg = COALESCE(?17, hopper_charge_kg),
+                    metering_speed_rpm = ?18,
+                    temperature_c = COALESCE(?19, temperature_c),
+                    rh_percent = COALESCE(?20, rh_percent),
+                    temperature_source = COALESCE(?21, temperature_source),
+                    rh_source = COALESCE(?22, rh_source),
+                    measured_speed_rpm = ?23, live_speed_rpm = ?24, live_amplitude_mm = ?25,
+                    excitation_method = ?26, hopper_charge_source = ?27
+                 WHERE id = ?1",
+                params![
+                    run_id,
+                    m.collect_end_s.or(m.collect_start_s),
+                    rec.flagged(),
+                    (!reasons.is_empty()).then(|| reasons.join("; ")),
+                    rec.achieved_speed_rpm,
+                    x.frequency_hz,
+                    x.amplitude_mm,
+                    quality,
+                    rec.check.speed_ok,
+                    rec.check.amplitude_ok,
+                    m.tare_g,
+                    m.final_g,
+                    rec.mass_g,
+                    rec.discharge_cv_percent,
+                    m.collect_start_s,
+                    m.collect_end_s,
+                    m.hopper_charge_kg,
+                    rec.metering_speed_rpm,
+                    env.temperature_c,
+                    env.rh_percent,
+                    sensor(env.temperature_c),
+                    sensor(env.rh_percent),
+                    x.speed_rpm,
+                    rec.live_speed_rpm,
+                    x.live_amplitude_mm,
+                    x.method,
+                    if m.hopper_charge_kg.is_some() {
+                        "load cell"
+                    } else {
+                        "nominal"
+                    },
+                ],
+            )?;
+            let mut st = tx.prepare(
+                "INSERT INTO rate_curve (run_id, t_s, rate_g_per_s) VALUES (?1, ?2, ?3)",
+            )?;
             for p in &rec.rate_curve {
-                st.execute(params![run_id, p.t_s, p.rate_g_per_s])
-                    .map_err(e)?;
+                st.execute(params![run_id, p.t_s, p.rate_g_per_s])?;
             }
-            let mut st = tx
-                .prepare("INSERT INTO captures (run_id, kind, path, bytes) VALUES (?1, ?2, ?3, ?4)")
-                .map_err(e)?;
+            let mut st = tx.prepare(
+                "INSERT INTO captures (run_id, kind, path, bytes) VALUES (?1, ?2, ?3, ?4)",
+            )?;
             for (kind, p, bytes) in files {
-                st.execute(params![run_id, kind, p, *bytes as i64])
-                    .map_err(e)?;
+                st.execute(params![run_id, kind, p, *bytes as i64])?;
             }
-        }
-        tx.commit().map_err(e)
+            Ok(())
+        })
+    }
+
+    fn append_transition(&mut self, run_id: i64, t: &Transition) -> Result<(), StoreError> {
+        self.write(|tx| {
+            tx.execute(
+                "INSERT INTO transitions (run_id, seq, from_state, to_state, t_unix_s, reason)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
+                params![
+                    run_id,
+                    t.seq,
+                    t.from.as_str(),
+                    t.to.as_str(),
+                    t.t_s,
+                    t.reason
+                ],
+            )?;
+            tx.execute(
+                "UPDATE runs SET state = ?2 WHERE id = ?1",
+                params![run_id, t.to.as_str()],
+            )?;
+            Ok(())
+        })
+    }
+
+    fn append_balance(
+        &mut self,
+        run_id: i64,
+        samples: &[BalanceReading],
+    ) -> Result<(), StoreError> {
+        self.write(|tx| {
+            let mut st = tx.prepare(
+                "INSERT INTO balance_samples (run_id, t_unix_s, mass_g, stable)
+                 VALUES (?1, ?2, ?3, ?4)",
+            )?;
+            for s in samples {
+                st.execute(params![run_id, s.t_s, s.mass_g, s.stable])?;
+            }
+            Ok(())
+        })
+    }
+}
+
+/// Runs that count: completed and not flagged.
+const VALID: &str = "AND r.status = 'completed' AND r.flagged = 0";
+
+/// Log a campaign event inside a transaction.
+fn event(
+    tx: &rusqlite::Transaction<'_>,
+    id: i64,
+    what: &str,
+    detail: Option<&str>,
+) -> rusqlite::Result<usize> {
+    tx.execute(
+        "INSERT INTO campaign_events (campaign_id, t_unix_s, event, detail)
+         VALUES (?1, ?2, ?3, ?4)",
+        params![id, now_unix_s(), what, detail],
+    )
+}
+
+/// A column value as JSON (blobs as null, non-finite reals as null).
+fn json_value(v: rusqlite::types::ValueRef<'_>) -> serde_json::Value {
+    use rusqlite::types::ValueRef;
+    match v {
+        ValueRef::Null | ValueRef::Blob(_) => serde_json::Value::Null,
+        ValueRef::Integer(x) => serde_json::Value::from(x),
+        ValueRef::Real(x) => serde_json::Number::from_f64(x)
+            .map(serde_json::Value::Number)
+            .unwrap_or(serde_json::Value::Null),
+        ValueRef::Text(t) => serde_json::Value::from(String::from_utf8_lossy(t).into_owned()),
     }
 }
 
@@ -1321,12 +1522,16 @@ const EXPORT_SELECT: &str = "SELECT
     p.block, r.attempt, r.status, r.state, r.flagged, r.flag_reasons, r.abort_reason,
     t.frequency_hz AS nominal_frequency_hz, t.speed_rpm AS nominal_speed_rpm,
     t.amplitude_mm AS nominal_amplitude_mm,
-    r.achieved_speed_rpm, r.measured_frequency_hz, r.measured_amplitude_mm, r.speed_ok,
-    r.amplitude_ok, r.excitation_quality, r.tare_g, r.final_g, r.mass_g,
-    r.discharge_cv_percent, r.hopper_charge_kg, r.metering_speed_rpm, r.settle_s, r.collect_s,
-    r.operator, r.urea_lot, r.fresh_urea, r.temperature_c, r.rh_percent,
-    r.started_unix_s, r.collect_start_unix_s, r.collect_end_unix_s, r.ended_unix_s,
-    r.software_version, r.config_version, r.rig, c.seed, c.run_order, r.notes,
+    r.achieved_speed_rpm, r.measured_speed_rpm, r.measured_frequency_hz,
+    r.measured_amplitude_mm, r.excitation_method, r.live_speed_rpm, r.live_amplitude_mm,
+    r.speed_ok, r.amplitude_ok, r.excitation_quality, r.tare_g, r.final_g, r.mass_g,
+    r.discharge_cv_percent,
+    (SELECT COUNT(*) FROM balance_samples b WHERE b.run_id = r.id) AS balance_readings,
+    (SELECT COUNT(*) FROM rate_curve k WHERE k.run_id = r.id) AS rate_curve_points,
+    r.hopper_charge_kg, r.hopper_charge_source, r.metering_speed_rpm, r.settle_s, r.collect_s,
+    r.operator, r.urea_lot, r.fresh_urea, r.temperature_c, r.temperature_source, r.rh_percent,
+    r.rh_source, r.started_unix_s, r.collect_start_unix_s, r.collect_end_unix_s,
+    r.ended_unix_s, r.software_version, r.config_version, r.rig, c.seed, c.run_order, r.notes,
     (SELECT group_concat(path, ';') FROM captures k WHERE k.run_id = r.id) AS captures
   FROM runs r
   JOIN campaigns c ON c.id = r.campaign_id
@@ -1379,53 +1584,15 @@ pub struct StoreRunSink<'a> {
 
 impl RunSink for StoreRunSink<'_> {
     fn transition(&mut self, t: &Transition) -> Result<(), SinkError> {
-        let path = self.store.path.display().to_string();
-        let e = |x| SinkError::from(map_err(&path, x));
-        let tx = self.store.conn.transaction().map_err(e)?;
-        tx.execute(
-            "INSERT INTO transitions (run_id, seq, from_state, to_state, t_unix_s, reason)
-             VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
-            params![
-                self.run_id,
-                t.seq,
-                t.from.as_str(),
-                t.to.as_str(),
-                t.t_s,
-                t.reason
-            ],
-        )
-        .map_err(e)?;
-        tx.execute(
-            "UPDATE runs SET state = ?2 WHERE id = ?1",
-            params![self.run_id, t.to.as_str()],
-        )
-        .map_err(e)?;
-        tx.commit().map_err(e)
+        Ok(self.store.append_transition(self.run_id, t)?)
     }
 
     fn balance_samples(&mut self, samples: &[BalanceReading]) -> Result<(), SinkError> {
-        let path = self.store.path.display().to_string();
-        let e = |x| SinkError::from(map_err(&path, x));
-        let tx = self.store.conn.transaction().map_err(e)?;
-        {
-            let mut st = tx
-                .prepare(
-                    "INSERT INTO balance_samples (run_id, t_unix_s, mass_g, stable)
-                     VALUES (?1, ?2, ?3, ?4)",
-                )
-                .map_err(e)?;
-            for s in samples {
-                st.execute(params![self.run_id, s.t_s, s.mass_g, s.stable])
-                    .map_err(e)?;
-            }
-        }
-        tx.commit().map_err(e)
+        Ok(self.store.append_balance(self.run_id, samples)?)
     }
 
     fn record(&mut self, record: &RunRecord) -> Result<(), SinkError> {
-        self.store
-            .record_run(self.run_id, record)
-            .map_err(SinkError::from)
+        Ok(self.store.record_run(self.run_id, record)?)
     }
 }
 

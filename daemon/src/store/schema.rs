@@ -2,7 +2,7 @@
 //! `i` to `i + 1`. Append new migrations; never edit an old one.
 
 /// The migrations, in order.
-pub const MIGRATIONS: &[&str] = &[V1, V2];
+pub const MIGRATIONS: &[&str] = &[V1, V2, V3];
 
 /// Schema version 1.
 const V1: &str = r#"
@@ -154,4 +154,18 @@ INSERT INTO control_requests_v2 (id, campaign_id, request, created_unix_s, handl
     SELECT id, campaign_id, request, created_unix_s, handled FROM control_requests;
 DROP TABLE control_requests;
 ALTER TABLE control_requests_v2 RENAME TO control_requests;
+"#;
+
+/// Schema version 3: how each run's excitation was measured (the full analysis of its capture,
+/// `measured_speed_rpm`, `excitation_method`) beside the closed loop's live estimates
+/// (`live_speed_rpm`, `live_amplitude_mm`), and where the lab conditions and the hopper charge
+/// came from (`entered` / `sensor`; `load cell` / `nominal`). Older runs keep NULL there.
+const V3: &str = r#"
+ALTER TABLE runs ADD COLUMN measured_speed_rpm REAL;
+ALTER TABLE runs ADD COLUMN excitation_method TEXT;
+ALTER TABLE runs ADD COLUMN live_speed_rpm REAL;
+ALTER TABLE runs ADD COLUMN live_amplitude_mm REAL;
+ALTER TABLE runs ADD COLUMN temperature_source TEXT;
+ALTER TABLE runs ADD COLUMN rh_source TEXT;
+ALTER TABLE runs ADD COLUMN hopper_charge_source TEXT;
 "#;
