@@ -74,6 +74,8 @@ pub fn footer(store: &Store, id: i64) -> String {
         "Data: database {} (campaign {id}); raw captures in {}\n  \
          rigd runs --db {db} --campaign {id}\n  \
          rigd export {id} --csv --db {db}\n  \
+         rigd export {id} --csv --series balance --db {db}   (or rate-curve)\n  \
+         rigd analyze <raw captures>/run-<run>-accel.jsonl   (a run's stored excitation)\n  \
          rigd stats --campaign {id} --db {db}\n",
         loc.database, loc.captures
     )

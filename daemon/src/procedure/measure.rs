@@ -173,3 +173,79 @@ pub fn quality_flags(r: &VibrationReport) -> Vec<String> {
     flags.extend(r.warnings.iter().map(|w| format!("analysis: {w}")));
     flags
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::{generate, SynthPreset};
+
+    fn capture_of(preset: SynthPreset, seconds: f64) -> Vec<u8> {
+        let mut spec = preset.spec();
+        spec.duration_s = seconds;
+        let synth = generate(&spec);
+        let mut header = CaptureHeader::new("imu");
+        header.rate_hz = Some(spec.nominal_rate_hz);
+        let mut c = RunCapture::new(&header);
+        for chunk in &synth.chunks {
+            c.chunk(chunk.t_host_s, &chunk.bytes);
+        }
+        assert_eq!(c.chunks(), synth.chunks.len());
+        c.finish().unwrap()
+    }
+
+    #[test]
+    fn the_measurement_is_the_analysis_of_the_capture() {
+        let bytes = capture_of(SynthPreset::High, 10.0);
+        let m = measure_capture("t", bytes.clone(), true);
+        let cap = capture::read_capture_bytes("t", &bytes, &ReadOptions::default()).unwrap();
+        let r = analysis::analyze(&cap.record, &AnalysisOptions::default()).unwrap();
+        let x = &m.excitation;
+        assert_eq!(x.amplitude_mm, Some(r.amplitude_mm));
+        assert_eq!(x.frequency_hz, Some(r.frequency_hz));
+        assert_eq!(x.speed_rpm, Some(r.speed_rpm));
+        assert_eq!(x.method.as_deref(), Some(METHOD));
+        assert!((r.amplitude_mm - 1.2).abs() < 0.012, "{}", r.amplitude_mm);
+        // The high preset clips its crest: flagged, with the analysis's share.
+        assert!(
+            x.quality_flags.iter().any(|f| f.starts_with("clipped: ")),
+            "{x:?}"
+        );
+        assert_eq!(m.files.len(), 2);
+        assert_eq!(
+            (m.files[0].kind.as_str(), m.files[0].extension.as_str()),
+            ("accel", "jsonl")
+        );
+        assert_eq!(m.files[0].bytes, bytes);
+        let report: serde_json::Value = serde_json::from_slice(&m.files[1].bytes).unwrap();
+        assert_eq!(report["amplitude_mm"].as_f64(), Some(r.amplitude_mm));
+    }
+
+    #[test]
+    fn no_tone_is_zero_without_vibration_and_unmeasured_with_it() {
+        let bytes = capture_of(SynthPreset::Still, 5.0);
+        let still = measure_capture("t", bytes.clone(), false);
+        assert_eq!(still.excitation.amplitude_mm, Some(0.0));
+        assert_eq!(still.excitation.speed_rpm, Some(0.0));
+        assert_eq!(still.excitation.frequency_hz, None);
+        assert!(still.excitation.quality_flags[0].starts_with("no vibration measured: "));
+        let shaken = measure_capture("t", bytes, true);
+        assert_eq!(shaken.excitation.amplitude_mm, None);
+        assert!(shaken.excitation.quality_flags[0].contains("no clear vibration tone"));
+        assert_eq!(
+            shaken.files.len(),
+            1,
+            "the capture is kept, there is no report"
+        );
+    }
+
+    #[test]
+    fn an_unreadable_capture_is_flagged_not_measured() {
+        let m = measure_capture("t", b"{\"capture\":\"rig-capture/1\"}\n".to_vec(), true);
+        assert_eq!(m.excitation.amplitude_mm, None);
+        assert!(
+            m.excitation.quality_flags[0].starts_with("capture unreadable: "),
+            "{:?}",
+            m.excitation.quality_flags
+        );
+    }
+}
