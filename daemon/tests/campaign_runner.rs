@@ -403,3 +403,49 @@ fn a_replicate_follows_the_protocol_and_collects_exactly_30_s() {
     assert!((a - 0.2).abs() < 0.02, "{a} mm");
     assert!(store.rate_curve(run_id).unwrap().len() >= 25);
 }
+
+/// A database made by an older rigd (schema 2) is migrated on the first write open, its data
+/// kept; reading commands refuse to migrate it.
+#[test]
+fn an_older_schema_is_migrated_keeping_its_data() {
+    use rig_daemon::store::schema::MIGRATIONS;
+    let path = temp_db("migrate");
+    {
+        let conn = rusqlite::Connection::open(&path).unwrap();
+        for (i, sql) in MIGRATIONS.iter().take(2).enumerate() {
+            conn.execute_batch(sql).unwrap();
+            conn.pragma_update(None, "user_version", i as i64 + 1)
+                .unwrap();
+        }
+        conn.execute_batch(
+            "INSERT INTO campaigns (id, name, created_unix_s, status, run_order, seed, replicates,
+                spec_toml, config_version, software_version, rig, rig_kind)
+             VALUES (1, 'old', 0, 'completed', 'listed', 7, 1, 'replicates = 1', 'fnv1a:0',
+                'rigd 0.0.1', 'sim', 'sim');",
+        )
+        .unwrap();
+    }
+    let err = Store::open_read(&path).unwrap_err().to_string();
+    assert!(err.contains("schema version 2 is older than"), "{err}");
+    let store = Store::open(&path).unwrap();
+    assert_eq!(store.schema_version().unwrap(), MIGRATIONS.len() as i64);
+    let c = store.campaign(1).unwrap();
+    assert_eq!((c.name.as_str(), c.seed), ("old", 7));
+    drop(store);
+    let conn = rusqlite::Connection::open(&path).unwrap();
+    let columns: Vec<String> = conn
+        .prepare("SELECT name FROM pragma_table_info('runs')")
+        .unwrap()
+        .query_map([], |r| r.get(0))
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .unwrap();
+    for col in [
+        "measured_speed_rpm",
+        "live_amplitude_mm",
+        "temperature_source",
+    ] {
+        assert!(columns.iter().any(|c| c == col), "no column {col}");
+    }
+    assert!(Store::open_read(&path).is_ok());
+}
