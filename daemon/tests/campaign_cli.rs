@@ -753,10 +753,27 @@ fn json_report_list_and_status() {
         "--seed",
         "3",
         "--json",
+        "--temperature-c",
+        "30",
         "--db",
         dbs,
     ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
+    // simple-sim has a lab sensor: its readings replace the entered 30 °C, and say so.
+    assert_eq!(
+        count(
+            &db,
+            "SELECT COUNT(*) FROM runs WHERE status = 'completed' AND (temperature_source != 'sensor'
+             OR rh_source != 'sensor' OR ABS(temperature_c - 21) > 3)"
+        ),
+        0
+    );
+    assert!(
+        count(
+            &db,
+            "SELECT COUNT(*) FROM runs WHERE temperature_source = 'sensor'"
+        ) >= 9
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["campaign"]["status"], "completed");
     assert_eq!(v["campaign"]["run_order"], "blocked");
