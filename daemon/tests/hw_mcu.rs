@@ -1,10 +1,11 @@
 //! The rig-MCU driver against the MCU emulator (which runs the protocol's reference model and
 //! so enforces the 500 ms heartbeat watchdog), in process and with a SIGKILLed rigd.
 
+use firmware_protocol::mcu::FaultKind;
 use rig_daemon::clock::{Clock, ClockMode};
 use rig_daemon::devices::mcu::McuLink;
 use rig_daemon::devices::speed_table::SpeedTable;
-use rig_daemon::devices::Motor;
+use rig_daemon::devices::{ErrorKind, Motor};
 use rig_daemon::emulators::{mcu, pty};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -119,6 +120,231 @@ fn mcu_stops_motor_within_500_ms_of_rigd_sigkill() {
         assert!(dt <= Duration::from_millis(520), "stopped {dt:?} after SIGKILL");
         assert!(dt >= Duration::from_millis(300), "stopped {dt:?} after SIGKILL: not the watchdog?");
         assert!(log.lock().unwrap().watchdog_trips >= 1);
+        drop(pair.slave_keepalive);
+    });
+}
+
+/// The emulator on a PTY with `control`, and the driver's link to it (keep the returned
+/// keep-alive end for the test's life).
+async fn open_link(
+    control: mcu::McuControl,
+) -> (
+    McuLink,
+    Arc<Mutex<mcu::McuLog>>,
+    Arc<Mutex<mcu::McuControl>>,
+    tokio_serial::SerialStream,
+) {
+    let pty::PtyPair {
+        master,
+        slave_keepalive,
+        path,
+    } = pty::open().unwrap();
+    let log = Arc::new(Mutex::new(mcu::McuLog::default()));
+    let ctl = Arc::new(Mutex::new(control));
+    tokio::spawn(mcu::run_with(master, Arc::clone(&log), Arc::clone(&ctl)));
+    let port = tokio_serial::SerialStream::open(&tokio_serial::new(&path, 115_200)).unwrap();
+    let link = McuLink::open(Box::new(port), "mcu pty".into(), Clock::real())
+        .await
+        .unwrap();
+    (link, log, ctl, slave_keepalive)
+}
+
+fn table() -> SpeedTable {
+    SpeedTable::new(vec![(0.0, 0.0), (1.0, 4000.0)])
+}
+
+#[test]
+fn mcu_is_lost_after_3_unacked_heartbeats_and_the_motor_stops() {
+    let rt = ClockMode::Real.runtime().unwrap();
+    rt.block_on(async {
+        let (link, log, ctl, _pair) = open_link(mcu::McuControl::default()).await;
+        let mut motor = link.motor(0.0, 1.0, 0.5, table());
+        motor.set_duty(0.5).await.unwrap();
+        assert!(link.health().is_ok());
+        // The MCU keeps hearing the host and obeying, but sends no Ack any more.
+        ctl.lock().unwrap().acks = false;
+        let muted = Instant::now();
+        while !link.is_lost() && muted.elapsed() < Duration::from_secs(2) {
+            tokio::time::sleep(Duration::from_millis(2)).await;
+        }
+        let t_lost = muted.elapsed();
+        assert!(link.is_lost(), "never declared lost");
+        // The three heartbeats after the last Ack go unanswered, the fourth is not sent.
+        assert!(
+            t_lost >= Duration::from_millis(200) && t_lost <= Duration::from_millis(500),
+            "lost after {t_lost:?}"
+        );
+        let e = link.health().unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::Lost);
+        assert!(e.to_string().contains("no Ack for 3 heartbeats"), "{e}");
+        // The host sent Stop when it declared the MCU lost: the motor is off at once.
+        assert!(wait_for(&log, Duration::from_millis(100), |d| d == 0).await);
+        assert_eq!(
+            log.lock().unwrap().watchdog_trips,
+            0,
+            "stopped by Stop, not the watchdog"
+        );
+        // No more heartbeats: an MCU that hears only part of the traffic trips its watchdog.
+        let beats = log.lock().unwrap().heartbeats();
+        tokio::time::sleep(Duration::from_millis(350)).await;
+        assert_eq!(log.lock().unwrap().heartbeats(), beats);
+        // Every motor call says so, with the same kind.
+        assert_eq!(
+            motor.set_duty(0.4).await.unwrap_err().kind(),
+            ErrorKind::Lost
+        );
+        assert_eq!(motor.duty().await.unwrap_err().kind(), ErrorKind::Lost);
+        assert_eq!(motor.stop().await.unwrap_err().kind(), ErrorKind::Lost);
+        assert_eq!(
+            tokio::time::timeout(Duration::from_millis(50), link.failed())
+                .await
+                .map(|e| e.kind()),
+            Ok(ErrorKind::Lost)
+        );
+        assert_eq!(duty_now(&log), 0);
+    });
+}
+
+#[test]
+fn a_silent_mcu_is_lost_and_its_watchdog_stops_the_motor() {
+    let rt = ClockMode::Real.runtime().unwrap();
+    rt.block_on(async {
+        let (link, log, ctl, _pair) = open_link(mcu::McuControl::default()).await;
+        let mut motor = link.motor(0.0, 1.0, 0.5, table());
+        motor.set_duty(0.6).await.unwrap();
+        // A pulled cable: nothing in, nothing out; the MCU's watchdog runs on.
+        ctl.lock().unwrap().silent = true;
+        let cut = Instant::now();
+        let e = tokio::time::timeout(Duration::from_secs(2), link.failed())
+            .await
+            .unwrap();
+        assert_eq!(e.kind(), ErrorKind::Lost);
+        assert!(
+            cut.elapsed() <= Duration::from_millis(500),
+            "{:?}",
+            cut.elapsed()
+        );
+        assert!(wait_for(&log, Duration::from_millis(800), |d| d == 0).await);
+        let stopped = log
+            .lock()
+            .unwrap()
+            .duty_changes
+            .last()
+            .map(|d| d.0)
+            .unwrap();
+        assert!(stopped.saturating_duration_since(cut) <= Duration::from_millis(560));
+        assert_eq!(log.lock().unwrap().watchdog_trips, 1);
+    });
+}
+
+#[test]
+fn mcu_faults_give_typed_errors_until_stop() {
+    let rt = ClockMode::Real.runtime().unwrap();
+    rt.block_on(async {
+        let (link, log, ctl, _pair) = open_link(mcu::McuControl::default()).await;
+        let mut motor = link.motor(0.0, 1.0, 0.5, table());
+        for (fault, kind) in [
+            (FaultKind::Overcurrent, ErrorKind::Overload),
+            (FaultKind::WatchdogExpired, ErrorKind::Timeout),
+            (FaultKind::Other(7), ErrorKind::Protocol),
+        ] {
+            motor.set_duty(0.5).await.unwrap();
+            ctl.lock().unwrap().inject_fault = Some(fault);
+            let e = tokio::time::timeout(Duration::from_secs(1), link.failed())
+                .await
+                .unwrap();
+            assert_eq!(e.kind(), kind, "{fault:?}: {e}");
+            assert!(wait_for(&log, Duration::from_millis(100), |d| d == 0).await);
+            // Latched: the motor cannot be restarted behind the operator's back.
+            assert_eq!(motor.set_duty(0.5).await.unwrap_err().kind(), kind);
+            assert_eq!(motor.duty().await.unwrap_err().kind(), kind);
+            // Stop clears it.
+            motor.stop().await.unwrap();
+            assert!(link.health().is_ok());
+        }
+        // Faults that are not motor stops do not latch.
+        ctl.lock().unwrap().inject_fault = Some(FaultKind::BadFrames(3));
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        assert_eq!(link.bad_frames_reported(), 3);
+        assert!(link.health().is_ok());
+        motor.set_duty(0.2).await.unwrap();
+        assert_eq!(duty_now(&log), 200);
+    });
+}
+
+#[test]
+fn refused_commands_are_typed_errors_and_change_nothing() {
+    let rt = ClockMode::Real.runtime().unwrap();
+    rt.block_on(async {
+        let (link, log, ctl, _pair) = open_link(mcu::McuControl::default()).await;
+        let mut motor = link.motor(0.0, 1.0, 0.5, table());
+        motor.set_duty(0.3).await.unwrap();
+        for (fault, kind) in [
+            (FaultKind::DutyOutOfRange, ErrorKind::InvalidArgument),
+            (FaultKind::WatchdogExpired, ErrorKind::Refused),
+            (FaultKind::ProtocolMismatch, ErrorKind::Protocol),
+            (FaultKind::Overcurrent, ErrorKind::Overload),
+        ] {
+            ctl.lock().unwrap().refuse_duty = Some(fault);
+            let e = motor.set_duty(0.8).await.unwrap_err();
+            assert_eq!(e.kind(), kind, "{fault:?}: {e}");
+            assert!(e.to_string().starts_with("mcu pty: the MCU refused"), "{e}");
+            assert_eq!(duty_now(&log), 300);
+            assert!((motor.duty().await.unwrap() - 0.3).abs() < 1e-9);
+        }
+        ctl.lock().unwrap().refuse_duty = None;
+        motor.set_duty(0.8).await.unwrap();
+        assert_eq!(duty_now(&log), 800);
+        // Stop is never refused.
+        ctl.lock().unwrap().refuse_duty = Some(FaultKind::DutyOutOfRange);
+        motor.stop().await.unwrap();
+        assert_eq!(duty_now(&log), 0);
+    });
+}
+
+#[test]
+fn rigd_record_aborts_with_the_mcu_error_when_the_mcu_is_lost() {
+    let rt = ClockMode::Real.runtime().unwrap();
+    rt.block_on(async {
+        let pair = pty::open().unwrap();
+        let log = Arc::new(Mutex::new(mcu::McuLog::default()));
+        let ctl = Arc::new(Mutex::new(mcu::McuControl::default()));
+        tokio::spawn(mcu::run_with(pair.master, Arc::clone(&log), Arc::clone(&ctl)));
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = dir.path().join("rig.toml");
+        std::fs::write(
+            &cfg,
+            format!("[devices.motor]\nbackend = \"mcu\"\nramp_s = 0.5\n\n[devices.mcu]\nport = \"{}\"\n", pair.path),
+        )
+        .unwrap();
+        let out = dir.path().join("run.jsonl");
+        let child = std::process::Command::new(env!("CARGO_BIN_EXE_rigd"))
+            .args(["record", "--rig", "hardware", "--config", cfg.to_str().unwrap(), "--seconds", "60", "--rpm", "3000", "--open-loop"])
+            .arg("--out")
+            .arg(&out)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let running = wait_for(&log, Duration::from_secs(20), |d| d >= 700).await;
+        assert!(running, "rigd never ran the motor");
+        ctl.lock().unwrap().acks = false;
+        let muted = Instant::now();
+        let o = tokio::task::spawn_blocking(move || child.wait_with_output())
+            .await
+            .unwrap()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{stderr}");
+        assert!(muted.elapsed() < Duration::from_secs(5), "took {:?}", muted.elapsed());
+        assert!(
+            stderr.contains("MCU lost") && stderr.contains("no Ack for 3 heartbeats"),
+            "{stderr}"
+        );
+        assert_eq!(duty_now(&log), 0);
+        // The capture up to the abort is kept and says why it ended.
+        let text = std::fs::read_to_string(&out).unwrap();
+        assert!(text.contains("MCU lost"), "{text}");
         drop(pair.slave_keepalive);
     });
 }

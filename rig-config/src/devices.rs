@@ -23,6 +23,13 @@
 //! backend = "mt-sics"       # sim | mt-sics | and | hx711 | mcu
 //! port = "/dev/ttyUSB1"
 //! baud = 9600
+//! # hx711 and mcu (load cells) instead:
+//! # calibration_g_per_count = 0.0021   # required: g per ADC count
+//! # tare_counts = 0                     # ADC counts at zero load (a tare replaces it)
+//! # stable_window_s = 1.0               # stability: the samples of the last second ...
+//! # stable_band_g = 0.1                 # ... span at most 0.1 g (and are at least 5)
+//! # spi_bus = 0                         # hx711 only: SPI bus 0 or 1
+//! # gain = 128                          # hx711 only: 128 or 64 (channel A), 32 (channel B)
 //!
 //! [devices.metering]
 //! backend = "sim"           # sim | mcu | none
@@ -191,13 +198,30 @@ pub enum BalanceBackend {
     Hx711 {
         /// SPI bus (0 or 1).
         spi_bus: u8,
-        /// Grams per ADC count.
-        calibration_g_per_count: f64,
-        /// ADC counts at zero load.
-        tare_counts: i32,
+        /// Gain and channel: 128 or 64 (channel A), 32 (channel B).
+        gain: u8,
+        /// Calibration, tare and stability.
+        load_cell: LoadCellConfig,
     },
-    /// The load-cell ADC of the rig microcontroller.
-    Mcu,
+    /// The load-cell ADC of the rig microcontroller (shares `[devices.mcu]` with the motor).
+    Mcu {
+        /// Calibration, tare and stability.
+        load_cell: LoadCellConfig,
+    },
+}
+
+/// A load cell's calibration, tare and stability criterion (backends `hx711` and `mcu`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoadCellConfig {
+    /// Grams per ADC count (finite, non-zero).
+    pub calibration_g_per_count: f64,
+    /// ADC counts at zero load.
+    pub tare_counts: i32,
+    /// Stability window, s: a reading is stable when the samples of the last `stable_window_s`
+    /// (at least 5) span at most `stable_band_g`.
+    pub stable_window_s: f64,
+    /// Largest spread of the window's masses for a stable reading, g.
+    pub stable_band_g: f64,
 }
 
 /// The metering-wheel drive.
@@ -283,8 +307,47 @@ struct RawBalance {
     port: Option<String>,
     baud: Option<u32>,
     spi_bus: Option<i64>,
+    gain: Option<i64>,
     calibration_g_per_count: Option<f64>,
     tare_counts: Option<i32>,
+    stable_window_s: Option<f64>,
+    stable_band_g: Option<f64>,
+}
+
+fn check_load_cell(backend: &str, b: &RawBalance) -> Result<LoadCellConfig, DeviceConfigError> {
+    let d = "balance";
+    let cal = b.calibration_g_per_count.ok_or_else(|| {
+        err(
+            d,
+            format!("backend {backend} needs `calibration_g_per_count` (g per ADC count)"),
+        )
+    })?;
+    if !cal.is_finite() || cal == 0.0 {
+        return Err(err(
+            d,
+            format!("calibration_g_per_count = {cal}: must be finite and non-zero"),
+        ));
+    }
+    let window = b.stable_window_s.unwrap_or(1.0);
+    if !window.is_finite() || !(0.05..=60.0).contains(&window) {
+        return Err(err(
+            d,
+            format!("stable_window_s = {window}: must be between 0.05 and 60 s"),
+        ));
+    }
+    let band = b.stable_band_g.unwrap_or(0.1);
+    if !band.is_finite() || band <= 0.0 {
+        return Err(err(
+            d,
+            format!("stable_band_g = {band}: must be a positive number of grams"),
+        ));
+    }
+    Ok(LoadCellConfig {
+        calibration_g_per_count: cal,
+        tare_counts: b.tare_counts.unwrap_or(0),
+        stable_window_s: window,
+        stable_band_g: band,
+    })
 }
 
 #[derive(Debug, Deserialize)]
@@ -390,25 +453,32 @@ impl RawDevices {
                             ))
                         }
                     };
-                    let cal = b.calibration_g_per_count.ok_or_else(|| {
-                        err(
-                            d,
-                            "backend hx711 needs `calibration_g_per_count` (g per ADC count)",
-                        )
-                    })?;
-                    if !cal.is_finite() || cal == 0.0 {
-                        return Err(err(
-                            d,
-                            format!("calibration_g_per_count = {cal}: must be finite and non-zero"),
-                        ));
-                    }
+                    let gain = match b.gain.unwrap_or(128) {
+                        g @ (128 | 64 | 32) => g as u8,
+                        g => {
+                            return Err(err(
+                                d,
+                                format!("gain = {g}: the HX711 has gains 128 and 64 (channel A) and 32 (channel B)"),
+                            ))
+                        }
+                    };
                     BalanceBackend::Hx711 {
                         spi_bus,
-                        calibration_g_per_count: cal,
-                        tare_counts: b.tare_counts.unwrap_or(0),
+                        gain,
+                        load_cell: check_load_cell("hx711", &b)?,
                     }
                 }
-                "mcu" => BalanceBackend::Mcu,
+                "mcu" => {
+                    if b.spi_bus.is_some() || b.gain.is_some() {
+                        return Err(err(
+                            d,
+                            "backend mcu: `spi_bus` and `gain` belong to the MCU's firmware, not to rigd's configuration",
+                        ));
+                    }
+                    BalanceBackend::Mcu {
+                        load_cell: check_load_cell("mcu", &b)?,
+                    }
+                }
                 other => {
                     return Err(unknown(
                         d,
@@ -440,7 +510,7 @@ impl RawDevices {
             });
         }
         let needs_mcu = out.motor.backend == MotorBackend::Mcu
-            || out.balance.backend == BalanceBackend::Mcu
+            || matches!(out.balance.backend, BalanceBackend::Mcu { .. })
             || out.metering.backend == MeteringBackend::Mcu;
         if needs_mcu && out.mcu.is_none() {
             return Err(err(
@@ -535,4 +605,107 @@ fn check_motor(m: RawMotor) -> Result<MotorConfig, DeviceConfigError> {
         ramp_s,
         speed_table,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn check(toml_text: &str) -> Result<DevicesConfig, DeviceConfigError> {
+        #[derive(Deserialize)]
+        struct Top {
+            devices: RawDevices,
+        }
+        let top: Top = toml::from_str(toml_text).map_err(|e| err("toml", e.to_string()))?;
+        top.devices.check()
+    }
+
+    #[test]
+    fn mcu_balance_shares_the_mcu_link_with_the_motor() {
+        let c = check(
+            "[devices.motor]\nbackend = \"mcu\"\n[devices.balance]\nbackend = \"mcu\"\n\
+             calibration_g_per_count = 0.01\ntare_counts = 1000\nstable_band_g = 0.2\n\
+             [devices.mcu]\nport = \"/dev/ttyACM0\"\n",
+        )
+        .unwrap();
+        assert_eq!(c.motor.backend, MotorBackend::Mcu);
+        assert_eq!(
+            c.balance.backend,
+            BalanceBackend::Mcu {
+                load_cell: LoadCellConfig {
+                    calibration_g_per_count: 0.01,
+                    tare_counts: 1000,
+                    stable_window_s: 1.0,
+                    stable_band_g: 0.2,
+                }
+            }
+        );
+        assert_eq!(c.mcu.map(|m| m.baud), Some(115_200));
+    }
+
+    #[test]
+    fn mcu_balance_needs_the_mcu_port_and_a_calibration() {
+        let e = check("[devices.balance]\nbackend = \"mcu\"\ncalibration_g_per_count = 0.01\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("devices.mcu:") && e.contains("port"), "{e}");
+        let e = check("[devices.balance]\nbackend = \"mcu\"\n[devices.mcu]\nport = \"/dev/x\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("devices.balance") && e.contains("calibration_g_per_count"),
+            "{e}"
+        );
+        let e = check(
+            "[devices.balance]\nbackend = \"mcu\"\ncalibration_g_per_count = 0.01\ngain = 64\n\
+             [devices.mcu]\nport = \"/dev/x\"\n",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("gain"), "{e}");
+    }
+
+    #[test]
+    fn hx711_gain_and_stability_are_checked() {
+        let c = check(
+            "[devices.balance]\nbackend = \"hx711\"\ncalibration_g_per_count = -0.002\ngain = 32\n\
+             spi_bus = 1\nstable_window_s = 0.5\n",
+        )
+        .unwrap();
+        match c.balance.backend {
+            BalanceBackend::Hx711 {
+                spi_bus,
+                gain,
+                load_cell,
+            } => {
+                assert_eq!((spi_bus, gain), (1, 32));
+                assert_eq!(load_cell.calibration_g_per_count, -0.002);
+                assert_eq!(load_cell.stable_window_s, 0.5);
+                assert_eq!(load_cell.stable_band_g, 0.1);
+                assert_eq!(load_cell.tare_counts, 0);
+            }
+            other => panic!("{other:?}"),
+        }
+        for (bad, what) in [
+            ("gain = 100", "gain = 100"),
+            ("spi_bus = 2", "spi_bus = 2"),
+            ("stable_window_s = 0.0", "stable_window_s"),
+            ("stable_band_g = -1.0", "stable_band_g"),
+            ("stable_band_g = nan", "stable_band_g"),
+        ] {
+            let e = check(&format!(
+                "[devices.balance]\nbackend = \"hx711\"\ncalibration_g_per_count = 0.01\n{bad}\n"
+            ))
+            .unwrap_err()
+            .to_string();
+            assert!(
+                e.contains("devices.balance") && e.contains(what),
+                "{bad}: {e}"
+            );
+        }
+        let e = check("[devices.balance]\nbackend = \"hx711\"\ncalibration_g_per_count = 0.0\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("non-zero"), "{e}");
+    }
 }

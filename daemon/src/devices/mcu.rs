@@ -1,12 +1,37 @@
-//! The rig microcontroller over a serial port: the motor PWM (and, in the message set, the
-//! load-cell ADC) behind `firmware_protocol::mcu`'s postcard + COBS + CRC frames.
+//! The rig microcontroller over a serial port: the motor PWM and the load-cell ADC behind
+//! `firmware_protocol::mcu`'s postcard + COBS + CRC frames.
 //!
-//! [`McuLink::open`] says `Hello`, checks the protocol version and starts one I/O task that
-//! writes queued messages, sends a `Heartbeat` every 100 ms (rig clock) and reads replies.
-//! The MCU stops the motor when heartbeats stop for 500 ms — so a SIGKILLed rigd, a hung
-//! runtime or a pulled cable stops the motor within half a second. Dropping every handle of the
-//! link ends the task after sending `Stop`.
+//! [`McuLink::open`] says `Hello` (again every 250 ms until the MCU answers, for boards that
+//! reset when the port opens), checks the protocol version and starts one I/O task that writes
+//! queued messages, sends a `Heartbeat` every 100 ms (rig clock) and reads replies. The MCU
+//! stops the motor when heartbeats stop for 500 ms — so a SIGKILLed rigd, a hung runtime or a
+//! pulled cable stops the motor within half a second. Dropping every handle of the link ends the
+//! task after sending `Stop`.
+//!
+//! # MCU lost
+//! Once the session is up (the MCU has answered `Version`), the I/O task checks at each
+//! heartbeat that at least one of the last [`LOST_AFTER_HEARTBEATS`] (3) heartbeats was
+//! acknowledged. When none was — 300 to 400 ms after the last `Ack` — the MCU is **lost**: the
+//! task sends `Stop` once and sends no more heartbeats, so that an MCU that still hears the host
+//! but cannot answer stops the motor at once, and one that hears nothing stops it by its own
+//! watchdog. From then on every call on the link fails with [`ErrorKind::Lost`] (the motor's
+//! state is unknown), [`McuLink::health`] reports it and [`McuLink::failed`] resolves, which is
+//! how the hardware rig aborts a run (`rig::hardware`). A closed port is lost the same way.
+//!
+//! # Faults
+//! `Fault { seq: Some(q) }` refuses command `q`: that command fails with a typed error
+//! (`DutyOutOfRange` → [`ErrorKind::InvalidArgument`], `ProtocolMismatch` →
+//! [`ErrorKind::Protocol`], `Overcurrent` → [`ErrorKind::Overload`], others →
+//! [`ErrorKind::Refused`]). An unasked fault that means the MCU stopped the motor on its own
+//! (`WatchdogExpired` → [`ErrorKind::Timeout`], `Overcurrent` → [`ErrorKind::Overload`],
+//! `ProtocolMismatch` → [`ErrorKind::Protocol`], `Other(_)` → [`ErrorKind::Protocol`]) is
+//! latched: the motor's `set_duty`/`duty` and [`McuLink::health`] fail with it until the motor
+//! is stopped with `stop()`. `LoadCellTimeout` makes the balance's next read fail with
+//! [`ErrorKind::Timeout`]; `BadFrames(n)` is logged and counted.
 
+use super::load_cell::{Calibration, CountsSample, Stability};
+use super::mcu_balance::McuBalance;
+use super::ramp::DutyLimits;
 use super::speed_table::SpeedTable;
 use super::witmotion_serial::Link;
 use super::{DeviceError, DeviceResult, ErrorKind, Motor, MotorStopper};
@@ -14,8 +39,9 @@ use crate::clock::Clock;
 use async_trait::async_trait;
 use firmware_protocol::mcu::{
     encode, FaultKind, FrameDecoder, HostToMcu, McuToHost, HEARTBEAT_INTERVAL_MS,
-    MAX_DUTY_PERMILLE, PROTOCOL_VERSION,
+    HEARTBEAT_TIMEOUT_MS, MAX_DUTY_PERMILLE, PROTOCOL_VERSION,
 };
+use std::collections::VecDeque;
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::{Arc, Mutex};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
@@ -23,16 +49,78 @@ use tokio::sync::{mpsc, Notify};
 
 /// How long a command may wait for its `Ack`, rig seconds.
 pub const ACK_TIMEOUT_S: f64 = 0.5;
+/// The MCU is lost when this many heartbeats in a row got no `Ack`.
+pub const LOST_AFTER_HEARTBEATS: usize = 3;
+/// How long [`McuLink::open`] waits for the MCU's `Version`, rig seconds.
+pub const OPEN_TIMEOUT_S: f64 = 2.0;
+/// Load-cell samples kept for the balance (about 100 s at 10 samples/s).
+pub const SAMPLE_BUFFER: usize = 1024;
 
 #[derive(Debug, Default)]
 struct Shared {
-    acked: Vec<u32>,
+    acked: VecDeque<u32>,
     refused: Vec<(u32, FaultKind)>,
-    faults: Vec<FaultKind>,
     version: Option<u16>,
     duty_permille: Option<u16>,
     watchdog_tripped: bool,
     closed: Option<String>,
+    lost: Option<String>,
+    motor_fault: Option<FaultKind>,
+    load_cell_fault: bool,
+    bad_frames_reported: u64,
+    samples: VecDeque<CountsSample>,
+    samples_total: u64,
+    last_sample_seq: Option<u32>,
+    lost_samples: u64,
+}
+
+/// The typed error for a fault the MCU sent on its own (`None`: not a motor stop).
+fn unasked_fault(kind: FaultKind) -> Option<(ErrorKind, String)> {
+    match kind {
+        FaultKind::WatchdogExpired => Some((
+            ErrorKind::Timeout,
+            format!("the MCU's watchdog stopped the motor: no heartbeat reached it for {HEARTBEAT_TIMEOUT_MS} ms (rigd stalled or the link lost bytes)"),
+        )),
+        FaultKind::Overcurrent => Some((
+            ErrorKind::Overload,
+            "the MCU stopped the motor: motor driver overcurrent (check the motor, its wiring and the supply)".into(),
+        )),
+        FaultKind::ProtocolMismatch => Some((
+            ErrorKind::Protocol,
+            format!("the MCU reports a protocol mismatch: it has no session of version {PROTOCOL_VERSION}"),
+        )),
+        FaultKind::Other(code) => Some((
+            ErrorKind::Protocol,
+            format!("the MCU stopped the motor: firmware fault code {code}"),
+        )),
+        FaultKind::LoadCellTimeout | FaultKind::DutyOutOfRange | FaultKind::BadFrames(_) => None,
+    }
+}
+
+/// The typed error for a refused command.
+fn refusal(kind: FaultKind) -> (ErrorKind, String) {
+    match kind {
+        FaultKind::DutyOutOfRange => (
+            ErrorKind::InvalidArgument,
+            format!("the MCU refused the duty: above {MAX_DUTY_PERMILLE} permille"),
+        ),
+        FaultKind::WatchdogExpired => (
+            ErrorKind::Refused,
+            format!("the MCU refused the command: its watchdog has expired (no heartbeat within {HEARTBEAT_TIMEOUT_MS} ms)"),
+        ),
+        FaultKind::ProtocolMismatch => (
+            ErrorKind::Protocol,
+            format!("the MCU refused the command: no session of protocol version {PROTOCOL_VERSION} (Hello)"),
+        ),
+        FaultKind::Overcurrent => (
+            ErrorKind::Overload,
+            "the MCU refused the command: motor driver overcurrent".into(),
+        ),
+        other => (
+            ErrorKind::Refused,
+            format!("the MCU refused the command: {other:?}"),
+        ),
+    }
 }
 
 /// An open session with the rig MCU; clone it to share.
@@ -58,6 +146,84 @@ fn lock(shared: &Mutex<Shared>) -> std::sync::MutexGuard<'_, Shared> {
     shared.lock().unwrap_or_else(|e| e.into_inner())
 }
 
+/// Take one decoded MCU message into the shared state.
+fn absorb(s: &mut Shared, m: McuToHost, now_s: f64, beats: &mut VecDeque<(u32, bool)>) {
+    match m {
+        McuToHost::Ack { seq } => {
+            if let Some(b) = beats.iter_mut().find(|b| b.0 == seq) {
+                b.1 = true;
+            }
+            s.acked.push_back(seq);
+            if s.acked.len() > 64 {
+                s.acked.pop_front();
+            }
+        }
+        McuToHost::Fault { kind, seq: Some(q) } => {
+            s.refused.push((q, kind));
+            if s.refused.len() > 64 {
+                s.refused.remove(0);
+            }
+        }
+        McuToHost::Fault { kind, seq: None } => match kind {
+            FaultKind::LoadCellTimeout => s.load_cell_fault = true,
+            FaultKind::BadFrames(n) => {
+                s.bad_frames_reported += u64::from(n);
+                tracing::warn!("rig MCU received {n} frames it could not decode");
+            }
+            other => {
+                if other == FaultKind::WatchdogExpired {
+                    s.watchdog_tripped = true;
+                }
+                if unasked_fault(other).is_some() && s.motor_fault.is_none() {
+                    s.motor_fault = Some(other);
+                }
+            }
+        },
+        McuToHost::Status {
+            duty_permille,
+            watchdog_tripped,
+        } => {
+            s.duty_permille = Some(duty_permille);
+            s.watchdog_tripped = watchdog_tripped;
+        }
+        McuToHost::Version {
+            protocol_version, ..
+        } => s.version = Some(protocol_version),
+        McuToHost::LoadCellSample {
+            seq,
+            raw_counts,
+            t_us,
+        } => {
+            let lost_before = match s.last_sample_seq {
+                Some(last) => {
+                    let gap = seq.wrapping_sub(last).wrapping_sub(1);
+                    // A counter that went back (MCU reset) is not a loss.
+                    if gap < 1 << 31 {
+                        gap
+                    } else {
+                        0
+                    }
+                }
+                None => 0,
+            };
+            s.lost_samples += u64::from(lost_before);
+            s.last_sample_seq = Some(seq);
+            s.load_cell_fault = false;
+            s.samples.push_back(CountsSample {
+                t_s: now_s,
+                counts: raw_counts,
+                seq: Some(seq),
+                device_t_us: Some(t_us),
+                lost_before,
+            });
+            if s.samples.len() > SAMPLE_BUFFER {
+                s.samples.pop_front();
+            }
+            s.samples_total += 1;
+        }
+    }
+}
+
 async fn io_task(
     link: Box<dyn Link>,
     mut rx: mpsc::UnboundedReceiver<HostToMcu>,
@@ -70,6 +236,9 @@ async fn io_task(
     let mut decoder: FrameDecoder<McuToHost> = FrameDecoder::new();
     let mut buf = [0u8; 256];
     let period_s = f64::from(HEARTBEAT_INTERVAL_MS) / 1000.0;
+    // The last heartbeats sent since the session is up: (seq, acknowledged).
+    let mut beats: VecDeque<(u32, bool)> = VecDeque::new();
+    let mut lost = false;
     // First heartbeat at once, so that it precedes any SetDuty on the wire.
     if let Ok(f) = encode(&HostToMcu::Heartbeat {
         seq: seq.fetch_add(1, Ordering::SeqCst),
@@ -101,10 +270,33 @@ async fn io_task(
                     }
                 }
             }
-            _ = clock.sleep_until_s(next_beat) => {
+            _ = clock.sleep_until_s(next_beat), if !lost => {
                 next_beat += period_s;
-                let hb = HostToMcu::Heartbeat { seq: seq.fetch_add(1, Ordering::SeqCst) };
-                if let Ok(f) = encode(&hb) {
+                let armed = lock(&shared).version.is_some();
+                if !armed {
+                    beats.clear();
+                } else if beats.len() >= LOST_AFTER_HEARTBEATS && beats.iter().all(|b| !b.1) {
+                    lost = true;
+                    lock(&shared).lost = Some(format!(
+                        "no Ack for {LOST_AFTER_HEARTBEATS} heartbeats in a row"
+                    ));
+                    notify.notify_waiters();
+                    tracing::error!("rig MCU lost: no Ack for {LOST_AFTER_HEARTBEATS} heartbeats; sending Stop and no more heartbeats");
+                    let stop = HostToMcu::Stop { seq: seq.fetch_add(1, Ordering::SeqCst) };
+                    if let Ok(f) = encode(&stop) {
+                        let _ = wr.write_all(f.as_bytes()).await;
+                        let _ = wr.flush().await;
+                    }
+                    continue;
+                }
+                let q = seq.fetch_add(1, Ordering::SeqCst);
+                if armed {
+                    beats.push_back((q, false));
+                    while beats.len() > LOST_AFTER_HEARTBEATS {
+                        beats.pop_front();
+                    }
+                }
+                if let Ok(f) = encode(&HostToMcu::Heartbeat { seq: q }) {
                     if let Err(e) = wr.write_all(f.as_bytes()).await {
                         fail(format!("write: {e}"));
                         return;
@@ -117,23 +309,12 @@ async fn io_task(
                     Err(e) => { fail(format!("read: {e}")); return; }
                     Ok(n) => n,
                 };
+                let now_s = clock.now_s();
                 let mut s = lock(&shared);
-                decoder.push(&buf[..n], |m| match m {
-                    Ok(McuToHost::Ack { seq }) => {
-                        s.acked.push(seq);
-                        if s.acked.len() > 64 { s.acked.remove(0); }
+                decoder.push(&buf[..n], |m| {
+                    if let Ok(m) = m {
+                        absorb(&mut s, m, now_s, &mut beats);
                     }
-                    Ok(McuToHost::Fault { kind, seq: Some(q) }) => s.refused.push((q, kind)),
-                    Ok(McuToHost::Fault { kind, seq: None }) => {
-                        if kind == FaultKind::WatchdogExpired { s.watchdog_tripped = true; }
-                        s.faults.push(kind);
-                    }
-                    Ok(McuToHost::Status { duty_permille, watchdog_tripped }) => {
-                        s.duty_permille = Some(duty_permille);
-                        s.watchdog_tripped = watchdog_tripped;
-                    }
-                    Ok(McuToHost::Version { protocol_version, .. }) => s.version = Some(protocol_version),
-                    Ok(McuToHost::LoadCellSample { .. }) | Err(_) => {}
                 });
                 drop(s);
                 notify.notify_waiters();
@@ -157,14 +338,16 @@ impl McuLink {
         Self::open(Box::new(port), name, clock).await
     }
 
-    /// Start a session over `link`: flush, `Hello`, wait for a `Version` of this protocol.
+    /// Start a session over `link`: flush, `Hello` (repeated every 250 ms), wait for a
+    /// `Version` of this protocol within [`OPEN_TIMEOUT_S`].
     pub async fn open(mut link: Box<dyn Link>, name: String, clock: Clock) -> DeviceResult<Self> {
-        let hello = encode(&HostToMcu::Hello {
+        let hello = HostToMcu::Hello {
             protocol_version: PROTOCOL_VERSION,
-        })
-        .map_err(|e| DeviceError::new(name.clone(), ErrorKind::Protocol, e.to_string()))?;
+        };
+        let frame = encode(&hello)
+            .map_err(|e| DeviceError::new(name.clone(), ErrorKind::Protocol, e.to_string()))?;
         let mut first = vec![0u8];
-        first.extend_from_slice(hello.as_bytes());
+        first.extend_from_slice(frame.as_bytes());
         link.write_all(&first)
             .await
             .map_err(|e| DeviceError::new(name.clone(), ErrorKind::Io, format!("write: {e}")))?;
@@ -185,7 +368,8 @@ impl McuLink {
             Arc::clone(&this.notify),
             clock,
         ));
-        let deadline = clock.now_s() + 1.0;
+        let deadline = clock.now_s() + OPEN_TIMEOUT_S;
+        let mut next_hello = clock.now_s() + 0.25;
         loop {
             let notified = this.notify.notified();
             {
@@ -201,10 +385,17 @@ impl McuLink {
                     return Err(this.err(ErrorKind::Disconnected, why.clone()));
                 }
             }
-            let left = deadline - clock.now_s();
-            if left <= 0.0 || clock.timeout(left, notified).await.is_none() {
-                return Err(this.err(ErrorKind::Timeout, "no Version reply to Hello within 1 s; is the MCU firmware running at this baud rate?"));
+            let now = clock.now_s();
+            if now >= deadline {
+                return Err(this.err(ErrorKind::Timeout, format!("no Version reply to Hello within {OPEN_TIMEOUT_S} s; is the MCU firmware running at this baud rate?")));
             }
+            if now >= next_hello {
+                next_hello = now + 0.25;
+                let _ = this.tx.send(hello);
+            }
+            let _ = clock
+                .timeout((deadline.min(next_hello) - now).max(0.0), notified)
+                .await;
         }
     }
 
@@ -212,12 +403,68 @@ impl McuLink {
         DeviceError::new(self.name.clone(), kind, detail)
     }
 
+    /// The link's name in errors, e.g. `mcu /dev/ttyACM0`.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn lost_error(&self, s: &Shared) -> Option<DeviceError> {
+        if let Some(why) = &s.lost {
+            return Some(self.err(
+                ErrorKind::Lost,
+                format!("MCU lost: {why}; rigd sent Stop and no more heartbeats, so its watchdog stops the motor within {HEARTBEAT_TIMEOUT_MS} ms; the motor's state is unknown"),
+            ));
+        }
+        s.closed.as_ref().map(|why| {
+            self.err(
+                ErrorKind::Lost,
+                format!("MCU lost: {why}; the motor's state is unknown (the MCU's watchdog stops it within {HEARTBEAT_TIMEOUT_MS} ms of the last heartbeat)"),
+            )
+        })
+    }
+
+    fn check(&self, s: &Shared) -> DeviceResult<()> {
+        if let Some(e) = self.lost_error(s) {
+            return Err(e);
+        }
+        match s.motor_fault.and_then(unasked_fault) {
+            Some((kind, detail)) => Err(self.err(kind, detail)),
+            None => Ok(()),
+        }
+    }
+
+    /// `Ok` while the session is up and no motor fault is latched; otherwise the typed error
+    /// ([`ErrorKind::Lost`] for a lost MCU or closed port, the fault's kind otherwise).
+    pub fn health(&self) -> DeviceResult<()> {
+        self.check(&lock(&self.shared))
+    }
+
+    /// Resolves with the error once [`McuLink::health`] fails (at once if it already does).
+    pub async fn failed(&self) -> DeviceError {
+        loop {
+            let notified = self.notify.notified();
+            if let Err(e) = self.health() {
+                return e;
+            }
+            notified.await;
+        }
+    }
+
+    /// Has the MCU been declared lost (or its port closed)?
+    pub fn is_lost(&self) -> bool {
+        let s = lock(&self.shared);
+        s.lost.is_some() || s.closed.is_some()
+    }
+
     /// Send a sequenced message and wait for its `Ack` (or its refusal).
     async fn command(&self, make: impl FnOnce(u32) -> HostToMcu) -> DeviceResult<()> {
+        if let Some(e) = self.lost_error(&lock(&self.shared)) {
+            return Err(e);
+        }
         let seq = self.seq.fetch_add(1, Ordering::SeqCst);
         self.tx
             .send(make(seq))
-            .map_err(|_| self.err(ErrorKind::Disconnected, "MCU link task has ended"))?;
+            .map_err(|_| self.err(ErrorKind::Lost, "MCU link task has ended"))?;
         let deadline = self.clock.now_s() + ACK_TIMEOUT_S;
         loop {
             let notified = self.notify.notified();
@@ -227,13 +474,11 @@ impl McuLink {
                     return Ok(());
                 }
                 if let Some((_, kind)) = s.refused.iter().find(|(q, _)| *q == seq) {
-                    return Err(self.err(
-                        ErrorKind::Refused,
-                        format!("MCU refused the command: {kind:?}"),
-                    ));
+                    let (k, detail) = refusal(*kind);
+                    return Err(self.err(k, detail));
                 }
-                if let Some(why) = &s.closed {
-                    return Err(self.err(ErrorKind::Disconnected, why.clone()));
+                if let Some(e) = self.lost_error(&s) {
+                    return Err(e);
                 }
             }
             let left = deadline - self.clock.now_s();
@@ -251,16 +496,63 @@ impl McuLink {
         lock(&self.shared).watchdog_tripped
     }
 
+    /// Load-cell samples received so far, and how many the MCU's counter says were lost.
+    pub fn load_cell_counts(&self) -> (u64, u64) {
+        let s = lock(&self.shared);
+        (s.samples_total, s.lost_samples)
+    }
+
+    /// Frames the MCU reported it could not decode (`Fault { BadFrames(n) }`, summed).
+    pub fn bad_frames_reported(&self) -> u64 {
+        lock(&self.shared).bad_frames_reported
+    }
+
+    /// The load-cell samples numbered `from..` (by arrival since open) that are still
+    /// buffered, appended to `out`, with the samples dropped from the buffer before them
+    /// counted into the first one's `lost_before`. Returns the next number to ask for, and
+    /// whether the MCU reported its ADC not ready since the last sample.
+    pub(crate) fn samples_since(&self, from: u64, out: &mut Vec<CountsSample>) -> (u64, bool) {
+        let s = lock(&self.shared);
+        let total = s.samples_total;
+        let oldest = total - s.samples.len() as u64;
+        if total > from {
+            let start = from.max(oldest);
+            let overrun = (start - from).min(u64::from(u32::MAX)) as u32;
+            for (k, smp) in s.samples.iter().skip((start - oldest) as usize).enumerate() {
+                let mut smp = *smp;
+                if k == 0 {
+                    smp.lost_before = smp.lost_before.saturating_add(overrun);
+                }
+                out.push(smp);
+            }
+        }
+        (total, s.load_cell_fault)
+    }
+
+    /// Notified whenever something arrives from the MCU (or the link fails).
+    pub(crate) fn notifier(&self) -> Arc<Notify> {
+        Arc::clone(&self.notify)
+    }
+
+    /// The rig clock the link runs on.
+    pub fn clock(&self) -> Clock {
+        self.clock
+    }
+
     /// The motor behind this MCU.
     pub fn motor(&self, duty_min: f64, duty_max: f64, ramp_s: f64, table: SpeedTable) -> McuMotor {
         McuMotor {
             link: self.clone(),
             duty: 0.0,
-            duty_min,
-            duty_max,
+            limits: DutyLimits::new(duty_min, duty_max),
             ramp_s,
             table,
         }
+    }
+
+    /// The balance on this MCU's load-cell samples (those arriving from now on).
+    pub fn balance(&self, calibration: Calibration, stability: Stability) -> McuBalance {
+        McuBalance::on_link(self.clone(), calibration, stability)
     }
 }
 
@@ -269,8 +561,7 @@ impl McuLink {
 pub struct McuMotor {
     link: McuLink,
     duty: f64,
-    duty_min: f64,
-    duty_max: f64,
+    limits: DutyLimits,
     ramp_s: f64,
     table: SpeedTable,
 }
@@ -282,18 +573,16 @@ impl Motor for McuMotor {
     }
 
     async fn set_duty(&mut self, duty: f64) -> DeviceResult<()> {
-        if !duty.is_finite() {
+        let Some(d) = self.limits.apply(duty) else {
             return Err(DeviceError::new(
                 self.name(),
                 ErrorKind::InvalidArgument,
                 "duty is not a number",
             ));
-        }
-        let d = if duty <= 0.0 {
-            0.0
-        } else {
-            duty.clamp(self.duty_min, self.duty_max)
         };
+        if d > 0.0 {
+            self.link.health()?;
+        }
         let permille = (d * f64::from(MAX_DUTY_PERMILLE)).round() as u16;
         self.link
             .command(|seq| HostToMcu::SetDuty {
@@ -305,26 +594,38 @@ impl Motor for McuMotor {
         Ok(())
     }
 
+    /// The duty last acknowledged; fails once the MCU is lost or stopped the motor itself.
     async fn duty(&mut self) -> DeviceResult<f64> {
+        self.link.health()?;
         Ok(self.duty)
     }
 
     fn duty_for_rpm(&self, rpm: f64) -> f64 {
-        let d = self.table.duty_for_rpm(rpm);
-        if d <= 0.0 {
-            0.0
-        } else {
-            d.clamp(self.duty_min, self.duty_max)
-        }
+        self.limits
+            .apply(self.table.duty_for_rpm(rpm))
+            .unwrap_or(0.0)
     }
 
     fn ramp_s(&self) -> f64 {
         self.ramp_s
     }
 
+    fn duty_limits(&self) -> DutyLimits {
+        self.limits
+    }
+
+    /// `Stop`, acknowledged: clears a latched motor fault. Once the MCU is lost this sends
+    /// `Stop` anyway and fails with [`ErrorKind::Lost`] (the stop cannot be confirmed).
     async fn stop(&mut self) -> DeviceResult<()> {
         self.duty = 0.0;
-        self.link.command(|seq| HostToMcu::Stop { seq }).await
+        if self.link.is_lost() {
+            let _ = self.link.tx.send(HostToMcu::Stop {
+                seq: self.link.seq.fetch_add(1, Ordering::SeqCst),
+            });
+        }
+        self.link.command(|seq| HostToMcu::Stop { seq }).await?;
+        lock(&self.link.shared).motor_fault = None;
+        Ok(())
     }
 
     fn stopper(&self) -> MotorStopper {

@@ -21,8 +21,12 @@
 //! - [`witmotion_serial`]: the WT9011DCL over a serial port (tokio-serial).
 //! - `witmotion_ble` (feature `ble`, on by default): the WT9011DCL-BT50 over BLE (btleplug).
 //! - [`balance_serial`]: MT-SICS and A&D balances over a serial port.
-//! - [`hx711`]: an HX711 load cell clocked by SPI (rppal).
-//! - [`mcu`]: the rig microcontroller (motor PWM behind a heartbeat watchdog).
+//! - [`hx711`]: an HX711 load cell clocked by SPI (rppal), its bit-level protocol behind a bus
+//!   trait.
+//! - [`mcu`]: the rig microcontroller (motor PWM behind a heartbeat watchdog, load-cell samples).
+//! - [`mcu_balance`]: the balance on the rig MCU's load-cell samples.
+//! - [`load_cell`]: calibration, tare and stability shared by the load-cell balances.
+//! - [`ramp`]: duty limits and the soft-start ramp shared by the motors.
 //! - [`speed_table`]: the duty-to-speed table of the motor.
 
 use crate::clock::Clock;
@@ -31,7 +35,10 @@ use std::sync::Arc;
 
 pub mod balance_serial;
 pub mod hx711;
+pub mod load_cell;
 pub mod mcu;
+pub mod mcu_balance;
+pub mod ramp;
 pub mod rpi_pwm;
 pub mod speed_table;
 #[cfg(feature = "ble")]
@@ -56,7 +63,7 @@ pub enum ErrorKind {
     Disconnected,
     /// No data for longer than the stale limit.
     Stale,
-    /// The balance is over its range.
+    /// The balance or load cell is over its range (or the motor driver reported overcurrent).
     Overload,
     /// The balance is under its range (pan removed).
     Underload,
@@ -68,6 +75,10 @@ pub enum ErrorKind {
     InvalidArgument,
     /// The device or backend cannot do this.
     Unsupported,
+    /// The device is gone for this session and is not reconnected: it stopped acknowledging
+    /// (the rig MCU: no `Ack` for 3 heartbeats in a row) or its link closed. What it drives is
+    /// in an unknown state (the MCU's own watchdog stops the motor); the run must abort.
+    Lost,
 }
 
 /// An error from a device: which device, what kind, and a one-line detail.
@@ -162,15 +173,21 @@ pub trait Motor: Send {
         2.0
     }
 
+    /// The duty range the motor runs in (the ramp's steps stay inside it).
+    fn duty_limits(&self) -> ramp::DutyLimits {
+        ramp::DutyLimits::new(0.0, 1.0)
+    }
+
     /// Stop the motor: duty 0. Always safe, idempotent, also when never started.
     async fn stop(&mut self) -> DeviceResult<()>;
 
     /// A synchronous stop handle for guards and signal handlers.
     fn stopper(&self) -> MotorStopper;
 
-    /// Set the target speed in r/min (0 = stop) with a soft-start ramp: the duty moves in steps
-    /// of 50 ms from where it is to the table's duty for `rpm`, at a rate of full scale per
-    /// [`Motor::ramp_s`]. Returns when the ramp is done. Stopping (`rpm == 0`) is immediate.
+    /// Set the target speed in r/min (0 = stop) with a soft-start ramp ([`ramp::Ramp`]): the
+    /// duty moves in steps of 50 ms from where it is to the table's duty for `rpm`, at a rate of
+    /// full scale per [`Motor::ramp_s`], inside [`Motor::duty_limits`]. Returns when the ramp
+    /// is done. Stopping (`rpm == 0`) is immediate.
     async fn set_target_rpm(&mut self, rpm: f64, clock: &Clock) -> DeviceResult<()> {
         if !rpm.is_finite() || rpm < 0.0 {
             return Err(DeviceError::new(
@@ -183,16 +200,10 @@ pub trait Motor: Send {
             return self.stop().await;
         }
         let target = self.duty_for_rpm(rpm);
-        let mut duty = self.duty().await?;
-        let step = 0.05 / self.ramp_s().max(0.05);
-        while (target - duty).abs() > 1e-9 {
-            duty = if target > duty {
-                (duty + step).min(target)
-            } else {
-                (duty - step).max(target)
-            };
+        let from = self.duty().await?;
+        for duty in ramp::Ramp::new(from, target, self.ramp_s(), self.duty_limits()) {
             self.set_duty(duty).await?;
-            clock.sleep_s(0.05).await;
+            clock.sleep_s(ramp::RAMP_STEP_S).await;
         }
         Ok(())
     }

@@ -1,25 +1,49 @@
 //! The vibration motor on a Raspberry Pi hardware PWM channel, through rppal.
 //!
 //! Off a Pi (or without `/sys/class/pwm`) opening fails with a [`ErrorKind::NotPresent`] error
-//! such as `motor backend rpi-pwm: this machine is not a Raspberry Pi (GPIO18)`. The channel is
-//! disabled on stop and on drop; against SIGKILL the shipped systemd unit's `ExecStopPost`
-//! disables it (see `daemon/systemd/`).
+//! such as `motor backend rpi-pwm: this machine is not a Raspberry Pi (GPIO18)`. The duty goes
+//! to 0 on stop, from the stopper (also through a lock poisoned by a panic), and on drop, which
+//! also disables the channel; against SIGKILL the shipped systemd unit's `ExecStopPost`
+//! disables it (see `daemon/systemd/`). The channel is behind [`PwmOutput`], so the tests run
+//! this driver on a recording fake.
 
+use super::ramp::DutyLimits;
 use super::speed_table::SpeedTable;
 use super::{DeviceError, DeviceResult, ErrorKind, Motor, MotorStopper};
 use async_trait::async_trait;
 use rppal::pwm::{Channel, Polarity, Pwm};
 use std::sync::{Arc, Mutex};
 
+/// The PWM channel under the motor: rppal's [`Pwm`] on a Pi, a recording fake in tests.
+/// Errors are one line saying what failed.
+pub trait PwmOutput: Send {
+    /// Set the duty cycle (0..=1).
+    fn set_duty_cycle(&self, duty: f64) -> Result<(), String>;
+    /// The duty cycle now set.
+    fn duty_cycle(&self) -> Result<f64, String>;
+    /// Disable the channel (output low).
+    fn disable(&self) -> Result<(), String>;
+}
+
+impl PwmOutput for Pwm {
+    fn set_duty_cycle(&self, duty: f64) -> Result<(), String> {
+        Pwm::set_duty_cycle(self, duty).map_err(|e| e.to_string())
+    }
+    fn duty_cycle(&self) -> Result<f64, String> {
+        Pwm::duty_cycle(self).map_err(|e| e.to_string())
+    }
+    fn disable(&self) -> Result<(), String> {
+        Pwm::disable(self).map_err(|e| e.to_string())
+    }
+}
+
 /// A motor on PWM0 (GPIO12/18) or PWM1 (GPIO13/19).
 pub struct RpiPwmMotor {
-    pwm: Arc<Mutex<Pwm>>,
+    pwm: Arc<Mutex<Box<dyn PwmOutput>>>,
     gpio: u8,
-    duty_min: f64,
-    duty_max: f64,
+    limits: DutyLimits,
     ramp_s: f64,
     table: SpeedTable,
-    duty: f64,
 }
 
 fn name(gpio: u8) -> String {
@@ -51,27 +75,51 @@ impl RpiPwmMotor {
             };
             DeviceError::new("motor backend rpi-pwm", ErrorKind::NotPresent, detail)
         })?;
-        Ok(Self {
-            pwm: Arc::new(Mutex::new(pwm)),
+        Ok(Self::with_output(
+            Box::new(pwm),
             gpio,
-            duty_min,
-            duty_max,
+            DutyLimits::new(duty_min, duty_max),
             ramp_s,
             table,
-            duty: 0.0,
-        })
+        ))
+    }
+
+    /// The motor on any [`PwmOutput`] (a fake in tests), routed to `gpio`.
+    pub fn with_output(
+        output: Box<dyn PwmOutput>,
+        gpio: u8,
+        limits: DutyLimits,
+        ramp_s: f64,
+        table: SpeedTable,
+    ) -> Self {
+        Self {
+            pwm: Arc::new(Mutex::new(output)),
+            gpio,
+            limits,
+            ramp_s,
+            table,
+        }
+    }
+
+    fn output(&self) -> DeviceResult<std::sync::MutexGuard<'_, Box<dyn PwmOutput>>> {
+        self.pwm
+            .lock()
+            .map_err(|_| DeviceError::new(name(self.gpio), ErrorKind::Io, "PWM handle poisoned"))
     }
 
     fn write(&mut self, duty: f64) -> DeviceResult<()> {
-        let pwm = self
-            .pwm
-            .lock()
-            .map_err(|_| DeviceError::new(name(self.gpio), ErrorKind::Io, "PWM handle poisoned"))?;
-        pwm.set_duty_cycle(duty).map_err(|e| {
-            DeviceError::new(name(self.gpio), ErrorKind::Io, format!("set duty: {e}"))
-        })?;
-        self.duty = duty;
-        Ok(())
+        self.output()?
+            .set_duty_cycle(duty)
+            .map_err(|e| DeviceError::new(name(self.gpio), ErrorKind::Io, format!("set duty: {e}")))
+    }
+}
+
+/// Stop through a possibly poisoned lock: a panic elsewhere must not keep the motor running.
+fn stop_output(pwm: &Mutex<Box<dyn PwmOutput>>, disable: bool) {
+    let p = pwm.lock().unwrap_or_else(|e| e.into_inner());
+    let _ = p.set_duty_cycle(0.0);
+    if disable {
+        let _ = p.disable();
     }
 }
 
@@ -82,42 +130,34 @@ impl Motor for RpiPwmMotor {
     }
 
     async fn set_duty(&mut self, duty: f64) -> DeviceResult<()> {
-        if !duty.is_finite() {
+        let Some(d) = self.limits.apply(duty) else {
             return Err(DeviceError::new(
                 self.name(),
                 ErrorKind::InvalidArgument,
                 "duty is not a number",
             ));
-        }
-        let d = if duty <= 0.0 {
-            0.0
-        } else {
-            duty.clamp(self.duty_min, self.duty_max)
         };
         self.write(d)
     }
 
     async fn duty(&mut self) -> DeviceResult<f64> {
-        let pwm = self
-            .pwm
-            .lock()
-            .map_err(|_| DeviceError::new(name(self.gpio), ErrorKind::Io, "PWM handle poisoned"))?;
-        pwm.duty_cycle().map_err(|e| {
+        self.output()?.duty_cycle().map_err(|e| {
             DeviceError::new(name(self.gpio), ErrorKind::Io, format!("read duty: {e}"))
         })
     }
 
     fn duty_for_rpm(&self, rpm: f64) -> f64 {
-        let d = self.table.duty_for_rpm(rpm);
-        if d <= 0.0 {
-            0.0
-        } else {
-            d.clamp(self.duty_min, self.duty_max)
-        }
+        self.limits
+            .apply(self.table.duty_for_rpm(rpm))
+            .unwrap_or(0.0)
     }
 
     fn ramp_s(&self) -> f64 {
         self.ramp_s
+    }
+
+    fn duty_limits(&self) -> DutyLimits {
+        self.limits
     }
 
     async fn stop(&mut self) -> DeviceResult<()> {
@@ -126,20 +166,13 @@ impl Motor for RpiPwmMotor {
 
     fn stopper(&self) -> MotorStopper {
         let pwm = Arc::clone(&self.pwm);
-        MotorStopper::new(move || {
-            if let Ok(p) = pwm.lock() {
-                let _ = p.set_duty_cycle(0.0);
-            }
-        })
+        MotorStopper::new(move || stop_output(&pwm, false))
     }
 }
 
 impl Drop for RpiPwmMotor {
     fn drop(&mut self) {
-        if let Ok(p) = self.pwm.lock() {
-            let _ = p.set_duty_cycle(0.0);
-            let _ = p.disable();
-        }
+        stop_output(&self.pwm, true);
     }
 }
 

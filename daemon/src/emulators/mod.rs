@@ -7,10 +7,13 @@
 //! - [`balance`]: MT-SICS and A&D balances with programmable mass, stability, overload and
 //!   refusals.
 //! - [`mcu`]: the rig microcontroller, running `firmware_protocol::mcu::McuModel` (so enforcing
-//!   the 500 ms heartbeat watchdog) on its own wall clock.
+//!   the 500 ms heartbeat watchdog) on its own wall clock, with load-cell samples of a
+//!   programmable mass and injectable faults (no `Ack`, silence, ADC not ready).
+//! - [`hx711`]: an HX711 chip behind the driver's bus trait, bit by bit.
 //! - [`pty`]: PTY pairs whose far end has a path that a driver (or a rigd process) can open.
 
 pub mod balance;
+pub mod hx711;
 pub mod mcu;
 pub mod pty;
 pub mod wt9011;

@@ -1,20 +1,33 @@
 //! The hardware rig: builds each device from the `[devices]` configuration. Devices whose
 //! backend is `sim` come from one simulated bench, so a half-real bench (say a real balance and
 //! a simulated motor) works too.
+//!
+//! # The MCU interlock
+//! The motor and the balance may share one rig-MCU link (backend `mcu`). When any device uses
+//! it, the accelerometer is wrapped in [`McuInterlock`]: its stream fails, with the MCU's own
+//! typed error, as soon as the MCU is lost ([`ErrorKind::Lost`]: no `Ack` for 3 heartbeats, port
+//! closed) or reports that it stopped the motor itself (watchdog, overcurrent). The accelerometer
+//! stream is what every run (`acquisition`, the campaign bench) waits on, and a stream error of
+//! these kinds is fatal there, so the run aborts, stops the motor and reports it, whatever the
+//! motor was doing.
 
 use super::sim::{SimBench, SimConfig};
 use super::Rig;
 use crate::clock::Clock;
 use crate::devices::balance_serial::{Dialect, SerialBalance};
-use crate::devices::hx711::Hx711;
+use crate::devices::hx711::{self, Gain};
+use crate::devices::load_cell::{Calibration, Stability};
 use crate::devices::mcu::McuLink;
 use crate::devices::rpi_pwm::RpiPwmMotor;
 use crate::devices::speed_table::SpeedTable;
 use crate::devices::witmotion_serial::Wt9011Serial;
 use crate::devices::{
-    Accelerometer, Balance, DeviceError, DeviceResult, ErrorKind, MeteringDrive, Motor,
+    AccelChunk, AccelInfo, AccelSettings, Accelerometer, Balance, DeviceError, DeviceResult,
+    ErrorKind, MeteringDrive, Motor,
 };
-use rig_config::devices::{AccelBackend, BalanceBackend, MeteringBackend, MotorBackend};
+use rig_config::devices::{
+    AccelBackend, BalanceBackend, LoadCellConfig, MeteringBackend, MotorBackend,
+};
 use rig_config::DevicesConfig;
 
 fn not_yet(device: &str, what: &str) -> DeviceError {
@@ -27,10 +40,10 @@ fn not_yet(device: &str, what: &str) -> DeviceError {
 
 /// Build the rig the configuration describes. Fails with the first device that cannot be opened.
 pub async fn build(cfg: &DevicesConfig, clock: Clock, seed: u64) -> DeviceResult<Rig> {
+    let uses_mcu = cfg.motor.backend == MotorBackend::Mcu
+        || matches!(cfg.balance.backend, BalanceBackend::Mcu { .. });
     let mcu = match &cfg.mcu {
-        Some(m) if cfg.motor.backend == MotorBackend::Mcu => {
-            Some(McuLink::open_port(&m.port, m.baud, clock).await?)
-        }
+        Some(m) if uses_mcu => Some(McuLink::open_port(&m.port, m.baud, clock).await?),
         _ => None,
     };
     let m = &cfg.motor;
@@ -114,17 +127,32 @@ pub async fn build(cfg: &DevicesConfig, clock: Clock, seed: u64) -> DeviceResult
         }
         BalanceBackend::Hx711 {
             spi_bus,
-            calibration_g_per_count,
-            tare_counts,
-        } => Box::new(Hx711::open(
-            *spi_bus,
-            *calibration_g_per_count,
-            *tare_counts,
-            clock,
-        )?),
-        BalanceBackend::Mcu => {
-            return Err(not_yet("balance backend mcu", "the MCU load-cell balance"))
+            gain,
+            load_cell,
+        } => {
+            let gain = Gain::from_factor(*gain).ok_or_else(|| {
+                DeviceError::new(
+                    hx711::NAME,
+                    ErrorKind::InvalidArgument,
+                    format!("gain {gain}: expected 128, 64 or 32"),
+                )
+            })?;
+            let (cal, stab) = load_cell_settings(load_cell);
+            Box::new(hx711::open(*spi_bus, gain, cal, stab, clock)?)
         }
+        BalanceBackend::Mcu { load_cell } => match &mcu {
+            Some(link) => {
+                let (cal, stab) = load_cell_settings(load_cell);
+                Box::new(link.balance(cal, stab))
+            }
+            None => {
+                return Err(DeviceError::new(
+                    "balance backend mcu",
+                    ErrorKind::NotPresent,
+                    "no [devices.mcu] port configured",
+                ))
+            }
+        },
         _ => {
             uses_sim = true;
             Box::new(sb)
@@ -143,6 +171,13 @@ pub async fn build(cfg: &DevicesConfig, clock: Clock, seed: u64) -> DeviceResult
             Box::new(sw)
         }
     };
+    let accelerometer: Box<dyn Accelerometer> = match &mcu {
+        Some(link) => Box::new(McuInterlock {
+            inner: accelerometer,
+            link: link.clone(),
+        }),
+        None => accelerometer,
+    };
     Ok(Rig {
         kind: "hardware",
         motor,
@@ -151,6 +186,59 @@ pub async fn build(cfg: &DevicesConfig, clock: Clock, seed: u64) -> DeviceResult
         metering,
         bench: uses_sim.then_some(bench),
     })
+}
+
+/// rig-config's load-cell settings as the driver's.
+fn load_cell_settings(c: &LoadCellConfig) -> (Calibration, Stability) {
+    (
+        Calibration {
+            g_per_count: c.calibration_g_per_count,
+            tare_counts: f64::from(c.tare_counts),
+        },
+        Stability {
+            window_s: c.stable_window_s,
+            band_g: c.stable_band_g,
+            ..Stability::default()
+        },
+    )
+}
+
+/// The accelerometer of a rig with an MCU: each call fails with the MCU's error once the MCU is
+/// lost or has stopped the motor on its own (see the module docs).
+pub struct McuInterlock {
+    /// The accelerometer.
+    pub inner: Box<dyn Accelerometer>,
+    /// The MCU link to watch.
+    pub link: McuLink,
+}
+
+#[async_trait::async_trait]
+impl Accelerometer for McuInterlock {
+    fn name(&self) -> String {
+        self.inner.name()
+    }
+    async fn connect(&mut self) -> DeviceResult<()> {
+        self.link.health()?;
+        self.inner.connect().await
+    }
+    async fn configure(&mut self, wanted: AccelSettings) -> DeviceResult<AccelSettings> {
+        self.link.health()?;
+        self.inner.configure(wanted).await
+    }
+    async fn next_chunk(&mut self) -> DeviceResult<AccelChunk> {
+        self.link.health()?;
+        tokio::select! {
+            biased;
+            e = self.link.failed() => Err(e),
+            r = self.inner.next_chunk() => r,
+        }
+    }
+    async fn info(&mut self) -> DeviceResult<AccelInfo> {
+        self.inner.info().await
+    }
+    async fn disconnect(&mut self) -> DeviceResult<()> {
+        self.inner.disconnect().await
+    }
 }
 
 /// A metering wheel that rigd does not drive (set by hand): it keeps the speed it is told, so the

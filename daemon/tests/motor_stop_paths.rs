@@ -1,0 +1,292 @@
+//! The motor stops on every exit path — normal end of a run, a device error ending it, a panic
+//! unwinding through a `MotorGuard` — for the Pi's PWM backend (on a recording `PwmOutput`, as
+//! there is no Pi in CI) and the rig-MCU backend (over the MCU emulator on a PTY).
+
+use async_trait::async_trait;
+use rig_daemon::acquisition::{self, RecordPlan};
+use rig_daemon::clock::{Clock, ClockMode};
+use rig_daemon::devices::mcu::McuLink;
+use rig_daemon::devices::ramp::DutyLimits;
+use rig_daemon::devices::rpi_pwm::{PwmOutput, RpiPwmMotor};
+use rig_daemon::devices::speed_table::SpeedTable;
+use rig_daemon::devices::{
+    AccelChunk, AccelInfo, AccelSettings, Accelerometer, DeviceError, DeviceResult, ErrorKind,
+    Motor, MotorGuard,
+};
+use rig_daemon::emulators::{mcu, pty};
+use rig_daemon::rig::{sim, Rig};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// What the fake PWM channel saw.
+#[derive(Debug, Default)]
+struct PwmLog {
+    duty: f64,
+    max_duty: f64,
+    writes: u32,
+    disabled: bool,
+}
+
+struct FakePwm(Arc<Mutex<PwmLog>>);
+
+impl PwmOutput for FakePwm {
+    fn set_duty_cycle(&self, duty: f64) -> Result<(), String> {
+        let mut l = self.0.lock().map_err(|_| "poisoned")?;
+        l.duty = duty;
+        l.max_duty = l.max_duty.max(duty);
+        l.writes += 1;
+        Ok(())
+    }
+    fn duty_cycle(&self) -> Result<f64, String> {
+        Ok(self.0.lock().map_err(|_| "poisoned")?.duty)
+    }
+    fn disable(&self) -> Result<(), String> {
+        self.0.lock().map_err(|_| "poisoned")?.disabled = true;
+        Ok(())
+    }
+}
+
+fn table() -> SpeedTable {
+    SpeedTable::new(rig_config::devices::default_speed_table())
+}
+
+fn pi_motor() -> (RpiPwmMotor, Arc<Mutex<PwmLog>>) {
+    let log = Arc::new(Mutex::new(PwmLog::default()));
+    let motor = RpiPwmMotor::with_output(
+        Box::new(FakePwm(Arc::clone(&log))),
+        18,
+        DutyLimits::new(0.05, 0.95),
+        0.5,
+        table(),
+    );
+    (motor, log)
+}
+
+/// The simulated accelerometer, failing with a protocol error after `ok_chunks` chunks.
+struct FailingAccel {
+    inner: Box<dyn Accelerometer>,
+    ok_chunks: u32,
+}
+
+#[async_trait]
+impl Accelerometer for FailingAccel {
+    fn name(&self) -> String {
+        "accelerometer that fails".into()
+    }
+    async fn connect(&mut self) -> DeviceResult<()> {
+        self.inner.connect().await
+    }
+    async fn configure(&mut self, w: AccelSettings) -> DeviceResult<AccelSettings> {
+        self.inner.configure(w).await
+    }
+    async fn next_chunk(&mut self) -> DeviceResult<AccelChunk> {
+        if self.ok_chunks == 0 {
+            return Err(DeviceError::new(
+                self.name(),
+                ErrorKind::Protocol,
+                "garbage on the line",
+            ));
+        }
+        self.ok_chunks -= 1;
+        self.inner.next_chunk().await
+    }
+    async fn info(&mut self) -> DeviceResult<AccelInfo> {
+        self.inner.info().await
+    }
+    async fn disconnect(&mut self) -> DeviceResult<()> {
+        self.inner.disconnect().await
+    }
+}
+
+fn plan(seconds: f64) -> RecordPlan {
+    RecordPlan {
+        seconds,
+        target_rpm: 3000.0,
+        closed_loop: false,
+        ..RecordPlan::default()
+    }
+}
+
+fn sim_rig(clock: Clock, motor: Box<dyn Motor>, failing_after: Option<u32>) -> Rig {
+    let bench = sim::SimBench::new(sim::SimConfig::default(), clock);
+    let (_motor, accel, balance, metering) = bench.devices();
+    let accelerometer: Box<dyn Accelerometer> = match failing_after {
+        Some(n) => Box::new(FailingAccel {
+            inner: Box::new(accel),
+            ok_chunks: n,
+        }),
+        None => Box::new(accel),
+    };
+    Rig {
+        kind: "sim",
+        motor,
+        accelerometer,
+        balance: Box::new(balance),
+        metering: Box::new(metering),
+        bench: Some(bench),
+    }
+}
+
+#[test]
+fn pi_motor_stops_at_the_normal_end_of_a_run() {
+    let rt = ClockMode::AsFastAsPossible.runtime().unwrap();
+    rt.block_on(async {
+        let clock = Clock::start(ClockMode::AsFastAsPossible);
+        let (motor, log) = pi_motor();
+        let mut rig = sim_rig(clock, Box::new(motor), None);
+        let dir = tempfile::tempdir().unwrap();
+        let (_tx, stop) = tokio::sync::watch::channel(false);
+        acquisition::record(
+            &mut rig,
+            &plan(3.0),
+            &dir.path().join("c.jsonl"),
+            clock,
+            stop,
+        )
+        .await
+        .unwrap();
+        let l = log.lock().unwrap();
+        assert!(l.max_duty > 0.6, "the motor ran: {l:?}");
+        assert_eq!(l.duty, 0.0);
+        drop(l);
+        drop(rig);
+        assert!(log.lock().unwrap().disabled, "drop disables the channel");
+    });
+}
+
+#[test]
+fn pi_motor_stops_when_a_device_error_ends_the_run() {
+    let rt = ClockMode::AsFastAsPossible.runtime().unwrap();
+    rt.block_on(async {
+        let clock = Clock::start(ClockMode::AsFastAsPossible);
+        let (motor, log) = pi_motor();
+        let mut rig = sim_rig(clock, Box::new(motor), Some(300));
+        let dir = tempfile::tempdir().unwrap();
+        let (_tx, stop) = tokio::sync::watch::channel(false);
+        let e = acquisition::record(
+            &mut rig,
+            &plan(30.0),
+            &dir.path().join("c.jsonl"),
+            clock,
+            stop,
+        )
+        .await
+        .unwrap_err();
+        assert!(e.to_string().contains("garbage on the line"), "{e}");
+        let l = log.lock().unwrap();
+        assert!(l.max_duty > 0.6, "the motor ran: {l:?}");
+        assert_eq!(l.duty, 0.0);
+    });
+}
+
+#[test]
+fn pi_motor_stops_when_a_panic_unwinds_through_its_guard() {
+    let (mut motor, log) = pi_motor();
+    let rt = ClockMode::AsFastAsPossible.runtime().unwrap();
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        rt.block_on(async {
+            let clock = Clock::start(ClockMode::AsFastAsPossible);
+            let _guard = MotorGuard::new(motor.stopper());
+            motor.set_target_rpm(3000.0, &clock).await.unwrap();
+            assert!(log.lock().unwrap().duty > 0.6);
+            panic!("bug in the middle of a run");
+        })
+    }));
+    assert!(result.is_err());
+    assert_eq!(log.lock().unwrap().duty, 0.0);
+    assert!(
+        !log.lock().unwrap().disabled,
+        "the stopper stops, drop disables"
+    );
+    drop(motor);
+    assert!(log.lock().unwrap().disabled);
+}
+
+async fn mcu_motor() -> (
+    Box<dyn Motor>,
+    McuLink,
+    Arc<Mutex<mcu::McuLog>>,
+    tokio_serial::SerialStream,
+) {
+    let pty::PtyPair {
+        master,
+        slave_keepalive,
+        path,
+    } = pty::open().unwrap();
+    let log = Arc::new(Mutex::new(mcu::McuLog::default()));
+    tokio::spawn(mcu::run(master, Arc::clone(&log)));
+    let port = tokio_serial::SerialStream::open(&tokio_serial::new(&path, 115_200)).unwrap();
+    let link = McuLink::open(Box::new(port), "mcu pty".into(), Clock::real())
+        .await
+        .unwrap();
+    let motor = Box::new(link.motor(0.0, 1.0, 0.3, table()));
+    (motor, link, log, slave_keepalive)
+}
+
+fn max_duty(log: &Arc<Mutex<mcu::McuLog>>) -> u16 {
+    log.lock()
+        .unwrap()
+        .duty_changes
+        .iter()
+        .map(|d| d.1)
+        .max()
+        .unwrap_or(0)
+}
+
+#[test]
+fn mcu_motor_stops_at_the_normal_end_and_on_an_error() {
+    let rt = ClockMode::Real.runtime().unwrap();
+    rt.block_on(async {
+        let clock = Clock::real();
+        for failing in [None, Some(20)] {
+            let (motor, _link, log, _keep) = mcu_motor().await;
+            let mut rig = sim_rig(clock, motor, failing);
+            let dir = tempfile::tempdir().unwrap();
+            let (_tx, stop) = tokio::sync::watch::channel(false);
+            let r = acquisition::record(
+                &mut rig,
+                &plan(2.0),
+                &dir.path().join("c.jsonl"),
+                clock,
+                stop,
+            )
+            .await;
+            assert_eq!(r.is_ok(), failing.is_none(), "{:?}", r.err());
+            assert!(max_duty(&log) > 700, "the motor ran");
+            // Stopped by rigd's Stop (not by the watchdog), before record returned.
+            let l = log.lock().unwrap();
+            assert_eq!(l.duty_now(), 0, "{failing:?}");
+            assert_eq!(l.watchdog_trips, 0);
+            assert!(l
+                .received
+                .iter()
+                .any(|m| matches!(m, firmware_protocol::mcu::HostToMcu::Stop { .. })));
+        }
+    });
+}
+
+#[test]
+fn mcu_motor_stops_when_a_panic_unwinds_through_its_guard() {
+    let rt = ClockMode::Real.runtime().unwrap();
+    rt.block_on(async {
+        let (mut motor, _link, log, _keep) = mcu_motor().await;
+        let task = tokio::spawn(async move {
+            let _guard = MotorGuard::new(motor.stopper());
+            motor.set_target_rpm(3000.0, &Clock::real()).await.unwrap();
+            panic!("bug in the middle of a run");
+        });
+        let joined = task.await;
+        assert!(joined.unwrap_err().is_panic());
+        let panicked = Instant::now();
+        while log.lock().unwrap().duty_now() != 0 && panicked.elapsed() < Duration::from_secs(1) {
+            tokio::time::sleep(Duration::from_millis(2)).await;
+        }
+        assert!(max_duty(&log) > 700, "the motor ran");
+        assert_eq!(log.lock().unwrap().duty_now(), 0);
+        assert!(
+            panicked.elapsed() < Duration::from_millis(200),
+            "stopped by the guard, not the watchdog"
+        );
+        assert_eq!(log.lock().unwrap().watchdog_trips, 0);
+    });
+}
