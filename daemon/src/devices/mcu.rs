@@ -253,6 +253,24 @@ async fn io_task(
     loop {
         tokio::select! {
             biased;
+            // Replies first: after a stall the Acks waiting in the port are read before
+            // the next heartbeat checks for them.
+            r = rd.read(&mut buf) => {
+                let n = match r {
+                    Ok(0) => { fail("link closed".into()); return; }
+                    Err(e) => { fail(format!("read: {e}")); return; }
+                    Ok(n) => n,
+                };
+                let now_s = clock.now_s();
+                let mut s = lock(&shared);
+                decoder.push(&buf[..n], |m| {
+                    if let Ok(m) = m {
+                        absorb(&mut s, m, now_s, &mut beats);
+                    }
+                });
+                drop(s);
+                notify.notify_waiters();
+            }
             msg = rx.recv() => {
                 let Some(msg) = msg else {
                     // Every handle dropped: stop the motor and end.
@@ -271,7 +289,9 @@ async fn io_task(
                 }
             }
             _ = clock.sleep_until_s(next_beat), if !lost => {
-                next_beat += period_s;
+                // Never catch up after a stall: a burst of heartbeats with no chance to read
+                // their Acks would look like a lost MCU.
+                next_beat = (next_beat + period_s).max(clock.now_s() + 0.5 * period_s);
                 let armed = lock(&shared).version.is_some();
                 if !armed {
                     beats.clear();
@@ -302,22 +322,6 @@ async fn io_task(
                         return;
                     }
                 }
-            }
-            r = rd.read(&mut buf) => {
-                let n = match r {
-                    Ok(0) => { fail("link closed".into()); return; }
-                    Err(e) => { fail(format!("read: {e}")); return; }
-                    Ok(n) => n,
-                };
-                let now_s = clock.now_s();
-                let mut s = lock(&shared);
-                decoder.push(&buf[..n], |m| {
-                    if let Ok(m) = m {
-                        absorb(&mut s, m, now_s, &mut beats);
-                    }
-                });
-                drop(s);
-                notify.notify_waiters();
             }
         }
     }
