@@ -133,7 +133,7 @@ pub async fn run_with<L: AsyncRead + AsyncWrite + Unpin>(
     let mut next_status = 1.0;
     let mut next_adc_fault = 0.0;
     let mut last_t = 0.0;
-    let mut rng = SplitMix64::new(0x4D43_55);
+    let mut rng = SplitMix64::new(0x004D_4355);
     let ctl = |f: &mut dyn FnMut(&mut McuControl)| {
         if let Ok(mut c) = control.lock() {
             f(&mut c)
