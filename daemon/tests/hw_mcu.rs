@@ -348,3 +348,76 @@ fn rigd_record_aborts_with_the_mcu_error_when_the_mcu_is_lost() {
         drop(pair.slave_keepalive);
     });
 }
+
+#[test]
+fn open_repeats_hello_for_an_mcu_that_boots_late_and_is_not_lost_meanwhile() {
+    let rt = ClockMode::Real.runtime().unwrap();
+    rt.block_on(async {
+        let pty::PtyPair {
+            master,
+            slave_keepalive: _keep,
+            path,
+        } = pty::open().unwrap();
+        let log = Arc::new(Mutex::new(mcu::McuLog::default()));
+        // Deaf for 0.6 s, as a board that resets when its port opens.
+        let ctl = Arc::new(Mutex::new(mcu::McuControl {
+            silent: true,
+            ..mcu::McuControl::default()
+        }));
+        tokio::spawn(mcu::run_with(master, Arc::clone(&log), Arc::clone(&ctl)));
+        let wake = {
+            let ctl = Arc::clone(&ctl);
+            tokio::spawn(async move {
+                tokio::time::sleep(Duration::from_millis(600)).await;
+                ctl.lock().unwrap().silent = false;
+            })
+        };
+        let port = tokio_serial::SerialStream::open(&tokio_serial::new(&path, 115_200)).unwrap();
+        let t = Instant::now();
+        let link = McuLink::open(Box::new(port), "mcu pty".into(), Clock::real())
+            .await
+            .unwrap();
+        assert!(
+            t.elapsed() >= Duration::from_millis(550),
+            "{:?}",
+            t.elapsed()
+        );
+        wake.await.unwrap();
+        // Six unanswered heartbeats went by before the session: they do not count.
+        assert!(link.health().is_ok());
+        let mut motor = link.motor(0.0, 1.0, 0.5, table());
+        motor.set_duty(0.4).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        assert!(link.health().is_ok());
+        assert_eq!(duty_now(&log), 400);
+        let hellos = log
+            .lock()
+            .unwrap()
+            .received
+            .iter()
+            .filter(|m| matches!(m, firmware_protocol::mcu::HostToMcu::Hello { .. }))
+            .count();
+        assert!(hellos >= 1);
+    });
+}
+
+#[test]
+fn open_times_out_on_a_port_with_no_mcu() {
+    let rt = ClockMode::Real.runtime().unwrap();
+    rt.block_on(async {
+        let pair = pty::open().unwrap();
+        // Nobody answers on the master end.
+        let port =
+            tokio_serial::SerialStream::open(&tokio_serial::new(&pair.path, 115_200)).unwrap();
+        let e = McuLink::open(Box::new(port), "mcu pty".into(), Clock::real())
+            .await
+            .unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::Timeout, "{e}");
+        assert!(
+            e.to_string()
+                .contains("no Version reply to Hello within 2 s"),
+            "{e}"
+        );
+        drop(pair);
+    });
+}

@@ -347,3 +347,57 @@ fn rigd_record_streams_the_mcu_balance() {
         drop(pair.slave_keepalive);
     });
 }
+
+#[test]
+fn rigd_devices_probes_the_mcu_motor_and_balance() {
+    let rt = ClockMode::Real.runtime().unwrap();
+    rt.block_on(async {
+        let pair = pty::open().unwrap();
+        let log = Arc::new(Mutex::new(mcu::McuLog::default()));
+        let ctl = Arc::new(Mutex::new(mcu::McuControl {
+            mass_g: 123.45,
+            ..mcu::McuControl::default()
+        }));
+        tokio::spawn(mcu::run_with(
+            pair.master,
+            Arc::clone(&log),
+            Arc::clone(&ctl),
+        ));
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = dir.path().join("rig.toml");
+        std::fs::write(
+            &cfg,
+            format!(
+                "[devices.motor]\nbackend = \"mcu\"\n[devices.balance]\nbackend = \"mcu\"\n\
+                 calibration_g_per_count = 0.01\ntare_counts = 1000\n\
+                 [devices.mcu]\nport = \"{}\"\n",
+                pair.path
+            ),
+        )
+        .unwrap();
+        let o = tokio::task::spawn_blocking(move || {
+            std::process::Command::new(env!("CARGO_BIN_EXE_rigd"))
+                .args(["devices", "--probe", "--config"])
+                .arg(&cfg)
+                .output()
+        })
+        .await
+        .unwrap()
+        .unwrap();
+        let stdout = String::from_utf8_lossy(&o.stdout);
+        assert!(
+            o.status.success(),
+            "{stdout}{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        assert!(
+            stdout.contains("probe motor          ok: motor backend mcu"),
+            "{stdout}"
+        );
+        assert!(
+            stdout.contains("probe balance        ok: 123.45 g"),
+            "{stdout}"
+        );
+        drop(pair.slave_keepalive);
+    });
+}
