@@ -642,3 +642,100 @@ impl Motor for McuMotor {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample(seq: u32) -> McuToHost {
+        McuToHost::LoadCellSample {
+            seq,
+            raw_counts: seq as i32,
+            t_us: u64::from(seq) * 100_000,
+        }
+    }
+
+    #[test]
+    fn sample_gaps_count_losses_but_wraps_and_resets_do_not() {
+        let mut s = Shared::default();
+        let mut beats = VecDeque::new();
+        for q in [7, 8, 11, 1011, 5, u32::MAX - 1, 0, 1] {
+            absorb(&mut s, sample(q), 0.0, &mut beats);
+        }
+        // 9, 10 and 12..=1010 lost; 5 after 1011 is an MCU reset, u32::MAX − 1 after 5 a reset
+        // too (a jump of over 2^31), and 0 after it wraps past u32::MAX, which is lost.
+        let lost: Vec<u32> = s.samples.iter().map(|x| x.lost_before).collect();
+        assert_eq!(lost, vec![0, 0, 2, 999, 0, 0, 1, 0]);
+        assert_eq!(s.lost_samples, 1002);
+        assert_eq!(s.samples_total, 8);
+    }
+
+    #[test]
+    fn acks_mark_heartbeats_and_faults_latch_only_motor_stops() {
+        let mut s = Shared::default();
+        let mut beats: VecDeque<(u32, bool)> = [(5, false), (6, false)].into_iter().collect();
+        absorb(&mut s, McuToHost::Ack { seq: 6 }, 0.0, &mut beats);
+        assert_eq!(beats, [(5, false), (6, true)]);
+        let unasked = |kind| McuToHost::Fault { kind, seq: None };
+        absorb(&mut s, unasked(FaultKind::BadFrames(4)), 0.0, &mut beats);
+        absorb(&mut s, unasked(FaultKind::LoadCellTimeout), 0.0, &mut beats);
+        assert_eq!(s.motor_fault, None);
+        assert!(s.load_cell_fault);
+        absorb(&mut s, unasked(FaultKind::Overcurrent), 0.0, &mut beats);
+        absorb(&mut s, unasked(FaultKind::WatchdogExpired), 0.0, &mut beats);
+        assert_eq!(
+            s.motor_fault,
+            Some(FaultKind::Overcurrent),
+            "the first one is kept"
+        );
+        assert!(s.watchdog_tripped);
+        absorb(&mut s, sample(1), 0.0, &mut beats);
+        assert!(!s.load_cell_fault, "a sample clears the ADC fault");
+        // A refusal is for its command only.
+        let refused = McuToHost::Fault {
+            kind: FaultKind::DutyOutOfRange,
+            seq: Some(9),
+        };
+        absorb(&mut s, refused, 0.0, &mut beats);
+        assert_eq!(s.refused, vec![(9, FaultKind::DutyOutOfRange)]);
+    }
+
+    #[test]
+    fn samples_since_reports_an_overrun_as_lost_samples() {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        rt.block_on(async {
+            let (tx, _rx) = mpsc::unbounded_channel();
+            let link = McuLink {
+                name: "mcu test".into(),
+                tx,
+                seq: Arc::new(AtomicU32::new(1)),
+                shared: Arc::new(Mutex::new(Shared::default())),
+                notify: Arc::new(Notify::new()),
+                clock: Clock::real(),
+            };
+            {
+                let mut s = lock(&link.shared);
+                let mut beats = VecDeque::new();
+                for q in 1..=(SAMPLE_BUFFER as u32 + 10) {
+                    absorb(&mut s, sample(q), 0.0, &mut beats);
+                }
+            }
+            let mut out = Vec::new();
+            let (next, fault) = link.samples_since(0, &mut out);
+            assert_eq!(next, SAMPLE_BUFFER as u64 + 10);
+            assert!(!fault);
+            assert_eq!(out.len(), SAMPLE_BUFFER);
+            assert_eq!(
+                out[0].lost_before, 10,
+                "10 samples fell out of the buffer unread"
+            );
+            assert_eq!(out[0].seq, Some(11));
+            out.clear();
+            assert_eq!(link.samples_since(next, &mut out).0, next);
+            assert!(out.is_empty());
+        });
+    }
+}
