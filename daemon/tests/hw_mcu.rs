@@ -302,8 +302,10 @@ fn refused_commands_are_typed_errors_and_change_nothing() {
     });
 }
 
-#[test]
-fn rigd_record_aborts_with_the_mcu_error_when_the_mcu_is_lost() {
+/// `rigd record` on the hardware rig (MCU motor, simulated accelerometer): after the motor is
+/// up, `fault` happens on the MCU; rigd must end with exit 1, an error containing every one of
+/// `expect`, the motor off and the capture kept with the reason.
+fn rigd_record_aborts_on(fault: fn(&mut mcu::McuControl), expect: &[&str]) {
     let rt = ClockMode::Real.runtime().unwrap();
     rt.block_on(async {
         let pair = pty::open().unwrap();
@@ -328,25 +330,44 @@ fn rigd_record_aborts_with_the_mcu_error_when_the_mcu_is_lost() {
             .unwrap();
         let running = wait_for(&log, Duration::from_secs(20), |d| d >= 700).await;
         assert!(running, "rigd never ran the motor");
-        ctl.lock().unwrap().acks = false;
-        let muted = Instant::now();
+        fault(&mut ctl.lock().unwrap());
+        let at = Instant::now();
         let o = tokio::task::spawn_blocking(move || child.wait_with_output())
             .await
             .unwrap()
             .unwrap();
         let stderr = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(1), "{stderr}");
-        assert!(muted.elapsed() < Duration::from_secs(5), "took {:?}", muted.elapsed());
-        assert!(
-            stderr.contains("MCU lost") && stderr.contains("no Ack for 3 heartbeats"),
-            "{stderr}"
-        );
+        assert!(at.elapsed() < Duration::from_secs(5), "took {:?}", at.elapsed());
+        for e in expect {
+            assert!(stderr.contains(e), "{e:?} not in {stderr}");
+        }
         assert_eq!(duty_now(&log), 0);
         // The capture up to the abort is kept and says why it ended.
         let text = std::fs::read_to_string(&out).unwrap();
-        assert!(text.contains("MCU lost"), "{text}");
+        assert!(text.contains(expect[0]), "{text}");
         drop(pair.slave_keepalive);
     });
+}
+
+#[test]
+fn rigd_record_aborts_with_the_mcu_error_when_the_mcu_is_lost() {
+    rigd_record_aborts_on(
+        |c| c.acks = false,
+        &[
+            "MCU lost",
+            "no Ack for 3 heartbeats",
+            "motor's state is unknown",
+        ],
+    );
+}
+
+#[test]
+fn rigd_record_aborts_when_the_mcu_stops_the_motor_on_a_fault() {
+    rigd_record_aborts_on(
+        |c| c.inject_fault = Some(FaultKind::Overcurrent),
+        &["the MCU stopped the motor: motor driver overcurrent"],
+    );
 }
 
 #[test]
