@@ -244,9 +244,19 @@ impl<S: CountsSource> LoadCellBalance<S> {
                 ),
             ));
         }
+        let mass_g = self.calibration.mass_g(s.counts);
+        if !mass_g.is_finite() {
+            return Err(self.err(
+                ErrorKind::InvalidArgument,
+                format!(
+                    "calibration {} g/count, tare {} counts: not finite numbers",
+                    self.calibration.g_per_count, self.calibration.tare_counts
+                ),
+            ));
+        }
         Ok(BalanceReading {
             t_s: s.t_s,
-            mass_g: self.calibration.mass_g(s.counts),
+            mass_g,
             stable: self.window.is_stable(self.calibration.g_per_count),
             raw: self.source.raw_text(s),
         })
