@@ -1,10 +1,11 @@
 //! The rig-MCU driver against the MCU emulator (which runs the protocol's reference model and
 //! so enforces the 500 ms heartbeat watchdog), in process and with a SIGKILLed rigd.
 
+use firmware_protocol::mcu::FaultKind;
 use rig_daemon::clock::{Clock, ClockMode};
 use rig_daemon::devices::mcu::McuLink;
 use rig_daemon::devices::speed_table::SpeedTable;
-use rig_daemon::devices::Motor;
+use rig_daemon::devices::{ErrorKind, Motor};
 use rig_daemon::emulators::{mcu, pty};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -120,5 +121,324 @@ fn mcu_stops_motor_within_500_ms_of_rigd_sigkill() {
         assert!(dt >= Duration::from_millis(300), "stopped {dt:?} after SIGKILL: not the watchdog?");
         assert!(log.lock().unwrap().watchdog_trips >= 1);
         drop(pair.slave_keepalive);
+    });
+}
+
+/// The emulator on a PTY with `control`, and the driver's link to it (keep the returned
+/// keep-alive end for the test's life).
+async fn open_link(
+    control: mcu::McuControl,
+) -> (
+    McuLink,
+    Arc<Mutex<mcu::McuLog>>,
+    Arc<Mutex<mcu::McuControl>>,
+    tokio_serial::SerialStream,
+) {
+    let pty::PtyPair {
+        master,
+        slave_keepalive,
+        path,
+    } = pty::open().unwrap();
+    let log = Arc::new(Mutex::new(mcu::McuLog::default()));
+    let ctl = Arc::new(Mutex::new(control));
+    tokio::spawn(mcu::run_with(master, Arc::clone(&log), Arc::clone(&ctl)));
+    let port = tokio_serial::SerialStream::open(&tokio_serial::new(&path, 115_200)).unwrap();
+    let link = McuLink::open(Box::new(port), "mcu pty".into(), Clock::real())
+        .await
+        .unwrap();
+    (link, log, ctl, slave_keepalive)
+}
+
+fn table() -> SpeedTable {
+    SpeedTable::new(vec![(0.0, 0.0), (1.0, 4000.0)])
+}
+
+#[test]
+fn mcu_is_lost_after_3_unacked_heartbeats_and_the_motor_stops() {
+    let rt = ClockMode::Real.runtime().unwrap();
+    rt.block_on(async {
+        let (link, log, ctl, _pair) = open_link(mcu::McuControl::default()).await;
+        let mut motor = link.motor(0.0, 1.0, 0.5, table());
+        motor.set_duty(0.5).await.unwrap();
+        assert!(link.health().is_ok());
+        // The MCU keeps hearing the host and obeying, but sends no Ack any more.
+        ctl.lock().unwrap().acks = false;
+        let muted = Instant::now();
+        while !link.is_lost() && muted.elapsed() < Duration::from_secs(2) {
+            tokio::time::sleep(Duration::from_millis(2)).await;
+        }
+        let t_lost = muted.elapsed();
+        assert!(link.is_lost(), "never declared lost");
+        // The three heartbeats after the last Ack go unanswered, the fourth is not sent.
+        assert!(
+            t_lost >= Duration::from_millis(200) && t_lost <= Duration::from_millis(500),
+            "lost after {t_lost:?}"
+        );
+        let e = link.health().unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::Lost);
+        assert!(e.to_string().contains("no Ack for 3 heartbeats"), "{e}");
+        // The host sent Stop when it declared the MCU lost: the motor is off at once.
+        assert!(wait_for(&log, Duration::from_millis(100), |d| d == 0).await);
+        assert_eq!(
+            log.lock().unwrap().watchdog_trips,
+            0,
+            "stopped by Stop, not the watchdog"
+        );
+        // No more heartbeats: an MCU that hears only part of the traffic trips its watchdog.
+        let beats = log.lock().unwrap().heartbeats();
+        tokio::time::sleep(Duration::from_millis(350)).await;
+        assert_eq!(log.lock().unwrap().heartbeats(), beats);
+        // Every motor call says so, with the same kind.
+        assert_eq!(
+            motor.set_duty(0.4).await.unwrap_err().kind(),
+            ErrorKind::Lost
+        );
+        assert_eq!(motor.duty().await.unwrap_err().kind(), ErrorKind::Lost);
+        assert_eq!(motor.stop().await.unwrap_err().kind(), ErrorKind::Lost);
+        assert_eq!(
+            tokio::time::timeout(Duration::from_millis(50), link.failed())
+                .await
+                .map(|e| e.kind()),
+            Ok(ErrorKind::Lost)
+        );
+        assert_eq!(duty_now(&log), 0);
+    });
+}
+
+#[test]
+fn a_silent_mcu_is_lost_and_its_watchdog_stops_the_motor() {
+    let rt = ClockMode::Real.runtime().unwrap();
+    rt.block_on(async {
+        let (link, log, ctl, _pair) = open_link(mcu::McuControl::default()).await;
+        let mut motor = link.motor(0.0, 1.0, 0.5, table());
+        motor.set_duty(0.6).await.unwrap();
+        // A pulled cable: nothing in, nothing out; the MCU's watchdog runs on.
+        ctl.lock().unwrap().silent = true;
+        let cut = Instant::now();
+        let e = tokio::time::timeout(Duration::from_secs(2), link.failed())
+            .await
+            .unwrap();
+        assert_eq!(e.kind(), ErrorKind::Lost);
+        assert!(
+            cut.elapsed() <= Duration::from_millis(500),
+            "{:?}",
+            cut.elapsed()
+        );
+        assert!(wait_for(&log, Duration::from_millis(800), |d| d == 0).await);
+        let stopped = log
+            .lock()
+            .unwrap()
+            .duty_changes
+            .last()
+            .map(|d| d.0)
+            .unwrap();
+        assert!(stopped.saturating_duration_since(cut) <= Duration::from_millis(560));
+        assert_eq!(log.lock().unwrap().watchdog_trips, 1);
+    });
+}
+
+#[test]
+fn mcu_faults_give_typed_errors_until_stop() {
+    let rt = ClockMode::Real.runtime().unwrap();
+    rt.block_on(async {
+        let (link, log, ctl, _pair) = open_link(mcu::McuControl::default()).await;
+        let mut motor = link.motor(0.0, 1.0, 0.5, table());
+        for (fault, kind) in [
+            (FaultKind::Overcurrent, ErrorKind::Overload),
+            (FaultKind::WatchdogExpired, ErrorKind::Timeout),
+            (FaultKind::Other(7), ErrorKind::Protocol),
+        ] {
+            motor.set_duty(0.5).await.unwrap();
+            ctl.lock().unwrap().inject_fault = Some(fault);
+            let e = tokio::time::timeout(Duration::from_secs(1), link.failed())
+                .await
+                .unwrap();
+            assert_eq!(e.kind(), kind, "{fault:?}: {e}");
+            assert!(wait_for(&log, Duration::from_millis(100), |d| d == 0).await);
+            // Latched: the motor cannot be restarted behind the operator's back.
+            assert_eq!(motor.set_duty(0.5).await.unwrap_err().kind(), kind);
+            assert_eq!(motor.duty().await.unwrap_err().kind(), kind);
+            // Stop clears it.
+            motor.stop().await.unwrap();
+            assert!(link.health().is_ok());
+        }
+        // Faults that are not motor stops do not latch.
+        ctl.lock().unwrap().inject_fault = Some(FaultKind::BadFrames(3));
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        assert_eq!(link.bad_frames_reported(), 3);
+        assert!(link.health().is_ok());
+        motor.set_duty(0.2).await.unwrap();
+        assert_eq!(duty_now(&log), 200);
+    });
+}
+
+#[test]
+fn refused_commands_are_typed_errors_and_change_nothing() {
+    let rt = ClockMode::Real.runtime().unwrap();
+    rt.block_on(async {
+        let (link, log, ctl, _pair) = open_link(mcu::McuControl::default()).await;
+        let mut motor = link.motor(0.0, 1.0, 0.5, table());
+        motor.set_duty(0.3).await.unwrap();
+        for (fault, kind) in [
+            (FaultKind::DutyOutOfRange, ErrorKind::InvalidArgument),
+            (FaultKind::WatchdogExpired, ErrorKind::Refused),
+            (FaultKind::ProtocolMismatch, ErrorKind::Protocol),
+            (FaultKind::Overcurrent, ErrorKind::Overload),
+        ] {
+            ctl.lock().unwrap().refuse_duty = Some(fault);
+            let e = motor.set_duty(0.8).await.unwrap_err();
+            assert_eq!(e.kind(), kind, "{fault:?}: {e}");
+            assert!(e.to_string().starts_with("mcu pty: the MCU refused"), "{e}");
+            assert_eq!(duty_now(&log), 300);
+            assert!((motor.duty().await.unwrap() - 0.3).abs() < 1e-9);
+        }
+        ctl.lock().unwrap().refuse_duty = None;
+        motor.set_duty(0.8).await.unwrap();
+        assert_eq!(duty_now(&log), 800);
+        // Stop is never refused.
+        ctl.lock().unwrap().refuse_duty = Some(FaultKind::DutyOutOfRange);
+        motor.stop().await.unwrap();
+        assert_eq!(duty_now(&log), 0);
+    });
+}
+
+/// `rigd record` on the hardware rig (MCU motor, simulated accelerometer): after the motor is
+/// up, `fault` happens on the MCU; rigd must end with exit 1, an error containing every one of
+/// `expect`, the motor off and the capture kept with the reason.
+fn rigd_record_aborts_on(fault: fn(&mut mcu::McuControl), expect: &[&str]) {
+    let rt = ClockMode::Real.runtime().unwrap();
+    rt.block_on(async {
+        let pair = pty::open().unwrap();
+        let log = Arc::new(Mutex::new(mcu::McuLog::default()));
+        let ctl = Arc::new(Mutex::new(mcu::McuControl::default()));
+        tokio::spawn(mcu::run_with(pair.master, Arc::clone(&log), Arc::clone(&ctl)));
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = dir.path().join("rig.toml");
+        std::fs::write(
+            &cfg,
+            format!("[devices.motor]\nbackend = \"mcu\"\nramp_s = 0.5\n\n[devices.mcu]\nport = \"{}\"\n", pair.path),
+        )
+        .unwrap();
+        let out = dir.path().join("run.jsonl");
+        let child = std::process::Command::new(env!("CARGO_BIN_EXE_rigd"))
+            .args(["record", "--rig", "hardware", "--config", cfg.to_str().unwrap(), "--seconds", "60", "--rpm", "3000", "--open-loop"])
+            .arg("--out")
+            .arg(&out)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let running = wait_for(&log, Duration::from_secs(20), |d| d >= 700).await;
+        assert!(running, "rigd never ran the motor");
+        fault(&mut ctl.lock().unwrap());
+        let at = Instant::now();
+        let o = tokio::task::spawn_blocking(move || child.wait_with_output())
+            .await
+            .unwrap()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{stderr}");
+        assert!(at.elapsed() < Duration::from_secs(5), "took {:?}", at.elapsed());
+        for e in expect {
+            assert!(stderr.contains(e), "{e:?} not in {stderr}");
+        }
+        assert_eq!(duty_now(&log), 0);
+        // The capture up to the abort is kept and says why it ended.
+        let text = std::fs::read_to_string(&out).unwrap();
+        assert!(text.contains(expect[0]), "{text}");
+        drop(pair.slave_keepalive);
+    });
+}
+
+#[test]
+fn rigd_record_aborts_with_the_mcu_error_when_the_mcu_is_lost() {
+    rigd_record_aborts_on(
+        |c| c.acks = false,
+        &[
+            "MCU lost",
+            "no Ack for 3 heartbeats",
+            "motor's state is unknown",
+        ],
+    );
+}
+
+#[test]
+fn rigd_record_aborts_when_the_mcu_stops_the_motor_on_a_fault() {
+    rigd_record_aborts_on(
+        |c| c.inject_fault = Some(FaultKind::Overcurrent),
+        &["the MCU stopped the motor: motor driver overcurrent"],
+    );
+}
+
+#[test]
+fn open_repeats_hello_for_an_mcu_that_boots_late_and_is_not_lost_meanwhile() {
+    let rt = ClockMode::Real.runtime().unwrap();
+    rt.block_on(async {
+        let pty::PtyPair {
+            master,
+            slave_keepalive: _keep,
+            path,
+        } = pty::open().unwrap();
+        let log = Arc::new(Mutex::new(mcu::McuLog::default()));
+        // Deaf for 0.6 s, as a board that resets when its port opens.
+        let ctl = Arc::new(Mutex::new(mcu::McuControl {
+            silent: true,
+            ..mcu::McuControl::default()
+        }));
+        tokio::spawn(mcu::run_with(master, Arc::clone(&log), Arc::clone(&ctl)));
+        let wake = {
+            let ctl = Arc::clone(&ctl);
+            tokio::spawn(async move {
+                tokio::time::sleep(Duration::from_millis(600)).await;
+                ctl.lock().unwrap().silent = false;
+            })
+        };
+        let port = tokio_serial::SerialStream::open(&tokio_serial::new(&path, 115_200)).unwrap();
+        let t = Instant::now();
+        let link = McuLink::open(Box::new(port), "mcu pty".into(), Clock::real())
+            .await
+            .unwrap();
+        assert!(
+            t.elapsed() >= Duration::from_millis(550),
+            "{:?}",
+            t.elapsed()
+        );
+        wake.await.unwrap();
+        // Six unanswered heartbeats went by before the session: they do not count.
+        assert!(link.health().is_ok());
+        let mut motor = link.motor(0.0, 1.0, 0.5, table());
+        motor.set_duty(0.4).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        assert!(link.health().is_ok());
+        assert_eq!(duty_now(&log), 400);
+        let hellos = log
+            .lock()
+            .unwrap()
+            .received
+            .iter()
+            .filter(|m| matches!(m, firmware_protocol::mcu::HostToMcu::Hello { .. }))
+            .count();
+        assert!(hellos >= 1);
+    });
+}
+
+#[test]
+fn open_times_out_on_a_port_with_no_mcu() {
+    let rt = ClockMode::Real.runtime().unwrap();
+    rt.block_on(async {
+        let pair = pty::open().unwrap();
+        // Nobody answers on the master end.
+        let port =
+            tokio_serial::SerialStream::open(&tokio_serial::new(&pair.path, 115_200)).unwrap();
+        let e = McuLink::open(Box::new(port), "mcu pty".into(), Clock::real())
+            .await
+            .unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::Timeout, "{e}");
+        assert!(
+            e.to_string()
+                .contains("no Version reply to Hello within 2 s"),
+            "{e}"
+        );
+        drop(pair);
     });
 }
