@@ -1,14 +1,15 @@
 //! The real serial drivers against the emulators on PTY pairs.
 
-use firmware_protocol::witmotion::{Frame, StreamDecoder};
+#[path = "support/accel_rig.rs"]
+mod accel_rig;
+
+use accel_rig::sim_rig_with;
 use rig_daemon::acquisition::{record, RecordPlan};
 use rig_daemon::clock::{Clock, ClockMode};
 use rig_daemon::devices::balance_serial::{Dialect, SerialBalance};
 use rig_daemon::devices::witmotion_serial::{Link, Opener, Wt9011Serial};
 use rig_daemon::devices::{AccelSettings, Accelerometer, Balance, ErrorKind};
 use rig_daemon::emulators::{balance, pty, wt9011};
-use rig_daemon::rig::sim::{SimBench, SimConfig};
-use rig_daemon::rig::Rig;
 use std::sync::{Arc, Mutex};
 
 /// An opener that opens whatever PTY path the harness offers now, through tokio-serial.
@@ -29,33 +30,7 @@ fn opener(path: Arc<Mutex<String>>) -> Opener {
 
 /// Yaw counters of every frame in the capture's imu lines.
 fn counters_in_capture(text: &str) -> Vec<i16> {
-    let mut dec = StreamDecoder::new();
-    let mut out = Vec::new();
-    for line in text.lines().skip(1) {
-        let v: serde_json::Value = serde_json::from_str(line).unwrap();
-        if v["dev"] == "imu" {
-            let bytes = rig_daemon::capture::rig::decode_hex(v["hex"].as_str().unwrap()).unwrap();
-            dec.push(&bytes, |f| {
-                if let Frame::Stream(s) = f {
-                    out.push(s.angle_raw[2])
-                }
-            });
-        }
-    }
-    out
-}
-
-fn sim_rig_with(accel: Box<dyn Accelerometer>, clock: Clock) -> Rig {
-    let bench = SimBench::new(SimConfig::default(), clock);
-    let (m, _, b, w) = bench.devices();
-    Rig {
-        kind: "hardware",
-        motor: Box::new(m),
-        accelerometer: accel,
-        balance: Box::new(b),
-        metering: Box::new(w),
-        bench: Some(bench),
-    }
+    accel_rig::imu_frames(text).1
 }
 
 #[test]
@@ -156,12 +131,46 @@ fn link_dropped_and_restored_reports_the_gap() {
     assert_eq!(summary.gaps.len(), 1, "{:?}", summary.gaps);
     let g = &summary.gaps[0];
     assert!(g.to_s - g.from_s >= 0.9 && g.to_s - g.from_s < 5.0, "{g:?}");
-    assert!(g.reason.contains("link lost"), "{g:?}");
+    assert!(g.reason.contains("link lost: link closed"), "{g:?}");
+    assert!(g.reconnect_attempts >= 1, "{g:?}");
+    // The sensor is estimated to have taken about 200 samples a second while the link was down.
+    let span_samples = (g.to_s - g.from_s) * 200.0;
+    assert!(
+        (g.missing_samples_est as f64 - span_samples).abs() < 0.2 * span_samples,
+        "{g:?}"
+    );
     let text = std::fs::read_to_string(&out).unwrap();
-    assert!(text.contains("\"event\":\"gap\""));
-    // After the reconnect the sensor was configured again and streams at 200 Hz.
+    let gap_events = accel_rig::events(&text, "gap");
+    assert_eq!(gap_events.len(), 1);
+    assert_eq!(gap_events[0]["next_index"], g.next_index);
+    assert_eq!(accel_rig::events(&text, "link lost").len(), 1);
+    assert_eq!(accel_rig::events(&text, "reconnected").len(), 1);
+    // The gap's position is the number of samples recorded before it.
+    let (sizes, _) = accel_rig::imu_frames(&text);
+    let times: Vec<f64> = accel_rig::lines(&text)
+        .iter()
+        .filter(|v| v["dev"] == "imu")
+        .filter_map(|v| v["t"].as_f64())
+        .collect();
+    let before: usize = sizes
+        .iter()
+        .zip(&times)
+        .filter(|(_, t)| **t < g.to_s)
+        .map(|(n, _)| n)
+        .sum();
+    assert_eq!(before as u64, g.next_index, "{g:?}");
+    // After the reconnect the sensor was configured again and streams at 200 Hz. This emulator
+    // keeps its count across the re-plug (the first port sent frames 0..=999) and the new port
+    // buffered what it sent before the driver opened it: the only frames missing are the last
+    // few written into the first port as it hung up, and the first one after the gap is 1000,
+    // at the gap's position.
     let c = counters_in_capture(&text);
     assert!(c.len() as f64 > 9.0 * 198.6, "{}", c.len());
+    let r = accel_rig::runs(&c);
+    assert_eq!(r.len(), 2, "{r:?}");
+    assert_eq!((r[1].0 as u64, r[1].1), (g.next_index, 1000), "{r:?} {g:?}");
+    assert!(999 - r[0].2 < 20, "{r:?}");
+    assert_eq!(summary.samples as usize, c.len());
 }
 
 #[test]

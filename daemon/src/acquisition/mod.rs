@@ -16,8 +16,8 @@
 use crate::capture::{CaptureHeader, CaptureWriter};
 use crate::clock::Clock;
 use crate::devices::{
-    AccelChunk, AccelSettings, Accelerometer, Balance, BalanceReading, DeviceError, DeviceResult,
-    ErrorKind, MotorGuard,
+    AccelChunk, AccelSample, AccelSettings, Accelerometer, Balance, BalanceReading, DeviceError,
+    DeviceResult, ErrorKind, MotorGuard,
 };
 use crate::rig::Rig;
 use serde::Serialize;
@@ -90,15 +90,129 @@ pub struct LiveEstimate {
     pub sample_rate_hz: f64,
 }
 
-/// A hole in the accelerometer stream.
+/// A hole in the accelerometer stream: the link was lost (and restored with backoff), or the
+/// sensor went silent for [`crate::devices::witmotion::STALE_AFTER_S`] or more.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Gap {
-    /// Last data before the gap, rig seconds.
+    /// Arrival of the last data before the gap, rig seconds of the run (0 when none came).
     pub from_s: f64,
-    /// First data after it.
+    /// Arrival of the first data after it (the run's end when none came).
     pub to_s: f64,
-    /// Why (`link lost`, `stale`).
+    /// Why (`link lost: …`, `stale: …`).
     pub reason: String,
+    /// Position of the first sample after the gap among the run's recorded samples (= samples
+    /// recorded before it; the capture's samples are numbered the same way).
+    pub next_index: u64,
+    /// Samples the sensor took in the gap that never arrived, estimated from the sample times
+    /// on either side at the nominal rate.
+    pub missing_samples_est: u64,
+    /// Reconnect attempts it took (0 when the stream resumed by itself).
+    pub reconnect_attempts: u32,
+}
+
+/// Opens a [`Gap`] when the link is lost or the stream goes stale and closes it at the next
+/// data, from what came before and after (times relative to the run start).
+#[derive(Debug, Clone)]
+struct GapTracker {
+    rate_hz: f64,
+    /// Driver index of the run's first recorded sample.
+    base_index: Option<u64>,
+    /// Arrival and estimated time of the last sample, and the run position after it.
+    last: Option<(f64, f64, u64)>,
+    /// Reason and reconnect attempts of the gap being in progress.
+    open: Option<(String, u32)>,
+}
+
+impl GapTracker {
+    fn new(rate_hz: f64) -> Self {
+        Self {
+            rate_hz,
+            base_index: None,
+            last: None,
+            open: None,
+        }
+    }
+
+    fn stale(&mut self) {
+        if self.open.is_none() {
+            self.open = Some((
+                format!(
+                    "stale: no data for {} s",
+                    crate::devices::witmotion::STALE_AFTER_S
+                ),
+                0,
+            ));
+        }
+    }
+
+    fn lost(&mut self, detail: &str) {
+        let attempts = self.open.as_ref().map_or(0, |o| o.1);
+        self.open = Some((format!("link lost: {detail}"), attempts));
+    }
+
+    fn attempts(&mut self, attempts: u32) {
+        if let Some(o) = self.open.as_mut() {
+            o.1 = attempts;
+        }
+    }
+
+    /// `samples` arrived at `t_s` (relative to the run start `t0_s`, which their times are not).
+    fn data(&mut self, t_s: f64, samples: &[AccelSample], t0_s: f64) -> Option<Gap> {
+        let (Some(first), Some(last)) = (samples.first(), samples.last()) else {
+            return None;
+        };
+        let base = *self.base_index.get_or_insert(first.index);
+        let at = first.index.saturating_sub(base);
+        let gap = self.open.take().map(|(reason, attempts)| {
+            self.close(t_s, Some(first.t_est_s - t0_s), at, reason, attempts)
+        });
+        self.last = Some((t_s, last.t_est_s - t0_s, last.index + 1 - base));
+        gap
+    }
+
+    /// The run ended at `end_s`: a gap still open ends there.
+    fn finish(&mut self, end_s: f64) -> Option<Gap> {
+        let next = self.last.map_or(0, |l| l.2);
+        self.open.take().map(|(reason, attempts)| {
+            self.close(
+                end_s,
+                None,
+                next,
+                format!("{reason} (not restored before the end of the run)"),
+                attempts,
+            )
+        })
+    }
+
+    fn close(
+        &self,
+        to_s: f64,
+        first_t_est_s: Option<f64>,
+        next_index: u64,
+        reason: String,
+        reconnect_attempts: u32,
+    ) -> Gap {
+        let (from_s, last_t_est) = self.last.map_or((0.0, None), |l| (l.0, Some(l.1)));
+        let span_s = match (last_t_est, first_t_est_s) {
+            (Some(a), Some(b)) => b - a,
+            (Some(a), None) => to_s - a,
+            (None, Some(b)) => b,
+            (None, None) => to_s,
+        };
+        let missing = (span_s * self.rate_hz).round() - 1.0;
+        Gap {
+            from_s,
+            to_s,
+            reason,
+            next_index,
+            missing_samples_est: if missing.is_finite() && missing > 0.0 {
+                missing as u64
+            } else {
+                0
+            },
+            reconnect_attempts,
+        }
+    }
 }
 
 /// What a run did.
@@ -197,10 +311,28 @@ impl Recorder {
     }
 }
 
+/// What the accelerometer task reports to the run loop (times: rig clock, not yet relative).
 enum AccelEvent {
     Chunk(AccelChunk),
-    Gap(Gap),
+    /// No samples for the stale limit.
     Stale(f64),
+    /// The link dropped; reconnecting.
+    LinkLost {
+        at_s: f64,
+        detail: String,
+    },
+    /// A reconnect attempt failed; the next comes after [`backoff_s`].
+    ReconnectFailed {
+        at_s: f64,
+        attempt: u32,
+        detail: String,
+    },
+    /// Connected and configured again after `attempts` attempts.
+    Reconnected {
+        at_s: f64,
+        attempts: u32,
+        settings: AccelSettings,
+    },
     Fatal(DeviceError),
 }
 
@@ -278,59 +410,84 @@ pub fn backoff_s(attempt: u32) -> f64 {
     (0.1 * 2f64.powi(attempt.min(10) as i32)).min(2.0)
 }
 
+/// Owns the accelerometer for the run: forwards chunks, and on a lost link disconnects,
+/// reconnects with [`backoff_s`] and configures `wanted` again, reporting each step.
 async fn accel_task(
     mut dev: Box<dyn Accelerometer>,
-    settings: AccelSettings,
+    wanted: AccelSettings,
     clock: Clock,
     tx: mpsc::Sender<AccelEvent>,
     mut quit: watch::Receiver<bool>,
 ) -> Box<dyn Accelerometer> {
-    let mut last_t = clock.now_s();
     loop {
         let next = tokio::select! {
             biased;
             _ = quit.changed() => break,
             r = dev.next_chunk() => r,
         };
-        match next {
-            Ok(c) => {
-                last_t = c.t_host_s;
-                if tx.send(AccelEvent::Chunk(c)).await.is_err() {
-                    break;
-                }
-            }
-            Err(e) if e.kind() == ErrorKind::Stale => {
-                if tx.send(AccelEvent::Stale(clock.now_s())).await.is_err() {
-                    break;
-                }
-            }
+        let event = match next {
+            Ok(c) => AccelEvent::Chunk(c),
+            Err(e) if e.kind() == ErrorKind::Stale => AccelEvent::Stale(clock.now_s()),
             Err(e) if e.kind() == ErrorKind::Disconnected => {
+                let lost = AccelEvent::LinkLost {
+                    at_s: clock.now_s(),
+                    detail: e.detail.clone(),
+                };
+                if tx.send(lost).await.is_err() {
+                    break;
+                }
                 let _ = dev.disconnect().await;
-                let mut attempt = 0;
-                loop {
+                let mut attempt = 0u32;
+                let settings = loop {
                     if tx.is_closed() || *quit.borrow() {
                         return dev;
                     }
-                    clock.sleep_s(backoff_s(attempt)).await;
-                    attempt += 1;
-                    if dev.connect().await.is_ok() && dev.configure(settings).await.is_ok() {
-                        break;
+                    tokio::select! {
+                        biased;
+                        _ = quit.changed() => return dev,
+                        _ = clock.sleep_s(backoff_s(attempt)) => {}
                     }
-                    let _ = dev.disconnect().await;
-                }
-                let gap = Gap {
-                    from_s: last_t,
-                    to_s: clock.now_s(),
-                    reason: format!("link lost: {}", e.detail),
+                    attempt += 1;
+                    let tried = {
+                        let tried = async {
+                            dev.connect().await?;
+                            dev.configure(wanted).await
+                        };
+                        tokio::select! {
+                            biased;
+                            _ = quit.changed() => None,
+                            r = tried => Some(r),
+                        }
+                    };
+                    let Some(tried) = tried else { return dev };
+                    match tried {
+                        Ok(s) => break s,
+                        Err(e) => {
+                            let _ = dev.disconnect().await;
+                            let failed = AccelEvent::ReconnectFailed {
+                                at_s: clock.now_s(),
+                                attempt,
+                                detail: e.to_string(),
+                            };
+                            if tx.send(failed).await.is_err() {
+                                return dev;
+                            }
+                        }
+                    }
                 };
-                if tx.send(AccelEvent::Gap(gap)).await.is_err() {
-                    break;
+                AccelEvent::Reconnected {
+                    at_s: clock.now_s(),
+                    attempts: attempt,
+                    settings,
                 }
             }
             Err(e) => {
                 let _ = tx.send(AccelEvent::Fatal(e)).await;
                 break;
             }
+        };
+        if tx.send(event).await.is_err() {
+            break;
         }
     }
     dev
@@ -451,7 +608,13 @@ async fn run(
     let accel = std::mem::replace(&mut rig.accelerometer, Box::new(InUse));
     let balance = std::mem::replace(&mut rig.balance, Box::new(InUse));
     let (quit_tx, quit_rx) = watch::channel(false);
-    let a_task = tokio::spawn(accel_task(accel, got, clock, atx, quit_rx.clone()));
+    let a_task = tokio::spawn(accel_task(
+        accel,
+        AccelSettings::RIG_DEFAULT,
+        clock,
+        atx,
+        quit_rx.clone(),
+    ));
     let b_task = tokio::spawn(balance_task(
         balance,
         plan.balance_period_s.max(0.01),
@@ -559,6 +722,7 @@ async fn run_loop(
         json!({"event": "ramp done", "duty": duty, "target_rpm": plan.target_rpm}),
     )?;
     let mut tacho = Tachometer::new(got.rate_hz);
+    let mut gaps = GapTracker::new(got.rate_hz);
     let mut next_tick = 1.0;
     let run_s = end_t - t0;
     let hard_stop = end_t + 3.0;
@@ -602,23 +766,40 @@ async fn run_loop(
                             // Arrived while the sensor was being configured, before the capture.
                             continue;
                         }
+                        if let Some(g) = gaps.data(t, &c.samples, t0) {
+                            report_gap(rec, &mut summary, warnings, g)?;
+                        }
                         rec.imu(t, &c.bytes)?;
                         summary.chunks += 1;
                         summary.samples += c.samples.len() as u64;
                         tacho.push(t, &c.samples);
                     }
-                    AccelEvent::Gap(g) => {
-                        let g = Gap { from_s: g.from_s - t0, to_s: g.to_s - t0, reason: g.reason };
-                        rec.other(g.to_s, "event", json!({"event": "gap", "from_s": g.from_s, "to_s": g.to_s, "detail": g.reason}))?;
-                        warnings.push(format!("accelerometer gap {:.3}–{:.3} s ({})", g.from_s, g.to_s, g.reason));
-                        summary.gaps.push(g);
-                    }
                     AccelEvent::Stale(t) => {
                         let t = t - t0;
-                        rec.other(t, "event", json!({"event": "stale", "detail": "no accelerometer data for 2 s"}))?;
-                        warnings.push(format!("accelerometer stale at {t:.3} s (no data for 2 s)"));
                         if t >= run_s {
                             break;
+                        }
+                        rec.other(t, "event", json!({"event": "stale", "detail": "no accelerometer data for 2 s"}))?;
+                        warnings.push(format!("accelerometer stale at {t:.3} s (no data for 2 s)"));
+                        gaps.stale();
+                    }
+                    AccelEvent::LinkLost { at_s, detail } => {
+                        let t = at_s - t0;
+                        rec.other(t, "event", json!({"event": "link lost", "detail": detail}))?;
+                        gaps.lost(&detail);
+                    }
+                    AccelEvent::ReconnectFailed { at_s, attempt, detail } => {
+                        rec.other(at_s - t0, "event", json!({"event": "reconnect failed", "attempt": attempt, "detail": detail, "next_backoff_s": backoff_s(attempt)}))?;
+                        gaps.attempts(attempt);
+                    }
+                    AccelEvent::Reconnected { at_s, attempts, settings } => {
+                        rec.other(at_s - t0, "event", json!({"event": "reconnected", "attempts": attempts, "rate_hz": settings.rate_hz, "bandwidth_hz": settings.bandwidth_hz}))?;
+                        gaps.attempts(attempts);
+                        if settings != got {
+                            warnings.push(format!(
+                                "accelerometer reads back {} Hz / {} Hz bandwidth after the reconnect at {:.3} s, {} Hz / {} Hz before",
+                                settings.rate_hz, settings.bandwidth_hz, at_s - t0, got.rate_hz, got.bandwidth_hz
+                            ));
                         }
                     }
                     AccelEvent::Fatal(e) => return Err(e.into()),
@@ -643,6 +824,9 @@ async fn run_loop(
             _ = clock.sleep_until_s(hard_stop) => break,
         }
     }
+    if let Some(g) = gaps.finish(run_s) {
+        report_gap(rec, &mut summary, warnings, g)?;
+    }
     let settled: Vec<f64> = summary
         .estimates
         .iter()
@@ -657,6 +841,34 @@ async fn run_loop(
             .reduce(f64::max);
     }
     Ok(summary)
+}
+
+/// Record a closed gap: an event line, a warning, and the summary's list.
+fn report_gap(
+    rec: &mut Recorder,
+    summary: &mut RecordSummary,
+    warnings: &mut Vec<String>,
+    g: Gap,
+) -> Result<(), AcquisitionError> {
+    rec.other(
+        g.to_s,
+        "event",
+        json!({
+            "event": "gap",
+            "from_s": g.from_s,
+            "to_s": g.to_s,
+            "detail": g.reason,
+            "next_index": g.next_index,
+            "missing_samples_est": g.missing_samples_est,
+            "reconnect_attempts": g.reconnect_attempts,
+        }),
+    )?;
+    warnings.push(format!(
+        "accelerometer gap {:.3}–{:.3} s, about {} samples missing before sample {}, {} reconnect attempts ({})",
+        g.from_s, g.to_s, g.missing_samples_est, g.next_index, g.reconnect_attempts, g.reason
+    ));
+    summary.gaps.push(g);
+    Ok(())
 }
 
 /// The second-`t_s` estimate and trim. The estimate is `None` when the analysis finds no tone
@@ -697,4 +909,72 @@ async fn tick(
         sample_rate_hz: fs,
     };
     Ok((estimate, no_tone))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::devices::witmotion::chunk_samples;
+
+    /// `n` samples from driver index `first`, the last arriving at `t_s` (200 Hz).
+    fn chunk(t_s: f64, first: u64, n: usize) -> Vec<AccelSample> {
+        chunk_samples(t_s, first, 200.0, &vec![[0, 0, 2048]; n])
+    }
+
+    #[test]
+    fn backoff_doubles_up_to_2_s() {
+        let b: Vec<f64> = (0..8).map(backoff_s).collect();
+        assert_eq!(b[..5], [0.1, 0.2, 0.4, 0.8, 1.6]);
+        assert!(b[5..].iter().all(|&x| x == 2.0));
+        assert_eq!(backoff_s(u32::MAX), 2.0);
+    }
+
+    #[test]
+    fn a_lost_link_is_one_gap_from_the_last_to_the_next_data() {
+        // The run starts at rig time 100 s; the driver had counted 7 samples before it.
+        let t0 = 100.0;
+        let mut g = GapTracker::new(200.0);
+        assert!(g.data(0.5, &chunk(100.5, 7, 4), t0).is_none());
+        assert!(g.data(0.52, &chunk(100.52, 11, 4), t0).is_none());
+        g.lost("link closed");
+        g.attempts(1);
+        g.attempts(3);
+        // Back about 1.5 s later: 300 samples at 200 Hz never came.
+        let gap = g.data(2.04, &chunk(102.04, 15, 4), t0).unwrap();
+        assert_eq!(gap.reason, "link lost: link closed");
+        assert_eq!((gap.from_s, gap.to_s), (0.52, 2.04));
+        assert_eq!(gap.next_index, 8, "8 samples recorded before it");
+        assert_eq!(gap.missing_samples_est, 300);
+        assert_eq!(gap.reconnect_attempts, 3);
+        assert!(g.data(2.06, &chunk(102.06, 19, 4), t0).is_none(), "closed");
+    }
+
+    #[test]
+    fn stale_then_lost_keeps_one_gap_and_an_open_one_ends_with_the_run() {
+        let mut g = GapTracker::new(200.0);
+        assert!(g.data(1.0, &chunk(1.0, 0, 2), 0.0).is_none());
+        g.stale();
+        g.stale();
+        g.lost("silent, and the device is gone from BlueZ");
+        g.attempts(2);
+        let gap = g.finish(10.0).unwrap();
+        assert_eq!(gap.next_index, 2);
+        assert!(
+            gap.reason.starts_with("link lost: silent"),
+            "{}",
+            gap.reason
+        );
+        assert!(gap
+            .reason
+            .ends_with("(not restored before the end of the run)"));
+        assert_eq!(gap.missing_samples_est, 1799);
+        assert!(g.finish(10.0).is_none());
+        // A stale stream that resumes by itself: no reconnect.
+        g.stale();
+        let gap = g.data(12.0, &chunk(12.0, 2, 1), 0.0).unwrap();
+        assert!(gap.reason.starts_with("stale: no data for 2 s"));
+        assert_eq!(gap.reconnect_attempts, 0);
+        // Empty chunks change nothing.
+        assert!(g.data(13.0, &[], 0.0).is_none());
+    }
 }

@@ -34,6 +34,7 @@ pub mod hx711;
 pub mod mcu;
 pub mod rpi_pwm;
 pub mod speed_table;
+pub mod witmotion;
 #[cfg(feature = "ble")]
 pub mod witmotion_ble;
 pub mod witmotion_serial;

@@ -1,51 +1,65 @@
 //! The WT9011DCL-BT50 over BLE, through btleplug (BlueZ over D-Bus on Linux).
 //!
-//! Connect: first adapter, scan until a peripheral matches the configured address and/or a
-//! local name starting with the prefix (default `WT`), connect, discover services, then find the
-//! notify characteristic (0xFFE4) and the write characteristic (0xFFE9) of service 0xFFE5 by
-//! their 16-bit part only (some units use the base `…9a34fb`, not the Bluetooth `…9b34fb`).
-//! Every BLE call runs under a timeout ([`BLE_CALL_TIMEOUT_S`], scan [`SCAN_TIMEOUT_S`]):
-//! bluez-async's own are 30 s. One notification carries 1–4 `55 61` frames; register replies
-//! (`55 71`) arrive on the same characteristic. The notification stream ending is
-//! [`ErrorKind::Disconnected`]; no notification for 2 s is [`ErrorKind::Stale`].
+//! This module is only the byte transport ([`BleTransport`]); the sensor's conversation
+//! (configure, register reads, stale timeout) is the shared [`WitMotionSession`] of
+//! [`super::witmotion`].
+//!
+//! Open: the first adapter (kept for later reconnects: each btleplug manager holds a D-Bus
+//! connection), which must be powered; scan until a peripheral matches the configured address
+//! and/or a local name starting with the prefix (default `WT`), for at most the scan timeout
+//! ([`SCAN_TIMEOUT_S`] unless set); connect, discover services, then find the notify
+//! characteristic (0xFFE4) and the write characteristic (0xFFE9) of service 0xFFE5 by their
+//! 16-bit part only (some units use the base `…9a34fb`, not the Bluetooth `…9b34fb`), and
+//! subscribe. Every BLE call runs under a wall-clock limit ([`BLE_CALL_TIMEOUT_S`] unless set,
+//! twice that for connect and service discovery): bluez-async's own are 30 s.
+//!
+//! One notification carries 1–4 `55 61` frames; register replies (`55 71`) arrive on the same
+//! characteristic. The link counts as lost ([`ErrorKind::Disconnected`]) when BlueZ reports the
+//! device disconnected, when the notification stream ends, or when, after a silence of
+//! [`super::witmotion::STALE_AFTER_S`], the device says it is not connected or is gone from
+//! BlueZ altogether.
 
-use super::witmotion_serial::{
-    accel_info, bandwidth_for_hz, rate_for_hz, settings_from_readback, STALE_AFTER_S,
-};
-use super::{
-    AccelChunk, AccelInfo, AccelSample, AccelSettings, Accelerometer, DeviceError, DeviceResult,
-    ErrorKind,
-};
+use super::witmotion::{ByteTransport, Received, WitMotionSession};
+use super::{DeviceError, DeviceResult, ErrorKind};
 use crate::clock::Clock;
 use async_trait::async_trait;
 use btleplug::api::{
-    Central, Characteristic, Manager as _, Peripheral as _, ScanFilter, ValueNotification,
-    WriteType,
+    Central, CentralEvent, CentralState, Characteristic, Manager as _, Peripheral as _, ScanFilter,
+    ValueNotification, WriteType,
 };
-use btleplug::platform::{Manager, Peripheral};
-use firmware_protocol::witmotion::{reg, Command};
-use firmware_protocol::witmotion::{Frame, RegisterReply, StreamDecoder};
+use btleplug::platform::{Adapter, Manager, Peripheral};
 use futures_util::stream::{Stream, StreamExt};
 use std::pin::Pin;
+use std::time::Duration;
 
 /// Limit on any single BLE call, seconds (wall).
 pub const BLE_CALL_TIMEOUT_S: f64 = 5.0;
-/// Limit on scanning for the sensor, seconds.
+/// Default limit on scanning for the sensor, seconds (wall).
 pub const SCAN_TIMEOUT_S: f64 = 15.0;
+/// Service of the sensor (16-bit part).
+pub const SERVICE_16: u16 = 0xFFE5;
+/// Notify characteristic (16-bit part).
+pub const NOTIFY_16: u16 = 0xFFE4;
+/// Write characteristic (16-bit part).
+pub const WRITE_16: u16 = 0xFFE9;
 
 /// The 16-bit part of a 128-bit UUID (`0000XXXX-…`), given as its `u128`.
 pub fn short_uuid(uuid: u128) -> u16 {
     ((uuid >> 96) & 0xFFFF) as u16
 }
 
+fn wall(limit_s: f64) -> Duration {
+    Duration::from_secs_f64(limit_s.max(0.0))
+}
+
 /// Run a BLE call under a wall-clock limit; errors name `device` and the call.
 async fn call<T, E: std::fmt::Display>(
-    device: String,
+    device: &str,
     what: &str,
     limit_s: f64,
     fut: impl std::future::Future<Output = Result<T, E>>,
 ) -> DeviceResult<T> {
-    match tokio::time::timeout(std::time::Duration::from_secs_f64(limit_s), fut).await {
+    match tokio::time::timeout(wall(limit_s), fut).await {
         Err(_) => Err(DeviceError::new(
             device,
             ErrorKind::Timeout,
@@ -60,144 +74,246 @@ async fn call<T, E: std::fmt::Display>(
     }
 }
 
-type Notifications = Pin<Box<dyn Stream<Item = ValueNotification> + Send>>;
+/// Run a BLE call whose outcome does not matter (cleanup) under the limit.
+async fn quietly<T, E>(limit_s: f64, fut: impl std::future::Future<Output = Result<T, E>>) {
+    let _ = tokio::time::timeout(wall(limit_s), fut).await;
+}
 
-/// WT9011DCL-BT50 over BLE.
-pub struct Wt9011Ble {
+type Notifications = Pin<Box<dyn Stream<Item = ValueNotification> + Send>>;
+type CentralEvents = Pin<Box<dyn Stream<Item = CentralEvent> + Send>>;
+
+/// An open link: the peripheral, its write characteristic, and the two event streams.
+struct Link {
+    peripheral: Peripheral,
+    write: Characteristic,
+    notifications: Notifications,
+    events: CentralEvents,
+}
+
+/// The BLE link to a WT9011DCL-BT50 as a [`ByteTransport`].
+pub struct BleTransport {
     name_prefix: String,
     address: Option<String>,
     clock: Clock,
-    peripheral: Option<Peripheral>,
-    notify: Option<Characteristic>,
-    write: Option<Characteristic>,
-    stream: Option<Notifications>,
-    decoder: StreamDecoder,
-    replies: Vec<RegisterReply>,
-    /// Chunks with samples that arrived while waiting for a register reply.
-    held: std::collections::VecDeque<AccelChunk>,
-    nominal_rate_hz: f64,
-    next_index: u64,
+    scan_timeout_s: f64,
+    call_timeout_s: f64,
+    central: Option<Adapter>,
+    link: Option<Link>,
 }
 
-impl Wt9011Ble {
-    /// A driver for the first sensor whose name starts with `name_prefix` (and whose address is
-    /// `address`, if given).
+impl BleTransport {
+    /// A transport to the first sensor whose name starts with `name_prefix` (and whose address
+    /// is `address`, if given).
     pub fn new(name_prefix: &str, address: Option<&str>, clock: Clock) -> Self {
         Self {
             name_prefix: name_prefix.to_string(),
             address: address.map(str::to_ascii_uppercase),
             clock,
-            peripheral: None,
-            notify: None,
-            write: None,
-            stream: None,
-            decoder: StreamDecoder::new(),
-            replies: Vec::new(),
-            held: std::collections::VecDeque::new(),
-            nominal_rate_hz: 200.0,
-            next_index: 0,
+            scan_timeout_s: SCAN_TIMEOUT_S,
+            call_timeout_s: BLE_CALL_TIMEOUT_S,
+            central: None,
+            link: None,
         }
     }
 
     fn err(&self, kind: ErrorKind, detail: impl Into<String>) -> DeviceError {
-        DeviceError::new(Accelerometer::name(self), kind, detail)
+        DeviceError::new(self.name(), kind, detail)
     }
 
-    async fn send(&mut self, bytes: &[u8]) -> DeviceResult<()> {
-        let (Some(p), Some(c)) = (self.peripheral.clone(), self.write.clone()) else {
-            return Err(self.err(ErrorKind::Disconnected, "not connected"));
+    /// What the scan looks for, in words.
+    fn wanted(&self) -> String {
+        match (&self.address, self.name_prefix.is_empty()) {
+            (Some(a), true) => format!("no device at {a}"),
+            (Some(a), false) => format!("no device named \"{}*\" at {a}", self.name_prefix),
+            (None, _) => format!("no device named \"{}*\"", self.name_prefix),
+        }
+    }
+
+    /// The adapter: the one found before, or the first BlueZ has (which must be powered).
+    async fn central(&mut self) -> DeviceResult<Adapter> {
+        if let Some(c) = &self.central {
+            return Ok(c.clone());
+        }
+        let name = self.name();
+        let bluez_absent = |e: DeviceError| DeviceError {
+            kind: ErrorKind::NotPresent,
+            detail: format!(
+                "{}; is bluetoothd running and the system D-Bus reachable?",
+                e.detail
+            ),
+            ..e
         };
-        call(
-            Accelerometer::name(self),
-            "write 0xFFE9",
-            BLE_CALL_TIMEOUT_S,
-            p.write(&c, bytes, WriteType::WithoutResponse),
+        let manager = call(&name, "BLE manager", self.call_timeout_s, Manager::new())
+            .await
+            .map_err(bluez_absent)?;
+        let adapters = call(
+            &name,
+            "list adapters",
+            self.call_timeout_s,
+            manager.adapters(),
         )
         .await
+        .map_err(bluez_absent)?;
+        let Some(central) = adapters.into_iter().next() else {
+            return Err(self.err(
+                ErrorKind::NotPresent,
+                "no Bluetooth adapter: is one plugged in (`bluetoothctl list`)?",
+            ));
+        };
+        let state = call(
+            &name,
+            "adapter state",
+            self.call_timeout_s,
+            central.adapter_state(),
+        )
+        .await?;
+        if state == CentralState::PoweredOff {
+            return Err(self.err(
+                ErrorKind::NotPresent,
+                "the Bluetooth adapter is powered off: `bluetoothctl power on` (rfkill?)",
+            ));
+        }
+        self.central = Some(central.clone());
+        Ok(central)
     }
 
-    async fn receive(&mut self, limit_s: f64) -> DeviceResult<Option<AccelChunk>> {
-        let clock = self.clock;
-        let Some(stream) = self.stream.as_mut() else {
-            return Err(self.err(ErrorKind::Disconnected, "not connected"));
-        };
-        let n = match clock.timeout(limit_s, stream.next()).await {
-            None => return Ok(None),
-            Some(None) => {
-                self.stream = None;
-                return Err(self.err(ErrorKind::Disconnected, "notifications ended: link lost"));
-            }
-            Some(Some(n)) => n,
-        };
-        if short_uuid(n.uuid.as_u128()) != 0xFFE4 {
-            return Ok(Some(AccelChunk {
-                t_host_s: clock.now_s(),
-                bytes: Vec::new(),
-                samples: Vec::new(),
-            }));
-        }
-        let t_host_s = clock.now_s();
-        let mut raws = Vec::new();
-        let replies = &mut self.replies;
-        self.decoder.push(&n.value, |f| match f {
-            Frame::Stream(s) => raws.push(s.acc_raw),
-            Frame::Classic(c) => {
-                if let Some(r) = c.acc_raw() {
-                    raws.push(r)
+    /// Scan until the wanted peripheral shows up, within the scan timeout.
+    async fn find(&mut self, central: &Adapter) -> DeviceResult<Peripheral> {
+        let name = self.name();
+        // A failed start (already scanning, say) is not the end: BlueZ still lists the devices
+        // it knows. It is told if the device is not found.
+        let scan = call(
+            &name,
+            "start scan",
+            self.call_timeout_s,
+            central.start_scan(ScanFilter::default()),
+        )
+        .await
+        .err()
+        .map(|e| format!(" ({})", e.detail))
+        .unwrap_or_default();
+        let started = std::time::Instant::now();
+        loop {
+            let peripherals = call(
+                &name,
+                "list peripherals",
+                self.call_timeout_s,
+                central.peripherals(),
+            )
+            .await?;
+            for p in peripherals {
+                // A peripheral that vanishes between the listing and this read is skipped.
+                let Ok(props) = call(
+                    &name,
+                    "read properties",
+                    self.call_timeout_s,
+                    p.properties(),
+                )
+                .await
+                else {
+                    continue;
+                };
+                let local = props.and_then(|pr| pr.local_name).unwrap_or_default();
+                let addr = p.address().to_string().to_ascii_uppercase();
+                let addr_ok = self.address.as_ref().is_none_or(|a| *a == addr);
+                let name_ok = (self.address.is_some() && self.name_prefix.is_empty())
+                    || local.starts_with(&self.name_prefix);
+                if addr_ok && name_ok {
+                    quietly(self.call_timeout_s, central.stop_scan()).await;
+                    return Ok(p);
                 }
             }
-            Frame::Register(r) => replies.push(r),
-        });
-        let count = raws.len();
-        let period = 1.0 / self.nominal_rate_hz.max(1e-3);
-        let first = self.next_index;
-        self.next_index += count as u64;
-        let samples = raws
-            .into_iter()
-            .enumerate()
-            .map(|(k, acc_raw)| AccelSample {
-                index: first + k as u64,
-                t_est_s: t_host_s - (count - 1 - k) as f64 * period,
-                acc_raw,
-            })
-            .collect();
-        Ok(Some(AccelChunk {
-            t_host_s,
-            bytes: n.value,
-            samples,
-        }))
-    }
-
-    async fn read_register(&mut self, reg: u8) -> DeviceResult<RegisterReply> {
-        self.replies.clear();
-        self.send(&Command::ReadRegister(reg).encode()).await?;
-        let deadline = self.clock.now_s() + 1.0;
-        loop {
-            if let Some(p) = self
-                .replies
-                .iter()
-                .position(|r| r.start_register == u16::from(reg))
-            {
-                return Ok(self.replies.swap_remove(p));
-            }
-            let left = deadline - self.clock.now_s();
-            if left <= 0.0 {
+            if started.elapsed().as_secs_f64() > self.scan_timeout_s {
+                quietly(self.call_timeout_s, central.stop_scan()).await;
                 return Err(self.err(
-                    ErrorKind::Timeout,
-                    format!("no reply to read of register 0x{reg:02X} within 1 s"),
+                    ErrorKind::NotPresent,
+                    format!(
+                        "{} found in {} s of scanning{scan}: is it on, charged, in range and \
+                         not connected to another central?",
+                        self.wanted(),
+                        self.scan_timeout_s
+                    ),
                 ));
             }
-            if let Some(c) = self.receive(left).await? {
-                if !c.samples.is_empty() {
-                    self.held.push_back(c);
-                }
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        }
+    }
+
+    /// Connect to `found`, find the sensor's characteristics and subscribe. (A free function
+    /// of what it needs: `&self` is not `Send`, the open link's streams not being `Sync`.)
+    async fn attach(
+        name: String,
+        call_timeout_s: f64,
+        found: Peripheral,
+        events: CentralEvents,
+    ) -> DeviceResult<Link> {
+        call(&name, "connect", call_timeout_s * 2.0, found.connect()).await?;
+        let attached = async {
+            call(
+                &name,
+                "discover services",
+                call_timeout_s * 2.0,
+                found.discover_services(),
+            )
+            .await?;
+            let chars = found.characteristics();
+            let pick = |want: u16| {
+                chars
+                    .iter()
+                    .find(|c| {
+                        short_uuid(c.uuid.as_u128()) == want
+                            && short_uuid(c.service_uuid.as_u128()) == SERVICE_16
+                    })
+                    .cloned()
+            };
+            let (Some(notify), Some(write)) = (pick(NOTIFY_16), pick(WRITE_16)) else {
+                return Err(DeviceError::new(
+                    name.clone(),
+                    ErrorKind::Protocol,
+                    "service 0xFFE5 with characteristics 0xFFE4 (notify) and 0xFFE9 (write) \
+                     not found: is it a WT9011DCL-BT50?",
+                ));
+            };
+            // The stream first, so that no notification after the subscription is missed.
+            let notifications = call(
+                &name,
+                "notifications",
+                call_timeout_s,
+                found.notifications(),
+            )
+            .await?;
+            call(
+                &name,
+                "subscribe 0xFFE4",
+                call_timeout_s,
+                found.subscribe(&notify),
+            )
+            .await?;
+            Ok((notifications, write))
+        }
+        .await;
+        match attached {
+            Ok((notifications, write)) => Ok(Link {
+                peripheral: found,
+                write,
+                notifications,
+                events,
+            }),
+            Err(e) => {
+                quietly(call_timeout_s, found.disconnect()).await;
+                Err(e)
             }
         }
+    }
+
+    fn lost(&mut self, detail: &str) -> DeviceError {
+        self.link = None;
+        self.err(ErrorKind::Disconnected, detail)
     }
 }
 
 #[async_trait]
-impl Accelerometer for Wt9011Ble {
+impl ByteTransport for BleTransport {
     fn name(&self) -> String {
         match &self.address {
             Some(a) => format!("accelerometer wt9011-ble {a}"),
@@ -205,192 +321,147 @@ impl Accelerometer for Wt9011Ble {
         }
     }
 
-    async fn connect(&mut self) -> DeviceResult<()> {
-        let manager = call(
-            Accelerometer::name(self),
-            "BLE manager",
-            BLE_CALL_TIMEOUT_S,
-            Manager::new(),
+    async fn open(&mut self) -> DeviceResult<()> {
+        self.close().await;
+        let central = self.central().await?;
+        let name = self.name();
+        // Adapter events (for the disconnect of this device) before connecting, so none is
+        // missed. A failure here means the adapter itself is in trouble: find it anew next time.
+        let events = match call(
+            &name,
+            "adapter events",
+            self.call_timeout_s,
+            central.events(),
         )
         .await
-        .map_err(|e| DeviceError {
-            kind: ErrorKind::NotPresent,
-            detail: format!("{}; is bluetoothd running (system D-Bus)?", e.detail),
-            ..e
-        })?;
-        let adapters = call(
-            Accelerometer::name(self),
-            "list adapters",
-            BLE_CALL_TIMEOUT_S,
-            manager.adapters(),
-        )
-        .await?;
-        let Some(central) = adapters.into_iter().next() else {
-            return Err(self.err(
-                ErrorKind::NotPresent,
-                "no Bluetooth adapter: is one plugged in and powered?",
-            ));
+        {
+            Ok(e) => e,
+            Err(e) => {
+                self.central = None;
+                return Err(e);
+            }
         };
+        let found = self.find(&central).await?;
+        self.link = Some(Self::attach(name, self.call_timeout_s, found, events).await?);
+        Ok(())
+    }
+
+    async fn write(&mut self, bytes: &[u8]) -> DeviceResult<()> {
+        let Some(link) = &self.link else {
+            return Err(self.err(ErrorKind::Disconnected, "not connected"));
+        };
+        let (peripheral, characteristic) = (link.peripheral.clone(), link.write.clone());
         call(
-            Accelerometer::name(self),
-            "start scan",
-            BLE_CALL_TIMEOUT_S,
-            central.start_scan(ScanFilter::default()),
+            &self.name(),
+            "write 0xFFE9",
+            self.call_timeout_s,
+            peripheral.write(&characteristic, bytes, WriteType::WithoutResponse),
         )
-        .await?;
-        let wall = std::time::Instant::now();
-        let found = loop {
-            let peripherals = call(
-                Accelerometer::name(self),
-                "list peripherals",
-                BLE_CALL_TIMEOUT_S,
-                central.peripherals(),
-            )
-            .await?;
-            let mut hit = None;
-            for p in peripherals {
-                let props = call(
-                    Accelerometer::name(self),
-                    "read properties",
-                    BLE_CALL_TIMEOUT_S,
-                    p.properties(),
-                )
-                .await?;
-                let name = props
-                    .as_ref()
-                    .and_then(|pr| pr.local_name.clone())
-                    .unwrap_or_default();
-                let addr = p.address().to_string().to_ascii_uppercase();
-                let addr_ok = self.address.as_ref().is_none_or(|a| *a == addr);
-                let name_ok = self.address.is_some() && self.name_prefix.is_empty()
-                    || name.starts_with(&self.name_prefix);
-                if addr_ok && name_ok {
-                    hit = Some(p);
-                    break;
+        .await
+    }
+
+    async fn receive(&mut self, limit_s: f64) -> DeviceResult<Option<Received>> {
+        let clock = self.clock;
+        let Some(link) = self.link.as_mut() else {
+            return Err(self.err(ErrorKind::Disconnected, "not connected"));
+        };
+        let id = link.peripheral.id();
+        let next = async {
+            loop {
+                tokio::select! {
+                    biased;
+                    n = link.notifications.next() => match n {
+                        None => return Err("the notification stream ended"),
+                        Some(n) if short_uuid(n.uuid.as_u128()) == NOTIFY_16 => return Ok(n.value),
+                        Some(_) => continue,
+                    },
+                    e = link.events.next() => match e {
+                        None => return Err("the adapter's event stream ended"),
+                        Some(CentralEvent::DeviceDisconnected(d)) if d == id => {
+                            return Err("BlueZ reports the device disconnected")
+                        }
+                        Some(_) => continue,
+                    },
                 }
             }
-            if let Some(p) = hit {
-                break p;
-            }
-            if wall.elapsed().as_secs_f64() > SCAN_TIMEOUT_S {
-                let _ = central.stop_scan().await;
-                return Err(self.err(ErrorKind::NotPresent, format!("no sensor found in {SCAN_TIMEOUT_S} s of scanning: is it on, charged and not connected to another central?")));
-            }
-            tokio::time::sleep(std::time::Duration::from_millis(200)).await;
         };
-        let _ = tokio::time::timeout(std::time::Duration::from_secs(2), central.stop_scan()).await;
-        call(
-            Accelerometer::name(self),
-            "connect",
-            BLE_CALL_TIMEOUT_S * 2.0,
-            found.connect(),
-        )
-        .await?;
-        call(
-            Accelerometer::name(self),
-            "discover services",
-            BLE_CALL_TIMEOUT_S * 2.0,
-            found.discover_services(),
-        )
-        .await?;
-        let chars = found.characteristics();
-        let pick = |want: u16| {
-            chars
-                .iter()
-                .find(|c| {
-                    short_uuid(c.uuid.as_u128()) == want
-                        && short_uuid(c.service_uuid.as_u128()) == 0xFFE5
-                })
-                .cloned()
-        };
-        let (Some(notify), Some(write)) = (pick(0xFFE4), pick(0xFFE9)) else {
-            let _ = found.disconnect().await;
-            return Err(self.err(ErrorKind::Protocol, "service 0xFFE5 with characteristics 0xFFE4 (notify) and 0xFFE9 (write) not found: is it a WT9011DCL-BT50?"));
-        };
-        call(
-            Accelerometer::name(self),
-            "subscribe 0xFFE4",
-            BLE_CALL_TIMEOUT_S,
-            found.subscribe(&notify),
-        )
-        .await?;
-        let stream = call(
-            Accelerometer::name(self),
-            "notifications",
-            BLE_CALL_TIMEOUT_S,
-            found.notifications(),
-        )
-        .await?;
-        self.stream = Some(stream);
-        self.notify = Some(notify);
-        self.write = Some(write);
-        self.peripheral = Some(found);
-        self.decoder.reset();
-        self.held.clear();
-        Ok(())
-    }
-
-    async fn configure(&mut self, wanted: AccelSettings) -> DeviceResult<AccelSettings> {
-        let rate = rate_for_hz(wanted.rate_hz).ok_or_else(|| {
-            self.err(
-                ErrorKind::InvalidArgument,
-                format!("rate {} Hz: use 10, 50, 100 or 200", wanted.rate_hz),
-            )
-        })?;
-        let bw = bandwidth_for_hz(wanted.bandwidth_hz).ok_or_else(|| {
-            self.err(
-                ErrorKind::InvalidArgument,
-                format!("bandwidth {} Hz not settable", wanted.bandwidth_hz),
-            )
-        })?;
-        self.send(&Command::Unlock.encode()).await?;
-        self.send(&Command::SetRate(rate).encode()).await?;
-        self.send(&Command::SetBandwidth(bw).encode()).await?;
-        let r = self.read_register(reg::RATE).await?.values[0];
-        let b = self.read_register(reg::BANDWIDTH).await?.values[0];
-        let got = settings_from_readback(r, b).map_err(|why| self.err(ErrorKind::Protocol, why))?;
-        self.nominal_rate_hz = got.rate_hz;
-        Ok(got)
-    }
-
-    async fn next_chunk(&mut self) -> DeviceResult<AccelChunk> {
-        if let Some(c) = self.held.pop_front() {
-            return Ok(c);
+        match clock.timeout(limit_s, next).await {
+            None => Ok(None),
+            Some(Ok(bytes)) => Ok(Some(Received {
+                t_host_s: clock.now_s(),
+                bytes,
+            })),
+            Some(Err(why)) => Err(self.lost(why)),
         }
-        let deadline = self.clock.now_s() + STALE_AFTER_S;
-        loop {
-            let left = deadline - self.clock.now_s();
-            if left <= 0.0 {
-                break;
-            }
-            match self.receive(left).await? {
-                Some(c) if !c.samples.is_empty() => return Ok(c),
-                Some(_) => continue,
-                None => break,
+    }
+
+    async fn check_link(&mut self) -> DeviceResult<()> {
+        let Some(link) = &self.link else {
+            return Err(self.err(ErrorKind::Disconnected, "not connected"));
+        };
+        let peripheral = link.peripheral.clone();
+        let up = tokio::time::timeout(wall(self.call_timeout_s), peripheral.is_connected()).await;
+        match up {
+            Ok(Ok(true)) => Ok(()),
+            Ok(Ok(false)) => Err(self.lost("silent, and the device reports not connected")),
+            Ok(Err(_)) => Err(self.lost("silent, and the device is gone from BlueZ")),
+            Err(_) => {
+                let limit_s = self.call_timeout_s;
+                Err(self.lost(&format!(
+                    "silent, and BlueZ did not answer within {limit_s} s"
+                )))
             }
         }
-        Err(self.err(
-            ErrorKind::Stale,
-            format!("no samples for {STALE_AFTER_S} s"),
-        ))
     }
 
-    async fn info(&mut self) -> DeviceResult<AccelInfo> {
-        let t = self.read_register(reg::TEMPERATURE).await?;
-        let b = self.read_register(reg::BATTERY).await?;
-        let v = self.read_register(reg::FIRMWARE_0).await?;
-        Ok(accel_info(&t, &b, &v))
-    }
-
-    async fn disconnect(&mut self) -> DeviceResult<()> {
-        self.stream = None;
-        if let Some(p) = self.peripheral.take() {
-            let _ = tokio::time::timeout(
-                std::time::Duration::from_secs_f64(BLE_CALL_TIMEOUT_S),
-                p.disconnect(),
-            )
-            .await;
+    async fn close(&mut self) {
+        if let Some(link) = self.link.take() {
+            quietly(self.call_timeout_s, link.peripheral.disconnect()).await;
         }
-        Ok(())
+    }
+}
+
+/// WT9011DCL-BT50 over BLE: the shared session over [`BleTransport`].
+pub type Wt9011Ble = WitMotionSession<BleTransport>;
+
+impl WitMotionSession<BleTransport> {
+    /// A driver for the first sensor whose name starts with `name_prefix` (and whose address is
+    /// `address`, if given).
+    pub fn new(name_prefix: &str, address: Option<&str>, clock: Clock) -> Self {
+        WitMotionSession::over(BleTransport::new(name_prefix, address, clock), clock)
+    }
+
+    /// Scan for at most `seconds` (wall) before giving up with [`ErrorKind::NotPresent`].
+    pub fn with_scan_timeout_s(mut self, seconds: f64) -> Self {
+        self.transport_mut().scan_timeout_s = seconds.max(0.0);
+        self
+    }
+
+    /// Limit each BLE call to `seconds` (wall; connect and service discovery twice that).
+    pub fn with_call_timeout_s(mut self, seconds: f64) -> Self {
+        self.transport_mut().call_timeout_s = seconds.max(0.01);
+        self
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn short_uuid_ignores_the_base() {
+        assert_eq!(short_uuid(0x0000ffe5_0000_1000_8000_00805f9a34fb), 0xFFE5);
+        assert_eq!(short_uuid(0x0000ffe4_0000_1000_8000_00805f9b34fb), 0xFFE4);
+    }
+
+    #[test]
+    fn names_say_what_is_looked_for() {
+        let clock = crate::clock::Clock::real();
+        let t = BleTransport::new("WT", None, clock);
+        assert_eq!(t.name(), "accelerometer wt9011-ble \"WT*\"");
+        assert_eq!(t.wanted(), "no device named \"WT*\"");
+        let t = BleTransport::new("", Some("f0:0d:ca:fe:00:67"), clock);
+        assert_eq!(t.name(), "accelerometer wt9011-ble F0:0D:CA:FE:00:67");
+        assert_eq!(t.wanted(), "no device at F0:0D:CA:FE:00:67");
     }
 }

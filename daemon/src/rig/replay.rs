@@ -8,12 +8,12 @@
 use crate::capture::rig::{CaptureLine, RigCaptureReader};
 use crate::capture::CaptureError;
 use crate::clock::Clock;
+use crate::devices::witmotion::{ChunkDecoder, STALE_AFTER_S};
 use crate::devices::{
-    AccelChunk, AccelInfo, AccelSample, AccelSettings, Accelerometer, Balance, BalanceReading,
-    DeviceError, DeviceResult, ErrorKind, MeteringDrive, Motor, MotorStopper,
+    AccelChunk, AccelInfo, AccelSettings, Accelerometer, Balance, BalanceReading, DeviceError,
+    DeviceResult, ErrorKind, MeteringDrive, Motor, MotorStopper,
 };
 use async_trait::async_trait;
-use firmware_protocol::witmotion::{Frame, StreamDecoder};
 use std::io::BufRead;
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -199,8 +199,7 @@ pub struct ReplayAccelerometer {
     rec: Arc<Recording>,
     clock: Clock,
     pos: usize,
-    decoder: StreamDecoder,
-    next_index: u64,
+    chunks: ChunkDecoder,
     connected: bool,
 }
 
@@ -220,49 +219,18 @@ impl Accelerometer for ReplayAccelerometer {
         })
     }
     async fn next_chunk(&mut self) -> DeviceResult<AccelChunk> {
-        {
-            let Some((t, bytes)) = self.rec.imu.get(self.pos).cloned() else {
-                // The recording is over: stay silent like a sensor that stopped.
-                self.clock
-                    .sleep_s(crate::devices::witmotion_serial::STALE_AFTER_S)
-                    .await;
-                return Err(DeviceError::new(
-                    self.name(),
-                    ErrorKind::Stale,
-                    "end of recording",
-                ));
-            };
-            self.pos += 1;
-            self.clock.sleep_until_s(t).await;
-            let mut raws = Vec::new();
-            self.decoder.push(&bytes, |f| {
-                if let Frame::Stream(s) = f {
-                    raws.push(s.acc_raw)
-                } else if let Frame::Classic(c) = f {
-                    if let Some(r) = c.acc_raw() {
-                        raws.push(r)
-                    }
-                }
-            });
-            let n = raws.len();
-            let period = 1.0 / self.rec.rate_hz.max(1e-3);
-            let first = self.next_index;
-            self.next_index += n as u64;
-            let samples = raws
-                .into_iter()
-                .enumerate()
-                .map(|(k, acc_raw)| AccelSample {
-                    index: first + k as u64,
-                    t_est_s: t - (n - 1 - k) as f64 * period,
-                    acc_raw,
-                })
-                .collect();
-            return Ok(AccelChunk {
-                t_host_s: t,
-                bytes,
-                samples,
-            });
-        }
+        let Some((t, bytes)) = self.rec.imu.get(self.pos).cloned() else {
+            // The recording is over: stay silent like a sensor that stopped.
+            self.clock.sleep_s(STALE_AFTER_S).await;
+            return Err(DeviceError::new(
+                self.name(),
+                ErrorKind::Stale,
+                "end of recording",
+            ));
+        };
+        self.pos += 1;
+        self.clock.sleep_until_s(t).await;
+        Ok(self.chunks.decode(t, bytes, |_| {}))
     }
     async fn info(&mut self) -> DeviceResult<AccelInfo> {
         Ok(AccelInfo::default())
@@ -355,8 +323,7 @@ pub fn devices(
             rec: Arc::clone(&rec),
             clock,
             pos: 0,
-            decoder: StreamDecoder::new(),
-            next_index: 0,
+            chunks: ChunkDecoder::new(rec.rate_hz),
             connected: false,
         },
         ReplayBalance { rec, clock },

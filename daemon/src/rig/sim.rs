@@ -19,9 +19,10 @@
 
 use crate::clock::Clock;
 use crate::devices::speed_table::SpeedTable;
+use crate::devices::witmotion::chunk_samples;
 use crate::devices::{
-    AccelChunk, AccelInfo, AccelSample, AccelSettings, Accelerometer, Balance, BalanceReading,
-    DeviceError, DeviceResult, ErrorKind, MeteringDrive, Motor, MotorStopper,
+    AccelChunk, AccelInfo, AccelSettings, Accelerometer, Balance, BalanceReading, DeviceError,
+    DeviceResult, ErrorKind, MeteringDrive, Motor, MotorStopper,
 };
 use crate::rng::SplitMix64;
 use async_trait::async_trait;
@@ -417,29 +418,21 @@ impl Accelerometer for SimAccelerometer {
             if samples.is_empty() {
                 continue;
             }
-            let mut bytes = Vec::with_capacity(samples.len() * 20);
-            let count = samples.len();
-            let out = samples
-                .into_iter()
-                .enumerate()
-                .map(|(k, (_, acc_raw))| {
-                    let frame = StreamFrame {
-                        acc_raw,
-                        ..StreamFrame::default()
-                    };
-                    bytes.extend_from_slice(&frame.encode());
-                    AccelSample {
-                        index: self.next_index + k as u64,
-                        t_est_s: t - (count - 1 - k) as f64 / rate,
-                        acc_raw,
-                    }
-                })
-                .collect();
-            self.next_index += count as u64;
+            let raws: Vec<[i16; 3]> = samples.into_iter().map(|(_, acc_raw)| acc_raw).collect();
+            let mut bytes = Vec::with_capacity(raws.len() * 20);
+            for &acc_raw in &raws {
+                let frame = StreamFrame {
+                    acc_raw,
+                    ..StreamFrame::default()
+                };
+                bytes.extend_from_slice(&frame.encode());
+            }
+            let samples = chunk_samples(t, self.next_index, rate, &raws);
+            self.next_index += raws.len() as u64;
             return Ok(AccelChunk {
                 t_host_s: t,
                 bytes,
-                samples: out,
+                samples,
             });
         }
     }
