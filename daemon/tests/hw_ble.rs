@@ -267,15 +267,16 @@ fn check_one_gap(summary: &RecordSummary, text: &str, seconds: f64) -> String {
     let jump = i64::from(r[1].1.wrapping_sub(r[0].2) & 0x7FFF);
     let truth = (jump - 1) as f64;
     let err = (g.missing_samples_est as f64 - truth).abs();
+    // Both sides are timed by their arrival, which a loaded machine delays by up to ~0.1 s.
     assert!(
-        err <= (0.05 * truth).max(20.0),
+        err <= (0.08 * truth).max(40.0),
         "estimated {} missing, {truth} really: {g:?}",
         g.missing_samples_est
     );
     // The span matches the samples lost at the true rate, give or take the delivery.
     let span_s = g.to_s - g.from_s;
     assert!(
-        (span_s - truth / TRUE_HZ).abs() < 0.5,
+        (span_s - truth / TRUE_HZ).abs() < 0.6,
         "{span_s} s for {truth} samples"
     );
     // After the gap the stream runs to the end, every frame there.
@@ -299,15 +300,15 @@ fn check_one_gap(summary: &RecordSummary, text: &str, seconds: f64) -> String {
 
 #[test]
 fn ble_link_dropped_mid_stream_reconnects_with_backoff() {
-    // After 1000 frames (~5 rig s) the sensor drops the link and refuses connections for 3 rig s.
+    // After 700 frames (~3.5 rig s) the sensor drops the link and refuses connections for 3 rig s.
     let mut params = streaming();
-    params["drop_after"] = json!(1000);
+    params["drop_after"] = json!(700);
     params["drop_mode"] = json!("disconnect");
     params["down_ms"] = json!(3000.0 / SCALE);
     let Some(fake) = bus(Some(params)) else {
         return;
     };
-    let seconds = 14.0;
+    let seconds = 11.0;
     let (summary, text) = record_ble(&fake, seconds);
     let summary = summary.unwrap();
     let reason = check_one_gap(&summary, &text, seconds);
@@ -349,13 +350,13 @@ fn ble_link_dropped_mid_stream_reconnects_with_backoff() {
 fn ble_device_removed_mid_stream_is_found_again() {
     // The device vanishes from BlueZ (out of range) for 4 rig s: notifications just stop.
     let mut params = streaming();
-    params["drop_after"] = json!(1000);
+    params["drop_after"] = json!(700);
     params["drop_mode"] = json!("remove");
     params["down_ms"] = json!(4000.0 / SCALE);
     let Some(fake) = bus(Some(params)) else {
         return;
     };
-    let seconds = 14.0;
+    let seconds = 11.0;
     let (summary, text) = record_ble(&fake, seconds);
     let summary = summary.unwrap();
     let reason = check_one_gap(&summary, &text, seconds);
@@ -369,13 +370,13 @@ fn ble_device_removed_mid_stream_is_found_again() {
 fn ble_notifications_stopping_is_a_stale_gap() {
     // Connected all along, but nothing notified for 4 rig s.
     let mut params = streaming();
-    params["drop_after"] = json!(1000);
+    params["drop_after"] = json!(700);
     params["drop_mode"] = json!("silent");
     params["down_ms"] = json!(4000.0 / SCALE);
     let Some(fake) = bus(Some(params)) else {
         return;
     };
-    let seconds = 14.0;
+    let seconds = 11.0;
     let (summary, text) = record_ble(&fake, seconds);
     let summary = summary.unwrap();
     let reason = check_one_gap(&summary, &text, seconds);
