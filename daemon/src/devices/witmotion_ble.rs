@@ -4,8 +4,8 @@
 //! (configure, register reads, stale timeout) is the shared [`WitMotionSession`] of
 //! [`super::witmotion`].
 //!
-//! Open: the first adapter (kept for later reconnects: each btleplug manager holds a D-Bus
-//! connection), which must be powered; scan until a peripheral matches the configured address
+//! Open: the first adapter, which must be powered (listed again at every open through the
+//! btleplug manager of the first: each manager holds a D-Bus connection); scan until a peripheral matches the configured address
 //! and/or a local name starting with the prefix (default `WT`), for at most the scan timeout
 //! ([`SCAN_TIMEOUT_S`] unless set); connect, discover services, then find the notify
 //! characteristic (0xFFE4) and the write characteristic (0xFFE9) of service 0xFFE5 by their
@@ -97,7 +97,7 @@ pub struct BleTransport {
     clock: Clock,
     scan_timeout_s: f64,
     call_timeout_s: f64,
-    central: Option<Adapter>,
+    manager: Option<Manager>,
     link: Option<Link>,
 }
 
@@ -111,7 +111,7 @@ impl BleTransport {
             clock,
             scan_timeout_s: SCAN_TIMEOUT_S,
             call_timeout_s: BLE_CALL_TIMEOUT_S,
-            central: None,
+            manager: None,
             link: None,
         }
     }
@@ -129,11 +129,11 @@ impl BleTransport {
         }
     }
 
-    /// The adapter: the one found before, or the first BlueZ has (which must be powered).
+    /// The first adapter BlueZ has now (which must be powered), listed afresh at every open (an
+    /// adapter re-plugged may come back under another name) through the manager kept from the
+    /// first open (each manager holds a D-Bus connection; a new one is made only after a
+    /// failure on the old).
     async fn central(&mut self) -> DeviceResult<Adapter> {
-        if let Some(c) = &self.central {
-            return Ok(c.clone());
-        }
         let name = self.name();
         let bluez_absent = |e: DeviceError| DeviceError {
             kind: ErrorKind::NotPresent,
@@ -143,17 +143,30 @@ impl BleTransport {
             ),
             ..e
         };
-        let manager = call(&name, "BLE manager", self.call_timeout_s, Manager::new())
-            .await
-            .map_err(bluez_absent)?;
-        let adapters = call(
+        let manager = match &self.manager {
+            Some(m) => m.clone(),
+            None => {
+                let m = call(&name, "BLE manager", self.call_timeout_s, Manager::new())
+                    .await
+                    .map_err(bluez_absent)?;
+                self.manager = Some(m.clone());
+                m
+            }
+        };
+        let adapters = match call(
             &name,
             "list adapters",
             self.call_timeout_s,
             manager.adapters(),
         )
         .await
-        .map_err(bluez_absent)?;
+        {
+            Ok(a) => a,
+            Err(e) => {
+                self.manager = None;
+                return Err(bluez_absent(e));
+            }
+        };
         let Some(central) = adapters.into_iter().next() else {
             return Err(self.err(
                 ErrorKind::NotPresent,
@@ -173,7 +186,6 @@ impl BleTransport {
                 "the Bluetooth adapter is powered off: `bluetoothctl power on` (rfkill?)",
             ));
         }
-        self.central = Some(central.clone());
         Ok(central)
     }
 
@@ -326,21 +338,14 @@ impl ByteTransport for BleTransport {
         let central = self.central().await?;
         let name = self.name();
         // Adapter events (for the disconnect of this device) before connecting, so none is
-        // missed. A failure here means the adapter itself is in trouble: find it anew next time.
-        let events = match call(
+        // missed.
+        let events = call(
             &name,
             "adapter events",
             self.call_timeout_s,
             central.events(),
         )
-        .await
-        {
-            Ok(e) => e,
-            Err(e) => {
-                self.central = None;
-                return Err(e);
-            }
-        };
+        .await?;
         let found = self.find(&central).await?;
         self.link = Some(Self::attach(name, self.call_timeout_s, found, events).await?);
         Ok(())
