@@ -176,6 +176,22 @@ fn bus(sensor: Option<Value>) -> Option<FakeBluez> {
         );
         mock
     });
+    if mock.is_none() {
+        let gone = Command::new("/usr/bin/python3")
+            .arg(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/tests/support/fake_bluez.py"
+            ))
+            .arg("--absent")
+            .env("DBUS_SYSTEM_BUS_ADDRESS", address)
+            .output()
+            .unwrap();
+        assert!(
+            gone.status.success(),
+            "{}",
+            String::from_utf8_lossy(&gone.stderr)
+        );
+    }
     Some(FakeBluez {
         _mock: mock,
         dir,

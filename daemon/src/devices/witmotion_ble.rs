@@ -4,10 +4,10 @@
 //! (configure, register reads, stale timeout) is the shared [`WitMotionSession`] of
 //! [`super::witmotion`].
 //!
-//! Open: the first adapter, which must be powered (listed again at every open through the
-//! btleplug manager of the first: each manager holds a D-Bus connection); scan until a peripheral matches the configured address
-//! and/or a local name starting with the prefix (default `WT`), for at most the scan timeout
-//! ([`SCAN_TIMEOUT_S`] unless set); connect, discover services, then find the notify
+//! Open: the first adapter, which must be powered (listed again at every open, through the
+//! btleplug manager of the first open: each manager holds a D-Bus connection); scan until a
+//! peripheral matches the configured address and/or a local name starting with the prefix
+//! (default `WT`), for at most the scan timeout ([`SCAN_TIMEOUT_S`] unless set); connect, discover services, then find the notify
 //! characteristic (0xFFE4) and the write characteristic (0xFFE9) of service 0xFFE5 by their
 //! 16-bit part only (some units use the base `…9a34fb`, not the Bluetooth `…9b34fb`), and
 //! subscribe. Every BLE call runs under a wall-clock limit ([`BLE_CALL_TIMEOUT_S`] unless set,

@@ -3,7 +3,8 @@
 where a python3-dbusmock `bluez5` template server runs, load wt9011_gatt.py (beside this file)
 into the server with the mock's AddTemplate: an adapter, a WT9011DCL-BT50 and its GATT objects,
 as the JSON parameters in argv[1] say (see wt9011_gatt.py), once org.bluez belongs to the mock
-whose process id is argv[2] (if given). Returns once they are on the bus.
+whose process id is argv[2] (if given). Returns once they are on the bus. With `--absent`, only
+waits until no BlueZ is on the bus.
 """
 import json
 import os
@@ -11,6 +12,15 @@ import sys
 import time
 
 import dbus
+
+if sys.argv[1:] == ["--absent"]:
+    # Wait until no BlueZ is on the bus (the last test's mock may still be going away).
+    bus = dbus.SystemBus()
+    for _ in range(200):
+        if not bus.name_has_owner("org.bluez"):
+            sys.exit(0)
+        time.sleep(0.05)
+    sys.exit("fake_bluez: org.bluez is still on the bus")
 
 params = json.loads(sys.argv[1]) if len(sys.argv) > 1 else {}
 # With a process id: wait until org.bluez belongs to that process (a mock that is going away
