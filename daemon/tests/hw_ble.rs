@@ -409,7 +409,7 @@ fn ble_driver_configures_reads_info_and_sees_the_link_end() {
     };
     let mode = ClockMode::Faster(SCALE);
     let rt = mode.runtime().unwrap();
-    rt.block_on(async {
+    let last_counter = rt.block_on(async {
         let clock = Clock::start(mode);
         let mut a = Wt9011Ble::new("WT", None, clock);
         a.connect().await.unwrap();
@@ -420,14 +420,29 @@ fn ble_driver_configures_reads_info_and_sees_the_link_end() {
         assert_eq!(info.temperature_c, Some(23.5));
         assert_eq!(info.firmware.as_deref(), Some("1234.0007"));
         let mut indices = Vec::new();
+        let mut counters = Vec::new();
+        let mut dec = firmware_protocol::witmotion::StreamDecoder::new();
         let end = loop {
             match a.next_chunk().await {
-                Ok(c) => indices.extend(c.samples.iter().map(|s| s.index)),
+                Ok(c) => {
+                    indices.extend(c.samples.iter().map(|s| s.index));
+                    dec.push(&c.bytes, |f| {
+                        if let firmware_protocol::witmotion::Frame::Stream(s) = f {
+                            counters.push(s.angle_raw[2])
+                        }
+                    });
+                }
                 Err(e) => break e,
             }
         };
+        // Numbered from 0 (what came while configuring was dropped), none lost up to the last
+        // frame the sensor sent.
+        assert_eq!(indices.first(), Some(&0));
         assert!(indices.windows(2).all(|w| w[1] == w[0] + 1));
-        assert_eq!(indices.len(), 1200, "every frame notified arrived");
+        assert_eq!(runs(&counters).len(), 1, "{:?}", runs(&counters));
+        assert!(indices.len() > 1100, "{}", indices.len());
+        assert_eq!(indices.len(), counters.len());
+        let last_counter = counters.last().copied();
         // BlueZ says Connected = false: lost at once, not after the stale limit.
         assert_eq!(end.kind(), ErrorKind::Disconnected, "{end}");
         assert!(end.to_string().contains("disconnected"), "{end}");
@@ -439,8 +454,16 @@ fn ble_driver_configures_reads_info_and_sees_the_link_end() {
                 .starts_with("accelerometer wt9011-ble \"WT*\": connect:"),
             "{e}"
         );
+        last_counter
     });
-    assert_eq!(fake.count("finished"), 1);
+    let finished: Vec<Value> = fake
+        .log()
+        .into_iter()
+        .filter(|v| v["event"] == "finished")
+        .collect();
+    assert_eq!(finished.len(), 1);
+    let last_sent = finished[0]["k"].as_i64().unwrap() - 1;
+    assert_eq!(last_counter.map(i64::from), Some(last_sent & 0x7FFF));
 }
 
 /// Connect with the driver on a 1× clock; scan 1 s, calls limited to 1 s.

@@ -160,15 +160,16 @@ fn link_dropped_and_restored_reports_the_gap() {
         .sum();
     assert_eq!(before as u64, g.next_index, "{g:?}");
     // After the reconnect the sensor was configured again and streams at 200 Hz. This emulator
-    // keeps its count across the re-plug (the first port sent frames 0..=999) and the new port
-    // buffered what it sent before the driver opened it: the only frames missing are the last
-    // few written into the first port as it hung up, and the first one after the gap is 1000,
-    // at the gap's position.
+    // keeps its count across the re-plug (the first port sent frames 0..=999, the new one goes
+    // on from 1000 at its factory 10 Hz until configured): missing are the last few frames
+    // written into the first port as it hung up and the 10 Hz ones before the configuration;
+    // from the gap's position on, every frame is there.
     let c = counters_in_capture(&text);
     assert!(c.len() as f64 > 9.0 * 198.6, "{}", c.len());
     let r = accel_rig::runs(&c);
     assert_eq!(r.len(), 2, "{r:?}");
-    assert_eq!((r[1].0 as u64, r[1].1), (g.next_index, 1000), "{r:?} {g:?}");
+    assert_eq!(r[1].0 as u64, g.next_index, "{r:?} {g:?}");
+    assert!(r[1].1 >= 1000 && r[1].1 < 1100, "{r:?}");
     assert!(999 - r[0].2 < 20, "{r:?}");
     assert_eq!(summary.samples as usize, c.len());
 }
@@ -208,7 +209,9 @@ fn no_data_for_2_s_is_stale_and_mismatch_is_reported() {
             }
         };
         assert_eq!(err.kind(), ErrorKind::Stale, "{err}");
-        assert!((290..=300).contains(&samples), "{samples}");
+        // The unit stalls after 300 frames; the few that came at 10 Hz while configuring are
+        // dropped, all the others arrive.
+        assert!((270..=300).contains(&samples), "{samples}");
         // The stall lasts 5 rig s: stale once more at most, then the stream resumes.
         let mut resumed = None;
         for _ in 0..3 {

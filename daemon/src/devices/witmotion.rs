@@ -11,6 +11,8 @@
 //! [`Accelerometer::configure`] sends `Unlock` (`FF AA 69 88 B5`), the rate code (`0x0B` for
 //! 200 Hz) and the bandwidth code (`0x00` for 256 Hz), [`WRITE_GAP_S`] apart, then reads
 //! registers [`reg::RATE`] and [`reg::BANDWIDTH`] back and returns what the sensor reports.
+//! Samples that arrive while it configures were taken at the settings before (after a power
+//! cycle: 10 Hz, 20 Hz bandwidth) and are dropped, so that a stream is at one rate throughout.
 //! It does not `Save`: rigd configures at every (re)connect, so writing the sensor's flash each
 //! time would only wear it. Deciding what a mismatch means (warn or refuse) is the caller's job:
 //! the acquisition core does it (`RecordPlan::refuse_mismatch`).
@@ -159,6 +161,12 @@ impl ChunkDecoder {
     /// The index the next sample will get (= samples decoded so far).
     pub fn next_index(&self) -> u64 {
         self.next_index
+    }
+
+    /// Take back the numbers of the last `samples` samples decoded (they were discarded), so that
+    /// indices stay those of the samples handed on.
+    pub fn forget_last(&mut self, samples: u64) {
+        self.next_index = self.next_index.saturating_sub(samples);
     }
 
     /// Forget a partial frame (a new link starts on a frame boundary); the index keeps counting.
@@ -363,6 +371,10 @@ impl<T: ByteTransport> Accelerometer for WitMotionSession<T> {
         let got = settings_from_readback(r.values[0], b.values[0])
             .map_err(|why| self.err(ErrorKind::Protocol, why))?;
         self.chunks.set_nominal_rate_hz(got.rate_hz);
+        // Samples that came while configuring were taken at the old settings (the factory 10 Hz
+        // after a power cycle): a stream at the read-back settings starts after them.
+        let dropped: usize = self.held.drain(..).map(|c| c.samples.len()).sum();
+        self.chunks.forget_last(dropped as u64);
         Ok(got)
     }
 
@@ -532,7 +544,7 @@ mod tests {
     }
 
     #[test]
-    fn session_configures_holds_samples_and_tells_stale_from_lost() {
+    fn session_configures_drops_what_came_meanwhile_and_tells_stale_from_lost() {
         let rt = crate::clock::ClockMode::AsFastAsPossible.runtime().unwrap();
         rt.block_on(async {
             let clock = Clock::start(crate::clock::ClockMode::AsFastAsPossible);
@@ -551,10 +563,9 @@ mod tests {
             assert_eq!(w[2], Command::SetBandwidth(Bandwidth::Hz256).encode());
             assert_eq!(w[3], Command::ReadRegister(reg::RATE).encode());
             assert_eq!(w[4], Command::ReadRegister(reg::BANDWIDTH).encode());
-            // The two samples that came with the replies were held, in order.
-            let a = s.next_chunk().await.unwrap();
-            let b = s.next_chunk().await.unwrap();
-            assert_eq!((a.samples[0].index, b.samples[0].index), (0, 1));
+            // The two samples that came with the replies were taken while configuring: dropped,
+            // and their numbers taken back.
+            assert_eq!(s.next_index(), 0);
             let e = s.next_chunk().await.unwrap_err();
             assert_eq!(e.kind(), ErrorKind::Stale, "{e}");
             assert!(e.to_string().starts_with("accelerometer scripted: "), "{e}");
