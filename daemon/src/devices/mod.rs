@@ -41,6 +41,7 @@ pub mod mcu_balance;
 pub mod ramp;
 pub mod rpi_pwm;
 pub mod speed_table;
+pub mod witmotion;
 #[cfg(feature = "ble")]
 pub mod witmotion_ble;
 pub mod witmotion_serial;
