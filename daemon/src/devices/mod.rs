@@ -18,6 +18,8 @@
 //!
 //! # Layout
 //! - [`rpi_pwm`]: the motor on a Raspberry Pi hardware PWM channel (rppal).
+//! - [`witmotion`]: the WitMotion session (configure, read back, stale/lost detection, bytes to
+//!   chunks) shared by both transports.
 //! - [`witmotion_serial`]: the WT9011DCL over a serial port (tokio-serial).
 //! - `witmotion_ble` (feature `ble`, on by default): the WT9011DCL-BT50 over BLE (btleplug).
 //! - [`balance_serial`]: MT-SICS and A&D balances over a serial port.
@@ -230,7 +232,8 @@ impl AccelSettings {
 /// One accelerometer sample with its index in the stream and estimated sampling time.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AccelSample {
-    /// Index since connect (0, 1, 2, …; lost frames are not counted).
+    /// Index in the stream since the first connect of the session (0, 1, 2, …); it continues
+    /// across reconnects, and frames lost on the link are not counted.
     pub index: u64,
     /// Estimated sampling time, rig seconds (arrival time less the later samples of the chunk at
     /// the nominal rate).
