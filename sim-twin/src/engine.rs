@@ -2,25 +2,41 @@
 //! contact history kept across rebuilds, the parallel force pass, velocity-Verlet integration
 //! with quaternion orientation, and the per-step checks (NaN, domain, Rayleigh step).
 //!
-//! Parallelism: each particle sums the forces on itself over a full (both-ways) neighbour list,
-//! so every force is computed by one thread in a fixed order: results are bit-identical for a
-//! given input whatever the thread count. Steps that do not rebuild the list allocate nothing;
-//! a rebuild reuses its buffers and only grows them when the list gets longer.
+//! Parallelism: the neighbour list is a half list (row i holds the neighbours j > i, sorted).
+//! The force pass evaluates each pair once, in its owner's row, adds the result to the owner's
+//! load and writes the partner's share to a per-pair slot; the gather (fused with the second
+//! half kick) then adds those slots to each partner in the fixed order of a reverse index. Every
+//! sum is thus taken in one order whatever the thread count: results are bit-identical for a
+//! given input at any thread count. Steps that do not rebuild the list allocate nothing; a
+//! rebuild reuses its buffers and only grows them when the list gets longer.
 
 use rayon::prelude::*;
 
 use crate::contact::{contact_force, contact_force_split, ContactGeom, History, RollingModel};
 use crate::error::{check_nonneg, SimError};
 use crate::geometry::{Pose, Wall, WallHit, MAX_MESH_HITS};
-use crate::material::{rayleigh_time_step_s, MaterialTable};
+use crate::material::{rayleigh_time_step_s, MaterialTable, PairCoeffs};
 use crate::math::{add, axpy, cross, dot, finite3, norm2, quat_integrate, scale, sub, unit, V3};
 use crate::par::{for_rows, Layout};
 
 /// How the time step is chosen.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum TimeStep {
-    /// This fraction of the Rayleigh step (the study: 0.2).
+    /// This fraction of the Rayleigh step of the smallest/softest initial particle (the study:
+    /// 0.2). Needs initial particles: a simulation that starts empty (filled by a factory) uses
+    /// [`TimeStep::RayleighFractionOf`] with the factory's particle size instead.
     RayleighFraction(f64),
+    /// This fraction of the Rayleigh step of a particle of `radius_m` and `material` (or of the
+    /// smallest/softest initial particle, if that needs a smaller step): for a simulation that
+    /// starts empty and is filled later.
+    RayleighFractionOf {
+        /// Fraction of the Rayleigh step, in (0, 1].
+        fraction: f64,
+        /// Radius of the smallest particle the simulation will hold, m.
+        radius_m: f64,
+        /// Its material index.
+        material: usize,
+    },
     /// A fixed step, s (refused above the Rayleigh step).
     Fixed(f64),
 }
@@ -192,6 +208,8 @@ struct Grid {
     cell_start: Vec<u32>,
     sorted: Vec<u32>,
     cell_of: Vec<u32>,
+    /// Fill cursors of the counting sort (kept to avoid allocating per rebuild).
+    next: Vec<u32>,
 }
 
 impl Grid {
@@ -239,11 +257,12 @@ impl Grid {
         // fill from per-cell cursors kept in a temporary pass over cell_start (stable order)
         let mut cursor = std::mem::take(&mut self.cell_of);
         // reuse: convert cell ids into destination slots
-        let mut next = self.cell_start.clone();
+        self.next.clear();
+        self.next.extend_from_slice(&self.cell_start);
         for (i, c) in cursor.iter_mut().enumerate() {
             if *c != u32::MAX {
-                let slot = next[*c as usize];
-                next[*c as usize] += 1;
+                let slot = self.next[*c as usize];
+                self.next[*c as usize] += 1;
                 self.sorted[slot as usize] = i as u32;
             }
         }
@@ -492,21 +511,49 @@ impl Simulation {
                 }
             }
         }
-        self.rayleigh_s = tr;
+        let check_fraction = |f: f64| {
+            if f > 0.0 && f <= 1.0 {
+                Ok(f)
+            } else {
+                Err(SimError::InvalidParameter {
+                    what: "time_step Rayleigh fraction".into(),
+                    value: f,
+                    hint: "must be in (0, 1]",
+                })
+            }
+        };
         self.dt_s = match self.cfg.time_step {
             TimeStep::RayleighFraction(f) => {
-                if !(f > 0.0 && f <= 1.0) {
-                    return Err(SimError::InvalidParameter {
-                        what: "time_step Rayleigh fraction".into(),
-                        value: f,
-                        hint: "must be in (0, 1]",
-                    });
+                let f = check_fraction(f)?;
+                if !tr.is_finite() {
+                    return Err(SimError::Config(
+                        "time step: TimeStep::RayleighFraction needs initial particles to size the \
+                         Rayleigh step; for a simulation filled later use \
+                         TimeStep::RayleighFractionOf { fraction, radius_m, material } with the \
+                         factory's smallest particle, or TimeStep::Fixed"
+                            .into(),
+                    ));
                 }
-                if tr.is_finite() {
-                    f * tr
-                } else {
-                    1e-6
+                f * tr
+            }
+            TimeStep::RayleighFractionOf {
+                fraction,
+                radius_m,
+                material,
+            } => {
+                let f = check_fraction(fraction)?;
+                check_nonneg("time_step radius_m", radius_m, true)?;
+                let mat = self.materials.material(material).ok_or_else(|| {
+                    SimError::Config(format!(
+                        "time step: material {material} not in the table ({} materials)",
+                        self.materials.len()
+                    ))
+                })?;
+                let t_ref = rayleigh_time_step_s(radius_m, mat);
+                if t_ref < tr {
+                    tr = t_ref;
                 }
+                f * tr
             }
             TimeStep::Fixed(dt) => {
                 check_nonneg("time_step_s", dt, true)?;
@@ -520,6 +567,7 @@ impl Simulation {
                 dt
             }
         };
+        self.rayleigh_s = tr;
         Ok(())
     }
 
@@ -548,6 +596,17 @@ impl Simulation {
             .max(1e-6);
         let h = 2.0 * (rmax + self.max_gap_m) + self.cfg.skin_m;
         self.grid.setup(self.cfg.domain_lo, self.cfg.domain_hi, h);
+        self.prepare_mesh_search(rmax);
+    }
+
+    /// Bin the mesh walls for the largest wall query: radius + cohesion gap + skin.
+    fn prepare_mesh_search(&mut self, rmax: f64) {
+        let reach = rmax + self.max_gap_m + self.cfg.skin_m;
+        for w in &mut self.walls {
+            if let crate::geometry::Shape::Mesh(m) = &mut w.shape {
+                m.prepare_search(reach);
+            }
+        }
     }
 
     fn check_overlaps(&self) -> Result<(), SimError> {
@@ -631,9 +690,10 @@ impl Simulation {
         if epsd {
             self.hr.clear();
             self.hr.resize(acc as usize, [0.0; 3]);
-        } else if self.hr.len() != acc as usize {
-            // never read or written without a rolling spring: zeroed pages stay untouched
-            self.hr = vec![[0.0; 3]; acc as usize];
+        } else if self.hr.len() < acc as usize {
+            // never read or written without a rolling spring: zeroed pages stay untouched;
+            // grown (with headroom) only when the list outgrows it, like the other buffers
+            self.hr = vec![[0.0; 3]; acc as usize + acc as usize / 8];
         }
         self.pout.clear();
         self.pout.resize(acc as usize, PairOut::default());
@@ -1267,6 +1327,8 @@ impl Simulation {
         }
         self.poses[k] = wall.motion.pose(self.time_s);
         self.walls[k] = wall;
+        let rmax = self.particles.radius.iter().cloned().fold(0.0, f64::max);
+        self.prepare_mesh_search(rmax.max(1e-6));
         let nw = self.walls.len() * WALL_SLOTS;
         for row in self.whist.chunks_mut(nw) {
             for s in &mut row[k * WALL_SLOTS..(k + 1) * WALL_SLOTS] {
@@ -1378,44 +1440,71 @@ impl Simulation {
         2.0 * c as f64 / self.active_count().max(1) as f64
     }
 
-    /// Memory held by the state, lists and histories, bytes (capacities, not lengths).
+    /// Heap memory held by the simulation, bytes: particle state, neighbour lists and their
+    /// history (current and previous, as both are kept), reverse index, wall histories, grid,
+    /// walls (mesh triangles and bins) and materials; capacities, not lengths. The EPSD
+    /// rolling-spring arrays count only with that model: otherwise they are allocated zeroed
+    /// and never touched, so the OS never backs them with pages.
     pub fn memory_bytes(&self) -> usize {
-        use std::mem::size_of;
+        fn cap<T>(v: &Vec<T>) -> usize {
+            v.capacity() * std::mem::size_of::<T>()
+        }
         let p = &self.particles;
-        let v3 = size_of::<V3>();
-        p.id.capacity() * 8
-            + (p.position.capacity() + p.velocity.capacity() + p.omega.capacity()) * v3
-            + p.orientation.capacity() * 32
-            + (p.radius.capacity()
-                + p.mass.capacity()
-                + p.inv_mass.capacity()
-                + p.inv_inertia.capacity())
-                * 8
-            + p.material.capacity() * 2
-            + p.active.capacity()
-            + self.load.capacity() * size_of::<Load>()
-            + (self.off.capacity()
-                + self.old_off.capacity()
-                + self.idx.capacity()
-                + self.old_idx.capacity()
-                + self.counts.capacity())
-                * 4
-            + (self.ht.capacity() + self.old_ht.capacity()) * size_of::<V3>()
-            + if matches!(self.cfg.rolling, RollingModel::Epsd { .. }) {
-                (self.hr.capacity() + self.old_hr.capacity()) * size_of::<V3>()
-            } else {
-                0 // allocated zeroed, never touched
-            }
-            + (self.on.capacity() + self.old_on.capacity())
-            + self.pout.capacity() * size_of::<PairOut>()
-            + (self.rev_off.capacity() + self.rev.capacity()) * 4
-            + self.whist.capacity() * size_of::<History>()
-            + self.won.capacity()
-            + (self.grid.cell_start.capacity()
-                + self.grid.sorted.capacity()
-                + self.grid.cell_of.capacity())
-                * 4
-            + self.x_at_build.capacity() * v3
+        let particles = cap(&p.id)
+            + cap(&p.position)
+            + cap(&p.velocity)
+            + cap(&p.omega)
+            + cap(&p.orientation)
+            + cap(&p.radius)
+            + cap(&p.mass)
+            + cap(&p.inv_mass)
+            + cap(&p.inv_inertia)
+            + cap(&p.material)
+            + cap(&p.active)
+            + cap(&self.load)
+            + cap(&self.omega_hat)
+            + cap(&self.x_at_build)
+            + cap(&self.wmask);
+        let rolling_springs = if matches!(self.cfg.rolling, RollingModel::Epsd { .. }) {
+            cap(&self.hr) + cap(&self.old_hr)
+        } else {
+            0
+        };
+        let lists = cap(&self.off)
+            + cap(&self.old_off)
+            + cap(&self.idx)
+            + cap(&self.old_idx)
+            + cap(&self.on)
+            + cap(&self.old_on)
+            + cap(&self.ht)
+            + cap(&self.old_ht)
+            + rolling_springs
+            + cap(&self.pout)
+            + cap(&self.counts)
+            + cap(&self.rev_off)
+            + cap(&self.rev);
+        let walls = cap(&self.whist)
+            + cap(&self.won)
+            + cap(&self.poses)
+            + self.walls.capacity() * std::mem::size_of::<Wall>()
+            + self
+                .walls
+                .iter()
+                .map(|w| match &w.shape {
+                    crate::geometry::Shape::Mesh(m) => m.memory_bytes(),
+                    _ => 0,
+                })
+                .sum::<usize>();
+        let grid = cap(&self.grid.cell_start)
+            + cap(&self.grid.sorted)
+            + cap(&self.grid.cell_of)
+            + cap(&self.grid.next);
+        let nm = self.materials.len();
+        let materials = nm * std::mem::size_of::<crate::material::Material>()
+            + nm * nm
+                * (std::mem::size_of::<PairCoeffs>()
+                    + std::mem::size_of::<crate::material::Interaction>());
+        particles + lists + walls + grid + materials
     }
 
     /// Total energy, J: translational + rotational kinetic, gravitational (relative to z = 0) and
@@ -1753,5 +1842,114 @@ impl Simulation {
             cur[j as usize] += 1;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::Wall;
+
+    fn box_walls() -> Vec<Wall> {
+        Wall::box_inside("bin", [0.0; 3], [0.01, 0.01, 0.02], 1).unwrap()
+    }
+
+    fn empty(ts: TimeStep) -> Result<Simulation, SimError> {
+        let cfg = SimConfig {
+            time_step: ts,
+            domain_lo: [-0.001; 3],
+            domain_hi: [0.011, 0.011, 0.021],
+            ..SimConfig::default()
+        };
+        Simulation::new(cfg, MaterialTable::study(), &[], box_walls())
+    }
+
+    #[test]
+    fn empty_simulation_needs_a_sized_rayleigh_step() {
+        // the old trap: no particles + RayleighFraction silently ran at 1e-6 s
+        let e = empty(TimeStep::RayleighFraction(0.2))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("RayleighFractionOf"), "{e}");
+        let r = 0.8475e-3;
+        let sim = empty(TimeStep::RayleighFractionOf {
+            fraction: 0.2,
+            radius_m: r,
+            material: 0,
+        })
+        .unwrap();
+        let want = 0.2 * rayleigh_time_step_s(r, &crate::material::Material::urea());
+        assert_eq!(sim.dt_s(), want);
+        assert!((sim.dt_s() / 3.757e-6 - 1.0).abs() < 2e-3, "{}", sim.dt_s());
+        // bad references are named
+        let e = empty(TimeStep::RayleighFractionOf {
+            fraction: 0.2,
+            radius_m: r,
+            material: 7,
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("material 7"), "{e}");
+        let e = empty(TimeStep::RayleighFractionOf {
+            fraction: 0.2,
+            radius_m: -1.0,
+            material: 0,
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("radius_m"), "{e}");
+    }
+
+    #[test]
+    fn rayleigh_fraction_of_takes_the_smaller_step_and_guards_the_factory() {
+        let r = 0.8475e-3;
+        let mut sim = empty(TimeStep::RayleighFractionOf {
+            fraction: 0.2,
+            radius_m: r,
+            material: 0,
+        })
+        .unwrap();
+        // a particle a tenth of the reference size needs a smaller step than the one chosen: refused
+        let small = ParticleInit::at_rest([0.005, 0.005, 0.01], 0.1 * r, 0);
+        assert!(matches!(
+            sim.add_particles(&[small]),
+            Err(SimError::StepTooLarge { .. })
+        ));
+        let ok = ParticleInit::at_rest([0.005, 0.005, 0.01], r, 0);
+        assert_eq!(sim.add_particles(&[ok]).unwrap(), 0..1);
+        // with initial particles smaller than the reference, the step follows them
+        let cfg = SimConfig {
+            time_step: TimeStep::RayleighFractionOf {
+                fraction: 0.2,
+                radius_m: r,
+                material: 0,
+            },
+            domain_lo: [-0.001; 3],
+            domain_hi: [0.011, 0.011, 0.021],
+            ..SimConfig::default()
+        };
+        let s2 = Simulation::new(cfg, MaterialTable::study(), &[small], box_walls()).unwrap();
+        let want = 0.2 * rayleigh_time_step_s(0.1 * r, &crate::material::Material::urea());
+        assert_eq!(s2.dt_s(), want);
+    }
+
+    #[test]
+    fn memory_bytes_counts_every_buffer_and_scales_with_particles() {
+        let small = crate::bench::small_bed(200, 3).unwrap();
+        let big = crate::bench::small_bed(800, 3).unwrap();
+        let per = |s: &Simulation| s.memory_bytes() as f64 / s.active_count() as f64;
+        // at least the per-particle state (id, 6 vectors, quaternion, 4 scalars, material,
+        // flag, load, wall mask, wall histories)
+        let nw = small.walls().len();
+        let floor = 8 + 6 * 24 + 32 + 4 * 8 + 2 + 1 + 48 + 8 + nw * (48 + 1);
+        assert!(per(&small) > floor as f64, "{} vs {floor}", per(&small));
+        assert!(per(&big) > floor as f64);
+        // and not a fixed overhead dominating: per-particle figures of 200 and 800 are close
+        assert!(
+            (per(&big) / per(&small) - 1.0).abs() < 0.5,
+            "{} {}",
+            per(&big),
+            per(&small)
+        );
     }
 }

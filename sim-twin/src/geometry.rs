@@ -373,13 +373,132 @@ impl Shape {
     }
 }
 
-/// A triangle mesh with precomputed normals and bounds.
+/// A triangle mesh with precomputed normals, bounds and (once the engine has called
+/// [`TriMesh::prepare_search`]) a uniform bin grid over its body frame, so that a contact query
+/// looks at the triangles near the particle only instead of all of them.
 #[derive(Debug, Clone)]
 pub struct TriMesh {
     tris: Vec<[V3; 3]>,
     normals: Vec<V3>,
     lo: V3,
     hi: V3,
+    bins: MeshBins,
+}
+
+/// Uniform bins over a mesh's (inflated) bounding box: bin c lists, in ascending order, every
+/// triangle that comes within `margin_m` of some point of the bin. A query of reach ≤ `margin_m`
+/// at point p therefore needs only the triangles of p's bin, and visits them in the same order as
+/// a scan over all triangles would (the same contacts, bit for bit).
+#[derive(Debug, Clone, Default)]
+struct MeshBins {
+    /// Largest query reach the bins answer, m (0: not built, scan everything).
+    margin_m: f64,
+    lo: V3,
+    inv_h: f64,
+    dims: [usize; 3],
+    /// CSR: bin c holds `tris[start[c]..start[c + 1]]`.
+    start: Vec<u32>,
+    tris: Vec<u32>,
+}
+
+/// Most bins a mesh grid may have.
+const MAX_MESH_BINS: usize = 1 << 21;
+
+impl MeshBins {
+    fn build(mesh_lo: V3, mesh_hi: V3, tris: &[[V3; 3]], normals: &[V3], margin_m: f64) -> Self {
+        let lo = mesh_lo.map(|x| x - margin_m);
+        let hi = mesh_hi.map(|x| x + margin_m);
+        let ext = [0, 1, 2].map(|k| (hi[k] - lo[k]).max(margin_m));
+        let target = (8 * tris.len()).clamp(1024, 1 << 18) as f64;
+        let mut h = ((ext[0] * ext[1] * ext[2]) / target).cbrt().max(margin_m);
+        let dims = loop {
+            let d = ext.map(|e| ((e / h).ceil() as usize).max(1));
+            if d[0].saturating_mul(d[1]).saturating_mul(d[2]) <= MAX_MESH_BINS {
+                break d;
+            }
+            h *= 1.25;
+        };
+        let mut b = MeshBins {
+            margin_m,
+            lo,
+            inv_h: 1.0 / h,
+            dims,
+            start: vec![0; dims[0] * dims[1] * dims[2] + 1],
+            tris: Vec::new(),
+        };
+        // two passes over the same (triangle, bin) pairs: count, then fill in triangle order
+        let mut near = Vec::new();
+        let mut start = vec![0u32; b.start.len()];
+        for (tri, nrm) in tris.iter().zip(normals) {
+            near.clear();
+            b.bins_near(tri, *nrm, h, &mut near);
+            for &c in &near {
+                start[c + 1] += 1;
+            }
+        }
+        for c in 0..start.len() - 1 {
+            start[c + 1] += start[c];
+        }
+        let mut list = vec![0u32; start[start.len() - 1] as usize];
+        let mut cursor = start.clone();
+        for (t, (tri, nrm)) in tris.iter().zip(normals).enumerate() {
+            near.clear();
+            b.bins_near(tri, *nrm, h, &mut near);
+            for &c in &near {
+                list[cursor[c] as usize] = t as u32;
+                cursor[c] += 1;
+            }
+        }
+        b.start = start;
+        b.tris = list;
+        b
+    }
+
+    /// Bins that may hold a point within `margin_m` of the triangle: inside its bounding box
+    /// inflated by the margin, and within margin + half a bin's extent of its plane.
+    fn bins_near(&self, tri: &[V3; 3], nrm: V3, h: f64, out: &mut Vec<usize>) {
+        let m = self.margin_m;
+        let mut c0 = [0usize; 3];
+        let mut c1 = [0usize; 3];
+        for k in 0..3 {
+            let tlo = tri[0][k].min(tri[1][k]).min(tri[2][k]) - m;
+            let thi = tri[0][k].max(tri[1][k]).max(tri[2][k]) + m;
+            c0[k] = self.coord(k, tlo);
+            c1[k] = self.coord(k, thi);
+        }
+        let slack = m + 0.5 * h * (nrm[0].abs() + nrm[1].abs() + nrm[2].abs());
+        for z in c0[2]..=c1[2] {
+            for y in c0[1]..=c1[1] {
+                for x in c0[0]..=c1[0] {
+                    let centre = [
+                        self.lo[0] + (x as f64 + 0.5) * h,
+                        self.lo[1] + (y as f64 + 0.5) * h,
+                        self.lo[2] + (z as f64 + 0.5) * h,
+                    ];
+                    if dot(sub(centre, tri[0]), nrm).abs() <= slack {
+                        out.push(x + self.dims[0] * (y + self.dims[1] * z));
+                    }
+                }
+            }
+        }
+    }
+
+    #[inline(always)]
+    fn coord(&self, k: usize, v: f64) -> usize {
+        (((v - self.lo[k]) * self.inv_h).max(0.0) as usize).min(self.dims[k] - 1)
+    }
+
+    /// The triangles of the bin holding body-frame point `p`.
+    #[inline]
+    fn near(&self, p: V3) -> &[u32] {
+        let c = self.coord(0, p[0])
+            + self.dims[0] * (self.coord(1, p[1]) + self.dims[1] * self.coord(2, p[2]));
+        &self.tris[self.start[c] as usize..self.start[c + 1] as usize]
+    }
+
+    fn memory_bytes(&self) -> usize {
+        (self.start.capacity() + self.tris.capacity()) * 4
+    }
 }
 
 impl TriMesh {
@@ -426,7 +545,37 @@ impl TriMesh {
             normals,
             lo,
             hi,
+            bins: MeshBins::default(),
         })
+    }
+
+    /// Build the bin grid for queries of reach up to `max_reach_m` (particle radius plus cohesion
+    /// gap plus neighbour skin); the engine calls this whenever the largest reach grows. Queries
+    /// with a larger reach than prepared fall back to scanning every triangle (same result).
+    pub fn prepare_search(&mut self, max_reach_m: f64) {
+        if !(max_reach_m > 0.0 && max_reach_m.is_finite()) || max_reach_m <= self.bins.margin_m {
+            return;
+        }
+        // headroom so that a slowly growing reach (a factory adding larger particles) rarely rebins
+        self.bins = MeshBins::build(
+            self.lo,
+            self.hi,
+            &self.tris,
+            &self.normals,
+            1.25 * max_reach_m,
+        );
+    }
+
+    /// Largest query reach the bin grid answers, m (0 before [`TriMesh::prepare_search`]).
+    pub fn search_reach_m(&self) -> f64 {
+        self.bins.margin_m
+    }
+
+    /// Heap bytes held (triangles, normals, bins).
+    pub fn memory_bytes(&self) -> usize {
+        self.tris.capacity() * std::mem::size_of::<[V3; 3]>()
+            + self.normals.capacity() * std::mem::size_of::<V3>()
+            + self.bins.memory_bytes()
     }
     /// Number of triangles.
     pub fn len(&self) -> usize {
@@ -536,32 +685,14 @@ impl TriMesh {
         }
         let mut n_hits = 0usize;
         let mut cand: [(f64, V3); MAX_MESH_HITS] = [(0.0, [0.0; 3]); MAX_MESH_HITS];
-        for (t, nrm) in self.tris.iter().zip(&self.normals) {
-            let s = dot(sub(pb, t[0]), *nrm);
-            if s.abs() >= reach {
-                continue;
+        if reach <= self.bins.margin_m {
+            for &t in self.bins.near(pb) {
+                let t = t as usize;
+                self.candidate(t, pb, reach, &mut cand, &mut n_hits);
             }
-            let q = closest_point_on_triangle(pb, t);
-            let d = sub(pb, q);
-            let dist = norm(d);
-            if dist >= reach || dist <= 0.0 {
-                continue;
-            }
-            let nb = scale(d, 1.0 / dist);
-            // merge with a nearly parallel contact already found (shared edges, coplanar faces)
-            let mut merged = false;
-            for c in cand.iter_mut().take(n_hits) {
-                if dot(c.1, nb) > 0.95 {
-                    if dist < c.0 {
-                        *c = (dist, nb);
-                    }
-                    merged = true;
-                    break;
-                }
-            }
-            if !merged && n_hits < MAX_MESH_HITS {
-                cand[n_hits] = (dist, nb);
-                n_hits += 1;
+        } else {
+            for t in 0..self.tris.len() {
+                self.candidate(t, pb, reach, &mut cand, &mut n_hits);
             }
         }
         // deepest first, so history slot 0 follows the main contact
@@ -573,6 +704,43 @@ impl TriMesh {
             };
         }
         n_hits
+    }
+
+    /// Triangle `t` as a contact candidate of body-frame point `pb`: kept when within `reach`,
+    /// merged with a nearly parallel candidate already found (shared edges, coplanar faces).
+    #[inline(always)]
+    fn candidate(
+        &self,
+        t: usize,
+        pb: V3,
+        reach: f64,
+        cand: &mut [(f64, V3); MAX_MESH_HITS],
+        n_hits: &mut usize,
+    ) {
+        let tri = &self.tris[t];
+        let s = dot(sub(pb, tri[0]), self.normals[t]);
+        if s.abs() >= reach {
+            return;
+        }
+        let q = closest_point_on_triangle(pb, tri);
+        let d = sub(pb, q);
+        let dist = norm(d);
+        if dist >= reach || dist <= 0.0 {
+            return;
+        }
+        let nb = scale(d, 1.0 / dist);
+        for c in cand.iter_mut().take(*n_hits) {
+            if dot(c.1, nb) > 0.95 {
+                if dist < c.0 {
+                    *c = (dist, nb);
+                }
+                return;
+            }
+        }
+        if *n_hits < MAX_MESH_HITS {
+            cand[*n_hits] = (dist, nb);
+            *n_hits += 1;
+        }
     }
 }
 
@@ -666,6 +834,70 @@ mod tests {
         let k = Shape::Mesh(m).hits(&pose, [0.5, 0.5, 0.09], 0.1, &mut out);
         assert_eq!(k, 1);
         assert!((out[0].distance_m - 0.09).abs() < 1e-12 && (out[0].n[2] - 1.0).abs() < 1e-12);
+    }
+
+    /// A wavy 24 × 24-cell surface (1152 triangles, tilted every which way) plus a vertical fin.
+    fn wavy_mesh() -> TriMesh {
+        let n = 24;
+        let z = |i: usize, j: usize| 0.01 * ((i as f64 * 0.7).sin() + (j as f64 * 1.3).cos());
+        let v = |i: usize, j: usize| [i as f64 * 0.01, j as f64 * 0.01, z(i, j)];
+        let mut t = Vec::new();
+        for i in 0..n {
+            for j in 0..n {
+                t.push([v(i, j), v(i + 1, j), v(i + 1, j + 1)]);
+                t.push([v(i, j), v(i + 1, j + 1), v(i, j + 1)]);
+            }
+        }
+        t.push([[0.1, 0.0, 0.0], [0.1, 0.2, 0.0], [0.1, 0.1, 0.05]]);
+        TriMesh::new("wavy", t).unwrap()
+    }
+
+    #[test]
+    fn binned_mesh_search_gives_the_brute_force_contacts() {
+        let brute = wavy_mesh();
+        let mut binned = brute.clone();
+        binned.prepare_search(0.004);
+        assert!(binned.search_reach_m() >= 0.004);
+        let (sb, sn) = (Shape::Mesh(brute), Shape::Mesh(binned));
+        let pose = Motion::default().pose(0.0);
+        let blank = WallHit {
+            n: [0.0; 3],
+            distance_m: 0.0,
+        };
+        let mut rng = crate::math::SplitMix64(7);
+        let (mut contacts, mut visited) = (0usize, 0usize);
+        for k in 0..4000 {
+            let p = [
+                -0.01 + 0.26 * rng.next_f64(),
+                -0.01 + 0.26 * rng.next_f64(),
+                -0.025 + 0.08 * rng.next_f64(),
+            ];
+            // reaches within the prepared one, and a few beyond it (brute-force fallback)
+            let reach = if k % 10 == 0 {
+                0.008
+            } else {
+                0.004 * rng.next_f64()
+            };
+            let (mut a, mut b) = ([blank; MAX_MESH_HITS], [blank; MAX_MESH_HITS]);
+            let na = sb.hits(&pose, p, reach, &mut a);
+            let nb = sn.hits(&pose, p, reach, &mut b);
+            assert_eq!(na, nb, "hit count at {p:?} reach {reach}");
+            for (x, y) in a.iter().zip(&b).take(na) {
+                assert_eq!(x.distance_m.to_bits(), y.distance_m.to_bits(), "at {p:?}");
+                assert_eq!(x.n, y.n, "at {p:?}");
+            }
+            contacts += na;
+            if let Shape::Mesh(m) = &sn {
+                visited += m.bins.near(p).len();
+            }
+        }
+        assert!(
+            contacts > 500,
+            "the sample should touch the mesh often: {contacts}"
+        );
+        // the bins must actually prune: far fewer triangles looked at than the 1153 of a scan
+        let mean = visited as f64 / 4000.0;
+        assert!(mean < 40.0, "mean triangles per query {mean}");
     }
 
     #[test]
