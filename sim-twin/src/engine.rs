@@ -361,6 +361,142 @@ struct PairOut {
     torque_j: V3,
 }
 
+/// The constants of a step's per-particle updates.
+#[derive(Clone, Copy)]
+struct StepConsts {
+    dt: f64,
+    half: f64,
+    g: V3,
+    lo: V3,
+    hi: V3,
+    zmin: f64,
+}
+
+/// What the half kick and drift of a step found.
+#[derive(Clone, Copy, Default)]
+struct DriftOut {
+    /// Largest squared displacement since the last rebuild, m².
+    max_d2: f64,
+    /// Lowest-index particle with a non-finite position (0) or outside the domain/outlet (1).
+    bad: Option<(usize, u8)>,
+}
+
+impl DriftOut {
+    fn merge(self, b: DriftOut) -> DriftOut {
+        DriftOut {
+            max_d2: self.max_d2.max(b.max_d2),
+            bad: match (self.bad, b.bad) {
+                (Some(x), Some(y)) => Some(if x.0 <= y.0 { x } else { y }),
+                (x, None) => x,
+                (None, y) => y,
+            },
+        }
+    }
+}
+
+/// The lower-index of two optional bad particles.
+fn first_bad(
+    a: Option<(usize, &'static str)>,
+    b: Option<(usize, &'static str)>,
+) -> Option<(usize, &'static str)> {
+    match (a, b) {
+        (Some(x), Some(y)) => Some(if x.0 <= y.0 { x } else { y }),
+        (x, None) => x,
+        (None, y) => y,
+    }
+}
+
+/// Half kick with this step's load, drift, orientation and ω̂ update of particle `i`, and its
+/// checks.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn kick_drift_one(
+    i: usize,
+    x: &mut V3,
+    v: &mut V3,
+    w: &mut V3,
+    wh: &mut V3,
+    q: &mut [f64; 4],
+    im: f64,
+    ii: f64,
+    l: &Load,
+    x0: &V3,
+    c: &StepConsts,
+) -> DriftOut {
+    axpy(v, c.half, add(scale(l.force, im), c.g));
+    axpy(x, c.dt, *v);
+    axpy(w, c.half * ii, l.torque);
+    let wn = norm2(*w);
+    *wh = if wn > 0.0 {
+        scale(*w, 1.0 / wn.sqrt())
+    } else {
+        [0.0; 3]
+    };
+    quat_integrate(q, *w, c.dt);
+    let bad = if !finite3(*x) {
+        Some((i, 0u8))
+    } else if (0..3).any(|k| x[k] < c.lo[k] || x[k] > c.hi[k]) || x[2] < c.zmin {
+        Some((i, 1u8))
+    } else {
+        None
+    };
+    DriftOut {
+        max_d2: if bad.is_some() {
+            0.0
+        } else {
+            norm2(sub(*x, *x0))
+        },
+        bad,
+    }
+}
+
+/// Second half kick of particle `i` with the new load; names a non-finite result.
+#[inline(always)]
+fn kick_one(
+    i: usize,
+    v: &mut V3,
+    w: &mut V3,
+    im: f64,
+    ii: f64,
+    l: &Load,
+    c: &StepConsts,
+) -> Option<(usize, &'static str)> {
+    axpy(v, c.half, add(scale(l.force, im), c.g));
+    axpy(w, c.half * ii, l.torque);
+    if !finite3(*v) {
+        Some((i, "velocity"))
+    } else if !finite3(*w) {
+        Some((i, "angular velocity"))
+    } else {
+        None
+    }
+}
+
+/// Add to `load` (particle `j`'s own-row sum) what its lower-index neighbours computed for it,
+/// in the fixed order of the reverse index: the same sum whatever the thread count.
+#[inline(always)]
+fn gather(
+    load: &mut Load,
+    j: usize,
+    rev_off: &[u32],
+    rev: &[u32],
+    on: &[bool],
+    pout: &[PairOut],
+) {
+    let (mut f, mut t) = (load.force, load.torque);
+    for &k in &rev[rev_off[j] as usize..rev_off[j + 1] as usize] {
+        if on[k as usize] {
+            let s = &pout[k as usize];
+            f = sub(f, s.force_i);
+            t = add(t, s.torque_j);
+        }
+    }
+    *load = Load {
+        force: f,
+        torque: t,
+    };
+}
+
 impl Simulation {
     /// Build a simulation; checks parameters, the time step and initial overlaps.
     pub fn new(
@@ -818,6 +954,19 @@ impl Simulation {
 
     /// Contact forces and torques on every particle (gravity is added by the integrator).
     fn compute_forces(&mut self) {
+        self.force_pass();
+        let (rev_off, rev, on, pout) = (&self.rev_off, &self.rev, &self.on, &self.pout);
+        self.load
+            .par_iter_mut()
+            .enumerate()
+            .with_min_len(512)
+            .for_each(|(j, load)| gather(load, j, rev_off, rev, on, pout));
+    }
+
+    /// The owner half of the force pass: each particle evaluates the pairs of its own row
+    /// (neighbours of higher index) and its walls; `load` gets the sum of those, `pout` what the
+    /// neighbours get back, added by [`gather`] in a fixed order.
+    fn force_pass(&mut self) {
         let p = &self.particles;
         let what = &self.omega_hat;
         let wmask = &self.wmask;
@@ -1013,41 +1162,30 @@ impl Simulation {
                 };
             },
         );
-        // gather: each particle adds what its lower-index neighbours computed for it
-        let on = &self.on;
-        let pout = &self.pout;
-        let rev_off = &self.rev_off;
-        let rev = &self.rev;
-        self.load
-            .par_iter_mut()
-            .enumerate()
-            .with_min_len(512)
-            .for_each(|(j, load)| {
-                for &k in &rev[rev_off[j] as usize..rev_off[j + 1] as usize] {
-                    if on[k as usize] {
-                        let s = &pout[k as usize];
-                        load.force = sub(load.force, s.force_i);
-                        load.torque = add(load.torque, s.torque_j);
-                    }
-                }
-            });
     }
 
     /// Advance one step. Errors name the step and the particle (by its id).
     pub fn step(&mut self) -> Result<(), SimError> {
-        let t_start = std::time::Instant::now();
-        let dt = self.dt_s;
-        let g = self.cfg.gravity_m_per_s2;
-        let half = 0.5 * dt;
-        let step_no = self.step + 1;
-        let lo = self.cfg.domain_lo;
-        let hi = self.cfg.domain_hi;
-        let zmin = self.cfg.remove_below_z_m.unwrap_or(f64::NEG_INFINITY);
-        // (1) half kick, drift; (2) checks, in one parallel pass
+        self.run_steps(1)
+    }
+
+    /// The constants of a step's per-particle updates.
+    fn step_consts(&self) -> StepConsts {
+        StepConsts {
+            dt: self.dt_s,
+            half: 0.5 * self.dt_s,
+            g: self.cfg.gravity_m_per_s2,
+            lo: self.cfg.domain_lo,
+            hi: self.cfg.domain_hi,
+            zmin: self.cfg.remove_below_z_m.unwrap_or(f64::NEG_INFINITY),
+        }
+    }
+
+    /// The first half of a step on its own: half kick and drift of every particle.
+    fn kick_drift_pass(&mut self) -> DriftOut {
+        let c = self.step_consts();
         let p = &mut self.particles;
-        let load = &self.load;
-        let xb = &self.x_at_build;
-        let (max_d2, bad) = (
+        (
             p.position.par_iter_mut(),
             p.velocity.par_iter_mut(),
             p.omega.par_iter_mut(),
@@ -1056,53 +1194,33 @@ impl Simulation {
             p.inv_mass.par_iter(),
             p.inv_inertia.par_iter(),
             p.active.par_iter(),
-            load.par_iter(),
-            xb.par_iter(),
+            self.load.par_iter(),
+            self.x_at_build.par_iter(),
         )
             .into_par_iter()
             .enumerate()
             .with_min_len(512)
             .map(|(i, (x, v, w, wh, q, im, ii, a, l, x0))| {
                 if !*a {
-                    return (0.0, None);
+                    return DriftOut::default();
                 }
-                axpy(v, half, add(scale(l.force, *im), g));
-                axpy(x, dt, *v);
-                axpy(w, half * ii, l.torque);
-                let wn = norm2(*w);
-                *wh = if wn > 0.0 {
-                    scale(*w, 1.0 / wn.sqrt())
-                } else {
-                    [0.0; 3]
-                };
-                quat_integrate(q, *w, dt);
-                if !finite3(*x) {
-                    return (0.0, Some((i, 0u8)));
-                }
-                if (0..3).any(|k| x[k] < lo[k] || x[k] > hi[k]) || x[2] < zmin {
-                    return (0.0, Some((i, 1u8)));
-                }
-                (norm2(sub(*x, *x0)), None)
+                kick_drift_one(i, x, v, w, wh, q, *im, *ii, l, x0, &c)
             })
-            .reduce(
-                || (0.0, None),
-                |a, b| {
-                    (
-                        a.0.max(b.0),
-                        match (a.1, b.1) {
-                            (Some(x), Some(y)) => Some(if x.0 <= y.0 { x } else { y }),
-                            (x, None) => x,
-                            (None, y) => y,
-                        },
-                    )
-                },
-            );
+            .reduce(DriftOut::default, DriftOut::merge)
+    }
+
+    /// The rest of a step whose half kick and drift gave `drift`: wall poses, leavers, rebuild,
+    /// forces, gather and second half kick. With `more`, the next step's half kick and drift are
+    /// done in the same pass over the particles (the same arithmetic as doing them apart) and
+    /// their result returned.
+    fn finish_step(&mut self, drift: DriftOut, more: bool) -> Result<DriftOut, SimError> {
+        let step_no = self.step + 1;
         self.step = step_no;
-        self.time_s += dt;
+        self.time_s += self.dt_s;
         for (pose, w) in self.poses.iter_mut().zip(&self.walls) {
             *pose = w.motion.pose(self.time_s);
         }
-        if let Some((i, kind)) = bad {
+        if let Some((i, kind)) = drift.bad {
             if kind == 0 {
                 return Err(SimError::NonFinite {
                     step: step_no,
@@ -1113,52 +1231,67 @@ impl Simulation {
             self.handle_leavers(step_no)?;
         }
         let skin_half = 0.5 * self.cfg.skin_m;
-        if self.need_rebuild || max_d2 > skin_half * skin_half {
+        if self.need_rebuild || drift.max_d2 > skin_half * skin_half {
             let t0 = std::time::Instant::now();
             self.rebuild();
             self.counters.rebuild_s += t0.elapsed().as_secs_f64();
         }
         let t1 = std::time::Instant::now();
-        self.compute_forces();
-        let t2 = std::time::Instant::now();
-        self.counters.force_s += (t2 - t1).as_secs_f64();
-        // (3) second half kick and NaN check
+        self.force_pass();
+        self.counters.force_s += t1.elapsed().as_secs_f64();
+        let c = self.step_consts();
         let p = &mut self.particles;
-        let load = &self.load;
-        let bad = (
-            p.velocity.par_iter_mut(),
-            p.omega.par_iter_mut(),
-            p.inv_mass.par_iter(),
-            p.inv_inertia.par_iter(),
-            p.active.par_iter(),
-            load.par_iter(),
-        )
-            .into_par_iter()
-            .enumerate()
-            .with_min_len(512)
-            .map(|(i, (v, w, im, ii, a, l))| {
-                if !*a {
-                    return None;
-                }
-                axpy(v, half, add(scale(l.force, *im), g));
-                axpy(w, half * ii, l.torque);
-                if !finite3(*v) {
-                    Some((i, "velocity"))
-                } else if !finite3(*w) {
-                    Some((i, "angular velocity"))
-                } else {
-                    None
-                }
-            })
-            .reduce(
-                || None,
-                |a, b| match (a, b) {
-                    (Some(x), Some(y)) => Some(if x.0 <= y.0 { x } else { y }),
-                    (x, None) => x,
-                    (None, y) => y,
-                },
-            );
-        self.counters.step_s += t_start.elapsed().as_secs_f64();
+        let (rev_off, rev, on, pout) = (&self.rev_off, &self.rev, &self.on, &self.pout);
+        let (bad, next) = if more {
+            (
+                p.position.par_iter_mut(),
+                p.velocity.par_iter_mut(),
+                p.omega.par_iter_mut(),
+                self.omega_hat.par_iter_mut(),
+                p.orientation.par_iter_mut(),
+                p.inv_mass.par_iter(),
+                p.inv_inertia.par_iter(),
+                p.active.par_iter(),
+                self.load.par_iter_mut(),
+                self.x_at_build.par_iter(),
+            )
+                .into_par_iter()
+                .enumerate()
+                .with_min_len(512)
+                .map(|(i, (x, v, w, wh, q, im, ii, a, l, x0))| {
+                    gather(l, i, rev_off, rev, on, pout);
+                    if !*a {
+                        return (None, DriftOut::default());
+                    }
+                    let bad = kick_one(i, v, w, *im, *ii, l, &c);
+                    (bad, kick_drift_one(i, x, v, w, wh, q, *im, *ii, l, x0, &c))
+                })
+                .reduce(
+                    || (None, DriftOut::default()),
+                    |a, b| (first_bad(a.0, b.0), a.1.merge(b.1)),
+                )
+        } else {
+            let bad = (
+                p.velocity.par_iter_mut(),
+                p.omega.par_iter_mut(),
+                p.inv_mass.par_iter(),
+                p.inv_inertia.par_iter(),
+                p.active.par_iter(),
+                self.load.par_iter_mut(),
+            )
+                .into_par_iter()
+                .enumerate()
+                .with_min_len(512)
+                .map(|(i, (v, w, im, ii, a, l))| {
+                    gather(l, i, rev_off, rev, on, pout);
+                    if !*a {
+                        return None;
+                    }
+                    kick_one(i, v, w, *im, *ii, l, &c)
+                })
+                .reduce(|| None, first_bad);
+            (bad, DriftOut::default())
+        };
         if let Some((i, q)) = bad {
             return Err(SimError::NonFinite {
                 step: step_no,
@@ -1166,7 +1299,7 @@ impl Simulation {
                 quantity: q,
             });
         }
-        Ok(())
+        Ok(next)
     }
 
     fn handle_leavers(&mut self, step_no: u64) -> Result<(), SimError> {
@@ -1201,11 +1334,18 @@ impl Simulation {
         Ok(())
     }
 
-    /// Run `n` steps.
+    /// Run `n` steps (the same result as `n` calls of [`Simulation::step`]; between steps the
+    /// second half kick of one and the first of the next share a pass over the particles).
     pub fn run_steps(&mut self, n: u64) -> Result<(), SimError> {
-        for _ in 0..n {
-            self.step()?;
+        if n == 0 {
+            return Ok(());
         }
+        let t0 = std::time::Instant::now();
+        let mut drift = self.kick_drift_pass();
+        for s in 0..n {
+            drift = self.finish_step(drift, s + 1 < n)?;
+        }
+        self.counters.step_s += t0.elapsed().as_secs_f64();
         Ok(())
     }
 
