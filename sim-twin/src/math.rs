@@ -88,9 +88,10 @@ pub(crate) fn quat_integrate(q: &mut [f64; 4], omega: V3, dt: f64) {
     let nx = x + h * (ox * w + oy * z - oz * y);
     let ny = y + h * (-ox * z + oy * w + oz * x);
     let nz = z + h * (ox * y - oy * x + oz * w);
-    let n = (nw * nw + nx * nx + ny * ny + nz * nz).sqrt();
-    if n > 0.0 {
-        *q = [nw / n, nx / n, ny / n, nz / n];
+    let n2 = nw * nw + nx * nx + ny * ny + nz * nz;
+    if n2 > 0.0 {
+        let inv = 1.0 / n2.sqrt();
+        *q = [nw * inv, nx * inv, ny * inv, nz * inv];
     }
 }
 
