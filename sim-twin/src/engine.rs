@@ -472,17 +472,20 @@ fn kick_one(
     }
 }
 
+/// A pair has opened: clear its contact flag and springs.
+#[inline(always)]
+fn forget_pair(on: &mut bool, ht: &mut V3, hr: &mut V3, epsd: bool) {
+    *on = false;
+    *ht = [0.0; 3];
+    if epsd {
+        *hr = [0.0; 3];
+    }
+}
+
 /// Add to `load` (particle `j`'s own-row sum) what its lower-index neighbours computed for it,
 /// in the fixed order of the reverse index: the same sum whatever the thread count.
 #[inline(always)]
-fn gather(
-    load: &mut Load,
-    j: usize,
-    rev_off: &[u32],
-    rev: &[u32],
-    on: &[bool],
-    pout: &[PairOut],
-) {
+fn gather(load: &mut Load, j: usize, rev_off: &[u32], rev: &[u32], on: &[bool], pout: &[PairOut]) {
     let (mut f, mut t) = (load.force, load.torque);
     for &k in &rev[rev_off[j] as usize..rev_off[j + 1] as usize] {
         if on[k as usize] {
@@ -1018,11 +1021,7 @@ impl Simulation {
                     let reach = rs + gap;
                     if d2 >= reach * reach || d2 == 0.0 {
                         if onrow[k] {
-                            onrow[k] = false;
-                            htrow[k] = [0.0; 3];
-                            if epsd {
-                                hrrow[k] = [0.0; 3];
-                            }
+                            forget_pair(&mut onrow[k], &mut htrow[k], &mut hrrow[k], epsd);
                         }
                         continue;
                     }
@@ -1032,11 +1031,7 @@ impl Simulation {
                     let c = mats.coeffs(mat_i, p.material[j] as usize);
                     if delta <= 0.0 && c.surface_energy_j_per_m2 <= 0.0 {
                         if onrow[k] {
-                            onrow[k] = false;
-                            htrow[k] = [0.0; 3];
-                            if epsd {
-                                hrrow[k] = [0.0; 3];
-                            }
+                            forget_pair(&mut onrow[k], &mut htrow[k], &mut hrrow[k], epsd);
                         }
                         continue;
                     }
@@ -1069,11 +1064,7 @@ impl Simulation {
                     };
                     let out = contact_force_split(c, rolling, &g, &mut htrow[k], &mut hrrow[k], dt);
                     if out.normal_force_n == 0.0 && out.force == [0.0; 3] {
-                        onrow[k] = false;
-                        htrow[k] = [0.0; 3];
-                        if epsd {
-                            hrrow[k] = [0.0; 3];
-                        }
+                        forget_pair(&mut onrow[k], &mut htrow[k], &mut hrrow[k], epsd);
                         continue;
                     }
                     orow[k] = PairOut {
