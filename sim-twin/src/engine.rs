@@ -2065,6 +2065,26 @@ mod tests {
     }
 
     #[test]
+    fn run_steps_equals_single_steps_bit_for_bit() {
+        // run_steps fuses one step's second half kick with the next step's first: the same
+        // arithmetic as stepping one at a time, so the same bits (rebuilds included)
+        let mut a = crate::bench::small_bed(150, 9).unwrap();
+        let mut b = crate::bench::small_bed(150, 9).unwrap();
+        a.run_steps(1500).unwrap();
+        for _ in 0..1500 {
+            b.step().unwrap();
+        }
+        assert!(a.counters().rebuilds > 2, "the run should rebuild the list");
+        assert_eq!(a.counters().rebuilds, b.counters().rebuilds);
+        assert_eq!(a.particles().position, b.particles().position);
+        assert_eq!(a.particles().velocity, b.particles().velocity);
+        assert_eq!(a.particles().omega, b.particles().omega);
+        assert_eq!(a.loads(), b.loads());
+        assert_eq!(a.step_count(), 1500);
+        assert_eq!(a.time_s(), b.time_s());
+    }
+
+    #[test]
     fn memory_bytes_counts_every_buffer_and_scales_with_particles() {
         let small = crate::bench::small_bed(200, 3).unwrap();
         let big = crate::bench::small_bed(800, 3).unwrap();
