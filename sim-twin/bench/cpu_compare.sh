@@ -4,7 +4,11 @@
 # three times (RELAX untimed steps, then 0/STEPS static, then STEPS static + FLOW flow steps)
 # and the CPU seconds (user + sys, all threads/ranks) of the differences give the CPU cost of
 # the static and of the flow phase, set-up and file reading excluded. Lower bound on the
-# throughput an idle machine would show; the ratio is what matters.
+# throughput an idle machine would show; the ratio is what matters. Only THREADS=1 gives a fair
+# ratio: with 2 ranks/threads on a shared box each code burns CPU waiting for a descheduled
+# partner (MPI busy-polls, rayon spins briefly before sleeping), LIGGGHTS far more, so its
+# 2-rank per-CPU figure collapses (measured: ratios 2-6x, meaningless); use compare.sh on an
+# idle machine for 2 threads.
 #
 #   sim-twin/bench/cpu_compare.sh [THREADS] [STEPS] [FLOW] [REPS]     (defaults 1 1000 1000 3)
 #
