@@ -3,11 +3,13 @@
 //! # Layout
 //! - [`treatment`]: treatments (speed, frequency, amplitude, tolerance); the study's three.
 //! - [`campaign`]: campaign designs in TOML, validation, run-order planning.
+//! - [`twin`]: the `[twin]` section: the DEM twin's materials and contact coefficients.
 #![forbid(unsafe_code)]
 
 pub mod campaign;
 pub mod devices;
 pub mod treatment;
+pub mod twin;
 
 pub use devices::DevicesConfig;
 

@@ -10,6 +10,20 @@
 //! Friction bound: |Ft| ≤ μs·Fn with Fn the total normal force (elastic + damping) clamped at 0;
 //! with JKR the bound is μs·max(Fn + 3πγR*, 0) (Thornton–Yin's "Fn + 2·F_pull-off", so friction
 //! survives under adhesive tension). Rolling friction uses the same Fn as the friction bound.
+//!
+//! Onset/offset correction (plain Hertz only): velocity Verlet samples the force once a step,
+//! and the Hertz force k δ^{3/2} has a kink at δ = 0, so the impulse of the steps around the
+//! instant of touching (and of parting) is wrong by k v^{3/2} h^{5/2} ζ(−3/2, s), where h is the
+//! step, v the normal speed and s the fraction of the step spent in contact (ζ the Hurwitz zeta;
+//! the Euler–Maclaurin error of a midpoint sum of a ^{3/2} power starting inside a cell). Left
+//! alone it makes each collision gain or lose ~1e-3 of its kinetic energy at 20 % of the
+//! Rayleigh step (∝ h^{5/2}), a random walk of the total energy. [`contact_force_split`]
+//! subtracts that impulse in the first step in contact (s = δ / (v h), v the approach speed
+//! that carried the pair in) and in the last one (s = δ / (v′ h), v′ the separation speed of
+//! the next drift, v′ = v + h F/m*), which cuts the per-collision error about a hundredfold.
+//! The damping force (∝ δ^{1/4} vn) has a sharper kink, corrected the same way with
+//! ζ(−1/4, s). The corrections are a small part of one step's force, vanish with the step and
+//! leave contacts that do not open or close this step alone.
 
 use crate::material::PairCoeffs;
 use crate::math::{add, cross, dot, norm, norm2, scale, sub, V3};
@@ -91,6 +105,28 @@ pub struct ContactOut {
     pub torque_other: V3,
     /// Normal force (signed: < 0 attractive), N.
     pub normal_force_n: f64,
+}
+
+/// Hurwitz zeta ζ(−p, s) for p > 0 and s in [0, 1] (Euler–Maclaurin after six terms, three
+/// Bernoulli corrections; error below 1e-9 for p ≤ 2): ζ(−3/2, 0) = ζ(−3/2) ≈ −0.0254852.
+#[inline]
+pub fn hurwitz_zeta_neg(p: f64, s: f64) -> f64 {
+    const N: usize = 6;
+    let mut sum = 0.0;
+    for j in 0..N {
+        sum += (j as f64 + s).powf(p);
+    }
+    let b = N as f64 + s;
+    let bp = b.powf(p);
+    // B2/2!, B4/4!, B6/6!
+    let bern = [1.0 / 12.0, -1.0 / 720.0, 1.0 / 30240.0];
+    let mut rising = -p; // (−p)(−p+1)…(−p+2k−2)
+    let mut corr = 0.0;
+    for (k, bk) in bern.iter().enumerate() {
+        corr += bk * rising * bp / b.powi(2 * k as i32 + 1);
+        rising *= (-p + 2.0 * k as f64 + 1.0) * (-p + 2.0 * k as f64 + 2.0);
+    }
+    sum - bp * b / (p + 1.0) + 0.5 * bp + corr
 }
 
 /// JKR contact radius a (m) for overlap δ (m), on the stable branch, by Newton on √a.
@@ -195,7 +231,25 @@ pub fn contact_force_split(
     let sn = 2.0 * c.e_star_pa * a;
     let damp_n = c.damping_factor * (sn * g.m_star_kg).sqrt();
     let vn = dot(g.v_rel, n);
-    let fn_total = f_el - damp_n * vn;
+    let mut fn_total = f_el - damp_n * vn;
+    if gamma <= 0.0 {
+        // onset (approaching) or offset (separating in the next drift) within this step: the
+        // normal speed that carries the pair across δ = 0 (module docs)
+        let speed = if vn < 0.0 {
+            -vn
+        } else {
+            vn + dt_s * fn_total / g.m_star_kg
+        };
+        let reach = speed * dt_s;
+        if speed > 0.0 && delta < reach {
+            let s = delta / reach;
+            // both terms at δ = reach: elastic k·reach^{3/2}, damping ∝ reach^{1/4}
+            let f_el_reach = f_el * (reach / delta).powf(1.5);
+            let f_damp_reach = -damp_n * vn * (reach / delta).powf(0.25);
+            fn_total -=
+                f_el_reach * hurwitz_zeta_neg(1.5, s) + f_damp_reach * hurwitz_zeta_neg(0.25, s);
+        }
+    }
     let fn_bound = (fn_total + bound_offset).max(0.0);
 
     // tangential: spring history kept in the tangent plane, magnitude preserved
@@ -273,6 +327,30 @@ pub fn contact_force_split(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn hurwitz_zeta_matches_brute_force() {
+        // ζ(−p, s) = lim Σ_{j<N} (j+s)^p − (N+s)^{p+1}/(p+1) + (N+s)^p/2 − p (N+s)^{p−1}/12
+        let brute = |p: f64, s: f64| {
+            let n = 2_000;
+            let sum: f64 = (0..n).map(|j| (j as f64 + s).powf(p)).sum();
+            let b = n as f64 + s;
+            sum - b.powf(p + 1.0) / (p + 1.0) + b.powf(p) / 2.0 - p * b.powf(p - 1.0) / 12.0
+        };
+        for &p in &[0.25, 1.5] {
+            for &s in &[0.0, 0.1, 0.37, 0.5, 0.9, 1.0] {
+                let z = hurwitz_zeta_neg(p, s);
+                assert!(
+                    (z - brute(p, s)).abs() < 1e-6,
+                    "p {p} s {s}: {z} vs {}",
+                    brute(p, s)
+                );
+            }
+        }
+        assert!((hurwitz_zeta_neg(1.5, 0.0) + 0.025_485_201_9).abs() < 1e-9);
+        // ζ(−1/4) = −0.5 + ... : ζ(−p, 1) = ζ(−p, 0) for every p
+        assert!((hurwitz_zeta_neg(0.25, 1.0) - hurwitz_zeta_neg(0.25, 0.0)).abs() < 1e-9);
+    }
 
     #[test]
     fn jkr_radius_inverts_overlap() {

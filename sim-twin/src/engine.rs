@@ -502,11 +502,15 @@ impl Simulation {
                         hint: "must be in (0, 1]",
                     });
                 }
-                if tr.is_finite() {
-                    f * tr
-                } else {
-                    1e-6
+                if !tr.is_finite() {
+                    return Err(SimError::Config(
+                        "time_step: a Rayleigh fraction needs particles to take the Rayleigh \
+                         step from; a simulation that starts empty (filled by a factory) needs \
+                         TimeStep::Fixed (e.g. 0.2 × material::rayleigh_time_step_s)"
+                            .into(),
+                    ));
                 }
+                f * tr
             }
             TimeStep::Fixed(dt) => {
                 check_nonneg("time_step_s", dt, true)?;

@@ -1,5 +1,11 @@
 //! Materials, per-pair interaction coefficients and the derived contact constants
 //! (E*, G*, β, …) of Hertz–Mindlin, exactly as FACTS.md's "DEM contact laws" gives them.
+//!
+//! The defaults (the study's Table 1 materials and calibrated coefficients) come from
+//! rig-config's `[twin]` schema ([`rig_config::twin::TwinConfig`]); [`MaterialTable::from_twin`]
+//! builds a table from a rig file's values.
+
+use rig_config::twin::{TwinConfig, TwinInteraction, TwinMaterial};
 
 use crate::error::{check_nonneg, SimError};
 
@@ -21,23 +27,22 @@ impl Material {
     pub fn youngs_modulus_pa(&self) -> f64 {
         2.0 * self.shear_modulus_pa * (1.0 + self.poisson_ratio)
     }
-    /// The study's urea: ρ 1236 kg/m³, G 2.8e7 Pa, ν 0.4.
-    pub fn urea() -> Self {
+    /// A material from rig-config's `[twin]` values.
+    pub fn from_twin(name: &str, m: &TwinMaterial) -> Self {
         Self {
-            name: "urea".into(),
-            density_kg_per_m3: 1236.0,
-            shear_modulus_pa: 2.8e7,
-            poisson_ratio: 0.4,
+            name: name.into(),
+            density_kg_per_m3: m.density_kg_per_m3,
+            shear_modulus_pa: m.shear_modulus_pa,
+            poisson_ratio: m.poisson_ratio,
         }
     }
-    /// The study's polypropylene wall: ρ 910 kg/m³, G 7e8 Pa, ν 0.45.
+    /// The study's urea (rig-config default): ρ 1236 kg/m³, G 2.8e7 Pa, ν 0.4.
+    pub fn urea() -> Self {
+        Self::from_twin("urea", &TwinMaterial::UREA)
+    }
+    /// The study's polypropylene wall (rig-config default): ρ 910 kg/m³, G 7e8 Pa, ν 0.45.
     pub fn polypropylene() -> Self {
-        Self {
-            name: "polypropylene".into(),
-            density_kg_per_m3: 910.0,
-            shear_modulus_pa: 7e8,
-            poisson_ratio: 0.45,
-        }
+        Self::from_twin("polypropylene", &TwinMaterial::POLYPROPYLENE)
     }
 }
 
@@ -55,22 +60,23 @@ pub struct Interaction {
 }
 
 impl Interaction {
-    /// Calibrated urea–urea: e 0.39, μs 0.30, μr 0.49, no cohesion.
+    /// Calibrated urea–urea (rig-config default): e 0.39, μs 0.30, μr 0.49, no cohesion.
     pub fn urea_urea() -> Self {
-        Self {
-            restitution: 0.39,
-            static_friction: 0.30,
-            rolling_friction: 0.49,
-            surface_energy_j_per_m2: 0.0,
-        }
+        TwinInteraction::UREA_UREA.into()
     }
-    /// Calibrated urea–PP: e 0.24, μs 0.57, μr 0.21.
+    /// Calibrated urea–PP (rig-config default): e 0.24, μs 0.57, μr 0.21.
     pub fn urea_pp() -> Self {
+        TwinInteraction::UREA_PP.into()
+    }
+}
+
+impl From<TwinInteraction> for Interaction {
+    fn from(t: TwinInteraction) -> Self {
         Self {
-            restitution: 0.24,
-            static_friction: 0.57,
-            rolling_friction: 0.21,
-            surface_energy_j_per_m2: 0.0,
+            restitution: t.restitution,
+            static_friction: t.static_friction,
+            rolling_friction: t.rolling_friction,
+            surface_energy_j_per_m2: t.surface_energy_j_per_m2,
         }
     }
 }
@@ -195,16 +201,39 @@ impl MaterialTable {
         Ok(t)
     }
 
-    /// The study's two materials (0 = urea, 1 = polypropylene) with its calibrated pairs.
+    /// The study's two materials (0 = urea, 1 = polypropylene) with its calibrated pairs:
+    /// rig-config's defaults, [`TwinConfig::STUDY`].
     pub fn study() -> Self {
+        Self::twin_unchecked(&TwinConfig::STUDY)
+    }
+
+    /// The table of a rig file's `[twin]` values: 0 = particles, 1 = walls; particle–wall
+    /// coefficients also serve wall–wall (walls never touch). Values are checked again here.
+    pub fn from_twin(c: &TwinConfig) -> Result<Self, SimError> {
+        let mut t = Self::new(
+            vec![
+                Material::from_twin("particle", &c.particle),
+                Material::from_twin("wall", &c.wall),
+            ],
+            c.particle_particle.into(),
+        )?;
+        t.set_interaction(0, 1, c.particle_wall.into())?;
+        t.set_interaction(1, 1, c.particle_wall.into())?;
+        Ok(t)
+    }
+
+    fn twin_unchecked(c: &TwinConfig) -> Self {
         let mut t = Self {
-            materials: vec![Material::urea(), Material::polypropylene()],
-            interactions: vec![Interaction::urea_urea(); 4],
+            materials: vec![
+                Material::from_twin("urea", &c.particle),
+                Material::from_twin("polypropylene", &c.wall),
+            ],
+            interactions: vec![c.particle_particle.into(); 4],
             coeffs: Vec::new(),
         };
-        t.interactions[1] = Interaction::urea_pp();
-        t.interactions[2] = Interaction::urea_pp();
-        t.interactions[3] = Interaction::urea_pp();
+        t.interactions[1] = c.particle_wall.into();
+        t.interactions[2] = c.particle_wall.into();
+        t.interactions[3] = c.particle_wall.into();
         t.rederive();
         t
     }
@@ -339,6 +368,28 @@ mod tests {
         t.set_interaction(0, 0, it).unwrap();
         let dc = t.coeffs(0, 0).jkr_cutoff_overlap_m(4.2375e-4);
         assert!((dc / -0.66e-6 - 1.0).abs() < 0.02, "{dc}");
+    }
+
+    #[test]
+    fn defaults_come_from_rig_config_and_a_rig_file_overrides_them() {
+        let study = MaterialTable::study();
+        let from_cfg = MaterialTable::from_twin(&TwinConfig::default()).unwrap();
+        assert_eq!(study.coeffs(0, 0), from_cfg.coeffs(0, 0));
+        assert_eq!(study.coeffs(0, 1), from_cfg.coeffs(0, 1));
+        let c = TwinConfig::from_toml_str(
+            "[twin.particle_particle]\nrestitution = 0.9\n[twin.particle]\nshear_modulus_pa = 1e6\n",
+            "t",
+        )
+        .unwrap();
+        let t = MaterialTable::from_twin(&c).unwrap();
+        assert_eq!(t.interaction(0, 0).unwrap().restitution, 0.9);
+        assert_eq!(t.material(0).unwrap().shear_modulus_pa, 1e6);
+        assert_eq!(t.interaction(1, 0), study.interaction(1, 0));
+        // a config built in code is checked again
+        let mut bad = TwinConfig::default();
+        bad.wall.poisson_ratio = f64::NAN;
+        let e = MaterialTable::from_twin(&bad).unwrap_err().to_string();
+        assert!(e.contains("poisson_ratio"), "{e}");
     }
 
     #[test]

@@ -72,35 +72,113 @@ fn pair_impact(e: f64, v: f64, dt: f64) -> (f64, f64) {
     (rel / v, in_contact as f64 * dt)
 }
 
+/// Hertz's elastic contact duration 2.87 (m*²/(R* E*² v))^{1/5}, s, of two urea spheres.
 fn hertz_duration(v: f64) -> f64 {
-    let t = MaterialTable::study();
-    let c = t.coeffs(0, 0);
-    let m = 1236.0 * 4.0 / 3.0 * std::f64::consts::PI * R.powi(3);
-    let m_star = 0.5 * m;
-    let r_star = 0.5 * R;
-    2.8683 * (m_star * m_star / (r_star * c.e_star_pa * c.e_star_pa * v)).powf(0.2)
+    let (m_star, r_star, e_star) = urea_pair();
+    2.8683 * (m_star * m_star / (r_star * e_star * e_star * v)).powf(0.2)
+}
+
+/// m*, R*, E* of two urea spheres, from Table 1 written out here (not from the engine).
+fn urea_pair() -> (f64, f64, f64) {
+    let (g, nu, rho) = (2.8e7, 0.4, 1236.0);
+    let e = 2.0 * g * (1.0 + nu);
+    let e_star = 1.0 / (2.0 * (1.0 - nu * nu) / e);
+    let m = rho * 4.0 / 3.0 * std::f64::consts::PI * R.powi(3);
+    (0.5 * m, 0.5 * R, e_star)
+}
+
+/// Reference for the damped Hertz contact (EDEM's / LIGGGHTS' Hertz–Mindlin normal law), by an
+/// independent high-accuracy solution of its equation of motion
+///   m* δ'' = −(4/3) E* √R* δ^{3/2} − 2√(5/6) (−β) √(2 E* √(R* δ) m*) δ',  β = ln e/√(ln²e + π²)
+/// from δ = 0, δ' = v until δ returns to 0 (classical RK4, `n` steps per elastic Hertz time,
+/// the exit crossing interpolated). Returns (restitution −δ'_end/v, contact duration s).
+/// The damping term grows as δ^{1/4}, so unlike a linear dashpot the duration depends on e
+/// (Antypov & Elliott 2011, EPL 93, 24003); this is the reference the engine must match.
+fn damped_hertz_reference(e: f64, v: f64, n: usize) -> (f64, f64) {
+    let (m_star, r_star, e_star) = urea_pair();
+    let ln_e = e.ln();
+    let beta = ln_e / (ln_e * ln_e + std::f64::consts::PI.powi(2)).sqrt();
+    let k = 4.0 / 3.0 * e_star * r_star.sqrt();
+    let c = -2.0 * (5.0f64 / 6.0).sqrt() * beta * (2.0 * e_star * r_star.sqrt() * m_star).sqrt();
+    let acc = |d: f64, u: f64| {
+        let d = d.max(0.0);
+        -(k * d.powf(1.5) + c * d.powf(0.25) * u) / m_star
+    };
+    let h = hertz_duration(v) / n as f64;
+    let (mut d, mut u, mut t) = (0.0f64, v, 0.0f64);
+    loop {
+        let (k1d, k1u) = (u, acc(d, u));
+        let (k2d, k2u) = (u + 0.5 * h * k1u, acc(d + 0.5 * h * k1d, u + 0.5 * h * k1u));
+        let (k3d, k3u) = (u + 0.5 * h * k2u, acc(d + 0.5 * h * k2d, u + 0.5 * h * k2u));
+        let (k4d, k4u) = (u + h * k3u, acc(d + h * k3d, u + h * k3u));
+        let dn = d + h / 6.0 * (k1d + 2.0 * k2d + 2.0 * k3d + k4d);
+        let un = u + h / 6.0 * (k1u + 2.0 * k2u + 2.0 * k3u + k4u);
+        if dn < 0.0 && t > 0.0 {
+            let s = d / (d - dn);
+            return (-(u + s * (un - u)) / v, t + s * h);
+        }
+        (d, u, t) = (dn, un, t + h);
+    }
+}
+
+#[test]
+fn damped_hertz_reference_is_converged_and_elastic_limit_is_hertz() {
+    for &e in &[0.24, 0.39, 0.9, 1.0] {
+        let (ea, ta) = damped_hertz_reference(e, 1.0, 20_000);
+        let (eb, tb) = damped_hertz_reference(e, 1.0, 40_000);
+        assert!(
+            (ea / eb - 1.0).abs() < 1e-5 && (ta / tb - 1.0).abs() < 1e-5,
+            "e {e}: {ea} {eb} {ta} {tb}"
+        );
+    }
+    let (e1, t1) = damped_hertz_reference(1.0, 1.0, 40_000);
+    assert!((e1 - 1.0).abs() < 1e-6, "{e1}");
+    assert!((t1 / hertz_duration(1.0) - 1.0).abs() < 1e-3, "{t1}");
+    // the damped contact lasts longer than Hertz's
+    let (_, t24) = damped_hertz_reference(0.24, 1.0, 40_000);
+    assert!(t24 > 1.05 * t1, "{t24} vs {t1}");
 }
 
 #[test]
 fn normal_impact_restitution_within_1_percent() {
     for &e in &[0.24, 0.39, 0.9] {
         let (got, _) = pair_impact(e, 1.0, 2e-7);
+        eprintln!("e {e}: dt 2e-7 s -> {got}");
         assert!((got / e - 1.0).abs() < 0.01, "e = {e}: got {got}");
     }
 }
 
+/// At the study's step (20 % of Rayleigh) the dashpot sees velocity Verlet's half-step
+/// velocities, a lag of h/2 in a contact of ~15 steps: the restitution comes out a few percent
+/// low for strong damping (documented in the README), exact as h → 0 (test above).
 #[test]
-fn contact_duration_within_2_percent_of_hertz() {
-    let v = 1.0;
-    let th = hertz_duration(v);
-    // elastic and weakly damped contacts: Hertz's duration
-    for &e in &[1.0, 0.9] {
-        let (_, tc) = pair_impact(e, v, 2e-7);
-        assert!((tc / th - 1.0).abs() < 0.02, "e = {e}: {tc} vs Hertz {th}");
+fn normal_impact_restitution_at_the_study_step() {
+    for &(e, tol) in &[(0.24, 0.07), (0.39, 0.04), (0.9, 0.01)] {
+        let (got, _) = pair_impact(e, 1.0, 3.7564e-6);
+        eprintln!("e {e}: dt 3.76e-6 s -> {got}");
+        assert!(
+            got < e && (got / e - 1.0).abs() < tol,
+            "e = {e}, dt 3.76e-6 s: got {got}"
+        );
     }
-    // strongly damped contacts last longer (a property of the model, documented)
-    let (_, tc) = pair_impact(0.24, v, 2e-7);
-    assert!(tc > th * 1.05, "{tc} vs {th}");
+}
+
+#[test]
+fn contact_duration_within_2_percent_of_damped_hertz() {
+    for &v in &[0.3, 1.0] {
+        for &e in &[0.24, 0.39, 0.9, 1.0] {
+            let (_, tc) = pair_impact(e, v, 2e-7);
+            let (_, want) = damped_hertz_reference(e, v, 20_000);
+            eprintln!("e {e} v {v}: engine {tc:e} s, damped Hertz {want:e} s");
+            assert!(
+                (tc / want - 1.0).abs() < 0.02,
+                "e = {e}, v = {v}: {tc} s vs damped Hertz {want} s"
+            );
+        }
+        // e = 1: the classical Hertz duration itself
+        let (_, tc) = pair_impact(1.0, v, 2e-7);
+        assert!((tc / hertz_duration(v) - 1.0).abs() < 0.02, "{tc}");
+    }
 }
 
 /// Sphere hitting a z = 0 plane at (vt, −vn); returns (tangential impulse / compressive normal
@@ -341,6 +419,56 @@ fn epsd_does_not_chatter_at_rest_constant_torque_does() {
     );
 }
 
+/// An elastic sphere hitting a plane at the engine's default step (20 % of Rayleigh), touching
+/// at every phase of a step: the kinetic energy after equals the energy before within 5e-5.
+/// Without the kernel's onset/offset correction (`contact` module docs) velocity Verlet gains
+/// or loses up to ~2e-3 of it per collision here, depending on the phase: the Hertz force's kink
+/// at δ = 0 is what made the total energy random-walk.
+#[test]
+fn elastic_collision_conserves_energy_at_every_phase() {
+    let t = table(it(1.0, 0.0, 0.0, 0.0), it(1.0, 0.0, 0.0, 0.0));
+    let step = match SimConfig::default().time_step {
+        TimeStep::RayleighFraction(f) => f,
+        other => panic!("{other:?}"),
+    };
+    assert_eq!(step, 0.2);
+    let mut worst: f64 = 0.0;
+    for &v in &[0.05, 0.3, 1.0] {
+        for k in 0..16 {
+            let p = ParticleInit {
+                velocity: [0.0, 0.0, -v],
+                ..ParticleInit::at_rest([0.0, 0.0, R + 1e-6 + 2.35e-7 * k as f64 * v], R, 0)
+            };
+            let wall = Wall::plane("floor", [0.0; 3], [0.0, 0.0, 1.0], 1).unwrap();
+            let mut c = cfg(1e-6, RollingModel::None, false);
+            c.time_step = TimeStep::RayleighFraction(step);
+            let mut sim = Simulation::new(c, t.clone(), &[p], vec![wall]).unwrap();
+            let e0 = sim.energy_j();
+            let mut touched = false;
+            for _ in 0..20_000 {
+                sim.step().unwrap();
+                let z = sim.particles().position[0][2];
+                touched |= z < R;
+                if touched && z > R {
+                    break;
+                }
+            }
+            assert!(touched);
+            let rel = (sim.energy_j() - e0) / e0;
+            worst = worst.max(rel.abs());
+        }
+    }
+    assert!(
+        worst < 5e-5,
+        "largest relative energy change of a collision {worst:e}"
+    );
+}
+
+/// Total energy (kinetic, rotational, gravitational, Hertz elastic 8/15 E*√R* δ^{5/2}) of 8
+/// elastic frictionless spheres bouncing in a box under gravity, at the engine's default step
+/// (20 % of Rayleigh): relative drift over 1e5 steps < 1e-4. Compared at an instant without
+/// any contact (the elastic energy of a contact in progress carries velocity Verlet's bounded
+/// O(h²) fluctuation, ~1 % at this step, which is not drift).
 #[test]
 fn energy_drift_below_1e_4_elastic_frictionless() {
     let t = table(it(1.0, 0.0, 0.0, 0.0), it(1.0, 0.0, 0.0, 0.0));
@@ -365,9 +493,18 @@ fn energy_drift_below_1e_4_elastic_frictionless() {
     }
     let walls = Wall::box_inside("box", [0.0; 3], [l; 3], 1).unwrap();
     let mut c = cfg(3.76e-6, RollingModel::None, true);
-    c.time_step = TimeStep::RayleighFraction(0.05);
+    c.time_step = SimConfig::default().time_step;
     let mut sim = Simulation::new(c, t, &ps, walls).unwrap();
+    assert!((sim.dt_s() / (0.2 * sim.rayleigh_step_s()) - 1.0).abs() < 1e-12);
     let e0 = sim.energy_j();
+    let in_contact = |sim: &Simulation| {
+        let p = sim.particles();
+        let touching_wall = p
+            .position
+            .iter()
+            .any(|x| x.iter().any(|&c| c < R || c > l - R));
+        sim.mean_contacts() > 0.0 || touching_wall
+    };
     for k in 0..10 {
         sim.run_steps(10_000).unwrap();
         eprintln!(
@@ -376,13 +513,12 @@ fn energy_drift_below_1e_4_elastic_frictionless() {
             sim.mean_contacts()
         );
     }
-    // compare at an instant without contacts (the elastic energy of a contact in progress
-    // carries the integrator's O(dt²) fluctuation, not drift)
     let mut extra = 0;
-    while sim.mean_contacts() > 0.0 && extra < 20_000 {
+    while in_contact(&sim) && extra < 20_000 {
         sim.step().unwrap();
         extra += 1;
     }
+    assert!(!in_contact(&sim), "no contact-free instant found");
     let e1 = sim.energy_j();
     assert!(
         ((e1 - e0) / e0).abs() < 1e-4,
