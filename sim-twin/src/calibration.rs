@@ -11,20 +11,27 @@ use crate::geometry::{Motion, Rotation, Wall};
 use crate::material::{rayleigh_time_step_s, Interaction, Material, MaterialTable};
 use crate::math::{norm2, sub, SplitMix64};
 use crate::study::{Factory, Region};
+use rig_config::twin::TwinConfig;
 
-/// Materials: 0 = urea (shear modulus `g_pa`), 1 = polypropylene (its G scaled by the same
-/// factor), with the given pairs.
-fn materials(g_pa: f64, pp: Interaction, pw: Interaction) -> Result<MaterialTable, SimError> {
+/// Materials: 0 = `particle` with shear modulus `g_pa`, 1 = `wall` with its G scaled by the
+/// same factor (so a softened test keeps the study's stiffness ratio), with the given pairs.
+fn materials(
+    particle: &Material,
+    wall: &Material,
+    g_pa: f64,
+    pp: Interaction,
+    pw: Interaction,
+) -> Result<MaterialTable, SimError> {
     check_nonneg("shear_modulus_pa", g_pa, true)?;
-    let f = g_pa / Material::urea().shear_modulus_pa;
+    check_nonneg("particle shear_modulus_pa", particle.shear_modulus_pa, true)?;
+    let f = g_pa / particle.shear_modulus_pa;
     let urea = Material {
         shear_modulus_pa: g_pa,
-        ..Material::urea()
+        ..particle.clone()
     };
-    let pp_mat = Material::polypropylene();
     let wall = Material {
-        shear_modulus_pa: pp_mat.shear_modulus_pa * f,
-        ..pp_mat
+        shear_modulus_pa: wall.shear_modulus_pa * f,
+        ..wall.clone()
     };
     let mut t = MaterialTable::new(vec![urea, wall], pp)?;
     t.set_interaction(0, 1, pw)?;
@@ -32,9 +39,14 @@ fn materials(g_pa: f64, pp: Interaction, pw: Interaction) -> Result<MaterialTabl
     Ok(t)
 }
 
-/// The step `fraction` × Rayleigh of a urea sphere with shear modulus `g_pa` (fixed, because
-/// the simulations start empty and are filled by a factory).
-fn fixed_step(fraction: f64, radius_m: f64, g_pa: f64) -> Result<TimeStep, SimError> {
+/// The step `fraction` × Rayleigh of a `particle` sphere with shear modulus `g_pa` (fixed,
+/// because the simulations start empty and are filled by a factory).
+fn fixed_step(
+    fraction: f64,
+    radius_m: f64,
+    particle: &Material,
+    g_pa: f64,
+) -> Result<TimeStep, SimError> {
     if !(fraction > 0.0 && fraction <= 1.0) {
         return Err(SimError::InvalidParameter {
             what: "rayleigh_fraction".into(),
@@ -44,15 +56,15 @@ fn fixed_step(fraction: f64, radius_m: f64, g_pa: f64) -> Result<TimeStep, SimEr
     }
     let m = Material {
         shear_modulus_pa: g_pa,
-        ..Material::urea()
+        ..particle.clone()
     };
     Ok(TimeStep::Fixed(
         fraction * rayleigh_time_step_s(radius_m, &m),
     ))
 }
 
-fn sphere_mass_kg(radius_m: f64) -> f64 {
-    Material::urea().density_kg_per_m3 * 4.0 / 3.0 * std::f64::consts::PI * radius_m.powi(3)
+fn sphere_mass_kg(particle: &Material, radius_m: f64) -> f64 {
+    particle.density_kg_per_m3 * 4.0 / 3.0 * std::f64::consts::PI * radius_m.powi(3)
 }
 
 fn mean_speed(sim: &Simulation) -> f64 {
@@ -72,7 +84,11 @@ pub struct ReposeSpec {
     pub particles: usize,
     /// Particle radius, m (the study: 0.8475e-3).
     pub radius_m: f64,
-    /// Particle shear modulus, Pa (the study: 2.8e7).
+    /// Particle material (the study's urea).
+    pub particle: Material,
+    /// Plate material (the study's polypropylene).
+    pub wall: Material,
+    /// Particle shear modulus used, Pa (the study: 2.8e7; the plate's is scaled alike).
     pub shear_modulus_pa: f64,
     /// Time step as a fraction of the Rayleigh step (the study: 0.2).
     pub rayleigh_fraction: f64,
@@ -96,13 +112,22 @@ pub struct ReposeSpec {
 
 impl Default for ReposeSpec {
     fn default() -> Self {
+        Self::from_twin(&TwinConfig::STUDY)
+    }
+}
+
+impl ReposeSpec {
+    /// The study's set-up with the materials and coefficients of a rig file's `[twin]`.
+    pub fn from_twin(c: &TwinConfig) -> Self {
         Self {
             particles: 1000,
-            radius_m: 0.8475e-3,
-            shear_modulus_pa: 2.8e7,
-            rayleigh_fraction: 0.2,
-            particle_particle: Interaction::urea_urea(),
-            particle_wall: Interaction::urea_pp(),
+            radius_m: c.particle_radius_m,
+            particle: Material::from_twin("urea", &c.particle),
+            wall: Material::from_twin("plate", &c.wall),
+            shear_modulus_pa: c.particle.shear_modulus_pa,
+            rayleigh_fraction: c.rayleigh_fraction,
+            particle_particle: c.particle_particle.into(),
+            particle_wall: c.particle_wall.into(),
             rolling: RollingModel::ConstantTorque,
             rate_per_s: 2000.0,
             drop_height_m: 0.02,
@@ -111,9 +136,7 @@ impl Default for ReposeSpec {
             seed: 3,
         }
     }
-}
 
-impl ReposeSpec {
     /// A small, softer version for tests (`particles` spheres, G = 1e6 Pa).
     pub fn ci(particles: usize) -> Self {
         Self {
@@ -129,8 +152,12 @@ impl ReposeSpec {
 /// The pile.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ReposeResult {
-    /// Angle of repose, degrees (least-squares slope of the pile's surface profile).
+    /// Angle of repose, degrees, measured as the study did on its images: the pile's side
+    /// silhouette seen from three directions 60° apart, each flank's boundary fitted by least
+    /// squares between 20 % and 80 % of the height above the base layer; the mean of the six.
     pub angle_deg: f64,
+    /// The same from the axisymmetric profile (top of the spheres in 1 d radial bins), degrees.
+    pub radial_angle_deg: f64,
     /// Pile height (top of the highest sphere), m.
     pub height_m: f64,
     /// Radius where the profile falls to 20 % of the height, m.
@@ -155,13 +182,20 @@ pub fn angle_of_repose(spec: &ReposeSpec) -> Result<ReposeResult, SimError> {
         )));
     }
     let mats = materials(
+        &spec.particle,
+        &spec.wall,
         spec.shear_modulus_pa,
         spec.particle_particle,
         spec.particle_wall,
     )?;
     let span = 150.0 * r * (spec.particles as f64 / 1000.0).cbrt().max(0.5);
     let cfg = SimConfig {
-        time_step: fixed_step(spec.rayleigh_fraction, r, spec.shear_modulus_pa)?,
+        time_step: fixed_step(
+            spec.rayleigh_fraction,
+            r,
+            &spec.particle,
+            spec.shear_modulus_pa,
+        )?,
         skin_m: 0.4 * r,
         domain_lo: [-span, -span, -4.0 * r],
         domain_hi: [span, span, spec.drop_height_m + 20.0 * r],
@@ -171,7 +205,7 @@ pub fn angle_of_repose(spec: &ReposeSpec) -> Result<ReposeResult, SimError> {
     };
     let walls = vec![Wall::plane("plate", [0.0; 3], [0.0, 0.0, 1.0], 1)?];
     let mut sim = Simulation::new(cfg, mats, &[], walls)?;
-    let m = sphere_mass_kg(r);
+    let m = sphere_mass_kg(&spec.particle, r);
     let w = 6.0 * r;
     let mut f = Factory::new(
         Region {
@@ -213,9 +247,11 @@ pub fn angle_of_repose(spec: &ReposeSpec) -> Result<ReposeResult, SimError> {
             )));
         }
     }
-    let (angle_deg, height_m, radius_m) = pile_angle(&sim, r)?;
+    let (radial_angle_deg, height_m, radius_m) = pile_angle(&sim, r)?;
+    let angle_deg = silhouette_angle(&sim, r)?;
     Ok(ReposeResult {
         angle_deg,
+        radial_angle_deg,
         height_m,
         radius_m,
         particles: sim.active_count(),
@@ -282,6 +318,80 @@ fn pile_angle(sim: &Simulation, r: f64) -> Result<(f64, f64, f64), SimError> {
     Ok(((-slope).atan().to_degrees(), h, (edge as f64 + 1.0) * bin))
 }
 
+/// Least-squares slope (rise per run) of points (x, z).
+fn slope(pts: &[(f64, f64)]) -> f64 {
+    let nn = pts.len() as f64;
+    let mx = pts.iter().map(|p| p.0).sum::<f64>() / nn;
+    let mz = pts.iter().map(|p| p.1).sum::<f64>() / nn;
+    let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - mz)).sum();
+    let sxx: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    sxy / sxx.max(1e-300)
+}
+
+/// The study's image measurement (section 2.3.1: boundary extracted, slope by least squares,
+/// three directions): for each view direction the silhouette's upper boundary z(u) over the
+/// horizontal image coordinate u (top of every sphere's disc, sampled every R/2); each flank's
+/// boundary points between 20 % and 80 % of the height above the base layer (2R) are fitted by
+/// a straight line; the result is the mean angle of the six flanks, degrees.
+fn silhouette_angle(sim: &Simulation, r: f64) -> Result<f64, SimError> {
+    let p = sim.particles();
+    let act: Vec<usize> = (0..p.len()).filter(|&i| p.active[i]).collect();
+    if act.is_empty() {
+        return Err(SimError::Config("no particles left on the plate".into()));
+    }
+    let n = act.len() as f64;
+    let cx = act.iter().map(|&i| p.position[i][0]).sum::<f64>() / n;
+    let cy = act.iter().map(|&i| p.position[i][1]).sum::<f64>() / n;
+    let du = 0.5 * r;
+    let mut angles = Vec::new();
+    for view in 0..3 {
+        let phi = view as f64 * std::f64::consts::PI / 3.0;
+        let (s, c) = phi.sin_cos();
+        // image axis e = (−sin φ, cos φ): u = e · (x − centre)
+        let us: Vec<(f64, f64)> = act
+            .iter()
+            .map(|&i| {
+                let x = p.position[i];
+                (-(x[0] - cx) * s + (x[1] - cy) * c, x[2])
+            })
+            .collect();
+        let umax = us.iter().map(|q| q.0.abs()).fold(0.0f64, f64::max) + r;
+        let nb = (umax / du).ceil() as i64;
+        let mut top: Vec<(f64, f64)> = Vec::new();
+        for k in -nb..=nb {
+            let u = k as f64 * du;
+            let z = us
+                .iter()
+                .filter(|q| (q.0 - u).abs() < r)
+                .map(|q| q.1 + (r * r - (q.0 - u).powi(2)).sqrt())
+                .fold(f64::NEG_INFINITY, f64::max);
+            if z.is_finite() {
+                top.push((u, z));
+            }
+        }
+        let h = top.iter().map(|t| t.1).fold(0.0f64, f64::max);
+        let base = 2.0 * r;
+        let (lo, hi) = (base + 0.2 * (h - base), base + 0.8 * (h - base));
+        for side in [-1.0f64, 1.0] {
+            // the flank: from the summit outwards, the points in the height band
+            let pts: Vec<(f64, f64)> = top
+                .iter()
+                .filter(|t| t.0 * side >= 0.0 && t.1 >= lo && t.1 <= hi)
+                .map(|t| (t.0 * side, t.1))
+                .collect();
+            if pts.len() >= 3 {
+                angles.push((-slope(&pts)).atan().to_degrees());
+            }
+        }
+    }
+    if angles.len() < 4 {
+        return Err(SimError::Config(
+            "pile too flat to measure its silhouette: more particles".into(),
+        ));
+    }
+    Ok(angles.iter().sum::<f64>() / angles.len() as f64)
+}
+
 /// The sliding-plate test.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SlidingSpec {
@@ -289,7 +399,11 @@ pub struct SlidingSpec {
     pub particles: usize,
     /// Particle radius, m.
     pub radius_m: f64,
-    /// Particle shear modulus, Pa (the study: 2.8e7).
+    /// Particle material (the study's urea).
+    pub particle: Material,
+    /// Plate material (the study's polypropylene).
+    pub wall: Material,
+    /// Particle shear modulus used, Pa (the study: 2.8e7; the plate's is scaled alike).
     pub shear_modulus_pa: f64,
     /// Time step as a fraction of the Rayleigh step.
     pub rayleigh_fraction: f64,
@@ -307,9 +421,15 @@ pub struct SlidingSpec {
     pub tilt_rad_per_s: f64,
     /// Distance from the hinge to the particles' generation region, m.
     pub hinge_distance_m: f64,
-    /// Sliding has begun when the particles' centroid moved this far along the plate (in the
-    /// plate's frame), in particle diameters.
-    pub onset_displacement_d: f64,
+    /// The study's onset criterion, "the first sustained departure of the ensemble-averaged
+    /// particle velocity from the stationary baseline", made numerical: the mean speed of the
+    /// particles relative to the plate (their velocity minus the plate's rigid-body velocity
+    /// at their centres; the baseline is 0 for particles at rest on the plate) must exceed this,
+    /// m/s …
+    pub onset_speed_m_per_s: f64,
+    /// … and stay above it for this long, s ("sustained"); the onset is the first sample of
+    /// that excursion.
+    pub onset_persist_s: f64,
     /// Give up above this angle, degrees.
     pub max_angle_deg: f64,
     /// Seed.
@@ -318,26 +438,34 @@ pub struct SlidingSpec {
 
 impl Default for SlidingSpec {
     fn default() -> Self {
+        Self::from_twin(&TwinConfig::STUDY)
+    }
+}
+
+impl SlidingSpec {
+    /// The study's set-up with the materials and coefficients of a rig file's `[twin]`.
+    pub fn from_twin(c: &TwinConfig) -> Self {
         Self {
             particles: 50,
-            radius_m: 0.8475e-3,
-            shear_modulus_pa: 2.8e7,
-            rayleigh_fraction: 0.2,
-            particle_particle: Interaction::urea_urea(),
-            particle_wall: Interaction::urea_pp(),
+            radius_m: c.particle_radius_m,
+            particle: Material::from_twin("urea", &c.particle),
+            wall: Material::from_twin("plate", &c.wall),
+            shear_modulus_pa: c.particle.shear_modulus_pa,
+            rayleigh_fraction: c.rayleigh_fraction,
+            particle_particle: c.particle_particle.into(),
+            particle_wall: c.particle_wall.into(),
             rolling: RollingModel::ConstantTorque,
             rate_per_s: 10.0,
             tilt_start_s: 5.0,
             tilt_rad_per_s: 1.0,
             hinge_distance_m: 0.05,
-            onset_displacement_d: 0.5,
+            onset_speed_m_per_s: 2e-3,
+            onset_persist_s: 0.05,
             max_angle_deg: 60.0,
             seed: 5,
         }
     }
-}
 
-impl SlidingSpec {
     /// A small, softer, faster version for tests: 20 particles at 100/s, tilt from 0.4 s.
     pub fn ci() -> Self {
         Self {
@@ -351,7 +479,7 @@ impl SlidingSpec {
 }
 
 /// The sliding test's outcome.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct SlidingResult {
     /// Plate angle at the onset of sliding, degrees.
     pub angle_deg: f64,
@@ -361,6 +489,10 @@ pub struct SlidingResult {
     pub time_s: f64,
     /// Steps.
     pub steps: u64,
+    /// The velocity response (the study's Figure 9): (time s, plate angle °, mean absolute
+    /// particle speed m/s, mean speed relative to the plate m/s), one row per millisecond from
+    /// the tilt's start.
+    pub response: Vec<[f64; 4]>,
 }
 
 /// Run the sliding test. The plate is the plane z = 0 with its hinge along the y axis; from
@@ -371,6 +503,8 @@ pub fn sliding_angle(spec: &SlidingSpec) -> Result<SlidingResult, SimError> {
     check_nonneg("rate_per_s", spec.rate_per_s, true)?;
     check_nonneg("tilt_rad_per_s", spec.tilt_rad_per_s, true)?;
     check_nonneg("tilt_start_s", spec.tilt_start_s, true)?;
+    check_nonneg("onset_speed_m_per_s", spec.onset_speed_m_per_s, true)?;
+    check_nonneg("onset_persist_s", spec.onset_persist_s, false)?;
     if spec.particles == 0 {
         return Err(SimError::Config("sliding test needs particles".into()));
     }
@@ -382,6 +516,8 @@ pub fn sliding_angle(spec: &SlidingSpec) -> Result<SlidingResult, SimError> {
         )));
     }
     let mats = materials(
+        &spec.particle,
+        &spec.wall,
         spec.shear_modulus_pa,
         spec.particle_particle,
         spec.particle_wall,
@@ -389,7 +525,12 @@ pub fn sliding_angle(spec: &SlidingSpec) -> Result<SlidingResult, SimError> {
     let xc = spec.hinge_distance_m;
     let span = xc + 0.05;
     let cfg = SimConfig {
-        time_step: fixed_step(spec.rayleigh_fraction, r, spec.shear_modulus_pa)?,
+        time_step: fixed_step(
+            spec.rayleigh_fraction,
+            r,
+            &spec.particle,
+            spec.shear_modulus_pa,
+        )?,
         skin_m: 0.4 * r,
         domain_lo: [-span, -0.05, -span],
         domain_hi: [span, 0.05, span],
@@ -433,42 +574,57 @@ pub fn sliding_angle(spec: &SlidingSpec) -> Result<SlidingResult, SimError> {
     // Motion turns the body by ω t about the axis; pre-turn the body plane by −ω t0 so the
     // plate is level at t0. Axis −y: the far end (x > 0) rises.
     let (s0, c0) = (om * t0).sin_cos();
+    let rotation = Rotation {
+        center: [0.0; 3],
+        axis: [0.0, -1.0, 0.0],
+        omega_rad_per_s: om,
+    };
     let plate =
         Wall::plane("plate (tilting)", [0.0; 3], [s0, 0.0, c0], 1)?.with_motion(Motion {
             translation: None,
-            rotation: Some(Rotation {
-                center: [0.0; 3],
-                axis: [0.0, -1.0, 0.0],
-                omega_rad_per_s: om,
-            }),
+            rotation: Some(rotation),
         })?;
     sim.set_wall(0, plate)?;
-    // plate-frame x of the centroid: x_b = x cos φ + z sin φ
-    let body_x = |sim: &Simulation, phi: f64| {
+    // plate's rigid-body velocity at x: ω × x with ω = −om ŷ about the hinge at the origin
+    let plate_velocity = |x: [f64; 3]| [-om * x[2], 0.0, om * x[0]];
+    let speeds = |sim: &Simulation| {
         let p = sim.particles();
-        let (s, c) = phi.sin_cos();
-        let (mut sum, mut n) = (0.0f64, 0.0f64);
+        let (mut abs, mut rel, mut n) = (0.0f64, 0.0f64, 0.0f64);
         for i in 0..p.len() {
             if p.active[i] {
-                sum += p.position[i][0] * c + p.position[i][2] * s;
+                abs += norm2(p.velocity[i]).sqrt();
+                rel += norm2(sub(p.velocity[i], plate_velocity(p.position[i]))).sqrt();
                 n += 1.0;
             }
         }
-        sum / n.max(1.0)
+        (abs / n.max(1.0), rel / n.max(1.0))
     };
-    let x0 = body_x(&sim, 0.0);
     let every = ((1e-3 / sim.dt_s()).ceil() as u64).max(1);
+    let persist = (spec.onset_persist_s / (every as f64 * sim.dt_s())).ceil() as usize;
+    let mut response: Vec<[f64; 4]> = Vec::new();
+    // index of the first sample of the current excursion above the threshold
+    let mut above_since: Option<usize> = None;
     loop {
         sim.run_steps(every)?;
-        let phi = om * (sim.time_s() - t0);
-        let moved = x0 - body_x(&sim, phi);
-        if moved > spec.onset_displacement_d * 2.0 * r {
-            return Ok(SlidingResult {
-                angle_deg: phi.to_degrees(),
-                particles: sim.active_count(),
-                time_s: sim.time_s(),
-                steps: sim.step_count(),
-            });
+        let t = sim.time_s();
+        let phi = om * (t - t0);
+        let (v_abs, v_rel) = speeds(&sim);
+        response.push([t, phi.to_degrees(), v_abs, v_rel]);
+        let k = response.len() - 1;
+        if v_rel > spec.onset_speed_m_per_s {
+            let first = *above_since.get_or_insert(k);
+            if k - first >= persist {
+                let onset = response[first];
+                return Ok(SlidingResult {
+                    angle_deg: onset[1],
+                    particles: sim.active_count(),
+                    time_s: onset[0],
+                    steps: sim.step_count(),
+                    response,
+                });
+            }
+        } else {
+            above_since = None;
         }
         if phi.to_degrees() > spec.max_angle_deg {
             return Err(SimError::Config(format!(

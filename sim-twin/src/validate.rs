@@ -7,6 +7,13 @@
 //! closed floor (a plug plane over the orifice), settles, its bulk density is measured in the
 //! core of the bed, the plug is taken away and the discharged mass (particles removed below the
 //! orifice) is fitted against time between two discharged fractions.
+//!
+//! Beverloo's constants (C ≈ 0.58, k ≈ 1.5, Nedderman's review) are for spheres and near-
+//! spherical grains, with ρb the bulk density of the bed. The check therefore uses spheres: the
+//! urea's calibrated restitution and static friction, but no rolling friction. The study's
+//! calibrated μr = 0.49 (EDEM type A) stands in for the urea's shape; with it the spheres flow
+//! like angular grains, for which Beverloo's k is larger (up to ~2.9) and C smaller: the
+//! discharge is then 15–40 % below the spherical correlation (the README gives the figures).
 
 use crate::engine::{LeavePolicy, ParticleInit, SimConfig, Simulation, TimeStep};
 use crate::error::SimError;
@@ -50,7 +57,8 @@ pub struct BinDischargeSpec {
 }
 
 impl Default for BinDischargeSpec {
-    /// The full check: 4 mm spheres, a 20 d bin, ~9 400 particles, calibrated urea friction.
+    /// The full check: 4 mm spheres, a 20 d bin, ~9 400 particles, the urea's calibrated e and
+    /// μs, no rolling friction (spheres).
     fn default() -> Self {
         Self {
             particle_diameter_m: 4e-3,
@@ -59,8 +67,14 @@ impl Default for BinDischargeSpec {
             fill_height_d: 30.0,
             shear_modulus_pa: 1e6,
             rayleigh_fraction: 0.25,
-            particle_particle: Interaction::urea_urea(),
-            particle_wall: Interaction::urea_pp(),
+            particle_particle: Interaction {
+                rolling_friction: 0.0,
+                ..Interaction::urea_urea()
+            },
+            particle_wall: Interaction {
+                rolling_friction: 0.0,
+                ..Interaction::urea_pp()
+            },
             settle_s: 1.0,
             fit_fractions: (0.2, 0.6),
             max_discharge_s: 20.0,
@@ -72,7 +86,7 @@ impl Default for BinDischargeSpec {
 }
 
 impl BinDischargeSpec {
-    /// A small version for CI: a 12 d bin, ~1 500 particles, G = 5e4 Pa.
+    /// A small version for CI: a 12 d bin, 12 d fill, 1 452 particles, G = 5e4 Pa.
     pub fn ci() -> Self {
         Self {
             bin_width_d: 12.0,

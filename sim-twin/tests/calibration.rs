@@ -21,7 +21,13 @@ fn repose_angle_in_band_and_grows_with_rolling_friction() {
         low.angle_deg < calibrated.angle_deg - 10.0,
         "lower rolling friction must give a flatter pile: {low:?} vs {calibrated:?}"
     );
-    assert!(calibrated.height_m > low.height_m && calibrated.radius_m < low.radius_m);
+    eprintln!("calibrated {calibrated:?}\nlow {low:?}");
+    assert!(
+        calibrated.height_m > low.height_m,
+        "{calibrated:?} vs {low:?}"
+    );
+    // both measurements see the steeper pile
+    assert!(low.radial_angle_deg < calibrated.radial_angle_deg - 10.0);
 }
 
 #[test]
@@ -55,4 +61,38 @@ fn calibration_specs_refuse_bad_input() {
     assert!(angle_of_repose(&r).is_err());
     let r = ReposeSpec::ci(10);
     assert!(angle_of_repose(&r).unwrap_err().to_string().contains("50"));
+}
+
+/// The study's full-size calibration tests (1000 spheres poured; 50 spheres on the tilting
+/// plate), calibrated parameters, G 2.8e7 Pa, 20 % of Rayleigh. Minutes in release; run with
+/// `--ignored --release` (figures in the README).
+#[test]
+#[ignore = "minutes in release; run with --ignored --release (figures in the README)"]
+fn study_calibration_tests_full_size() {
+    let t = std::time::Instant::now();
+    let s = sliding_angle(&SlidingSpec::default()).unwrap();
+    eprintln!(
+        "sliding: {:.2} deg at {:.4} s, {} spheres ({:.0} s)",
+        s.angle_deg,
+        s.time_s,
+        s.particles,
+        t.elapsed().as_secs_f64()
+    );
+    for row in s.response.iter().step_by(20) {
+        eprintln!(
+            "  t {:.3} phi {:.2} v_abs {:.5} v_rel {:.5}",
+            row[0], row[1], row[2], row[3]
+        );
+    }
+    let t = std::time::Instant::now();
+    let r = angle_of_repose(&ReposeSpec::default()).unwrap();
+    eprintln!(
+        "repose: silhouette {:.2} deg, radial {:.2} deg, h {:.2} mm, {} spheres, at rest {:.3} s ({:.0} s)",
+        r.angle_deg,
+        r.radial_angle_deg,
+        r.height_m * 1e3,
+        r.particles,
+        r.time_s,
+        t.elapsed().as_secs_f64()
+    );
 }

@@ -72,29 +72,54 @@ fn particles_through_outlet_are_removed_and_counted_once() {
     assert_eq!(sim.active_count(), over_floor.len());
 }
 
-/// Scaled-down Beverloo check for CI (~1 500 spheres, D/d = 6 and 7.5 in a 12 d bin): the flow
-/// rate is within the band the small bin can give and grows with D about as (D − k d)^{5/2}.
-/// The small bin's walls and the calibrated (high) rolling friction keep it below Beverloo's C =
-/// 0.58 (see the README for the figures); the full check is `beverloo_full_within_15_percent`.
+/// Beverloo for CI: the same check as the full one on a smaller system (12 d square bin,
+/// 12 d fill, 1 452 spheres of 4 mm, G 5e4 Pa): three orifices, D/d 6, 7 and 8, each within
+/// 15 % of W = C ρb √g (D − k d)^{5/2} with C 0.58, k 1.5 and ρb the measured packing; the flow
+/// grows with D about as (D − k d)^{5/2}.
 #[test]
-fn bin_discharge_scaled_follows_beverloo_trend() {
+fn beverloo_fast_three_orifices_within_15_percent() {
     let spec = BinDischargeSpec::ci();
     let d = spec.particle_diameter_m;
-    let a = bin_discharge(&spec, 6.0 * d).unwrap();
-    let b = bin_discharge(&spec, 7.5 * d).unwrap();
-    for r in [&a, &b] {
-        let phi = r.bulk_density_kg_per_m3 / 1236.0;
-        assert!((0.55..0.72).contains(&phi), "packing fraction {phi}: {r:?}");
-        assert!(
-            (0.45..1.15).contains(&r.ratio()),
-            "measured/Beverloo {}: {r:?}",
+    let mut rs = vec![];
+    for k in [6.0, 7.0, 8.0] {
+        let r = bin_discharge(&spec, k * d).unwrap();
+        eprintln!(
+            "D/d {:.2}: rho_b {:.1} kg/m3, measured {:.5} kg/s, Beverloo {:.5} kg/s, ratio {:.3}",
+            r.orifice_over_d,
+            r.bulk_density_kg_per_m3,
+            r.measured_kg_per_s,
+            r.beverloo_kg_per_s,
             r.ratio()
         );
+        let phi = r.bulk_density_kg_per_m3 / 1236.0;
+        assert!((0.55..0.68).contains(&phi), "packing fraction {phi}: {r:?}");
+        assert!((r.ratio() - 1.0).abs() < 0.15, "D/d {k}: {r:?}");
         assert!(r.discharged_kg > 0.45 * r.bed_mass_kg);
+        rs.push(r);
     }
+    let (a, b) = (&rs[0], &rs[2]);
     let exponent = (b.measured_kg_per_s / a.measured_kg_per_s).ln()
         / ((b.orifice_over_d - 1.5) / (a.orifice_over_d - 1.5)).ln();
-    assert!((2.0..3.6).contains(&exponent), "flow ~ (D − kd)^{exponent}");
+    assert!((2.0..3.0).contains(&exponent), "flow ~ (D − kd)^{exponent}");
+}
+
+/// With the calibrated rolling friction (μr 0.49, EDEM type A: the urea's shape) the spheres
+/// flow like angular grains, well below the spherical correlation (README).
+#[test]
+fn calibrated_rolling_friction_slows_the_discharge() {
+    let spheres = BinDischargeSpec::ci();
+    let mut angular = BinDischargeSpec::ci();
+    angular.particle_particle.rolling_friction = 0.49;
+    angular.particle_wall.rolling_friction = 0.21;
+    let d = spheres.particle_diameter_m;
+    let a = bin_discharge(&spheres, 7.0 * d).unwrap();
+    let b = bin_discharge(&angular, 7.0 * d).unwrap();
+    assert!(
+        b.measured_kg_per_s < 0.85 * a.measured_kg_per_s,
+        "{} vs {}",
+        b.measured_kg_per_s,
+        a.measured_kg_per_s
+    );
 }
 
 /// The full check: three orifices in a 20 d bin, each within 15 % of Beverloo. Minutes in
@@ -105,7 +130,18 @@ fn beverloo_full_within_15_percent() {
     let spec = BinDischargeSpec::default();
     let d = spec.particle_diameter_m;
     for k in [6.0, 8.0, 10.0] {
+        let t = std::time::Instant::now();
         let r = bin_discharge(&spec, k * d).unwrap();
+        eprintln!(
+            "D/d {:.2}: {} spheres, rho_b {:.1} kg/m3, measured {:.5} kg/s, Beverloo {:.5} kg/s, ratio {:.3} ({:.0} s)",
+            r.orifice_over_d,
+            r.particles,
+            r.bulk_density_kg_per_m3,
+            r.measured_kg_per_s,
+            r.beverloo_kg_per_s,
+            r.ratio(),
+            t.elapsed().as_secs_f64()
+        );
         assert!((r.ratio() - 1.0).abs() < 0.15, "D/d {k}: {r:?}");
     }
 }
