@@ -1,16 +1,24 @@
 //! `rigd sim`: the DEM digital twin from the command line (`bench` against the LIGGGHTS peer
 //! case, `run` for a scenario with VTK/CSV output and a progress bar, `beverloo` for the
 //! bin-discharge check, `repose` and `sliding` for the study's two calibration tests).
+//!
+//! Materials and contact coefficients come from rig-config's `[twin]` section
+//! ([`rig_config::twin::TwinConfig`]): the study's values unless `--config FILE` gives others.
 
 use std::path::PathBuf;
 
 use super::CliError;
+use rig_config::twin::TwinConfig;
 use sim_twin::study::{self, Factory, HopperSpec, Output, Region};
-use sim_twin::{LeavePolicy, MaterialTable, SimConfig, Simulation, TimeStep, Wall};
+use sim_twin::{Interaction, LeavePolicy, MaterialTable, SimConfig, Simulation, TimeStep, Wall};
 
 /// Arguments of `rigd sim`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
+    /// Rig TOML whose `[twin]` section overrides the study's materials and contact coefficients
+    /// (any key left out keeps the study's value).
+    #[arg(long, global = true)]
+    pub config: Option<PathBuf>,
     /// What to do.
     #[command(subcommand)]
     pub command: SimCommand,
@@ -46,7 +54,8 @@ pub struct BeverlooArgs {
     /// Particle shear modulus, Pa (scaled case; urea is 2.8e7).
     #[arg(long)]
     pub shear_modulus_pa: Option<f64>,
-    /// Urea–urea rolling friction (calibrated: 0.49).
+    /// Particle–particle rolling friction (default 0: spheres, for which Beverloo's C and k
+    /// hold; with `--config` the file's value).
     #[arg(long)]
     pub mu_r: Option<f64>,
     /// Beverloo C.
@@ -66,18 +75,18 @@ pub struct ReposeArgs {
     /// Particles poured (the study: 1000).
     #[arg(long, default_value_t = 1000)]
     pub particles: usize,
-    /// Particle shear modulus, Pa (the study: 2.8e7).
-    #[arg(long, default_value_t = 2.8e7)]
-    pub shear_modulus_pa: f64,
-    /// Urea–urea static friction (calibrated: 0.30).
-    #[arg(long, default_value_t = 0.30)]
-    pub mu_s: f64,
-    /// Urea–urea rolling friction (calibrated: 0.49).
-    #[arg(long, default_value_t = 0.49)]
-    pub mu_r: f64,
-    /// Urea–urea restitution (calibrated: 0.39).
-    #[arg(long, default_value_t = 0.39)]
-    pub restitution: f64,
+    /// Particle shear modulus, Pa (default: the config's, the study's 2.8e7).
+    #[arg(long)]
+    pub shear_modulus_pa: Option<f64>,
+    /// Urea–urea static friction (default: the config's, calibrated 0.30).
+    #[arg(long)]
+    pub mu_s: Option<f64>,
+    /// Urea–urea rolling friction (default: the config's, calibrated 0.49).
+    #[arg(long)]
+    pub mu_r: Option<f64>,
+    /// Urea–urea restitution (default: the config's, calibrated 0.39).
+    #[arg(long)]
+    pub restitution: Option<f64>,
     /// Worker threads.
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
@@ -98,18 +107,18 @@ pub struct SlidingArgs {
     /// Tilt rate, rad/s (the study: 1).
     #[arg(long, default_value_t = 1.0)]
     pub tilt_rad_per_s: f64,
-    /// Particle shear modulus, Pa (the study: 2.8e7).
-    #[arg(long, default_value_t = 2.8e7)]
-    pub shear_modulus_pa: f64,
-    /// Urea–PP static friction (calibrated: 0.57).
-    #[arg(long, default_value_t = 0.57)]
-    pub wall_mu_s: f64,
-    /// Urea–PP rolling friction (calibrated: 0.21).
-    #[arg(long, default_value_t = 0.21)]
-    pub wall_mu_r: f64,
-    /// Urea–PP restitution (calibrated: 0.24).
-    #[arg(long, default_value_t = 0.24)]
-    pub wall_restitution: f64,
+    /// Particle shear modulus, Pa (default: the config's, the study's 2.8e7).
+    #[arg(long)]
+    pub shear_modulus_pa: Option<f64>,
+    /// Urea–PP static friction (default: the config's, calibrated 0.57).
+    #[arg(long)]
+    pub wall_mu_s: Option<f64>,
+    /// Urea–PP rolling friction (default: the config's, calibrated 0.21).
+    #[arg(long)]
+    pub wall_mu_r: Option<f64>,
+    /// Urea–PP restitution (default: the config's, calibrated 0.24).
+    #[arg(long)]
+    pub wall_restitution: Option<f64>,
     /// Worker threads.
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
@@ -187,22 +196,36 @@ pub struct RunArgs {
 
 /// Run `rigd sim`.
 pub fn run(args: Args) -> Result<(), CliError> {
+    let twin = match &args.config {
+        Some(path) => Some(TwinConfig::load(path).map_err(CliError::new)?),
+        None => None,
+    };
+    let cfg = twin.unwrap_or_default();
     match args.command {
         SimCommand::Bench(a) => bench(a),
-        SimCommand::Run(a) => run_scenario(a),
-        SimCommand::Beverloo(a) => beverloo(a),
-        SimCommand::Repose(a) => repose(a),
-        SimCommand::Sliding(a) => sliding(a),
+        SimCommand::Run(a) => run_scenario(a, &cfg),
+        SimCommand::Beverloo(a) => beverloo(a, twin.as_ref()),
+        SimCommand::Repose(a) => repose(a, &cfg),
+        SimCommand::Sliding(a) => sliding(a, &cfg),
     }
 }
 
-fn beverloo(a: BeverlooArgs) -> Result<(), CliError> {
+/// A value from the command line, else the config's (the simulation checks it either way).
+fn pick(flag: Option<f64>, from_config: f64) -> f64 {
+    flag.unwrap_or(from_config)
+}
+
+fn beverloo(a: BeverlooArgs, twin: Option<&TwinConfig>) -> Result<(), CliError> {
     use sim_twin::validate::{bin_discharge, BinDischargeSpec};
     let mut spec = if a.small {
         BinDischargeSpec::ci()
     } else {
         BinDischargeSpec::default()
     };
+    if let Some(t) = twin {
+        spec.particle_particle = Interaction::from(t.particle_particle);
+        spec.particle_wall = Interaction::from(t.particle_wall);
+    }
     spec.particle_diameter_m = a.particle_diameter_m;
     spec.beverloo_c = a.c;
     spec.beverloo_k = a.k;
@@ -252,44 +275,56 @@ fn beverloo(a: BeverlooArgs) -> Result<(), CliError> {
     Ok(())
 }
 
-fn repose(a: ReposeArgs) -> Result<(), CliError> {
+fn repose(a: ReposeArgs, cfg: &TwinConfig) -> Result<(), CliError> {
     use sim_twin::calibration::{angle_of_repose, ReposeSpec};
     let mut spec = ReposeSpec {
         particles: a.particles,
-        shear_modulus_pa: a.shear_modulus_pa,
-        ..ReposeSpec::default()
+        ..ReposeSpec::from_twin(cfg)
     };
-    spec.particle_particle.static_friction = a.mu_s;
-    spec.particle_particle.rolling_friction = a.mu_r;
-    spec.particle_particle.restitution = a.restitution;
+    spec.shear_modulus_pa = pick(a.shear_modulus_pa, spec.shear_modulus_pa);
+    let pp = &mut spec.particle_particle;
+    pp.static_friction = pick(a.mu_s, pp.static_friction);
+    pp.rolling_friction = pick(a.mu_r, pp.rolling_friction);
+    pp.restitution = pick(a.restitution, pp.restitution);
     let pool = pool(a.threads)?;
     let r = pool
         .install(|| angle_of_repose(&spec))
         .map_err(CliError::new)?;
     println!(
         "# rigd sim repose: {} particles, G {} Pa, urea-urea e {} mu_s {} mu_r {}; pile at rest after {:.3} s ({} steps)",
-        r.particles, spec.shear_modulus_pa, a.restitution, a.mu_s, a.mu_r, r.time_s, r.steps
+        r.particles,
+        spec.shear_modulus_pa,
+        spec.particle_particle.restitution,
+        spec.particle_particle.static_friction,
+        spec.particle_particle.rolling_friction,
+        r.time_s,
+        r.steps
     );
     println!("pile_height_m={:.5}", r.height_m);
     println!("pile_radius_m={:.5}", r.radius_m);
     println!("angle_of_repose_deg={:.2}", r.angle_deg);
+    println!(
+        "angle_of_repose_radial_profile_deg={:.2}",
+        r.radial_angle_deg
+    );
     println!("# the study: EDEM 33.80 deg, physical 33.23 deg");
     Ok(())
 }
 
-fn sliding(a: SlidingArgs) -> Result<(), CliError> {
+fn sliding(a: SlidingArgs, cfg: &TwinConfig) -> Result<(), CliError> {
     use sim_twin::calibration::{sliding_angle, SlidingSpec};
     let mut spec = SlidingSpec {
         particles: a.particles,
         rate_per_s: a.rate_per_s,
         tilt_start_s: a.tilt_start_s,
         tilt_rad_per_s: a.tilt_rad_per_s,
-        shear_modulus_pa: a.shear_modulus_pa,
-        ..SlidingSpec::default()
+        ..SlidingSpec::from_twin(cfg)
     };
-    spec.particle_wall.static_friction = a.wall_mu_s;
-    spec.particle_wall.rolling_friction = a.wall_mu_r;
-    spec.particle_wall.restitution = a.wall_restitution;
+    spec.shear_modulus_pa = pick(a.shear_modulus_pa, spec.shear_modulus_pa);
+    let pw = &mut spec.particle_wall;
+    pw.static_friction = pick(a.wall_mu_s, pw.static_friction);
+    pw.rolling_friction = pick(a.wall_mu_r, pw.rolling_friction);
+    pw.restitution = pick(a.wall_restitution, pw.restitution);
     let pool = pool(a.threads)?;
     let r = pool
         .install(|| sliding_angle(&spec))
@@ -300,9 +335,9 @@ fn sliding(a: SlidingArgs) -> Result<(), CliError> {
         a.rate_per_s,
         a.tilt_rad_per_s,
         a.tilt_start_s,
-        a.wall_restitution,
-        a.wall_mu_s,
-        a.wall_mu_r,
+        spec.particle_wall.restitution,
+        spec.particle_wall.static_friction,
+        spec.particle_wall.rolling_friction,
         r.time_s,
         r.steps
     );
@@ -355,15 +390,18 @@ fn bench(a: BenchArgs) -> Result<(), CliError> {
     Ok(())
 }
 
-fn run_scenario(a: RunArgs) -> Result<(), CliError> {
+fn run_scenario(a: RunArgs, twin: &TwinConfig) -> Result<(), CliError> {
     if !(a.time_s > 0.0 && a.time_s.is_finite()) {
         return Err(CliError::new(format!(
             "--time-s must be positive, got {}",
             a.time_s
         )));
     }
-    let r = 0.8475e-3;
-    let mats = MaterialTable::study();
+    let r = twin.particle_radius_m;
+    let mats = MaterialTable::from_twin(twin).map_err(CliError::new)?;
+    // the simulation starts empty (factory), so the step is fixed from the config's particles
+    let urea = sim_twin::Material::from_twin("particle", &twin.particle);
+    let dt_s = twin.rayleigh_fraction * sim_twin::material::rayleigh_time_step_s(r, &urea);
     let (walls, domain_lo, domain_hi, fill, regions) = match a.scenario {
         Scenario::Hopper => {
             let spec = HopperSpec {
@@ -433,7 +471,7 @@ fn run_scenario(a: RunArgs) -> Result<(), CliError> {
         }
     };
     let cfg = SimConfig {
-        time_step: TimeStep::Fixed(sim_twin::bench::PEER_DT_S),
+        time_step: TimeStep::Fixed(dt_s),
         domain_lo,
         domain_hi,
         on_leave: LeavePolicy::Remove,
@@ -441,7 +479,7 @@ fn run_scenario(a: RunArgs) -> Result<(), CliError> {
         ..SimConfig::default()
     };
     let pool = pool(a.threads)?;
-    let steps = (a.time_s / sim_twin::bench::PEER_DT_S).ceil() as u64;
+    let steps = (a.time_s / dt_s).ceil() as u64;
     let bar = indicatif::ProgressBar::new(1000);
     bar.set_style(
         indicatif::ProgressStyle::with_template(
@@ -495,4 +533,74 @@ fn run_scenario(a: RunArgs) -> Result<(), CliError> {
         println!("# wrote {}", d.join("signals.csv").display());
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Debug, clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        sim: Args,
+    }
+
+    fn write(name: &str, text: &str) -> PathBuf {
+        let p = std::env::temp_dir().join(format!("rigd-sim-{}-{name}.toml", std::process::id()));
+        std::fs::write(&p, text).unwrap();
+        p
+    }
+
+    #[test]
+    fn config_values_are_checked_and_name_the_key() {
+        let bad = write("bad", "[twin.particle]\nshear_modulus_pa = -1.0\n");
+        for argv in [
+            vec!["sim", "--config", bad.to_str().unwrap(), "sliding"],
+            vec!["sim", "repose", "--config", bad.to_str().unwrap()],
+        ] {
+            let cli = Cli::try_parse_from(argv).unwrap();
+            let e = run(cli.sim).unwrap_err().to_string();
+            assert!(e.contains("twin.particle.shear_modulus_pa"), "{e}");
+        }
+        let unknown = write("unknown", "[twin.particle]\nmodulus = 1.0\n");
+        let cli =
+            Cli::try_parse_from(["sim", "--config", unknown.to_str().unwrap(), "sliding"]).unwrap();
+        assert!(run(cli.sim).unwrap_err().to_string().contains("modulus"));
+        let missing =
+            Cli::try_parse_from(["sim", "--config", "/nonexistent/rig.toml", "sliding"]).unwrap();
+        assert!(run(missing.sim)
+            .unwrap_err()
+            .to_string()
+            .contains("/nonexistent/rig.toml"));
+        let _ = std::fs::remove_file(bad);
+        let _ = std::fs::remove_file(unknown);
+    }
+
+    #[test]
+    fn config_reaches_the_simulation() {
+        // a value the file sets reaches the spec; the keys it leaves out keep the study's
+        let cfg = TwinConfig::from_toml_str("[twin.particle_wall]\nstatic_friction = 0.1\n", "t")
+            .unwrap();
+        let spec = sim_twin::calibration::SlidingSpec::from_twin(&cfg);
+        assert_eq!(spec.particle_wall.static_friction, 0.1);
+        assert_eq!(spec.particle_wall.rolling_friction, 0.21);
+        // the CLI reads the file and goes on to check the run
+        let ok = write("ok", "[twin.particle_particle]\nrolling_friction = 0.2\n");
+        let cli = Cli::try_parse_from([
+            "sim",
+            "--config",
+            ok.to_str().unwrap(),
+            "sliding",
+            "--rate-per-s",
+            "1",
+            "--tilt-start-s",
+            "1",
+        ])
+        .unwrap();
+        // 50 particles at 1/s cannot be made before the tilt at 1 s: refused before any run
+        let e = run(cli.sim).unwrap_err().to_string();
+        assert!(e.contains("tilt"), "{e}");
+        let _ = std::fs::remove_file(ok);
+    }
 }
