@@ -84,6 +84,9 @@ fn study_calibration_tests_full_size() {
             row[0], row[1], row[2], row[3]
         );
     }
+    // the study's procedure and onset criterion: within 3° of its EDEM 15.93° (README)
+    assert!((s.angle_deg - 15.93).abs() < 3.0, "{}", s.angle_deg);
+    assert_eq!(s.particles, 50);
     let t = std::time::Instant::now();
     let r = angle_of_repose(&ReposeSpec::default()).unwrap();
     eprintln!(

@@ -458,6 +458,7 @@ fn elastic_collision_conserves_energy_at_every_phase() {
             worst = worst.max(rel.abs());
         }
     }
+    eprintln!("largest relative energy change of a collision {worst:e}");
     assert!(
         worst < 5e-5,
         "largest relative energy change of a collision {worst:e}"
