@@ -100,7 +100,9 @@ pub struct ReposeSpec {
     pub rolling: RollingModel,
     /// Pour rate, particles/s.
     pub rate_per_s: f64,
-    /// Height of the pouring region's floor above the plate, m.
+    /// Height of the pouring region's floor above the plate, m (default 50 mm: the region must
+    /// stay clear of the growing pile, which reaches ~2× its final height while it is poured;
+    /// at 20 mm the pile grew into the region, stalled the pour and set the result by that).
     pub drop_height_m: f64,
     /// Give up after this simulated time, s.
     pub max_time_s: f64,
@@ -130,7 +132,7 @@ impl ReposeSpec {
             particle_wall: c.particle_wall.into(),
             rolling: RollingModel::ConstantTorque,
             rate_per_s: 2000.0,
-            drop_height_m: 0.02,
+            drop_height_m: 0.05,
             max_time_s: 3.0,
             rest_speed_m_per_s: 2e-3,
             seed: 3,

@@ -98,4 +98,8 @@ fn study_calibration_tests_full_size() {
         r.time_s,
         t.elapsed().as_secs_f64()
     );
+    // the study's procedure as far as it is recorded, its measurement: within 4° of its EDEM
+    // 33.80° (4.07° is the residual SD of the study's own response-surface fit; README)
+    assert!((r.angle_deg - 33.80).abs() < 4.0, "{r:?}");
+    assert_eq!(r.particles, 1000);
 }
