@@ -235,13 +235,15 @@ pub fn contact_force_split(
     if gamma <= 0.0 {
         // onset (approaching) or offset (separating in the next drift) within this step: the
         // normal speed that carries the pair across δ = 0 (module docs)
-        let speed = if vn < 0.0 {
-            -vn
+        // (speed × m*, so that the common case costs no division)
+        let m = g.m_star_kg;
+        let speed_m = if vn < 0.0 {
+            -vn * m
         } else {
-            vn + dt_s * fn_total / g.m_star_kg
+            vn * m + dt_s * fn_total
         };
-        let reach = speed * dt_s;
-        if speed > 0.0 && delta < reach {
+        if speed_m > 0.0 && delta * m < speed_m * dt_s {
+            let reach = speed_m / m * dt_s;
             let s = delta / reach;
             // both terms at δ = reach: elastic k·reach^{3/2}, damping ∝ reach^{1/4}
             let f_el_reach = f_el * (reach / delta).powf(1.5);
