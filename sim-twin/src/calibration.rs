@@ -139,12 +139,12 @@ impl ReposeSpec {
         }
     }
 
-    /// A small, softer version for tests (`particles` spheres, G = 1e6 Pa).
+    /// A small, softer version for tests (`particles` spheres, G = 5e6 Pa, poured 40 mm up).
     pub fn ci(particles: usize) -> Self {
         Self {
             particles,
-            shear_modulus_pa: 1e6,
-            drop_height_m: 0.012,
+            shear_modulus_pa: 5e6,
+            drop_height_m: 0.04,
             max_time_s: 1.5,
             ..Self::default()
         }

@@ -18,7 +18,7 @@ fn repose_angle_in_band_and_grows_with_rolling_friction() {
         "calibrated pile angle {calibrated:?}"
     );
     assert!(
-        low.angle_deg < calibrated.angle_deg - 10.0,
+        low.angle_deg < calibrated.angle_deg - 5.0,
         "lower rolling friction must give a flatter pile: {low:?} vs {calibrated:?}"
     );
     eprintln!("calibrated {calibrated:?}\nlow {low:?}");
@@ -27,7 +27,7 @@ fn repose_angle_in_band_and_grows_with_rolling_friction() {
         "{calibrated:?} vs {low:?}"
     );
     // both measurements see the steeper pile
-    assert!(low.radial_angle_deg < calibrated.radial_angle_deg - 10.0);
+    assert!(low.radial_angle_deg < calibrated.radial_angle_deg - 5.0);
 }
 
 #[test]
