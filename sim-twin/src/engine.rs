@@ -2,25 +2,41 @@
 //! contact history kept across rebuilds, the parallel force pass, velocity-Verlet integration
 //! with quaternion orientation, and the per-step checks (NaN, domain, Rayleigh step).
 //!
-//! Parallelism: each particle sums the forces on itself over a full (both-ways) neighbour list,
-//! so every force is computed by one thread in a fixed order: results are bit-identical for a
-//! given input whatever the thread count. Steps that do not rebuild the list allocate nothing;
-//! a rebuild reuses its buffers and only grows them when the list gets longer.
+//! Parallelism: the neighbour list is a half list (row i holds the neighbours j > i, sorted).
+//! The force pass evaluates each pair once, in its owner's row, adds the result to the owner's
+//! load and writes the partner's share to a per-pair slot; the gather (fused with the second
+//! half kick) then adds those slots to each partner in the fixed order of a reverse index. Every
+//! sum is thus taken in one order whatever the thread count: results are bit-identical for a
+//! given input at any thread count. Steps that do not rebuild the list allocate nothing; a
+//! rebuild reuses its buffers and only grows them when the list gets longer.
 
 use rayon::prelude::*;
 
 use crate::contact::{contact_force, contact_force_split, ContactGeom, History, RollingModel};
 use crate::error::{check_nonneg, SimError};
 use crate::geometry::{Pose, Wall, WallHit, MAX_MESH_HITS};
-use crate::material::{rayleigh_time_step_s, MaterialTable};
+use crate::material::{rayleigh_time_step_s, MaterialTable, PairCoeffs};
 use crate::math::{add, axpy, cross, dot, finite3, norm2, quat_integrate, scale, sub, unit, V3};
 use crate::par::{for_rows, Layout};
 
 /// How the time step is chosen.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum TimeStep {
-    /// This fraction of the Rayleigh step (the study: 0.2).
+    /// This fraction of the Rayleigh step of the smallest/softest initial particle (the study:
+    /// 0.2). Needs initial particles: a simulation that starts empty (filled by a factory) uses
+    /// [`TimeStep::RayleighFractionOf`] with the factory's particle size instead.
     RayleighFraction(f64),
+    /// This fraction of the Rayleigh step of a particle of `radius_m` and `material` (or of the
+    /// smallest/softest initial particle, if that needs a smaller step): for a simulation that
+    /// starts empty and is filled later.
+    RayleighFractionOf {
+        /// Fraction of the Rayleigh step, in (0, 1].
+        fraction: f64,
+        /// Radius of the smallest particle the simulation will hold, m.
+        radius_m: f64,
+        /// Its material index.
+        material: usize,
+    },
     /// A fixed step, s (refused above the Rayleigh step).
     Fixed(f64),
 }
@@ -192,6 +208,8 @@ struct Grid {
     cell_start: Vec<u32>,
     sorted: Vec<u32>,
     cell_of: Vec<u32>,
+    /// Fill cursors of the counting sort (kept to avoid allocating per rebuild).
+    next: Vec<u32>,
 }
 
 impl Grid {
@@ -239,11 +257,12 @@ impl Grid {
         // fill from per-cell cursors kept in a temporary pass over cell_start (stable order)
         let mut cursor = std::mem::take(&mut self.cell_of);
         // reuse: convert cell ids into destination slots
-        let mut next = self.cell_start.clone();
+        self.next.clear();
+        self.next.extend_from_slice(&self.cell_start);
         for (i, c) in cursor.iter_mut().enumerate() {
             if *c != u32::MAX {
-                let slot = next[*c as usize];
-                next[*c as usize] += 1;
+                let slot = self.next[*c as usize];
+                self.next[*c as usize] += 1;
                 self.sorted[slot as usize] = i as u32;
             }
         }
@@ -340,6 +359,145 @@ struct PairOut {
     force_i: V3,
     /// Torque on j.
     torque_j: V3,
+}
+
+/// The constants of a step's per-particle updates.
+#[derive(Clone, Copy)]
+struct StepConsts {
+    dt: f64,
+    half: f64,
+    g: V3,
+    lo: V3,
+    hi: V3,
+    zmin: f64,
+}
+
+/// What the half kick and drift of a step found.
+#[derive(Clone, Copy, Default)]
+struct DriftOut {
+    /// Largest squared displacement since the last rebuild, m².
+    max_d2: f64,
+    /// Lowest-index particle with a non-finite position (0) or outside the domain/outlet (1).
+    bad: Option<(usize, u8)>,
+}
+
+impl DriftOut {
+    fn merge(self, b: DriftOut) -> DriftOut {
+        DriftOut {
+            max_d2: self.max_d2.max(b.max_d2),
+            bad: match (self.bad, b.bad) {
+                (Some(x), Some(y)) => Some(if x.0 <= y.0 { x } else { y }),
+                (x, None) => x,
+                (None, y) => y,
+            },
+        }
+    }
+}
+
+/// The lower-index of two optional bad particles.
+fn first_bad(
+    a: Option<(usize, &'static str)>,
+    b: Option<(usize, &'static str)>,
+) -> Option<(usize, &'static str)> {
+    match (a, b) {
+        (Some(x), Some(y)) => Some(if x.0 <= y.0 { x } else { y }),
+        (x, None) => x,
+        (None, y) => y,
+    }
+}
+
+/// Half kick with this step's load, drift, orientation and ω̂ update of particle `i`, and its
+/// checks.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn kick_drift_one(
+    i: usize,
+    x: &mut V3,
+    v: &mut V3,
+    w: &mut V3,
+    wh: &mut V3,
+    q: &mut [f64; 4],
+    im: f64,
+    ii: f64,
+    l: &Load,
+    x0: &V3,
+    c: &StepConsts,
+) -> DriftOut {
+    axpy(v, c.half, add(scale(l.force, im), c.g));
+    axpy(x, c.dt, *v);
+    axpy(w, c.half * ii, l.torque);
+    let wn = norm2(*w);
+    *wh = if wn > 0.0 {
+        scale(*w, 1.0 / wn.sqrt())
+    } else {
+        [0.0; 3]
+    };
+    quat_integrate(q, *w, c.dt);
+    let bad = if !finite3(*x) {
+        Some((i, 0u8))
+    } else if (0..3).any(|k| x[k] < c.lo[k] || x[k] > c.hi[k]) || x[2] < c.zmin {
+        Some((i, 1u8))
+    } else {
+        None
+    };
+    DriftOut {
+        max_d2: if bad.is_some() {
+            0.0
+        } else {
+            norm2(sub(*x, *x0))
+        },
+        bad,
+    }
+}
+
+/// Second half kick of particle `i` with the new load; names a non-finite result.
+#[inline(always)]
+fn kick_one(
+    i: usize,
+    v: &mut V3,
+    w: &mut V3,
+    im: f64,
+    ii: f64,
+    l: &Load,
+    c: &StepConsts,
+) -> Option<(usize, &'static str)> {
+    axpy(v, c.half, add(scale(l.force, im), c.g));
+    axpy(w, c.half * ii, l.torque);
+    if !finite3(*v) {
+        Some((i, "velocity"))
+    } else if !finite3(*w) {
+        Some((i, "angular velocity"))
+    } else {
+        None
+    }
+}
+
+/// A pair has opened: clear its contact flag and springs.
+#[inline(always)]
+fn forget_pair(on: &mut bool, ht: &mut V3, hr: &mut V3, epsd: bool) {
+    *on = false;
+    *ht = [0.0; 3];
+    if epsd {
+        *hr = [0.0; 3];
+    }
+}
+
+/// Add to `load` (particle `j`'s own-row sum) what its lower-index neighbours computed for it,
+/// in the fixed order of the reverse index: the same sum whatever the thread count.
+#[inline(always)]
+fn gather(load: &mut Load, j: usize, rev_off: &[u32], rev: &[u32], on: &[bool], pout: &[PairOut]) {
+    let (mut f, mut t) = (load.force, load.torque);
+    for &k in &rev[rev_off[j] as usize..rev_off[j + 1] as usize] {
+        if on[k as usize] {
+            let s = &pout[k as usize];
+            f = sub(f, s.force_i);
+            t = add(t, s.torque_j);
+        }
+    }
+    *load = Load {
+        force: f,
+        torque: t,
+    };
 }
 
 impl Simulation {
@@ -492,23 +650,47 @@ impl Simulation {
                 }
             }
         }
-        self.rayleigh_s = tr;
+        let check_fraction = |f: f64| {
+            if f > 0.0 && f <= 1.0 {
+                Ok(f)
+            } else {
+                Err(SimError::InvalidParameter {
+                    what: "time_step Rayleigh fraction".into(),
+                    value: f,
+                    hint: "must be in (0, 1]",
+                })
+            }
+        };
         self.dt_s = match self.cfg.time_step {
             TimeStep::RayleighFraction(f) => {
-                if !(f > 0.0 && f <= 1.0) {
-                    return Err(SimError::InvalidParameter {
-                        what: "time_step Rayleigh fraction".into(),
-                        value: f,
-                        hint: "must be in (0, 1]",
-                    });
-                }
+                let f = check_fraction(f)?;
                 if !tr.is_finite() {
                     return Err(SimError::Config(
-                        "time_step: a Rayleigh fraction needs particles to take the Rayleigh \
-                         step from; a simulation that starts empty (filled by a factory) needs \
-                         TimeStep::Fixed (e.g. 0.2 × material::rayleigh_time_step_s)"
+                        "time step: TimeStep::RayleighFraction needs initial particles to size the \
+                         Rayleigh step; for a simulation filled later use \
+                         TimeStep::RayleighFractionOf { fraction, radius_m, material } with the \
+                         factory's smallest particle, or TimeStep::Fixed"
                             .into(),
                     ));
+                }
+                f * tr
+            }
+            TimeStep::RayleighFractionOf {
+                fraction,
+                radius_m,
+                material,
+            } => {
+                let f = check_fraction(fraction)?;
+                check_nonneg("time_step radius_m", radius_m, true)?;
+                let mat = self.materials.material(material).ok_or_else(|| {
+                    SimError::Config(format!(
+                        "time step: material {material} not in the table ({} materials)",
+                        self.materials.len()
+                    ))
+                })?;
+                let t_ref = rayleigh_time_step_s(radius_m, mat);
+                if t_ref < tr {
+                    tr = t_ref;
                 }
                 f * tr
             }
@@ -524,6 +706,7 @@ impl Simulation {
                 dt
             }
         };
+        self.rayleigh_s = tr;
         Ok(())
     }
 
@@ -552,6 +735,17 @@ impl Simulation {
             .max(1e-6);
         let h = 2.0 * (rmax + self.max_gap_m) + self.cfg.skin_m;
         self.grid.setup(self.cfg.domain_lo, self.cfg.domain_hi, h);
+        self.prepare_mesh_search(rmax);
+    }
+
+    /// Bin the mesh walls for the largest wall query: radius + cohesion gap + skin.
+    fn prepare_mesh_search(&mut self, rmax: f64) {
+        let reach = rmax + self.max_gap_m + self.cfg.skin_m;
+        for w in &mut self.walls {
+            if let crate::geometry::Shape::Mesh(m) = &mut w.shape {
+                m.prepare_search(reach);
+            }
+        }
     }
 
     fn check_overlaps(&self) -> Result<(), SimError> {
@@ -635,9 +829,10 @@ impl Simulation {
         if epsd {
             self.hr.clear();
             self.hr.resize(acc as usize, [0.0; 3]);
-        } else if self.hr.len() != acc as usize {
-            // never read or written without a rolling spring: zeroed pages stay untouched
-            self.hr = vec![[0.0; 3]; acc as usize];
+        } else if self.hr.len() < acc as usize {
+            // never read or written without a rolling spring: zeroed pages stay untouched;
+            // grown (with headroom) only when the list outgrows it, like the other buffers
+            self.hr = vec![[0.0; 3]; acc as usize + acc as usize / 8];
         }
         self.pout.clear();
         self.pout.resize(acc as usize, PairOut::default());
@@ -762,6 +957,19 @@ impl Simulation {
 
     /// Contact forces and torques on every particle (gravity is added by the integrator).
     fn compute_forces(&mut self) {
+        self.force_pass();
+        let (rev_off, rev, on, pout) = (&self.rev_off, &self.rev, &self.on, &self.pout);
+        self.load
+            .par_iter_mut()
+            .enumerate()
+            .with_min_len(512)
+            .for_each(|(j, load)| gather(load, j, rev_off, rev, on, pout));
+    }
+
+    /// The owner half of the force pass: each particle evaluates the pairs of its own row
+    /// (neighbours of higher index) and its walls; `load` gets the sum of those, `pout` what the
+    /// neighbours get back, added by [`gather`] in a fixed order.
+    fn force_pass(&mut self) {
         let p = &self.particles;
         let what = &self.omega_hat;
         let wmask = &self.wmask;
@@ -813,11 +1021,7 @@ impl Simulation {
                     let reach = rs + gap;
                     if d2 >= reach * reach || d2 == 0.0 {
                         if onrow[k] {
-                            onrow[k] = false;
-                            htrow[k] = [0.0; 3];
-                            if epsd {
-                                hrrow[k] = [0.0; 3];
-                            }
+                            forget_pair(&mut onrow[k], &mut htrow[k], &mut hrrow[k], epsd);
                         }
                         continue;
                     }
@@ -827,11 +1031,7 @@ impl Simulation {
                     let c = mats.coeffs(mat_i, p.material[j] as usize);
                     if delta <= 0.0 && c.surface_energy_j_per_m2 <= 0.0 {
                         if onrow[k] {
-                            onrow[k] = false;
-                            htrow[k] = [0.0; 3];
-                            if epsd {
-                                hrrow[k] = [0.0; 3];
-                            }
+                            forget_pair(&mut onrow[k], &mut htrow[k], &mut hrrow[k], epsd);
                         }
                         continue;
                     }
@@ -864,11 +1064,7 @@ impl Simulation {
                     };
                     let out = contact_force_split(c, rolling, &g, &mut htrow[k], &mut hrrow[k], dt);
                     if out.normal_force_n == 0.0 && out.force == [0.0; 3] {
-                        onrow[k] = false;
-                        htrow[k] = [0.0; 3];
-                        if epsd {
-                            hrrow[k] = [0.0; 3];
-                        }
+                        forget_pair(&mut onrow[k], &mut htrow[k], &mut hrrow[k], epsd);
                         continue;
                     }
                     orow[k] = PairOut {
@@ -957,41 +1153,30 @@ impl Simulation {
                 };
             },
         );
-        // gather: each particle adds what its lower-index neighbours computed for it
-        let on = &self.on;
-        let pout = &self.pout;
-        let rev_off = &self.rev_off;
-        let rev = &self.rev;
-        self.load
-            .par_iter_mut()
-            .enumerate()
-            .with_min_len(512)
-            .for_each(|(j, load)| {
-                for &k in &rev[rev_off[j] as usize..rev_off[j + 1] as usize] {
-                    if on[k as usize] {
-                        let s = &pout[k as usize];
-                        load.force = sub(load.force, s.force_i);
-                        load.torque = add(load.torque, s.torque_j);
-                    }
-                }
-            });
     }
 
     /// Advance one step. Errors name the step and the particle (by its id).
     pub fn step(&mut self) -> Result<(), SimError> {
-        let t_start = std::time::Instant::now();
-        let dt = self.dt_s;
-        let g = self.cfg.gravity_m_per_s2;
-        let half = 0.5 * dt;
-        let step_no = self.step + 1;
-        let lo = self.cfg.domain_lo;
-        let hi = self.cfg.domain_hi;
-        let zmin = self.cfg.remove_below_z_m.unwrap_or(f64::NEG_INFINITY);
-        // (1) half kick, drift; (2) checks, in one parallel pass
+        self.run_steps(1)
+    }
+
+    /// The constants of a step's per-particle updates.
+    fn step_consts(&self) -> StepConsts {
+        StepConsts {
+            dt: self.dt_s,
+            half: 0.5 * self.dt_s,
+            g: self.cfg.gravity_m_per_s2,
+            lo: self.cfg.domain_lo,
+            hi: self.cfg.domain_hi,
+            zmin: self.cfg.remove_below_z_m.unwrap_or(f64::NEG_INFINITY),
+        }
+    }
+
+    /// The first half of a step on its own: half kick and drift of every particle.
+    fn kick_drift_pass(&mut self) -> DriftOut {
+        let c = self.step_consts();
         let p = &mut self.particles;
-        let load = &self.load;
-        let xb = &self.x_at_build;
-        let (max_d2, bad) = (
+        (
             p.position.par_iter_mut(),
             p.velocity.par_iter_mut(),
             p.omega.par_iter_mut(),
@@ -1000,53 +1185,33 @@ impl Simulation {
             p.inv_mass.par_iter(),
             p.inv_inertia.par_iter(),
             p.active.par_iter(),
-            load.par_iter(),
-            xb.par_iter(),
+            self.load.par_iter(),
+            self.x_at_build.par_iter(),
         )
             .into_par_iter()
             .enumerate()
             .with_min_len(512)
             .map(|(i, (x, v, w, wh, q, im, ii, a, l, x0))| {
                 if !*a {
-                    return (0.0, None);
+                    return DriftOut::default();
                 }
-                axpy(v, half, add(scale(l.force, *im), g));
-                axpy(x, dt, *v);
-                axpy(w, half * ii, l.torque);
-                let wn = norm2(*w);
-                *wh = if wn > 0.0 {
-                    scale(*w, 1.0 / wn.sqrt())
-                } else {
-                    [0.0; 3]
-                };
-                quat_integrate(q, *w, dt);
-                if !finite3(*x) {
-                    return (0.0, Some((i, 0u8)));
-                }
-                if (0..3).any(|k| x[k] < lo[k] || x[k] > hi[k]) || x[2] < zmin {
-                    return (0.0, Some((i, 1u8)));
-                }
-                (norm2(sub(*x, *x0)), None)
+                kick_drift_one(i, x, v, w, wh, q, *im, *ii, l, x0, &c)
             })
-            .reduce(
-                || (0.0, None),
-                |a, b| {
-                    (
-                        a.0.max(b.0),
-                        match (a.1, b.1) {
-                            (Some(x), Some(y)) => Some(if x.0 <= y.0 { x } else { y }),
-                            (x, None) => x,
-                            (None, y) => y,
-                        },
-                    )
-                },
-            );
+            .reduce(DriftOut::default, DriftOut::merge)
+    }
+
+    /// The rest of a step whose half kick and drift gave `drift`: wall poses, leavers, rebuild,
+    /// forces, gather and second half kick. With `more`, the next step's half kick and drift are
+    /// done in the same pass over the particles (the same arithmetic as doing them apart) and
+    /// their result returned.
+    fn finish_step(&mut self, drift: DriftOut, more: bool) -> Result<DriftOut, SimError> {
+        let step_no = self.step + 1;
         self.step = step_no;
-        self.time_s += dt;
+        self.time_s += self.dt_s;
         for (pose, w) in self.poses.iter_mut().zip(&self.walls) {
             *pose = w.motion.pose(self.time_s);
         }
-        if let Some((i, kind)) = bad {
+        if let Some((i, kind)) = drift.bad {
             if kind == 0 {
                 return Err(SimError::NonFinite {
                     step: step_no,
@@ -1057,52 +1222,67 @@ impl Simulation {
             self.handle_leavers(step_no)?;
         }
         let skin_half = 0.5 * self.cfg.skin_m;
-        if self.need_rebuild || max_d2 > skin_half * skin_half {
+        if self.need_rebuild || drift.max_d2 > skin_half * skin_half {
             let t0 = std::time::Instant::now();
             self.rebuild();
             self.counters.rebuild_s += t0.elapsed().as_secs_f64();
         }
         let t1 = std::time::Instant::now();
-        self.compute_forces();
-        let t2 = std::time::Instant::now();
-        self.counters.force_s += (t2 - t1).as_secs_f64();
-        // (3) second half kick and NaN check
+        self.force_pass();
+        self.counters.force_s += t1.elapsed().as_secs_f64();
+        let c = self.step_consts();
         let p = &mut self.particles;
-        let load = &self.load;
-        let bad = (
-            p.velocity.par_iter_mut(),
-            p.omega.par_iter_mut(),
-            p.inv_mass.par_iter(),
-            p.inv_inertia.par_iter(),
-            p.active.par_iter(),
-            load.par_iter(),
-        )
-            .into_par_iter()
-            .enumerate()
-            .with_min_len(512)
-            .map(|(i, (v, w, im, ii, a, l))| {
-                if !*a {
-                    return None;
-                }
-                axpy(v, half, add(scale(l.force, *im), g));
-                axpy(w, half * ii, l.torque);
-                if !finite3(*v) {
-                    Some((i, "velocity"))
-                } else if !finite3(*w) {
-                    Some((i, "angular velocity"))
-                } else {
-                    None
-                }
-            })
-            .reduce(
-                || None,
-                |a, b| match (a, b) {
-                    (Some(x), Some(y)) => Some(if x.0 <= y.0 { x } else { y }),
-                    (x, None) => x,
-                    (None, y) => y,
-                },
-            );
-        self.counters.step_s += t_start.elapsed().as_secs_f64();
+        let (rev_off, rev, on, pout) = (&self.rev_off, &self.rev, &self.on, &self.pout);
+        let (bad, next) = if more {
+            (
+                p.position.par_iter_mut(),
+                p.velocity.par_iter_mut(),
+                p.omega.par_iter_mut(),
+                self.omega_hat.par_iter_mut(),
+                p.orientation.par_iter_mut(),
+                p.inv_mass.par_iter(),
+                p.inv_inertia.par_iter(),
+                p.active.par_iter(),
+                self.load.par_iter_mut(),
+                self.x_at_build.par_iter(),
+            )
+                .into_par_iter()
+                .enumerate()
+                .with_min_len(512)
+                .map(|(i, (x, v, w, wh, q, im, ii, a, l, x0))| {
+                    gather(l, i, rev_off, rev, on, pout);
+                    if !*a {
+                        return (None, DriftOut::default());
+                    }
+                    let bad = kick_one(i, v, w, *im, *ii, l, &c);
+                    (bad, kick_drift_one(i, x, v, w, wh, q, *im, *ii, l, x0, &c))
+                })
+                .reduce(
+                    || (None, DriftOut::default()),
+                    |a, b| (first_bad(a.0, b.0), a.1.merge(b.1)),
+                )
+        } else {
+            let bad = (
+                p.velocity.par_iter_mut(),
+                p.omega.par_iter_mut(),
+                p.inv_mass.par_iter(),
+                p.inv_inertia.par_iter(),
+                p.active.par_iter(),
+                self.load.par_iter_mut(),
+            )
+                .into_par_iter()
+                .enumerate()
+                .with_min_len(512)
+                .map(|(i, (v, w, im, ii, a, l))| {
+                    gather(l, i, rev_off, rev, on, pout);
+                    if !*a {
+                        return None;
+                    }
+                    kick_one(i, v, w, *im, *ii, l, &c)
+                })
+                .reduce(|| None, first_bad);
+            (bad, DriftOut::default())
+        };
         if let Some((i, q)) = bad {
             return Err(SimError::NonFinite {
                 step: step_no,
@@ -1110,7 +1290,7 @@ impl Simulation {
                 quantity: q,
             });
         }
-        Ok(())
+        Ok(next)
     }
 
     fn handle_leavers(&mut self, step_no: u64) -> Result<(), SimError> {
@@ -1145,11 +1325,18 @@ impl Simulation {
         Ok(())
     }
 
-    /// Run `n` steps.
+    /// Run `n` steps (the same result as `n` calls of [`Simulation::step`]; between steps the
+    /// second half kick of one and the first of the next share a pass over the particles).
     pub fn run_steps(&mut self, n: u64) -> Result<(), SimError> {
-        for _ in 0..n {
-            self.step()?;
+        if n == 0 {
+            return Ok(());
         }
+        let t0 = std::time::Instant::now();
+        let mut drift = self.kick_drift_pass();
+        for s in 0..n {
+            drift = self.finish_step(drift, s + 1 < n)?;
+        }
+        self.counters.step_s += t0.elapsed().as_secs_f64();
         Ok(())
     }
 
@@ -1271,6 +1458,8 @@ impl Simulation {
         }
         self.poses[k] = wall.motion.pose(self.time_s);
         self.walls[k] = wall;
+        let rmax = self.particles.radius.iter().cloned().fold(0.0, f64::max);
+        self.prepare_mesh_search(rmax.max(1e-6));
         let nw = self.walls.len() * WALL_SLOTS;
         for row in self.whist.chunks_mut(nw) {
             for s in &mut row[k * WALL_SLOTS..(k + 1) * WALL_SLOTS] {
@@ -1382,44 +1571,71 @@ impl Simulation {
         2.0 * c as f64 / self.active_count().max(1) as f64
     }
 
-    /// Memory held by the state, lists and histories, bytes (capacities, not lengths).
+    /// Heap memory held by the simulation, bytes: particle state, neighbour lists and their
+    /// history (current and previous, as both are kept), reverse index, wall histories, grid,
+    /// walls (mesh triangles and bins) and materials; capacities, not lengths. The EPSD
+    /// rolling-spring arrays count only with that model: otherwise they are allocated zeroed
+    /// and never touched, so the OS never backs them with pages.
     pub fn memory_bytes(&self) -> usize {
-        use std::mem::size_of;
+        fn cap<T>(v: &Vec<T>) -> usize {
+            v.capacity() * std::mem::size_of::<T>()
+        }
         let p = &self.particles;
-        let v3 = size_of::<V3>();
-        p.id.capacity() * 8
-            + (p.position.capacity() + p.velocity.capacity() + p.omega.capacity()) * v3
-            + p.orientation.capacity() * 32
-            + (p.radius.capacity()
-                + p.mass.capacity()
-                + p.inv_mass.capacity()
-                + p.inv_inertia.capacity())
-                * 8
-            + p.material.capacity() * 2
-            + p.active.capacity()
-            + self.load.capacity() * size_of::<Load>()
-            + (self.off.capacity()
-                + self.old_off.capacity()
-                + self.idx.capacity()
-                + self.old_idx.capacity()
-                + self.counts.capacity())
-                * 4
-            + (self.ht.capacity() + self.old_ht.capacity()) * size_of::<V3>()
-            + if matches!(self.cfg.rolling, RollingModel::Epsd { .. }) {
-                (self.hr.capacity() + self.old_hr.capacity()) * size_of::<V3>()
-            } else {
-                0 // allocated zeroed, never touched
-            }
-            + (self.on.capacity() + self.old_on.capacity())
-            + self.pout.capacity() * size_of::<PairOut>()
-            + (self.rev_off.capacity() + self.rev.capacity()) * 4
-            + self.whist.capacity() * size_of::<History>()
-            + self.won.capacity()
-            + (self.grid.cell_start.capacity()
-                + self.grid.sorted.capacity()
-                + self.grid.cell_of.capacity())
-                * 4
-            + self.x_at_build.capacity() * v3
+        let particles = cap(&p.id)
+            + cap(&p.position)
+            + cap(&p.velocity)
+            + cap(&p.omega)
+            + cap(&p.orientation)
+            + cap(&p.radius)
+            + cap(&p.mass)
+            + cap(&p.inv_mass)
+            + cap(&p.inv_inertia)
+            + cap(&p.material)
+            + cap(&p.active)
+            + cap(&self.load)
+            + cap(&self.omega_hat)
+            + cap(&self.x_at_build)
+            + cap(&self.wmask);
+        let rolling_springs = if matches!(self.cfg.rolling, RollingModel::Epsd { .. }) {
+            cap(&self.hr) + cap(&self.old_hr)
+        } else {
+            0
+        };
+        let lists = cap(&self.off)
+            + cap(&self.old_off)
+            + cap(&self.idx)
+            + cap(&self.old_idx)
+            + cap(&self.on)
+            + cap(&self.old_on)
+            + cap(&self.ht)
+            + cap(&self.old_ht)
+            + rolling_springs
+            + cap(&self.pout)
+            + cap(&self.counts)
+            + cap(&self.rev_off)
+            + cap(&self.rev);
+        let walls = cap(&self.whist)
+            + cap(&self.won)
+            + cap(&self.poses)
+            + self.walls.capacity() * std::mem::size_of::<Wall>()
+            + self
+                .walls
+                .iter()
+                .map(|w| match &w.shape {
+                    crate::geometry::Shape::Mesh(m) => m.memory_bytes(),
+                    _ => 0,
+                })
+                .sum::<usize>();
+        let grid = cap(&self.grid.cell_start)
+            + cap(&self.grid.sorted)
+            + cap(&self.grid.cell_of)
+            + cap(&self.grid.next);
+        let nm = self.materials.len();
+        let materials = nm * std::mem::size_of::<crate::material::Material>()
+            + nm * nm
+                * (std::mem::size_of::<PairCoeffs>()
+                    + std::mem::size_of::<crate::material::Interaction>());
+        particles + lists + walls + grid + materials
     }
 
     /// Total energy, J: translational + rotational kinetic, gravitational (relative to z = 0) and
@@ -1757,5 +1973,134 @@ impl Simulation {
             cur[j as usize] += 1;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::Wall;
+
+    fn box_walls() -> Vec<Wall> {
+        Wall::box_inside("bin", [0.0; 3], [0.01, 0.01, 0.02], 1).unwrap()
+    }
+
+    fn empty(ts: TimeStep) -> Result<Simulation, SimError> {
+        let cfg = SimConfig {
+            time_step: ts,
+            domain_lo: [-0.001; 3],
+            domain_hi: [0.011, 0.011, 0.021],
+            ..SimConfig::default()
+        };
+        Simulation::new(cfg, MaterialTable::study(), &[], box_walls())
+    }
+
+    #[test]
+    fn empty_simulation_needs_a_sized_rayleigh_step() {
+        // the old trap: no particles + RayleighFraction silently ran at 1e-6 s
+        let e = empty(TimeStep::RayleighFraction(0.2))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("RayleighFractionOf"), "{e}");
+        let r = 0.8475e-3;
+        let sim = empty(TimeStep::RayleighFractionOf {
+            fraction: 0.2,
+            radius_m: r,
+            material: 0,
+        })
+        .unwrap();
+        let want = 0.2 * rayleigh_time_step_s(r, &crate::material::Material::urea());
+        assert_eq!(sim.dt_s(), want);
+        assert!((sim.dt_s() / 3.757e-6 - 1.0).abs() < 2e-3, "{}", sim.dt_s());
+        // bad references are named
+        let e = empty(TimeStep::RayleighFractionOf {
+            fraction: 0.2,
+            radius_m: r,
+            material: 7,
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("material 7"), "{e}");
+        let e = empty(TimeStep::RayleighFractionOf {
+            fraction: 0.2,
+            radius_m: -1.0,
+            material: 0,
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("radius_m"), "{e}");
+    }
+
+    #[test]
+    fn rayleigh_fraction_of_takes_the_smaller_step_and_guards_the_factory() {
+        let r = 0.8475e-3;
+        let mut sim = empty(TimeStep::RayleighFractionOf {
+            fraction: 0.2,
+            radius_m: r,
+            material: 0,
+        })
+        .unwrap();
+        // a particle a tenth of the reference size needs a smaller step than the one chosen: refused
+        let small = ParticleInit::at_rest([0.005, 0.005, 0.01], 0.1 * r, 0);
+        assert!(matches!(
+            sim.add_particles(&[small]),
+            Err(SimError::StepTooLarge { .. })
+        ));
+        let ok = ParticleInit::at_rest([0.005, 0.005, 0.01], r, 0);
+        assert_eq!(sim.add_particles(&[ok]).unwrap(), 0..1);
+        // with initial particles smaller than the reference, the step follows them
+        let cfg = SimConfig {
+            time_step: TimeStep::RayleighFractionOf {
+                fraction: 0.2,
+                radius_m: r,
+                material: 0,
+            },
+            domain_lo: [-0.001; 3],
+            domain_hi: [0.011, 0.011, 0.021],
+            ..SimConfig::default()
+        };
+        let s2 = Simulation::new(cfg, MaterialTable::study(), &[small], box_walls()).unwrap();
+        let want = 0.2 * rayleigh_time_step_s(0.1 * r, &crate::material::Material::urea());
+        assert_eq!(s2.dt_s(), want);
+    }
+
+    #[test]
+    fn run_steps_equals_single_steps_bit_for_bit() {
+        // run_steps fuses one step's second half kick with the next step's first: the same
+        // arithmetic as stepping one at a time, so the same bits (rebuilds included)
+        let mut a = crate::bench::small_bed(150, 9).unwrap();
+        let mut b = crate::bench::small_bed(150, 9).unwrap();
+        a.run_steps(1500).unwrap();
+        for _ in 0..1500 {
+            b.step().unwrap();
+        }
+        assert!(a.counters().rebuilds > 2, "the run should rebuild the list");
+        assert_eq!(a.counters().rebuilds, b.counters().rebuilds);
+        assert_eq!(a.particles().position, b.particles().position);
+        assert_eq!(a.particles().velocity, b.particles().velocity);
+        assert_eq!(a.particles().omega, b.particles().omega);
+        assert_eq!(a.loads(), b.loads());
+        assert_eq!(a.step_count(), 1500);
+        assert_eq!(a.time_s(), b.time_s());
+    }
+
+    #[test]
+    fn memory_bytes_counts_every_buffer_and_scales_with_particles() {
+        let small = crate::bench::small_bed(200, 3).unwrap();
+        let big = crate::bench::small_bed(800, 3).unwrap();
+        let per = |s: &Simulation| s.memory_bytes() as f64 / s.active_count() as f64;
+        // at least the per-particle state (id, 6 vectors, quaternion, 4 scalars, material,
+        // flag, load, wall mask, wall histories)
+        let nw = small.walls().len();
+        let floor = 8 + 6 * 24 + 32 + 4 * 8 + 2 + 1 + 48 + 8 + nw * (48 + 1);
+        assert!(per(&small) > floor as f64, "{} vs {floor}", per(&small));
+        assert!(per(&big) > floor as f64);
+        // and not a fixed overhead dominating: per-particle figures of 200 and 800 are close
+        assert!(
+            (per(&big) / per(&small) - 1.0).abs() < 0.5,
+            "{} {}",
+            per(&big),
+            per(&small)
+        );
     }
 }
