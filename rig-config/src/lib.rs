@@ -4,12 +4,14 @@
 //! - [`treatment`]: treatments (speed, frequency, amplitude, tolerance); the study's three.
 //! - [`campaign`]: campaign designs in TOML, validation, run-order planning.
 //! - [`rng`]: the workspace's one seedable PRNG (run orders, simulations).
+//! - [`twin`]: the `[twin]` section: the DEM twin's materials and contact coefficients.
 #![forbid(unsafe_code)]
 
 pub mod campaign;
 pub mod devices;
 pub mod rng;
 pub mod treatment;
+pub mod twin;
 
 pub use devices::DevicesConfig;
 
