@@ -8,6 +8,17 @@
 //! the runtime must come from [`ClockMode::runtime`]: it is a single-threaded runtime started
 //! paused). Real drivers must not be used with `AsFastAsPossible`: a pending serial read does not
 //! hold the paused clock back, so their timeouts would fire at once.
+//!
+//! Simulated rigs at a speed factor run on [`ClockMode::Paced`] (see [`ClockMode::for_simulation`]):
+//! the same paused virtual clock, advancing as fast as possible but never ahead of N × the wall
+//! time since the runtime started. A pacer task in the runtime holds it back: while rig time is
+//! due it lets the clock jump (at most to the due time), and once rig time has caught up it waits
+//! on the wall clock in a blocking task, which stops tokio from advancing the paused clock while
+//! the other tasks keep running. Unlike [`ClockMode::Faster`] (tokio's clock scaled N×, where
+//! every sleep lasts at least the timer's 1 ms of wall time, N ms of rig time) no device falls
+//! behind its own clock at high N: the run goes N times faster than real time when the machine
+//! keeps up, and simply slower when it does not, with the same results either way. Every
+//! simulated bench and `rigd record --rig sim|replay` use it.
 
 use std::time::Duration;
 
@@ -20,6 +31,9 @@ pub enum ClockMode {
     Faster(f64),
     /// Rig time jumps ahead whenever everything waits on a timer (simulation and replay only).
     AsFastAsPossible,
+    /// The virtual clock of `AsFastAsPossible`, held back to at most this many times the wall
+    /// time since the runtime started (> 0; simulation and replay only).
+    Paced(f64),
 }
 
 impl ClockMode {
@@ -43,14 +57,37 @@ impl ClockMode {
         }
     }
 
-    /// A tokio runtime fit for this mode: paused single-threaded for `AsFastAsPossible`, otherwise
-    /// a multi-threaded one with two workers.
+    /// The mode a simulated or replayed rig runs on when `self` is asked for: its devices always
+    /// run on the paused virtual clock, paced to the asked factor (real time is factor 1) unless
+    /// it is `AsFastAsPossible`.
+    pub fn for_simulation(self) -> Self {
+        match self {
+            Self::AsFastAsPossible => Self::AsFastAsPossible,
+            Self::Real => Self::Paced(1.0),
+            Self::Faster(f) | Self::Paced(f) if f.is_finite() && f > 0.0 => Self::Paced(f),
+            Self::Faster(_) | Self::Paced(_) => Self::AsFastAsPossible,
+        }
+    }
+
+    /// A tokio runtime fit for this mode: paused single-threaded for `AsFastAsPossible` and
+    /// `Paced` (the latter with its pacer task spawned), otherwise a multi-threaded one with two
+    /// workers.
     pub fn runtime(self) -> std::io::Result<tokio::runtime::Runtime> {
         match self {
             Self::AsFastAsPossible => tokio::runtime::Builder::new_current_thread()
                 .enable_all()
                 .start_paused(true)
                 .build(),
+            Self::Paced(factor) => {
+                let rt = tokio::runtime::Builder::new_current_thread()
+                    .enable_all()
+                    .start_paused(true)
+                    .build()?;
+                if factor.is_finite() && factor > 0.0 {
+                    rt.spawn(pace(factor));
+                }
+                Ok(rt)
+            }
             _ => tokio::runtime::Builder::new_multi_thread()
                 .worker_threads(2)
                 .enable_all()
@@ -67,6 +104,30 @@ impl ClockMode {
     }
 }
 
+/// Wall time the pacer waits once rig time has caught up.
+const PACE_STEP: Duration = Duration::from_millis(1);
+
+/// The pacer of [`ClockMode::Paced`]: keeps the runtime's paused clock at or behind `factor` ×
+/// the wall time since it first ran. It runs until the runtime is dropped.
+async fn pace(factor: f64) {
+    let tokio0 = tokio::time::Instant::now();
+    let wall0 = std::time::Instant::now();
+    // tokio rounds a timer up to its next 1 ms tick: aim that much early so that the jump never
+    // passes the due time.
+    let tick = Duration::from_millis(1);
+    loop {
+        let due = tokio0 + Duration::from_secs_f64(wall0.elapsed().as_secs_f64() * factor);
+        if due > tokio::time::Instant::now() + tick {
+            // Everything may run up to `due`; the clock jumps no further than this timer.
+            tokio::time::sleep_until(due - tick).await;
+        } else {
+            // Caught up: wait on the wall clock. A blocking task holds the paused clock (tokio
+            // does not auto-advance while one runs) and leaves the runtime to the other tasks.
+            let _ = tokio::task::spawn_blocking(|| std::thread::sleep(PACE_STEP)).await;
+        }
+    }
+}
+
 /// A started clock; cheap to clone, all clones read the same time.
 #[derive(Debug, Clone, Copy)]
 pub struct Clock {
@@ -77,7 +138,7 @@ pub struct Clock {
 
 impl Clock {
     /// Start a clock now (call inside the runtime from [`ClockMode::runtime`] for
-    /// `AsFastAsPossible`).
+    /// `AsFastAsPossible` and `Paced`).
     pub fn start(mode: ClockMode) -> Self {
         Self {
             mode,
@@ -166,5 +227,60 @@ mod tests {
         let wall_s = wall.elapsed().as_secs_f64();
         assert!(rig_s >= 10.0, "{rig_s}");
         assert!((0.099..2.0).contains(&wall_s), "{wall_s}");
+    }
+
+    #[test]
+    fn paced_clock_keeps_every_tick_and_never_runs_ahead_of_wall_time() {
+        let factor = 200.0;
+        let mode = ClockMode::Paced(factor);
+        let rt = mode.runtime().unwrap();
+        // Taken before the pacer starts: wall × factor from here bounds the pacer's allowance.
+        let wall = std::time::Instant::now();
+        let (ticks, ahead_s, rig_s) = rt.block_on(async move {
+            let clock = Clock::start(mode);
+            let ticker = tokio::spawn(async move {
+                let mut ticks = 0u32;
+                let mut ahead_s = f64::NEG_INFINITY;
+                while clock.now_s() < 2.0 {
+                    clock.sleep_s(0.01).await;
+                    ticks += 1;
+                    ahead_s = ahead_s.max(clock.now_s() - wall.elapsed().as_secs_f64() * factor);
+                }
+                (ticks, ahead_s)
+            });
+            clock.sleep_s(2.0).await;
+            let (ticks, ahead_s) = ticker.await.unwrap();
+            (ticks, ahead_s, clock.now_s())
+        });
+        let wall_s = wall.elapsed().as_secs_f64();
+        // Every 10 ms tick of 2 s happened (a clock scaled 200× would have managed about 10).
+        assert!((198..=202).contains(&ticks), "{ticks} ticks");
+        assert!(ahead_s <= 1e-6, "rig time ran {ahead_s} s ahead of wall × {factor}");
+        assert!(rig_s >= 2.0, "{rig_s}");
+        assert!((0.0099..3.0).contains(&wall_s), "{wall_s}");
+    }
+
+    #[test]
+    fn paced_at_one_is_real_time_and_simulation_modes_map() {
+        let mode = ClockMode::Real.for_simulation();
+        assert_eq!(mode, ClockMode::Paced(1.0));
+        assert_eq!(
+            ClockMode::Faster(500.0).for_simulation(),
+            ClockMode::Paced(500.0)
+        );
+        assert_eq!(
+            ClockMode::AsFastAsPossible.for_simulation(),
+            ClockMode::AsFastAsPossible
+        );
+        let rt = mode.runtime().unwrap();
+        let wall = std::time::Instant::now();
+        let rig_s = rt.block_on(async move {
+            let clock = Clock::start(mode);
+            clock.sleep_s(0.2).await;
+            clock.now_s()
+        });
+        let wall_s = wall.elapsed().as_secs_f64();
+        assert!(rig_s >= 0.2, "{rig_s}");
+        assert!((0.195..2.0).contains(&wall_s), "{wall_s}");
     }
 }

@@ -15,6 +15,7 @@
 
 use crate::capture::{CaptureHeader, CaptureWriter};
 use crate::clock::Clock;
+use crate::devices::ramp::Ramp;
 use crate::devices::{
     AccelChunk, AccelSample, AccelSettings, Accelerometer, Balance, BalanceReading, DeviceError,
     DeviceResult, ErrorKind, MotorGuard,
@@ -711,10 +712,9 @@ async fn run_loop(
         // seconds.
         let from = rig.motor.duty().await?;
         let to = rig.motor.duty_for_rpm(plan.target_rpm);
-        let step = 0.05 / rig.motor.ramp_s().max(0.05);
+        ramp_end = Ramp::new(from, to, rig.motor.ramp_s(), rig.motor.duty_limits()).duration_s();
         rig.motor.set_target_rpm(plan.target_rpm, &clock).await?;
         duty = rig.motor.duty().await?;
-        ramp_end = ((to - from).abs() / step).ceil() * 0.05;
     }
     rec.other(
         ramp_end,

@@ -83,6 +83,11 @@ pub fn run(args: Args) -> Result<(), CliError> {
             "--speed: real hardware runs in real time only (use --speed 1)",
         ));
     }
+    // Simulated and replayed devices run on the paced virtual clock (see `clock`).
+    let mode = match which {
+        Which::Hardware => mode,
+        Which::Sim | Which::Replay(_) => mode.for_simulation(),
+    };
     let rt = mode
         .runtime()
         .map_err(|e| CliError::new(format!("cannot start the runtime: {e}")))?;

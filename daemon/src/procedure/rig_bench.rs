@@ -11,17 +11,10 @@
 //! excitation is the full analysis of that file ([`super::measure::measure_capture`], the code
 //! of `rigd analyze`), its quality flags included.
 //!
-//! Time on the simulated rig: the devices always run on the virtual clock of
-//! [`ClockMode::AsFastAsPossible`] (tokio's paused clock: rig time only moves when every task
-//! waits, so the simulation is never outrun by its own clock, however slow the machine). For
-//! `--speed N` (and 1, real time) [`Bench::wait_until`] first sleeps on the wall clock until N ×
-//! the wall time since start reaches the target, then lets the virtual clock jump there: the run
-//! goes N times faster than real time when the machine keeps up, and simply slower than that when
-//! it does not, with the same results either way. (On a tokio clock scaled N× wall time every
-//! sleep lasts at least the timer's 1 ms of wall time, N ms of rig time: the simulated
-//! accelerometer, delivering every 10–30 ms, fell behind the clock above about 20–50×, the
-//! last-second tone windows came up empty, the closed loop saw no speed and the spin-up timed
-//! out.) The hardware rig runs on the real clock, unpaced.
+//! Time on the simulated rig: the devices always run on the paused virtual clock, paced to the
+//! asked speed ([`ClockMode::for_simulation`], [`ClockMode::Paced`]: rig time runs as fast as
+//! possible but never ahead of N × wall time, so the simulation is never outrun by its own clock
+//! however slow the machine). The hardware rig runs on the real clock, unpaced.
 
 use super::bench::{BalanceReading, Bench, BenchError, CaptureResult, Environment, Excitation};
 use super::measure::{measure_capture, Measured, RunCapture};
@@ -53,28 +46,6 @@ fn bench_err(e: DeviceError) -> BenchError {
     BenchError::new(e.device.clone(), e.detail.clone())
 }
 
-/// Wall-clock pacing of a virtual clock: rig time may reach `rig0_s + factor × (wall − wall0)`.
-#[derive(Debug, Clone, Copy)]
-struct Pace {
-    wall0: std::time::Instant,
-    rig0_s: f64,
-    factor: f64,
-}
-
-impl Pace {
-    /// Sleep (wall clock) until rig time `t_s` is due.
-    fn wait_for(&self, t_s: f64) {
-        let due_s = (t_s - self.rig0_s) / self.factor;
-        if !(due_s.is_finite() && due_s > 0.0) {
-            return;
-        }
-        let elapsed_s = self.wall0.elapsed().as_secs_f64();
-        if due_s > elapsed_s {
-            std::thread::sleep(std::time::Duration::from_secs_f64(due_s - elapsed_s));
-        }
-    }
-}
-
 /// A [`Bench`] over a [`Rig`].
 pub struct RigBench {
     rt: tokio::runtime::Runtime,
@@ -100,7 +71,6 @@ pub struct RigBench {
     capture_from: Option<(usize, usize, f64, f64)>,
     /// Live amplitude estimates made during the capture, mm.
     live_amplitudes_mm: Vec<f64>,
-    pace: Option<Pace>,
 }
 
 impl std::fmt::Debug for RigBench {
@@ -123,7 +93,7 @@ impl RigBench {
     /// run on the paused virtual clock, paced on the wall clock unless `mode` is
     /// [`ClockMode::AsFastAsPossible`]).
     pub fn sim(seed: u64, mode: ClockMode) -> std::io::Result<Self> {
-        let virtual_mode = ClockMode::AsFastAsPossible;
+        let virtual_mode = mode.for_simulation();
         let rt = virtual_mode.runtime()?;
         let clock = rt.block_on(async { Clock::start(virtual_mode) });
         let cfg = sim::SimConfig {
@@ -138,21 +108,14 @@ impl RigBench {
         let speed = match mode {
             ClockMode::AsFastAsPossible => "max".to_string(),
             ClockMode::Real => "1".to_string(),
-            ClockMode::Faster(f) => format!("{f}"),
+            ClockMode::Faster(f) | ClockMode::Paced(f) => format!("{f}"),
         };
-        let mut bench = Self::new(rt, clock, rig, format!("sim (seed {seed}, speed {speed})"));
-        let factor = match mode {
-            ClockMode::AsFastAsPossible => None,
-            ClockMode::Real => Some(1.0),
-            ClockMode::Faster(f) if f.is_finite() && f > 0.0 => Some(f),
-            ClockMode::Faster(_) => None,
-        };
-        bench.pace = factor.map(|factor| Pace {
-            wall0: std::time::Instant::now(),
-            rig0_s: bench.rig_now(),
-            factor,
-        });
-        Ok(bench)
+        Ok(Self::new(
+            rt,
+            clock,
+            rig,
+            format!("sim (seed {seed}, speed {speed})"),
+        ))
     }
 
     /// A bench over `rig`, whose devices run on `clock` inside `rt`.
@@ -184,7 +147,6 @@ impl RigBench {
             last_speed: None,
             capture_from: None,
             live_amplitudes_mm: Vec::new(),
-            pace: None,
         }
     }
 
@@ -352,9 +314,6 @@ impl Bench for RigBench {
 
     fn wait_until(&mut self, t_s: f64) {
         let target = t_s - self.epoch_unix_s;
-        if let Some(pace) = &self.pace {
-            pace.wait_for(target);
-        }
         let clock = self.clock;
         self.rt.block_on(clock.sleep_until_s(target));
     }
@@ -364,9 +323,10 @@ impl Bench for RigBench {
     }
 
     fn real_time_passed(&mut self, wall_s: f64) {
-        if let Some(pace) = self.pace {
+        // The operator's wall time passes on a paced virtual clock too.
+        if let ClockMode::Paced(factor) = self.clock.mode() {
             if wall_s.is_finite() && wall_s > 0.0 {
-                let target = self.rig_now() + wall_s * pace.factor;
+                let target = self.rig_now() + wall_s * factor;
                 let clock = self.clock;
                 self.rt.block_on(clock.sleep_until_s(target));
             }

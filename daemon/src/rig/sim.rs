@@ -18,6 +18,7 @@
 //! - balance: tray mass less tare, 0.01 g resolution, stable once no mass arrived for 1 s.
 
 use crate::clock::Clock;
+use crate::devices::ramp::DutyLimits;
 use crate::devices::speed_table::SpeedTable;
 use crate::devices::witmotion::chunk_samples;
 use crate::devices::{
@@ -305,11 +306,9 @@ impl Motor for SimMotor {
             ));
         }
         let mut s = self.bench.advanced();
-        s.duty = if duty <= 0.0 {
-            0.0
-        } else {
-            duty.clamp(s.cfg.duty_min, s.cfg.duty_max)
-        };
+        s.duty = DutyLimits::new(s.cfg.duty_min, s.cfg.duty_max)
+            .apply(duty)
+            .unwrap_or(0.0);
         Ok(())
     }
 
@@ -319,16 +318,18 @@ impl Motor for SimMotor {
 
     fn duty_for_rpm(&self, rpm: f64) -> f64 {
         let s = self.bench.lock();
-        let d = s.table.duty_for_rpm(rpm);
-        if d <= 0.0 {
-            0.0
-        } else {
-            d.clamp(s.cfg.duty_min, s.cfg.duty_max)
-        }
+        DutyLimits::new(s.cfg.duty_min, s.cfg.duty_max)
+            .apply(s.table.duty_for_rpm(rpm))
+            .unwrap_or(0.0)
     }
 
     fn ramp_s(&self) -> f64 {
         self.bench.lock().cfg.ramp_s
+    }
+
+    fn duty_limits(&self) -> DutyLimits {
+        let s = self.bench.lock();
+        DutyLimits::new(s.cfg.duty_min, s.cfg.duty_max)
     }
 
     async fn stop(&mut self) -> DeviceResult<()> {
