@@ -255,7 +255,10 @@ mod tests {
         let wall_s = wall.elapsed().as_secs_f64();
         // Every 10 ms tick of 2 s happened (a clock scaled 200× would have managed about 10).
         assert!((198..=202).contains(&ticks), "{ticks} ticks");
-        assert!(ahead_s <= 1e-6, "rig time ran {ahead_s} s ahead of wall × {factor}");
+        assert!(
+            ahead_s <= 1e-6,
+            "rig time ran {ahead_s} s ahead of wall × {factor}"
+        );
         assert!(rig_s >= 2.0, "{rig_s}");
         assert!((0.0099..3.0).contains(&wall_s), "{wall_s}");
     }

@@ -113,6 +113,8 @@ struct Ctx<'a, B: ?Sized, S: ?Sized> {
     metering: Vec<f64>,
     capture: Option<super::bench::CaptureResult>,
     fault: Option<String>,
+    /// Device failures of commands so far.
+    faults: u32,
     requested: bool,
     stop_errors: Vec<String>,
 }
@@ -233,6 +235,7 @@ impl<B: Bench + ?Sized, S: RunSink + ?Sized> Ctx<'_, B, S> {
             Err(e) => {
                 let reason = format!("device fault: {e}");
                 self.fault = Some(reason.clone());
+                self.faults += 1;
                 self.pending.push_front(Event::Abort { reason });
             }
         }
@@ -274,6 +277,7 @@ pub fn run_replicate<B: Bench + ?Sized, S: RunSink + ?Sized>(
         metering: Vec::new(),
         capture: None,
         fault: None,
+        faults: 0,
         requested: false,
         stop_errors: Vec::new(),
     };
@@ -303,7 +307,13 @@ fn drive<B: Bench + ?Sized, S: RunSink + ?Sized>(
                 });
             }
             for command in step.commands {
+                let faults_before = ctx.faults;
                 ctx.execute(machine, command)?;
+                if ctx.faults != faults_before {
+                    // A device failed: the abort (motor first) comes before the step's other
+                    // commands, which are dropped (no wheel starts after a failed capture).
+                    break;
+                }
             }
             continue;
         }
