@@ -590,6 +590,34 @@ mod tests {
     }
 
     #[test]
+    fn motor_keeps_the_configured_duty_limits_and_its_ramp_stays_inside() {
+        let rt = ClockMode::AsFastAsPossible.runtime().unwrap();
+        rt.block_on(async {
+            let clock = Clock::start(ClockMode::AsFastAsPossible);
+            let cfg = SimConfig {
+                duty_min: 0.2,
+                duty_max: 0.8,
+                ..SimConfig::default()
+            };
+            let bench = SimBench::new(cfg, clock);
+            let (mut motor, ..) = bench.devices();
+            assert_eq!(motor.duty_limits(), DutyLimits::new(0.2, 0.8));
+            motor.set_duty(0.05).await.unwrap();
+            assert_eq!(motor.duty().await.unwrap(), 0.2);
+            motor.set_duty(0.95).await.unwrap();
+            assert_eq!(motor.duty().await.unwrap(), 0.8);
+            motor.set_duty(-1.0).await.unwrap();
+            assert_eq!(motor.duty().await.unwrap(), 0.0);
+            assert!(motor.set_duty(f64::NAN).await.is_err());
+            assert_eq!(motor.duty_for_rpm(1e6), 0.8);
+            // A ramp to full speed ends at the limit, not above it.
+            motor.set_target_rpm(1e6, &clock).await.unwrap();
+            assert_eq!(motor.duty().await.unwrap(), 0.8);
+            motor.stop().await.unwrap();
+        });
+    }
+
+    #[test]
     fn discharge_matches_study_means_over_replicates() {
         let rt = ClockMode::AsFastAsPossible.runtime().unwrap();
         rt.block_on(async {
