@@ -18,6 +18,7 @@
 //! - balance: tray mass less tare, 0.01 g resolution, stable once no mass arrived for 1 s.
 
 use crate::clock::Clock;
+use crate::devices::ramp::DutyLimits;
 use crate::devices::speed_table::SpeedTable;
 use crate::devices::witmotion::chunk_samples;
 use crate::devices::{
@@ -305,11 +306,9 @@ impl Motor for SimMotor {
             ));
         }
         let mut s = self.bench.advanced();
-        s.duty = if duty <= 0.0 {
-            0.0
-        } else {
-            duty.clamp(s.cfg.duty_min, s.cfg.duty_max)
-        };
+        s.duty = DutyLimits::new(s.cfg.duty_min, s.cfg.duty_max)
+            .apply(duty)
+            .unwrap_or(0.0);
         Ok(())
     }
 
@@ -319,16 +318,18 @@ impl Motor for SimMotor {
 
     fn duty_for_rpm(&self, rpm: f64) -> f64 {
         let s = self.bench.lock();
-        let d = s.table.duty_for_rpm(rpm);
-        if d <= 0.0 {
-            0.0
-        } else {
-            d.clamp(s.cfg.duty_min, s.cfg.duty_max)
-        }
+        DutyLimits::new(s.cfg.duty_min, s.cfg.duty_max)
+            .apply(s.table.duty_for_rpm(rpm))
+            .unwrap_or(0.0)
     }
 
     fn ramp_s(&self) -> f64 {
         self.bench.lock().cfg.ramp_s
+    }
+
+    fn duty_limits(&self) -> DutyLimits {
+        let s = self.bench.lock();
+        DutyLimits::new(s.cfg.duty_min, s.cfg.duty_max)
     }
 
     async fn stop(&mut self) -> DeviceResult<()> {
@@ -585,6 +586,34 @@ mod tests {
             motor.stopper().stop();
             clock.sleep_s(3.0).await;
             assert!(bench.motor_rpm() < 10.0);
+        });
+    }
+
+    #[test]
+    fn motor_keeps_the_configured_duty_limits_and_its_ramp_stays_inside() {
+        let rt = ClockMode::AsFastAsPossible.runtime().unwrap();
+        rt.block_on(async {
+            let clock = Clock::start(ClockMode::AsFastAsPossible);
+            let cfg = SimConfig {
+                duty_min: 0.2,
+                duty_max: 0.8,
+                ..SimConfig::default()
+            };
+            let bench = SimBench::new(cfg, clock);
+            let (mut motor, ..) = bench.devices();
+            assert_eq!(motor.duty_limits(), DutyLimits::new(0.2, 0.8));
+            motor.set_duty(0.05).await.unwrap();
+            assert_eq!(motor.duty().await.unwrap(), 0.2);
+            motor.set_duty(0.95).await.unwrap();
+            assert_eq!(motor.duty().await.unwrap(), 0.8);
+            motor.set_duty(-1.0).await.unwrap();
+            assert_eq!(motor.duty().await.unwrap(), 0.0);
+            assert!(motor.set_duty(f64::NAN).await.is_err());
+            assert_eq!(motor.duty_for_rpm(1e6), 0.8);
+            // A ramp to full speed ends at the limit, not above it.
+            motor.set_target_rpm(1e6, &clock).await.unwrap();
+            assert_eq!(motor.duty().await.unwrap(), 0.8);
+            motor.stop().await.unwrap();
         });
     }
 
