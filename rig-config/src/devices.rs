@@ -37,6 +37,16 @@
 //!
 //! [devices.mcu]
 //! port = "/dev/ttyACM0"
+//!
+//! [devices.hopper_load_cell]  # optional: detects each load (procedure.load = "load-cell")
+//! backend = "mt-sics"         # mt-sics | and | hx711 | mcu: the keys of [devices.balance]
+//! port = "/dev/ttyUSB2"       # (mcu: shares [devices.mcu]; not if the balance is mcu too)
+//!
+//! [devices.environment]       # optional: lab temperature and RH stored with each run
+//! backend = "vaisala"         # a Vaisala HMP/HMT probe polled with SEND
+//! port = "/dev/ttyUSB3"
+//! baud = 4800                 # factory setting
+//! framing = "7E1"             # 7E1 (factory) | 8N1
 //! ```
 
 use serde::Deserialize;
@@ -45,7 +55,8 @@ use serde::Deserialize;
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("devices.{device}: {detail}")]
 pub struct DeviceConfigError {
-    /// The device's table name (`motor`, `accelerometer`, `balance`, `metering`, `mcu`).
+    /// The device's table name (`motor`, `accelerometer`, `balance`, `metering`, `mcu`,
+    /// `hopper_load_cell`, `environment`).
     pub device: String,
     /// What is wrong and what is allowed.
     pub detail: String,
@@ -71,6 +82,45 @@ pub struct DevicesConfig {
     pub metering: MeteringConfig,
     /// The rig microcontroller's port, if one is used.
     pub mcu: Option<McuConfig>,
+    /// A load cell under the hopper, if fitted: the campaign detects each load with it
+    /// (`procedure.load = "load-cell"`). Any balance backend but `sim`.
+    pub hopper_load_cell: Option<BalanceConfig>,
+    /// A lab temperature and humidity sensor, if fitted: its readings are stored with each run
+    /// (source `sensor`) instead of the entered values.
+    pub environment: Option<EnvironmentConfig>,
+}
+
+/// The lab environment sensor (temperature and relative humidity).
+#[derive(Debug, Clone, PartialEq)]
+pub struct EnvironmentConfig {
+    /// Which backend.
+    pub backend: EnvironmentBackend,
+}
+
+/// Serial framing of a Vaisala probe.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum SerialFraming {
+    /// 7 data bits, even parity, 1 stop bit (the Vaisala factory setting).
+    #[default]
+    SevenE1,
+    /// 8 data bits, no parity, 1 stop bit.
+    EightN1,
+}
+
+/// The environment sensor's backend.
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum EnvironmentBackend {
+    /// A Vaisala HMP/HMT series humidity and temperature probe on a serial port (RS-232/RS-485
+    /// or its USB cable), polled with the `SEND` command.
+    Vaisala {
+        /// Port path.
+        port: String,
+        /// Baud rate (factory setting 4800).
+        baud: u32,
+        /// Data bits, parity, stop bits.
+        framing: SerialFraming,
+    },
 }
 
 /// Motor settings common to all backends plus the backend.
@@ -274,6 +324,55 @@ pub(crate) struct RawDevices {
     balance: Option<RawBalance>,
     metering: Option<RawMetering>,
     mcu: Option<RawMcu>,
+    hopper_load_cell: Option<RawBalance>,
+    environment: Option<RawEnvironment>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawEnvironment {
+    backend: String,
+    port: Option<String>,
+    baud: Option<u32>,
+    framing: Option<String>,
+}
+
+fn check_environment(e: RawEnvironment) -> Result<EnvironmentConfig, DeviceConfigError> {
+    let d = "environment";
+    let backend = match e.backend.as_str() {
+        "vaisala" => {
+            let port = need_port(d, &e.backend, e.port)?;
+            let baud = e.baud.unwrap_or(4800);
+            if !matches!(
+                baud,
+                300 | 600 | 1200 | 2400 | 4800 | 9600 | 19200 | 38400 | 57600 | 115200
+            ) {
+                return Err(err(
+                    d,
+                    format!(
+                        "baud = {baud}: a Vaisala probe runs at 300 to 115200 baud (factory 4800)"
+                    ),
+                ));
+            }
+            let framing = match e.framing.as_deref() {
+                None | Some("7E1") => SerialFraming::SevenE1,
+                Some("8N1") => SerialFraming::EightN1,
+                Some(other) => {
+                    return Err(err(
+                        d,
+                        format!("framing = {other:?}: expected \"7E1\" (factory) or \"8N1\""),
+                    ))
+                }
+            };
+            EnvironmentBackend::Vaisala {
+                port,
+                baud,
+                framing,
+            }
+        }
+        other => return Err(unknown(d, other, &["vaisala"])),
+    };
+    Ok(EnvironmentConfig { backend })
 }
 
 #[derive(Debug, Deserialize)]
@@ -314,8 +413,11 @@ struct RawBalance {
     stable_band_g: Option<f64>,
 }
 
-fn check_load_cell(backend: &str, b: &RawBalance) -> Result<LoadCellConfig, DeviceConfigError> {
-    let d = "balance";
+fn check_load_cell(
+    d: &str,
+    backend: &str,
+    b: &RawBalance,
+) -> Result<LoadCellConfig, DeviceConfigError> {
     let cal = b.calibration_g_per_count.ok_or_else(|| {
         err(
             d,
@@ -348,6 +450,73 @@ fn check_load_cell(backend: &str, b: &RawBalance) -> Result<LoadCellConfig, Devi
         stable_window_s: window,
         stable_band_g: band,
     })
+}
+
+/// Check a balance table (`[devices.balance]`, or `[devices.hopper_load_cell]` when `sim_allowed`
+/// is false: the simulated rig has its own hopper load cell).
+fn check_balance(
+    d: &str,
+    b: RawBalance,
+    sim_allowed: bool,
+) -> Result<BalanceBackend, DeviceConfigError> {
+    let backend = match b.backend.as_str() {
+        "sim" if sim_allowed => BalanceBackend::Sim,
+        "mt-sics" => BalanceBackend::MtSics {
+            port: need_port(d, &b.backend, b.port)?,
+            baud: b.baud.unwrap_or(9600),
+        },
+        "and" => BalanceBackend::And {
+            port: need_port(d, &b.backend, b.port)?,
+            baud: b.baud.unwrap_or(2400),
+        },
+        "hx711" => {
+            let spi_bus = match b.spi_bus.unwrap_or(0) {
+                v @ 0..=1 => v as u8,
+                v => {
+                    return Err(err(
+                        d,
+                        format!("spi_bus = {v}: the Pi has SPI buses 0 and 1"),
+                    ))
+                }
+            };
+            let gain = match b.gain.unwrap_or(128) {
+                g @ (128 | 64 | 32) => g as u8,
+                g => {
+                    return Err(err(
+                        d,
+                        format!(
+                        "gain = {g}: the HX711 has gains 128 and 64 (channel A) and 32 (channel B)"
+                    ),
+                    ))
+                }
+            };
+            BalanceBackend::Hx711 {
+                spi_bus,
+                gain,
+                load_cell: check_load_cell(d, "hx711", &b)?,
+            }
+        }
+        "mcu" => {
+            if b.spi_bus.is_some() || b.gain.is_some() {
+                return Err(err(
+                    d,
+                    "backend mcu: `spi_bus` and `gain` belong to the MCU's firmware, not to rigd's configuration",
+                ));
+            }
+            BalanceBackend::Mcu {
+                load_cell: check_load_cell(d, "mcu", &b)?,
+            }
+        }
+        other => {
+            let allowed: &[&str] = if sim_allowed {
+                &["sim", "mt-sics", "and", "hx711", "mcu"]
+            } else {
+                &["mt-sics", "and", "hx711", "mcu"]
+            };
+            return Err(unknown(d, other, allowed));
+        }
+    };
+    Ok(backend)
 }
 
 #[derive(Debug, Deserialize)]
@@ -432,62 +601,17 @@ impl RawDevices {
             };
         }
         if let Some(b) = self.balance {
-            let d = "balance";
-            let backend = match b.backend.as_str() {
-                "sim" => BalanceBackend::Sim,
-                "mt-sics" => BalanceBackend::MtSics {
-                    port: need_port(d, &b.backend, b.port)?,
-                    baud: b.baud.unwrap_or(9600),
-                },
-                "and" => BalanceBackend::And {
-                    port: need_port(d, &b.backend, b.port)?,
-                    baud: b.baud.unwrap_or(2400),
-                },
-                "hx711" => {
-                    let spi_bus = match b.spi_bus.unwrap_or(0) {
-                        v @ 0..=1 => v as u8,
-                        v => {
-                            return Err(err(
-                                d,
-                                format!("spi_bus = {v}: the Pi has SPI buses 0 and 1"),
-                            ))
-                        }
-                    };
-                    let gain = match b.gain.unwrap_or(128) {
-                        g @ (128 | 64 | 32) => g as u8,
-                        g => {
-                            return Err(err(
-                                d,
-                                format!("gain = {g}: the HX711 has gains 128 and 64 (channel A) and 32 (channel B)"),
-                            ))
-                        }
-                    };
-                    BalanceBackend::Hx711 {
-                        spi_bus,
-                        gain,
-                        load_cell: check_load_cell("hx711", &b)?,
-                    }
-                }
-                "mcu" => {
-                    if b.spi_bus.is_some() || b.gain.is_some() {
-                        return Err(err(
-                            d,
-                            "backend mcu: `spi_bus` and `gain` belong to the MCU's firmware, not to rigd's configuration",
-                        ));
-                    }
-                    BalanceBackend::Mcu {
-                        load_cell: check_load_cell("mcu", &b)?,
-                    }
-                }
-                other => {
-                    return Err(unknown(
-                        d,
-                        other,
-                        &["sim", "mt-sics", "and", "hx711", "mcu"],
-                    ))
-                }
+            out.balance = BalanceConfig {
+                backend: check_balance("balance", b, true)?,
             };
-            out.balance = BalanceConfig { backend };
+        }
+        if let Some(b) = self.hopper_load_cell {
+            out.hopper_load_cell = Some(BalanceConfig {
+                backend: check_balance("hopper_load_cell", b, false)?,
+            });
+        }
+        if let Some(e) = self.environment {
+            out.environment = Some(check_environment(e)?);
         }
         if let Some(m) = self.metering {
             let d = "metering";
@@ -509,8 +633,58 @@ impl RawDevices {
                 baud: m.baud.unwrap_or(115_200),
             });
         }
+        let hopper = out.hopper_load_cell.as_ref().map(|h| &h.backend);
+        match (&out.balance.backend, hopper) {
+            (BalanceBackend::Mcu { .. }, Some(BalanceBackend::Mcu { .. })) => return Err(err(
+                "hopper_load_cell",
+                "backend mcu: the rig MCU has one load-cell input and [devices.balance] uses it",
+            )),
+            (
+                BalanceBackend::Hx711 { spi_bus: a, .. },
+                Some(BalanceBackend::Hx711 { spi_bus: b, .. }),
+            ) if a == b => {
+                return Err(err(
+                    "hopper_load_cell",
+                    format!(
+                        "spi_bus = {b}: [devices.balance] already reads an HX711 on SPI bus {a}"
+                    ),
+                ))
+            }
+            _ => {}
+        }
+        let mut ports: Vec<(&str, &str)> = Vec::new();
+        if let AccelBackend::Wt9011Serial { port, .. } = &out.accelerometer.backend {
+            ports.push(("accelerometer", port));
+        }
+        if let BalanceBackend::MtSics { port, .. } | BalanceBackend::And { port, .. } =
+            &out.balance.backend
+        {
+            ports.push(("balance", port));
+        }
+        if let Some(BalanceBackend::MtSics { port, .. } | BalanceBackend::And { port, .. }) = hopper
+        {
+            ports.push(("hopper_load_cell", port));
+        }
+        if let Some(EnvironmentConfig {
+            backend: EnvironmentBackend::Vaisala { port, .. },
+        }) = &out.environment
+        {
+            ports.push(("environment", port));
+        }
+        if let Some(m) = &out.mcu {
+            ports.push(("mcu", &m.port));
+        }
+        for (k, (dev, port)) in ports.iter().enumerate() {
+            if let Some((first, _)) = ports[..k].iter().find(|(_, p)| p == port) {
+                return Err(err(
+                    dev,
+                    format!("port = {port:?} is already the port of devices.{first}"),
+                ));
+            }
+        }
         let needs_mcu = out.motor.backend == MotorBackend::Mcu
             || matches!(out.balance.backend, BalanceBackend::Mcu { .. })
+            || matches!(hopper, Some(BalanceBackend::Mcu { .. }))
             || out.metering.backend == MeteringBackend::Mcu;
         if needs_mcu && out.mcu.is_none() {
             return Err(err(
@@ -707,5 +881,110 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("non-zero"), "{e}");
+    }
+
+    #[test]
+    fn hopper_load_cell_takes_the_balance_schema() {
+        let c =
+            check("[devices.hopper_load_cell]\nbackend = \"mt-sics\"\nport = \"/dev/ttyUSB2\"\n")
+                .unwrap();
+        assert_eq!(
+            c.hopper_load_cell.map(|h| h.backend),
+            Some(BalanceBackend::MtSics {
+                port: "/dev/ttyUSB2".into(),
+                baud: 9600
+            })
+        );
+        assert_eq!(c.balance.backend, BalanceBackend::Sim);
+        let c = check(
+            "[devices.motor]\nbackend = \"mcu\"\n[devices.hopper_load_cell]\nbackend = \"mcu\"\n\
+             calibration_g_per_count = 0.05\n[devices.mcu]\nport = \"/dev/ttyACM0\"\n",
+        )
+        .unwrap();
+        assert!(matches!(
+            c.hopper_load_cell.map(|h| h.backend),
+            Some(BalanceBackend::Mcu { load_cell }) if load_cell.calibration_g_per_count == 0.05
+        ));
+        assert!(check("[devices]\n").unwrap().hopper_load_cell.is_none());
+        assert!(check("[devices]\n").unwrap().environment.is_none());
+    }
+
+    #[test]
+    fn hopper_load_cell_errors_name_the_key() {
+        for (text, want) in [
+            ("[devices.hopper_load_cell]\nbackend = \"sim\"\n", "devices.hopper_load_cell: unknown backend \"sim\""),
+            ("[devices.hopper_load_cell]\nbackend = \"and\"\n", "devices.hopper_load_cell: backend and needs `port`"),
+            (
+                "[devices.hopper_load_cell]\nbackend = \"hx711\"\n",
+                "devices.hopper_load_cell: backend hx711 needs `calibration_g_per_count`",
+            ),
+            (
+                "[devices.hopper_load_cell]\nbackend = \"mcu\"\ncalibration_g_per_count = 0.01\n",
+                "devices.mcu: a device uses backend mcu",
+            ),
+            (
+                "[devices.balance]\nbackend = \"mcu\"\ncalibration_g_per_count = 0.01\n\
+                 [devices.hopper_load_cell]\nbackend = \"mcu\"\ncalibration_g_per_count = 0.01\n\
+                 [devices.mcu]\nport = \"/dev/ttyACM0\"\n",
+                "devices.hopper_load_cell: backend mcu: the rig MCU has one load-cell input",
+            ),
+            (
+                "[devices.balance]\nbackend = \"hx711\"\ncalibration_g_per_count = 0.01\n\
+                 [devices.hopper_load_cell]\nbackend = \"hx711\"\ncalibration_g_per_count = 0.01\n",
+                "devices.hopper_load_cell: spi_bus = 0",
+            ),
+            (
+                "[devices.balance]\nbackend = \"mt-sics\"\nport = \"/dev/ttyUSB1\"\n\
+                 [devices.hopper_load_cell]\nbackend = \"and\"\nport = \"/dev/ttyUSB1\"\n",
+                "devices.hopper_load_cell: port = \"/dev/ttyUSB1\" is already the port of devices.balance",
+            ),
+            (
+                "[devices.hopper_load_cell]\nbackend = \"mt-sics\"\nport = \"/dev/x\"\nrate = 3\n",
+                "unknown field `rate`",
+            ),
+        ] {
+            let e = check(text).unwrap_err().to_string();
+            assert!(e.contains(want), "{text}: {e}");
+        }
+    }
+
+    #[test]
+    fn environment_sensor_is_checked() {
+        let c = check("[devices.environment]\nbackend = \"vaisala\"\nport = \"/dev/ttyUSB3\"\n")
+            .unwrap();
+        assert_eq!(
+            c.environment.map(|e| e.backend),
+            Some(EnvironmentBackend::Vaisala {
+                port: "/dev/ttyUSB3".into(),
+                baud: 4800,
+                framing: SerialFraming::SevenE1
+            })
+        );
+        let c = check(
+            "[devices.environment]\nbackend = \"vaisala\"\nport = \"/dev/x\"\nbaud = 9600\nframing = \"8N1\"\n",
+        )
+        .unwrap();
+        assert!(matches!(
+            c.environment.map(|e| e.backend),
+            Some(EnvironmentBackend::Vaisala {
+                baud: 9600,
+                framing: SerialFraming::EightN1,
+                ..
+            })
+        ));
+        for (extra, want) in [
+            ("backend = \"sht31\"\n", "devices.environment: unknown backend \"sht31\" (expected one of: vaisala)"),
+            ("backend = \"vaisala\"\n", "devices.environment: backend vaisala needs `port`"),
+            ("backend = \"vaisala\"\nport = \" \"\n", "devices.environment: backend vaisala needs `port`"),
+            ("backend = \"vaisala\"\nport = \"/dev/x\"\nbaud = 4801\n", "devices.environment: baud = 4801"),
+            ("backend = \"vaisala\"\nport = \"/dev/x\"\nframing = \"8E2\"\n", "devices.environment: framing = \"8E2\""),
+            (
+                "backend = \"vaisala\"\nport = \"/dev/ttyACM0\"\n[devices.mcu]\nport = \"/dev/ttyACM0\"\n",
+                "devices.mcu: port = \"/dev/ttyACM0\" is already the port of devices.environment",
+            ),
+        ] {
+            let e = check(&format!("[devices.environment]\n{extra}")).unwrap_err().to_string();
+            assert!(e.contains(want), "{extra}: {e}");
+        }
     }
 }
