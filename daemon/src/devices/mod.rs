@@ -34,6 +34,7 @@ use async_trait::async_trait;
 use std::sync::Arc;
 
 pub mod balance_serial;
+pub mod environment;
 pub mod hx711;
 pub mod load_cell;
 pub mod mcu;

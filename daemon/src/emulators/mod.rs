@@ -16,4 +16,5 @@ pub mod balance;
 pub mod hx711;
 pub mod mcu;
 pub mod pty;
+pub mod vaisala;
 pub mod wt9011;
