@@ -313,7 +313,8 @@ fn check_rig(rig: &RigChoice<'_>) -> Result<(), CliError> {
     Ok(())
 }
 
-/// Build the hardware rig from a rig configuration, on the real clock.
+/// Build the hardware rig from a rig configuration, on the real clock, with its hopper load cell
+/// and lab environment sensor when configured.
 fn hardware_bench(path: &Path, seed: u64) -> Result<Box<dyn Bench>, CliError> {
     let cfg = rig_config::RigConfig::load(path).map_err(CliError::new)?;
     let mode = ClockMode::Real;
@@ -321,11 +322,21 @@ fn hardware_bench(path: &Path, seed: u64) -> Result<Box<dyn Bench>, CliError> {
         .runtime()
         .map_err(|e| CliError::new(format!("cannot start the runtime: {e}")))?;
     let clock = rt.block_on(async { crate::clock::Clock::start(mode) });
-    let rig = rt
-        .block_on(crate::rig::hardware::build(&cfg.devices, clock, seed))
+    let (rig, lab) = rt
+        .block_on(crate::rig::hardware::build_with_lab(
+            &cfg.devices,
+            clock,
+            seed,
+        ))
         .map_err(|e| CliError::new(format!("{}: {e}", path.display())))?;
     let mut bench = RigBench::new(rt, clock, rig, format!("hardware ({})", path.display()));
     bench.set_operator_confirms_load(true);
+    if let Some(cell) = lab.hopper_load_cell {
+        bench.set_hopper_load_cell(cell);
+    }
+    if let Some(sensor) = lab.environment {
+        bench.set_environment_sensor(sensor);
+    }
     Ok(Box::new(bench))
 }
 

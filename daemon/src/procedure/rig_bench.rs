@@ -29,6 +29,7 @@ use crate::acquisition::tacho::{estimate_tone, RateEstimator};
 use crate::capture::rig::DEFAULT_IMU_DEV;
 use crate::capture::CaptureHeader;
 use crate::clock::{Clock, ClockMode};
+use crate::devices::environment::EnvironmentSensor;
 use crate::devices::{
     AccelSettings, Accelerometer, Balance, DeviceError, MeteringDrive, Motor, MotorStopper,
 };
@@ -91,6 +92,7 @@ pub struct RigBench {
     sim: Option<sim::SimBench>,
     operator_loads: bool,
     hopper_load_cell: Option<Box<dyn Balance>>,
+    environment_sensor: Option<Box<dyn EnvironmentSensor>>,
     stream: Arc<Mutex<Stream>>,
     settings: AccelSettings,
     target_rpm: f64,
@@ -177,6 +179,7 @@ impl RigBench {
             sim: rig.bench,
             operator_loads: false,
             hopper_load_cell: None,
+            environment_sensor: None,
             stream: Arc::new(Mutex::new(Stream::default())),
             settings: AccelSettings::RIG_DEFAULT,
             target_rpm: 0.0,
@@ -192,6 +195,13 @@ impl RigBench {
     /// (`procedure.load = "load-cell"`). The simulated rig has its own.
     pub fn set_hopper_load_cell(&mut self, cell: Box<dyn Balance>) {
         self.hopper_load_cell = Some(cell);
+    }
+
+    /// Fit a lab temperature and humidity sensor: [`Bench::environment`] reads it at each run
+    /// (stored with source `sensor`; on a read error the entered values are kept and a warning
+    /// is logged).
+    pub fn set_environment_sensor(&mut self, sensor: Box<dyn EnvironmentSensor>) {
+        self.environment_sensor = Some(sensor);
     }
 
     /// Have the operator confirm each load even on a simulated bench: the simulated hopper is
@@ -572,7 +582,20 @@ impl Bench for RigBench {
     }
 
     fn environment(&mut self) -> Environment {
-        Environment::default()
+        let Some(sensor) = self.environment_sensor.as_mut() else {
+            return Environment::default();
+        };
+        match self.rt.block_on(sensor.read()) {
+            Ok(r) => Environment {
+                temperature_c: Some(r.temperature_c),
+                rh_percent: Some(r.rh_percent),
+            },
+            Err(e) => {
+                tracing::warn!("{e}; the entered temperature and humidity are kept for this run");
+                eprintln!("rigd: warning: {e}; the entered temperature and humidity are kept for this run");
+                Environment::default()
+            }
+        }
     }
 }
 

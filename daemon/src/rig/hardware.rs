@@ -2,6 +2,10 @@
 //! backend is `sim` come from one simulated bench, so a half-real bench (say a real balance and
 //! a simulated motor) works too.
 //!
+//! [`build_with_lab`] opens the lab instruments too ([`LabDevices`]: the hopper load cell, any
+//! balance backend but `sim`, and the temperature/humidity sensor), for the campaign bench and
+//! `rigd devices`.
+//!
 //! # The MCU interlock
 //! The motor and the balance may share one rig-MCU link (backend `mcu`). When any device uses
 //! it, the accelerometer is wrapped in [`McuInterlock`]: its stream fails, with the MCU's own
@@ -15,6 +19,7 @@ use super::sim::{SimBench, SimConfig};
 use super::Rig;
 use crate::clock::Clock;
 use crate::devices::balance_serial::{Dialect, SerialBalance};
+use crate::devices::environment::{EnvironmentSensor, VaisalaSerial};
 use crate::devices::hx711::{self, Gain};
 use crate::devices::load_cell::{Calibration, Stability};
 use crate::devices::mcu::McuLink;
@@ -26,7 +31,8 @@ use crate::devices::{
     ErrorKind, MeteringDrive, Motor,
 };
 use rig_config::devices::{
-    AccelBackend, BalanceBackend, LoadCellConfig, MeteringBackend, MotorBackend,
+    AccelBackend, BalanceBackend, EnvironmentBackend, EnvironmentConfig, LoadCellConfig,
+    MeteringBackend, MotorBackend,
 };
 use rig_config::DevicesConfig;
 
@@ -38,10 +44,121 @@ fn not_yet(device: &str, what: &str) -> DeviceError {
     )
 }
 
+/// The lab's extra instruments of a hardware rig (`[devices.hopper_load_cell]`,
+/// `[devices.environment]`), which the campaign bench uses and `rigd record` does not.
+#[derive(Default)]
+pub struct LabDevices {
+    /// The hopper load cell, read as a balance (g), if configured.
+    pub hopper_load_cell: Option<Box<dyn Balance>>,
+    /// The lab temperature and humidity sensor, if configured.
+    pub environment: Option<Box<dyn EnvironmentSensor>>,
+}
+
+impl std::fmt::Debug for LabDevices {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LabDevices")
+            .field(
+                "hopper_load_cell",
+                &self.hopper_load_cell.as_ref().map(|b| b.name()),
+            )
+            .field("environment", &self.environment.as_ref().map(|e| e.name()))
+            .finish()
+    }
+}
+
 /// Build the rig the configuration describes. Fails with the first device that cannot be opened.
 pub async fn build(cfg: &DevicesConfig, clock: Clock, seed: u64) -> DeviceResult<Rig> {
+    Ok(build_inner(cfg, clock, seed, false).await?.0)
+}
+
+/// Build the rig and open its lab instruments too (the hopper load cell shares the MCU link
+/// with the motor when both use backend `mcu`). Fails with the first device that cannot be
+/// opened.
+pub async fn build_with_lab(
+    cfg: &DevicesConfig,
+    clock: Clock,
+    seed: u64,
+) -> DeviceResult<(Rig, LabDevices)> {
+    build_inner(cfg, clock, seed, true).await
+}
+
+/// Open a balance backend; `None` for `sim`.
+fn open_balance(
+    what: &str,
+    backend: &BalanceBackend,
+    mcu: &Option<McuLink>,
+    clock: Clock,
+) -> DeviceResult<Option<Box<dyn Balance>>> {
+    let b: Box<dyn Balance> = match backend {
+        BalanceBackend::MtSics { port, baud } => {
+            Box::new(SerialBalance::open(Dialect::MtSics, port, *baud, clock)?)
+        }
+        BalanceBackend::And { port, baud } => {
+            Box::new(SerialBalance::open(Dialect::And, port, *baud, clock)?)
+        }
+        BalanceBackend::Hx711 {
+            spi_bus,
+            gain,
+            load_cell,
+        } => {
+            let gain = Gain::from_factor(*gain).ok_or_else(|| {
+                DeviceError::new(
+                    hx711::NAME,
+                    ErrorKind::InvalidArgument,
+                    format!("{what}: gain {gain}: expected 128, 64 or 32"),
+                )
+            })?;
+            let (cal, stab) = load_cell_settings(load_cell);
+            Box::new(hx711::open(*spi_bus, gain, cal, stab, clock)?)
+        }
+        BalanceBackend::Mcu { load_cell } => match mcu {
+            Some(link) => {
+                let (cal, stab) = load_cell_settings(load_cell);
+                Box::new(link.balance(cal, stab))
+            }
+            None => {
+                return Err(DeviceError::new(
+                    format!("{what} backend mcu"),
+                    ErrorKind::NotPresent,
+                    "no [devices.mcu] port configured",
+                ))
+            }
+        },
+        _ => return Ok(None),
+    };
+    Ok(Some(b))
+}
+
+/// Open the environment sensor's backend.
+fn open_environment(
+    cfg: &EnvironmentConfig,
+    clock: Clock,
+) -> DeviceResult<Box<dyn EnvironmentSensor>> {
+    match &cfg.backend {
+        EnvironmentBackend::Vaisala {
+            port,
+            baud,
+            framing,
+        } => Ok(Box::new(VaisalaSerial::open(port, *baud, *framing, clock)?)),
+        #[allow(unreachable_patterns)]
+        _ => Err(not_yet("environment", "this environment backend")),
+    }
+}
+
+async fn build_inner(
+    cfg: &DevicesConfig,
+    clock: Clock,
+    seed: u64,
+    with_lab: bool,
+) -> DeviceResult<(Rig, LabDevices)> {
+    let hopper = cfg
+        .hopper_load_cell
+        .as_ref()
+        .filter(|_| with_lab)
+        .map(|h| &h.backend);
     let uses_mcu = cfg.motor.backend == MotorBackend::Mcu
-        || matches!(cfg.balance.backend, BalanceBackend::Mcu { .. });
+        || matches!(cfg.balance.backend, BalanceBackend::Mcu { .. })
+        || matches!(hopper, Some(BalanceBackend::Mcu { .. }));
     let mcu = match &cfg.mcu {
         Some(m) if uses_mcu => Some(McuLink::open_port(&m.port, m.baud, clock).await?),
         _ => None,
@@ -118,46 +235,14 @@ pub async fn build(cfg: &DevicesConfig, clock: Clock, seed: u64) -> DeviceResult
             Box::new(sa)
         }
     };
-    let balance: Box<dyn Balance> = match &cfg.balance.backend {
-        BalanceBackend::MtSics { port, baud } => {
-            Box::new(SerialBalance::open(Dialect::MtSics, port, *baud, clock)?)
-        }
-        BalanceBackend::And { port, baud } => {
-            Box::new(SerialBalance::open(Dialect::And, port, *baud, clock)?)
-        }
-        BalanceBackend::Hx711 {
-            spi_bus,
-            gain,
-            load_cell,
-        } => {
-            let gain = Gain::from_factor(*gain).ok_or_else(|| {
-                DeviceError::new(
-                    hx711::NAME,
-                    ErrorKind::InvalidArgument,
-                    format!("gain {gain}: expected 128, 64 or 32"),
-                )
-            })?;
-            let (cal, stab) = load_cell_settings(load_cell);
-            Box::new(hx711::open(*spi_bus, gain, cal, stab, clock)?)
-        }
-        BalanceBackend::Mcu { load_cell } => match &mcu {
-            Some(link) => {
-                let (cal, stab) = load_cell_settings(load_cell);
-                Box::new(link.balance(cal, stab))
-            }
+    let balance: Box<dyn Balance> =
+        match open_balance("balance", &cfg.balance.backend, &mcu, clock)? {
+            Some(b) => b,
             None => {
-                return Err(DeviceError::new(
-                    "balance backend mcu",
-                    ErrorKind::NotPresent,
-                    "no [devices.mcu] port configured",
-                ))
+                uses_sim = true;
+                Box::new(sb)
             }
-        },
-        _ => {
-            uses_sim = true;
-            Box::new(sb)
-        }
-    };
+        };
     let metering: Box<dyn MeteringDrive> = match cfg.metering.backend {
         MeteringBackend::Mcu => {
             return Err(not_yet(
@@ -178,14 +263,22 @@ pub async fn build(cfg: &DevicesConfig, clock: Clock, seed: u64) -> DeviceResult
         }),
         None => accelerometer,
     };
-    Ok(Rig {
+    let mut lab = LabDevices::default();
+    if let Some(h) = hopper {
+        lab.hopper_load_cell = open_balance("hopper_load_cell", h, &mcu, clock)?;
+    }
+    if let Some(e) = cfg.environment.as_ref().filter(|_| with_lab) {
+        lab.environment = Some(open_environment(e, clock)?);
+    }
+    let rig = Rig {
         kind: "hardware",
         motor,
         accelerometer,
         balance,
         metering,
         bench: uses_sim.then_some(bench),
-    })
+    };
+    Ok((rig, lab))
 }
 
 /// rig-config's load-cell settings as the driver's.
