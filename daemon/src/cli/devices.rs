@@ -33,6 +33,14 @@ pub fn run(args: Args) -> Result<(), CliError> {
     if let Some(m) = &d.mcu {
         println!("mcu            {} at {} baud", m.port, m.baud);
     }
+    match &d.hopper_load_cell {
+        Some(h) => println!("hopper cell    {:?}", h.backend),
+        None => println!("hopper cell    none (loads are confirmed by the operator)"),
+    }
+    match &d.environment {
+        Some(e) => println!("environment    {:?}", e.backend),
+        None => println!("environment    none (temperature and RH are entered)"),
+    }
     if !args.probe {
         return Ok(());
     }
@@ -42,7 +50,9 @@ pub fn run(args: Args) -> Result<(), CliError> {
         .map_err(|e| CliError::new(format!("cannot start the runtime: {e}")))?;
     rt.block_on(async {
         let clock = Clock::real();
-        let mut rig = crate::rig::hardware::build(d, clock, 1).await.map_err(CliError::new)?;
+        let (mut rig, mut lab) = crate::rig::hardware::build_with_lab(d, clock, 1)
+            .await
+            .map_err(CliError::new)?;
         let mut failures = Vec::new();
         match rig.motor.stop().await {
             Ok(()) => println!("probe motor          ok: {} (stopped)", rig.motor.name()),
@@ -74,6 +84,28 @@ pub fn run(args: Args) -> Result<(), CliError> {
         match rig.metering.speed_rpm().await {
             Ok(r) => println!("probe metering       ok: {r} r/min"),
             Err(e) => failures.push(e.to_string()),
+        }
+        if let Some(cell) = lab.hopper_load_cell.as_mut() {
+            match cell.read().await {
+                Ok(r) => println!(
+                    "probe hopper cell    ok: {:.2} g ({}): {}",
+                    r.mass_g,
+                    if r.stable { "stable" } else { "dynamic" },
+                    cell.name()
+                ),
+                Err(e) => failures.push(e.to_string()),
+            }
+        }
+        if let Some(sensor) = lab.environment.as_mut() {
+            match sensor.read().await {
+                Ok(r) => println!(
+                    "probe environment    ok: {:.1} °C, {:.1} % RH: {}",
+                    r.temperature_c,
+                    r.rh_percent,
+                    sensor.name()
+                ),
+                Err(e) => failures.push(e.to_string()),
+            }
         }
         if failures.is_empty() {
             Ok(())

@@ -591,7 +591,6 @@ impl Bench for RigBench {
                 rh_percent: Some(r.rh_percent),
             },
             Err(e) => {
-                tracing::warn!("{e}; the entered temperature and humidity are kept for this run");
                 eprintln!("rigd: warning: {e}; the entered temperature and humidity are kept for this run");
                 Environment::default()
             }

@@ -140,7 +140,6 @@ fn open_environment(
             baud,
             framing,
         } => Ok(Box::new(VaisalaSerial::open(port, *baud, *framing, clock)?)),
-        #[allow(unreachable_patterns)]
         _ => Err(not_yet("environment", "this environment backend")),
     }
 }
