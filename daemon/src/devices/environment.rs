@@ -233,6 +233,184 @@ impl EnvironmentSensor for VaisalaSerial {
     }
 }
 
+// ---- Sensirion SHT4x on Linux I2C ----
+
+/// The SHT4x's "measure T and RH, high repeatability" command.
+pub const SHT4X_MEASURE_HIGH: u8 = 0xFD;
+/// The SHT4x's soft reset command.
+pub const SHT4X_SOFT_RESET: u8 = 0x94;
+/// Longest high-repeatability conversion, s (datasheet: 8.3 ms).
+pub const SHT4X_CONVERSION_S: f64 = 0.01;
+/// How long a not-ready (NACKed) read is retried before [`ErrorKind::Timeout`], s.
+pub const SHT4X_READY_TIMEOUT_S: f64 = 0.1;
+
+/// Sensirion's CRC-8 of each 16-bit word (polynomial 0x31, init 0xFF, no reflection).
+pub fn sensirion_crc8(bytes: &[u8]) -> u8 {
+    let mut crc = 0xFFu8;
+    for &b in bytes {
+        crc ^= b;
+        for _ in 0..8 {
+            crc = if crc & 0x80 != 0 {
+                (crc << 1) ^ 0x31
+            } else {
+                crc << 1
+            };
+        }
+    }
+    crc
+}
+
+/// Decode a 6-byte SHT4x measurement (T word, CRC, RH word, CRC); RH is cropped to 0..100 %
+/// as the datasheet says. A CRC mismatch names the word.
+pub fn decode_sht4x(frame: &[u8; 6]) -> Result<EnvironmentReading, String> {
+    for (word, name) in [(0usize, "temperature"), (3, "humidity")] {
+        let got = frame[word + 2];
+        let want = sensirion_crc8(&frame[word..word + 2]);
+        if got != want {
+            return Err(format!(
+                "{name} word {:02X}{:02X}: CRC {got:#04x}, expected {want:#04x}",
+                frame[word],
+                frame[word + 1]
+            ));
+        }
+    }
+    let t_ticks = f64::from(u16::from_be_bytes([frame[0], frame[1]]));
+    let rh_ticks = f64::from(u16::from_be_bytes([frame[3], frame[4]]));
+    Ok(EnvironmentReading {
+        temperature_c: -45.0 + 175.0 * t_ticks / 65535.0,
+        rh_percent: (-6.0 + 125.0 * rh_ticks / 65535.0).clamp(0.0, 100.0),
+    })
+}
+
+/// An I2C bus as the SHT4x driver needs it: whole-message writes and reads to one address. An
+/// `Err` is a NACK or bus error, with its text.
+pub trait I2cBus: Send {
+    /// Write `bytes` to the device at `address`.
+    fn write(&mut self, address: u16, bytes: &[u8]) -> Result<(), String>;
+    /// Read `buf.len()` bytes from the device at `address`.
+    fn read(&mut self, address: u16, buf: &mut [u8]) -> Result<(), String>;
+}
+
+/// Linux I2C (`/dev/i2c-N`) through rppal as the [`I2cBus`].
+pub struct RppalI2cBus {
+    i2c: rppal::i2c::I2c,
+}
+
+impl RppalI2cBus {
+    /// Open bus `bus`; off a Raspberry Pi (or without `dtparam=i2c_arm=on`) an
+    /// [`ErrorKind::NotPresent`] error.
+    pub fn open(bus: u8) -> DeviceResult<Self> {
+        let i2c = rppal::i2c::I2c::with_bus(bus).map_err(|e| {
+            DeviceError::new(
+                format!("environment backend sht4x i2c-{bus}"),
+                ErrorKind::NotPresent,
+                format!("cannot open I2C bus {bus}: {e}; is this a Raspberry Pi with dtparam=i2c_arm=on?"),
+            )
+        })?;
+        Ok(Self { i2c })
+    }
+}
+
+impl I2cBus for RppalI2cBus {
+    fn write(&mut self, address: u16, bytes: &[u8]) -> Result<(), String> {
+        self.i2c
+            .set_slave_address(address)
+            .map_err(|e| e.to_string())?;
+        match self.i2c.write(bytes) {
+            Ok(n) if n == bytes.len() => Ok(()),
+            Ok(n) => Err(format!("short write: {n} of {} bytes", bytes.len())),
+            Err(e) => Err(e.to_string()),
+        }
+    }
+    fn read(&mut self, address: u16, buf: &mut [u8]) -> Result<(), String> {
+        self.i2c
+            .set_slave_address(address)
+            .map_err(|e| e.to_string())?;
+        match self.i2c.read(buf) {
+            Ok(n) if n == buf.len() => Ok(()),
+            Ok(n) => Err(format!("short read: {n} of {} bytes", buf.len())),
+            Err(e) => Err(e.to_string()),
+        }
+    }
+}
+
+/// A Sensirion SHT40/41/45 on an I2C bus (address 0x44, or 0x45 / 0x46 for those variants).
+pub struct Sht4x {
+    name: String,
+    bus: Box<dyn I2cBus>,
+    address: u16,
+    clock: Clock,
+}
+
+impl std::fmt::Debug for Sht4x {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Sht4x")
+            .field("name", &self.name)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Sht4x {
+    /// An SHT4x at `address` on `bus`; `bus_label` names it in messages (`i2c-1`).
+    pub fn with_bus(bus: Box<dyn I2cBus>, bus_label: &str, address: u16, clock: Clock) -> Self {
+        Self {
+            name: format!("environment backend sht4x {bus_label} {address:#04x}"),
+            bus,
+            address,
+            clock,
+        }
+    }
+
+    /// Open Linux I2C bus `bus` (rppal) and use the SHT4x at `address`.
+    pub fn open(bus: u8, address: u16, clock: Clock) -> DeviceResult<Self> {
+        let b = RppalI2cBus::open(bus)?;
+        Ok(Self::with_bus(
+            Box::new(b),
+            &format!("i2c-{bus}"),
+            address,
+            clock,
+        ))
+    }
+
+    fn err(&self, kind: ErrorKind, detail: impl Into<String>) -> DeviceError {
+        DeviceError::new(self.name.clone(), kind, detail)
+    }
+}
+
+#[async_trait]
+impl EnvironmentSensor for Sht4x {
+    fn name(&self) -> String {
+        self.name.clone()
+    }
+
+    async fn read(&mut self) -> DeviceResult<EnvironmentReading> {
+        self.bus
+            .write(self.address, &[SHT4X_MEASURE_HIGH])
+            .map_err(|e| {
+                self.err(
+                    ErrorKind::NotPresent,
+                    format!("measure command not acknowledged: {e} (wiring, address?)"),
+                )
+            })?;
+        self.clock.sleep_s(SHT4X_CONVERSION_S).await;
+        let deadline = self.clock.now_s() + SHT4X_READY_TIMEOUT_S;
+        let mut frame = [0u8; 6];
+        loop {
+            match self.bus.read(self.address, &mut frame) {
+                Ok(()) => break,
+                Err(e) if self.clock.now_s() >= deadline => {
+                    return Err(self.err(
+                        ErrorKind::Timeout,
+                        format!("no measurement within {SHT4X_READY_TIMEOUT_S} s: {e}"),
+                    ))
+                }
+                Err(_) => self.clock.sleep_s(0.002).await,
+            }
+        }
+        decode_sht4x(&frame).map_err(|e| self.err(ErrorKind::Protocol, e))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -355,5 +533,94 @@ mod tests {
                 "{e}"
             );
         });
+    }
+
+    #[test]
+    fn crc8_matches_the_datasheet_example() {
+        // Sensirion's example: CRC(0xBEEF) = 0x92.
+        assert_eq!(sensirion_crc8(&[0xBE, 0xEF]), 0x92);
+        assert_eq!(sensirion_crc8(&[0x00, 0x00]), 0x81);
+    }
+
+    #[test]
+    fn sht4x_frames_decode_and_bad_crcs_are_named() {
+        let t = 0x6666u16.to_be_bytes();
+        let rh = 0x8000u16.to_be_bytes();
+        let mut f = [
+            t[0],
+            t[1],
+            sensirion_crc8(&t),
+            rh[0],
+            rh[1],
+            sensirion_crc8(&rh),
+        ];
+        let r = decode_sht4x(&f).unwrap();
+        assert!((r.temperature_c - (-45.0 + 175.0 * 26214.0 / 65535.0)).abs() < 1e-9);
+        assert!((r.rh_percent - (-6.0 + 125.0 * 32768.0 / 65535.0)).abs() < 1e-9);
+        f[5] ^= 1;
+        let e = decode_sht4x(&f).unwrap_err();
+        assert!(e.starts_with("humidity word 8000: CRC"), "{e}");
+        f[5] ^= 1;
+        f[0] ^= 0x10;
+        assert!(decode_sht4x(&f)
+            .unwrap_err()
+            .starts_with("temperature word"));
+        // Humidity below 0 % from the formula is cropped, never negative.
+        let low = 0x0100u16.to_be_bytes();
+        let f = [
+            t[0],
+            t[1],
+            sensirion_crc8(&t),
+            low[0],
+            low[1],
+            sensirion_crc8(&low),
+        ];
+        assert_eq!(decode_sht4x(&f).unwrap().rh_percent, 0.0);
+    }
+
+    #[test]
+    fn sht4x_reads_the_emulated_chip_and_reports_its_faults() {
+        use crate::emulators::sht4x::{Sht4xChip, Sht4xState};
+        let rt = ClockMode::Real.runtime().unwrap();
+        let state = Arc::new(Mutex::new(Sht4xState {
+            temperature_c: 22.5,
+            rh_percent: 47.0,
+            ..Default::default()
+        }));
+        let chip = Sht4xChip::new(0x44, Arc::clone(&state));
+        let mut s = Sht4x::with_bus(Box::new(chip), "emulated", 0x44, Clock::real());
+        let r = rt.block_on(s.read()).unwrap();
+        assert!((r.temperature_c - 22.5).abs() < 0.01, "{r:?}");
+        assert!((r.rh_percent - 47.0).abs() < 0.01, "{r:?}");
+        assert_eq!(state.lock().unwrap().commands, [SHT4X_MEASURE_HIGH]);
+        state.lock().unwrap().corrupt_crc = true;
+        let e = rt.block_on(s.read()).unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::Protocol, "{e}");
+        assert!(e.to_string().contains("CRC"), "{e}");
+        {
+            let mut st = state.lock().unwrap();
+            st.corrupt_crc = false;
+            st.never_ready = true;
+        }
+        let e = rt.block_on(s.read()).unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::Timeout, "{e}");
+        // Nothing at the address: the command is not acknowledged.
+        let chip = Sht4xChip::new(0x45, Arc::clone(&state));
+        let mut s = Sht4x::with_bus(Box::new(chip), "emulated", 0x44, Clock::real());
+        let e = rt.block_on(s.read()).unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::NotPresent, "{e}");
+        assert!(e.to_string().contains("0x44"), "{e}");
+    }
+
+    #[test]
+    fn sht4x_off_a_pi_is_a_clear_error() {
+        if std::path::Path::new("/dev/i2c-1").exists() {
+            return;
+        }
+        let rt = ClockMode::Real.runtime().unwrap();
+        let _g = rt.enter();
+        let e = Sht4x::open(1, 0x44, Clock::real()).unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::NotPresent);
+        assert!(e.to_string().contains("I2C bus 1"), "{e}");
     }
 }

@@ -16,5 +16,6 @@ pub mod balance;
 pub mod hx711;
 pub mod mcu;
 pub mod pty;
+pub mod sht4x;
 pub mod vaisala;
 pub mod wt9011;
