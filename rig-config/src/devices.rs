@@ -47,6 +47,10 @@
 //! port = "/dev/ttyUSB3"
 //! baud = 4800                 # factory setting
 //! framing = "7E1"             # 7E1 (factory) | 8N1
+//! # or a Sensirion SHT4x on Linux I2C:
+//! # backend = "sht4x"
+//! # i2c_bus = 1               # /dev/i2c-1
+//! # address = 0x44            # 0x44 | 0x45 | 0x46
 //! ```
 
 use serde::Deserialize;
@@ -120,6 +124,13 @@ pub enum EnvironmentBackend {
         baud: u32,
         /// Data bits, parity, stop bits.
         framing: SerialFraming,
+    },
+    /// A Sensirion SHT40/41/45 on Linux I2C (`/dev/i2c-N`, e.g. a Raspberry Pi's bus 1).
+    Sht4x {
+        /// I2C bus number.
+        i2c_bus: u8,
+        /// 7-bit address: 0x44 (SHT4x-A), 0x45 (-B) or 0x46 (-C).
+        address: u8,
     },
 }
 
@@ -335,11 +346,44 @@ struct RawEnvironment {
     port: Option<String>,
     baud: Option<u32>,
     framing: Option<String>,
+    i2c_bus: Option<i64>,
+    address: Option<i64>,
 }
 
 fn check_environment(e: RawEnvironment) -> Result<EnvironmentConfig, DeviceConfigError> {
     let d = "environment";
+    if e.backend != "sht4x" && (e.i2c_bus.is_some() || e.address.is_some()) {
+        return Err(err(
+            d,
+            format!(
+                "backend {}: `i2c_bus` and `address` are for backend sht4x",
+                e.backend
+            ),
+        ));
+    }
+    if e.backend == "sht4x" && (e.port.is_some() || e.baud.is_some() || e.framing.is_some()) {
+        return Err(err(
+            d,
+            "backend sht4x is on I2C: `port`, `baud` and `framing` are for backend vaisala",
+        ));
+    }
     let backend = match e.backend.as_str() {
+        "sht4x" => {
+            let i2c_bus = match e.i2c_bus.unwrap_or(1) {
+                v @ 0..=255 => v as u8,
+                v => return Err(err(d, format!("i2c_bus = {v}: must be 0 to 255"))),
+            };
+            let address = match e.address.unwrap_or(0x44) {
+                a @ 0x44..=0x46 => a as u8,
+                a => {
+                    return Err(err(
+                        d,
+                        format!("address = {a:#x}: an SHT4x is at 0x44, 0x45 or 0x46"),
+                    ))
+                }
+            };
+            EnvironmentBackend::Sht4x { i2c_bus, address }
+        }
         "vaisala" => {
             let port = need_port(d, &e.backend, e.port)?;
             let baud = e.baud.unwrap_or(4800);
@@ -370,7 +414,7 @@ fn check_environment(e: RawEnvironment) -> Result<EnvironmentConfig, DeviceConfi
                 framing,
             }
         }
-        other => return Err(unknown(d, other, &["vaisala"])),
+        other => return Err(unknown(d, other, &["vaisala", "sht4x"])),
     };
     Ok(EnvironmentConfig { backend })
 }
@@ -972,8 +1016,20 @@ mod tests {
                 ..
             })
         ));
+        let c = check("[devices.environment]\nbackend = \"sht4x\"\naddress = 0x45\n").unwrap();
+        assert_eq!(
+            c.environment.map(|e| e.backend),
+            Some(EnvironmentBackend::Sht4x {
+                i2c_bus: 1,
+                address: 0x45
+            })
+        );
         for (extra, want) in [
-            ("backend = \"sht31\"\n", "devices.environment: unknown backend \"sht31\" (expected one of: vaisala)"),
+            ("backend = \"sht4x\"\naddress = 0x40\n", "devices.environment: address = 0x40"),
+            ("backend = \"sht4x\"\ni2c_bus = -1\n", "devices.environment: i2c_bus = -1"),
+            ("backend = \"sht4x\"\nport = \"/dev/x\"\n", "devices.environment: backend sht4x is on I2C"),
+            ("backend = \"vaisala\"\nport = \"/dev/x\"\naddress = 0x44\n", "`i2c_bus` and `address` are for backend sht4x"),
+            ("backend = \"sht31\"\n", "devices.environment: unknown backend \"sht31\" (expected one of: vaisala, sht4x)"),
             ("backend = \"vaisala\"\n", "devices.environment: backend vaisala needs `port`"),
             ("backend = \"vaisala\"\nport = \" \"\n", "devices.environment: backend vaisala needs `port`"),
             ("backend = \"vaisala\"\nport = \"/dev/x\"\nbaud = 4801\n", "devices.environment: baud = 4801"),

@@ -19,7 +19,7 @@ use super::sim::{SimBench, SimConfig};
 use super::Rig;
 use crate::clock::Clock;
 use crate::devices::balance_serial::{Dialect, SerialBalance};
-use crate::devices::environment::{EnvironmentSensor, VaisalaSerial};
+use crate::devices::environment::{EnvironmentSensor, Sht4x, VaisalaSerial};
 use crate::devices::hx711::{self, Gain};
 use crate::devices::load_cell::{Calibration, Stability};
 use crate::devices::mcu::McuLink;
@@ -140,6 +140,9 @@ fn open_environment(
             baud,
             framing,
         } => Ok(Box::new(VaisalaSerial::open(port, *baud, *framing, clock)?)),
+        EnvironmentBackend::Sht4x { i2c_bus, address } => {
+            Ok(Box::new(Sht4x::open(*i2c_bus, u16::from(*address), clock)?))
+        }
         _ => Err(not_yet("environment", "this environment backend")),
     }
 }
