@@ -278,15 +278,20 @@ fn mcu_motor_stops_when_a_panic_unwinds_through_its_guard() {
         let joined = task.await;
         assert!(joined.unwrap_err().is_panic());
         let panicked = Instant::now();
-        while log.lock().unwrap().duty_now() != 0 && panicked.elapsed() < Duration::from_secs(1) {
+        while log.lock().unwrap().duty_now() != 0 && panicked.elapsed() < Duration::from_secs(5) {
             tokio::time::sleep(Duration::from_millis(2)).await;
         }
         assert!(max_duty(&log) > 700, "the motor ran");
         assert_eq!(log.lock().unwrap().duty_now(), 0);
-        assert!(
-            panicked.elapsed() < Duration::from_millis(200),
-            "stopped by the guard, not the watchdog"
-        );
+        // Stopped by the guard's Stop, not by the watchdog (no wall-time bound: a loaded CI box
+        // may take longer than the watchdog's 500 ms to schedule the stop, and that is still
+        // the guard's stop as long as the watchdog never tripped).
         assert_eq!(log.lock().unwrap().watchdog_trips, 0);
+        assert!(log
+            .lock()
+            .unwrap()
+            .received
+            .iter()
+            .any(|m| matches!(m, firmware_protocol::mcu::HostToMcu::Stop { .. })));
     });
 }

@@ -333,10 +333,17 @@ impl Bench for RigBench {
     }
 
     fn real_time_passed(&mut self, wall_s: f64) {
-        // The operator's wall time passes on a paced virtual clock too.
+        // The operator's wall time passes on a paced virtual clock too. The paused clock also
+        // stood still while the bench did blocking work outside the runtime (store commits), so
+        // it catches up with the wall clock since the epoch as well: at factor 1 a state
+        // stored after the prompt is never dated before the answer.
         if let ClockMode::Paced(factor) = self.clock.mode() {
             if wall_s.is_finite() && wall_s > 0.0 {
-                let target = self.rig_now() + wall_s * factor;
+                let since_epoch_s = std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map(|d| d.as_secs_f64() - self.epoch_unix_s)
+                    .unwrap_or(0.0);
+                let target = (self.rig_now() + wall_s * factor).max(since_epoch_s * factor);
                 let clock = self.clock;
                 self.rt.block_on(clock.sleep_until_s(target));
             }
