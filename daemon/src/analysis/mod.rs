@@ -104,6 +104,11 @@ pub struct AnalysisOptions {
     pub headline: Option<Estimator>,
     /// Smallest spectral peak-to-median power ratio accepted as a tone (default 100 = 20 dB).
     pub min_peak_to_noise: f64,
+    /// Record indices of the first sample after each gap the capture itself reports (the
+    /// acquisition core's `gap` events, `next_index`): holes are looked for there even after a
+    /// short silence. Empty: holes are found from arrival times alone. [`analyze_capture`] fills
+    /// it from the capture's event lines.
+    pub known_gaps: Vec<usize>,
 }
 
 impl Default for AnalysisOptions {
@@ -115,6 +120,7 @@ impl Default for AnalysisOptions {
             window_cycles: 16.0,
             headline: None,
             min_peak_to_noise: 100.0,
+            known_gaps: Vec::new(),
         }
     }
 }
@@ -326,6 +332,22 @@ pub struct Aliasing {
     pub reasons: Vec<String>,
 }
 
+/// One place where samples went missing, as reported.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct GapReport {
+    /// Index (in the record) of the first sample after the gap.
+    pub before_sample: usize,
+    /// Time of that sample on the sampling grid, s from the first sample.
+    pub at_s: f64,
+    /// Samples the sensor took in the gap that never arrived (estimated from the envelope).
+    pub lost_samples: usize,
+    /// Length of the gap, lost samples / rate, s.
+    pub duration_s: f64,
+    /// A link-loss hole (a silence of at least 0.5 s, or a gap the capture's events report),
+    /// rather than a lost notification.
+    pub hole: bool,
+}
+
 /// The result of analysing one record; serialised as `rigd analyze --json` prints it.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct VibrationReport {
@@ -373,6 +395,11 @@ pub struct VibrationReport {
     pub lost_samples: usize,
     /// Places where samples went missing.
     pub gaps: usize,
+    /// Of those, link-loss holes (the record is in segments; rate, frequency and amplitude come
+    /// from the segments).
+    pub holes: usize,
+    /// Every gap: where, how many samples, how long.
+    pub gap_list: Vec<GapReport>,
     /// Frames the decoder could not use (discarded bytes / 20, plus checksum errors).
     pub garbled_frames: u64,
     /// The sensor's bandwidth, Hz, when the record says.
@@ -648,7 +675,9 @@ pub fn analyze(
     let timeline = if let Some(rate) = options.sample_rate_hz {
         Timeline::uniform(n, rate, RateSource::Given)
     } else {
-        match timing::from_arrivals(record).filter(|t| t.rate_hz.is_finite() && t.rate_hz > 0.0) {
+        match timing::from_arrival_list_with(&record.arrivals, n, &options.known_gaps)
+            .filter(|t| t.rate_hz.is_finite() && t.rate_hz > 0.0)
+        {
             // Arrival times far off the nominal rate are not to be trusted (wrong time unit,
             // times of a logger rather than of arrival): the nominal rate is the better guess.
             Some(t) if nominal.is_some_and(|nom| (t.rate_hz / nom - 1.0).abs() > 0.25) => {
@@ -838,12 +867,37 @@ pub fn analyze(
             100.0 * clipped_fraction
         ));
     }
-    if lost > 0 {
+    let holes: Vec<&Gap> = timeline.gaps.iter().filter(|g| g.hole).collect();
+    if !holes.is_empty() {
+        let lost_h: usize = holes.iter().map(|g| g.lost).sum();
         warnings.push(format!(
-            "{lost} samples lost in {} gaps (steps in the arrival-time envelope): the sine fit skips the windows they spoil",
-            timeline.gaps.len()
+            "the record has {} link-loss hole(s), {:.2} s and {lost_h} samples in all: rate, frequency and amplitude come from the {} segments around them",
+            holes.len(),
+            lost_h as f64 / rate,
+            holes.len() + 1
         ));
     }
+    let lost_n = lost - holes.iter().map(|g| g.lost).sum::<usize>();
+    if lost_n > 0 {
+        warnings.push(format!(
+            "{lost_n} samples lost in {} gaps (steps in the arrival-time envelope): the sine fit skips the windows they spoil",
+            timeline.gaps.len() - holes.len()
+        ));
+    }
+    let gap_list: Vec<GapReport> = timeline
+        .gaps
+        .iter()
+        .map(|g| GapReport {
+            before_sample: g.before_sample,
+            at_s: timeline
+                .grid_index
+                .get(g.before_sample)
+                .map_or(0.0, |&gi| (gi - g.lost) as f64 / rate),
+            lost_samples: g.lost,
+            duration_s: g.lost as f64 / rate,
+            hole: g.hole,
+        })
+        .collect();
     let d = record.decode;
     let garbled_frames = d.discarded_bytes.div_ceil(20) + d.checksum_errors;
     if garbled_frames > 0 {
@@ -946,6 +1000,8 @@ pub fn analyze(
         duration_s,
         lost_samples: lost,
         gaps: timeline.gaps.len(),
+        holes: holes.len(),
+        gap_list,
         garbled_frames,
         bandwidth_hz: record.bandwidth_hz,
         aliasing: Aliasing {
@@ -959,6 +1015,35 @@ pub fn analyze(
         warnings,
     };
     finite_or_error(report)
+}
+
+/// Record indices of the first sample after each gap the capture's event lines report: the
+/// `next_index` of its `gap` events (written by the acquisition core at each link loss or stale
+/// stream). Lines that are not such events are ignored.
+pub fn known_gaps(capture: &crate::capture::Capture) -> Vec<usize> {
+    let mut v: Vec<usize> = capture
+        .other_lines
+        .iter()
+        .filter(|l| l.fields.get("event").and_then(|e| e.as_str()) == Some("gap"))
+        .filter_map(|l| l.fields.get("next_index").and_then(|i| i.as_u64()))
+        .filter_map(|i| usize::try_from(i).ok())
+        .collect();
+    v.sort_unstable();
+    v.dedup();
+    v
+}
+
+/// [`analyze`] a read capture, with the gaps its event lines report ([`known_gaps`]) added to
+/// `options.known_gaps`: what `rigd analyze` and the campaigns' stored analyses run.
+pub fn analyze_capture(
+    capture: &crate::capture::Capture,
+    options: &AnalysisOptions,
+) -> Result<VibrationReport, AnalysisError> {
+    let mut o = options.clone();
+    o.known_gaps.extend(known_gaps(capture));
+    o.known_gaps.sort_unstable();
+    o.known_gaps.dedup();
+    analyze(&capture.record, &o)
 }
 
 /// Every number of an estimator result.
@@ -1003,6 +1088,9 @@ impl VibrationReport {
         v.extend(self.direction);
         v.extend(self.axes.to_array());
         v.extend(self.mean_acc_g.to_array());
+        for g in &self.gap_list {
+            v.extend([g.at_s, g.duration_s]);
+        }
         for e in [&self.estimators.integration, &self.estimators.sine_fit]
             .into_iter()
             .flatten()

@@ -12,6 +12,15 @@
 //! de-biased with the median floor-to-floor difference, so a step is not confused with a slope.
 //! The samples after a step are moved along the sampling grid by the lost count, and the hull is
 //! fitted again.
+//!
+//! A link-loss hole (the link dropped and came back seconds later; the sensor sampled on, but
+//! what it took in the hole is lost) is a step far too large for the block medians: it would
+//! bend the first envelope fit across it. Holes are therefore found first, as silences between
+//! arrivals of at least [`HOLE_MIN_S`] (or at the record indices the capture's gap events name),
+//! and measured by the envelope floors of the segments either side, with the rate of the longest
+//! segment; a silence with no step (a host stall whose samples come in a burst after it) is no
+//! hole. The rest of the fit then runs on the samples moved past the holes, so the rate is that
+//! of the segments and every hole is one gap.
 
 use super::linalg::median;
 use crate::accel::{AccelRecord, Arrival};
@@ -28,6 +37,9 @@ pub enum RateSource {
     Given,
 }
 
+/// Shortest silence between arrivals that is examined as a link-loss hole, s.
+pub const HOLE_MIN_S: f64 = 0.5;
+
 /// A run of samples lost between two received samples.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 pub struct Gap {
@@ -35,6 +47,9 @@ pub struct Gap {
     pub before_sample: usize,
     /// Samples missing there.
     pub lost: usize,
+    /// A link-loss hole (a silence of at least [`HOLE_MIN_S`] or a gap the capture's events
+    /// name), not a lost notification.
+    pub hole: bool,
 }
 
 /// Sample rate and the position of every received sample on the sensor's sampling grid.
@@ -111,6 +126,8 @@ struct Step {
     after: usize,
     /// Samples lost.
     lost: usize,
+    /// A link-loss hole (found before the envelope fit).
+    hole: bool,
     /// Arrivals `[lo, hi)` around the step whose side of it is uncertain: left out of the hull.
     uncertain: (usize, usize),
 }
@@ -177,6 +194,7 @@ fn find_steps(points: &[(f64, f64)], slope: f64, block_samples: f64) -> Vec<Step
             steps.push(Step {
                 after,
                 lost,
+                hole: false,
                 uncertain: (search_lo, search_hi),
             });
         }
@@ -192,6 +210,133 @@ pub fn from_arrivals(record: &AccelRecord) -> Option<Timeline> {
 /// [`from_arrivals`] for arrivals without their samples (e.g. a live rate estimate that keeps
 /// only sample counts): `samples` is the number of samples the arrivals cover.
 pub fn from_arrival_list(arrivals: &[Arrival], samples: usize) -> Option<Timeline> {
+    from_arrival_list_with(arrivals, samples, &[])
+}
+
+/// Envelope floor (least `t − slope·x`) of `points[range]`, `None` when it has under 4 points.
+fn floor_of(points: &[(f64, f64)], range: std::ops::Range<usize>, slope: f64) -> Option<f64> {
+    let pts = points.get(range)?;
+    if pts.len() < 4 {
+        return None;
+    }
+    pts.iter().map(|&(x, t)| t - slope * x).reduce(f64::min)
+}
+
+/// Link-loss holes of `points` (sample index, arrival time): arrival indices `i` (the first
+/// arrival after the hole) that follow a silence of at least [`HOLE_MIN_S`] or are in `known`,
+/// with the samples lost there measured on the floors of the segments either side. Returns the
+/// holes and the slope of the longest segment.
+fn find_holes(points: &[(f64, f64)], known: &[usize]) -> (Vec<Step>, Option<f64>) {
+    let mut cand: Vec<usize> = (1..points.len())
+        .filter(|&i| points[i].1 - points[i - 1].1 >= HOLE_MIN_S || known.contains(&i))
+        .collect();
+    cand.dedup();
+    if cand.is_empty() {
+        return (Vec::new(), None);
+    }
+    // Segments between candidates; the longest gives the rate.
+    let mut bounds = vec![0];
+    bounds.extend(&cand);
+    bounds.push(points.len());
+    let slope = bounds
+        .windows(2)
+        .filter(|w| w[1] - w[0] >= 8)
+        .max_by(|a, b| {
+            let span = |w: &[usize]| points[w[1] - 1].0 - points[w[0]].0;
+            span(a).total_cmp(&span(b))
+        })
+        .and_then(|w| lower_envelope(&points[w[0]..w[1]]).map(|(_, s)| s));
+    let Some(slope) = slope else {
+        return (Vec::new(), None);
+    };
+    let rate = 1.0 / slope;
+    let mut holes = Vec::new();
+    for (ci, &i) in cand.iter().enumerate() {
+        let lo = bounds[ci];
+        let hi = bounds[ci + 2];
+        // At most 3 s of samples either side: the floors are local.
+        let reach = 3.0 * rate;
+        let lo = (lo..i)
+            .find(|&j| points[j].0 >= points[i - 1].0 - reach)
+            .unwrap_or(lo);
+        let hi = (i..hi)
+            .rev()
+            .find(|&j| points[j].0 <= points[i].0 + reach)
+            .map_or(hi, |j| j + 1);
+        let jump = match (
+            floor_of(points, lo..i, slope),
+            floor_of(points, i..hi, slope),
+        ) {
+            (Some(a), Some(b)) => b - a,
+            // Too few arrivals to see a floor: the silence less what the arrival brought.
+            _ => {
+                let brought = points[i].0 - points[i - 1].0;
+                (points[i].1 - points[i - 1].1) - brought * slope
+            }
+        };
+        let lost = (jump / slope).round();
+        if lost >= 1.0 {
+            holes.push(Step {
+                after: i - 1,
+                lost: lost as usize,
+                hole: true,
+                uncertain: (i, i),
+            });
+        }
+    }
+    (holes, Some(slope))
+}
+
+/// Re-measure each hole of `steps` on `shifted` (points already moved past every step): the
+/// floor jump left across a hole is its count error.
+fn correct_holes(steps: &mut [Step], shifted: &[(f64, f64)], slope: f64, rate: f64) {
+    let hole_at: Vec<usize> = steps
+        .iter()
+        .filter(|s| s.hole)
+        .map(|s| s.after + 1)
+        .collect();
+    for st in steps.iter_mut().filter(|s| s.hole) {
+        let i = st.after + 1;
+        let prev = hole_at
+            .iter()
+            .copied()
+            .filter(|&h| h < i)
+            .max()
+            .unwrap_or(0);
+        let next = hole_at
+            .iter()
+            .copied()
+            .filter(|&h| h > i)
+            .min()
+            .unwrap_or(shifted.len());
+        let reach = 3.0 * rate;
+        let lo = (prev..i)
+            .find(|&j| shifted[j].0 >= shifted[i - 1].0 - reach)
+            .unwrap_or(prev);
+        let hi = (i..next)
+            .rev()
+            .find(|&j| shifted[j].0 <= shifted[i].0 + reach)
+            .map_or(next, |j| j + 1);
+        if let (Some(a), Some(b)) = (
+            floor_of(shifted, lo..i, slope),
+            floor_of(shifted, i..hi, slope),
+        ) {
+            let fix = ((b - a) / slope).round();
+            if fix.is_finite() {
+                st.lost = (st.lost as f64 + fix).max(1.0) as usize;
+            }
+        }
+    }
+}
+
+/// [`from_arrival_list`] with the record indices `known_gaps` at which the capture says samples
+/// went missing (its `gap` events' `next_index`): a hole is looked for there even after a short
+/// silence.
+pub fn from_arrival_list_with(
+    arrivals: &[Arrival],
+    samples: usize,
+    known_gaps: &[usize],
+) -> Option<Timeline> {
     let arrivals: Vec<&Arrival> = arrivals
         .iter()
         .filter(|a| a.samples > 0 && a.t_host_s.is_finite())
@@ -209,12 +354,40 @@ pub fn from_arrival_list(arrivals: &[Arrival], samples: usize) -> Option<Timelin
     if base.windows(2).any(|w| w[1].0 <= w[0].0) {
         return None;
     }
-    let (_, slope0) = lower_envelope(&base)?;
+    // Arrival indices whose first sample is a known gap's next sample.
+    let known: Vec<usize> = known_gaps
+        .iter()
+        .filter_map(|&k| arrivals.iter().position(|a| a.first_sample == k))
+        .filter(|&i| i > 0)
+        .collect();
+    let (holes, _) = find_holes(&base, &known);
+    // The points moved past the holes: the envelope is fitted on the segments.
+    let base_h: Vec<(f64, f64)> = {
+        let mut lost = 0usize;
+        let mut hi = 0;
+        base.iter()
+            .enumerate()
+            .map(|(i, &(x, t))| {
+                while hi < holes.len() && holes[hi].after < i {
+                    lost += holes[hi].lost;
+                    hi += 1;
+                }
+                (x + lost as f64, t)
+            })
+            .collect()
+    };
+    let near_hole = |st: &Step| {
+        holes
+            .iter()
+            .any(|h| st.uncertain.0 <= h.after + 1 && h.after < st.uncertain.1)
+    };
+    let base = &base;
+    let (_, slope0) = lower_envelope(&base_h)?;
     let rate0 = 1.0 / slope0;
     let block = (0.5 * rate0).max(32.0);
     // De-bias the slope with the median floor-to-floor change (robust to a few steps).
     let slope1 = {
-        let resid: Vec<(f64, f64)> = base.iter().map(|&(x, t)| (x, t - slope0 * x)).collect();
+        let resid: Vec<(f64, f64)> = base_h.iter().map(|&(x, t)| (x, t - slope0 * x)).collect();
         let mut floors = Vec::new();
         let mut i = 0;
         while i < resid.len() {
@@ -229,7 +402,11 @@ pub fn from_arrival_list(arrivals: &[Arrival], samples: usize) -> Option<Timelin
         let diffs: Vec<f64> = floors.windows(2).map(|w| w[1] - w[0]).collect();
         slope0 + median(&diffs).unwrap_or(0.0) / block
     };
-    let mut steps = find_steps(&base, slope1, block);
+    let mut steps: Vec<Step> = find_steps(&base_h, slope1, block)
+        .into_iter()
+        .filter(|st| !near_hole(st))
+        .collect();
+    steps.extend(holes.iter().copied());
     let mut shifted = base.clone();
     let mut slope = slope1;
     let mut offset = 0.0;
@@ -258,8 +435,14 @@ pub fn from_arrival_list(arrivals: &[Arrival], samples: usize) -> Option<Timelin
         let (o, s) = lower_envelope(&certain).or_else(|| lower_envelope(&shifted))?;
         offset = o;
         slope = s;
-        let more = find_steps(&shifted, slope, block);
-        if more.is_empty() {
+        let before: Vec<usize> = steps.iter().map(|st| st.lost).collect();
+        correct_holes(&mut steps, &shifted, slope, 1.0 / slope);
+        let corrected = steps.iter().map(|st| st.lost).ne(before.iter().copied());
+        let more: Vec<Step> = find_steps(&shifted, slope, block)
+            .into_iter()
+            .filter(|st| !near_hole(st))
+            .collect();
+        if more.is_empty() && !corrected {
             break;
         }
         steps.extend(more);
@@ -273,14 +456,17 @@ pub fn from_arrival_list(arrivals: &[Arrival], samples: usize) -> Option<Timelin
     for (ai, a) in arrivals.iter().enumerate() {
         let first = a.first_sample.min(n);
         let mut lost_here = 0;
+        let mut hole = false;
         while si < steps.len() && steps[si].after < ai {
             lost_here += steps[si].lost;
+            hole |= steps[si].hole;
             si += 1;
         }
         if lost_here > 0 {
             gaps.push(Gap {
                 before_sample: first,
                 lost: lost_here,
+                hole,
             });
             lost_before += lost_here;
         }

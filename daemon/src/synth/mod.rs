@@ -77,6 +77,19 @@ pub struct SynthSpec {
     pub link: Link,
     /// Sensor bandwidth to record in the capture header, Hz (not simulated).
     pub bandwidth_hz: Option<f64>,
+    /// Link-loss holes: spans in which no chunk arrives. The sensor keeps sampling (its sample
+    /// index runs on), but the samples it takes in a hole never reach the host.
+    pub holes: Vec<SynthHole>,
+}
+
+/// A link drop in a synthesised capture.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SynthHole {
+    /// Start, s after the first sample.
+    pub start_s: f64,
+    /// Length, s.
+    pub duration_s: f64,
 }
 
 /// Default tilt of the sensor: about 8° off level.
@@ -104,6 +117,7 @@ impl Default for SynthSpec {
             seed: 1,
             link: Link::Ble,
             bandwidth_hz: None,
+            holes: Vec::new(),
         }
     }
 }
@@ -192,6 +206,10 @@ impl SynthSpec {
         check("direction (length)", norm, 1e-9, f64::INFINITY, "non-zero")?;
         if let Some(bw) = self.bandwidth_hz {
             check("bandwidth_hz", bw, 0.0, 1e4, "0 to 10000")?;
+        }
+        for h in &self.holes {
+            check("holes.start_s", h.start_s, 0.0, 3600.0, "0 to 3600")?;
+            check("holes.duration_s", h.duration_s, 0.0, 3600.0, "0 to 3600")?;
         }
         Ok(())
     }
@@ -443,6 +461,17 @@ fn sanitised(spec: &SynthSpec) -> SynthSpec {
         seed: spec.seed,
         link: spec.link,
         bandwidth_hz: spec.bandwidth_hz.filter(|b| b.is_finite() && *b >= 0.0),
+        holes: spec
+            .holes
+            .iter()
+            .filter(|h| {
+                h.start_s.is_finite()
+                    && h.duration_s.is_finite()
+                    && h.start_s >= 0.0
+                    && h.duration_s > 0.0
+            })
+            .copied()
+            .collect(),
     }
 }
 
@@ -601,6 +630,17 @@ pub fn generate(spec: &SynthSpec) -> SynthCapture {
     let end_s = t_start + n as f64 / rate + 0.5;
     let host_stalls = stalls(&mut rng, end_s);
     let mut kept = vec![true; n];
+    // Samples taken while the link is down never arrive.
+    let in_hole = |t: f64| {
+        spec.holes
+            .iter()
+            .any(|h| t - t_start >= h.start_s && t - t_start < h.start_s + h.duration_s)
+    };
+    for (k, &t) in sample_t.iter().enumerate() {
+        if in_hole(t) {
+            kept[k] = false;
+        }
+    }
     let lost_groups;
     let chunks = match spec.link {
         Link::Ble => {
@@ -632,7 +672,8 @@ pub fn generate(spec: &SynthSpec) -> SynthCapture {
                 }
                 t = t.max(last + 0.0001);
                 last = t;
-                if lost.contains(&gi) {
+                if lost.contains(&gi) || kept[k0..k0 + len].iter().any(|&k| !k) {
+                    kept[k0..k0 + len].iter_mut().for_each(|x| *x = false);
                     continue;
                 }
                 let mut bytes = Vec::with_capacity(20 * len);
