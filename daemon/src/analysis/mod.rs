@@ -476,6 +476,17 @@ impl std::fmt::Display for VibrationReport {
             self.aliasing.risk,
             self.aliasing.samples_per_cycle
         )?;
+        for g in &self.gap_list {
+            writeln!(
+                f,
+                "gap           at {:.3} s, before sample {}: {} samples ({:.3} s) lost{}",
+                g.at_s,
+                g.before_sample,
+                g.lost_samples,
+                g.duration_s,
+                if g.hole { ", link-loss hole" } else { "" }
+            )?;
+        }
         for w in &self.warnings {
             writeln!(f, "warning: {w}")?;
         }

@@ -74,7 +74,7 @@ pub fn analyze_to_string(args: &Args) -> Result<String, CliError> {
     if bandwidth_hz.is_some() {
         capture.record.bandwidth_hz = bandwidth_hz;
     }
-    let mut report = analysis::analyze(&capture.record, &AnalysisOptions::default())
+    let mut report = analysis::analyze_capture(&capture, &AnalysisOptions::default())
         .map_err(|e| CliError::new(format!("{label}: {e}")))?;
     let capture_warnings: Vec<String> = capture
         .warnings

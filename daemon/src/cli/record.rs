@@ -169,7 +169,10 @@ pub fn run(args: Args) -> Result<(), CliError> {
             );
         }
         for g in &summary.gaps {
-            println!("gap          {:.3}–{:.3} s: {}", g.from_s, g.to_s, g.reason);
+            println!(
+                "gap          {:.3}–{:.3} s: about {} samples missing before sample {}, {} reconnect attempts: {}",
+                g.from_s, g.to_s, g.missing_samples_est, g.next_index, g.reconnect_attempts, g.reason
+            );
         }
         for w in &summary.warnings {
             println!("warning      {w}");

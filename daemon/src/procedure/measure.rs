@@ -88,12 +88,13 @@ pub fn measure_capture(label: &str, capture: Vec<u8>, vibrates: bool) -> Measure
         extension: "jsonl".into(),
         bytes: capture,
     });
-    let record = match read {
+    let (record, known_gaps) = match read {
         Ok(c) => {
             for w in &c.warnings {
                 excitation.quality_flags.push(format!("capture {w}"));
             }
-            c.record
+            let known = analysis::known_gaps(&c);
+            (c.record, known)
         }
         Err(e) => {
             excitation
@@ -102,7 +103,11 @@ pub fn measure_capture(label: &str, capture: Vec<u8>, vibrates: bool) -> Measure
             return Measured { excitation, files };
         }
     };
-    match analysis::analyze(&record, &AnalysisOptions::default()) {
+    let options = AnalysisOptions {
+        known_gaps,
+        ..AnalysisOptions::default()
+    };
+    match analysis::analyze(&record, &options) {
         Ok(report) => {
             excitation.frequency_hz = Some(report.frequency_hz);
             excitation.speed_rpm = Some(report.speed_rpm);
