@@ -227,8 +227,12 @@ fn floor_of(points: &[(f64, f64)], range: std::ops::Range<usize>, slope: f64) ->
 /// with the samples lost there measured on the floors of the segments either side. Returns the
 /// holes and the slope of the longest segment.
 fn find_holes(points: &[(f64, f64)], known: &[usize]) -> (Vec<Step>, Option<f64>) {
+    // A silence is long next to the usual time between arrivals, too (times in the wrong unit
+    // make every interval long).
+    let dts: Vec<f64> = points.windows(2).map(|w| w[1].1 - w[0].1).collect();
+    let min_silence_s = HOLE_MIN_S.max(20.0 * median(&dts).unwrap_or(0.0));
     let mut cand: Vec<usize> = (1..points.len())
-        .filter(|&i| points[i].1 - points[i - 1].1 >= HOLE_MIN_S || known.contains(&i))
+        .filter(|&i| points[i].1 - points[i - 1].1 >= min_silence_s || known.contains(&i))
         .collect();
     cand.dedup();
     if cand.is_empty() {
@@ -275,7 +279,9 @@ fn find_holes(points: &[(f64, f64)], known: &[usize]) -> (Vec<Step>, Option<f64>
             }
         };
         let lost = (jump / slope).round();
-        if lost >= 1.0 {
+        // No more samples lost than the silence could hold.
+        let silence = (points[i].1 - points[i - 1].1) / slope;
+        if lost >= 1.0 && lost <= 1.2 * silence + 4.0 {
             holes.push(Step {
                 after: i - 1,
                 lost: lost as usize,
