@@ -89,6 +89,13 @@ fn serial_drop_through_the_acquisition_core_analyses_as_one_hole() {
     );
     assert_eq!(r.gaps, 1, "{:?}", r.gap_list);
     assert_eq!(r.holes, 1, "{:?}", r.gap_list);
-    assert_eq!(r.gap_list[0].before_sample as u64, summary.gaps[0].next_index);
-    assert!(r.warnings.iter().any(|w| w.contains("hole")), "{:?}", r.warnings);
+    assert_eq!(
+        r.gap_list[0].before_sample as u64,
+        summary.gaps[0].next_index
+    );
+    assert!(
+        r.warnings.iter().any(|w| w.contains("hole")),
+        "{:?}",
+        r.warnings
+    );
 }
