@@ -557,4 +557,41 @@ mod tests {
         assert_eq!(tl.grid_index.len(), arr.len() * 2);
         assert!(tl.grid_index.windows(2).all(|w| w[1] > w[0]));
     }
+
+    /// Arrivals of 4 samples at 200 Hz for 20 s; in [10 s, 11 s) either nothing is sampled
+    /// for the host (a hole) or everything arrives at 11 s in one burst (a host stall).
+    fn one_second_silence(hole: bool) -> Vec<(usize, f64)> {
+        let rate = 200.0;
+        let mut arr = Vec::new();
+        let mut backlog = 0;
+        for g in 0..1000usize {
+            let t = (4 * g + 3) as f64 / rate + 0.002 + 0.001 * ((g * 7919) % 3) as f64;
+            if (10.0..11.0).contains(&t) {
+                if !hole {
+                    backlog += 4;
+                }
+                continue;
+            }
+            let t = if backlog > 0 { t.max(11.0) } else { t };
+            arr.push((4 + backlog, t));
+            backlog = 0;
+        }
+        arr
+    }
+
+    #[test]
+    fn a_silence_with_samples_lost_is_one_hole() {
+        let tl = from_arrivals(&record_with(&one_second_silence(true))).unwrap();
+        assert_eq!(tl.gaps.len(), 1, "{:?}", tl.gaps);
+        assert!(tl.gaps[0].hole);
+        assert!((tl.gaps[0].lost as i64 - 200).abs() <= 4, "{:?}", tl.gaps);
+        assert!((tl.rate_hz / 200.0 - 1.0).abs() < 1e-4, "{}", tl.rate_hz);
+    }
+
+    #[test]
+    fn a_host_stall_with_its_samples_in_a_burst_is_no_hole() {
+        let tl = from_arrivals(&record_with(&one_second_silence(false))).unwrap();
+        assert!(tl.gaps.is_empty(), "{:?}", tl.gaps);
+        assert!((tl.rate_hz / 200.0 - 1.0).abs() < 1e-4, "{}", tl.rate_hz);
+    }
 }

@@ -878,6 +878,33 @@ mod tests {
     }
 
     #[test]
+    fn a_hole_is_a_span_without_chunks_whose_samples_are_lost() {
+        for link in [Link::Ble, Link::Serial] {
+            let spec = SynthSpec {
+                link,
+                duration_s: 10.0,
+                holes: vec![SynthHole {
+                    start_s: 4.0,
+                    duration_s: 2.0,
+                }],
+                ..SynthSpec::default()
+            };
+            let cap = generate(&spec);
+            let silence = cap
+                .chunks
+                .windows(2)
+                .map(|w| w[1].t_host_s - w[0].t_host_s)
+                .fold(0.0, f64::max);
+            assert!((silence - 2.0).abs() < 0.05, "{link:?}: {silence}");
+            let want = 2.0 * spec.true_rate_hz;
+            let lost = cap.truth.lost_samples as f64;
+            assert!((lost - want).abs() <= 8.0, "{link:?}: {lost} vs {want}");
+            let bytes: usize = cap.chunks.iter().map(|c| c.bytes.len()).sum();
+            assert_eq!(bytes, 20 * cap.truth.samples);
+        }
+    }
+
+    #[test]
     fn spec_deserialises_with_defaults() {
         let spec: SynthSpec =
             serde_json::from_str(r#"{"frequency_hz": 58.33, "amplitude_mm": 1.2}"#).unwrap();
