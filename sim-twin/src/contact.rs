@@ -111,20 +111,13 @@ pub struct ContactOut {
 /// Bernoulli corrections; error below 1e-9 for p ≤ 2): ζ(−3/2, 0) = ζ(−3/2) ≈ −0.0254852.
 #[inline]
 pub fn hurwitz_zeta_neg(p: f64, s: f64) -> f64 {
-    hurwitz_zeta_neg_with(p, s, |t| t.powf(p))
-}
-
-/// [`hurwitz_zeta_neg`] with `pow(t)` = t^p supplied by the caller, so the force kernel can use
-/// square roots for p = 3/2 and 1/4 instead of `powf` (same series, last bits may differ).
-#[inline(always)]
-fn hurwitz_zeta_neg_with(p: f64, s: f64, pow: impl Fn(f64) -> f64) -> f64 {
     const N: usize = 6;
     let mut sum = 0.0;
     for j in 0..N {
-        sum += pow(j as f64 + s);
+        sum += (j as f64 + s).powf(p);
     }
     let b = N as f64 + s;
-    let bp = pow(b);
+    let bp = b.powf(p);
     // B2/2!, B4/4!, B6/6!
     let bern = [1.0 / 12.0, -1.0 / 720.0, 1.0 / 30240.0];
     let mut rising = -p; // (−p)(−p+1)…(−p+2k−2)
@@ -134,18 +127,6 @@ fn hurwitz_zeta_neg_with(p: f64, s: f64, pow: impl Fn(f64) -> f64) -> f64 {
         rising *= (-p + 2.0 * k as f64 + 1.0) * (-p + 2.0 * k as f64 + 2.0);
     }
     sum - bp * b / (p + 1.0) + 0.5 * bp + corr
-}
-
-/// ζ(−3/2, s) by square roots (the elastic onset term).
-#[inline]
-fn zeta_neg_3_2(s: f64) -> f64 {
-    hurwitz_zeta_neg_with(1.5, s, |t| t * t.sqrt())
-}
-
-/// ζ(−1/4, s) by square roots (the damping onset term).
-#[inline]
-fn zeta_neg_1_4(s: f64) -> f64 {
-    hurwitz_zeta_neg_with(0.25, s, |t| t.sqrt().sqrt())
 }
 
 /// JKR contact radius a (m) for overlap δ (m), on the stable branch, by Newton on √a.
@@ -265,10 +246,10 @@ pub fn contact_force_split(
             let reach = speed_m / m * dt_s;
             let s = delta / reach;
             // both terms at δ = reach: elastic k·reach^{3/2}, damping ∝ reach^{1/4}
-            let ratio = reach / delta;
-            let f_el_reach = f_el * ratio * ratio.sqrt();
-            let f_damp_reach = -damp_n * vn * ratio.sqrt().sqrt();
-            fn_total -= f_el_reach * zeta_neg_3_2(s) + f_damp_reach * zeta_neg_1_4(s);
+            let f_el_reach = f_el * (reach / delta).powf(1.5);
+            let f_damp_reach = -damp_n * vn * (reach / delta).powf(0.25);
+            fn_total -=
+                f_el_reach * hurwitz_zeta_neg(1.5, s) + f_damp_reach * hurwitz_zeta_neg(0.25, s);
         }
     }
     let fn_bound = (fn_total + bound_offset).max(0.0);
@@ -369,18 +350,6 @@ mod tests {
             }
         }
         assert!((hurwitz_zeta_neg(1.5, 0.0) + 0.025_485_201_9).abs() < 1e-9);
-        // the kernel's square-root forms are the same series
-        for i in 0..=20 {
-            let s = i as f64 / 20.0;
-            assert!(
-                (zeta_neg_3_2(s) - hurwitz_zeta_neg(1.5, s)).abs() < 1e-12,
-                "s {s}"
-            );
-            assert!(
-                (zeta_neg_1_4(s) - hurwitz_zeta_neg(0.25, s)).abs() < 1e-12,
-                "s {s}"
-            );
-        }
         // ζ(−1/4) = −0.5 + ... : ζ(−p, 1) = ζ(−p, 0) for every p
         assert!((hurwitz_zeta_neg(0.25, 1.0) - hurwitz_zeta_neg(0.25, 0.0)).abs() < 1e-9);
     }
