@@ -104,6 +104,15 @@ impl ClockMode {
     }
 }
 
+/// Wall-clock time now, Unix seconds (0 if the system clock is before 1970): the time stamps
+/// of stored records.
+pub fn unix_now_s() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
+}
+
 /// Wall time the pacer waits once rig time has caught up.
 const PACE_STEP: Duration = Duration::from_millis(1);
 

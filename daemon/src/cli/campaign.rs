@@ -566,10 +566,7 @@ impl Operator for TerminalOperator {
     }
 
     fn confirm_load(&mut self, charge_kg: f64, what: &str) -> OperatorAnswer {
-        let since = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_secs_f64())
-            .unwrap_or(0.0);
+        let since = crate::clock::unix_now_s();
         eprintln!("rigd: {what}");
         eprintln!(
             "rigd: Load {charge_kg:.1} kg of urea into the hopper, then press Enter (p = pause, a = abort)"

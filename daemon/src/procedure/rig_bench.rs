@@ -122,10 +122,7 @@ impl RigBench {
 
     /// A bench over `rig`, whose devices run on `clock` inside `rt`.
     pub fn new(rt: tokio::runtime::Runtime, clock: Clock, rig: Rig, describe: String) -> Self {
-        let epoch_unix_s = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_secs_f64())
-            .unwrap_or(0.0);
+        let epoch_unix_s = crate::clock::unix_now_s();
         let stopper = rig.motor.stopper();
         Self {
             rt,
@@ -339,10 +336,7 @@ impl Bench for RigBench {
         // stored after the prompt is never dated before the answer.
         if let ClockMode::Paced(factor) = self.clock.mode() {
             if wall_s.is_finite() && wall_s > 0.0 {
-                let since_epoch_s = std::time::SystemTime::now()
-                    .duration_since(std::time::UNIX_EPOCH)
-                    .map(|d| d.as_secs_f64() - self.epoch_unix_s)
-                    .unwrap_or(0.0);
+                let since_epoch_s = crate::clock::unix_now_s() - self.epoch_unix_s;
                 let target = (self.rig_now() + wall_s * factor).max(since_epoch_s * factor);
                 let clock = self.clock;
                 self.rt.block_on(clock.sleep_until_s(target));

@@ -127,10 +127,7 @@ impl SimBench {
     /// A bench whose virtual clock starts now; `seed` drives all its randomness;
     /// `collect_s` is the campaign's collection time (scales the discharge model).
     pub fn new(seed: u64, speed: SimSpeed, collect_s: f64) -> Self {
-        let epoch_unix_s = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_secs_f64())
-            .unwrap_or(0.0);
+        let epoch_unix_s = crate::clock::unix_now_s();
         Self {
             speed,
             seed,

@@ -372,12 +372,7 @@ pub fn iso_utc(unix_s: f64) -> String {
     )
 }
 
-fn now_unix_s() -> f64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs_f64())
-        .unwrap_or(0.0)
-}
+use crate::clock::unix_now_s as now_unix_s;
 
 /// Is process `pid` alive (Linux: /proc)? Elsewhere assume not.
 fn process_alive(pid: i64) -> bool {
