@@ -3,10 +3,14 @@
 //! with quaternion orientation, and the per-step checks (NaN, domain, Rayleigh step).
 //!
 //! Parallelism: the neighbour list is a half list (row i holds the neighbours j > i, sorted).
-//! The force pass evaluates each pair once, in its owner's row, adds the result to the owner's
-//! load and writes the partner's share to a per-pair slot; the gather (fused with the second
-//! half kick) then adds those slots to each partner in the fixed order of a reverse index. Every
-//! sum is thus taken in one order whatever the thread count: results are bit-identical for a
+//! Particles are numbered along a Morton (Z) curve of their grid cells at start-up, so that a run
+//! of consecutive indices is a compact region of space. The force pass takes the rows in fixed
+//! chunks of consecutive particles, one task per chunk, and evaluates each pair once, in its
+//! owner's row: the owner's load gets the force, and a partner in the same chunk gets its share at
+//! once (about 85 % of the pairs in the peer bed); a partner in another chunk gets it through a
+//! per-pair slot, which the gather (fused with the second half kick) adds in the fixed order of a
+//! reverse index of those cross-chunk pairs. The chunks depend on the particle count alone, so
+//! every sum is taken in one order whatever the thread count: results are bit-identical for a
 //! given input at any thread count. Steps that do not rebuild the list allocate nothing; a
 //! rebuild reuses its buffers and only grows them when the list gets longer.
 
@@ -17,7 +21,7 @@ use crate::error::{check_nonneg, SimError};
 use crate::geometry::{Pose, Wall, WallHit, MAX_MESH_HITS};
 use crate::material::{rayleigh_time_step_s, MaterialTable, PairCoeffs};
 use crate::math::{add, axpy, cross, dot, finite3, norm2, quat_integrate, scale, sub, unit, V3};
-use crate::par::{for_rows, Layout};
+use crate::par::{for_chunks, for_rows, Layout, Rows};
 
 /// How the time step is chosen.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -71,7 +75,8 @@ pub struct SimConfig {
     pub remove_below_z_m: Option<f64>,
     /// Largest initial overlap allowed, as a fraction of the smaller radius.
     pub max_initial_overlap_fraction: f64,
-    /// Reorder particles along the grid at start-up (cache locality); ids keep the input order.
+    /// Renumber particles along a Morton curve of the grid at start-up (cache locality, and most
+    /// pairs within one force-pass chunk); ids keep the input order.
     pub sort_particles: bool,
 }
 
@@ -268,6 +273,31 @@ impl Grid {
         }
         self.cell_of = cursor;
     }
+    /// Particle indices in Morton (Z-curve) order of their cells, ties by index: neighbours in
+    /// space are mostly neighbours in index, at every scale, so a chunk of consecutive
+    /// particles is a compact region.
+    fn morton_order(&self, pos: &[V3]) -> Vec<usize> {
+        fn spread(v: usize) -> u64 {
+            // 21 bits -> every third bit of 63
+            let mut x = (v as u64) & 0x1f_ffff;
+            x = (x | x << 32) & 0x1f_0000_0000_ffff;
+            x = (x | x << 16) & 0x1f_0000_ff00_00ff;
+            x = (x | x << 8) & 0x100f_00f0_0f00_f00f;
+            x = (x | x << 4) & 0x10c3_0c30_c30c_30c3;
+            x = (x | x << 2) & 0x1249_2492_4924_9249;
+            x
+        }
+        let mut keyed: Vec<(u64, usize)> = pos
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let [x, y, z] = self.coords(*p);
+                (spread(x) | spread(y) << 1 | spread(z) << 2, i)
+            })
+            .collect();
+        keyed.sort_unstable();
+        keyed.into_iter().map(|(_, i)| i).collect()
+    }
     /// Call `f(j)` for every particle in the 27 cells around `p`.
     #[inline(always)]
     fn for_near(&self, p: V3, mut f: impl FnMut(usize)) {
@@ -351,6 +381,11 @@ pub struct Simulation {
 
 /// History slots per wall and particle (a mesh keeps one per separate contact).
 const WALL_SLOTS: usize = 1;
+
+/// Particles per chunk of the force pass (one task each; a pair whose partner lies in the owner's
+/// chunk is added to the partner at once, the others go through the gather). Fixed, so the
+/// summation order, and with it every result, is the same at any thread count.
+const PAIR_CHUNK: usize = 1024;
 
 /// This step's result of a pair (i < j, in i's row) for the gather pass; valid where `on`.
 #[derive(Debug, Clone, Copy, Default)]
@@ -586,9 +621,7 @@ impl Simulation {
         sim.check_domain_initial()?;
         sim.setup_grid();
         if sim.cfg.sort_particles && !sim.particles.is_empty() {
-            sim.grid
-                .build(&sim.particles.position, &sim.particles.active);
-            let order: Vec<usize> = sim.grid.sorted.iter().map(|&i| i as usize).collect();
+            let order = sim.grid.morton_order(&sim.particles.position);
             if order.len() == sim.particles.len() {
                 sim.particles.permute(&order);
             }
@@ -921,28 +954,46 @@ impl Simulation {
                 *mask = m;
             },
         );
-        // reverse index (entries sorted by owner, so the gather order is fixed)
+        self.build_reverse_index();
+        self.x_at_build.clear();
+        self.x_at_build.extend_from_slice(&self.particles.position);
+        self.counters.rebuilds += 1;
+        self.need_rebuild = false;
+    }
+
+    /// The reverse index of the pairs whose partner lies in another chunk than its owner (the
+    /// ones [`gather`] adds): for particle j, the list entries k with `idx[k] == j`, in owner
+    /// order, so the gather order is fixed.
+    fn build_reverse_index(&mut self) {
+        let n = self.particles.len();
+        let (off, idx) = (&self.off, &self.idx);
+        let cross = |owner: usize, j: u32| owner / PAIR_CHUNK != j as usize / PAIR_CHUNK;
         self.rev_off.clear();
         self.rev_off.resize(n + 1, 0);
-        for &j in &self.idx {
-            self.rev_off[j as usize + 1] += 1;
+        for i in 0..n {
+            for &j in &idx[off[i] as usize..off[i + 1] as usize] {
+                if cross(i, j) {
+                    self.rev_off[j as usize + 1] += 1;
+                }
+            }
         }
         for k in 0..n {
             self.rev_off[k + 1] += self.rev_off[k];
         }
         self.rev.clear();
-        self.rev.resize(self.idx.len(), 0);
+        self.rev.resize(self.rev_off[n] as usize, 0);
         self.counts.clear();
         self.counts.extend_from_slice(&self.rev_off[..n]);
-        for (k, &j) in self.idx.iter().enumerate() {
-            let c = &mut self.counts[j as usize];
-            self.rev[*c as usize] = k as u32;
-            *c += 1;
+        for i in 0..n {
+            let row = off[i] as usize..off[i + 1] as usize;
+            for (k, &j) in row.clone().zip(&idx[row]) {
+                if cross(i, j) {
+                    let c = &mut self.counts[j as usize];
+                    self.rev[*c as usize] = k as u32;
+                    *c += 1;
+                }
+            }
         }
-        self.x_at_build.clear();
-        self.x_at_build.extend_from_slice(&self.particles.position);
-        self.counters.rebuilds += 1;
-        self.need_rebuild = false;
     }
 
     fn refresh_omega_hat(&mut self) {
@@ -967,8 +1018,10 @@ impl Simulation {
     }
 
     /// The owner half of the force pass: each particle evaluates the pairs of its own row
-    /// (neighbours of higher index) and its walls; `load` gets the sum of those, `pout` what the
-    /// neighbours get back, added by [`gather`] in a fixed order.
+    /// (neighbours of higher index) and its walls. Rows are taken in fixed chunks of
+    /// [`PAIR_CHUNK`] particles, one chunk per task, in row order: a partner in the same chunk
+    /// gets its share added to its load at once; a partner in another chunk gets it through
+    /// `pout`, added by [`gather`] in the fixed order of the reverse index.
     fn force_pass(&mut self) {
         let p = &self.particles;
         let what = &self.omega_hat;
@@ -983,7 +1036,7 @@ impl Simulation {
         let nw = walls.len() * WALL_SLOTS;
         let epsd = matches!(rolling, RollingModel::Epsd { .. });
         let off = &self.off;
-        for_rows(
+        for_chunks(
             0,
             &mut self.load,
             (
@@ -993,164 +1046,180 @@ impl Simulation {
             Layout::Csr(off),
             (&mut self.won[..], &mut self.whist[..]),
             Layout::Stride(nw),
-            128,
-            &|i,
-              load,
-              (onrow, (htrow, (hrrow, orow))),
-              (wonrow, wrow): (&mut [bool], &mut [History])| {
-                let mut f = [0.0; 3];
-                let mut t = [0.0; 3];
-                if !p.active[i] {
-                    *load = Load::default();
-                    return;
-                }
-                let xi = p.position[i];
-                let vi = p.velocity[i];
-                let wi = p.omega[i];
-                let ri = p.radius[i];
-                let mi = p.mass[i];
-                let mat_i = p.material[i] as usize;
-                let ir_i = 1.4 * mi * ri * ri;
-                let row = &idx[off[i] as usize..off[i + 1] as usize];
-                for (k, &j) in row.iter().enumerate() {
-                    let j = j as usize;
-                    let d = sub(xi, p.position[j]);
-                    let d2 = norm2(d);
-                    let rj = p.radius[j];
-                    let rs = ri + rj;
-                    let reach = rs + gap;
-                    if d2 >= reach * reach || d2 == 0.0 {
-                        if onrow[k] {
-                            forget_pair(&mut onrow[k], &mut htrow[k], &mut hrrow[k], epsd);
+            PAIR_CHUNK,
+            &|lo, loads: &mut [Load], mut rows, mut wrows| {
+                let hi = lo + loads.len();
+                loads.fill(Load::default());
+                for i in lo..hi {
+                    let len = (off[i + 1] - off[i]) as usize;
+                    let ((onrow, (htrow, (hrrow, orow))), rest) = rows.split_rows(len);
+                    rows = rest;
+                    let ((wonrow, wrow), wrest): ((&mut [bool], &mut [History]), _) =
+                        wrows.split_rows(nw);
+                    wrows = wrest;
+                    if !p.active[i] {
+                        loads[i - lo] = Load::default();
+                        continue;
+                    }
+                    let Load {
+                        force: mut f,
+                        torque: mut t,
+                    } = loads[i - lo];
+                    let xi = p.position[i];
+                    let vi = p.velocity[i];
+                    let wi = p.omega[i];
+                    let ri = p.radius[i];
+                    let mi = p.mass[i];
+                    let mat_i = p.material[i] as usize;
+                    let ir_i = 1.4 * mi * ri * ri;
+                    let row = &idx[off[i] as usize..off[i + 1] as usize];
+                    for (k, &j) in row.iter().enumerate() {
+                        let j = j as usize;
+                        let d = sub(xi, p.position[j]);
+                        let d2 = norm2(d);
+                        let rj = p.radius[j];
+                        let rs = ri + rj;
+                        let reach = rs + gap;
+                        if d2 >= reach * reach || d2 == 0.0 {
+                            if onrow[k] {
+                                forget_pair(&mut onrow[k], &mut htrow[k], &mut hrrow[k], epsd);
+                            }
+                            continue;
                         }
-                        continue;
-                    }
-                    let dist = d2.sqrt();
-                    let n = scale(d, 1.0 / dist);
-                    let delta = rs - dist;
-                    let c = mats.coeffs(mat_i, p.material[j] as usize);
-                    if delta <= 0.0 && c.surface_energy_j_per_m2 <= 0.0 {
-                        if onrow[k] {
-                            forget_pair(&mut onrow[k], &mut htrow[k], &mut hrrow[k], epsd);
-                        }
-                        continue;
-                    }
-                    let mj = p.mass[j];
-                    let arm_i = ri - 0.5 * delta;
-                    let arm_j = rj - 0.5 * delta;
-                    let wj = p.omega[j];
-                    let vci = add(vi, cross(wi, scale(n, -arm_i)));
-                    let vcj = add(p.velocity[j], cross(wj, scale(n, arm_j)));
-                    let rolling_inertia = if epsd {
-                        let ir_j = 1.4 * mj * rj * rj;
-                        ir_i * ir_j / (ir_i + ir_j)
-                    } else {
-                        0.0
-                    };
-                    let g = ContactGeom {
-                        n,
-                        overlap_m: delta,
-                        r_star_m: ri * rj / rs,
-                        m_star_kg: mi * mj / (mi + mj),
-                        arm_m: arm_i,
-                        radius_m: ri,
-                        v_rel: sub(vci, vcj),
-                        omega_hat: what[i],
-                        omega_rel: sub(wi, wj),
-                        rolling_inertia,
-                        arm_other_m: arm_j,
-                        radius_other_m: rj,
-                        omega_hat_other: what[j],
-                    };
-                    let out = contact_force_split(c, rolling, &g, &mut htrow[k], &mut hrrow[k], dt);
-                    if out.normal_force_n == 0.0 && out.force == [0.0; 3] {
-                        forget_pair(&mut onrow[k], &mut htrow[k], &mut hrrow[k], epsd);
-                        continue;
-                    }
-                    orow[k] = PairOut {
-                        force_i: out.force,
-                        torque_j: out.torque_other,
-                    };
-                    onrow[k] = true;
-                    f = add(f, out.force);
-                    t = add(t, out.torque);
-                }
-                let mut hits = [WallHit {
-                    n: [0.0; 3],
-                    distance_m: 0.0,
-                }; MAX_MESH_HITS];
-                let mut mask = wmask[i];
-                let nwall = walls.len();
-                let mut w_next = 64usize;
-                loop {
-                    // walls from the candidate mask, then every wall past the 64th
-                    let w = if mask != 0 {
-                        let w = mask.trailing_zeros() as usize;
-                        mask &= mask - 1;
-                        w
-                    } else if w_next < nwall {
-                        w_next += 1;
-                        w_next - 1
-                    } else {
-                        break;
-                    };
-                    let (wall, pose) = (&walls[w], &poses[w]);
-                    let nh = wall.shape.hits(pose, xi, ri + gap, &mut hits);
-                    let flag = &mut wonrow[w * WALL_SLOTS];
-                    if nh == 0 {
-                        if *flag {
-                            wrow[w * WALL_SLOTS].clear();
-                            *flag = false;
-                        }
-                        continue;
-                    }
-                    let slot = &mut wrow[w * WALL_SLOTS];
-                    let c = mats.coeffs(mat_i, wall.material);
-                    for (k, hit) in hits.iter().take(nh).enumerate() {
-                        let delta = ri - hit.distance_m;
+                        let dist = d2.sqrt();
+                        let n = scale(d, 1.0 / dist);
+                        let delta = rs - dist;
+                        let c = mats.coeffs(mat_i, p.material[j] as usize);
                         if delta <= 0.0 && c.surface_energy_j_per_m2 <= 0.0 {
-                            if k == 0 {
-                                slot.clear();
+                            if onrow[k] {
+                                forget_pair(&mut onrow[k], &mut htrow[k], &mut hrrow[k], epsd);
+                            }
+                            continue;
+                        }
+                        let mj = p.mass[j];
+                        let arm_i = ri - 0.5 * delta;
+                        let arm_j = rj - 0.5 * delta;
+                        let wj = p.omega[j];
+                        let vci = add(vi, cross(wi, scale(n, -arm_i)));
+                        let vcj = add(p.velocity[j], cross(wj, scale(n, arm_j)));
+                        let rolling_inertia = if epsd {
+                            let ir_j = 1.4 * mj * rj * rj;
+                            ir_i * ir_j / (ir_i + ir_j)
+                        } else {
+                            0.0
+                        };
+                        let g = ContactGeom {
+                            n,
+                            overlap_m: delta,
+                            r_star_m: ri * rj / rs,
+                            m_star_kg: mi * mj / (mi + mj),
+                            arm_m: arm_i,
+                            radius_m: ri,
+                            v_rel: sub(vci, vcj),
+                            omega_hat: what[i],
+                            omega_rel: sub(wi, wj),
+                            rolling_inertia,
+                            arm_other_m: arm_j,
+                            radius_other_m: rj,
+                            omega_hat_other: what[j],
+                        };
+                        let out =
+                            contact_force_split(c, rolling, &g, &mut htrow[k], &mut hrrow[k], dt);
+                        if out.normal_force_n == 0.0 && out.force == [0.0; 3] {
+                            forget_pair(&mut onrow[k], &mut htrow[k], &mut hrrow[k], epsd);
+                            continue;
+                        }
+                        onrow[k] = true;
+                        f = add(f, out.force);
+                        t = add(t, out.torque);
+                        if j < hi {
+                            let lj = &mut loads[j - lo];
+                            lj.force = sub(lj.force, out.force);
+                            lj.torque = add(lj.torque, out.torque_other);
+                        } else {
+                            orow[k] = PairOut {
+                                force_i: out.force,
+                                torque_j: out.torque_other,
+                            };
+                        }
+                    }
+                    let mut hits = [WallHit {
+                        n: [0.0; 3],
+                        distance_m: 0.0,
+                    }; MAX_MESH_HITS];
+                    let mut mask = wmask[i];
+                    let nwall = walls.len();
+                    let mut w_next = 64usize;
+                    loop {
+                        // walls from the candidate mask, then every wall past the 64th
+                        let w = if mask != 0 {
+                            let w = mask.trailing_zeros() as usize;
+                            mask &= mask - 1;
+                            w
+                        } else if w_next < nwall {
+                            w_next += 1;
+                            w_next - 1
+                        } else {
+                            break;
+                        };
+                        let (wall, pose) = (&walls[w], &poses[w]);
+                        let nh = wall.shape.hits(pose, xi, ri + gap, &mut hits);
+                        let flag = &mut wonrow[w * WALL_SLOTS];
+                        if nh == 0 {
+                            if *flag {
+                                wrow[w * WALL_SLOTS].clear();
                                 *flag = false;
                             }
                             continue;
                         }
-                        let arm = hit.distance_m.max(0.0);
-                        let pc = sub(xi, scale(hit.n, arm));
-                        let vw = pose.velocity_at(pc);
-                        let vci = add(vi, cross(wi, scale(hit.n, -arm)));
-                        let g = ContactGeom {
-                            n: hit.n,
-                            overlap_m: delta,
-                            r_star_m: ri,
-                            m_star_kg: mi,
-                            arm_m: arm,
-                            radius_m: ri,
-                            v_rel: sub(vci, vw),
-                            omega_hat: what[i],
-                            omega_rel: sub(wi, pose.angular_velocity()),
-                            rolling_inertia: ir_i,
-                            arm_other_m: 0.0,
-                            radius_other_m: 0.0,
-                            omega_hat_other: [0.0; 3],
-                        };
-                        // secondary mesh contacts (edges, corners) carry no tangential history
-                        let mut tmp = History::default();
-                        let h = if k == 0 {
-                            *flag = true;
-                            &mut *slot
-                        } else {
-                            &mut tmp
-                        };
-                        let out = contact_force(c, rolling, &g, h, dt);
-                        f = add(f, out.force);
-                        t = add(t, out.torque);
+                        let slot = &mut wrow[w * WALL_SLOTS];
+                        let c = mats.coeffs(mat_i, wall.material);
+                        for (k, hit) in hits.iter().take(nh).enumerate() {
+                            let delta = ri - hit.distance_m;
+                            if delta <= 0.0 && c.surface_energy_j_per_m2 <= 0.0 {
+                                if k == 0 {
+                                    slot.clear();
+                                    *flag = false;
+                                }
+                                continue;
+                            }
+                            let arm = hit.distance_m.max(0.0);
+                            let pc = sub(xi, scale(hit.n, arm));
+                            let vw = pose.velocity_at(pc);
+                            let vci = add(vi, cross(wi, scale(hit.n, -arm)));
+                            let g = ContactGeom {
+                                n: hit.n,
+                                overlap_m: delta,
+                                r_star_m: ri,
+                                m_star_kg: mi,
+                                arm_m: arm,
+                                radius_m: ri,
+                                v_rel: sub(vci, vw),
+                                omega_hat: what[i],
+                                omega_rel: sub(wi, pose.angular_velocity()),
+                                rolling_inertia: ir_i,
+                                arm_other_m: 0.0,
+                                radius_other_m: 0.0,
+                                omega_hat_other: [0.0; 3],
+                            };
+                            // secondary mesh contacts (edges, corners) carry no tangential history
+                            let mut tmp = History::default();
+                            let h = if k == 0 {
+                                *flag = true;
+                                &mut *slot
+                            } else {
+                                &mut tmp
+                            };
+                            let out = contact_force(c, rolling, &g, h, dt);
+                            f = add(f, out.force);
+                            t = add(t, out.torque);
+                        }
                     }
+                    loads[i - lo] = Load {
+                        force: f,
+                        torque: t,
+                    };
                 }
-                *load = Load {
-                    force: f,
-                    torque: t,
-                };
             },
         );
     }
@@ -1957,21 +2026,7 @@ impl Simulation {
         }
         self.max_gap_m = self.jkr_max_gap();
         self.setup_grid();
-        // reverse index from the restored list
-        let n = self.particles.len();
-        self.rev_off = vec![0; n + 1];
-        for &j in &self.idx {
-            self.rev_off[j as usize + 1] += 1;
-        }
-        for k in 0..n {
-            self.rev_off[k + 1] += self.rev_off[k];
-        }
-        self.rev = vec![0; self.idx.len()];
-        let mut cur: Vec<u32> = self.rev_off[..n].to_vec();
-        for (k, &j) in self.idx.iter().enumerate() {
-            self.rev[cur[j as usize] as usize] = k as u32;
-            cur[j as usize] += 1;
-        }
+        self.build_reverse_index();
         Ok(())
     }
 }

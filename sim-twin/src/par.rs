@@ -83,3 +83,39 @@ pub(crate) fn for_rows<T, U, V, F>(
         || for_rows(lo + mid, a1, b1, lb, c1, lc, grain, f),
     );
 }
+
+/// Call `f(start, &mut a[chunk], rows_b(chunk), rows_c(chunk))` for the fixed chunks
+/// `[k·chunk, (k+1)·chunk)` of `lo..lo+a.len()` (`lo` a multiple of `chunk`), in parallel. The
+/// chunk boundaries depend on `chunk` alone, never on the thread count, so a caller that sums
+/// within a chunk in row order gets the same result on any number of threads.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn for_chunks<T, U, V, F>(
+    lo: usize,
+    a: &mut [T],
+    b: U,
+    lb: Layout<'_>,
+    c: V,
+    lc: Layout<'_>,
+    chunk: usize,
+    f: &F,
+) where
+    T: Send,
+    U: Rows,
+    V: Rows,
+    F: Fn(usize, &mut [T], U, V) + Sync,
+{
+    let chunk = chunk.max(1);
+    let chunks = a.len().div_ceil(chunk);
+    if chunks <= 1 {
+        f(lo, a, b, c);
+        return;
+    }
+    let mid = (chunks / 2) * chunk;
+    let (a0, a1) = a.split_at_mut(mid);
+    let (b0, b1) = b.split_rows(lb.start(lo + mid) - lb.start(lo));
+    let (c0, c1) = c.split_rows(lc.start(lo + mid) - lc.start(lo));
+    rayon::join(
+        || for_chunks(lo, a0, b0, lb, c0, lc, chunk, f),
+        || for_chunks(lo + mid, a1, b1, lb, c1, lc, chunk, f),
+    );
+}

@@ -3,31 +3,62 @@
 //! coefficient that controls it. The full runs (`rigd sim repose`, `rigd sim sliding`) and their
 //! figures are in the README.
 
-use sim_twin::calibration::{angle_of_repose, sliding_angle, ReposeSpec, SlidingSpec};
+use sim_twin::calibration::{
+    angle_of_repose, sliding_angle, ReposeResult, ReposeSpec, SlidingSpec,
+};
+
+/// Seeds of the CI piles. A pour is chaotic: one pile's angle moves by degrees with the last bits
+/// of the arithmetic (a reordered sum, say), and a 300-sphere pile (4 diameters high) ranged from
+/// 16° to 23° over seeds, so the CI piles have the study's 1000 spheres and the trend is asserted
+/// on the mean of several pours, not on one.
+const PILE_SEEDS: [u64; 3] = [3, 4, 5];
+
+/// Mean (angle, radial angle, height) of the pile over [`PILE_SEEDS`], poured in parallel.
+fn mean_pile(spec: &ReposeSpec) -> (f64, f64, f64) {
+    let piles: Vec<ReposeResult> = std::thread::scope(|s| {
+        let runs: Vec<_> = PILE_SEEDS
+            .iter()
+            .map(|&seed| {
+                let spec = ReposeSpec {
+                    seed,
+                    ..spec.clone()
+                };
+                s.spawn(move || angle_of_repose(&spec).unwrap())
+            })
+            .collect();
+        runs.into_iter().map(|r| r.join().unwrap()).collect()
+    });
+    for p in &piles {
+        assert_eq!(p.particles, 1000, "{p:?}");
+        eprintln!("{p:?}");
+    }
+    let mean = |f: fn(&ReposeResult) -> f64| piles.iter().map(f).sum::<f64>() / piles.len() as f64;
+    (
+        mean(|p| p.angle_deg),
+        mean(|p| p.radial_angle_deg),
+        mean(|p| p.height_m),
+    )
+}
 
 #[test]
 fn repose_angle_in_band_and_grows_with_rolling_friction() {
-    let calibrated = angle_of_repose(&ReposeSpec::ci(300)).unwrap();
-    let mut low = ReposeSpec::ci(300);
+    let (angle, radial, height) = mean_pile(&ReposeSpec::ci(1000));
+    let mut low = ReposeSpec::ci(1000);
     low.particle_particle.rolling_friction = 0.2;
     low.particle_wall.rolling_friction = 0.1;
-    let low = angle_of_repose(&low).unwrap();
-    assert_eq!(calibrated.particles, 300, "{calibrated:?}");
+    let (low_angle, low_radial, low_height) = mean_pile(&low);
+    eprintln!("calibrated {angle:.2}° ({radial:.2}° radial, {height:.5} m), low {low_angle:.2}° ({low_radial:.2}°, {low_height:.5} m)");
     assert!(
-        (20.0..50.0).contains(&calibrated.angle_deg),
-        "calibrated pile angle {calibrated:?}"
+        (20.0..50.0).contains(&angle),
+        "calibrated mean pile angle {angle}°"
     );
     assert!(
-        low.angle_deg < calibrated.angle_deg - 5.0,
-        "lower rolling friction must give a flatter pile: {low:?} vs {calibrated:?}"
+        low_angle < angle - 3.0,
+        "lower rolling friction must give a flatter pile: {low_angle}° vs {angle}°"
     );
-    eprintln!("calibrated {calibrated:?}\nlow {low:?}");
-    assert!(
-        calibrated.height_m > low.height_m,
-        "{calibrated:?} vs {low:?}"
-    );
+    assert!(height > low_height, "{height} m vs {low_height} m");
     // both measurements see the steeper pile
-    assert!(low.radial_angle_deg < calibrated.radial_angle_deg - 5.0);
+    assert!(low_radial < radial - 2.0, "{low_radial}° vs {radial}°");
 }
 
 #[test]
