@@ -367,6 +367,8 @@ pub struct Simulation {
     // reverse index: for particle j, the entries k (in owners' rows) with idx[k] == j
     rev_off: Vec<u32>,
     rev: Vec<u32>,
+    /// Chunk size of the force pass the reverse index was built for (`pair_chunk`).
+    pair_chunk: usize,
     // wall history: WALL_SLOTS per wall and particle
     whist: Vec<History>,
     won: Vec<bool>,
@@ -382,10 +384,17 @@ pub struct Simulation {
 /// History slots per wall and particle (a mesh keeps one per separate contact).
 const WALL_SLOTS: usize = 1;
 
-/// Particles per chunk of the force pass (one task each; a pair whose partner lies in the owner's
-/// chunk is added to the partner at once, the others go through the gather). Fixed, so the
-/// summation order, and with it every result, is the same at any thread count.
-const PAIR_CHUNK: usize = 1024;
+/// Most particles per chunk of the force pass (one task each; a pair whose partner lies in the
+/// owner's chunk is added to the partner at once, the others go through the gather).
+const PAIR_CHUNK_MAX: usize = 1024;
+
+/// The force pass's chunk size for `n` particles: the fewest chunks of at most
+/// [`PAIR_CHUNK_MAX`], of equal size (so the two halves rayon splits are equally loaded). It
+/// depends on `n` alone, so the summation order, and with it every result, is the same at any
+/// thread count.
+fn pair_chunk(n: usize) -> usize {
+    n.div_ceil(n.div_ceil(PAIR_CHUNK_MAX).max(1)).max(1)
+}
 
 /// This step's result of a pair (i < j, in i's row) for the gather pass; valid where `on`.
 #[derive(Debug, Clone, Copy, Default)]
@@ -606,6 +615,7 @@ impl Simulation {
             old_hr: Vec::new(),
             counts: Vec::new(),
             rev_off: Vec::new(),
+            pair_chunk: PAIR_CHUNK_MAX,
             rev: Vec::new(),
             whist: Vec::new(),
             won: Vec::new(),
@@ -967,7 +977,9 @@ impl Simulation {
     fn build_reverse_index(&mut self) {
         let n = self.particles.len();
         let (off, idx) = (&self.off, &self.idx);
-        let cross = |owner: usize, j: u32| owner / PAIR_CHUNK != j as usize / PAIR_CHUNK;
+        let chunk = pair_chunk(n);
+        self.pair_chunk = chunk;
+        let cross = |owner: usize, j: u32| owner / chunk != j as usize / chunk;
         self.rev_off.clear();
         self.rev_off.resize(n + 1, 0);
         for i in 0..n {
@@ -1019,7 +1031,7 @@ impl Simulation {
 
     /// The owner half of the force pass: each particle evaluates the pairs of its own row
     /// (neighbours of higher index) and its walls. Rows are taken in fixed chunks of
-    /// [`PAIR_CHUNK`] particles, one chunk per task, in row order: a partner in the same chunk
+    /// `pair_chunk` (at most 1024) particles, one chunk per task, in row order: a partner in the same chunk
     /// gets its share added to its load at once; a partner in another chunk gets it through
     /// `pout`, added by [`gather`] in the fixed order of the reverse index.
     fn force_pass(&mut self) {
@@ -1046,7 +1058,7 @@ impl Simulation {
             Layout::Csr(off),
             (&mut self.won[..], &mut self.whist[..]),
             Layout::Stride(nw),
-            PAIR_CHUNK,
+            self.pair_chunk,
             &|lo, loads: &mut [Load], mut rows, mut wrows| {
                 let hi = lo + loads.len();
                 loads.fill(Load::default());

@@ -662,3 +662,72 @@ fn checkpoint_restart_is_bit_identical() {
     assert!(b.restore_checkpoint(&ck[..ck.len() / 2]).is_err());
     assert!(b.restore_checkpoint(b"not a checkpoint").is_err());
 }
+
+/// A free cloud of 2500 jostled spheres (three chunks of the force pass, so most contacts are
+/// within a chunk and some cross chunks), no walls, no gravity, the study's contact model.
+fn jostled_cloud() -> Simulation {
+    let per = 14usize;
+    let pitch = 2.02 * R;
+    let mut rng = sim_twin::math::SplitMix64(17);
+    let mut ps = Vec::new();
+    for k in 0..2500usize {
+        let (ix, iy, iz) = (k % per, (k / per) % per, k / (per * per));
+        let x = [ix, iy, iz].map(|c| c as f64 * pitch);
+        let v = [0, 1, 2].map(|_| 0.4 * (rng.next_f64() - 0.5));
+        let w = [0, 1, 2].map(|_| 200.0 * (rng.next_f64() - 0.5));
+        ps.push(ParticleInit {
+            velocity: v,
+            omega: w,
+            ..ParticleInit::at_rest(x, R, 0)
+        });
+    }
+    let cfg = SimConfig {
+        domain_lo: [-0.02; 3],
+        domain_hi: [0.05; 3],
+        ..cfg(3.76e-6, RollingModel::ConstantTorque, false)
+    };
+    Simulation::new(cfg, MaterialTable::study(), &ps, vec![]).unwrap()
+}
+
+fn momentum(sim: &Simulation) -> ([f64; 3], f64) {
+    let p = sim.particles();
+    let mut total = [0.0; 3];
+    let mut scale = 0.0;
+    for (m, v) in p.mass.iter().zip(&p.velocity) {
+        for k in 0..3 {
+            total[k] += m * v[k];
+            scale += (m * v[k]).abs();
+        }
+    }
+    (total, scale)
+}
+
+#[test]
+fn chunked_force_pass_conserves_momentum_and_ignores_thread_count() {
+    // every pair force reaches both partners once, whether they share a force-pass chunk or not:
+    // a lost or doubled cross-chunk share would change the total momentum by ~ its impulse
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut sim = jostled_cloud();
+            let (p0, scale) = momentum(&sim);
+            let mut touched = 0.0;
+            for _ in 0..6 {
+                sim.run_steps(50).unwrap();
+                touched += sim.mean_contacts();
+            }
+            let (p1, _) = momentum(&sim);
+            let drift = (0..3).map(|k| (p1[k] - p0[k]).abs()).fold(0.0, f64::max);
+            assert!(touched > 1.0, "the cloud must collide: {touched}");
+            assert!(drift < 1e-12 * scale, "momentum drift {drift} of {scale}");
+            (
+                sim.particles().position.clone(),
+                sim.particles().omega.clone(),
+            )
+        })
+    };
+    assert!(run(1) == run(2), "1 and 2 threads differ");
+}
