@@ -9,7 +9,8 @@
 # Env: N=10000 STEPS=5000 FLOW=5000 RELAX=1000 PEER=<liggghts-peer dir> BED=<data file>
 #      RIGD=target/release/rigd WORK=/tmp/dempeer/run
 # Every run also prints its CPU efficiency cpu/(threads*wall): below ~0.9 the box was shared
-# and the figure is a lower bound. Output: one line per run, then min / median / max per key.
+# and the figure is a lower bound. Output: one line per run, then min / median / max per key,
+# then the paired ratio rigd / LIGGGHTS per repetition (same rep and thread count).
 set -euo pipefail
 HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 ROOT="$(cd "$HERE/../.." && pwd)"
@@ -55,3 +56,10 @@ echo "# summary (min / median / max over $REPS runs; eff = cpu/(threads*wall), <
 sed 's/ eff=.*//' "$RES" | awk -F= '{v[$1]=v[$1]" "$2} END{for(k in v) print k, v[k]}' | sort | while read -r key vals; do
   echo "$vals" | tr ' ' '\n' | grep -v '^$' | sort -g | awk -v k="$key" '{a[NR]=$1} END{m=(NR%2)?a[(NR+1)/2]:(a[NR/2]+a[NR/2+1])/2; printf "%s min=%.3g median=%.3g max=%.3g n=%d\n", k, a[1], m, a[NR], NR}'
 done
+# paired ratios: each rigd figure over the LIGGGHTS figure of the same repetition and thread count
+# (run just before it), which cancels most of the slow drift of a shared VM's speed
+echo "# paired ratio rigd / LIGGGHTS per repetition (min / median / max)"
+sed 's/ eff=.*//' "$RES" | awk -F= '
+  /^liggghts_/ { k=$1; sub("liggghts_pts_per_s_", "", k); sub("core", "thread", k); lig[k]=$2; next }
+  /^rigd_/     { k=$1; sub("rigd_pts_per_s_", "", k); if (k in lig) print k, $2/lig[k] }' |
+  sort -k1,1 -k2g | awk '{v[$1]=v[$1]" "$2} END{for(k in v){n=split(v[k],a," "); m=(n%2)?a[(n+1)/2]:(a[n/2]+a[n/2+1])/2; printf "ratio_%s min=%.3f median=%.3f max=%.3f n=%d\n", k, a[1], m, a[n], n}}' | sort
