@@ -75,9 +75,7 @@ pub fn peer_simulation(data: &LammpsData) -> Result<Simulation, SimError> {
         Wall::plane("yL", [0.0, l, 0.0], [0.0, -1.0, 0.0], 1)?,
         Wall::plane("z0", [0.0; 3], [0.0, 0.0, 1.0], 1)?,
     ];
-    let mut sim = Simulation::new(cfg, mats, &data.particles, walls)?;
-    let _ = &mut sim;
-    Ok(sim)
+    Simulation::new(cfg, mats, &data.particles, walls)
 }
 
 /// Figures of one benchmark run.
