@@ -60,27 +60,25 @@ pub(crate) fn for_rows<T, U, V, F>(
     V: Rows,
     F: Fn(usize, &mut T, U, V) + Sync,
 {
-    let n = a.len();
-    if n <= grain {
-        let mut b = b;
-        let mut c = c;
-        for (k, ak) in a.iter_mut().enumerate() {
-            let i = lo + k;
-            let (br, brest) = b.split_rows(lb.start(i + 1) - lb.start(i));
-            let (cr, crest) = c.split_rows(lc.start(i + 1) - lc.start(i));
-            b = brest;
-            c = crest;
-            f(i, ak, br, cr);
-        }
-        return;
-    }
-    let mid = n / 2;
-    let (a0, a1) = a.split_at_mut(mid);
-    let (b0, b1) = b.split_rows(lb.start(lo + mid) - lb.start(lo));
-    let (c0, c1) = c.split_rows(lc.start(lo + mid) - lc.start(lo));
-    rayon::join(
-        || for_rows(lo, a0, b0, lb, c0, lc, grain, f),
-        || for_rows(lo + mid, a1, b1, lb, c1, lc, grain, f),
+    // per-row results do not depend on where the pieces split: grain-sized chunks serve
+    for_chunks(
+        lo,
+        a,
+        b,
+        lb,
+        c,
+        lc,
+        grain,
+        &|lo, a: &mut [T], mut b: U, mut c: V| {
+            for (k, ak) in a.iter_mut().enumerate() {
+                let i = lo + k;
+                let (br, brest) = b.split_rows(lb.start(i + 1) - lb.start(i));
+                let (cr, crest) = c.split_rows(lc.start(i + 1) - lc.start(i));
+                b = brest;
+                c = crest;
+                f(i, ak, br, cr);
+            }
+        },
     );
 }
 

@@ -632,14 +632,19 @@ fn bad_input_is_refused_clearly() {
     );
 }
 
+/// Run `f` on a rayon pool of `threads` threads.
+fn on_threads<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap()
+        .install(f)
+}
+
 #[test]
 fn results_do_not_depend_on_thread_count() {
     let run = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        pool.install(|| {
+        on_threads(threads, || {
             let mut sim = sim_twin::bench::small_bed(300, 11).unwrap();
             sim.run_steps(300).unwrap();
             sim.particles().position.clone()
@@ -707,11 +712,7 @@ fn chunked_force_pass_conserves_momentum_and_ignores_thread_count() {
     // every pair force reaches both partners once, whether they share a force-pass chunk or not:
     // a lost or doubled cross-chunk share would change the total momentum by ~ its impulse
     let run = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        pool.install(|| {
+        on_threads(threads, || {
             let mut sim = jostled_cloud();
             let (p0, scale) = momentum(&sim);
             let mut touched = 0.0;
