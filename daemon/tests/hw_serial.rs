@@ -176,7 +176,10 @@ fn link_dropped_and_restored_reports_the_gap() {
 
 #[test]
 fn no_data_for_2_s_is_stale_and_mismatch_is_reported() {
-    let mode = ClockMode::Faster(10.0);
+    // 4× real time: the 2 rig-s stale limit is 0.5 wall s, which a loaded CI box does not
+    // reach by a scheduling delay alone (at 10× it was 0.2 s, and it did: 204 samples seen
+    // before a premature stale, with the other tests of this file running beside it).
+    let mode = ClockMode::Faster(4.0);
     let rt = mode.runtime().unwrap();
     rt.block_on(async {
         let clock = Clock::start(mode);
@@ -184,9 +187,9 @@ fn no_data_for_2_s_is_stale_and_mismatch_is_reported() {
         let log = Arc::new(Mutex::new(wt9011::Wt9011Log::default()));
         // A unit that ignores the bandwidth command and stalls for 5 rig s after 300 frames.
         let program = wt9011::Wt9011Program {
-            time_scale: 10.0,
+            time_scale: 4.0,
             ignore_bandwidth: true,
-            stall: Some((300, 0.5)),
+            stall: Some((300, 1.25)),
             ..Default::default()
         };
         tokio::spawn(wt9011::run(pair.master, program, log));

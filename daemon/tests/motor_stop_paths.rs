@@ -202,25 +202,35 @@ fn pi_motor_stops_when_a_panic_unwinds_through_its_guard() {
     assert!(log.lock().unwrap().disabled);
 }
 
-async fn mcu_motor() -> (
-    Box<dyn Motor>,
-    McuLink,
-    Arc<Mutex<mcu::McuLog>>,
-    tokio_serial::SerialStream,
-) {
-    let pty::PtyPair {
-        master,
-        slave_keepalive,
-        path,
-    } = pty::open().unwrap();
+/// The MCU emulator on a PTY, on a thread and runtime of its own (as a real MCU is: a blocked
+/// or panicking rigd worker must not hold up the emulated firmware's watchdog clock), and the
+/// motor on it, opened the way the hardware rig opens the port.
+async fn mcu_motor() -> (Box<dyn Motor>, McuLink, Arc<Mutex<mcu::McuLog>>) {
     let log = Arc::new(Mutex::new(mcu::McuLog::default()));
-    tokio::spawn(mcu::run(master, Arc::clone(&log)));
-    let port = tokio_serial::SerialStream::open(&tokio_serial::new(&path, 115_200)).unwrap();
-    let link = McuLink::open(Box::new(port), "mcu pty".into(), Clock::real())
+    let (path_tx, path_rx) = std::sync::mpsc::channel();
+    let emulator_log = Arc::clone(&log);
+    std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        rt.block_on(async move {
+            let pty::PtyPair {
+                master,
+                slave_keepalive,
+                path,
+            } = pty::open().unwrap();
+            path_tx.send(path).unwrap();
+            let _keep = slave_keepalive;
+            mcu::run(master, emulator_log).await;
+        });
+    });
+    let path = path_rx.recv().unwrap();
+    let link = McuLink::open_port(&path, 115_200, Clock::real())
         .await
         .unwrap();
     let motor = Box::new(link.motor(0.0, 1.0, 0.3, table()));
-    (motor, link, log, slave_keepalive)
+    (motor, link, log)
 }
 
 fn max_duty(log: &Arc<Mutex<mcu::McuLog>>) -> u16 {
@@ -239,7 +249,7 @@ fn mcu_motor_stops_at_the_normal_end_and_on_an_error() {
     rt.block_on(async {
         let clock = Clock::real();
         for failing in [None, Some(20)] {
-            let (motor, _link, log, _keep) = mcu_motor().await;
+            let (motor, _link, log) = mcu_motor().await;
             let mut rig = sim_rig(clock, motor, failing);
             let dir = tempfile::tempdir().unwrap();
             let (_tx, stop) = tokio::sync::watch::channel(false);
@@ -265,11 +275,27 @@ fn mcu_motor_stops_at_the_normal_end_and_on_an_error() {
     });
 }
 
+/// Make every panic of this test binary block its thread for 1 s after the earlier hooks, as
+/// the standard hook does with `RUST_BACKTRACE=1` while it resolves a backtrace from debug info.
+fn slow_panic_hook() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let previous = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            previous(info);
+            std::thread::sleep(Duration::from_secs(1));
+        }));
+    });
+}
+
 #[test]
 fn mcu_motor_stops_when_a_panic_unwinds_through_its_guard() {
+    // The panic blocks a worker of the runtime for twice the MCU's watchdog time before it
+    // unwinds: the stop must not wait for the unwinding, nor for the runtime's I/O task.
+    slow_panic_hook();
     let rt = ClockMode::Real.runtime().unwrap();
     rt.block_on(async {
-        let (mut motor, _link, log, _keep) = mcu_motor().await;
+        let (mut motor, _link, log) = mcu_motor().await;
         let task = tokio::spawn(async move {
             let _guard = MotorGuard::new(motor.stopper());
             motor.set_target_rpm(3000.0, &Clock::real()).await.unwrap();

@@ -34,7 +34,7 @@ use super::mcu_balance::McuBalance;
 use super::ramp::DutyLimits;
 use super::speed_table::SpeedTable;
 use super::witmotion_serial::Link;
-use super::{DeviceError, DeviceResult, ErrorKind, Motor, MotorStopper};
+use super::{DeviceError, DeviceResult, ErrorKind, Motor, MotorStopper, StopContext};
 use crate::clock::Clock;
 use async_trait::async_trait;
 use firmware_protocol::mcu::{
@@ -46,6 +46,7 @@ use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::{Arc, Mutex};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::sync::{mpsc, Notify};
+use tokio_serial::SerialPort;
 
 /// How long a command may wait for its `Ack`, rig seconds.
 pub const ACK_TIMEOUT_S: f64 = 0.5;
@@ -53,6 +54,8 @@ pub const ACK_TIMEOUT_S: f64 = 0.5;
 pub const LOST_AFTER_HEARTBEATS: usize = 3;
 /// How long [`McuLink::open`] waits for the MCU's `Version`, rig seconds.
 pub const OPEN_TIMEOUT_S: f64 = 2.0;
+/// How long the stopper's own write of `Stop` may wait for room in the port's buffer.
+pub const STOP_WRITE_TIMEOUT: std::time::Duration = std::time::Duration::from_millis(20);
 /// Load-cell samples kept for the balance (about 100 s at 10 samples/s).
 pub const SAMPLE_BUFFER: usize = 1024;
 
@@ -132,6 +135,7 @@ pub struct McuLink {
     shared: Arc<Mutex<Shared>>,
     notify: Arc<Notify>,
     clock: Clock,
+    stop_writer: Arc<Mutex<Option<Box<dyn std::io::Write + Send>>>>,
 }
 
 impl std::fmt::Debug for McuLink {
@@ -331,20 +335,42 @@ impl McuLink {
     /// Open the port at `path`.
     pub async fn open_port(path: &str, baud: u32, clock: Clock) -> DeviceResult<Self> {
         let name = format!("mcu {path}");
-        let port =
-            tokio_serial::SerialStream::open(&tokio_serial::new(path, baud)).map_err(|e| {
-                DeviceError::new(
-                    name.clone(),
-                    ErrorKind::NotPresent,
-                    format!("cannot open serial port: {e}; check the port path and permissions"),
-                )
-            })?;
-        Self::open(Box::new(port), name, clock).await
+        let cannot = |e: tokio_serial::Error| {
+            DeviceError::new(
+                name.clone(),
+                ErrorKind::NotPresent,
+                format!("cannot open serial port: {e}; check the port path and permissions"),
+            )
+        };
+        let native = tokio_serial::new(path, baud)
+            .open_native()
+            .map_err(cannot)?;
+        // A second handle on the same port for the motor's stopper: it writes `Stop` itself,
+        // from whatever thread, without waiting for the I/O task.
+        let mut stop_writer = native.try_clone_native().map_err(cannot)?;
+        stop_writer
+            .set_timeout(STOP_WRITE_TIMEOUT)
+            .map_err(cannot)?;
+        let port = tokio_serial::SerialStream::try_from(native).map_err(cannot)?;
+        Self::open_with_stop_writer(Box::new(port), Some(Box::new(stop_writer)), name, clock).await
     }
 
     /// Start a session over `link`: flush, `Hello` (repeated every 250 ms), wait for a
     /// `Version` of this protocol within [`OPEN_TIMEOUT_S`].
-    pub async fn open(mut link: Box<dyn Link>, name: String, clock: Clock) -> DeviceResult<Self> {
+    pub async fn open(link: Box<dyn Link>, name: String, clock: Clock) -> DeviceResult<Self> {
+        Self::open_with_stop_writer(link, None, name, clock).await
+    }
+
+    /// [`McuLink::open`], with a blocking writer on the same port for the motor's stopper (see
+    /// [`McuMotor`]'s `stopper`): `Stop` then reaches the wire from the stopping thread itself,
+    /// even while the runtime is held up (a panic hook printing a backtrace blocks a worker).
+    /// Each frame goes out in one `write`, which a tty does not interleave with the I/O task's.
+    pub async fn open_with_stop_writer(
+        mut link: Box<dyn Link>,
+        stop_writer: Option<Box<dyn std::io::Write + Send>>,
+        name: String,
+        clock: Clock,
+    ) -> DeviceResult<Self> {
         let hello = HostToMcu::Hello {
             protocol_version: PROTOCOL_VERSION,
         };
@@ -363,6 +389,7 @@ impl McuLink {
             shared: Arc::new(Mutex::new(Shared::default())),
             notify: Arc::new(Notify::new()),
             clock,
+            stop_writer: Arc::new(Mutex::new(stop_writer)),
         };
         tokio::spawn(io_task(
             link,
@@ -632,13 +659,32 @@ impl Motor for McuMotor {
         Ok(())
     }
 
+    /// Writes `Stop` on the port at once where the link has a stop writer
+    /// ([`McuLink::open_port`] does), and queues one for the I/O task too (the only way for a
+    /// link without one). From the panic hook the writer is only tried, not waited for.
     fn stopper(&self) -> MotorStopper {
         let tx = self.link.tx.clone();
         let seq = Arc::clone(&self.link.seq);
-        MotorStopper::new(move || {
-            let _ = tx.send(HostToMcu::Stop {
+        let writer = Arc::clone(&self.link.stop_writer);
+        MotorStopper::new(move |cx| {
+            let stop = |seq: &AtomicU32| HostToMcu::Stop {
                 seq: seq.fetch_add(1, Ordering::SeqCst),
-            });
+            };
+            let held = match cx {
+                StopContext::PanicHook => match writer.try_lock() {
+                    Ok(w) => Some(w),
+                    Err(std::sync::TryLockError::Poisoned(p)) => Some(p.into_inner()),
+                    Err(std::sync::TryLockError::WouldBlock) => None,
+                },
+                _ => Some(writer.lock().unwrap_or_else(|e| e.into_inner())),
+            };
+            if let Some(mut held) = held {
+                if let (Some(w), Ok(frame)) = (held.as_mut(), encode(&stop(&seq))) {
+                    // One write call: a frame is never split around the I/O task's frames.
+                    let _ = w.write(frame.as_bytes());
+                }
+            }
+            let _ = tx.send(stop(&seq));
         })
     }
 }
@@ -715,6 +761,7 @@ mod tests {
                 shared: Arc::new(Mutex::new(Shared::default())),
                 notify: Arc::new(Notify::new()),
                 clock: Clock::real(),
+                stop_writer: Arc::new(Mutex::new(None)),
             };
             {
                 let mut s = lock(&link.shared);

@@ -11,9 +11,10 @@
 //!
 //! # Safety of the motor
 //! [`Motor::stop`] is always safe and idempotent. [`Motor::stopper`] gives a synchronous
-//! [`MotorStopper`] that works from `Drop`, a panic or a signal handler; [`MotorGuard`] calls it
-//! when dropped, so holding a guard for the life of a run stops the motor on every exit path
-//! short of SIGKILL (for that: the rig MCU's heartbeat watchdog, or the systemd unit's
+//! [`MotorStopper`] that works from `Drop`, a panic hook or a signal handler; [`MotorGuard`]
+//! calls it when dropped and, through a panic hook, as soon as the task holding it panics (before
+//! the standard hook spends its time on a backtrace), so holding a guard for the life of a run
+//! stops the motor on every exit path short of SIGKILL (for that: the rig MCU's heartbeat watchdog, or the systemd unit's
 //! `ExecStopPost` for the Pi backend).
 //!
 //! # Layout
@@ -28,15 +29,16 @@
 //! - [`mcu`]: the rig microcontroller (motor PWM behind a heartbeat watchdog, load-cell samples).
 //! - [`mcu_balance`]: the balance on the rig MCU's load-cell samples.
 //! - [`load_cell`]: calibration, tare and stability shared by the load-cell balances.
+//! - [`guard`]: [`MotorStopper`] and [`MotorGuard`], with the panic hook that fires guards early.
 //! - [`ramp`]: duty limits and the soft-start ramp shared by the motors.
 //! - [`speed_table`]: the duty-to-speed table of the motor.
 
 use crate::clock::Clock;
 use async_trait::async_trait;
-use std::sync::Arc;
 
 pub mod balance_serial;
 pub mod environment;
+pub mod guard;
 pub mod hx711;
 pub mod load_cell;
 pub mod mcu;
@@ -48,6 +50,8 @@ pub mod witmotion;
 #[cfg(feature = "ble")]
 pub mod witmotion_ble;
 pub mod witmotion_serial;
+
+pub use guard::{MotorGuard, MotorStopper, StopContext};
 
 /// What kind of failure a device reported; match on this, not on the message.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -115,47 +119,6 @@ impl DeviceError {
 
 /// Result of a device call.
 pub type DeviceResult<T> = Result<T, DeviceError>;
-
-/// A synchronous, thread-safe "stop the motor now" handle; calling it twice is harmless.
-#[derive(Clone)]
-pub struct MotorStopper(Arc<dyn Fn() + Send + Sync>);
-
-impl MotorStopper {
-    /// A stopper that runs `f`.
-    pub fn new(f: impl Fn() + Send + Sync + 'static) -> Self {
-        Self(Arc::new(f))
-    }
-
-    /// Stop the motor (best effort, never panics by contract of the drivers).
-    pub fn stop(&self) {
-        (self.0)()
-    }
-}
-
-impl std::fmt::Debug for MotorStopper {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("MotorStopper")
-    }
-}
-
-/// Stops the motor when dropped: hold one for the whole time the motor may run.
-#[derive(Debug)]
-pub struct MotorGuard {
-    stopper: MotorStopper,
-}
-
-impl MotorGuard {
-    /// A guard for the motor behind `stopper`.
-    pub fn new(stopper: MotorStopper) -> Self {
-        Self { stopper }
-    }
-}
-
-impl Drop for MotorGuard {
-    fn drop(&mut self) {
-        self.stopper.stop();
-    }
-}
 
 /// The vibration motor.
 #[async_trait]

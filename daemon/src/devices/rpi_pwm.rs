@@ -9,7 +9,7 @@
 
 use super::ramp::DutyLimits;
 use super::speed_table::SpeedTable;
-use super::{DeviceError, DeviceResult, ErrorKind, Motor, MotorStopper};
+use super::{DeviceError, DeviceResult, ErrorKind, Motor, MotorStopper, StopContext};
 use async_trait::async_trait;
 use rppal::pwm::{Channel, Polarity, Pwm};
 use std::sync::{Arc, Mutex};
@@ -115,6 +115,14 @@ impl RpiPwmMotor {
 }
 
 /// Stop through a possibly poisoned lock: a panic elsewhere must not keep the motor running.
+fn try_lock<T>(m: &Mutex<T>) -> Option<std::sync::MutexGuard<'_, T>> {
+    match m.try_lock() {
+        Ok(g) => Some(g),
+        Err(std::sync::TryLockError::Poisoned(p)) => Some(p.into_inner()),
+        Err(std::sync::TryLockError::WouldBlock) => None,
+    }
+}
+
 fn stop_output(pwm: &Mutex<Box<dyn PwmOutput>>, disable: bool) {
     let p = pwm.lock().unwrap_or_else(|e| e.into_inner());
     let _ = p.set_duty_cycle(0.0);
@@ -166,7 +174,15 @@ impl Motor for RpiPwmMotor {
 
     fn stopper(&self) -> MotorStopper {
         let pwm = Arc::clone(&self.pwm);
-        MotorStopper::new(move || stop_output(&pwm, false))
+        MotorStopper::new(move |cx| match cx {
+            StopContext::PanicHook => {
+                // The panicking code may hold the channel's lock (inside a write): only try.
+                if let Some(p) = try_lock(&pwm) {
+                    let _ = p.set_duty_cycle(0.0);
+                }
+            }
+            _ => stop_output(&pwm, false),
+        })
     }
 }
 

@@ -189,7 +189,7 @@ impl Motor for ReplayMotor {
     }
     fn stopper(&self) -> MotorStopper {
         let d = Arc::clone(&self.duty_bits);
-        MotorStopper::new(move || d.store(0f64.to_bits(), Ordering::SeqCst))
+        MotorStopper::new(move |_| d.store(0f64.to_bits(), Ordering::SeqCst))
     }
 }
 

@@ -23,7 +23,7 @@ use crate::devices::speed_table::SpeedTable;
 use crate::devices::witmotion::chunk_samples;
 use crate::devices::{
     AccelChunk, AccelInfo, AccelSettings, Accelerometer, Balance, BalanceReading, DeviceError,
-    DeviceResult, ErrorKind, MeteringDrive, Motor, MotorStopper,
+    DeviceResult, ErrorKind, MeteringDrive, Motor, MotorStopper, StopContext,
 };
 use crate::rng::SplitMix64;
 use async_trait::async_trait;
@@ -226,6 +226,19 @@ impl SimBench {
         self.state.lock().unwrap_or_else(|e| e.into_inner())
     }
 
+    /// The motor's stopper: from the panic hook only if the bench is not locked (the panicking
+    /// code may hold it; the guard's drop stops it then).
+    fn stop_motor(&self, cx: StopContext) {
+        match cx {
+            StopContext::PanicHook => match self.state.try_lock() {
+                Ok(mut s) => s.duty = 0.0,
+                Err(std::sync::TryLockError::Poisoned(p)) => p.into_inner().duty = 0.0,
+                Err(std::sync::TryLockError::WouldBlock) => {}
+            },
+            _ => self.lock().duty = 0.0,
+        }
+    }
+
     fn advanced(&self) -> MutexGuard<'_, State> {
         let now = self.clock.now_s();
         let mut s = self.lock();
@@ -339,7 +352,7 @@ impl Motor for SimMotor {
 
     fn stopper(&self) -> MotorStopper {
         let bench = self.bench.clone();
-        MotorStopper::new(move || bench.lock().duty = 0.0)
+        MotorStopper::new(move |cx| bench.stop_motor(cx))
     }
 }
 
