@@ -32,7 +32,10 @@ fn opener(path: Arc<Mutex<String>>) -> Opener {
 
 #[test]
 fn serial_drop_through_the_acquisition_core_analyses_as_one_hole() {
-    let mode = ClockMode::Faster(10.0);
+    // 4× real time: a block of the arrival envelope (0.5 rig s) is 125 wall ms, so a host stall
+    // on a loaded CI box does not lift a whole block and read as a lost-samples step (at 10×
+    // it was 50 ms, and it did: eleven false 0.1–0.3 s gaps on the 2-core CI machine).
+    let mode = ClockMode::Faster(4.0);
     let rt = mode.runtime().unwrap();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("drop.jsonl");
@@ -44,7 +47,7 @@ fn serial_drop_through_the_acquisition_core_analyses_as_one_hole() {
         tokio::spawn(async move {
             let log = Arc::new(Mutex::new(wt9011::Wt9011Log::default()));
             let p1 = wt9011::Wt9011Program {
-                time_scale: 10.0,
+                time_scale: 4.0,
                 drop_after_frames: Some(1600),
                 ..Default::default()
             };
@@ -55,7 +58,7 @@ fn serial_drop_through_the_acquisition_core_analyses_as_one_hole() {
             *harness_path.lock().unwrap() = second.path.clone();
             let next = log.lock().unwrap().next_index;
             let p2 = wt9011::Wt9011Program {
-                time_scale: 10.0,
+                time_scale: 4.0,
                 first_index: next,
                 ..Default::default()
             };
