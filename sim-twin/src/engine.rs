@@ -398,13 +398,9 @@ pub struct Simulation {
     counters: Counters,
 }
 
-/// The inner list's skin as a fraction of the neighbour skin. The neighbour list (pairs within
-/// reach + skin, rebuilt from the grid when a particle has moved skin / 2) keeps the contact
-/// history; the force pass walks only the inner list, the pairs within reach + this skin, which
-/// is rebuilt from the neighbour list (no grid) when the sum over steps of the largest
-/// displacement exceeds half of it. A pair left out cannot come within reach before that, so
-/// the results are those of walking the whole list, bit for bit, at a fraction of the distance
-/// tests (in the settled peer bed: 2.7 entries a row instead of 4.3, 2.1 of them in contact).
+/// The inner list's skin as a fraction of the neighbour skin (module docs, "Two-level list"): in
+/// the settled peer bed the force pass then walks 2.7 entries a row instead of 4.3, 2.1 of them
+/// in contact.
 const INNER_SKIN_FRACTION: f64 = 0.125;
 
 /// History slots per wall and particle (a mesh keeps one per separate contact).
@@ -1120,10 +1116,10 @@ impl Simulation {
     }
 
     /// The owner half of the force pass: each particle evaluates the pairs of its own row
-    /// (neighbours of higher index) and its walls. Rows are taken in fixed chunks of
-    /// `pair_chunk` (at most 1024) particles, one chunk per task, in row order: a partner in the same chunk
-    /// gets its share added to its load at once; a partner in another chunk gets it through
-    /// `pout`, added by [`gather`] in the fixed order of the reverse index.
+    /// (neighbours of higher index; those in its inner list) and its walls. Rows are taken in
+    /// fixed chunks of `pair_chunk` (at most 1024) particles, one chunk per task, in row order: a
+    /// partner in the same chunk gets its share added to its load at once; a partner in another
+    /// chunk gets it through `pout`, added by [`gather`] in the fixed order of the reverse index.
     fn force_pass(&mut self) {
         let p = &self.particles;
         let what = &self.omega_hat;
@@ -1175,8 +1171,8 @@ impl Simulation {
                     let mi = p.mass[i];
                     let mat_i = p.material[i] as usize;
                     let ir_i = 1.4 * mi * ri * ri;
-                    let row = &idx[off[i] as usize..off[i + 1] as usize];
                     let start = off[i] as usize;
+                    let row = &idx[start..off[i + 1] as usize];
                     for &k in &inner[start..start + inner_len[i] as usize] {
                         let k = k as usize;
                         let j = row[k] as usize;

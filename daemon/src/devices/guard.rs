@@ -15,7 +15,7 @@
 //! still stops the motor of its guards: the safe side.
 
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex, Once, TryLockError};
+use std::sync::{Arc, Mutex, MutexGuard, Once, TryLockError};
 
 /// Where a stopper is called from, so that it knows whether it may wait for a lock.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -26,6 +26,22 @@ pub enum StopContext {
     /// From the panic hook, before the panic unwinds: the panicking code may still hold any
     /// lock, so take locks with `try_lock` only and never block (the guard's drop comes after).
     PanicHook,
+}
+
+impl StopContext {
+    /// Lock `m` as this context allows, through poisoning (a panic elsewhere must not keep the
+    /// motor running): waits when [`StopContext::Normal`]; from the panic hook only tries, and
+    /// gives `None` while the lock is held.
+    pub fn lock<T>(self, m: &Mutex<T>) -> Option<MutexGuard<'_, T>> {
+        match self {
+            Self::PanicHook => match m.try_lock() {
+                Ok(g) => Some(g),
+                Err(TryLockError::Poisoned(p)) => Some(p.into_inner()),
+                Err(TryLockError::WouldBlock) => None,
+            },
+            Self::Normal => Some(m.lock().unwrap_or_else(|e| e.into_inner())),
+        }
+    }
 }
 
 /// A synchronous, thread-safe "stop the motor now" handle; calling it twice is harmless.
@@ -80,7 +96,7 @@ static ARMED: Mutex<Vec<Armed>> = Mutex::new(Vec::new());
 static NEXT_GUARD_ID: AtomicU64 = AtomicU64::new(1);
 static HOOK: Once = Once::new();
 
-fn armed() -> std::sync::MutexGuard<'static, Vec<Armed>> {
+fn armed() -> MutexGuard<'static, Vec<Armed>> {
     ARMED.lock().unwrap_or_else(|e| e.into_inner())
 }
 
@@ -97,12 +113,12 @@ fn install_panic_hook() {
 /// The hook's part: fire the stoppers armed by the task (or thread) now panicking.
 fn stop_guards_of_the_panicking_owner() {
     let owner = Owner::current();
-    // The registry is locked only for a push or a removal, never around foreign code; if this
-    // very thread panicked inside one of those (out of memory), skip: the drops still stop.
-    let stoppers: Vec<MotorStopper> = match ARMED.try_lock() {
-        Ok(list) => matching(&list, owner),
-        Err(TryLockError::Poisoned(p)) => matching(&p.into_inner(), owner),
-        Err(TryLockError::WouldBlock) => return,
+    // The registry is locked only for a push or a removal, never around foreign code; while
+    // it is held (by this thread panicking inside one, out of memory, or by another thread for
+    // that instant), skip: the drops still stop.
+    let stoppers = match StopContext::PanicHook.lock(&ARMED) {
+        Some(list) => matching(&list, owner),
+        None => return,
     };
     for s in stoppers {
         s.stop_in_panic_hook();

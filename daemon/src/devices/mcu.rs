@@ -34,7 +34,7 @@ use super::mcu_balance::McuBalance;
 use super::ramp::DutyLimits;
 use super::speed_table::SpeedTable;
 use super::witmotion_serial::Link;
-use super::{DeviceError, DeviceResult, ErrorKind, Motor, MotorStopper, StopContext};
+use super::{DeviceError, DeviceResult, ErrorKind, Motor, MotorStopper};
 use crate::clock::Clock;
 use async_trait::async_trait;
 use firmware_protocol::mcu::{
@@ -670,15 +670,7 @@ impl Motor for McuMotor {
             let stop = |seq: &AtomicU32| HostToMcu::Stop {
                 seq: seq.fetch_add(1, Ordering::SeqCst),
             };
-            let held = match cx {
-                StopContext::PanicHook => match writer.try_lock() {
-                    Ok(w) => Some(w),
-                    Err(std::sync::TryLockError::Poisoned(p)) => Some(p.into_inner()),
-                    Err(std::sync::TryLockError::WouldBlock) => None,
-                },
-                _ => Some(writer.lock().unwrap_or_else(|e| e.into_inner())),
-            };
-            if let Some(mut held) = held {
+            if let Some(mut held) = cx.lock(&writer) {
                 if let (Some(w), Ok(frame)) = (held.as_mut(), encode(&stop(&seq))) {
                     // One write call: a frame is never split around the I/O task's frames.
                     let _ = w.write(frame.as_bytes());

@@ -14,8 +14,8 @@
 //! [`MotorStopper`] that works from `Drop`, a panic hook or a signal handler; [`MotorGuard`]
 //! calls it when dropped and, through a panic hook, as soon as the task holding it panics (before
 //! the standard hook spends its time on a backtrace), so holding a guard for the life of a run
-//! stops the motor on every exit path short of SIGKILL (for that: the rig MCU's heartbeat watchdog, or the systemd unit's
-//! `ExecStopPost` for the Pi backend).
+//! stops the motor on every exit path short of SIGKILL (for that: the rig MCU's heartbeat
+//! watchdog, or the systemd unit's `ExecStopPost` for the Pi backend).
 //!
 //! # Layout
 //! - [`rpi_pwm`]: the motor on a Raspberry Pi hardware PWM channel (rppal).

@@ -114,20 +114,15 @@ impl RpiPwmMotor {
     }
 }
 
-/// Stop through a possibly poisoned lock: a panic elsewhere must not keep the motor running.
-fn try_lock<T>(m: &Mutex<T>) -> Option<std::sync::MutexGuard<'_, T>> {
-    match m.try_lock() {
-        Ok(g) => Some(g),
-        Err(std::sync::TryLockError::Poisoned(p)) => Some(p.into_inner()),
-        Err(std::sync::TryLockError::WouldBlock) => None,
-    }
-}
-
-fn stop_output(pwm: &Mutex<Box<dyn PwmOutput>>, disable: bool) {
-    let p = pwm.lock().unwrap_or_else(|e| e.into_inner());
-    let _ = p.set_duty_cycle(0.0);
-    if disable {
-        let _ = p.disable();
+/// Stop through a possibly poisoned lock (a panic elsewhere must not keep the motor running);
+/// from the panic hook only if the channel is not locked (the panicking code may be inside a
+/// write; the guard's drop stops it then).
+fn stop_output(pwm: &Mutex<Box<dyn PwmOutput>>, cx: StopContext, disable: bool) {
+    if let Some(p) = cx.lock(pwm) {
+        let _ = p.set_duty_cycle(0.0);
+        if disable {
+            let _ = p.disable();
+        }
     }
 }
 
@@ -174,21 +169,13 @@ impl Motor for RpiPwmMotor {
 
     fn stopper(&self) -> MotorStopper {
         let pwm = Arc::clone(&self.pwm);
-        MotorStopper::new(move |cx| match cx {
-            StopContext::PanicHook => {
-                // The panicking code may hold the channel's lock (inside a write): only try.
-                if let Some(p) = try_lock(&pwm) {
-                    let _ = p.set_duty_cycle(0.0);
-                }
-            }
-            _ => stop_output(&pwm, false),
-        })
+        MotorStopper::new(move |cx| stop_output(&pwm, cx, false))
     }
 }
 
 impl Drop for RpiPwmMotor {
     fn drop(&mut self) {
-        stop_output(&self.pwm, true);
+        stop_output(&self.pwm, StopContext::Normal, true);
     }
 }
 

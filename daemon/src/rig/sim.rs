@@ -229,13 +229,8 @@ impl SimBench {
     /// The motor's stopper: from the panic hook only if the bench is not locked (the panicking
     /// code may hold it; the guard's drop stops it then).
     fn stop_motor(&self, cx: StopContext) {
-        match cx {
-            StopContext::PanicHook => match self.state.try_lock() {
-                Ok(mut s) => s.duty = 0.0,
-                Err(std::sync::TryLockError::Poisoned(p)) => p.into_inner().duty = 0.0,
-                Err(std::sync::TryLockError::WouldBlock) => {}
-            },
-            _ => self.lock().duty = 0.0,
+        if let Some(mut s) = cx.lock(&self.state) {
+            s.duty = 0.0;
         }
     }
 
