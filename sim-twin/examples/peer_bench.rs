@@ -15,6 +15,15 @@ fn main() {
         let f =
             sim_twin::bench::run_peer_phases(&mut sim, num(3, 1000), num(4, 5000), num(5, 5000));
         eprintln!("{:?}", sim.counters());
+        // a digest of the final state, to compare builds bit for bit
+        let mut h = 0xcbf2_9ce4_8422_2325u64;
+        let p = sim.particles();
+        for v in p.position.iter().chain(&p.velocity).chain(&p.omega) {
+            for c in v {
+                h = (h ^ c.to_bits()).wrapping_mul(0x100_0000_01b3);
+            }
+        }
+        eprintln!("state digest {h:016x}");
         f
     };
     let pool = match rayon::ThreadPoolBuilder::new().num_threads(threads).build() {

@@ -79,6 +79,12 @@ pub(crate) fn mat_t_mul(m: &[[f64; 3]; 3], v: V3) -> V3 {
 }
 
 /// Quaternion `q ← q + dt/2 · (0, ω) ⊗ q`, renormalised (`q = [w, x, y, z]`).
+///
+/// The increment is orthogonal to `q`, so a unit `q` comes out with |q|² = 1 + (ω dt/2)²; there
+/// one Newton step for 1/|q| from 1 (1.5 − |q|²/2, error ≈ 3/8 (|q|² − 1)², below 4e-11 where it
+/// is used, |q|² within 1e-5 of 1: |ω dt| < 6e-3) renormalises without the square root and division, whose latency was a third
+/// of the per-particle pass. The error does not accumulate: each step pulls |q| back to 1
+/// quadratically. Far from unit (a wild ω or a hand-set `q`) it takes the exact path.
 #[inline(always)]
 pub(crate) fn quat_integrate(q: &mut [f64; 4], omega: V3, dt: f64) {
     let [w, x, y, z] = *q;
@@ -89,10 +95,14 @@ pub(crate) fn quat_integrate(q: &mut [f64; 4], omega: V3, dt: f64) {
     let ny = y + h * (-ox * z + oy * w + oz * x);
     let nz = z + h * (ox * y - oy * x + oz * w);
     let n2 = nw * nw + nx * nx + ny * ny + nz * nz;
-    if n2 > 0.0 {
-        let inv = 1.0 / n2.sqrt();
-        *q = [nw * inv, nx * inv, ny * inv, nz * inv];
-    }
+    let inv = if (n2 - 1.0).abs() < 1e-5 {
+        1.5 - 0.5 * n2
+    } else if n2 > 0.0 {
+        1.0 / n2.sqrt()
+    } else {
+        return;
+    };
+    *q = [nw * inv, nx * inv, ny * inv, nz * inv];
 }
 
 /// splitmix64: a tiny deterministic generator for seeds (factory jitter, test beds).
@@ -110,5 +120,55 @@ impl SplitMix64 {
     /// Uniform in [0, 1).
     pub fn next_f64(&mut self) -> f64 {
         (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Rotate `v` by the unit quaternion `q`.
+    fn rotate(q: [f64; 4], v: V3) -> V3 {
+        let [w, x, y, z] = q;
+        let u = [x, y, z];
+        let t = scale(cross(u, v), 2.0);
+        add(add(v, scale(t, w)), cross(u, t))
+    }
+
+    #[test]
+    fn quaternion_follows_a_constant_spin_and_stays_unit() {
+        // 800 rad/s about a tilted axis, the peer step: 1e5 steps turn it by 300.8 rad
+        let axis = unit([0.3, -0.5, 0.8]).unwrap();
+        let (rate, dt, steps) = (800.0, 3.76e-6, 100_000);
+        let mut q = [1.0, 0.0, 0.0, 0.0];
+        for _ in 0..steps {
+            quat_integrate(&mut q, scale(axis, rate), dt);
+        }
+        // each step leaves |q| − 1 ≈ −3/8 (ω dt/2)⁴ = −1.9e-12, and that does not build up
+        let n = q.iter().map(|c| c * c).sum::<f64>().sqrt();
+        assert!((n - 1.0).abs() < 4e-12, "|q| = {n}");
+        // a vector normal to the axis has turned by the exact angle (to the scheme's
+        // (ω dt)²/12 relative phase error, 7e-7 here)
+        let e1 = unit(cross(axis, [1.0, 0.0, 0.0])).unwrap();
+        let e2 = cross(axis, e1);
+        let r = rotate(q, e1);
+        let (angle, want) = (dot(r, e2).atan2(dot(r, e1)), rate * dt * steps as f64);
+        let wrapped =
+            (want + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+        assert!((angle - wrapped).abs() < 1e-3, "{angle} vs {wrapped}");
+        // the axis itself does not move
+        assert!(norm2(sub(rotate(q, axis), axis)) < 1e-20);
+    }
+
+    #[test]
+    fn quaternion_far_from_unit_is_renormalised_exactly() {
+        let mut q = [2.0, 0.0, 0.0, 0.0];
+        quat_integrate(&mut q, [0.0, 0.0, 1.0], 1e-3);
+        let n = q.iter().map(|c| c * c).sum::<f64>().sqrt();
+        assert!((n - 1.0).abs() < 1e-15, "|q| = {n}");
+        // a zero quaternion is left alone, never NaN
+        let mut z = [0.0; 4];
+        quat_integrate(&mut z, [1.0, 2.0, 3.0], 1e-3);
+        assert_eq!(z, [0.0; 4]);
     }
 }
