@@ -14,6 +14,12 @@
 //! given input at any thread count. Steps that do not rebuild the list allocate nothing; a
 //! rebuild reuses its buffers and only grows them when the list gets longer.
 //!
+//! Batched pairs: with plain Hertz–Mindlin (no JKR) and no rolling spring, a chunk first lists
+//! its pairs within reach, then evaluates them four at a time with the lane-wise kernel of
+//! [`crate::lanes`] (vector instructions, and four independent dependency chains instead of
+//! one), and adds the results in the one-at-a-time order: the same bits as the scalar pass,
+//! which the other models use (tested).
+//!
 //! Two-level list: the neighbour list (reach + skin) holds the contact history; the force pass
 //! walks only its inner list, the entries within reach + skin / 8, rebuilt from the neighbour
 //! list (no grid search) whenever the sum of the steps' largest displacements passes half of
@@ -23,9 +29,12 @@
 
 use rayon::prelude::*;
 
-use crate::contact::{contact_force, contact_force_split, ContactGeom, History, RollingModel};
+use crate::contact::{
+    contact_force, contact_force_split, ContactGeom, ContactOut, History, RollingModel,
+};
 use crate::error::{check_nonneg, SimError};
 use crate::geometry::{Pose, Wall, WallHit, MAX_MESH_HITS};
+use crate::lanes::{hertz_lanes, LaneIn, LaneOut, LANES};
 use crate::material::{rayleigh_time_step_s, MaterialTable, PairCoeffs};
 use crate::math::{add, axpy, cross, dot, finite3, norm2, quat_integrate, scale, sub, unit, V3};
 use crate::par::{for_chunks, for_rows, Layout, Rows};
@@ -393,6 +402,9 @@ pub struct Simulation {
     inner_travel_m: f64,
     /// Put every neighbour-list entry in the inner list (the reference the tests compare with).
     inner_all: bool,
+    /// Evaluate the pairs one at a time even where the batched kernel applies (the reference
+    /// the tests compare with).
+    scalar_pairs: bool,
     max_gap_m: f64,
     need_rebuild: bool,
     counters: Counters,
@@ -546,6 +558,244 @@ fn kick_one(
     }
 }
 
+/// The owner of a row: what the force pass reads of particle i once per row.
+#[derive(Clone, Copy)]
+struct Owner {
+    x: V3,
+    v: V3,
+    w: V3,
+    w_hat: V3,
+    r: f64,
+    m: f64,
+    mat: usize,
+    /// 1.4 m r², the sphere's moment of inertia about a tangent through its contact point (the
+    /// rolling inertia of the EPSD model and of wall contacts).
+    ir: f64,
+}
+
+impl Owner {
+    #[inline(always)]
+    fn of(p: &Particles, what: &[V3], i: usize) -> Owner {
+        let (r, m) = (p.radius[i], p.mass[i]);
+        Owner {
+            x: p.position[i],
+            v: p.velocity[i],
+            w: p.omega[i],
+            w_hat: what[i],
+            r,
+            m,
+            mat: p.material[i] as usize,
+            ir: 1.4 * m * r * r,
+        }
+    }
+}
+
+/// The geometry of pair (owner, j) at separation `d` = xi − xj (|d|² = `d2` > 0), or `None`
+/// when it does not touch and has no cohesion to keep it.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn pair_geom(
+    me: &Owner,
+    p: &Particles,
+    what: &[V3],
+    j: usize,
+    d: V3,
+    d2: f64,
+    c: &PairCoeffs,
+    epsd: bool,
+) -> Option<ContactGeom> {
+    let dist = d2.sqrt();
+    let n = scale(d, 1.0 / dist);
+    let rj = p.radius[j];
+    let rs = me.r + rj;
+    let delta = rs - dist;
+    if delta <= 0.0 && c.surface_energy_j_per_m2 <= 0.0 {
+        return None;
+    }
+    let mj = p.mass[j];
+    let arm_i = me.r - 0.5 * delta;
+    let arm_j = rj - 0.5 * delta;
+    let wj = p.omega[j];
+    let vci = add(me.v, cross(me.w, scale(n, -arm_i)));
+    let vcj = add(p.velocity[j], cross(wj, scale(n, arm_j)));
+    let rolling_inertia = if epsd {
+        let ir_j = 1.4 * mj * rj * rj;
+        me.ir * ir_j / (me.ir + ir_j)
+    } else {
+        0.0
+    };
+    Some(ContactGeom {
+        n,
+        overlap_m: delta,
+        r_star_m: me.r * rj / rs,
+        m_star_kg: me.m * mj / (me.m + mj),
+        arm_m: arm_i,
+        radius_m: me.r,
+        v_rel: sub(vci, vcj),
+        omega_hat: me.w_hat,
+        omega_rel: sub(me.w, wj),
+        rolling_inertia,
+        arm_other_m: arm_j,
+        radius_other_m: rj,
+        omega_hat_other: what[j],
+    })
+}
+
+/// What the wall contacts of a row need besides the row.
+struct WallKit<'a> {
+    walls: &'a [Wall],
+    poses: &'a [Pose],
+    mats: &'a MaterialTable,
+    rolling: RollingModel,
+    gap: f64,
+    dt: f64,
+}
+
+impl WallKit<'_> {
+    /// Add the owner's wall contacts to `f` and `t` (walls from the candidate mask, then every
+    /// wall past the 64th), updating their flags and histories.
+    #[inline(always)]
+    fn add_wall_contacts(
+        &self,
+        me: &Owner,
+        wmask: u64,
+        wonrow: &mut [bool],
+        wrow: &mut [History],
+        f: &mut V3,
+        t: &mut V3,
+    ) {
+        let (walls, poses) = (self.walls, self.poses);
+        let mut hits = [WallHit {
+            n: [0.0; 3],
+            distance_m: 0.0,
+        }; MAX_MESH_HITS];
+        let mut mask = wmask;
+        let nwall = walls.len();
+        let mut w_next = 64usize;
+        loop {
+            let w = if mask != 0 {
+                let w = mask.trailing_zeros() as usize;
+                mask &= mask - 1;
+                w
+            } else if w_next < nwall {
+                w_next += 1;
+                w_next - 1
+            } else {
+                break;
+            };
+            let (wall, pose) = (&walls[w], &poses[w]);
+            let nh = wall.shape.hits(pose, me.x, me.r + self.gap, &mut hits);
+            let flag = &mut wonrow[w * WALL_SLOTS];
+            if nh == 0 {
+                if *flag {
+                    wrow[w * WALL_SLOTS].clear();
+                    *flag = false;
+                }
+                continue;
+            }
+            let slot = &mut wrow[w * WALL_SLOTS];
+            let c = self.mats.coeffs(me.mat, wall.material);
+            for (k, hit) in hits.iter().take(nh).enumerate() {
+                let delta = me.r - hit.distance_m;
+                if delta <= 0.0 && c.surface_energy_j_per_m2 <= 0.0 {
+                    if k == 0 {
+                        slot.clear();
+                        *flag = false;
+                    }
+                    continue;
+                }
+                let arm = hit.distance_m.max(0.0);
+                let pc = sub(me.x, scale(hit.n, arm));
+                let vw = pose.velocity_at(pc);
+                let vci = add(me.v, cross(me.w, scale(hit.n, -arm)));
+                let g = ContactGeom {
+                    n: hit.n,
+                    overlap_m: delta,
+                    r_star_m: me.r,
+                    m_star_kg: me.m,
+                    arm_m: arm,
+                    radius_m: me.r,
+                    v_rel: sub(vci, vw),
+                    omega_hat: me.w_hat,
+                    omega_rel: sub(me.w, pose.angular_velocity()),
+                    rolling_inertia: me.ir,
+                    arm_other_m: 0.0,
+                    radius_other_m: 0.0,
+                    omega_hat_other: [0.0; 3],
+                };
+                // secondary mesh contacts (edges, corners) carry no tangential history
+                let mut tmp = History::default();
+                let h = if k == 0 {
+                    *flag = true;
+                    &mut *slot
+                } else {
+                    &mut tmp
+                };
+                let out = contact_force(c, self.rolling, &g, h, self.dt);
+                *f = add(*f, out.force);
+                *t = add(*t, out.torque);
+            }
+        }
+    }
+}
+
+/// A pair within reach, listed by the batched force pass: its list entry (relative to the
+/// chunk's first), owner and partner.
+#[derive(Clone, Copy)]
+struct LanePair {
+    entry: u32,
+    i: u32,
+    j: u32,
+}
+
+/// A worker thread's buffers for the batched force pass, reused from step to step (they grow
+/// to the largest chunk's pair count and stay).
+#[derive(Default)]
+struct LaneScratch {
+    /// The chunk's pairs within reach, in row order.
+    pairs: Vec<LanePair>,
+    /// Per row of the chunk, its first pair (one past the end last).
+    row_start: Vec<u32>,
+    /// The kernel's results, one per batch of [`LANES`] pairs.
+    results: Vec<LaneOut>,
+}
+
+thread_local! {
+    static PAIRS: std::cell::RefCell<LaneScratch> = std::cell::RefCell::new(LaneScratch::default());
+}
+
+/// Add pair (i, j)'s result to i's running sums `acc` and to j: at once when j is in the chunk
+/// (`loads` from particle `lo`), else through the pair's gather slot; or forget the pair when
+/// it gave nothing (a JKR pair past its cut-off).
+#[inline(always)]
+fn add_pair(
+    out: &ContactOut,
+    acc: (&mut V3, &mut V3),
+    j: usize,
+    lo: usize,
+    loads: &mut [Load],
+    (on, ht, hr, slot): (&mut bool, &mut V3, &mut V3, &mut PairOut),
+    epsd: bool,
+) {
+    if out.normal_force_n == 0.0 && out.force == [0.0; 3] {
+        forget_pair(on, ht, hr, epsd);
+        return;
+    }
+    *on = true;
+    *acc.0 = add(*acc.0, out.force);
+    *acc.1 = add(*acc.1, out.torque);
+    if j < lo + loads.len() {
+        let lj = &mut loads[j - lo];
+        lj.force = sub(lj.force, out.force);
+        lj.torque = add(lj.torque, out.torque_other);
+    } else {
+        *slot = PairOut {
+            force_i: out.force,
+            torque_j: out.torque_other,
+        };
+    }
+}
+
 /// A pair has opened: clear its contact flag and springs.
 #[inline(always)]
 fn forget_pair(on: &mut bool, ht: &mut V3, hr: &mut V3, epsd: bool) {
@@ -656,6 +906,7 @@ impl Simulation {
             inner_len: Vec::new(),
             inner_travel_m: 0.0,
             inner_all: false,
+            scalar_pairs: false,
             max_gap_m: 0.0,
             need_rebuild: true,
             counters: Counters::default(),
@@ -1121,6 +1372,18 @@ impl Simulation {
     /// partner in the same chunk gets its share added to its load at once; a partner in another
     /// chunk gets it through `pout`, added by [`gather`] in the fixed order of the reverse index.
     fn force_pass(&mut self) {
+        let lanes = !self.scalar_pairs
+            && !matches!(self.cfg.rolling, RollingModel::Epsd { .. })
+            && !self.materials.any_cohesion();
+        if lanes {
+            self.force_pass_lanes();
+        } else {
+            self.force_pass_scalar();
+        }
+    }
+
+    /// The force pass one contact at a time (any model).
+    fn force_pass_scalar(&mut self) {
         let p = &self.particles;
         let what = &self.omega_hat;
         let wmask = &self.wmask;
@@ -1135,6 +1398,14 @@ impl Simulation {
         let epsd = matches!(rolling, RollingModel::Epsd { .. });
         let off = &self.off;
         let (inner, inner_len) = (&self.inner, &self.inner_len);
+        let wk = WallKit {
+            walls,
+            poses,
+            mats,
+            rolling,
+            gap,
+            dt,
+        };
         for_chunks(
             0,
             &mut self.load,
@@ -1164,22 +1435,15 @@ impl Simulation {
                         force: mut f,
                         torque: mut t,
                     } = loads[i - lo];
-                    let xi = p.position[i];
-                    let vi = p.velocity[i];
-                    let wi = p.omega[i];
-                    let ri = p.radius[i];
-                    let mi = p.mass[i];
-                    let mat_i = p.material[i] as usize;
-                    let ir_i = 1.4 * mi * ri * ri;
+                    let me = Owner::of(p, what, i);
                     let start = off[i] as usize;
                     let row = &idx[start..off[i + 1] as usize];
                     for &k in &inner[start..start + inner_len[i] as usize] {
                         let k = k as usize;
                         let j = row[k] as usize;
-                        let d = sub(xi, p.position[j]);
+                        let d = sub(me.x, p.position[j]);
                         let d2 = norm2(d);
-                        let rj = p.radius[j];
-                        let rs = ri + rj;
+                        let rs = me.r + p.radius[j];
                         let reach = rs + gap;
                         if d2 >= reach * reach || d2 == 0.0 {
                             if onrow[k] {
@@ -1187,140 +1451,219 @@ impl Simulation {
                             }
                             continue;
                         }
-                        let dist = d2.sqrt();
-                        let n = scale(d, 1.0 / dist);
-                        let delta = rs - dist;
-                        let c = mats.coeffs(mat_i, p.material[j] as usize);
-                        if delta <= 0.0 && c.surface_energy_j_per_m2 <= 0.0 {
+                        let c = mats.coeffs(me.mat, p.material[j] as usize);
+                        let Some(g) = pair_geom(&me, p, what, j, d, d2, c, epsd) else {
                             if onrow[k] {
                                 forget_pair(&mut onrow[k], &mut htrow[k], &mut hrrow[k], epsd);
                             }
                             continue;
-                        }
-                        let mj = p.mass[j];
-                        let arm_i = ri - 0.5 * delta;
-                        let arm_j = rj - 0.5 * delta;
-                        let wj = p.omega[j];
-                        let vci = add(vi, cross(wi, scale(n, -arm_i)));
-                        let vcj = add(p.velocity[j], cross(wj, scale(n, arm_j)));
-                        let rolling_inertia = if epsd {
-                            let ir_j = 1.4 * mj * rj * rj;
-                            ir_i * ir_j / (ir_i + ir_j)
-                        } else {
-                            0.0
-                        };
-                        let g = ContactGeom {
-                            n,
-                            overlap_m: delta,
-                            r_star_m: ri * rj / rs,
-                            m_star_kg: mi * mj / (mi + mj),
-                            arm_m: arm_i,
-                            radius_m: ri,
-                            v_rel: sub(vci, vcj),
-                            omega_hat: what[i],
-                            omega_rel: sub(wi, wj),
-                            rolling_inertia,
-                            arm_other_m: arm_j,
-                            radius_other_m: rj,
-                            omega_hat_other: what[j],
                         };
                         let out =
                             contact_force_split(c, rolling, &g, &mut htrow[k], &mut hrrow[k], dt);
-                        if out.normal_force_n == 0.0 && out.force == [0.0; 3] {
-                            forget_pair(&mut onrow[k], &mut htrow[k], &mut hrrow[k], epsd);
-                            continue;
-                        }
-                        onrow[k] = true;
-                        f = add(f, out.force);
-                        t = add(t, out.torque);
-                        if j < hi {
-                            let lj = &mut loads[j - lo];
-                            lj.force = sub(lj.force, out.force);
-                            lj.torque = add(lj.torque, out.torque_other);
-                        } else {
-                            orow[k] = PairOut {
-                                force_i: out.force,
-                                torque_j: out.torque_other,
-                            };
-                        }
+                        let state = (&mut onrow[k], &mut htrow[k], &mut hrrow[k], &mut orow[k]);
+                        add_pair(&out, (&mut f, &mut t), j, lo, loads, state, epsd);
                     }
-                    let mut hits = [WallHit {
-                        n: [0.0; 3],
-                        distance_m: 0.0,
-                    }; MAX_MESH_HITS];
-                    let mut mask = wmask[i];
-                    let nwall = walls.len();
-                    let mut w_next = 64usize;
-                    loop {
-                        // walls from the candidate mask, then every wall past the 64th
-                        let w = if mask != 0 {
-                            let w = mask.trailing_zeros() as usize;
-                            mask &= mask - 1;
-                            w
-                        } else if w_next < nwall {
-                            w_next += 1;
-                            w_next - 1
-                        } else {
-                            break;
-                        };
-                        let (wall, pose) = (&walls[w], &poses[w]);
-                        let nh = wall.shape.hits(pose, xi, ri + gap, &mut hits);
-                        let flag = &mut wonrow[w * WALL_SLOTS];
-                        if nh == 0 {
-                            if *flag {
-                                wrow[w * WALL_SLOTS].clear();
-                                *flag = false;
-                            }
-                            continue;
-                        }
-                        let slot = &mut wrow[w * WALL_SLOTS];
-                        let c = mats.coeffs(mat_i, wall.material);
-                        for (k, hit) in hits.iter().take(nh).enumerate() {
-                            let delta = ri - hit.distance_m;
-                            if delta <= 0.0 && c.surface_energy_j_per_m2 <= 0.0 {
-                                if k == 0 {
-                                    slot.clear();
-                                    *flag = false;
-                                }
-                                continue;
-                            }
-                            let arm = hit.distance_m.max(0.0);
-                            let pc = sub(xi, scale(hit.n, arm));
-                            let vw = pose.velocity_at(pc);
-                            let vci = add(vi, cross(wi, scale(hit.n, -arm)));
-                            let g = ContactGeom {
-                                n: hit.n,
-                                overlap_m: delta,
-                                r_star_m: ri,
-                                m_star_kg: mi,
-                                arm_m: arm,
-                                radius_m: ri,
-                                v_rel: sub(vci, vw),
-                                omega_hat: what[i],
-                                omega_rel: sub(wi, pose.angular_velocity()),
-                                rolling_inertia: ir_i,
-                                arm_other_m: 0.0,
-                                radius_other_m: 0.0,
-                                omega_hat_other: [0.0; 3],
-                            };
-                            // secondary mesh contacts (edges, corners) carry no tangential history
-                            let mut tmp = History::default();
-                            let h = if k == 0 {
-                                *flag = true;
-                                &mut *slot
-                            } else {
-                                &mut tmp
-                            };
-                            let out = contact_force(c, rolling, &g, h, dt);
-                            f = add(f, out.force);
-                            t = add(t, out.torque);
-                        }
-                    }
+                    wk.add_wall_contacts(&me, wmask[i], wonrow, wrow, &mut f, &mut t);
                     loads[i - lo] = Load {
                         force: f,
                         torque: t,
                     };
                 }
+            },
+        );
+    }
+
+    /// The force pass for plain Hertz–Mindlin with no rolling friction or the constant torque
+    /// (no JKR, no rolling spring): the same results, bit for bit, with the pairs evaluated
+    /// [`LANES`] at a time by [`hertz_lanes`]. A chunk first walks its rows' inner lists and
+    /// lists the pairs within reach (forgetting the others), then takes that list in batches and
+    /// adds each pair's result to its owner, its partner and the walls in the same order as the
+    /// one-at-a-time pass: row by row, a row's pairs in list order, then its walls.
+    fn force_pass_lanes(&mut self) {
+        let p = &self.particles;
+        let what = &self.omega_hat;
+        let wmask = &self.wmask;
+        let mats = &self.materials;
+        let walls = &self.walls;
+        let poses = &self.poses;
+        let idx = &self.idx;
+        let rolling = self.cfg.rolling;
+        let rolling_torque = matches!(rolling, RollingModel::ConstantTorque);
+        let dt = self.dt_s;
+        let gap = self.max_gap_m;
+        let nw = walls.len() * WALL_SLOTS;
+        let off = &self.off;
+        let (inner, inner_len) = (&self.inner, &self.inner_len);
+        let wk = WallKit {
+            walls,
+            poses,
+            mats,
+            rolling,
+            gap,
+            dt,
+        };
+        // one particle material: the pair coefficients are the same in every lane
+        let one_material = match p.material.split_first() {
+            Some((&m, rest)) if rest.iter().all(|&x| x == m) => {
+                Some(mats.coeffs(m as usize, m as usize))
+            }
+            _ => None,
+        };
+        for_chunks(
+            0,
+            &mut self.load,
+            (
+                &mut self.on[..],
+                (&mut self.ht[..], (&mut self.hr[..], &mut self.pout[..])),
+            ),
+            Layout::Csr(off),
+            (&mut self.won[..], &mut self.whist[..]),
+            Layout::Stride(nw),
+            self.pair_chunk,
+            &|lo, loads: &mut [Load], (on, (ht, (hr, pout))), (won, whist)| {
+                let hi = lo + loads.len();
+                let base = off[lo] as usize;
+                loads.fill(Load::default());
+                PAIRS.with(|cell| {
+                    let scratch = &mut *cell.borrow_mut();
+                    let LaneScratch {
+                        pairs,
+                        row_start,
+                        results,
+                    } = scratch;
+                    pairs.clear();
+                    row_start.clear();
+                    // the pairs within reach, in row order; the others are forgotten
+                    for i in lo..hi {
+                        row_start.push(pairs.len() as u32);
+                        if !p.active[i] {
+                            continue;
+                        }
+                        let (xi, ri) = (p.position[i], p.radius[i]);
+                        let start = off[i] as usize;
+                        let row = &idx[start..off[i + 1] as usize];
+                        for &k in &inner[start..start + inner_len[i] as usize] {
+                            let k = k as usize;
+                            let j = row[k];
+                            let d2 = norm2(sub(xi, p.position[j as usize]));
+                            let reach = ri + p.radius[j as usize] + gap;
+                            let e = start + k - base;
+                            if d2 >= reach * reach || d2 == 0.0 {
+                                if on[e] {
+                                    forget_pair(&mut on[e], &mut ht[e], &mut hr[e], false);
+                                }
+                                continue;
+                            }
+                            pairs.push(LanePair {
+                                entry: e as u32,
+                                i: i as u32,
+                                j,
+                            });
+                        }
+                    }
+                    row_start.push(pairs.len() as u32);
+                    // every listed pair through the batched kernel
+                    results.clear();
+                    let mut inp = LaneIn::default();
+                    let mut out = LaneOut::default();
+                    if let Some(c) = one_material {
+                        for l in 0..LANES {
+                            inp.set_coeffs(l, c);
+                        }
+                    }
+                    for batch in pairs.chunks(LANES) {
+                        for (l, q) in batch.iter().enumerate() {
+                            let (i, j) = (q.i as usize, q.j as usize);
+                            if one_material.is_none() {
+                                let c = mats.coeffs(p.material[i] as usize, p.material[j] as usize);
+                                inp.set_coeffs(l, c);
+                            }
+                            let d = sub(p.position[i], p.position[j]);
+                            let (vi, wi, vj, wj) =
+                                (p.velocity[i], p.omega[i], p.velocity[j], p.omega[j]);
+                            let (hi_, hj, t) = (what[i], what[j], ht[q.entry as usize]);
+                            for a in 0..3 {
+                                inp.d[a][l] = d[a];
+                                inp.v_i[a][l] = vi[a];
+                                inp.w_i[a][l] = wi[a];
+                                inp.v_j[a][l] = vj[a];
+                                inp.w_j[a][l] = wj[a];
+                                inp.w_hat_i[a][l] = hi_[a];
+                                inp.w_hat_j[a][l] = hj[a];
+                                inp.tangential_m[a][l] = t[a];
+                            }
+                            inp.radius_sum_m[l] = p.radius[i] + p.radius[j];
+                            inp.radius_i_m[l] = p.radius[i];
+                            inp.radius_j_m[l] = p.radius[j];
+                            inp.mass_i_kg[l] = p.mass[i];
+                            inp.mass_j_kg[l] = p.mass[j];
+                        }
+                        for l in batch.len()..LANES {
+                            inp.pad(l);
+                        }
+                        hertz_lanes(&inp, rolling_torque, dt, &mut out);
+                        results.push(out);
+                    }
+                    // rows in order: a row's pairs in list order, then its walls
+                    for i in lo..hi {
+                        if !p.active[i] {
+                            loads[i - lo] = Load::default();
+                            continue;
+                        }
+                        let Load {
+                            force: mut f,
+                            torque: mut t,
+                        } = loads[i - lo];
+                        let span = row_start[i - lo] as usize..row_start[i - lo + 1] as usize;
+                        for (n, q) in span.clone().zip(&pairs[span]) {
+                            let (j, e) = (q.j as usize, q.entry as usize);
+                            let (o, l) = (&results[n / LANES], n % LANES);
+                            let res = if o.redo[l] {
+                                // opens or closes this step: the scalar kernel's correction
+                                let me = Owner::of(p, what, i);
+                                let d = sub(me.x, p.position[j]);
+                                let c = mats.coeffs(me.mat, p.material[j] as usize);
+                                match pair_geom(&me, p, what, j, d, norm2(d), c, false) {
+                                    Some(g) => contact_force_split(
+                                        c, rolling, &g, &mut ht[e], &mut hr[e], dt,
+                                    ),
+                                    None => ContactOut::default(),
+                                }
+                            } else if !o.touching[l] {
+                                if on[e] {
+                                    forget_pair(&mut on[e], &mut ht[e], &mut hr[e], false);
+                                }
+                                continue;
+                            } else {
+                                let v = |x: &crate::lanes::Lane3| [x[0][l], x[1][l], x[2][l]];
+                                ht[e] = v(&o.tangential_m);
+                                ContactOut {
+                                    force: v(&o.force),
+                                    torque: v(&o.torque),
+                                    torque_other: v(&o.torque_other),
+                                    normal_force_n: o.normal_force_n[l],
+                                }
+                            };
+                            let state = (&mut on[e], &mut ht[e], &mut hr[e], &mut pout[e]);
+                            add_pair(&res, (&mut f, &mut t), j, lo, loads, state, false);
+                        }
+                        if wmask[i] != 0 || walls.len() > 64 {
+                            let w = (i - lo) * nw;
+                            wk.add_wall_contacts(
+                                &Owner::of(p, what, i),
+                                wmask[i],
+                                &mut won[w..w + nw],
+                                &mut whist[w..w + nw],
+                                &mut f,
+                                &mut t,
+                            );
+                        }
+                        loads[i - lo] = Load {
+                            force: f,
+                            torque: t,
+                        };
+                    }
+                });
             },
         );
     }
@@ -2278,6 +2621,62 @@ mod tests {
         assert_eq!(a.loads(), b.loads());
         assert_eq!(a.on, b.on);
         assert_eq!(a.ht, b.ht);
+    }
+
+    /// The peer-like falling bed of `n` particles, thrown five times as fast, with every other
+    /// particle of the second material (so that pairs of three coefficient sets meet).
+    fn two_material_bed(n: usize, seed: u64) -> Simulation {
+        let a = crate::bench::small_bed(n, seed).unwrap();
+        let mut ps: Vec<ParticleInit> = (0..a.particles().len())
+            .map(|i| {
+                let p = a.particles();
+                // five times the speed: more collisions in a short run
+                ParticleInit {
+                    velocity: scale(p.velocity[i], 5.0),
+                    ..ParticleInit::at_rest(p.position[i], p.radius[i], i % 2)
+                }
+            })
+            .collect();
+        ps.sort_by(|x, y| x.position[2].total_cmp(&y.position[2]));
+        let cfg = SimConfig {
+            time_step: TimeStep::RayleighFraction(0.2),
+            ..a.config().clone()
+        };
+        Simulation::new(cfg, a.materials().clone(), &ps, a.walls().to_vec()).unwrap()
+    }
+
+    /// Run `a` (batched pairs) and `b` (one at a time) side by side and compare every bit of
+    /// their state, contact flags and springs included.
+    fn assert_same_run(mut a: Simulation, mut b: Simulation, blocks: usize) {
+        b.scalar_pairs = true;
+        for _ in 0..blocks {
+            a.run_steps(50).unwrap();
+            b.run_steps(50).unwrap();
+            assert_eq!(a.particles().position, b.particles().position);
+        }
+        assert!(a.counters().rebuilds > 2, "{:?}", a.counters());
+        assert_eq!(a.particles().velocity, b.particles().velocity);
+        assert_eq!(a.particles().omega, b.particles().omega);
+        assert_eq!(a.loads(), b.loads());
+        assert_eq!(a.on, b.on);
+        assert_eq!(a.ht, b.ht);
+        assert_eq!(a.whist, b.whist);
+    }
+
+    #[test]
+    fn batched_pairs_give_the_bits_of_one_at_a_time() {
+        // 1500 particles: two force-pass chunks, so pairs across chunks go through the gather;
+        // the bed falls onto the floor, so contacts close and open (the scalar redo) and slide
+        let a = crate::bench::small_bed(1500, 11).unwrap();
+        assert!(a.pair_chunk < a.particles().len());
+        let b = crate::bench::small_bed(1500, 11).unwrap();
+        assert_same_run(a, b, 40);
+        // per-pair coefficients (two particle materials), no rolling friction
+        let mut a = two_material_bed(400, 4);
+        let mut b = two_material_bed(400, 4);
+        a.cfg.rolling = RollingModel::None;
+        b.cfg.rolling = RollingModel::None;
+        assert_same_run(a, b, 40);
     }
 
     #[test]

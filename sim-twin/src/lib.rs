@@ -17,6 +17,7 @@ pub mod engine;
 pub mod error;
 pub mod geometry;
 pub mod io;
+pub mod lanes;
 pub mod material;
 pub mod math;
 mod par;

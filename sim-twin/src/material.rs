@@ -288,6 +288,10 @@ impl MaterialTable {
     pub fn coeffs(&self, a: usize, b: usize) -> &PairCoeffs {
         &self.coeffs[a * self.materials.len() + b]
     }
+    /// True when some pair (particle or wall material) has JKR cohesion.
+    pub fn any_cohesion(&self) -> bool {
+        self.coeffs.iter().any(|c| c.surface_energy_j_per_m2 > 0.0)
+    }
     /// Derived constants, if the indices exist.
     pub fn try_coeffs(&self, a: usize, b: usize) -> Option<&PairCoeffs> {
         let n = self.materials.len();
