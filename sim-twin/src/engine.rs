@@ -405,6 +405,9 @@ pub struct Simulation {
     /// Evaluate the pairs one at a time even where the batched kernel applies (the reference
     /// the tests compare with).
     scalar_pairs: bool,
+    /// Keep the batched kernel on the baseline instruction set even where AVX2 is there (the
+    /// tests compare the two).
+    no_wide_lanes: bool,
     max_gap_m: f64,
     need_rebuild: bool,
     counters: Counters,
@@ -748,6 +751,251 @@ struct LanePair {
     j: u32,
 }
 
+/// What the batched force pass reads: the state, the lists and the settings.
+struct LaneCtx<'a> {
+    p: &'a Particles,
+    what: &'a [V3],
+    wmask: &'a [u64],
+    mats: &'a MaterialTable,
+    idx: &'a [u32],
+    off: &'a [u32],
+    inner: &'a [u32],
+    inner_len: &'a [u32],
+    wk: WallKit<'a>,
+    rolling_torque: bool,
+    nw: usize,
+    one_material: Option<&'a PairCoeffs>,
+}
+
+/// A chunk's rows of the per-pair and per-wall state the batched force pass updates (entries
+/// relative to the chunk's first).
+struct LaneRows<'a> {
+    on: &'a mut [bool],
+    ht: &'a mut [V3],
+    hr: &'a mut [V3],
+    pout: &'a mut [PairOut],
+    won: &'a mut [bool],
+    whist: &'a mut [History],
+}
+
+/// True where the batched kernel may run on 256-bit vectors (AVX2, detected at run time): the
+/// same operations on wider registers, so the same bits (no fused multiply-add is enabled).
+fn wide_lanes_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// [`LaneCtx::chunk`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn lane_chunk_avx2(
+    ctx: &LaneCtx,
+    lo: usize,
+    loads: &mut [Load],
+    rows: LaneRows,
+    scratch: &mut LaneScratch,
+) {
+    ctx.chunk(lo, loads, rows, scratch);
+}
+
+impl LaneCtx<'_> {
+    /// [`LaneCtx::chunk`] on 256-bit vectors where `wide` (which the caller has from
+    /// [`wide_lanes_available`]), else on the baseline instruction set.
+    fn chunk_dispatch(
+        &self,
+        wide: bool,
+        lo: usize,
+        loads: &mut [Load],
+        rows: LaneRows,
+        scratch: &mut LaneScratch,
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if wide {
+            // SAFETY: `wide` comes from `wide_lanes_available`, which checked at run time that
+            // this processor has AVX2, the one requirement of `lane_chunk_avx2`.
+            #[allow(unsafe_code)]
+            unsafe {
+                lane_chunk_avx2(self, lo, loads, rows, scratch)
+            };
+            return;
+        }
+        let _ = wide;
+        self.chunk(lo, loads, rows, scratch);
+    }
+
+    /// The batched force pass over one chunk (particles `lo..lo + loads.len()`): list its
+    /// pairs within reach, evaluate them [`LANES`] at a time, add the results row by row.
+    #[inline(always)]
+    fn chunk(&self, lo: usize, loads: &mut [Load], rows: LaneRows, scratch: &mut LaneScratch) {
+        let LaneCtx {
+            p,
+            what,
+            wmask,
+            mats,
+            idx,
+            off,
+            inner,
+            inner_len,
+            ref wk,
+            rolling_torque,
+            nw,
+            one_material,
+        } = *self;
+        let LaneRows {
+            on,
+            ht,
+            hr,
+            pout,
+            won,
+            whist,
+        } = rows;
+        let (rolling, dt, gap, walls) = (wk.rolling, wk.dt, wk.gap, wk.walls);
+        let hi = lo + loads.len();
+        let base = off[lo] as usize;
+        loads.fill(Load::default());
+        let LaneScratch {
+            pairs,
+            row_start,
+            results,
+        } = scratch;
+        pairs.clear();
+        row_start.clear();
+        // the pairs within reach, in row order; the others are forgotten
+        for i in lo..hi {
+            row_start.push(pairs.len() as u32);
+            if !p.active[i] {
+                continue;
+            }
+            let (xi, ri) = (p.position[i], p.radius[i]);
+            let start = off[i] as usize;
+            let row = &idx[start..off[i + 1] as usize];
+            for &k in &inner[start..start + inner_len[i] as usize] {
+                let k = k as usize;
+                let j = row[k];
+                let d2 = norm2(sub(xi, p.position[j as usize]));
+                let reach = ri + p.radius[j as usize] + gap;
+                let e = start + k - base;
+                if d2 >= reach * reach || d2 == 0.0 {
+                    if on[e] {
+                        forget_pair(&mut on[e], &mut ht[e], &mut hr[e], false);
+                    }
+                    continue;
+                }
+                pairs.push(LanePair {
+                    entry: e as u32,
+                    i: i as u32,
+                    j,
+                });
+            }
+        }
+        row_start.push(pairs.len() as u32);
+        // every listed pair through the batched kernel
+        results.clear();
+        let mut inp = LaneIn::default();
+        let mut out = LaneOut::default();
+        if let Some(c) = one_material {
+            for l in 0..LANES {
+                inp.set_coeffs(l, c);
+            }
+        }
+        for batch in pairs.chunks(LANES) {
+            for (l, q) in batch.iter().enumerate() {
+                let (i, j) = (q.i as usize, q.j as usize);
+                if one_material.is_none() {
+                    let c = mats.coeffs(p.material[i] as usize, p.material[j] as usize);
+                    inp.set_coeffs(l, c);
+                }
+                let d = sub(p.position[i], p.position[j]);
+                let (vi, wi, vj, wj) = (p.velocity[i], p.omega[i], p.velocity[j], p.omega[j]);
+                let (hi_, hj, t) = (what[i], what[j], ht[q.entry as usize]);
+                for a in 0..3 {
+                    inp.d[a][l] = d[a];
+                    inp.v_i[a][l] = vi[a];
+                    inp.w_i[a][l] = wi[a];
+                    inp.v_j[a][l] = vj[a];
+                    inp.w_j[a][l] = wj[a];
+                    inp.w_hat_i[a][l] = hi_[a];
+                    inp.w_hat_j[a][l] = hj[a];
+                    inp.tangential_m[a][l] = t[a];
+                }
+                inp.radius_sum_m[l] = p.radius[i] + p.radius[j];
+                inp.radius_i_m[l] = p.radius[i];
+                inp.radius_j_m[l] = p.radius[j];
+                inp.mass_i_kg[l] = p.mass[i];
+                inp.mass_j_kg[l] = p.mass[j];
+            }
+            for l in batch.len()..LANES {
+                inp.pad(l);
+            }
+            hertz_lanes(&inp, rolling_torque, dt, &mut out);
+            results.push(out);
+        }
+        // rows in order: a row's pairs in list order, then its walls
+        for i in lo..hi {
+            if !p.active[i] {
+                loads[i - lo] = Load::default();
+                continue;
+            }
+            let Load {
+                force: mut f,
+                torque: mut t,
+            } = loads[i - lo];
+            let span = row_start[i - lo] as usize..row_start[i - lo + 1] as usize;
+            for (n, q) in span.clone().zip(&pairs[span]) {
+                let (j, e) = (q.j as usize, q.entry as usize);
+                let (o, l) = (&results[n / LANES], n % LANES);
+                let res = if o.redo[l] {
+                    // opens or closes this step: the scalar kernel's correction
+                    let me = Owner::of(p, what, i);
+                    let d = sub(me.x, p.position[j]);
+                    let c = mats.coeffs(me.mat, p.material[j] as usize);
+                    match pair_geom(&me, p, what, j, d, norm2(d), c, false) {
+                        Some(g) => contact_force_split(c, rolling, &g, &mut ht[e], &mut hr[e], dt),
+                        None => ContactOut::default(),
+                    }
+                } else if !o.touching[l] {
+                    if on[e] {
+                        forget_pair(&mut on[e], &mut ht[e], &mut hr[e], false);
+                    }
+                    continue;
+                } else {
+                    let v = |x: &crate::lanes::Lane3| [x[0][l], x[1][l], x[2][l]];
+                    ht[e] = v(&o.tangential_m);
+                    ContactOut {
+                        force: v(&o.force),
+                        torque: v(&o.torque),
+                        torque_other: v(&o.torque_other),
+                        normal_force_n: o.normal_force_n[l],
+                    }
+                };
+                let state = (&mut on[e], &mut ht[e], &mut hr[e], &mut pout[e]);
+                add_pair(&res, (&mut f, &mut t), j, lo, loads, state, false);
+            }
+            if wmask[i] != 0 || walls.len() > 64 {
+                let w = (i - lo) * nw;
+                wk.add_wall_contacts(
+                    &Owner::of(p, what, i),
+                    wmask[i],
+                    &mut won[w..w + nw],
+                    &mut whist[w..w + nw],
+                    &mut f,
+                    &mut t,
+                );
+            }
+            loads[i - lo] = Load {
+                force: f,
+                torque: t,
+            };
+        }
+    }
+}
+
 /// A worker thread's buffers for the batched force pass, reused from step to step (they grow
 /// to the largest chunk's pair count and stay).
 #[derive(Default)]
@@ -907,6 +1155,7 @@ impl Simulation {
             inner_travel_m: 0.0,
             inner_all: false,
             scalar_pairs: false,
+            no_wide_lanes: false,
             max_gap_m: 0.0,
             need_rebuild: true,
             counters: Counters::default(),
@@ -1481,34 +1730,41 @@ impl Simulation {
     /// one-at-a-time pass: row by row, a row's pairs in list order, then its walls.
     fn force_pass_lanes(&mut self) {
         let p = &self.particles;
-        let what = &self.omega_hat;
-        let wmask = &self.wmask;
         let mats = &self.materials;
         let walls = &self.walls;
-        let poses = &self.poses;
-        let idx = &self.idx;
         let rolling = self.cfg.rolling;
-        let rolling_torque = matches!(rolling, RollingModel::ConstantTorque);
         let dt = self.dt_s;
         let gap = self.max_gap_m;
         let nw = walls.len() * WALL_SLOTS;
         let off = &self.off;
-        let (inner, inner_len) = (&self.inner, &self.inner_len);
-        let wk = WallKit {
-            walls,
-            poses,
+        let ctx = LaneCtx {
+            p,
+            what: &self.omega_hat,
+            wmask: &self.wmask,
             mats,
-            rolling,
-            gap,
-            dt,
+            idx: &self.idx,
+            off,
+            inner: &self.inner,
+            inner_len: &self.inner_len,
+            wk: WallKit {
+                walls,
+                poses: &self.poses,
+                mats,
+                rolling,
+                gap,
+                dt,
+            },
+            rolling_torque: matches!(rolling, RollingModel::ConstantTorque),
+            nw,
+            // one particle material: the pair coefficients are the same in every lane
+            one_material: match p.material.split_first() {
+                Some((&m, rest)) if rest.iter().all(|&x| x == m) => {
+                    Some(mats.coeffs(m as usize, m as usize))
+                }
+                _ => None,
+            },
         };
-        // one particle material: the pair coefficients are the same in every lane
-        let one_material = match p.material.split_first() {
-            Some((&m, rest)) if rest.iter().all(|&x| x == m) => {
-                Some(mats.coeffs(m as usize, m as usize))
-            }
-            _ => None,
-        };
+        let wide = !self.no_wide_lanes && wide_lanes_available();
         for_chunks(
             0,
             &mut self.load,
@@ -1521,148 +1777,17 @@ impl Simulation {
             Layout::Stride(nw),
             self.pair_chunk,
             &|lo, loads: &mut [Load], (on, (ht, (hr, pout))), (won, whist)| {
-                let hi = lo + loads.len();
-                let base = off[lo] as usize;
-                loads.fill(Load::default());
                 PAIRS.with(|cell| {
+                    let rows = LaneRows {
+                        on,
+                        ht,
+                        hr,
+                        pout,
+                        won,
+                        whist,
+                    };
                     let scratch = &mut *cell.borrow_mut();
-                    let LaneScratch {
-                        pairs,
-                        row_start,
-                        results,
-                    } = scratch;
-                    pairs.clear();
-                    row_start.clear();
-                    // the pairs within reach, in row order; the others are forgotten
-                    for i in lo..hi {
-                        row_start.push(pairs.len() as u32);
-                        if !p.active[i] {
-                            continue;
-                        }
-                        let (xi, ri) = (p.position[i], p.radius[i]);
-                        let start = off[i] as usize;
-                        let row = &idx[start..off[i + 1] as usize];
-                        for &k in &inner[start..start + inner_len[i] as usize] {
-                            let k = k as usize;
-                            let j = row[k];
-                            let d2 = norm2(sub(xi, p.position[j as usize]));
-                            let reach = ri + p.radius[j as usize] + gap;
-                            let e = start + k - base;
-                            if d2 >= reach * reach || d2 == 0.0 {
-                                if on[e] {
-                                    forget_pair(&mut on[e], &mut ht[e], &mut hr[e], false);
-                                }
-                                continue;
-                            }
-                            pairs.push(LanePair {
-                                entry: e as u32,
-                                i: i as u32,
-                                j,
-                            });
-                        }
-                    }
-                    row_start.push(pairs.len() as u32);
-                    // every listed pair through the batched kernel
-                    results.clear();
-                    let mut inp = LaneIn::default();
-                    let mut out = LaneOut::default();
-                    if let Some(c) = one_material {
-                        for l in 0..LANES {
-                            inp.set_coeffs(l, c);
-                        }
-                    }
-                    for batch in pairs.chunks(LANES) {
-                        for (l, q) in batch.iter().enumerate() {
-                            let (i, j) = (q.i as usize, q.j as usize);
-                            if one_material.is_none() {
-                                let c = mats.coeffs(p.material[i] as usize, p.material[j] as usize);
-                                inp.set_coeffs(l, c);
-                            }
-                            let d = sub(p.position[i], p.position[j]);
-                            let (vi, wi, vj, wj) =
-                                (p.velocity[i], p.omega[i], p.velocity[j], p.omega[j]);
-                            let (hi_, hj, t) = (what[i], what[j], ht[q.entry as usize]);
-                            for a in 0..3 {
-                                inp.d[a][l] = d[a];
-                                inp.v_i[a][l] = vi[a];
-                                inp.w_i[a][l] = wi[a];
-                                inp.v_j[a][l] = vj[a];
-                                inp.w_j[a][l] = wj[a];
-                                inp.w_hat_i[a][l] = hi_[a];
-                                inp.w_hat_j[a][l] = hj[a];
-                                inp.tangential_m[a][l] = t[a];
-                            }
-                            inp.radius_sum_m[l] = p.radius[i] + p.radius[j];
-                            inp.radius_i_m[l] = p.radius[i];
-                            inp.radius_j_m[l] = p.radius[j];
-                            inp.mass_i_kg[l] = p.mass[i];
-                            inp.mass_j_kg[l] = p.mass[j];
-                        }
-                        for l in batch.len()..LANES {
-                            inp.pad(l);
-                        }
-                        hertz_lanes(&inp, rolling_torque, dt, &mut out);
-                        results.push(out);
-                    }
-                    // rows in order: a row's pairs in list order, then its walls
-                    for i in lo..hi {
-                        if !p.active[i] {
-                            loads[i - lo] = Load::default();
-                            continue;
-                        }
-                        let Load {
-                            force: mut f,
-                            torque: mut t,
-                        } = loads[i - lo];
-                        let span = row_start[i - lo] as usize..row_start[i - lo + 1] as usize;
-                        for (n, q) in span.clone().zip(&pairs[span]) {
-                            let (j, e) = (q.j as usize, q.entry as usize);
-                            let (o, l) = (&results[n / LANES], n % LANES);
-                            let res = if o.redo[l] {
-                                // opens or closes this step: the scalar kernel's correction
-                                let me = Owner::of(p, what, i);
-                                let d = sub(me.x, p.position[j]);
-                                let c = mats.coeffs(me.mat, p.material[j] as usize);
-                                match pair_geom(&me, p, what, j, d, norm2(d), c, false) {
-                                    Some(g) => contact_force_split(
-                                        c, rolling, &g, &mut ht[e], &mut hr[e], dt,
-                                    ),
-                                    None => ContactOut::default(),
-                                }
-                            } else if !o.touching[l] {
-                                if on[e] {
-                                    forget_pair(&mut on[e], &mut ht[e], &mut hr[e], false);
-                                }
-                                continue;
-                            } else {
-                                let v = |x: &crate::lanes::Lane3| [x[0][l], x[1][l], x[2][l]];
-                                ht[e] = v(&o.tangential_m);
-                                ContactOut {
-                                    force: v(&o.force),
-                                    torque: v(&o.torque),
-                                    torque_other: v(&o.torque_other),
-                                    normal_force_n: o.normal_force_n[l],
-                                }
-                            };
-                            let state = (&mut on[e], &mut ht[e], &mut hr[e], &mut pout[e]);
-                            add_pair(&res, (&mut f, &mut t), j, lo, loads, state, false);
-                        }
-                        if wmask[i] != 0 || walls.len() > 64 {
-                            let w = (i - lo) * nw;
-                            wk.add_wall_contacts(
-                                &Owner::of(p, what, i),
-                                wmask[i],
-                                &mut won[w..w + nw],
-                                &mut whist[w..w + nw],
-                                &mut f,
-                                &mut t,
-                            );
-                        }
-                        loads[i - lo] = Load {
-                            force: f,
-                            torque: t,
-                        };
-                    }
+                    ctx.chunk_dispatch(wide, lo, loads, rows, scratch);
                 });
             },
         );
@@ -2645,22 +2770,29 @@ mod tests {
         Simulation::new(cfg, a.materials().clone(), &ps, a.walls().to_vec()).unwrap()
     }
 
-    /// Run `a` (batched pairs) and `b` (one at a time) side by side and compare every bit of
-    /// their state, contact flags and springs included.
-    fn assert_same_run(mut a: Simulation, mut b: Simulation, blocks: usize) {
-        b.scalar_pairs = true;
+    /// Run three copies from `make` side by side, pairs batched (on 256-bit vectors where the
+    /// processor has AVX2), batched on the baseline instruction set, and one at a time, and
+    /// compare every bit of their state, contact flags and springs included.
+    fn assert_same_runs(make: impl Fn() -> Simulation, blocks: usize) {
+        let mut sims = [make(), make(), make()];
+        sims[1].no_wide_lanes = true;
+        sims[2].scalar_pairs = true;
         for _ in 0..blocks {
-            a.run_steps(50).unwrap();
-            b.run_steps(50).unwrap();
-            assert_eq!(a.particles().position, b.particles().position);
+            for s in &mut sims {
+                s.run_steps(50).unwrap();
+            }
         }
+        let [a, rest @ ..] = &sims;
         assert!(a.counters().rebuilds > 2, "{:?}", a.counters());
-        assert_eq!(a.particles().velocity, b.particles().velocity);
-        assert_eq!(a.particles().omega, b.particles().omega);
-        assert_eq!(a.loads(), b.loads());
-        assert_eq!(a.on, b.on);
-        assert_eq!(a.ht, b.ht);
-        assert_eq!(a.whist, b.whist);
+        for b in rest {
+            assert_eq!(a.particles().position, b.particles().position);
+            assert_eq!(a.particles().velocity, b.particles().velocity);
+            assert_eq!(a.particles().omega, b.particles().omega);
+            assert_eq!(a.loads(), b.loads());
+            assert_eq!(a.on, b.on);
+            assert_eq!(a.ht, b.ht);
+            assert_eq!(a.whist, b.whist);
+        }
     }
 
     #[test]
@@ -2669,14 +2801,16 @@ mod tests {
         // the bed falls onto the floor, so contacts close and open (the scalar redo) and slide
         let a = crate::bench::small_bed(1500, 11).unwrap();
         assert!(a.pair_chunk < a.particles().len());
-        let b = crate::bench::small_bed(1500, 11).unwrap();
-        assert_same_run(a, b, 40);
+        assert_same_runs(|| crate::bench::small_bed(1500, 11).unwrap(), 40);
         // per-pair coefficients (two particle materials), no rolling friction
-        let mut a = two_material_bed(400, 4);
-        let mut b = two_material_bed(400, 4);
-        a.cfg.rolling = RollingModel::None;
-        b.cfg.rolling = RollingModel::None;
-        assert_same_run(a, b, 40);
+        assert_same_runs(
+            || {
+                let mut s = two_material_bed(400, 4);
+                s.cfg.rolling = RollingModel::None;
+                s
+            },
+            40,
+        );
     }
 
     #[test]

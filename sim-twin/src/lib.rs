@@ -3,12 +3,15 @@
 //! # Layout
 //! - [`material`]: materials, per-pair interactions, derived Hertz–Mindlin constants, Rayleigh step.
 //! - [`contact`]: the contact laws (Hertz–Mindlin no-slip, JKR, rolling friction) as one kernel.
+//! - [`lanes`]: the same plain Hertz–Mindlin law for four contacts at once (vector instructions).
 //! - [`geometry`]: walls (planes, boxes, cylinders, STL meshes) and their kinematic motion.
 //! - [`engine`]: the simulation: state, neighbour list, time loop, checks.
 //! - [`io`]: LAMMPS data files, VTK and CSV output, checkpoints.
 //! - [`bench`]: the LIGGGHTS peer benchmark case.
 //! - [`study`]: the study's set-up (factory, regions, hopper); [`validate`]: bulk validation cases.
-#![forbid(unsafe_code)]
+// one `unsafe` block in all: the call of the AVX2 build of the batched force pass, after the
+// run-time check that the processor has AVX2 (engine.rs, `LaneCtx::chunk_dispatch`)
+#![deny(unsafe_code)]
 
 pub mod bench;
 pub mod calibration;
