@@ -743,11 +743,10 @@ impl WallKit<'_> {
 }
 
 /// A pair within reach, listed by the batched force pass: its list entry (relative to the
-/// chunk's first), owner and partner.
+/// chunk's first) and partner.
 #[derive(Clone, Copy)]
 struct LanePair {
     entry: u32,
-    i: u32,
     j: u32,
 }
 
@@ -866,20 +865,32 @@ impl LaneCtx<'_> {
         } = scratch;
         pairs.clear();
         row_start.clear();
-        // the pairs within reach, in row order; the others are forgotten
+        results.clear();
+        let mut inp = LaneIn::default();
+        let mut out = LaneOut::default();
+        if let Some(c) = one_material {
+            for l in 0..LANES {
+                inp.set_coeffs(l, c);
+            }
+        }
+        // the pairs within reach, in row order, into the kernel's lanes (a batch at a time);
+        // the others are forgotten
+        let mut l = 0;
         for i in lo..hi {
             row_start.push(pairs.len() as u32);
             if !p.active[i] {
                 continue;
             }
-            let (xi, ri) = (p.position[i], p.radius[i]);
+            let me = Owner::of(p, what, i);
             let start = off[i] as usize;
             let row = &idx[start..off[i + 1] as usize];
             for &k in &inner[start..start + inner_len[i] as usize] {
                 let k = k as usize;
-                let j = row[k];
-                let d2 = norm2(sub(xi, p.position[j as usize]));
-                let reach = ri + p.radius[j as usize] + gap;
+                let j = row[k] as usize;
+                let d = sub(me.x, p.position[j]);
+                let d2 = norm2(d);
+                let rj = p.radius[j];
+                let reach = me.r + rj + gap;
                 let e = start + k - base;
                 if d2 >= reach * reach || d2 == 0.0 {
                     if on[e] {
@@ -889,49 +900,39 @@ impl LaneCtx<'_> {
                 }
                 pairs.push(LanePair {
                     entry: e as u32,
-                    i: i as u32,
-                    j,
+                    j: j as u32,
                 });
-            }
-        }
-        row_start.push(pairs.len() as u32);
-        // every listed pair through the batched kernel
-        results.clear();
-        let mut inp = LaneIn::default();
-        let mut out = LaneOut::default();
-        if let Some(c) = one_material {
-            for l in 0..LANES {
-                inp.set_coeffs(l, c);
-            }
-        }
-        for batch in pairs.chunks(LANES) {
-            for (l, q) in batch.iter().enumerate() {
-                let (i, j) = (q.i as usize, q.j as usize);
                 if one_material.is_none() {
-                    let c = mats.coeffs(p.material[i] as usize, p.material[j] as usize);
-                    inp.set_coeffs(l, c);
+                    inp.set_coeffs(l, mats.coeffs(me.mat, p.material[j] as usize));
                 }
-                let d = sub(p.position[i], p.position[j]);
-                let (vi, wi, vj, wj) = (p.velocity[i], p.omega[i], p.velocity[j], p.omega[j]);
-                let (hi_, hj, t) = (what[i], what[j], ht[q.entry as usize]);
+                let (vj, wj, hj, t) = (p.velocity[j], p.omega[j], what[j], ht[e]);
                 for a in 0..3 {
                     inp.d[a][l] = d[a];
-                    inp.v_i[a][l] = vi[a];
-                    inp.w_i[a][l] = wi[a];
+                    inp.v_i[a][l] = me.v[a];
+                    inp.w_i[a][l] = me.w[a];
                     inp.v_j[a][l] = vj[a];
                     inp.w_j[a][l] = wj[a];
-                    inp.w_hat_i[a][l] = hi_[a];
+                    inp.w_hat_i[a][l] = me.w_hat[a];
                     inp.w_hat_j[a][l] = hj[a];
                     inp.tangential_m[a][l] = t[a];
                 }
-                inp.radius_sum_m[l] = p.radius[i] + p.radius[j];
-                inp.radius_i_m[l] = p.radius[i];
-                inp.radius_j_m[l] = p.radius[j];
-                inp.mass_i_kg[l] = p.mass[i];
+                inp.radius_sum_m[l] = me.r + rj;
+                inp.radius_i_m[l] = me.r;
+                inp.radius_j_m[l] = rj;
+                inp.mass_i_kg[l] = me.m;
                 inp.mass_j_kg[l] = p.mass[j];
+                l += 1;
+                if l == LANES {
+                    hertz_lanes(&inp, rolling_torque, dt, &mut out);
+                    results.push(out);
+                    l = 0;
+                }
             }
-            for l in batch.len()..LANES {
-                inp.pad(l);
+        }
+        row_start.push(pairs.len() as u32);
+        if l > 0 {
+            for pad in l..LANES {
+                inp.pad(pad);
             }
             hertz_lanes(&inp, rolling_torque, dt, &mut out);
             results.push(out);
