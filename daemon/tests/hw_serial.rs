@@ -35,7 +35,9 @@ fn counters_in_capture(text: &str) -> Vec<i16> {
 
 #[test]
 fn serial_stream_200_hz_for_30_s_loses_no_frame() {
-    let mode = ClockMode::Faster(10.0);
+    // 4× real time, as in the stale test below: a host stall past the 2 rig-s stale limit
+    // (0.2 wall s at 10×, seen on the 2-core CI box) would be recorded as a gap
+    let mode = ClockMode::Faster(4.0);
     let rt = mode.runtime().unwrap();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("serial.jsonl");
@@ -45,7 +47,7 @@ fn serial_stream_200_hz_for_30_s_loses_no_frame() {
         let path = Arc::new(Mutex::new(pair.path.clone()));
         let log = Arc::new(Mutex::new(wt9011::Wt9011Log::default()));
         let program = wt9011::Wt9011Program {
-            time_scale: 10.0,
+            time_scale: 4.0,
             ..Default::default()
         };
         tokio::spawn(wt9011::run(pair.master, program, Arc::clone(&log)));
@@ -87,7 +89,9 @@ fn serial_stream_200_hz_for_30_s_loses_no_frame() {
 
 #[test]
 fn link_dropped_and_restored_reports_the_gap() {
-    let mode = ClockMode::Faster(10.0);
+    // 4× real time: a host stall past the stale limit would add a second gap (see above)
+    const SCALE: f64 = 4.0;
+    let mode = ClockMode::Faster(SCALE);
     let rt = mode.runtime().unwrap();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("drop.jsonl");
@@ -98,21 +102,21 @@ fn link_dropped_and_restored_reports_the_gap() {
         let harness_path = Arc::clone(&path);
         tokio::spawn(async move {
             let log = Arc::new(Mutex::new(wt9011::Wt9011Log::default()));
-            // 1000 frames at 10× (≈ 5 rig s at 200 Hz), then the link drops.
+            // 1000 frames (≈ 5 rig s at 200 Hz), then the link drops.
             let p1 = wt9011::Wt9011Program {
-                time_scale: 10.0,
+                time_scale: SCALE,
                 drop_after_frames: Some(1000),
                 ..Default::default()
             };
             wt9011::run(first.master, p1, Arc::clone(&log)).await;
             drop(first.slave_keepalive);
             // Down for 1 rig s, then a new port (as a re-plugged USB adapter would be).
-            tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+            tokio::time::sleep(std::time::Duration::from_secs_f64(1.0 / SCALE)).await;
             let second = pty::open().unwrap();
             *harness_path.lock().unwrap() = second.path.clone();
             let next = log.lock().unwrap().next_index;
             let p2 = wt9011::Wt9011Program {
-                time_scale: 10.0,
+                time_scale: SCALE,
                 first_index: next,
                 ..Default::default()
             };
