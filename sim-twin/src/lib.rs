@@ -10,7 +10,7 @@
 //! - [`bench`]: the LIGGGHTS peer benchmark case.
 //! - [`study`]: the study's set-up (factory, regions, hopper); [`validate`]: bulk validation cases.
 // one `unsafe` block in all: the call of the AVX2 build of the batched force pass, after the
-// run-time check that the processor has AVX2 (engine.rs, `LaneCtx::chunk_dispatch`)
+// run-time check that the processor has AVX2 (engine/force.rs, `LaneCtx::chunk_dispatch`)
 #![deny(unsafe_code)]
 
 pub mod bench;
