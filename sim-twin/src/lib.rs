@@ -7,7 +7,7 @@
 //! - [`geometry`]: walls (planes, boxes, cylinders, STL meshes) and their kinematic motion.
 //! - [`engine`]: the simulation: state, neighbour list, time loop, checks.
 //! - [`io`]: LAMMPS data files, VTK and CSV output, checkpoints.
-//! - [`bench`]: the LIGGGHTS peer benchmark case.
+//! - [`bench`](mod@bench): the LIGGGHTS peer benchmark case.
 //! - [`study`]: the study's set-up (factory, regions, hopper); [`validate`]: bulk validation cases.
 // one `unsafe` block in all: the call of the AVX2 build of the batched force pass, after the
 // run-time check that the processor has AVX2 (engine/force.rs, `LaneCtx::chunk_dispatch`)

@@ -4,7 +4,7 @@
 //! - [`machine`]: the pure state machine (states, events, commands, timestamped transitions).
 //! - [`driver`]: the loop that executes it against a [`bench::Bench`], committing each
 //!   transition to a [`driver::RunSink`] before its commands take effect.
-//! - [`bench`]: the port (balance, motors, capture, clock) and operator interfaces.
+//! - [`bench`](mod@bench): the port (balance, motors, capture, clock) and operator interfaces.
 //! - [`curve`]: the discharge-rate curve and its temporal CV.
 //! - [`measure`]: the run's excitation from the full analysis of its recorded capture.
 //! - [`rig_bench`]: the port over a `rig::Rig`'s devices (the `hw` simulated rig, hardware).
