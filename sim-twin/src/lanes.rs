@@ -14,6 +14,7 @@
 //! [`contact_force_split`]: crate::contact::contact_force_split
 
 use crate::material::PairCoeffs;
+use crate::math::{add, cross, dot, scale, sub};
 
 /// Contacts per batch.
 pub const LANES: usize = 4;
@@ -216,31 +217,6 @@ type F3 = [F; 3];
 fn ld(v: &Lane3) -> F3 {
     [F(v[0]), F(v[1]), F(v[2])]
 }
-#[inline(always)]
-fn add(a: F3, b: F3) -> F3 {
-    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
-}
-#[inline(always)]
-fn sub(a: F3, b: F3) -> F3 {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-#[inline(always)]
-fn scale(a: F3, s: F) -> F3 {
-    [a[0] * s, a[1] * s, a[2] * s]
-}
-#[inline(always)]
-fn dot(a: F3, b: F3) -> F {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-#[inline(always)]
-fn cross(a: F3, b: F3) -> F3 {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-
 /// Evaluate [`LANES`] pairs. `rolling_torque`: the constant directional torque is on (else no
 /// rolling friction). Writes nothing but `out`; the caller stores the springs of the lanes that
 /// are `touching` and not `redo`.
@@ -325,9 +301,7 @@ mod tests {
     use super::*;
     use crate::contact::{contact_force_split, ContactGeom, RollingModel};
     use crate::material::MaterialTable;
-    use crate::math::SplitMix64;
-
-    type V3 = [f64; 3];
+    use crate::math::{norm, norm2, unit, SplitMix64, V3};
 
     fn v(rng: &mut SplitMix64, s: f64) -> V3 {
         [0, 1, 2].map(|_| s * (2.0 * rng.next_f64() - 1.0))
@@ -352,7 +326,7 @@ mod tests {
                     let rj = 0.85e-3 * (0.7 + 0.6 * rng.next_f64());
                     let (mi, mj) = (4e-6 * ri / 0.85e-3, 4e-6 * rj / 0.85e-3);
                     let dir = v(&mut rng, 1.0);
-                    let len = (dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2]).sqrt();
+                    let len = norm(dir);
                     let dist = (ri + rj) * (1.0 - 0.01 * (2.0 * rng.next_f64() - 0.5));
                     let d = dir.map(|x| x / len * dist);
                     let (vi, wi, vj, wj) = (
@@ -361,10 +335,7 @@ mod tests {
                         v(&mut rng, 0.3),
                         v(&mut rng, 300.0),
                     );
-                    let hat = |w: V3| {
-                        let n = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
-                        w.map(|x| x * (1.0 / n))
-                    };
+                    let hat = |w: V3| unit(w).unwrap_or([0.0; 3]);
                     let spring_scale = 2e-6 * rng.next_f64();
                     let spring = v(&mut rng, spring_scale);
                     for a in 0..3 {
@@ -383,27 +354,13 @@ mod tests {
                     inp.mass_i_kg[l] = mi;
                     inp.mass_j_kg[l] = mj;
                     inp.set_coeffs(l, c);
-                    // the engine's scalar geometry
-                    let dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-                    let dist = dd.sqrt();
-                    let n = d.map(|x| x * (1.0 / dist));
+                    // the engine's scalar geometry (force.rs, `pair_geom`)
+                    let dist = norm2(d).sqrt();
+                    let n = scale(d, 1.0 / dist);
                     let delta = ri + rj - dist;
                     let (arm_i, arm_j) = (ri - 0.5 * delta, rj - 0.5 * delta);
-                    let cr = |w: V3, a: V3| {
-                        [
-                            w[1] * a[2] - w[2] * a[1],
-                            w[2] * a[0] - w[0] * a[2],
-                            w[0] * a[1] - w[1] * a[0],
-                        ]
-                    };
-                    let vci: V3 = {
-                        let t = cr(wi, n.map(|x| x * -arm_i));
-                        [vi[0] + t[0], vi[1] + t[1], vi[2] + t[2]]
-                    };
-                    let vcj: V3 = {
-                        let t = cr(wj, n.map(|x| x * arm_j));
-                        [vj[0] + t[0], vj[1] + t[1], vj[2] + t[2]]
-                    };
+                    let vci = add(vi, cross(wi, scale(n, -arm_i)));
+                    let vcj = add(vj, cross(wj, scale(n, arm_j)));
                     let g = ContactGeom {
                         n,
                         overlap_m: delta,
@@ -411,9 +368,9 @@ mod tests {
                         m_star_kg: mi * mj / (mi + mj),
                         arm_m: arm_i,
                         radius_m: ri,
-                        v_rel: [vci[0] - vcj[0], vci[1] - vcj[1], vci[2] - vcj[2]],
+                        v_rel: sub(vci, vcj),
                         omega_hat: hat(wi),
-                        omega_rel: [wi[0] - wj[0], wi[1] - wj[1], wi[2] - wj[2]],
+                        omega_rel: sub(wi, wj),
                         rolling_inertia: 0.0,
                         arm_other_m: arm_j,
                         radius_other_m: rj,
@@ -442,8 +399,7 @@ mod tests {
                     assert_eq!(at(&got.tangential_m), spring);
                     // on the Coulomb bound: |Ft| = μs Fn
                     let fn_n = out.normal_force_n;
-                    let ft = [0, 1, 2].map(|a| out.force[a] - n_mu.0[a] * fn_n);
-                    let ftn = ft.iter().map(|x| x * x).sum::<f64>().sqrt();
+                    let ftn = norm(sub(out.force, scale(n_mu.0, fn_n)));
                     let bound = n_mu.1 * fn_n.max(0.0);
                     sliding += usize::from((ftn - bound).abs() <= 1e-9 * bound);
                 }

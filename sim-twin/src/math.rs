@@ -1,26 +1,38 @@
-//! Small fixed-size vector helpers (`[f64; 3]`) used by the contact kernels.
+//! Small fixed-size vector helpers (`[f64; 3]`, and 3-vectors of lanes) used by the contact
+//! kernels.
 
 /// A 3-vector in metres, metres per second, newtons, … (units given by the field using it).
 pub type V3 = [f64; 3];
 
+/// What the vector helpers need of a component: `f64`, or the lane type of [`crate::lanes`]
+/// (so the batched kernel's vector arithmetic is this file's, not a copy of it).
+pub(crate) trait Scalar:
+    Copy + std::ops::Add<Output = Self> + std::ops::Sub<Output = Self> + std::ops::Mul<Output = Self>
+{
+}
+impl<T> Scalar for T where
+    T: Copy + std::ops::Add<Output = T> + std::ops::Sub<Output = T> + std::ops::Mul<Output = T>
+{
+}
+
 #[inline(always)]
-pub(crate) fn add(a: V3, b: V3) -> V3 {
+pub(crate) fn add<T: Scalar>(a: [T; 3], b: [T; 3]) -> [T; 3] {
     [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
 }
 #[inline(always)]
-pub(crate) fn sub(a: V3, b: V3) -> V3 {
+pub(crate) fn sub<T: Scalar>(a: [T; 3], b: [T; 3]) -> [T; 3] {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
 #[inline(always)]
-pub(crate) fn scale(a: V3, s: f64) -> V3 {
+pub(crate) fn scale<T: Scalar>(a: [T; 3], s: T) -> [T; 3] {
     [a[0] * s, a[1] * s, a[2] * s]
 }
 #[inline(always)]
-pub(crate) fn dot(a: V3, b: V3) -> f64 {
+pub(crate) fn dot<T: Scalar>(a: [T; 3], b: [T; 3]) -> T {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 #[inline(always)]
-pub(crate) fn cross(a: V3, b: V3) -> V3 {
+pub(crate) fn cross<T: Scalar>(a: [T; 3], b: [T; 3]) -> [T; 3] {
     [
         a[1] * b[2] - a[2] * b[1],
         a[2] * b[0] - a[0] * b[2],
