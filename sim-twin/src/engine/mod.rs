@@ -1773,10 +1773,7 @@ mod tests {
         }
         assert!(a.counters().rebuilds > 2, "the run should rebuild the list");
         assert_eq!(a.counters().rebuilds, b.counters().rebuilds);
-        assert_eq!(a.particles().position, b.particles().position);
-        assert_eq!(a.particles().velocity, b.particles().velocity);
-        assert_eq!(a.particles().omega, b.particles().omega);
-        assert_eq!(a.loads(), b.loads());
+        assert_same_state(&a, &b);
         assert_eq!(a.step_count(), 1500);
         assert_eq!(a.time_s(), b.time_s());
     }
@@ -1802,12 +1799,20 @@ mod tests {
             (walked_a as f64) < 0.9 * walked_b as f64,
             "the inner list should be shorter: {walked_a} vs {walked_b}"
         );
+        assert_same_state(&a, &b);
+    }
+
+    /// Every bit of two simulations' dynamic state: particles, loads, contact flags and
+    /// springs, wall histories.
+    fn assert_same_state(a: &Simulation, b: &Simulation) {
         assert_eq!(a.particles().position, b.particles().position);
         assert_eq!(a.particles().velocity, b.particles().velocity);
         assert_eq!(a.particles().omega, b.particles().omega);
         assert_eq!(a.loads(), b.loads());
         assert_eq!(a.on, b.on);
         assert_eq!(a.ht, b.ht);
+        assert_eq!(a.hr, b.hr);
+        assert_eq!(a.whist, b.whist);
     }
 
     /// The peer-like falling bed of `n` particles, thrown five times as fast, with every other
@@ -1847,13 +1852,7 @@ mod tests {
         let [a, rest @ ..] = &sims;
         assert!(a.counters().rebuilds > 2, "{:?}", a.counters());
         for b in rest {
-            assert_eq!(a.particles().position, b.particles().position);
-            assert_eq!(a.particles().velocity, b.particles().velocity);
-            assert_eq!(a.particles().omega, b.particles().omega);
-            assert_eq!(a.loads(), b.loads());
-            assert_eq!(a.on, b.on);
-            assert_eq!(a.ht, b.ht);
-            assert_eq!(a.whist, b.whist);
+            assert_same_state(a, b);
         }
     }
 
