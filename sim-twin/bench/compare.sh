@@ -1,12 +1,14 @@
 #!/usr/bin/env bash
-# Side-by-side throughput of rigd's DEM engine and LIGGGHTS 3.8.0 on the liggghts-peer case
-# (../shared/bench/liggghts-peer): same settled bed, materials, model, dt 3.76e-6 s, static bed
-# and column collapse, 1 and 2 threads/ranks, interleaved in one run so both see the same load.
+# Side-by-side throughput of rigd's DEM engine and LIGGGHTS 3.8.0 on the LIGGGHTS peer case:
+# same settled bed, materials, model, dt 3.76e-6 s, static bed and column collapse, 1 and 2
+# threads/ranks, interleaved in one run so both see the same load (docs/benchmarks.md).
 #
-#   sim-twin/bench/compare.sh [REPS]          (default 3)
+#   PEER_DIR=<liggghts-peer dir> sim-twin/bench/compare.sh [REPS]          (default 3)
 #
-# Needs: apt-get install -y liggghts openmpi-bin; cargo build --release -p rig-daemon.
-# Env: N=10000 STEPS=5000 FLOW=5000 RELAX=1000 PEER=<liggghts-peer dir> BED=<data file>
+# Needs: apt-get install -y liggghts openmpi-bin; cargo build --release -p rig-daemon; the peer
+# bench folder (run.sh, in.bench): PEER_DIR, default ../shared/bench/liggghts-peer beside the
+# repository.
+# Env: N=10000 STEPS=5000 FLOW=5000 RELAX=1000 PEER_DIR=<liggghts-peer dir> BED=<data file>
 #      RIGD=target/release/rigd WORK=/tmp/dempeer/run
 # Every run also prints its CPU efficiency cpu/(threads*wall): below ~0.9 the box was shared
 # and the figure is a lower bound. Output: one line per run, then min / median / max per key,
@@ -16,8 +18,8 @@ HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 ROOT="$(cd "$HERE/../.." && pwd)"
 REPS="${1:-3}"
 N="${N:-10000}"; STEPS="${STEPS:-5000}"; FLOW="${FLOW:-5000}"; RELAX="${RELAX:-1000}"
-PEER="${PEER:-$ROOT/../shared/bench/liggghts-peer}"
-[ -d "$PEER" ] || PEER=/work/shared/bench/liggghts-peer
+PEER_DIR="${PEER_DIR:-$ROOT/../shared/bench/liggghts-peer}"
+[ -f "$PEER_DIR/in.bench" ] || { echo "compare.sh: no LIGGGHTS peer bench at $PEER_DIR (no in.bench): set PEER_DIR to its folder" >&2; exit 1; }
 WORK="${WORK:-/tmp/dempeer/run}"
 BED="${BED:-$WORK/bed_$N.data}"
 RIGD="${RIGD:-$ROOT/target/release/rigd}"
@@ -27,7 +29,7 @@ command -v liggghts >/dev/null || { echo "liggghts not found: apt-get install -y
 [ -x "$RIGD" ] || { echo "$RIGD missing: cargo build --release -p rig-daemon" >&2; exit 1; }
 if [ ! -s "$BED" ]; then
   echo "# no bed at $BED: settling with the peer script (takes minutes)"
-  WORK="$WORK" NPS=1 REPS=1 bash "$PEER/run.sh" "$N" >/dev/null
+  WORK="$WORK" NPS=1 REPS=1 bash "$PEER_DIR/run.sh" "$N" >/dev/null
 fi
 RES="$WORK/compare_$(date -u +%Y%m%dT%H%M%SZ).txt"
 echo "# compare N=$N relax=$RELAX static=$STEPS flow=$FLOW reps=$REPS host=$(hostname) cores=$(nproc) load=$(cut -d' ' -f1-3 /proc/loadavg)"
@@ -37,7 +39,7 @@ for rep in $(seq 1 "$REPS"); do
     # LIGGGHTS
     LOG="$WORK/cmp_lig_np${T}_r${rep}.log"
     if [ "$T" = 1 ]; then L=(liggghts); else L=(mpirun -np 2 --bind-to core liggghts); fi
-    ( cd "$WORK" && /usr/bin/time -f "%e %U %S" -o "$LOG.time" "${L[@]}" -in "$PEER/in.bench" -var DIR "$PEER" -var N "$N" \
+    ( cd "$WORK" && /usr/bin/time -f "%e %U %S" -o "$LOG.time" "${L[@]}" -in "$PEER_DIR/in.bench" -var DIR "$PEER_DIR" -var N "$N" \
         -var DATA "$BED" -var RELAX "$RELAX" -var STEPS "$STEPS" -var FLOW "$FLOW" -var COH 0 -var CED 0 -log "$LOG" -screen /dev/null )
     ts=$(grep '^Loop time of' "$LOG" | sed -n 2p | awk '{print $4}'); tf=$(grep '^Loop time of' "$LOG" | sed -n 3p | awk '{print $4}')
     e=$(eff "$LOG.time" "$T")

@@ -12,14 +12,15 @@
 #
 #   sim-twin/bench/cpu_compare.sh [THREADS] [STEPS] [FLOW] [REPS]     (defaults 1 1000 1000 3)
 #
-# Needs what compare.sh needs (liggghts, openmpi-bin, target/release/rigd).
+# Needs what compare.sh needs (liggghts, openmpi-bin, target/release/rigd, PEER_DIR: the
+# LIGGGHTS peer bench folder, default ../shared/bench/liggghts-peer beside the repository).
 # Prints one line per repetition and the median ratio rigd/LIGGGHTS per phase.
 set -euo pipefail
 HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 ROOT="$(cd "$HERE/../.." && pwd)"
 T="${1:-1}"; S="${2:-1000}"; F="${3:-1000}"; REPS="${4:-3}"; R="${RELAX:-200}"; N="${N:-10000}"
-PEER="${PEER:-$ROOT/../shared/bench/liggghts-peer}"
-[ -d "$PEER" ] || PEER=/work/shared/bench/liggghts-peer
+PEER_DIR="${PEER_DIR:-$ROOT/../shared/bench/liggghts-peer}"
+[ -f "$PEER_DIR/in.bench" ] || { echo "cpu_compare.sh: no LIGGGHTS peer bench at $PEER_DIR (no in.bench): set PEER_DIR to its folder" >&2; exit 1; }
 BED="${BED:-/tmp/dempeer/run/bed_$N.data}"
 RIGD="${RIGD:-$ROOT/target/release/rigd}"
 W="$(mktemp -d /tmp/cpu_compare.XXXXXX)"
@@ -30,7 +31,7 @@ command -v liggghts >/dev/null || { echo "liggghts not found: apt-get install -y
 cpu() { awk '{print $2+$3}' "$1"; }
 lig() {
   if [ "$T" = 1 ]; then L=(liggghts); else L=(mpirun -np "$T" --bind-to core liggghts); fi
-  ( cd "$W" && /usr/bin/time -f "%e %U %S" -o "$W/l.time" "${L[@]}" -in "$PEER/in.bench" -var DIR "$PEER" -var N "$N" \
+  ( cd "$W" && /usr/bin/time -f "%e %U %S" -o "$W/l.time" "${L[@]}" -in "$PEER_DIR/in.bench" -var DIR "$PEER_DIR" -var N "$N" \
       -var DATA "$BED" -var RELAX "$R" -var STEPS "$1" -var FLOW "$2" -var COH 0 -var CED 0 -log "$W/l.log" -screen /dev/null )
   cpu "$W/l.time"; }
 rig() {
