@@ -10,7 +10,7 @@ use crate::error::SimError;
 use crate::geometry::Wall;
 use crate::io::LammpsData;
 use crate::material::MaterialTable;
-use crate::math::SplitMix64;
+use rig_config::rng::SplitMix64;
 
 /// Time step of the peer case, s (20 % of the urea Rayleigh step).
 pub const PEER_DT_S: f64 = 3.76e-6;
@@ -145,7 +145,7 @@ pub fn small_bed(n: usize, seed: u64) -> Result<Simulation, SimError> {
     let l = peer_side_m(n, r);
     let pitch = 2.2 * r;
     let per = ((l - 2.0 * r) / pitch).floor().max(1.0) as usize;
-    let mut rng = SplitMix64(seed);
+    let mut rng = SplitMix64::new(seed);
     let mut ps = Vec::with_capacity(n);
     let mut k = 0usize;
     while ps.len() < n {

@@ -2,15 +2,16 @@
 //! freely onto a plate; the angle from the stationary pile's profile) and the sliding plate
 //! (particles generated on a polypropylene plate, the plate tilted about its end hinge; the
 //! onset of sliding gives the critical angle). Defaults are the study's set-up and calibrated
-//! parameters (FACTS.md); the `ci` constructors are small, softer versions for tests.
+//! parameters (its Tables 1 and 9); the `ci` constructors are small, softer versions for tests.
 
 use crate::contact::RollingModel;
 use crate::engine::{LeavePolicy, ParticleInit, SimConfig, Simulation, TimeStep};
 use crate::error::{check_nonneg, SimError};
 use crate::geometry::{Motion, Rotation, Wall};
 use crate::material::{rayleigh_time_step_s, Interaction, Material, MaterialTable};
-use crate::math::{norm2, sub, SplitMix64};
+use crate::math::{norm2, sub};
 use crate::study::{Factory, Region};
+use rig_config::rng::SplitMix64;
 use rig_config::twin::TwinConfig;
 
 /// Materials: 0 = `particle` with shear modulus `g_pa`, 1 = `wall` with its G scaled by the
@@ -63,10 +64,6 @@ fn fixed_step(
     ))
 }
 
-fn sphere_mass_kg(particle: &Material, radius_m: f64) -> f64 {
-    particle.density_kg_per_m3 * 4.0 / 3.0 * std::f64::consts::PI * radius_m.powi(3)
-}
-
 fn mean_speed(sim: &Simulation) -> f64 {
     let p = sim.particles();
     let n = sim.active_count().max(1) as f64;
@@ -77,11 +74,10 @@ fn mean_speed(sim: &Simulation) -> f64 {
         / n
 }
 
-/// The angle-of-repose test.
+/// What the two calibration tests share: the spheres, the plate they land or rest on (the plane
+/// z = 0), and the contact model between them.
 #[derive(Debug, Clone, PartialEq)]
-pub struct ReposeSpec {
-    /// Particles poured (the study: 1000).
-    pub particles: usize,
+pub struct CalibrationModel {
     /// Particle radius, m (the study: 0.8475e-3).
     pub radius_m: f64,
     /// Particle material (the study's urea).
@@ -98,6 +94,66 @@ pub struct ReposeSpec {
     pub particle_wall: Interaction,
     /// Rolling-friction model.
     pub rolling: RollingModel,
+}
+
+impl CalibrationModel {
+    /// The study's spheres, plate and contact model with the materials and coefficients of a rig
+    /// file's `[twin]`.
+    pub fn from_twin(c: &TwinConfig) -> Self {
+        Self {
+            radius_m: c.particle_radius_m,
+            particle: Material::from_twin("urea", &c.particle),
+            wall: Material::from_twin("plate", &c.wall),
+            shear_modulus_pa: c.particle.shear_modulus_pa,
+            rayleigh_fraction: c.rayleigh_fraction,
+            particle_particle: c.particle_particle.into(),
+            particle_wall: c.particle_wall.into(),
+            rolling: RollingModel::ConstantTorque,
+        }
+    }
+
+    /// An empty simulation of the plate in the domain `lo`..`hi` at [`fixed_step`], particles
+    /// that leave the domain removed (the caller has checked the radius).
+    fn plate_simulation(&self, lo: [f64; 3], hi: [f64; 3]) -> Result<Simulation, SimError> {
+        let r = self.radius_m;
+        let mats = materials(
+            &self.particle,
+            &self.wall,
+            self.shear_modulus_pa,
+            self.particle_particle,
+            self.particle_wall,
+        )?;
+        let cfg = SimConfig {
+            time_step: fixed_step(
+                self.rayleigh_fraction,
+                r,
+                &self.particle,
+                self.shear_modulus_pa,
+            )?,
+            skin_m: 0.4 * r,
+            domain_lo: lo,
+            domain_hi: hi,
+            rolling: self.rolling,
+            on_leave: LeavePolicy::Remove,
+            ..SimConfig::default()
+        };
+        let walls = vec![Wall::plane("plate", [0.0; 3], [0.0, 0.0, 1.0], 1)?];
+        Simulation::new(cfg, mats, &[], walls)
+    }
+
+    /// Mass of one sphere, kg.
+    fn sphere_mass_kg(&self) -> f64 {
+        self.particle.density_kg_per_m3 * 4.0 / 3.0 * std::f64::consts::PI * self.radius_m.powi(3)
+    }
+}
+
+/// The angle-of-repose test.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReposeSpec {
+    /// Particles poured (the study: 1000).
+    pub particles: usize,
+    /// Spheres, plate and contact model.
+    pub model: CalibrationModel,
     /// Pour rate, particles/s.
     pub rate_per_s: f64,
     /// Height of the pouring region's floor above the plate, m (default 50 mm: the region must
@@ -123,14 +179,7 @@ impl ReposeSpec {
     pub fn from_twin(c: &TwinConfig) -> Self {
         Self {
             particles: 1000,
-            radius_m: c.particle_radius_m,
-            particle: Material::from_twin("urea", &c.particle),
-            wall: Material::from_twin("plate", &c.wall),
-            shear_modulus_pa: c.particle.shear_modulus_pa,
-            rayleigh_fraction: c.rayleigh_fraction,
-            particle_particle: c.particle_particle.into(),
-            particle_wall: c.particle_wall.into(),
-            rolling: RollingModel::ConstantTorque,
+            model: CalibrationModel::from_twin(c),
             rate_per_s: 2000.0,
             drop_height_m: 0.05,
             max_time_s: 3.0,
@@ -141,13 +190,14 @@ impl ReposeSpec {
 
     /// A small, softer version for tests (`particles` spheres, G = 5e6 Pa, poured 40 mm up).
     pub fn ci(particles: usize) -> Self {
-        Self {
+        let mut spec = Self {
             particles,
-            shear_modulus_pa: 5e6,
             drop_height_m: 0.04,
             max_time_s: 1.5,
             ..Self::default()
-        }
+        };
+        spec.model.shear_modulus_pa = 5e6;
+        spec
     }
 }
 
@@ -174,7 +224,7 @@ pub struct ReposeResult {
 
 /// Run the repose test.
 pub fn angle_of_repose(spec: &ReposeSpec) -> Result<ReposeResult, SimError> {
-    let r = spec.radius_m;
+    let r = spec.model.radius_m;
     check_nonneg("radius_m", r, true)?;
     check_nonneg("rate_per_s", spec.rate_per_s, true)?;
     if spec.particles < 50 {
@@ -183,31 +233,12 @@ pub fn angle_of_repose(spec: &ReposeSpec) -> Result<ReposeResult, SimError> {
             spec.particles
         )));
     }
-    let mats = materials(
-        &spec.particle,
-        &spec.wall,
-        spec.shear_modulus_pa,
-        spec.particle_particle,
-        spec.particle_wall,
-    )?;
     let span = 150.0 * r * (spec.particles as f64 / 1000.0).cbrt().max(0.5);
-    let cfg = SimConfig {
-        time_step: fixed_step(
-            spec.rayleigh_fraction,
-            r,
-            &spec.particle,
-            spec.shear_modulus_pa,
-        )?,
-        skin_m: 0.4 * r,
-        domain_lo: [-span, -span, -4.0 * r],
-        domain_hi: [span, span, spec.drop_height_m + 20.0 * r],
-        rolling: spec.rolling,
-        on_leave: LeavePolicy::Remove,
-        ..SimConfig::default()
-    };
-    let walls = vec![Wall::plane("plate", [0.0; 3], [0.0, 0.0, 1.0], 1)?];
-    let mut sim = Simulation::new(cfg, mats, &[], walls)?;
-    let m = sphere_mass_kg(&spec.particle, r);
+    let mut sim = spec.model.plate_simulation(
+        [-span, -span, -4.0 * r],
+        [span, span, spec.drop_height_m + 20.0 * r],
+    )?;
+    let m = spec.model.sphere_mass_kg();
     let w = 6.0 * r;
     let mut f = Factory::new(
         Region {
@@ -399,22 +430,8 @@ fn silhouette_angle(sim: &Simulation, r: f64) -> Result<f64, SimError> {
 pub struct SlidingSpec {
     /// Particles generated (the study: 50).
     pub particles: usize,
-    /// Particle radius, m.
-    pub radius_m: f64,
-    /// Particle material (the study's urea).
-    pub particle: Material,
-    /// Plate material (the study's polypropylene).
-    pub wall: Material,
-    /// Particle shear modulus used, Pa (the study: 2.8e7; the plate's is scaled alike).
-    pub shear_modulus_pa: f64,
-    /// Time step as a fraction of the Rayleigh step.
-    pub rayleigh_fraction: f64,
-    /// Urea–urea interaction.
-    pub particle_particle: Interaction,
-    /// Urea–plate (polypropylene) interaction.
-    pub particle_wall: Interaction,
-    /// Rolling-friction model.
-    pub rolling: RollingModel,
+    /// Spheres, plate and contact model.
+    pub model: CalibrationModel,
     /// Generation rate, particles/s (the study: 10).
     pub rate_per_s: f64,
     /// Tilt starts at, s (the study: 5).
@@ -449,14 +466,7 @@ impl SlidingSpec {
     pub fn from_twin(c: &TwinConfig) -> Self {
         Self {
             particles: 50,
-            radius_m: c.particle_radius_m,
-            particle: Material::from_twin("urea", &c.particle),
-            wall: Material::from_twin("plate", &c.wall),
-            shear_modulus_pa: c.particle.shear_modulus_pa,
-            rayleigh_fraction: c.rayleigh_fraction,
-            particle_particle: c.particle_particle.into(),
-            particle_wall: c.particle_wall.into(),
-            rolling: RollingModel::ConstantTorque,
+            model: CalibrationModel::from_twin(c),
             rate_per_s: 10.0,
             tilt_start_s: 5.0,
             tilt_rad_per_s: 1.0,
@@ -470,13 +480,14 @@ impl SlidingSpec {
 
     /// A small, softer, faster version for tests: 20 particles at 100/s, tilt from 0.4 s.
     pub fn ci() -> Self {
-        Self {
+        let mut spec = Self {
             particles: 20,
-            shear_modulus_pa: 1e6,
             rate_per_s: 100.0,
             tilt_start_s: 0.4,
             ..Self::default()
-        }
+        };
+        spec.model.shear_modulus_pa = 1e6;
+        spec
     }
 }
 
@@ -500,7 +511,7 @@ pub struct SlidingResult {
 /// Run the sliding test. The plate is the plane z = 0 with its hinge along the y axis; from
 /// `tilt_start_s` it turns about the hinge so that its far end (x > 0) rises.
 pub fn sliding_angle(spec: &SlidingSpec) -> Result<SlidingResult, SimError> {
-    let r = spec.radius_m;
+    let r = spec.model.radius_m;
     check_nonneg("radius_m", r, true)?;
     check_nonneg("rate_per_s", spec.rate_per_s, true)?;
     check_nonneg("tilt_rad_per_s", spec.tilt_rad_per_s, true)?;
@@ -517,35 +528,15 @@ pub fn sliding_angle(spec: &SlidingSpec) -> Result<SlidingResult, SimError> {
             spec.particles, spec.rate_per_s, spec.tilt_start_s
         )));
     }
-    let mats = materials(
-        &spec.particle,
-        &spec.wall,
-        spec.shear_modulus_pa,
-        spec.particle_particle,
-        spec.particle_wall,
-    )?;
     let xc = spec.hinge_distance_m;
     let span = xc + 0.05;
-    let cfg = SimConfig {
-        time_step: fixed_step(
-            spec.rayleigh_fraction,
-            r,
-            &spec.particle,
-            spec.shear_modulus_pa,
-        )?,
-        skin_m: 0.4 * r,
-        domain_lo: [-span, -0.05, -span],
-        domain_hi: [span, 0.05, span],
-        rolling: spec.rolling,
-        on_leave: LeavePolicy::Remove,
-        ..SimConfig::default()
-    };
-    let walls = vec![Wall::plane("plate", [0.0; 3], [0.0, 0.0, 1.0], 1)?];
-    let mut sim = Simulation::new(cfg, mats, &[], walls)?;
+    let mut sim = spec
+        .model
+        .plate_simulation([-span, -0.05, -span], [span, 0.05, span])?;
     // generation as EDEM's factory does it: particle k appears at t = k / rate (the first at
     // t = 0), at a random free spot of the region above the plate
     let w = 7.0 * r;
-    let mut rng = SplitMix64(spec.seed);
+    let mut rng = SplitMix64::new(spec.seed);
     let tilt_steps = (spec.tilt_start_s / sim.dt_s()).round() as u64;
     let mut created = 0usize;
     for _ in 0..tilt_steps {

@@ -366,19 +366,38 @@ mod tests {
     }
 
     #[test]
-    fn jkr_pull_out_at_cutoff_is_three_halves_pi_gamma_r() {
+    fn jkr_force_meets_its_closed_forms() {
+        // urea on urea at γ 0.3 J/m²: E* 4.667e7 Pa, R* = R/2 = 4.2375e-4 m. With
+        // u = a^{3/2} √(E*/(πγ)) / R*, F/(πγR*) = (4/3)u² − 4u: zero at u = 3 (a0³ = 9πγR*²/E*),
+        // its minimum −3 at u = 3/2 (a³ = 9πγR*²/(4E*)), and −3/2 at the smaller root of
+        // u² − 3u + 9/8 = 0, u = 3/2 − 3/(2√2) (EDEM's cut-off radius a_c)
+        let (r, e, g) = (4.2375e-4, 4.667e7, 0.3);
+        let pi = std::f64::consts::PI;
+        let radius = |u: f64| (u * u * pi * g * r * r / e).cbrt();
+        let f_per = |u: f64| jkr_force_n(radius(u), r, e, g) / (pi * g * r);
+        assert!(f_per(3.0).abs() < 1e-12, "{}", f_per(3.0));
+        assert!((f_per(1.5) + 3.0).abs() < 1e-12, "{}", f_per(1.5));
+        let u_c = 1.5 - 1.5 / std::f64::consts::SQRT_2;
+        assert!((f_per(u_c) + 1.5).abs() < 1e-12, "{}", f_per(u_c));
+        // no radius pulls harder than the minimum
+        for k in 1..600 {
+            let u = k as f64 * 0.01;
+            assert!(f_per(u) >= -3.0 - 1e-12, "u {u}: {}", f_per(u));
+        }
+        // the literature figure: F(a_c) ≈ −0.60 mN for urea at γ 0.3
+        let f_c = jkr_force_n(radius(u_c), r, e, g);
+        assert!((f_c / -0.60e-3 - 1.0).abs() < 0.02, "{f_c}");
+        // the material's cut-off radius is that a_c
         let mut t = crate::material::MaterialTable::study();
         let it = crate::material::Interaction {
-            surface_energy_j_per_m2: 0.3,
+            surface_energy_j_per_m2: g,
             ..crate::material::Interaction::urea_urea()
         };
         t.set_interaction(0, 0, it).unwrap();
         let c = t.coeffs(0, 0);
-        let r = 4.2375e-4;
-        let ac = c.jkr_cutoff_radius_m(r);
-        let f = jkr_force_n(ac, r, c.e_star_pa, 0.3);
-        let want = -1.5 * std::f64::consts::PI * 0.3 * r;
-        assert!((f / want - 1.0).abs() < 1e-6, "{f} vs {want}");
-        assert!((f / -0.60e-3 - 1.0).abs() < 0.02, "{f}");
+        assert!((c.e_star_pa / e - 1.0).abs() < 1e-3, "{}", c.e_star_pa);
+        let a_c = (u_c * u_c * pi * g * r * r / c.e_star_pa).cbrt();
+        let got = c.jkr_cutoff_radius_m(r);
+        assert!((got / a_c - 1.0).abs() < 1e-12, "{got} vs {a_c}");
     }
 }

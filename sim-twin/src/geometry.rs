@@ -864,7 +864,7 @@ mod tests {
             n: [0.0; 3],
             distance_m: 0.0,
         };
-        let mut rng = crate::math::SplitMix64(7);
+        let mut rng = rig_config::rng::SplitMix64::new(7);
         let (mut contacts, mut visited) = (0usize, 0usize);
         for k in 0..4000 {
             let p = [

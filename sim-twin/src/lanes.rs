@@ -301,7 +301,8 @@ mod tests {
     use super::*;
     use crate::contact::{contact_force_split, ContactGeom, RollingModel};
     use crate::material::MaterialTable;
-    use crate::math::{norm, norm2, unit, SplitMix64, V3};
+    use crate::math::{norm, norm2, unit, V3};
+    use rig_config::rng::SplitMix64;
 
     fn v(rng: &mut SplitMix64, s: f64) -> V3 {
         [0, 1, 2].map(|_| s * (2.0 * rng.next_f64() - 1.0))
@@ -314,7 +315,7 @@ mod tests {
         // kernel's bits, springs included
         let table = MaterialTable::study();
         let dt = 3.76e-6;
-        let mut rng = SplitMix64(7);
+        let mut rng = SplitMix64::new(7);
         let (mut touching, mut redo, mut sliding) = (0, 0, 0);
         for rolling in [RollingModel::ConstantTorque, RollingModel::None] {
             for _ in 0..2000 {

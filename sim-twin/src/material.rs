@@ -1,5 +1,5 @@
 //! Materials, per-pair interaction coefficients and the derived contact constants
-//! (E*, G*, β, …) of Hertz–Mindlin, exactly as FACTS.md's "DEM contact laws" gives them.
+//! (E*, G*, β, …) of Hertz–Mindlin, as EDEM defines them (the study's contact model).
 //!
 //! The defaults (the study's Table 1 materials and calibrated coefficients) come from
 //! rig-config's `[twin]` schema ([`rig_config::twin::TwinConfig`]); [`MaterialTable::from_twin`]

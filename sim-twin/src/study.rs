@@ -9,7 +9,8 @@ use crate::engine::{ParticleInit, Simulation};
 use crate::error::{check_nonneg, SimError};
 use crate::geometry::{Motion, Rotation, Sinusoid, TriMesh, Wall};
 use crate::io::{write_vtk, SignalTable};
-use crate::math::{norm, SplitMix64, V3};
+use crate::math::{norm, V3};
+use rig_config::rng::SplitMix64;
 
 /// An axis-aligned box region, m.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -111,7 +112,7 @@ impl Factory {
             velocity,
             seed,
             created_kg: 0.0,
-            rng: SplitMix64(seed),
+            rng: SplitMix64::new(seed),
         })
     }
     /// Mass created so far, kg.
@@ -511,8 +512,13 @@ mod tests {
 
     #[test]
     fn beverloo_matches_hand_value() {
+        // ρb 800 kg/m³, D 50 mm, d 1.695 mm, C 0.58, k 1.5, by hand:
+        // D − k d = 0.05 − 0.0025425 = 0.0474575 m; its 5/2 power = 0.0474575² × √0.0474575
+        // = 2.252214e-3 × 0.2178474 = 4.906391e-4; √9.81 = 3.132092;
+        // W = 0.58 × 800 × 3.132092 × 4.906391e-4 = 0.713041 kg/s
         let w = beverloo_kg_per_s(800.0, 0.05, 1.695e-3, 0.58, 1.5);
-        let want = 0.58 * 800.0 * 9.81f64.sqrt() * (0.05 - 1.5 * 1.695e-3f64).powf(2.5);
-        assert!((w - want).abs() < 1e-12 && w > 0.0);
+        assert!((w / 0.713041 - 1.0).abs() < 2e-6, "{w}");
+        // an orifice no wider than k d lets nothing through
+        assert_eq!(beverloo_kg_per_s(800.0, 2.0e-3, 1.695e-3, 0.58, 1.5), 0.0);
     }
 }

@@ -19,8 +19,9 @@ use crate::engine::{LeavePolicy, ParticleInit, SimConfig, Simulation, TimeStep};
 use crate::error::SimError;
 use crate::geometry::Wall;
 use crate::material::{Interaction, Material, MaterialTable};
-use crate::math::{norm2, SplitMix64};
+use crate::math::norm2;
 use crate::study::{beverloo_kg_per_s, floor_with_outlet};
+use rig_config::rng::SplitMix64;
 
 /// The scaled bin-discharge case.
 #[derive(Debug, Clone, PartialEq)]
@@ -173,7 +174,7 @@ pub fn bin_discharge(spec: &BinDischargeSpec, orifice_m: f64) -> Result<Discharg
     let pitch = 2.0 * r_max * 1.02;
     let n_xy = ((2.0 * half_w - 2.0 * r_max) / pitch).floor() as usize + 1;
     let n_z = ((spec.fill_height_d * d) / pitch).floor() as usize + 1;
-    let mut rng = SplitMix64(spec.seed);
+    let mut rng = SplitMix64::new(spec.seed);
     let mut init = Vec::with_capacity(n_xy * n_xy * n_z);
     for iz in 0..n_z {
         for iy in 0..n_xy {

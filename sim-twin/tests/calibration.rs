@@ -44,8 +44,8 @@ fn mean_pile(spec: &ReposeSpec) -> (f64, f64, f64) {
 fn repose_angle_in_band_and_grows_with_rolling_friction() {
     let (angle, radial, height) = mean_pile(&ReposeSpec::ci(1000));
     let mut low = ReposeSpec::ci(1000);
-    low.particle_particle.rolling_friction = 0.2;
-    low.particle_wall.rolling_friction = 0.1;
+    low.model.particle_particle.rolling_friction = 0.2;
+    low.model.particle_wall.rolling_friction = 0.1;
     let (low_angle, low_radial, low_height) = mean_pile(&low);
     eprintln!("calibrated {angle:.2}° ({radial:.2}° radial, {height:.5} m), low {low_angle:.2}° ({low_radial:.2}°, {low_height:.5} m)");
     assert!(
@@ -65,7 +65,7 @@ fn repose_angle_in_band_and_grows_with_rolling_friction() {
 fn sliding_angle_in_band_and_grows_with_static_friction() {
     let calibrated = sliding_angle(&SlidingSpec::ci()).unwrap();
     let mut low = SlidingSpec::ci();
-    low.particle_wall.static_friction = 0.1;
+    low.model.particle_wall.static_friction = 0.1;
     let low = sliding_angle(&low).unwrap();
     assert_eq!(calibrated.particles, 20, "{calibrated:?}");
     assert!(
@@ -88,7 +88,7 @@ fn calibration_specs_refuse_bad_input() {
     let e = sliding_angle(&s).unwrap_err().to_string();
     assert!(e.contains("tilt"), "{e}");
     let mut r = ReposeSpec::ci(300);
-    r.radius_m = f64::NAN;
+    r.model.radius_m = f64::NAN;
     assert!(angle_of_repose(&r).is_err());
     let r = ReposeSpec::ci(10);
     assert!(angle_of_repose(&r).unwrap_err().to_string().contains("50"));

@@ -310,37 +310,62 @@ fn jkr_pull_off_within_2_percent() {
         last_f = f;
         last_overlap = overlap;
     }
-    let c = MaterialTable::study();
-    let e_star = c.coeffs(0, 0).e_star_pa;
-    let cut = {
-        let mut t = MaterialTable::study();
-        t.set_interaction(0, 0, it(0.39, 0.3, 0.0, gamma)).unwrap();
-        t.coeffs(0, 0).jkr_cutoff_overlap_m(r_star)
+    // the references, the closed forms of JKR as EDEM implements it (Hertz–Mindlin with JKR):
+    // F(a) = −4√(πγE*) a^{3/2} + 4E*a³/(3R*), δ(a) = a²/R* − √(4πγa/E*)
+    let pi = std::f64::consts::PI;
+    let e_star = MaterialTable::study().coeffs(0, 0).e_star_pa;
+    let force = |a: f64| {
+        -4.0 * (pi * gamma * e_star).sqrt() * a.powf(1.5)
+            + 4.0 * e_star * a.powi(3) / (3.0 * r_star)
     };
+    let overlap_at = |a: f64| a * a / r_star - (4.0 * pi * gamma * a / e_star).sqrt();
+    // EDEM's cut-off a_c is where F = −3/2 πγR* below the curve's minimum: with
+    // u = a^{3/2} √(E*/(πγ)) / R*, F/(πγR*) = (4/3)u² − 4u = −3/2 has the smaller root
+    // u = 3/2 − 3/(2√2), so a_c³ = u² πγR*²/E*; the contact opens below δc = δ(a_c)
+    let u = 1.5 - 1.5 / std::f64::consts::SQRT_2;
+    let a_c = (u * u * pi * gamma * r_star * r_star / e_star).cbrt();
+    let cut = overlap_at(a_c);
+    // the literature figure for urea at γ 0.3: δc ≈ −0.66 µm
+    assert!((cut / -0.66e-6 - 1.0).abs() < 0.02, "cut-off {cut}");
     assert!(
         (last_overlap - cut).abs() < 2.0 * step,
         "released at {last_overlap}, cut-off {cut}"
     );
-    // stable-branch force at the cut-off overlap
-    let k = (4.0 * std::f64::consts::PI * gamma / e_star).sqrt();
-    let a_cut = sim_twin::contact::jkr_contact_radius_m(cut, r_star, k).unwrap();
-    let f_cut = sim_twin::contact::jkr_force_n(a_cut, r_star, e_star, gamma);
+    // up to the release the pair is on the stable branch (a above δ's minimum at
+    // a_t³ = πγR*²/(4E*), where dδ/da = 0): its radius at δc by bisection on [a_t, a0], with
+    // a0³ = 9πγR*²/E* the radius at zero force, where δ > 0 > δc
+    let (mut lo, mut hi) = (
+        (pi * gamma * r_star * r_star / (4.0 * e_star)).cbrt(),
+        (9.0 * pi * gamma * r_star * r_star / e_star).cbrt(),
+    );
+    assert!(overlap_at(lo) < cut && overlap_at(hi) > cut);
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if overlap_at(mid) < cut {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    let f_cut = force(0.5 * (lo + hi));
     assert!(
         (last_f / f_cut - 1.0).abs() < 0.02,
         "force at release {last_f} vs {f_cut}"
     );
-    let pi = std::f64::consts::PI;
-    // the largest tension the pair sustains: the curve's minimum, −3 π γ R* (load-controlled
-    // pull-off); the release force lies between EDEM's quoted F(a_c) = −1.5 π γ R* and −(5/3) π γ R*
+    // the largest tension the pair sustains: the curve's minimum (dF/da = 0 at
+    // a³ = 9πγR*²/(4E*)), −3 π γ R* (load-controlled pull-off); the release force lies between
+    // EDEM's quoted F(a_c) = −1.5 π γ R* and that minimum
     let pull_off = -3.0 * pi * gamma * r_star;
     assert!(
         (min_f / pull_off - 1.0).abs() < 0.02,
         "max tension {min_f} vs {pull_off}"
     );
-    eprintln!(
-        "release force / (π γ R*) = {}",
-        last_f / (pi * gamma * r_star)
+    let release = last_f / (pi * gamma * r_star);
+    assert!(
+        (-3.0..-1.5).contains(&release),
+        "release force {release} π γ R*"
     );
+    eprintln!("release force / (π γ R*) = {release}");
 }
 
 /// A sphere rolling on a PP plane from v0; returns (distance until it stops, its rest ω history).
@@ -475,7 +500,7 @@ fn energy_drift_below_1e_4_elastic_frictionless() {
     let t = table(it(1.0, 0.0, 0.0, 0.0), it(1.0, 0.0, 0.0, 0.0));
     let l = 8.0 * R;
     let mut ps = vec![];
-    let mut rng = sim_twin::math::SplitMix64(7);
+    let mut rng = rig_config::rng::SplitMix64::new(7);
     for ix in 0..2 {
         for iy in 0..2 {
             for iz in 0..2 {
@@ -642,18 +667,6 @@ fn on_threads<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
 }
 
 #[test]
-fn results_do_not_depend_on_thread_count() {
-    let run = |threads: usize| {
-        on_threads(threads, || {
-            let mut sim = sim_twin::bench::small_bed(300, 11).unwrap();
-            sim.run_steps(300).unwrap();
-            sim.particles().position.clone()
-        })
-    };
-    assert_eq!(run(1), run(2));
-}
-
-#[test]
 fn checkpoint_restart_is_bit_identical() {
     let mut a = sim_twin::bench::small_bed(200, 5).unwrap();
     a.run_steps(150).unwrap();
@@ -673,7 +686,7 @@ fn checkpoint_restart_is_bit_identical() {
 fn jostled_cloud() -> Simulation {
     let per = 14usize;
     let pitch = 2.02 * R;
-    let mut rng = sim_twin::math::SplitMix64(17);
+    let mut rng = rig_config::rng::SplitMix64::new(17);
     let mut ps = Vec::new();
     for k in 0..2500usize {
         let (ix, iy, iz) = (k % per, (k / per) % per, k / (per * per));

@@ -281,8 +281,8 @@ fn repose(a: ReposeArgs, cfg: &TwinConfig) -> Result<(), CliError> {
         particles: a.particles,
         ..ReposeSpec::from_twin(cfg)
     };
-    spec.shear_modulus_pa = pick(a.shear_modulus_pa, spec.shear_modulus_pa);
-    let pp = &mut spec.particle_particle;
+    spec.model.shear_modulus_pa = pick(a.shear_modulus_pa, spec.model.shear_modulus_pa);
+    let pp = &mut spec.model.particle_particle;
     pp.static_friction = pick(a.mu_s, pp.static_friction);
     pp.rolling_friction = pick(a.mu_r, pp.rolling_friction);
     pp.restitution = pick(a.restitution, pp.restitution);
@@ -293,10 +293,10 @@ fn repose(a: ReposeArgs, cfg: &TwinConfig) -> Result<(), CliError> {
     println!(
         "# rigd sim repose: {} particles, G {} Pa, urea-urea e {} mu_s {} mu_r {}; pile at rest after {:.3} s ({} steps)",
         r.particles,
-        spec.shear_modulus_pa,
-        spec.particle_particle.restitution,
-        spec.particle_particle.static_friction,
-        spec.particle_particle.rolling_friction,
+        spec.model.shear_modulus_pa,
+        spec.model.particle_particle.restitution,
+        spec.model.particle_particle.static_friction,
+        spec.model.particle_particle.rolling_friction,
         r.time_s,
         r.steps
     );
@@ -320,8 +320,8 @@ fn sliding(a: SlidingArgs, cfg: &TwinConfig) -> Result<(), CliError> {
         tilt_rad_per_s: a.tilt_rad_per_s,
         ..SlidingSpec::from_twin(cfg)
     };
-    spec.shear_modulus_pa = pick(a.shear_modulus_pa, spec.shear_modulus_pa);
-    let pw = &mut spec.particle_wall;
+    spec.model.shear_modulus_pa = pick(a.shear_modulus_pa, spec.model.shear_modulus_pa);
+    let pw = &mut spec.model.particle_wall;
     pw.static_friction = pick(a.wall_mu_s, pw.static_friction);
     pw.rolling_friction = pick(a.wall_mu_r, pw.rolling_friction);
     pw.restitution = pick(a.wall_restitution, pw.restitution);
@@ -335,9 +335,9 @@ fn sliding(a: SlidingArgs, cfg: &TwinConfig) -> Result<(), CliError> {
         a.rate_per_s,
         a.tilt_rad_per_s,
         a.tilt_start_s,
-        spec.particle_wall.restitution,
-        spec.particle_wall.static_friction,
-        spec.particle_wall.rolling_friction,
+        spec.model.particle_wall.restitution,
+        spec.model.particle_wall.static_friction,
+        spec.model.particle_wall.rolling_friction,
         r.time_s,
         r.steps
     );
@@ -583,8 +583,8 @@ mod tests {
         let cfg = TwinConfig::from_toml_str("[twin.particle_wall]\nstatic_friction = 0.1\n", "t")
             .unwrap();
         let spec = sim_twin::calibration::SlidingSpec::from_twin(&cfg);
-        assert_eq!(spec.particle_wall.static_friction, 0.1);
-        assert_eq!(spec.particle_wall.rolling_friction, 0.21);
+        assert_eq!(spec.model.particle_wall.static_friction, 0.1);
+        assert_eq!(spec.model.particle_wall.rolling_friction, 0.21);
         // the CLI reads the file and goes on to check the run
         let ok = write("ok", "[twin.particle_particle]\nrolling_friction = 0.2\n");
         let cli = Cli::try_parse_from([

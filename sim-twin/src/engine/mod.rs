@@ -1802,6 +1802,34 @@ mod tests {
         assert_same_state(&a, &b);
     }
 
+    #[test]
+    fn thread_count_does_not_change_a_bit() {
+        // 1500 particles: two force-pass chunks, so pairs across chunks go through the gather;
+        // in 4000 steps the bed lands on the floor (contacts close, slide and open, the lists
+        // rebuild, about one contact a particle at the end).
+        // One, two and four threads split the work differently, never the arithmetic.
+        let run = |threads: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| {
+                    let mut s = crate::bench::small_bed(1500, 11).unwrap();
+                    assert_eq!(rayon::current_num_threads(), threads);
+                    s.run_steps(4000).unwrap();
+                    s
+                })
+        };
+        let one = run(1);
+        assert!(one.particles().len().div_ceil(one.pair_chunk) >= 2);
+        assert!(one.counters().rebuilds > 2, "{:?}", one.counters());
+        assert!(one.mean_contacts() > 0.5, "{}", one.mean_contacts());
+        assert!(one.whist.iter().any(|h| h.tangential_m != [0.0; 3]));
+        for threads in [2, 4] {
+            assert_same_state(&one, &run(threads));
+        }
+    }
+
     /// Every bit of two simulations' dynamic state: particles, loads, contact flags and
     /// springs, wall histories.
     fn assert_same_state(a: &Simulation, b: &Simulation) {
