@@ -1,5 +1,6 @@
 //! Removal below an outlet and discharge through an orifice (issue 5's discharge checks).
 
+use crate::support::{urea_mass_kg, R, UREA_DENSITY_KG_PER_M3};
 use sim_twin::study::floor_with_outlet;
 use sim_twin::validate::{bin_discharge, BinDischargeSpec};
 use sim_twin::{LeavePolicy, MaterialTable, ParticleInit, SimConfig, Simulation, TimeStep, Wall};
@@ -8,7 +9,7 @@ use sim_twin::{LeavePolicy, MaterialTable, ParticleInit, SimConfig, Simulation, 
 /// once; particles over the solid floor stay.
 #[test]
 fn particles_through_outlet_are_removed_and_counted_once() {
-    let r = 0.8475e-3;
+    let r = R;
     let floor = floor_with_outlet(0.02, 0.02, 0.006, 48).unwrap();
     let walls = vec![Wall::mesh("floor", floor, 1)];
     // distinct radii so the mass sum identifies who was removed
@@ -34,7 +35,7 @@ fn particles_through_outlet_are_removed_and_counted_once() {
         ..SimConfig::default()
     };
     let mut sim = Simulation::new(cfg, MaterialTable::study(), &init, walls).unwrap();
-    let mass = |p: &ParticleInit| 1236.0 * 4.0 / 3.0 * std::f64::consts::PI * p.radius_m.powi(3);
+    let mass = |p: &ParticleInit| urea_mass_kg(p.radius_m);
     let want_kg: f64 = over_hole.iter().map(mass).sum();
     // nothing is removed before anything reaches the outlet
     sim.run_steps(1000).unwrap();
@@ -91,7 +92,7 @@ fn beverloo_fast_three_orifices_within_15_percent() {
             r.beverloo_kg_per_s,
             r.ratio()
         );
-        let phi = r.bulk_density_kg_per_m3 / 1236.0;
+        let phi = r.bulk_density_kg_per_m3 / UREA_DENSITY_KG_PER_M3;
         assert!((0.55..0.68).contains(&phi), "packing fraction {phi}: {r:?}");
         assert!((r.ratio() - 1.0).abs() < 0.15, "D/d {k}: {r:?}");
         assert!(r.discharged_kg > 0.45 * r.bed_mass_kg);

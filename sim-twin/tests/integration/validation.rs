@@ -1,12 +1,11 @@
 //! Validation of the contact laws against their analytical results (issue 5), each with its
 //! tolerance. All run in well under a second or two in the debug test profile.
 
+use crate::support::{on_threads, urea_mass_kg, R};
 use sim_twin::{
     Interaction, Material, MaterialTable, ParticleInit, RollingModel, SimConfig, SimError,
     Simulation, TimeStep, Wall,
 };
-
-const R: f64 = 0.8475e-3;
 
 fn table(it_pp: Interaction, it_pw: Interaction) -> MaterialTable {
     let mut t = MaterialTable::study();
@@ -372,7 +371,7 @@ fn jkr_pull_off_within_2_percent() {
 fn roll(model: RollingModel, v0: f64) -> (f64, Vec<f64>) {
     let mur = 0.21;
     let t = table(Interaction::urea_urea(), it(0.24, 0.57, mur, 0.0));
-    let m = 1236.0 * 4.0 / 3.0 * std::f64::consts::PI * R.powi(3);
+    let m = urea_mass_kg(R);
     let e_star = t.coeffs(0, 1).e_star_pa;
     let delta = (3.0 * m * 9.81 / (4.0 * e_star * R.sqrt())).powf(2.0 / 3.0);
     let p = ParticleInit {
@@ -655,15 +654,6 @@ fn bad_input_is_refused_clearly() {
         ),
         "{e}"
     );
-}
-
-/// Run `f` on a rayon pool of `threads` threads.
-fn on_threads<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .unwrap()
-        .install(f)
 }
 
 #[test]

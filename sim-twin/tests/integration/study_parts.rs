@@ -2,17 +2,12 @@
 //! (mass, mean speed, total contact force), the parametric hopper with its 6-flute 80 mm wheel,
 //! and bad input to the set-up.
 
+use crate::support::{urea_mass_kg, R};
 use sim_twin::geometry::Shape;
 use sim_twin::study::{fluted_wheel, hopper_walls, sample_region, Factory, HopperSpec, Region};
 use sim_twin::{
     MaterialTable, ParticleInit, SimConfig, SimError, Simulation, TimeStep, TriMesh, Wall,
 };
-
-const R: f64 = 0.8475e-3;
-
-fn mass(r: f64) -> f64 {
-    1236.0 * 4.0 / 3.0 * std::f64::consts::PI * r.powi(3)
-}
 
 /// The study's factory: 1.9 kg/s (0.95 kg in 0.5 s). Over the first 2 ms (~1 200 spheres) the
 /// created mass follows 1.9 kg/s × t within one sphere at every insertion, in the study's hopper.
@@ -37,7 +32,7 @@ fn factory_fills_at_the_study_rate() {
         hi: [hx - 0.01, hy - 0.01, 0.24],
     };
     let mut f = Factory::new(region, R, 0, 0.95, 1.9, [0.0, 0.0, -0.5], 1).unwrap();
-    let m = mass(R);
+    let m = urea_mass_kg(R);
     let mut checked = 0;
     for s in 0..540u64 {
         if s % 20 == 0 {
@@ -89,7 +84,7 @@ fn monitored_region_reports_mass_speed_and_contact_force() {
         hi: [R * 10.0, R * 10.0, 4.0 * R],
     };
     let s = sample_region(&sim, &around);
-    let m = mass(R);
+    let m = urea_mass_kg(R);
     assert_eq!(s.count, 9);
     assert!((s.mass_kg / (9.0 * m) - 1.0).abs() < 1e-12, "{s:?}");
     assert!(s.mean_speed_m_per_s < 1e-4, "{s:?}");
