@@ -1,13 +1,15 @@
-//! End-to-end: `rigd stats` on the study's bench data and on bad input, through the built binary.
+//! End-to-end: `rigd stats` on the study's bench data (this package's fixture, checked against
+//! the study's Tables 11–13) and on bad input, through the built binary.
 
 use std::path::PathBuf;
 
 use rig_e2e::rigd;
 use serde_json::Value;
 
+/// A data file of this package's `fixtures/stats`.
 fn fixture(name: &str) -> String {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../daemon/tests/fixtures/stats")
+        .join("fixtures/stats")
         .join(name)
         .display()
         .to_string()
@@ -67,20 +69,65 @@ fn human_report_shows_table_14_anova_levene_and_tukey() {
     assert_eq!(letter_of("no-vibration").as_deref(), Some("c"));
 }
 
+/// The study's Tables 11, 12 and 13: collected mass (g) of replicates 1–20 of each treatment.
+const STUDY_TABLES_11_TO_13: [(&str, [f64; 20]); 3] = [
+    (
+        "58.33Hz/1.2mm",
+        [
+            534.7, 561.9, 576.65, 581.2, 566.9, 575.2, 536.3, 573.5, 524.5, 574.4, 542.8, 572.5,
+            535.3, 586.5, 588.6, 590.1, 589.7, 569.8, 578.7, 576.9,
+        ],
+    ),
+    (
+        "29.17Hz/0.2mm",
+        [
+            475.2, 510.3, 482.5, 505.7, 468.9, 520.1, 478.3, 509.9, 472.8, 515.5, 485.5, 499.2,
+            466.5, 521.4, 489.9, 499.7, 472.2, 500.8, 481.1, 493.2,
+        ],
+    ),
+    (
+        "no-vibration",
+        [
+            492.3, 468.77, 429.13, 453.5, 473.2, 477.2, 483.2, 443.3, 424.3, 456.3, 468.2, 471.3,
+            466.5, 477.4, 428.3, 465.3, 457.9, 478.2, 488.6, 483.2,
+        ],
+    ),
+];
+
 #[test]
-fn fixture_is_the_shared_reference_when_present() {
-    // CI has ../shared beside the clone; a local checkout may not.
-    let shared = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../shared/reference/bench-discharge-masses.csv");
-    let Ok(reference) = std::fs::read(&shared) else {
-        eprintln!("{} not present; skipped", shared.display());
-        return;
-    };
-    let copy = std::fs::read(fixture("bench-discharge-masses.csv")).unwrap_or_default();
-    assert_eq!(copy, reference, "fixture differs from {}", shared.display());
-    let a = rigd(&["stats", &shared.display().to_string(), "--json"]);
+fn fixture_is_the_studys_tables_11_to_13() {
+    let text = std::fs::read_to_string(fixture("bench-discharge-masses.csv"))
+        .unwrap_or_else(|e| panic!("bench-discharge-masses.csv: {e}"));
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("treatment,replicate,mass_g"));
+    let rows: Vec<(String, u32, f64)> = lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            assert_eq!(f.len(), 3, "{l}");
+            let n = f[1].parse().unwrap_or_else(|e| panic!("{l}: {e}"));
+            let m = f[2].parse().unwrap_or_else(|e| panic!("{l}: {e}"));
+            (f[0].to_string(), n, m)
+        })
+        .collect();
+    let want: Vec<(String, u32, f64)> = STUDY_TABLES_11_TO_13
+        .iter()
+        .flat_map(|(t, masses)| {
+            masses
+                .iter()
+                .zip(1..)
+                .map(move |(&m, n)| (t.to_string(), n, m))
+        })
+        .collect();
+    assert_eq!(rows, want);
+    // and the tables typed here give the fixture's report, bit for bit
+    let mut csv = String::from("treatment,replicate,mass_g\n");
+    for (t, n, m) in &want {
+        csv.push_str(&format!("{t},{n},{m}\n"));
+    }
+    let typed = scratch("tables-11-13.csv", &csv);
+    let a = rigd(&["stats", &typed, "--json"]);
     let b = rigd(&["stats", &fixture("bench-discharge-masses.csv"), "--json"]);
-    assert!(a.status.success() && b.status.success());
+    assert!(a.status.success() && b.status.success(), "{}", stderr(&a));
     assert_eq!(stdout(&a), stdout(&b));
 }
 
