@@ -115,7 +115,12 @@ fn bad_device_config_names_the_device() {
     );
     std::fs::write(&cfg, "[devices.motor]\nbackend = \"rpi-pwm\"\npin = 18\n").unwrap();
     let o = rigd(&["devices", "--config", cfg.to_str().unwrap(), "--probe"]);
-    if !std::path::Path::new("/sys/firmware/devicetree/base/model").exists() {
+    if std::path::Path::new("/sys/firmware/devicetree/base/model").exists() {
+        // perhaps a Pi, where the probe may find the PWM: nothing to assert here
+        let why = "the off-a-Pi probe error needs a machine without a device tree";
+        assert!(std::env::var_os("CI").is_none(), "CI is set but {why}");
+        eprintln!("SKIPPED the rpi-pwm probe check: {why}");
+    } else {
         assert!(!o.status.success());
         let e = String::from_utf8_lossy(&o.stderr);
         assert!(
