@@ -4,7 +4,8 @@
 //! Not cryptographic; reproducible for a seed on every platform. The sequence of
 //! [`SplitMix64::next_u64`] from [`SplitMix64::new`], and [`SplitMix64::below`] and
 //! [`SplitMix64::shuffle`] built on it, are part of the campaign format: a stored seed gives the
-//! same run order in every version of rigd (a test pins it).
+//! same run order in every version of rigd (a test pins it). [`SplitMix64::uniform`] (the top
+//! 53 bits over 2⁵³) is fixed too: sim-twin's seeded beds and factories draw from it.
 
 /// SplitMix64 generator with uniform, integer, normal and exponential draws.
 #[derive(Debug, Clone)]
@@ -100,6 +101,11 @@ mod tests {
         assert_eq!(r.next_u64(), 0xE220_A839_7B1D_CDAF);
         assert_eq!(r.next_u64(), 0x6E78_9E6A_A1B9_65F4);
         assert_eq!(r.next_u64(), 0x06C4_5D18_8009_454F);
+        // uniform: the top 53 bits of the same values, over 2^53 (exact in f64)
+        let mut r = SplitMix64::new(0);
+        let top = |x: u64| (x >> 11) as f64 * 2f64.powi(-53);
+        assert_eq!(r.uniform(), top(0xE220_A839_7B1D_CDAF));
+        assert_eq!(r.next_f64(), top(0x6E78_9E6A_A1B9_65F4));
     }
 
     #[test]
