@@ -246,34 +246,23 @@ fn parse_number(cell: &str, decimal_comma: bool) -> Option<f64> {
     s.parse::<f64>().ok().filter(|x| x.is_finite())
 }
 
-/// Days since 1970-01-01 of a proleptic Gregorian date.
-fn days_from_civil(y: i64, m: i64, d: i64) -> i64 {
-    let y = if m <= 2 { y - 1 } else { y };
-    let era = y.div_euclid(400);
-    let yoe = y - era * 400;
-    let mp = (m + 9) % 12;
-    let doy = (153 * mp + 2) / 5 + d - 1;
-    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
-    era * 146_097 + doe - 719_468
-}
-
+/// A date (`Y-M-D`, `Y/M/D`, `D-M-Y` or `D/M/Y`, four-digit year) as days since 1970-01-01 of
+/// the proleptic Gregorian calendar; `None` unless it is a real date.
 fn parse_date(token: &str) -> Option<i64> {
     let parts: Vec<&str> = token.split(['-', '/']).collect();
     if parts.len() != 3 {
         return None;
     }
-    let n: Vec<i64> = parts
-        .iter()
-        .map(|p| p.parse::<i64>().ok())
-        .collect::<Option<_>>()?;
     let (y, m, d) = if parts[0].len() == 4 {
-        (n[0], n[1], n[2])
+        (parts[0], parts[1], parts[2])
     } else if parts[2].len() == 4 {
-        (n[2], n[1], n[0])
+        (parts[2], parts[1], parts[0])
     } else {
         return None;
     };
-    ((1..=12).contains(&m) && (1..=31).contains(&d)).then(|| days_from_civil(y, m, d))
+    let date = jiff::civil::Date::new(y.parse().ok()?, m.parse().ok()?, d.parse().ok()?).ok()?;
+    let since_epoch = date.duration_since(jiff::civil::date(1970, 1, 1));
+    Some(since_epoch.as_secs().div_euclid(86_400))
 }
 
 /// `H:M:S`, `H:M:S.fff`, `H:M:S,fff` or `H:M:S:fff` (milliseconds) to seconds of the day.
@@ -716,8 +705,15 @@ mod tests {
         assert_eq!(parse_time_of_day("16:44:16"), Some(60256.0));
         assert_eq!(parse_time_of_day("16:44"), None);
         assert_eq!(parse_time_of_day("25:00:00"), None);
-        assert_eq!(days_from_civil(1970, 1, 1), 0);
-        assert_eq!(days_from_civil(2024, 3, 19), 19_801);
+        // Days since the epoch: 2024-03-19 is 54 years (13 leap days: 1972..=2020) and
+        // 31 + 29 + 18 days after 1970-01-01.
+        assert_eq!(parse_date("1970-1-1"), Some(0));
+        assert_eq!(parse_date("2024-3-19"), Some(54 * 365 + 13 + 31 + 29 + 18));
+        assert_eq!(parse_date("19/03/2024"), Some(19_801));
+        assert_eq!(parse_date("1969-12-31"), Some(-1));
+        assert_eq!(parse_date("2024-02-30"), None);
+        assert_eq!(parse_date("2023-02-29"), None);
+        assert_eq!(parse_date("24-3-19"), None);
         let (t, dated) = parse_time("2024-3-19 16:44:16:689", false, 1.0).unwrap();
         assert!(dated);
         assert!((t - (19_801.0 * 86_400.0 + 60_256.689)).abs() < 1e-6);

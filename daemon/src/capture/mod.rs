@@ -35,16 +35,13 @@ pub use rig::{
 };
 
 /// The capture formats rigd reads.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Format {
     /// `rig-capture/1` JSON Lines: a header object, then one object per received chunk.
-    #[value(name = "rig-capture")]
     RigCapture,
     /// The raw bytes of the sensor stream, as received; no host times.
-    #[value(name = "raw")]
     Raw,
     /// The CSV (or tab-separated text) WitMotion's PC software exports.
-    #[value(name = "witmotion-csv")]
     WitmotionCsv,
 }
 

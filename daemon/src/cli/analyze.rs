@@ -22,7 +22,7 @@ pub struct Args {
     pub json: bool,
     /// Read the capture as this format instead of detecting it.
     #[arg(long, value_enum)]
-    pub format: Option<Format>,
+    pub format: Option<FormatArg>,
     /// The sensor's nominal sample rate, Hz (needed for raw captures and CSVs without times;
     /// overrides a rig-capture header's rate_hz).
     #[arg(long, value_name = "HZ", allow_negative_numbers = true)]
@@ -31,6 +31,30 @@ pub struct Args {
     /// (raw, CSV); overrides a rig-capture header's bandwidth_hz.
     #[arg(long, value_name = "HZ", allow_negative_numbers = true)]
     pub bandwidth: Option<f64>,
+}
+
+/// The formats `--format` names (the command line's words for [`Format`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum FormatArg {
+    /// `rig-capture/1` JSON Lines: a header object, then one object per received chunk.
+    #[value(name = "rig-capture")]
+    RigCapture,
+    /// The raw bytes of the sensor stream, as received; no host times.
+    #[value(name = "raw")]
+    Raw,
+    /// The CSV (or tab-separated text) WitMotion's PC software exports.
+    #[value(name = "witmotion-csv")]
+    WitmotionCsv,
+}
+
+impl From<FormatArg> for Format {
+    fn from(f: FormatArg) -> Self {
+        match f {
+            FormatArg::RigCapture => Format::RigCapture,
+            FormatArg::Raw => Format::Raw,
+            FormatArg::WitmotionCsv => Format::WitmotionCsv,
+        }
+    }
 }
 
 /// Run `rigd analyze`.
@@ -43,7 +67,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
 /// What `rigd analyze` prints, built without printing (for tests and embedding).
 pub fn analyze_to_string(args: &Args) -> Result<String, CliError> {
     let options = ReadOptions {
-        format: args.format,
+        format: args.format.map(Format::from),
         rate_hz: args.rate,
     };
     let from_stdin = args.capture.as_os_str() == "-";
