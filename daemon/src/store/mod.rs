@@ -44,6 +44,7 @@ pub use runs::{
     RunStart, RunSummary, StoreRunSink, StoredRatePoint, StoredReading, StoredTransition,
 };
 
+use crate::clock::unix_now_s as now_unix_s;
 use error::{map_err, TxError};
 use rusqlite::{Connection, OpenFlags, OptionalExtension};
 use std::path::{Path, PathBuf};
@@ -362,8 +363,6 @@ fn select<T: FromRow>(rest: &str) -> String {
 
 /// Runs that count: completed and not flagged (a condition on the runs alias `r`).
 const VALID: &str = "r.status = 'completed' AND r.flagged = 0";
-
-use crate::clock::unix_now_s as now_unix_s;
 
 /// Builders shared by the store's tests (and the export command's): a fresh database in a
 /// temporary folder, a small campaign stored in it, runs of it.
