@@ -4,7 +4,7 @@
 //! - [`LineSplitter`]: a streaming CR/LF line splitter with a fixed-capacity buffer (no
 //!   allocation); lines longer than the buffer are discarded and counted.
 //! - [`parse_mt_sics`], [`parse_and`] and [`parse_line`] (either dialect, detected): one reply
-//!   line into a typed [`BalanceReply`]: a [`BalanceReading`] (value, unit, stable or not) or a
+//!   line into a typed [`BalanceReply`]: a [`Weight`] (value, unit, stable or not) or a
 //!   [`BalanceStatus`] (overload, underload, not executable, error kind).
 //! - [`MtSicsCommand`] and [`AndCommand`]: the commands rigd sends, with their bytes, and parsers
 //!   for emulators; [`write_mt_sics`] and [`write_and`] format replies the way the balances do.
@@ -263,7 +263,7 @@ impl Unit {
 
 /// A weight (or count) the balance reported.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct BalanceReading {
+pub struct Weight {
     /// The value as sent, in `unit` (always finite).
     pub value: f64,
     /// The unit.
@@ -274,7 +274,7 @@ pub struct BalanceReading {
     pub decimals: u8,
 }
 
-impl BalanceReading {
+impl Weight {
     /// The value in grams, for mass units.
     pub fn grams(&self) -> Option<f64> {
         self.unit.grams_per_unit().map(|k| self.value * k)
@@ -368,9 +368,9 @@ pub enum BalanceStatus {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum BalanceReply {
     /// A weight or count (MT-SICS `S S`/`S D`, A&D `ST`/`US`/`QT`).
-    Reading(BalanceReading),
+    Reading(Weight),
     /// MT-SICS `T S <value>`: tare done; the value is the tare weight now stored.
-    Tared(BalanceReading),
+    Tared(Weight),
     /// MT-SICS `Z A`: zero done.
     Zeroed,
     /// MT-SICS `I4 A "<serial>"`: the answer to `@` (reset), with the serial number.
@@ -391,7 +391,7 @@ pub enum BalanceReply {
 
 impl BalanceReply {
     /// The reading, if this reply carries a weight (not a tare).
-    pub fn reading(&self) -> Option<&BalanceReading> {
+    pub fn reading(&self) -> Option<&Weight> {
         match self {
             BalanceReply::Reading(r) => Some(r),
             _ => None,
@@ -601,7 +601,7 @@ pub fn parse_mt_sics(line: &[u8]) -> Result<BalanceReply, BalanceParseError> {
             let unit_col = col(fields.column());
             let unit_text = fields.next().map_or("", |(_, u)| u);
             let unit = unit_field(unit_text, unit_col)?;
-            let reading = BalanceReading {
+            let reading = Weight {
                 value,
                 unit,
                 stable,
@@ -704,7 +704,7 @@ pub fn parse_and(line: &[u8]) -> Result<BalanceReply, BalanceParseError> {
         return Err(BalanceParseError::TrailingText { column: unit_col });
     }
     let unit = unit_field(unit_text, unit_col)?;
-    Ok(BalanceReply::Reading(BalanceReading {
+    Ok(BalanceReply::Reading(Weight {
         value,
         unit,
         stable,
@@ -931,7 +931,7 @@ fn write_with(
     Ok(w.len)
 }
 
-fn check_finite(r: &BalanceReading) -> Result<(), BalanceEncodeError> {
+fn check_finite(r: &Weight) -> Result<(), BalanceEncodeError> {
     if r.value.is_finite() {
         Ok(())
     } else {
@@ -949,7 +949,7 @@ pub fn write_mt_sics(reply: &BalanceReply, out: &mut [u8]) -> Result<usize, Bala
         Answers::Tare => "T",
         Answers::Other => "S",
     };
-    let d = |r: &BalanceReading| usize::from(r.decimals);
+    let d = |r: &Weight| usize::from(r.decimals);
     match reply {
         BalanceReply::Reading(r) | BalanceReply::Tared(r) => {
             check_finite(r)?;
@@ -1057,7 +1057,7 @@ impl<const N: usize> LineSplitter<N> {
 mod tests {
     use super::*;
 
-    fn reading(reply: Result<BalanceReply, BalanceParseError>) -> BalanceReading {
+    fn reading(reply: Result<BalanceReply, BalanceParseError>) -> Weight {
         match reply {
             Ok(BalanceReply::Reading(r)) => r,
             other => panic!("expected a reading, got {other:?}"),
@@ -1256,7 +1256,7 @@ mod tests {
     #[test]
     fn writers_match_the_documented_lines() {
         let mut buf = [0u8; 64];
-        let r = BalanceReading {
+        let r = Weight {
             value: 100.0,
             unit: Unit::Gram,
             stable: true,
@@ -1264,10 +1264,10 @@ mod tests {
         };
         let n = write_mt_sics(&BalanceReply::Reading(r), &mut buf).unwrap();
         assert_eq!(&buf[..n], b"S S     100.00 g\r\n");
-        let a = BalanceReading { value: 123.45, ..r };
+        let a = Weight { value: 123.45, ..r };
         let n = write_and(&BalanceReply::Reading(a), &mut buf).unwrap();
         assert_eq!(&buf[..n], b"ST,+00123.45  g\r\n");
-        let neg = BalanceReading {
+        let neg = Weight {
             value: -1.5,
             unit: Unit::Kilogram,
             stable: false,
@@ -1282,7 +1282,7 @@ mod tests {
             write_mt_sics(&BalanceReply::Reading(r), &mut tiny),
             Err(BalanceEncodeError::BufferTooSmall { capacity: 4 })
         );
-        let nan = BalanceReading {
+        let nan = Weight {
             value: f64::NAN,
             ..r
         };

@@ -10,6 +10,9 @@
 //!   ([`witmotion::command`]).
 //! - [`balance`]: Mettler Toledo MT-SICS and A&D balance replies and commands, and a bounded
 //!   CR/LF line splitter.
+//! - [`hx711`]: the HX711 load-cell ADC's bit-level protocol as SPI bit streams.
+//! - [`environment`]: the lab's temperature and humidity sensors: Vaisala HMP/HMT `SEND` lines
+//!   ([`environment::vaisala`]) and the Sensirion SHT4x's I2C frames ([`environment::sht4x`]).
 //! - [`mcu`]: the versioned rigd ↔ bench-MCU message set (motor PWM, load-cell ADC, heartbeat
 //!   watchdog), framed as postcard + CRC-16 + COBS.
 #![no_std]
@@ -20,5 +23,7 @@
 extern crate alloc;
 
 pub mod balance;
+pub mod environment;
+pub mod hx711;
 pub mod mcu;
 pub mod witmotion;

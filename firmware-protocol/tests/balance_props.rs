@@ -2,7 +2,7 @@
 
 use firmware_protocol::balance::{
     parse_and, parse_line, parse_mt_sics, write_and, write_mt_sics, Answers, BalanceErrorKind,
-    BalanceReading, BalanceReply, BalanceStatus, LineSplitter, Unit,
+    BalanceReply, BalanceStatus, LineSplitter, Unit, Weight,
 };
 use proptest::prelude::*;
 
@@ -42,14 +42,14 @@ fn arb_unit() -> impl Strategy<Value = Unit> {
 }
 
 /// Readings whose value is exactly representable in `decimals` digits.
-fn arb_reading() -> impl Strategy<Value = BalanceReading> {
+fn arb_reading() -> impl Strategy<Value = Weight> {
     (
         -99_999_999i64..=99_999_999,
         0u8..=4,
         arb_unit(),
         any::<bool>(),
     )
-        .prop_map(|(counts, decimals, unit, stable)| BalanceReading {
+        .prop_map(|(counts, decimals, unit, stable)| Weight {
             value: counts as f64 / 10f64.powi(i32::from(decimals)),
             unit,
             stable,
@@ -127,7 +127,7 @@ fn reply_like_and() -> impl Strategy<Value = String> {
 }
 
 /// Treat -0.0 and 0.0 alike (a zero count has no sign on the wire).
-fn same(a: &BalanceReading, b: &BalanceReading) -> bool {
+fn same(a: &Weight, b: &Weight) -> bool {
     a.value == b.value && a.unit == b.unit && a.stable == b.stable && a.decimals == b.decimals
 }
 

@@ -472,7 +472,7 @@ impl SimBalance {
         let mass_g = ((s.tray_g - s.tare_g) * 100.0).round() / 100.0;
         let stable = s.t_s - s.last_mass_in_s >= 1.0;
         // The reply an MT-SICS balance would give, as its codec writes it.
-        let reply = BalanceReply::Reading(firmware_protocol::balance::BalanceReading {
+        let reply = BalanceReply::Reading(firmware_protocol::balance::Weight {
             value: mass_g,
             unit: Unit::Gram,
             stable,
