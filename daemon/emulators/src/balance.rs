@@ -6,7 +6,7 @@
 //! (and the driver) read.
 
 use firmware_protocol::balance::{
-    write_and, write_mt_sics, AndCommand, Answers, BalanceErrorKind, BalanceReading, BalanceReply,
+    write_and, write_mt_sics, AndCommand, Answers, BalanceErrorKind, Weight, BalanceReply,
     BalanceStatus, Dialect, LineSplitter, MtSicsCommand, ShortText, Unit,
 };
 use std::sync::{Arc, Mutex};
@@ -48,8 +48,8 @@ impl Default for BalanceState {
     }
 }
 
-fn grams(value_g: f64, stable: bool) -> BalanceReading {
-    BalanceReading {
+fn grams(value_g: f64, stable: bool) -> Weight {
+    Weight {
         value: value_g,
         unit: Unit::Gram,
         stable,

@@ -1,6 +1,7 @@
-//! An emulated HX711 chip behind the driver's [`Hx711Bus`]: it follows PD_SCK bit by bit (one
-//! bit per microsecond, as the SPI bus clocks it) and drives DOUT as the datasheet says, so the
-//! tests run the real driver's patterns and decoding against it.
+//! An emulated HX711 chip as the embedded-hal [`SpiBus`] its driver clocks it on (MOSI on
+//! PD_SCK, MISO on DOUT): it follows PD_SCK bit by bit (one bit per microsecond, as the SPI bus
+//! clocks it) and drives DOUT as the datasheet says, so the tests run the real driver's
+//! patterns and decoding (`firmware_protocol::hx711`) against it.
 //!
 //! Modelled: free-running conversions at `rate_sps` (DOUT low when one is ready), 24 data bits
 //! MSB first on the rising edges, the 25th–27th pulse choosing the next conversion's channel and
@@ -9,9 +10,9 @@
 //! 60 µs and the reset (channel A, gain 128, first conversion after `settling_s`) when it goes
 //! low again, PD_SCK low between transfers. Faults to inject: DOUT stuck low or high.
 
-use crate::clock::Clock;
-use crate::devices::hx711::{Gain, Hx711Bus};
-use crate::rng::SplitMix64;
+use crate::SplitMix64;
+use embedded_hal::spi::{ErrorKind, ErrorType, SpiBus};
+use firmware_protocol::hx711::Gain;
 use std::sync::{Arc, Mutex};
 
 /// The chip's state; change the inputs while a driver reads it.
@@ -127,11 +128,9 @@ impl Wire {
         }
         if self.pulses >= 25 {
             s.reads += 1;
-            s.gain = match self.pulses {
-                25 => Gain::A128,
-                26 => Gain::B32,
-                27 => Gain::A64,
-                _ => {
+            s.gain = match Gain::from_pulses(self.pulses) {
+                Some(g) => g,
+                None => {
                     s.overclocked_reads += 1;
                     s.gain
                 }
@@ -193,24 +192,44 @@ impl Wire {
     }
 }
 
+/// The time source of the chip's conversion cycle, s (the test's rig clock).
+pub type Now = Box<dyn Fn() -> f64 + Send>;
+
 /// The emulated chip: give it to the driver as its bus, keep [`Hx711Chip::state`] to program it.
-#[derive(Debug)]
 pub struct Hx711Chip {
     state: Arc<Mutex<ChipState>>,
     wire: Wire,
-    clock: Clock,
+    now_s: Now,
+}
+
+impl std::fmt::Debug for Hx711Chip {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Hx711Chip")
+            .field("wire", &self.wire)
+            .finish_non_exhaustive()
+    }
+}
+
+/// The chip's state lock was poisoned by a panic in the test.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Poisoned;
+
+impl embedded_hal::spi::Error for Poisoned {
+    fn kind(&self) -> ErrorKind {
+        ErrorKind::Other
+    }
 }
 
 impl Hx711Chip {
-    /// A chip powered up at `clock`'s now, with `state`'s inputs and timing.
-    pub fn new(state: ChipState, clock: Clock) -> Self {
+    /// A chip powered up at `now_s()`, with `state`'s inputs and timing; `now_s` is its clock.
+    pub fn new(state: ChipState, now_s: impl Fn() -> f64 + Send + 'static) -> Self {
         let mut state = state;
         let mut wire = Wire::default();
-        wire.power_up(&mut state, clock.now_s());
+        wire.power_up(&mut state, now_s());
         Self {
             state: Arc::new(Mutex::new(state)),
             wire,
-            clock,
+            now_s: Box::new(now_s),
         }
     }
 
@@ -218,22 +237,21 @@ impl Hx711Chip {
     pub fn state(&self) -> Arc<Mutex<ChipState>> {
         Arc::clone(&self.state)
     }
-}
 
-impl Hx711Bus for Hx711Chip {
-    fn transfer(&mut self, pd_sck: &[u8], dout: &mut [u8]) -> Result<(), String> {
-        if dout.len() != pd_sck.len() {
-            return Err(format!(
-                "transfer of {} bytes with a {}-byte DOUT buffer",
-                pd_sck.len(),
-                dout.len()
-            ));
-        }
-        let now_s = self.clock.now_s();
-        let mut s = self.state.lock().map_err(|_| "chip state poisoned")?;
+    /// Clock `len` bytes: PD_SCK from `pd_sck` (low past its end), DOUT into `dout` (as far
+    /// as it goes), as one SPI transfer.
+    fn clock_bytes(
+        &mut self,
+        len: usize,
+        pd_sck: &[u8],
+        mut dout: Option<&mut [u8]>,
+    ) -> Result<(), Poisoned> {
+        let now_s = (self.now_s)();
+        let mut s = self.state.lock().map_err(|_| Poisoned)?;
         let w = &mut self.wire;
         w.advance(&s, now_s);
-        for (out, byte) in dout.iter_mut().zip(pd_sck) {
+        for i in 0..len {
+            let byte = pd_sck.get(i).copied().unwrap_or(0);
             let mut o = 0u8;
             for k in (0..8).rev() {
                 let high = (byte >> k) & 1 == 1;
@@ -241,13 +259,42 @@ impl Hx711Bus for Hx711Chip {
                     o |= 1 << k;
                 }
             }
-            *out = o;
+            if let Some(slot) = dout.as_deref_mut().and_then(|d| d.get_mut(i)) {
+                *slot = o;
+            }
         }
         // Between transfers PD_SCK is low: a power-down ends, a read is complete.
         if w.sck_high {
             w.bit(&mut s, false, now_s);
         }
         w.finish_read(&mut s);
+        Ok(())
+    }
+}
+
+impl ErrorType for Hx711Chip {
+    type Error = Poisoned;
+}
+
+impl SpiBus<u8> for Hx711Chip {
+    fn read(&mut self, words: &mut [u8]) -> Result<(), Poisoned> {
+        self.clock_bytes(words.len(), &[], Some(words))
+    }
+
+    fn write(&mut self, words: &[u8]) -> Result<(), Poisoned> {
+        self.clock_bytes(words.len(), words, None)
+    }
+
+    fn transfer(&mut self, read: &mut [u8], write: &[u8]) -> Result<(), Poisoned> {
+        self.clock_bytes(read.len().max(write.len()), write, Some(read))
+    }
+
+    fn transfer_in_place(&mut self, words: &mut [u8]) -> Result<(), Poisoned> {
+        let out = words.to_vec();
+        self.clock_bytes(out.len(), &out, Some(words))
+    }
+
+    fn flush(&mut self) -> Result<(), Poisoned> {
         Ok(())
     }
 }

@@ -8,7 +8,7 @@
 //! `Ack` (an MCU that hears but cannot answer), go silent (a pulled cable: nothing in or out,
 //! the watchdog still running), report the ADC not ready, or send a fault of any kind.
 
-use crate::rng::SplitMix64;
+use crate::SplitMix64;
 use firmware_protocol::mcu::{
     encode, FaultKind, FirmwareVersion, FrameDecoder, HostToMcu, McuModel, McuToHost,
     MAX_DUTY_PERMILLE,

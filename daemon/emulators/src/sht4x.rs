@@ -1,8 +1,10 @@
-//! A Sensirion SHT4x behind the driver's [`I2cBus`] trait: answers the measure command at its
-//! address with a CRC-checked 6-byte frame of a programmable temperature and humidity, NACKs
-//! other addresses, and can corrupt a CRC or never finish a conversion.
+//! A Sensirion SHT4x on an emulated embedded-hal [`I2c`] bus: answers the measure command at its
+//! address with a CRC-checked 6-byte frame (`firmware_protocol::environment::sht4x`) of a
+//! programmable temperature and humidity, NACKs other addresses, and can corrupt a CRC or never
+//! finish a conversion (NACKing the read, as the chip does while it converts).
 
-use crate::devices::environment::{sensirion_crc8, I2cBus, SHT4X_MEASURE_HIGH, SHT4X_SOFT_RESET};
+use embedded_hal::i2c::{ErrorKind, ErrorType, I2c, NoAcknowledgeSource, Operation};
+use firmware_protocol::environment::sht4x;
 use std::sync::{Arc, Mutex};
 
 /// The emulated chip's state; change it while the driver runs.
@@ -23,14 +25,14 @@ pub struct Sht4xState {
 /// The chip at one address on an emulated bus.
 #[derive(Debug, Clone)]
 pub struct Sht4xChip {
-    address: u16,
+    address: u8,
     state: Arc<Mutex<Sht4xState>>,
     pending: Option<[u8; 6]>,
 }
 
 impl Sht4xChip {
     /// A chip at `address` with `state`.
-    pub fn new(address: u16, state: Arc<Mutex<Sht4xState>>) -> Self {
+    pub fn new(address: u8, state: Arc<Mutex<Sht4xState>>) -> Self {
         Self {
             address,
             state,
@@ -39,59 +41,74 @@ impl Sht4xChip {
     }
 }
 
-fn ticks(v: f64) -> [u8; 2] {
-    (v.clamp(0.0, 65535.0).round() as u16).to_be_bytes()
+/// A bus error with embedded-hal's kind.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BusError(pub ErrorKind);
+
+impl embedded_hal::i2c::Error for BusError {
+    fn kind(&self) -> ErrorKind {
+        self.0
+    }
 }
 
-impl I2cBus for Sht4xChip {
-    fn write(&mut self, address: u16, bytes: &[u8]) -> Result<(), String> {
-        if address != self.address {
-            return Err("NACK (no device at the address)".into());
-        }
-        let mut s = self.state.lock().map_err(|_| "emulator poisoned")?;
+impl ErrorType for Sht4xChip {
+    type Error = BusError;
+}
+
+impl Sht4xChip {
+    fn write(&mut self, s: &mut Sht4xState, bytes: &[u8]) -> Result<(), BusError> {
         s.commands.extend_from_slice(bytes);
         match bytes {
-            [SHT4X_MEASURE_HIGH] => {
-                let t = ticks((s.temperature_c + 45.0) * 65535.0 / 175.0);
-                let rh = ticks((s.rh_percent + 6.0) * 65535.0 / 125.0);
-                let mut f = [
-                    t[0],
-                    t[1],
-                    sensirion_crc8(&t),
-                    rh[0],
-                    rh[1],
-                    sensirion_crc8(&rh),
-                ];
+            [sht4x::MEASURE_HIGH] => {
+                let mut f = sht4x::encode(s.temperature_c, s.rh_percent);
                 if s.corrupt_crc {
                     f[5] ^= 0x01;
                 }
                 self.pending = Some(f);
                 Ok(())
             }
-            [SHT4X_SOFT_RESET] => {
+            [sht4x::SOFT_RESET] => {
                 self.pending = None;
                 Ok(())
             }
-            _ => Err("NACK (unknown command)".into()),
+            _ => Err(BusError(ErrorKind::NoAcknowledge(NoAcknowledgeSource::Data))),
         }
     }
 
-    fn read(&mut self, address: u16, buf: &mut [u8]) -> Result<(), String> {
-        if address != self.address {
-            return Err("NACK (no device at the address)".into());
-        }
-        let never_ready = self
-            .state
-            .lock()
-            .map_err(|_| "emulator poisoned")?
-            .never_ready;
+    fn read(&mut self, s: &Sht4xState, buf: &mut [u8]) -> Result<(), BusError> {
         match self.pending {
-            Some(f) if !never_ready && buf.len() == 6 => {
+            Some(f) if !s.never_ready && buf.len() == 6 => {
                 buf.copy_from_slice(&f);
                 self.pending = None;
                 Ok(())
             }
-            _ => Err("NACK (no measurement ready)".into()),
+            // Converting (or nothing asked): the chip NACKs its address on a read.
+            _ => Err(BusError(ErrorKind::NoAcknowledge(
+                NoAcknowledgeSource::Address,
+            ))),
         }
+    }
+}
+
+impl I2c for Sht4xChip {
+    fn transaction(
+        &mut self,
+        address: u8,
+        operations: &mut [Operation<'_>],
+    ) -> Result<(), BusError> {
+        if address != self.address {
+            return Err(BusError(ErrorKind::NoAcknowledge(
+                NoAcknowledgeSource::Address,
+            )));
+        }
+        let state = Arc::clone(&self.state);
+        let mut s = state.lock().map_err(|_| BusError(ErrorKind::Other))?;
+        for op in operations {
+            match op {
+                Operation::Write(bytes) => self.write(&mut s, bytes)?,
+                Operation::Read(buf) => self.read(&s, buf)?,
+            }
+        }
+        Ok(())
     }
 }

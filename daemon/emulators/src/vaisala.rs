@@ -1,8 +1,9 @@
 //! A Vaisala HMP/HMT humidity and temperature probe on a byte link, with a programmable state:
-//! answers `SEND` with the factory output line `RH= 45.2 %RH T= 23.1 'C` (CR LF), optionally
+//! answers `SEND` with the factory output line (`firmware_protocol::environment::vaisala`) `RH= 45.2 %RH T= 23.1 'C` (CR LF), optionally
 //! echoes commands (`ECHO ON`), reports a failed humidity sensor as stars, answers garbage, or
 //! stays silent. Other commands get the probe's `Unknown command` line.
 
+use firmware_protocol::environment::vaisala::write_send_reply;
 use std::sync::{Arc, Mutex};
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 
@@ -53,12 +54,13 @@ pub fn reply(state: &mut VaisalaState, command: &str) -> Vec<u8> {
     if state.garbage {
         out.push_str("\u{1}#?ERR 0x3F\r\n");
     } else if command.eq_ignore_ascii_case("SEND") {
-        let rh = if state.rh_fault {
-            "***.*".to_string()
-        } else {
-            format!("{:5.1}", state.rh_percent)
-        };
-        out.push_str(&format!("RH={rh} %RH T={:5.1} 'C\r\n", state.temperature_c));
+        // The factory line, as the codec writes it; stars for a failed humidity sensor.
+        let rh = (!state.rh_fault).then_some(state.rh_percent);
+        let mut line = [0u8; 64];
+        match write_send_reply(Some(state.temperature_c), rh, &mut line) {
+            Ok(n) => out.push_str(&String::from_utf8_lossy(&line[..n])),
+            Err(_) => out.push_str("ERROR\r\n"),
+        }
     } else {
         out.push_str("Unknown command\r\n");
     }

@@ -9,8 +9,8 @@
 //!
 //! Commands used: MT-SICS `SI` (read now), `S` (stable), `T` (tare); A&D `Q`, `S`, `T`.
 
-use super::witmotion_serial::Link;
-use super::{Balance, BalanceReading, DeviceError, DeviceResult, ErrorKind};
+use super::serial::{open_port, Link};
+use super::{Balance, BalanceReading, Device, DeviceError, DeviceResult, ErrorKind};
 use crate::clock::Clock;
 use async_trait::async_trait;
 pub use firmware_protocol::balance::Dialect;
@@ -81,14 +81,7 @@ impl SerialBalance {
     /// Open the port.
     pub fn open(dialect: Dialect, path: &str, baud: u32, clock: Clock) -> DeviceResult<Self> {
         let name = format!("balance backend {} {path}", backend_name(dialect));
-        let port =
-            tokio_serial::SerialStream::open(&tokio_serial::new(path, baud)).map_err(|e| {
-                DeviceError::new(
-                    name.clone(),
-                    ErrorKind::NotPresent,
-                    format!("cannot open serial port: {e}; check the port path and permissions"),
-                )
-            })?;
+        let port = open_port(&name, &tokio_serial::new(path, baud))?;
         Ok(Self::with_link(dialect, name, Box::new(port), clock))
     }
 
@@ -185,7 +178,7 @@ impl SerialBalance {
         match reply {
             BalanceReply::Reading(r) => match r.grams() {
                 Some(mass_g) => Ok(BalanceReading {
-                    t_s: self.clock.now_s(),
+                    t_rig_s: self.clock.now_s(),
                     mass_g,
                     stable: r.stable,
                     raw,
@@ -233,12 +226,14 @@ impl SerialBalance {
     }
 }
 
-#[async_trait]
-impl Balance for SerialBalance {
+impl Device for SerialBalance {
     fn name(&self) -> String {
         self.name.clone()
     }
+}
 
+#[async_trait]
+impl Balance for SerialBalance {
     async fn tare(&mut self) -> DeviceResult<()> {
         let (reply, raw) = self.command(Ask::Tare).await?;
         match reply {
@@ -287,7 +282,7 @@ mod tests {
                 SerialBalance::with_link(dialect, "balance test".into(), Box::new(ours), clock);
             let r = match what {
                 Ask::Tare => b.tare().await.map(|()| BalanceReading {
-                    t_s: 0.0,
+                    t_rig_s: 0.0,
                     mass_g: 0.0,
                     stable: true,
                     raw: "tared".into(),

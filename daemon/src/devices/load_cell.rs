@@ -15,7 +15,7 @@
 //! [`ErrorKind::Overload`] (or [`ErrorKind::Underload`] on the side of negative mass), never a
 //! mass.
 
-use super::{Balance, BalanceReading, DeviceError, DeviceResult, ErrorKind};
+use super::{Balance, BalanceReading, Device, DeviceError, DeviceResult, ErrorKind};
 use crate::clock::Clock;
 use async_trait::async_trait;
 use std::collections::VecDeque;
@@ -151,10 +151,7 @@ impl SampleWindow {
 
 /// Where a load-cell balance gets its conversions.
 #[async_trait]
-pub trait CountsSource: Send {
-    /// The device name used in errors, e.g. `balance backend hx711`.
-    fn name(&self) -> String;
-
+pub trait CountsSource: Device + Send {
     /// Append the conversions that arrived since the last call to `out`, at least one: waits
     /// for the next if there is none yet (within the source's own timeout).
     async fn next_samples(&mut self, out: &mut Vec<CountsSample>) -> DeviceResult<()>;
@@ -255,7 +252,7 @@ impl<S: CountsSource> LoadCellBalance<S> {
             ));
         }
         Ok(BalanceReading {
-            t_s: s.t_s,
+            t_rig_s: s.t_s,
             mass_g,
             stable: self.window.is_stable(self.calibration.g_per_count),
             raw: self.source.raw_text(s),
@@ -285,12 +282,14 @@ impl<S: CountsSource> LoadCellBalance<S> {
     }
 }
 
-#[async_trait]
-impl<S: CountsSource> Balance for LoadCellBalance<S> {
+impl<S: CountsSource> Device for LoadCellBalance<S> {
     fn name(&self) -> String {
         self.source.name()
     }
+}
 
+#[async_trait]
+impl<S: CountsSource> Balance for LoadCellBalance<S> {
     /// Waits for a stable window and takes its mean counts as the new zero.
     async fn tare(&mut self) -> DeviceResult<()> {
         self.until_stable("tare").await?;

@@ -29,12 +29,9 @@
 //! is stopped with `stop()`. `LoadCellTimeout` makes the balance's next read fail with
 //! [`ErrorKind::Timeout`]; `BadFrames(n)` is logged and counted.
 
-use super::load_cell::{Calibration, CountsSample, Stability};
-use super::mcu_balance::McuBalance;
-use super::ramp::DutyLimits;
-use super::speed_table::SpeedTable;
-use super::witmotion_serial::Link;
-use super::{DeviceError, DeviceResult, ErrorKind, Motor, MotorStopper};
+use super::load_cell::CountsSample;
+use super::serial::Link;
+use super::{Device, DeviceError, DeviceResult, ErrorKind, Motor, MotorStopper};
 use crate::clock::Clock;
 use async_trait::async_trait;
 use firmware_protocol::mcu::{
@@ -42,7 +39,7 @@ use firmware_protocol::mcu::{
     HEARTBEAT_TIMEOUT_MS, MAX_DUTY_PERMILLE, PROTOCOL_VERSION,
 };
 use std::collections::VecDeque;
-use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::sync::{mpsc, Notify};
@@ -570,47 +567,47 @@ impl McuLink {
         self.clock
     }
 
-    /// The motor behind this MCU.
-    pub fn motor(&self, duty_min: f64, duty_max: f64, ramp_s: f64, table: SpeedTable) -> McuMotor {
+    /// The motor driver behind this MCU (put it under a [`super::MotorControl`]); the load
+    /// cell's balance is [`super::mcu_balance::McuBalance::on_link`].
+    pub fn motor(&self) -> McuMotor {
         McuMotor {
             link: self.clone(),
-            duty: 0.0,
-            limits: DutyLimits::new(duty_min, duty_max),
-            ramp_s,
-            table,
+            duty_bits: Arc::new(AtomicU64::new(0f64.to_bits())),
         }
-    }
-
-    /// The balance on this MCU's load-cell samples (those arriving from now on).
-    pub fn balance(&self, calibration: Calibration, stability: Stability) -> McuBalance {
-        McuBalance::on_link(self.clone(), calibration, stability)
     }
 }
 
-/// The vibration motor on the rig MCU.
+/// The vibration motor's driver on the rig MCU.
 #[derive(Debug)]
 pub struct McuMotor {
     link: McuLink,
-    duty: f64,
-    limits: DutyLimits,
-    ramp_s: f64,
-    table: SpeedTable,
+    /// The duty last acknowledged (f64 bits), set to 0 by the stopper too.
+    duty_bits: Arc<AtomicU64>,
+}
+
+impl McuMotor {
+    fn record(&self, duty: f64) {
+        self.duty_bits.store(duty.to_bits(), Ordering::SeqCst);
+    }
+}
+
+impl Device for McuMotor {
+    fn name(&self) -> String {
+        format!("motor backend {}", self.link.name)
+    }
 }
 
 #[async_trait]
 impl Motor for McuMotor {
-    fn name(&self) -> String {
-        format!("motor backend {}", self.link.name)
-    }
-
-    async fn set_duty(&mut self, duty: f64) -> DeviceResult<()> {
-        let Some(d) = self.limits.apply(duty) else {
+    async fn set_duty(&mut self, duty: f64) -> DeviceResult<f64> {
+        if duty.is_nan() {
             return Err(DeviceError::new(
                 self.name(),
                 ErrorKind::InvalidArgument,
                 "duty is not a number",
             ));
-        };
+        }
+        let d = duty.clamp(0.0, 1.0);
         if d > 0.0 {
             self.link.health()?;
         }
@@ -621,34 +618,21 @@ impl Motor for McuMotor {
                 duty_permille: permille,
             })
             .await?;
-        self.duty = f64::from(permille) / f64::from(MAX_DUTY_PERMILLE);
-        Ok(())
+        let applied = f64::from(permille) / f64::from(MAX_DUTY_PERMILLE);
+        self.record(applied);
+        Ok(applied)
     }
 
     /// The duty last acknowledged; fails once the MCU is lost or stopped the motor itself.
     async fn duty(&mut self) -> DeviceResult<f64> {
         self.link.health()?;
-        Ok(self.duty)
-    }
-
-    fn duty_for_rpm(&self, rpm: f64) -> f64 {
-        self.limits
-            .apply(self.table.duty_for_rpm(rpm))
-            .unwrap_or(0.0)
-    }
-
-    fn ramp_s(&self) -> f64 {
-        self.ramp_s
-    }
-
-    fn duty_limits(&self) -> DutyLimits {
-        self.limits
+        Ok(f64::from_bits(self.duty_bits.load(Ordering::SeqCst)))
     }
 
     /// `Stop`, acknowledged: clears a latched motor fault. Once the MCU is lost this sends
     /// `Stop` anyway and fails with [`ErrorKind::Lost`] (the stop cannot be confirmed).
     async fn stop(&mut self) -> DeviceResult<()> {
-        self.duty = 0.0;
+        self.record(0.0);
         if self.link.is_lost() {
             let _ = self.link.tx.send(HostToMcu::Stop {
                 seq: self.link.seq.fetch_add(1, Ordering::SeqCst),
@@ -666,7 +650,9 @@ impl Motor for McuMotor {
         let tx = self.link.tx.clone();
         let seq = Arc::clone(&self.link.seq);
         let writer = Arc::clone(&self.link.stop_writer);
+        let duty_bits = Arc::clone(&self.duty_bits);
         MotorStopper::new(move |cx| {
+            duty_bits.store(0f64.to_bits(), Ordering::SeqCst);
             let stop = |seq: &AtomicU32| HostToMcu::Stop {
                 seq: seq.fetch_add(1, Ordering::SeqCst),
             };

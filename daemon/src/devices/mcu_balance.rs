@@ -2,7 +2,8 @@
 //! `firmware_protocol::mcu` (raw 24-bit counts, the MCU's sample counter and clock), turned into
 //! grams, tare and stability by [`super::load_cell::LoadCellBalance`].
 //!
-//! It shares the [`McuLink`] with the MCU motor (`[devices.balance] backend = "mcu"` beside
+//! [`McuBalance::on_link`] opens it on an [`McuLink`] (this module uses `mcu`, never the other
+//! way). It shares the link with the MCU motor (`[devices.balance] backend = "mcu"` beside
 //! `[devices.motor] backend = "mcu"`). Each [`Balance::read`](super::Balance::read) takes every
 //! sample that arrived since the previous one into the stability window and returns the newest
 //! (waiting for one if none came yet); a reading's time is the sample's arrival on the rig
@@ -16,7 +17,7 @@
 
 use super::load_cell::{Calibration, CountsSample, CountsSource, LoadCellBalance, Stability};
 use super::mcu::McuLink;
-use super::{DeviceError, DeviceResult, ErrorKind};
+use super::{Device, DeviceError, DeviceResult, ErrorKind};
 use async_trait::async_trait;
 
 /// How long a read waits for the next load-cell sample, rig seconds.
@@ -27,7 +28,7 @@ pub type McuBalance = LoadCellBalance<McuLoadCell>;
 
 impl McuBalance {
     /// The balance on `link`'s samples from now on.
-    pub(crate) fn on_link(link: McuLink, calibration: Calibration, stability: Stability) -> Self {
+    pub fn on_link(link: McuLink, calibration: Calibration, stability: Stability) -> Self {
         let clock = link.clock();
         let (next, _) = link.samples_since(u64::MAX, &mut Vec::new());
         LoadCellBalance::new(McuLoadCell { link, next }, calibration, stability, clock)
@@ -47,12 +48,14 @@ impl McuLoadCell {
     }
 }
 
-#[async_trait]
-impl CountsSource for McuLoadCell {
+impl Device for McuLoadCell {
     fn name(&self) -> String {
         format!("balance backend {}", self.link.name())
     }
+}
 
+#[async_trait]
+impl CountsSource for McuLoadCell {
     async fn next_samples(&mut self, out: &mut Vec<CountsSample>) -> DeviceResult<()> {
         let clock = self.link.clock();
         let deadline = clock.now_s() + SAMPLE_TIMEOUT_S;

@@ -120,60 +120,31 @@ impl DeviceError {
 /// Result of a device call.
 pub type DeviceResult<T> = Result<T, DeviceError>;
 
-/// The vibration motor.
-#[async_trait]
-pub trait Motor: Send {
-    /// The device name used in errors and listings.
+/// What every device has: a name for errors and listings.
+pub trait Device {
+    /// The device name used in errors and listings, e.g. `motor backend mcu /dev/ttyACM0`.
     fn name(&self) -> String;
+}
 
-    /// Set the PWM duty (0..=1) at once, clamped to the configured duty limits; 0 stops.
-    async fn set_duty(&mut self, duty: f64) -> DeviceResult<()>;
+/// A motor driver: as small as embedded-hal's `SetDutyCycle` (set a duty, stop), plus the
+/// read-back that a soft start ramps from and the synchronous stop that safety needs. The speed
+/// table, duty limits, ramp and closed loop are [`MotorControl`]'s, the same for every driver.
+#[async_trait]
+pub trait Motor: Device + Send {
+    /// Apply `duty` (0..=1) at once; a driver refuses NaN and keeps anything else inside
+    /// 0..=1 (the duty limits are applied before, by [`MotorControl`]). Returns the duty now
+    /// applied (the hardware's resolution may round it).
+    async fn set_duty(&mut self, duty: f64) -> DeviceResult<f64>;
 
-    /// The duty now applied (read back from the hardware where it can be).
+    /// The duty now applied (read back from the hardware, or the driver's record of it, which
+    /// the stopper updates too); fails where the hardware is in an unknown state.
     async fn duty(&mut self) -> DeviceResult<f64>;
-
-    /// The open-loop duty expected to give `rpm` (the configured duty-to-speed table).
-    fn duty_for_rpm(&self, rpm: f64) -> f64;
-
-    /// Seconds the soft-start ramp takes from standstill to full duty.
-    fn ramp_s(&self) -> f64 {
-        2.0
-    }
-
-    /// The duty range the motor runs in (the ramp's steps stay inside it).
-    fn duty_limits(&self) -> ramp::DutyLimits {
-        ramp::DutyLimits::new(0.0, 1.0)
-    }
 
     /// Stop the motor: duty 0. Always safe, idempotent, also when never started.
     async fn stop(&mut self) -> DeviceResult<()>;
 
-    /// A synchronous stop handle for guards and signal handlers.
+    /// A synchronous stop handle for guards, the panic hook and signal handlers.
     fn stopper(&self) -> MotorStopper;
-
-    /// Set the target speed in r/min (0 = stop) with a soft-start ramp ([`ramp::Ramp`]): the
-    /// duty moves in steps of 50 ms from where it is to the table's duty for `rpm`, at a rate of
-    /// full scale per [`Motor::ramp_s`], inside [`Motor::duty_limits`]. Returns when the ramp
-    /// is done. Stopping (`rpm == 0`) is immediate.
-    async fn set_target_rpm(&mut self, rpm: f64, clock: &Clock) -> DeviceResult<()> {
-        if !rpm.is_finite() || rpm < 0.0 {
-            return Err(DeviceError::new(
-                self.name(),
-                ErrorKind::InvalidArgument,
-                format!("target speed {rpm} r/min: must be 0 or positive"),
-            ));
-        }
-        if rpm == 0.0 {
-            return self.stop().await;
-        }
-        let target = self.duty_for_rpm(rpm);
-        let from = self.duty().await?;
-        for duty in ramp::Ramp::new(from, target, self.ramp_s(), self.duty_limits()) {
-            self.set_duty(duty).await?;
-            clock.sleep_s(ramp::RAMP_STEP_S).await;
-        }
-        Ok(())
-    }
 }
 
 /// Rate and bandwidth the accelerometer is set to, as read back from it.
@@ -230,10 +201,7 @@ pub struct AccelInfo {
 
 /// The accelerometer on the hopper.
 #[async_trait]
-pub trait Accelerometer: Send {
-    /// The device name used in errors and listings.
-    fn name(&self) -> String;
-
+pub trait Accelerometer: Device + Send {
     /// Open the link (BLE connect, serial open).
     async fn connect(&mut self) -> DeviceResult<()>;
 
@@ -250,11 +218,11 @@ pub trait Accelerometer: Send {
     async fn disconnect(&mut self) -> DeviceResult<()>;
 }
 
-/// One balance reading.
+/// One balance reading, as a balance device answers it.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct BalanceReading {
-    /// When it was read, rig seconds.
-    pub t_s: f64,
+    /// When it was read, rig seconds (the [`Clock`] the device runs on).
+    pub t_rig_s: f64,
     /// Net mass, g.
     pub mass_g: f64,
     /// Did the balance call it stable?
@@ -263,12 +231,33 @@ pub struct BalanceReading {
     pub raw: String,
 }
 
+impl BalanceReading {
+    /// The reading as a sample of the run record, for a rig clock whose 0 was at
+    /// `epoch_unix_s`.
+    pub fn sample(&self, epoch_unix_s: f64) -> BalanceSample {
+        BalanceSample {
+            t_unix_s: epoch_unix_s + self.t_rig_s,
+            mass_g: self.mass_g,
+            stable: self.stable,
+        }
+    }
+}
+
+/// A balance reading as the run record keeps it (the store's `balance_samples`): its time in
+/// Unix seconds, mass and stability, without the reply text.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct BalanceSample {
+    /// When it was read, Unix seconds (on the bench clock of the campaign).
+    pub t_unix_s: f64,
+    /// Mass, g.
+    pub mass_g: f64,
+    /// Did the balance report the reading stable?
+    pub stable: bool,
+}
+
 /// The balance (or load cell) under the collection tray.
 #[async_trait]
-pub trait Balance: Send {
-    /// The device name used in errors and listings.
-    fn name(&self) -> String;
-
+pub trait Balance: Device + Send {
     /// Zero the balance with what is on it.
     async fn tare(&mut self) -> DeviceResult<()>;
 
@@ -281,10 +270,7 @@ pub trait Balance: Send {
 
 /// The metering-wheel drive.
 #[async_trait]
-pub trait MeteringDrive: Send {
-    /// The device name used in errors and listings.
-    fn name(&self) -> String;
-
+pub trait MeteringDrive: Device + Send {
     /// Set the wheel speed, r/min (0 = stop).
     async fn set_speed_rpm(&mut self, rpm: f64) -> DeviceResult<()>;
 

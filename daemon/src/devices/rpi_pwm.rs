@@ -1,66 +1,83 @@
-//! The vibration motor on a Raspberry Pi hardware PWM channel, through rppal.
+//! The vibration motor on a PWM channel: any embedded-hal [`SetDutyCycle`], rppal's hardware
+//! PWM on a Raspberry Pi ([`RppalPwm`]) in production.
 //!
 //! Off a Pi (or without `/sys/class/pwm`) opening fails with a [`ErrorKind::NotPresent`] error
 //! such as `motor backend rpi-pwm: this machine is not a Raspberry Pi (GPIO18)`. The duty goes
-//! to 0 on stop, from the stopper (also through a lock poisoned by a panic), and on drop, which
-//! also disables the channel; against SIGKILL the shipped systemd unit's `ExecStopPost`
-//! disables it (see `daemon/systemd/`). The channel is behind [`PwmOutput`], so the tests run
-//! this driver on a recording fake.
+//! to 0 on stop, from the stopper (also through a lock poisoned by a panic), and on drop; then
+//! the channel itself is dropped, which disables it (rppal's `Pwm` does on drop). Against
+//! SIGKILL the shipped systemd unit's `ExecStopPost` disables it (see `daemon/systemd/`). The
+//! tests run this driver on a recording [`SetDutyCycle`] fake.
+//!
+//! # rppal and embedded-hal
+//! rppal 0.22 implements embedded-hal 1.0's `I2c` and `SpiBus` (feature `embedded-hal`), but
+//! for PWM only embedded-hal 0.2's `PwmPin`; [`RppalPwm`] is the `SetDutyCycle` over its
+//! `Pwm`, in steps of 1/[`RppalPwm::MAX_DUTY`].
 
-use super::ramp::DutyLimits;
-use super::speed_table::SpeedTable;
-use super::{DeviceError, DeviceResult, ErrorKind, Motor, MotorStopper, StopContext};
+use super::{Device, DeviceError, DeviceResult, ErrorKind, Motor, MotorStopper, StopContext};
 use async_trait::async_trait;
+use embedded_hal::pwm::{Error as _, ErrorType, SetDutyCycle};
 use rppal::pwm::{Channel, Polarity, Pwm};
 use std::sync::{Arc, Mutex};
 
-/// The PWM channel under the motor: rppal's [`Pwm`] on a Pi, a recording fake in tests.
-/// Errors are one line saying what failed.
-pub trait PwmOutput: Send {
-    /// Set the duty cycle (0..=1).
-    fn set_duty_cycle(&self, duty: f64) -> Result<(), String>;
-    /// The duty cycle now set.
-    fn duty_cycle(&self) -> Result<f64, String>;
-    /// Disable the channel (output low).
-    fn disable(&self) -> Result<(), String>;
-}
+/// rppal's hardware PWM channel as an embedded-hal [`SetDutyCycle`].
+#[derive(Debug)]
+pub struct RppalPwm(pub Pwm);
 
-impl PwmOutput for Pwm {
-    fn set_duty_cycle(&self, duty: f64) -> Result<(), String> {
-        Pwm::set_duty_cycle(self, duty).map_err(|e| e.to_string())
-    }
-    fn duty_cycle(&self) -> Result<f64, String> {
-        Pwm::duty_cycle(self).map_err(|e| e.to_string())
-    }
-    fn disable(&self) -> Result<(), String> {
-        Pwm::disable(self).map_err(|e| e.to_string())
+/// An error of rppal's PWM, with embedded-hal's kind.
+#[derive(Debug)]
+pub struct RppalPwmError(pub rppal::pwm::Error);
+
+impl std::fmt::Display for RppalPwmError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.0.fmt(f)
     }
 }
 
-/// A motor on PWM0 (GPIO12/18) or PWM1 (GPIO13/19).
-pub struct RpiPwmMotor {
-    pwm: Arc<Mutex<Box<dyn PwmOutput>>>,
+impl embedded_hal::pwm::Error for RppalPwmError {
+    fn kind(&self) -> embedded_hal::pwm::ErrorKind {
+        embedded_hal::pwm::ErrorKind::Other
+    }
+}
+
+impl RppalPwm {
+    /// Duty steps of the channel as a [`SetDutyCycle`].
+    pub const MAX_DUTY: u16 = 10_000;
+}
+
+impl ErrorType for RppalPwm {
+    type Error = RppalPwmError;
+}
+
+impl SetDutyCycle for RppalPwm {
+    fn max_duty_cycle(&self) -> u16 {
+        Self::MAX_DUTY
+    }
+
+    fn set_duty_cycle(&mut self, duty: u16) -> Result<(), Self::Error> {
+        let d = f64::from(duty.min(Self::MAX_DUTY)) / f64::from(Self::MAX_DUTY);
+        self.0.set_duty_cycle(d).map_err(RppalPwmError)
+    }
+}
+
+/// The channel and the duty last written to it (what [`Motor::duty`] reads back).
+struct Output<P> {
+    pwm: P,
+    duty: f64,
+}
+
+/// A motor on a PWM channel: PWM0 (GPIO12/18) or PWM1 (GPIO13/19) of a Pi by default.
+pub struct RpiPwmMotor<P: SetDutyCycle + Send + 'static = RppalPwm> {
+    out: Arc<Mutex<Output<P>>>,
     gpio: u8,
-    limits: DutyLimits,
-    ramp_s: f64,
-    table: SpeedTable,
 }
 
 fn name(gpio: u8) -> String {
     format!("motor backend rpi-pwm (GPIO{gpio})")
 }
 
-impl RpiPwmMotor {
-    /// Open the channel at `frequency_hz`, duty 0, enabled.
-    pub fn open(
-        channel: u8,
-        gpio: u8,
-        frequency_hz: f64,
-        duty_min: f64,
-        duty_max: f64,
-        ramp_s: f64,
-        table: SpeedTable,
-    ) -> DeviceResult<Self> {
+impl RpiPwmMotor<RppalPwm> {
+    /// Open the Pi's channel at `frequency_hz`, duty 0, enabled.
+    pub fn open(channel: u8, gpio: u8, frequency_hz: f64) -> DeviceResult<Self> {
         let ch = if channel == 0 {
             Channel::Pwm0
         } else {
@@ -75,107 +92,86 @@ impl RpiPwmMotor {
             };
             DeviceError::new("motor backend rpi-pwm", ErrorKind::NotPresent, detail)
         })?;
-        Ok(Self::with_output(
-            Box::new(pwm),
-            gpio,
-            DutyLimits::new(duty_min, duty_max),
-            ramp_s,
-            table,
-        ))
+        Ok(Self::with_output(RppalPwm(pwm), gpio))
     }
+}
 
-    /// The motor on any [`PwmOutput`] (a fake in tests), routed to `gpio`.
-    pub fn with_output(
-        output: Box<dyn PwmOutput>,
-        gpio: u8,
-        limits: DutyLimits,
-        ramp_s: f64,
-        table: SpeedTable,
-    ) -> Self {
+impl<P: SetDutyCycle + Send + 'static> RpiPwmMotor<P> {
+    /// The motor on any PWM channel (a fake in tests), routed to `gpio`.
+    pub fn with_output(pwm: P, gpio: u8) -> Self {
         Self {
-            pwm: Arc::new(Mutex::new(output)),
+            out: Arc::new(Mutex::new(Output { pwm, duty: 0.0 })),
             gpio,
-            limits,
-            ramp_s,
-            table,
         }
     }
 
-    fn output(&self) -> DeviceResult<std::sync::MutexGuard<'_, Box<dyn PwmOutput>>> {
-        self.pwm
+    fn write(&mut self, duty: f64) -> DeviceResult<f64> {
+        let mut out = self
+            .out
             .lock()
-            .map_err(|_| DeviceError::new(name(self.gpio), ErrorKind::Io, "PWM handle poisoned"))
-    }
-
-    fn write(&mut self, duty: f64) -> DeviceResult<()> {
-        self.output()?
-            .set_duty_cycle(duty)
-            .map_err(|e| DeviceError::new(name(self.gpio), ErrorKind::Io, format!("set duty: {e}")))
+            .map_err(|_| DeviceError::new(name(self.gpio), ErrorKind::Io, "PWM handle poisoned"))?;
+        let max = out.pwm.max_duty_cycle();
+        let steps = (duty * f64::from(max)).round() as u16;
+        out.pwm.set_duty_cycle(steps).map_err(|e| {
+            DeviceError::new(
+                name(self.gpio),
+                ErrorKind::Io,
+                format!("set duty: {e:?} ({})", e.kind()),
+            )
+        })?;
+        out.duty = f64::from(steps) / f64::from(max.max(1));
+        Ok(out.duty)
     }
 }
 
 /// Stop through a possibly poisoned lock (a panic elsewhere must not keep the motor running);
 /// from the panic hook only if the channel is not locked (the panicking code may be inside a
 /// write; the guard's drop stops it then).
-fn stop_output(pwm: &Mutex<Box<dyn PwmOutput>>, cx: StopContext, disable: bool) {
-    if let Some(p) = cx.lock(pwm) {
-        let _ = p.set_duty_cycle(0.0);
-        if disable {
-            let _ = p.disable();
-        }
+fn stop_output<P: SetDutyCycle>(out: &Mutex<Output<P>>, cx: StopContext) {
+    if let Some(mut o) = cx.lock(out) {
+        let _ = o.pwm.set_duty_cycle_fully_off();
+        o.duty = 0.0;
+    }
+}
+
+impl<P: SetDutyCycle + Send + 'static> Device for RpiPwmMotor<P> {
+    fn name(&self) -> String {
+        name(self.gpio)
     }
 }
 
 #[async_trait]
-impl Motor for RpiPwmMotor {
-    fn name(&self) -> String {
-        name(self.gpio)
-    }
-
-    async fn set_duty(&mut self, duty: f64) -> DeviceResult<()> {
-        let Some(d) = self.limits.apply(duty) else {
+impl<P: SetDutyCycle + Send + 'static> Motor for RpiPwmMotor<P> {
+    async fn set_duty(&mut self, duty: f64) -> DeviceResult<f64> {
+        if duty.is_nan() {
             return Err(DeviceError::new(
                 self.name(),
                 ErrorKind::InvalidArgument,
                 "duty is not a number",
             ));
-        };
-        self.write(d)
+        }
+        self.write(duty.clamp(0.0, 1.0))
     }
 
+    /// The duty last written (the stopper's 0 included).
     async fn duty(&mut self) -> DeviceResult<f64> {
-        self.output()?.duty_cycle().map_err(|e| {
-            DeviceError::new(name(self.gpio), ErrorKind::Io, format!("read duty: {e}"))
-        })
-    }
-
-    fn duty_for_rpm(&self, rpm: f64) -> f64 {
-        self.limits
-            .apply(self.table.duty_for_rpm(rpm))
-            .unwrap_or(0.0)
-    }
-
-    fn ramp_s(&self) -> f64 {
-        self.ramp_s
-    }
-
-    fn duty_limits(&self) -> DutyLimits {
-        self.limits
+        let out = StopContext::Normal.lock(&self.out);
+        Ok(out.map(|o| o.duty).unwrap_or(0.0))
     }
 
     async fn stop(&mut self) -> DeviceResult<()> {
-        self.write(0.0)
+        self.write(0.0).map(|_| ())
     }
 
     fn stopper(&self) -> MotorStopper {
-        let pwm = Arc::clone(&self.pwm);
-        MotorStopper::new(move |cx| stop_output(&pwm, cx, false))
+        let out = Arc::clone(&self.out);
+        MotorStopper::new(move |cx| stop_output(&out, cx))
     }
 }
 
-impl Drop for RpiPwmMotor {
+impl<P: SetDutyCycle + Send + 'static> Drop for RpiPwmMotor<P> {
     fn drop(&mut self) {
-        stop_output(&self.pwm, StopContext::Normal, true);
+        stop_output(&self.out, StopContext::Normal);
     }
 }
 
@@ -188,8 +184,7 @@ mod tests {
         if std::path::Path::new("/sys/firmware/devicetree/base/model").exists() {
             return; // might be a Pi: nothing to assert without hardware
         }
-        let table = SpeedTable::new(vec![(0.0, 0.0), (1.0, 4000.0)]);
-        let err = RpiPwmMotor::open(0, 18, 20_000.0, 0.0, 1.0, 2.0, table)
+        let err = RpiPwmMotor::open(0, 18, 20_000.0)
             .err()
             .map(|e| (e.kind(), e.to_string()));
         let (kind, text) = err.unwrap_or((ErrorKind::Io, String::new()));

@@ -328,12 +328,14 @@ impl<T: ByteTransport> WitMotionSession<T> {
     }
 }
 
-#[async_trait]
-impl<T: ByteTransport> Accelerometer for WitMotionSession<T> {
+impl<T: ByteTransport> super::Device for WitMotionSession<T> {
     fn name(&self) -> String {
         self.transport.name()
     }
+}
 
+#[async_trait]
+impl<T: ByteTransport> Accelerometer for WitMotionSession<T> {
     async fn connect(&mut self) -> DeviceResult<()> {
         self.transport.open().await?;
         self.chunks.new_link();

@@ -10,14 +10,8 @@ use super::witmotion::{ByteTransport, Received, WitMotionSession};
 use super::{DeviceError, DeviceResult, ErrorKind};
 use crate::clock::Clock;
 use async_trait::async_trait;
-use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
-
-/// A byte link the driver can speak over: a serial port, or one end of a PTY pair in tests.
-pub trait Link: AsyncRead + AsyncWrite + Send + Unpin {}
-impl<T: AsyncRead + AsyncWrite + Send + Unpin> Link for T {}
-
-/// Opens the link; called at every (re)connect.
-pub type Opener = Box<dyn Fn() -> DeviceResult<Box<dyn Link>> + Send + Sync>;
+use super::serial::{open_port, Link, Opener};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
 /// The serial port as a [`ByteTransport`].
 pub struct SerialTransport {
@@ -117,17 +111,7 @@ impl WitMotionSession<SerialTransport> {
         let name = format!("accelerometer wt9011-serial {path}");
         let n2 = name.clone();
         let open: Opener = Box::new(move || {
-            let builder = tokio_serial::new(&p, baud);
-            let port = tokio_serial::SerialStream::open(&builder).map_err(|e| {
-                DeviceError::new(
-                    n2.clone(),
-                    ErrorKind::NotPresent,
-                    format!(
-                        "cannot open serial port: {e}; check the port path and permissions \
-                         (dialout group)"
-                    ),
-                )
-            })?;
+            let port = open_port(&n2, &tokio_serial::new(&p, baud))?;
             Ok(Box::new(port) as Box<dyn Link>)
         });
         Self::with_opener(name, open, clock)
