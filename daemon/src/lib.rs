@@ -9,7 +9,6 @@
 //! - [`cli`]: the `rigd` command line, one module per subcommand.
 //! - [`clock`]: real, N× faster and as-fast-as-possible clocks.
 //! - [`devices`]: device traits and real drivers.
-//! - [`emulators`]: device emulators on PTYs, driven through the real drivers in tests.
 //! - [`procedure`]: the replicate state machine, its driver, the bench port, a simulated bench.
 //! - [`rig`]: the simulated, replay and hardware rigs.
 //! - [`rng`]: the seedable PRNG of every simulation (synthetic captures, the simulated rig).
@@ -26,7 +25,6 @@ pub mod capture;
 pub mod cli;
 pub mod clock;
 pub mod devices;
-pub mod emulators;
 pub mod procedure;
 pub mod rig;
 pub mod rng;

@@ -10,7 +10,7 @@ use rig_config::campaign::CampaignSpec;
 use rig_config::treatment::Treatment;
 use rig_daemon::campaign::{run_campaign, CampaignOutcome, NoControl, NoProgress, RunnerParts};
 use rig_daemon::procedure::bench::{
-    AutoOperator, BalanceReading, Bench, BenchError, CaptureResult, Environment,
+    AutoOperator, BalanceSample, Bench, BenchError, CaptureResult, Environment,
 };
 use rig_daemon::procedure::sim_bench::{SimBench, SimSpeed};
 use rig_daemon::store::Store;
@@ -68,7 +68,7 @@ impl Bench for Latching {
     fn simulate_loading(&mut self, charge_kg: f64) -> bool {
         self.inner.simulate_loading(charge_kg)
     }
-    fn read_balance(&mut self) -> Result<BalanceReading, BenchError> {
+    fn read_balance(&mut self) -> Result<BalanceSample, BenchError> {
         self.inner.read_balance()
     }
     fn hopper_mass_kg(&mut self) -> Result<Option<f64>, BenchError> {
@@ -290,7 +290,7 @@ impl Bench for LatchOnCapture {
     fn simulate_loading(&mut self, charge_kg: f64) -> bool {
         self.0.simulate_loading(charge_kg)
     }
-    fn read_balance(&mut self) -> Result<BalanceReading, BenchError> {
+    fn read_balance(&mut self) -> Result<BalanceSample, BenchError> {
         self.0.read_balance()
     }
     fn hopper_mass_kg(&mut self) -> Result<Option<f64>, BenchError> {

@@ -7,7 +7,7 @@ use rig_daemon::campaign::{
     run_campaign, CampaignOutcome, CampaignRunError, Control, NoControl, NoProgress, RunnerParts,
 };
 use rig_daemon::procedure::bench::{
-    AutoOperator, BalanceReading, Bench, BenchError, CaptureResult, Environment,
+    AutoOperator, BalanceSample, Bench, BenchError, CaptureResult, Environment,
 };
 use rig_daemon::procedure::sim_bench::{SimBench, SimSpeed};
 use rig_daemon::store::{ControlRequest, Store};
@@ -86,7 +86,7 @@ impl Bench for Wrapped {
     fn simulate_loading(&mut self, charge_kg: f64) -> bool {
         self.inner.simulate_loading(charge_kg)
     }
-    fn read_balance(&mut self) -> Result<BalanceReading, BenchError> {
+    fn read_balance(&mut self) -> Result<BalanceSample, BenchError> {
         self.balance_reads += 1;
         if self
             .balance_fails_after

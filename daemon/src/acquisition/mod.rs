@@ -15,10 +15,9 @@
 
 use crate::capture::{CaptureHeader, CaptureWriter};
 use crate::clock::Clock;
-use crate::devices::ramp::Ramp;
 use crate::devices::{
-    AccelChunk, AccelSample, AccelSettings, Accelerometer, Balance, BalanceReading, DeviceError,
-    DeviceResult, ErrorKind, MotorGuard,
+    AccelChunk, AccelSample, AccelSettings, Accelerometer, Balance, BalanceReading, Device,
+    DeviceError, DeviceResult, ErrorKind, MotorGuard,
 };
 use crate::rig::Rig;
 use serde::Serialize;
@@ -340,11 +339,14 @@ enum AccelEvent {
 /// Placeholder left in the rig while a task owns a device.
 struct InUse;
 
+impl Device for InUse {
+    fn name(&self) -> String {
+        "device (in use by acquisition)".into()
+    }
+}
+
 #[async_trait::async_trait]
 impl Accelerometer for InUse {
-    fn name(&self) -> String {
-        "accelerometer (in use by acquisition)".into()
-    }
     async fn connect(&mut self) -> DeviceResult<()> {
         Err(DeviceError::new(
             "accelerometer",
@@ -380,9 +382,6 @@ impl Accelerometer for InUse {
 
 #[async_trait::async_trait]
 impl Balance for InUse {
-    fn name(&self) -> String {
-        "balance (in use by acquisition)".into()
-    }
     async fn tare(&mut self) -> DeviceResult<()> {
         Err(DeviceError::new(
             "balance",
@@ -711,8 +710,7 @@ async fn run_loop(
         // length, whatever the clock did, so that a replay on another clock trims at the same
         // seconds.
         let from = rig.motor.duty().await?;
-        let to = rig.motor.duty_for_rpm(plan.target_rpm);
-        ramp_end = Ramp::new(from, to, rig.motor.ramp_s(), rig.motor.duty_limits()).duration_s();
+        ramp_end = rig.motor.ramp(from, plan.target_rpm).duration_s();
         rig.motor.set_target_rpm(plan.target_rpm, &clock).await?;
         duty = rig.motor.duty().await?;
     }
@@ -808,10 +806,10 @@ async fn run_loop(
             r = brx.recv() => {
                 match r {
                     Some(Ok(r)) => {
-                        let t = r.t_s - t0;
+                        let t = r.t_rig_s - t0;
                         if (0.0..run_s).contains(&t) {
                             rec.other(t, "balance", json!({"text": r.raw, "mass_g": r.mass_g, "stable": r.stable}))?;
-                            summary.last_balance = Some(BalanceReading { t_s: t, ..r });
+                            summary.last_balance = Some(BalanceReading { t_rig_s: t, ..r });
                         }
                     }
                     Some(Err(e)) => {
@@ -892,12 +890,10 @@ async fn tick(
     // Trim only on a window that starts 1 s after the ramp (the motor's lag has settled): a
     // window over the end of the ramp reads low and the trim would overshoot.
     if plan.closed_loop && plan.target_rpm > 0.0 && t_s - LIVE_WINDOW_S >= ramp_end + 1.0 {
-        if let Some(meas) = speed.filter(|s| *s > 0.2 * plan.target_rpm) {
-            let m = &rig.motor;
-            let correction = m.duty_for_rpm(plan.target_rpm) - m.duty_for_rpm(meas);
-            let new = (*duty + 0.7 * correction).clamp(0.0, 1.0);
-            rig.motor.set_duty(new).await?;
-            *duty = rig.motor.duty().await?;
+        if let Some(meas) = speed {
+            if let Some(trimmed) = rig.motor.trim(plan.target_rpm, meas).await? {
+                *duty = trimmed;
+            }
         }
     }
     let estimate = LiveEstimate {

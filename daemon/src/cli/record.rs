@@ -108,7 +108,12 @@ pub fn run(args: Args) -> Result<(), CliError> {
                 };
                 Rig::sim(sim, clock)
             }
-            Which::Replay(p) => Rig::replay(p, clock, table).map_err(CliError::new)?,
+            Which::Replay(p) => Rig::replay(
+                p,
+                clock,
+                crate::devices::MotorSettings::from_config(&cfg.devices.motor),
+            )
+            .map_err(CliError::new)?,
             Which::Hardware => crate::rig::hardware::build(&cfg.devices, clock, args.seed)
                 .await
                 .map_err(CliError::new)?,

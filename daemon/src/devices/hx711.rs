@@ -1,36 +1,20 @@
-//! An HX711 load-cell ADC: its bit-level protocol over a tiny bus trait ([`Hx711Bus`]), with
-//! SPI on a Raspberry Pi (rppal) as the real bus and an emulated chip
-//! (`crate::emulators::hx711`) in the tests.
-//!
-//! # Wire
-//! Bit-banging PD_SCK from Linux user space is unreliable (a clock held high for over 60 µs
-//! powers the chip down), so the clock is made by SPI at 1 MHz: MOSI drives PD_SCK, one bit per
-//! microsecond (MSB first), and MISO (on DOUT) is sampled once per bit. [`Hx711Bus::transfer`]
-//! is exactly that: PD_SCK levels out, DOUT levels back. Each byte `0xAA` gives four clock
-//! pulses, high 1 µs, low 1 µs.
-//!
-//! # Protocol (HX711 datasheet)
-//! - **Data ready**: DOUT low means a conversion is ready ([`probe_pattern`]: eight bit-times
-//!   with PD_SCK low, DOUT sampled).
-//! - **Read**: 24 pulses shift out the conversion MSB first, DOUT valid after each rising edge;
-//!   it is sampled on the low half of each pulse (bit `2i + 1` of the stream is data bit
-//!   `23 - i`). The value is 24-bit two's complement ([`decode`]); it saturates at `0x7FFFFF` /
-//!   `0x800000` outside the input range.
-//! - **Gain**: 1–3 more pulses choose the input and gain of the *next* conversion ([`Gain`]):
-//!   25 pulses channel A gain 128, 26 channel B gain 32, 27 channel A gain 64
-//!   ([`read_pattern`]). After the last pulse DOUT goes high until the next conversion; a DOUT
-//!   still low then means a stuck line ([`ErrorKind::Protocol`]). So after a reset or a gain
-//!   change the first conversion is read and thrown away.
-//! - **Power-down / reset**: PD_SCK high for over 60 µs powers the chip down; back low, it
-//!   powers up reset (channel A, gain 128) and gives its first conversion after the settling
-//!   time (400 ms at 10 samples/s). On SPI the clock returns low after each transfer, so
-//!   [`POWER_DOWN_PATTERN`] (80 µs high) is a reset; [`Hx711Source::reset`] sends it and
-//!   re-applies the gain.
+//! An HX711 load-cell ADC on an SPI bus: its bit-level protocol
+//! (`firmware_protocol::hx711`: the PD_SCK patterns and the DOUT decoding, with the wire and
+//! the datasheet's rules) clocked over any embedded-hal [`SpiBus`], rppal's `Spi` on a
+//! Raspberry Pi (1 MHz, mode 0: MOSI on PD_SCK, MISO on DOUT) and the emulated chip
+//! (`rig_emulators::hx711`) in the tests. This module owns the I/O around the codec: waiting for
+//! data-ready, throwing away the first conversion after a reset or gain change, the stuck-line
+//! check, and [`Hx711Source::reset`] (80 µs of PD_SCK high, then the gain re-applied).
 
 use super::load_cell::{Calibration, CountsSample, CountsSource, LoadCellBalance, Stability};
-use super::{DeviceError, DeviceResult, ErrorKind};
+use super::{Device, DeviceError, DeviceResult, ErrorKind};
 use crate::clock::Clock;
 use async_trait::async_trait;
+use embedded_hal::spi::{Error as _, SpiBus};
+use firmware_protocol::hx711::{
+    data_ready, decode, dout_high_after_read, read_pattern, POWER_DOWN_PATTERN, PROBE_PATTERN,
+};
+pub use firmware_protocol::hx711::Gain;
 
 /// The device name in errors.
 pub const NAME: &str = "balance backend hx711";
@@ -41,132 +25,32 @@ pub const READY_TIMEOUT_S: f64 = 1.0;
 /// How often to probe DOUT while waiting, rig seconds.
 pub const PROBE_INTERVAL_S: f64 = 0.005;
 
-/// PD_SCK high for 80 µs: power-down (a reset once the clock returns low).
-pub const POWER_DOWN_PATTERN: [u8; 10] = [0xFF; 10];
-
-/// The bus under the driver: PD_SCK driven by a bit stream, one bit per microsecond (MSB first
-/// in each byte), DOUT sampled once per bit into `dout`, which has the length of `pd_sck`.
-/// Between transfers PD_SCK is low. SPI at 1 MHz with MOSI on PD_SCK and MISO on DOUT is this
-/// bus; so is the emulated chip.
-pub trait Hx711Bus: Send {
-    /// Clock `pd_sck` out and read DOUT back; the error is one line saying what failed.
-    fn transfer(&mut self, pd_sck: &[u8], dout: &mut [u8]) -> Result<(), String>;
+/// SPI bus `bus` (0 or 1) of a Raspberry Pi at 1 MHz, mode 0, as the HX711's bus; off a Pi
+/// this is an [`ErrorKind::NotPresent`] error.
+pub fn open_spi(bus: u8) -> DeviceResult<rppal::spi::Spi> {
+    use rppal::spi::{Bus, Mode, SlaveSelect, Spi};
+    let b = if bus == 0 { Bus::Spi0 } else { Bus::Spi1 };
+    Spi::new(b, SlaveSelect::Ss0, 1_000_000, Mode::Mode0).map_err(|e| {
+        DeviceError::new(
+            NAME,
+            ErrorKind::NotPresent,
+            format!("cannot open SPI bus {bus}: {e}; is this a Raspberry Pi with dtparam=spi=on?"),
+        )
+    })
 }
 
-/// Input channel and gain of the next conversion, chosen by the number of pulses of a read.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Gain {
-    /// Channel A, gain 128 (25 pulses): the power-up default.
-    #[default]
-    A128,
-    /// Channel B, gain 32 (26 pulses).
-    B32,
-    /// Channel A, gain 64 (27 pulses).
-    A64,
-}
-
-impl Gain {
-    /// The gain for rig-config's `gain` (128, 64 or 32).
-    pub fn from_factor(gain: u8) -> Option<Self> {
-        match gain {
-            128 => Some(Self::A128),
-            64 => Some(Self::A64),
-            32 => Some(Self::B32),
-            _ => None,
-        }
-    }
-
-    /// Clock pulses of a read that selects this gain (25, 26 or 27).
-    pub fn pulses(self) -> u32 {
-        match self {
-            Self::A128 => 25,
-            Self::B32 => 26,
-            Self::A64 => 27,
-        }
-    }
-}
-
-/// The bytes sent for one read selecting `gain` next: 24 data pulses (six `0xAA`) and the
-/// 1–3 gain pulses in the seventh byte.
-pub fn read_pattern(gain: Gain) -> [u8; 7] {
-    let tail = match gain {
-        Gain::A128 => 0x80,
-        Gain::B32 => 0xA0,
-        Gain::A64 => 0xA8,
-    };
-    [0xAA, 0xAA, 0xAA, 0xAA, 0xAA, 0xAA, tail]
-}
-
-/// The bytes sent to look at DOUT without clocking (eight bit-times low).
-pub fn probe_pattern() -> [u8; 1] {
-    [0x00]
-}
-
-/// The bytes of a read with gain 128 next (kept for callers of the first version).
-pub const READ_PATTERN: [u8; 7] = [0xAA, 0xAA, 0xAA, 0xAA, 0xAA, 0xAA, 0x80];
-
-/// Decode the 24-bit value from the DOUT bytes received during a read: bit `2i + 1` of the
-/// stream (the low half of pulse `i`) is data bit `23 - i`; two's complement, sign-extended.
-pub fn decode(dout: &[u8; 7]) -> i32 {
-    let mut v: u32 = 0;
-    for i in 0..24 {
-        let bit = 2 * i + 1;
-        let byte = dout[bit / 8];
-        let b = (byte >> (7 - bit % 8)) & 1;
-        v = (v << 1) | u32::from(b);
-    }
-    ((v << 8) as i32) >> 8
-}
-
-/// DOUT on the low half of the 25th pulse (bit 49 of the stream): high on a healthy chip.
-pub fn dout_high_after_read(dout: &[u8; 7]) -> bool {
-    (dout[6] >> (7 - 49 % 8)) & 1 == 1
-}
-
-/// SPI on a Raspberry Pi as the [`Hx711Bus`] (1 MHz, mode 0).
-pub struct RppalSpiBus {
-    spi: rppal::spi::Spi,
-}
-
-impl RppalSpiBus {
-    /// Open SPI bus `bus` (0 or 1); off a Pi this is an [`ErrorKind::NotPresent`] error.
-    pub fn open(bus: u8) -> DeviceResult<Self> {
-        use rppal::spi::{Bus, Mode, SlaveSelect, Spi};
-        let b = if bus == 0 { Bus::Spi0 } else { Bus::Spi1 };
-        let spi = Spi::new(b, SlaveSelect::Ss0, 1_000_000, Mode::Mode0).map_err(|e| {
-            DeviceError::new(
-                NAME,
-                ErrorKind::NotPresent,
-                format!(
-                    "cannot open SPI bus {bus}: {e}; is this a Raspberry Pi with dtparam=spi=on?"
-                ),
-            )
-        })?;
-        Ok(Self { spi })
-    }
-}
-
-impl Hx711Bus for RppalSpiBus {
-    fn transfer(&mut self, pd_sck: &[u8], dout: &mut [u8]) -> Result<(), String> {
-        self.spi
-            .transfer(dout, pd_sck)
-            .map(|_| ())
-            .map_err(|e| format!("SPI: {e}"))
-    }
-}
-
-/// The HX711 as a source of conversions.
-pub struct Hx711Source {
-    bus: Box<dyn Hx711Bus>,
+/// The HX711 as a source of conversions, on the SPI bus `B`.
+pub struct Hx711Source<B> {
+    bus: B,
     gain: Gain,
     clock: Clock,
     /// The next conversion is at another gain than `gain` (after a reset): throw it away.
     discard_next: bool,
 }
 
-impl Hx711Source {
+impl<B: SpiBus + Send> Hx711Source<B> {
     /// A source on `bus` reading at `gain`; call [`Hx711Source::reset`] before reading.
-    pub fn new(bus: Box<dyn Hx711Bus>, gain: Gain, clock: Clock) -> Self {
+    pub fn new(bus: B, gain: Gain, clock: Clock) -> Self {
         Self {
             bus,
             gain,
@@ -179,10 +63,12 @@ impl Hx711Source {
         DeviceError::new(NAME, kind, detail)
     }
 
+    /// Clock `pd_sck` out and read DOUT back, one bit per microsecond.
     fn transfer(&mut self, pd_sck: &[u8], dout: &mut [u8]) -> DeviceResult<()> {
         self.bus
-            .transfer(pd_sck, dout)
-            .map_err(|e| DeviceError::new(NAME, ErrorKind::Io, e))
+            .transfer(dout, pd_sck)
+            .and_then(|()| self.bus.flush())
+            .map_err(|e| DeviceError::new(NAME, ErrorKind::Io, format!("SPI: {}", e.kind())))
     }
 
     /// Power the chip down and up again (80 µs of PD_SCK high): it restarts at channel A, gain
@@ -198,8 +84,8 @@ impl Hx711Source {
         let deadline = self.clock.now_s() + READY_TIMEOUT_S;
         loop {
             let mut dout = [0u8; 1];
-            self.transfer(&probe_pattern(), &mut dout)?;
-            if dout[0] & 0x80 == 0 {
+            self.transfer(&PROBE_PATTERN, &mut dout)?;
+            if data_ready(&dout) {
                 return Ok(());
             }
             if self.clock.now_s() > deadline {
@@ -232,12 +118,14 @@ impl Hx711Source {
     }
 }
 
-#[async_trait]
-impl CountsSource for Hx711Source {
+impl<B> Device for Hx711Source<B> {
     fn name(&self) -> String {
         NAME.into()
     }
+}
 
+#[async_trait]
+impl<B: SpiBus + Send> CountsSource for Hx711Source<B> {
     async fn next_samples(&mut self, out: &mut Vec<CountsSample>) -> DeviceResult<()> {
         let counts = self.read_counts().await?;
         out.push(CountsSample {
@@ -255,8 +143,8 @@ impl CountsSource for Hx711Source {
     }
 }
 
-/// The HX711 as a balance.
-pub type Hx711 = LoadCellBalance<Hx711Source>;
+/// The HX711 as a balance, on the SPI bus `B` (a Pi's by default).
+pub type Hx711<B = rppal::spi::Spi> = LoadCellBalance<Hx711Source<B>>;
 
 /// Open the HX711 on SPI bus `bus` of a Raspberry Pi and reset it.
 pub fn open(
@@ -266,18 +154,17 @@ pub fn open(
     stability: Stability,
     clock: Clock,
 ) -> DeviceResult<Hx711> {
-    let spi = RppalSpiBus::open(bus)?;
-    with_bus(Box::new(spi), gain, calibration, stability, clock)
+    with_bus(open_spi(bus)?, gain, calibration, stability, clock)
 }
 
-/// The HX711 balance on any [`Hx711Bus`] (the emulated chip in tests), reset.
-pub fn with_bus(
-    bus: Box<dyn Hx711Bus>,
+/// The HX711 balance on any [`SpiBus`] (the emulated chip in tests), reset.
+pub fn with_bus<B: SpiBus + Send>(
+    bus: B,
     gain: Gain,
     calibration: Calibration,
     stability: Stability,
     clock: Clock,
-) -> DeviceResult<Hx711> {
+) -> DeviceResult<Hx711<B>> {
     let mut source = Hx711Source::new(bus, gain, clock);
     source.reset()?;
     Ok(LoadCellBalance::new(source, calibration, stability, clock))
@@ -286,33 +173,6 @@ pub fn with_bus(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn encode(value: i32) -> [u8; 7] {
-        let v = (value as u32) & 0x00FF_FFFF;
-        let mut out = [0u8; 7];
-        for i in 0..24 {
-            let b = (v >> (23 - i)) & 1;
-            let bit = 2 * i + 1;
-            out[bit / 8] |= (b as u8) << (7 - bit % 8);
-        }
-        out
-    }
-
-    fn pulses(pattern: &[u8]) -> u32 {
-        // Rising edges, PD_SCK low before the transfer.
-        let mut prev = false;
-        let mut n = 0;
-        for byte in pattern {
-            for k in (0..8).rev() {
-                let level = (byte >> k) & 1 == 1;
-                if level && !prev {
-                    n += 1;
-                }
-                prev = level;
-            }
-        }
-        n
-    }
 
     #[test]
     fn off_a_pi_says_so() {
@@ -339,25 +199,5 @@ mod tests {
             "{}",
             e.1
         );
-    }
-
-    #[test]
-    fn decodes_signed_24_bit() {
-        for v in [0, 1, -1, 8_388_607, -8_388_608, 123_456, -654_321] {
-            assert_eq!(decode(&encode(v)), v);
-        }
-    }
-
-    #[test]
-    fn read_patterns_give_25_26_27_pulses() {
-        for g in [Gain::A128, Gain::B32, Gain::A64] {
-            assert_eq!(pulses(&read_pattern(g)), g.pulses(), "{g:?}");
-        }
-        assert_eq!(READ_PATTERN, read_pattern(Gain::A128));
-        assert_eq!(pulses(&probe_pattern()), 0);
-        assert_eq!(pulses(&POWER_DOWN_PATTERN), 1);
-        assert!(POWER_DOWN_PATTERN.len() * 8 > 60, "high for over 60 µs");
-        assert_eq!(Gain::from_factor(64), Some(Gain::A64));
-        assert_eq!(Gain::from_factor(100), None);
     }
 }

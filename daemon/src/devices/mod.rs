@@ -1,12 +1,20 @@
 //! Device traits of the rig, one small trait per capability (as embedded-hal does), the shared
 //! error type with its [`ErrorKind`], and the real drivers.
 //!
+//! Every device is a [`Device`] (its name); the capabilities are [`Motor`] (a duty, a stop),
+//! [`Accelerometer`], [`Balance`], [`MeteringDrive`] and
+//! [`environment::EnvironmentSensor`]. A motor driver runs under [`MotorControl`], which owns
+//! the speed table, duty limits, soft-start ramp and closed loop for every backend. The buses
+//! under the Pi's drivers are embedded-hal 1.0's (`I2c`, `SpiBus`, `SetDutyCycle`: rppal on a
+//! Pi, any successor HAL, or an emulated chip in the tests); the wire formats are
+//! `firmware_protocol`'s sans-IO codecs, and the drivers here own only the I/O around them.
+//!
 //! # Async, deliberately
 //! The traits are `async` (through `async_trait`, so they can be boxed as `dyn Trait` and chosen
 //! at run time from the configuration). The acquisition core and the web dashboard run on tokio,
 //! the BLE stack (btleplug) is async only, and every device must be waited on together with a
 //! timeout, a stop signal and the other devices: sync traits would need a thread per device and
-//! could not be cancelled. Everything that takes time sleeps on a [`Clock`], so the simulated and
+//! could not be cancelled. Everything that takes time sleeps on a [`Clock`](crate::clock::Clock), so the simulated and
 //! replay rigs run faster than real time through the same code.
 //!
 //! # Safety of the motor
@@ -18,22 +26,26 @@
 //! watchdog, or the systemd unit's `ExecStopPost` for the Pi backend).
 //!
 //! # Layout
-//! - [`rpi_pwm`]: the motor on a Raspberry Pi hardware PWM channel (rppal).
+//! - [`motor`]: [`MotorControl`], the wrapper every motor driver runs under (speed table, duty
+//!   limits, ramp, closed-loop trim).
+//! - [`ramp`]: duty limits and the soft-start ramp.
+//! - [`speed_table`]: the duty-to-speed table of the motor.
+//! - [`guard`]: [`MotorStopper`] and [`MotorGuard`], with the panic hook that fires guards early.
+//! - [`rpi_pwm`]: the motor driver on a PWM channel (embedded-hal `SetDutyCycle`; rppal's
+//!   hardware PWM on a Pi).
+//! - [`mcu`]: the rig microcontroller (motor PWM behind a heartbeat watchdog, load-cell samples).
+//! - [`mcu_balance`]: the balance on the rig MCU's load-cell samples (uses `mcu`).
+//! - [`serial`]: the byte [`serial::Link`] the serial drivers speak over, and the port opener.
 //! - [`witmotion`]: the WitMotion session (configure, read back, stale/lost detection, bytes to
 //!   chunks) shared by both transports.
 //! - [`witmotion_serial`]: the WT9011DCL over a serial port (tokio-serial).
 //! - `witmotion_ble` (feature `ble`, on by default): the WT9011DCL-BT50 over BLE (btleplug).
 //! - [`balance_serial`]: MT-SICS and A&D balances over a serial port.
-//! - [`hx711`]: an HX711 load cell clocked by SPI (rppal), its bit-level protocol behind a bus
-//!   trait.
-//! - [`mcu`]: the rig microcontroller (motor PWM behind a heartbeat watchdog, load-cell samples).
-//! - [`mcu_balance`]: the balance on the rig MCU's load-cell samples.
+//! - [`hx711`]: an HX711 load cell clocked by SPI (embedded-hal `SpiBus`).
 //! - [`load_cell`]: calibration, tare and stability shared by the load-cell balances.
-//! - [`guard`]: [`MotorStopper`] and [`MotorGuard`], with the panic hook that fires guards early.
-//! - [`ramp`]: duty limits and the soft-start ramp shared by the motors.
-//! - [`speed_table`]: the duty-to-speed table of the motor.
+//! - [`environment`]: the lab's temperature and humidity sensor (Vaisala on serial, SHT4x on
+//!   embedded-hal `I2c`).
 
-use crate::clock::Clock;
 use async_trait::async_trait;
 
 pub mod balance_serial;
@@ -43,8 +55,10 @@ pub mod hx711;
 pub mod load_cell;
 pub mod mcu;
 pub mod mcu_balance;
+pub mod motor;
 pub mod ramp;
 pub mod rpi_pwm;
+pub mod serial;
 pub mod speed_table;
 pub mod witmotion;
 #[cfg(feature = "ble")]
@@ -52,6 +66,7 @@ pub mod witmotion_ble;
 pub mod witmotion_serial;
 
 pub use guard::{MotorGuard, MotorStopper, StopContext};
+pub use motor::{MotorControl, MotorSettings};
 
 /// What kind of failure a device reported; match on this, not on the message.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -221,7 +236,7 @@ pub trait Accelerometer: Device + Send {
 /// One balance reading, as a balance device answers it.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct BalanceReading {
-    /// When it was read, rig seconds (the [`Clock`] the device runs on).
+    /// When it was read, rig seconds (the [`Clock`](crate::clock::Clock) the device runs on).
     pub t_rig_s: f64,
     /// Net mass, g.
     pub mass_g: f64,

@@ -15,7 +15,7 @@
 
 use super::ramp::{self, DutyLimits, Ramp};
 use super::speed_table::SpeedTable;
-use super::{Device, DeviceError, DeviceResult, ErrorKind, Motor, MotorStopper};
+use super::{DeviceError, DeviceResult, ErrorKind, Motor, MotorStopper};
 use crate::clock::Clock;
 
 /// Fraction of the duty difference a trim applies.
@@ -196,7 +196,7 @@ mod tests {
         }
     }
 
-    impl Device for Recorder {
+    impl crate::devices::Device for Recorder {
         fn name(&self) -> String {
             "motor recorder".into()
         }

@@ -6,16 +6,7 @@
 
 use serde::Serialize;
 
-/// One balance reading.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct BalanceReading {
-    /// When, s on the bench clock (Unix seconds).
-    pub t_s: f64,
-    /// Reading, g.
-    pub mass_g: f64,
-    /// Did the balance report the reading stable?
-    pub stable: bool,
-}
+pub use crate::devices::BalanceSample;
 
 /// The excitation measured during a collection (from the accelerometer).
 ///
@@ -111,7 +102,7 @@ pub trait Bench {
         false
     }
     /// Read the balance once.
-    fn read_balance(&mut self) -> Result<BalanceReading, BenchError>;
+    fn read_balance(&mut self) -> Result<BalanceSample, BenchError>;
     /// Read the hopper load cell, kg; `None` when none is fitted.
     fn hopper_mass_kg(&mut self) -> Result<Option<f64>, BenchError>;
     /// Is a hopper load cell fitted (so that loading can be detected instead of confirmed)?

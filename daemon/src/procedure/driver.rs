@@ -7,7 +7,7 @@
 //! since nothing may happen that is not recorded.
 
 use super::bench::{
-    BalanceReading, Bench, BenchError, CaptureFile, Environment, Excitation, Operator,
+    BalanceSample, Bench, BenchError, CaptureFile, Environment, Excitation, Operator,
     OperatorAnswer,
 };
 use super::curve::{rate_curve, temporal_cv_percent, RatePoint};
@@ -24,7 +24,7 @@ pub trait RunSink {
     /// Commit a state change (before its commands run).
     fn transition(&mut self, transition: &Transition) -> Result<(), SinkError>;
     /// Commit balance readings taken during the run.
-    fn balance_samples(&mut self, samples: &[BalanceReading]) -> Result<(), SinkError>;
+    fn balance_samples(&mut self, samples: &[BalanceSample]) -> Result<(), SinkError>;
     /// Commit the finished run's record.
     fn record(&mut self, record: &RunRecord) -> Result<(), SinkError>;
 }
@@ -107,7 +107,7 @@ struct Ctx<'a, B: ?Sized, S: ?Sized> {
     operator: &'a mut dyn Operator,
     sink: &'a mut S,
     pending: VecDeque<Event>,
-    series: Vec<BalanceReading>,
+    series: Vec<BalanceSample>,
     unsent: usize,
     speeds: Vec<f64>,
     metering: Vec<f64>,
@@ -129,7 +129,7 @@ impl<B: Bench + ?Sized, S: RunSink + ?Sized> Ctx<'_, B, S> {
         Ok(())
     }
 
-    fn push_reading(&mut self, r: BalanceReading) -> Result<(), SinkError> {
+    fn push_reading(&mut self, r: BalanceSample) -> Result<(), SinkError> {
         self.series.push(r);
         self.unsent += 1;
         if self.unsent >= SAMPLE_BATCH {
@@ -477,7 +477,7 @@ fn build_record<B: Bench + ?Sized, S: RunSink + ?Sized>(
     let rel: Vec<(f64, f64)> = ctx
         .series
         .iter()
-        .map(|r| (r.t_s - start, r.mass_g - tare))
+        .map(|r| (r.t_unix_s - start, r.mass_g - tare))
         .filter(|(t, _)| *t <= collect_s + 1e-9)
         .collect();
     let live_speed_rpm = mean(&ctx.speeds);
@@ -527,7 +527,7 @@ mod tests {
             self.transitions.push(t.clone());
             Ok(())
         }
-        fn balance_samples(&mut self, s: &[BalanceReading]) -> Result<(), SinkError> {
+        fn balance_samples(&mut self, s: &[BalanceSample]) -> Result<(), SinkError> {
             self.samples += s.len();
             Ok(())
         }
@@ -555,7 +555,7 @@ mod tests {
         fn prepare(&mut self, t: &rig_config::treatment::Treatment, key: u64) {
             self.0.prepare(t, key)
         }
-        fn read_balance(&mut self) -> Result<BalanceReading, BenchError> {
+        fn read_balance(&mut self) -> Result<BalanceSample, BenchError> {
             self.0.read_balance()
         }
         fn hopper_mass_kg(&mut self) -> Result<Option<f64>, BenchError> {

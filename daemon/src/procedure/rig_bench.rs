@@ -16,7 +16,7 @@
 //! possible but never ahead of N × wall time, so the simulation is never outrun by its own clock
 //! however slow the machine). The hardware rig runs on the real clock, unpaced.
 
-use super::bench::{BalanceReading, Bench, BenchError, CaptureResult, Environment, Excitation};
+use super::bench::{BalanceSample, Bench, BenchError, CaptureResult, Environment, Excitation};
 use super::measure::{measure_capture, Measured, RunCapture};
 use crate::acquisition::tacho::{estimate_tone, RateEstimator};
 use crate::capture::rig::DEFAULT_IMU_DEV;
@@ -24,7 +24,7 @@ use crate::capture::CaptureHeader;
 use crate::clock::{Clock, ClockMode};
 use crate::devices::environment::EnvironmentSensor;
 use crate::devices::{
-    AccelSettings, Accelerometer, Balance, DeviceError, MeteringDrive, Motor, MotorStopper,
+    AccelSettings, Accelerometer, Balance, DeviceError, MeteringDrive, MotorControl, MotorStopper,
 };
 use crate::rig::{sim, Rig};
 use rig_config::treatment::Treatment;
@@ -53,7 +53,7 @@ pub struct RigBench {
     clock: Clock,
     epoch_unix_s: f64,
     describe: String,
-    motor: Box<dyn Motor>,
+    motor: MotorControl,
     stopper: MotorStopper,
     accelerometer: Option<Box<dyn Accelerometer>>,
     task: Option<tokio::task::JoinHandle<Box<dyn Accelerometer>>>,
@@ -374,13 +374,9 @@ impl Bench for RigBench {
         true
     }
 
-    fn read_balance(&mut self) -> Result<BalanceReading, BenchError> {
+    fn read_balance(&mut self) -> Result<BalanceSample, BenchError> {
         let r = self.rt.block_on(self.balance.read()).map_err(bench_err)?;
-        Ok(BalanceReading {
-            t_s: self.epoch_unix_s + r.t_s,
-            mass_g: r.mass_g,
-            stable: r.stable,
-        })
+        Ok(r.sample(self.epoch_unix_s))
     }
 
     fn hopper_mass_kg(&mut self) -> Result<Option<f64>, BenchError> {
@@ -439,17 +435,14 @@ impl Bench for RigBench {
                 rpm
             }
         };
-        if self.target_rpm > 0.0 && now - self.last_trim_s >= 1.0 && speed > 0.2 * self.target_rpm {
+        if self.target_rpm > 0.0
+            && now - self.last_trim_s >= 1.0
+            && speed > crate::devices::motor::TRIM_MIN_FRACTION * self.target_rpm
+        {
             self.last_trim_s = now;
-            let correction =
-                self.motor.duty_for_rpm(self.target_rpm) - self.motor.duty_for_rpm(speed);
-            let trim = self.rt.block_on(async {
-                let duty = self.motor.duty().await?;
-                self.motor
-                    .set_duty((duty + 0.7 * correction).clamp(0.0, 1.0))
-                    .await
-            });
-            trim.map_err(bench_err)?;
+            self.rt
+                .block_on(self.motor.trim(self.target_rpm, speed))
+                .map_err(bench_err)?;
         }
         Ok(speed)
     }
@@ -581,7 +574,7 @@ mod tests {
             self.states.push(t.to);
             Ok(())
         }
-        fn balance_samples(&mut self, s: &[BalanceReading]) -> Result<(), SinkError> {
+        fn balance_samples(&mut self, s: &[BalanceSample]) -> Result<(), SinkError> {
             self.samples += s.len();
             Ok(())
         }

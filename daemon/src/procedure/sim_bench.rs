@@ -23,7 +23,7 @@
 //! of that capture ([`super::measure::measure_capture`], the code of `rigd analyze`), as on the
 //! device-level rigs.
 
-use super::bench::{BalanceReading, Bench, BenchError, CaptureResult, Environment};
+use super::bench::{BalanceSample, Bench, BenchError, CaptureResult, Environment};
 use super::measure::{measure_capture, RunCapture};
 use crate::capture::rig::DEFAULT_IMU_DEV;
 use crate::capture::CaptureHeader;
@@ -334,13 +334,13 @@ impl Bench for SimBench {
         true
     }
 
-    fn read_balance(&mut self) -> Result<BalanceReading, BenchError> {
+    fn read_balance(&mut self) -> Result<BalanceSample, BenchError> {
         let t = self.t();
         let flowing = self.flowing(t);
         let noise = if flowing { 0.3 } else { 0.02 };
         let mass = self.container_g + self.arrived_g(t) + noise * self.rng.normal();
-        Ok(BalanceReading {
-            t_s: self.now_s(),
+        Ok(BalanceSample {
+            t_unix_s: self.now_s(),
             mass_g: (mass * 100.0).round() / 100.0 + self.balance_offset_g,
             stable: !flowing,
         })

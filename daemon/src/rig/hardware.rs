@@ -23,12 +23,12 @@ use crate::devices::environment::{EnvironmentSensor, Sht4x, VaisalaSerial};
 use crate::devices::hx711::{self, Gain};
 use crate::devices::load_cell::{Calibration, Stability};
 use crate::devices::mcu::McuLink;
+use crate::devices::mcu_balance::McuBalance;
 use crate::devices::rpi_pwm::RpiPwmMotor;
-use crate::devices::speed_table::SpeedTable;
 use crate::devices::witmotion_serial::Wt9011Serial;
 use crate::devices::{
-    AccelChunk, AccelInfo, AccelSettings, Accelerometer, Balance, DeviceError, DeviceResult,
-    ErrorKind, MeteringDrive, Motor,
+    AccelChunk, AccelInfo, AccelSettings, Accelerometer, Balance, Device, DeviceError,
+    DeviceResult, ErrorKind, MeteringDrive, MotorControl, MotorSettings,
 };
 use rig_config::devices::{
     AccelBackend, BalanceBackend, EnvironmentBackend, EnvironmentConfig, LoadCellConfig,
@@ -114,7 +114,7 @@ fn open_balance(
         BalanceBackend::Mcu { load_cell } => match mcu {
             Some(link) => {
                 let (cal, stab) = load_cell_settings(load_cell);
-                Box::new(link.balance(cal, stab))
+                Box::new(McuBalance::on_link(link.clone(), cal, stab))
             }
             None => {
                 return Err(DeviceError::new(
@@ -141,7 +141,7 @@ fn open_environment(
             framing,
         } => Ok(Box::new(VaisalaSerial::open(port, *baud, *framing, clock)?)),
         EnvironmentBackend::Sht4x { i2c_bus, address } => {
-            Ok(Box::new(Sht4x::open(*i2c_bus, u16::from(*address), clock)?))
+            Ok(Box::new(Sht4x::open(*i2c_bus, *address, clock)?))
         }
         _ => Err(not_yet("environment", "this environment backend")),
     }
@@ -178,27 +178,15 @@ async fn build_inner(
     let bench = SimBench::new(sim_cfg, clock);
     let (sm, sa, sb, sw) = bench.devices();
     let mut uses_sim = false;
-    let motor: Box<dyn Motor> = match &m.backend {
+    let settings = MotorSettings::from_config(m);
+    let motor = match &m.backend {
         MotorBackend::RpiPwm {
             channel,
             gpio,
             frequency_hz,
-        } => Box::new(RpiPwmMotor::open(
-            *channel,
-            *gpio,
-            *frequency_hz,
-            m.duty_min,
-            m.duty_max,
-            m.ramp_s,
-            SpeedTable::new(m.speed_table.clone()),
-        )?),
+        } => MotorControl::new(RpiPwmMotor::open(*channel, *gpio, *frequency_hz)?, settings),
         MotorBackend::Mcu => match &mcu {
-            Some(link) => Box::new(link.motor(
-                m.duty_min,
-                m.duty_max,
-                m.ramp_s,
-                SpeedTable::new(m.speed_table.clone()),
-            )),
+            Some(link) => MotorControl::new(link.motor(), settings),
             None => {
                 return Err(DeviceError::new(
                     "motor backend mcu",
@@ -209,7 +197,7 @@ async fn build_inner(
         },
         _ => {
             uses_sim = true;
-            Box::new(sm)
+            sm
         }
     };
     let accelerometer: Box<dyn Accelerometer> = match &cfg.accelerometer.backend {
@@ -307,11 +295,14 @@ pub struct McuInterlock {
     pub link: McuLink,
 }
 
-#[async_trait::async_trait]
-impl Accelerometer for McuInterlock {
+impl Device for McuInterlock {
     fn name(&self) -> String {
         self.inner.name()
     }
+}
+
+#[async_trait::async_trait]
+impl Accelerometer for McuInterlock {
     async fn connect(&mut self) -> DeviceResult<()> {
         self.link.health()?;
         self.inner.connect().await
@@ -343,11 +334,14 @@ pub struct ManualMetering {
     rpm: f64,
 }
 
-#[async_trait::async_trait]
-impl MeteringDrive for ManualMetering {
+impl Device for ManualMetering {
     fn name(&self) -> String {
         "metering backend none (set by hand)".into()
     }
+}
+
+#[async_trait::async_trait]
+impl MeteringDrive for ManualMetering {
     async fn set_speed_rpm(&mut self, rpm: f64) -> DeviceResult<()> {
         self.rpm = rpm;
         Ok(())

@@ -2,7 +2,7 @@
 //! simulated bench ([`sim`], the default) or a recorded capture ([`replay`]).
 
 use crate::clock::Clock;
-use crate::devices::{Accelerometer, Balance, MeteringDrive, Motor};
+use crate::devices::{Accelerometer, Balance, MeteringDrive, MotorControl, MotorSettings};
 
 pub mod hardware;
 pub mod replay;
@@ -23,8 +23,8 @@ pub enum RigChoice {
 pub struct Rig {
     /// `sim`, `replay` or `hardware`.
     pub kind: &'static str,
-    /// The vibration motor.
-    pub motor: Box<dyn Motor>,
+    /// The vibration motor, under its speed table, duty limits, ramp and closed loop.
+    pub motor: MotorControl,
     /// The accelerometer.
     pub accelerometer: Box<dyn Accelerometer>,
     /// The balance.
@@ -50,7 +50,7 @@ impl Rig {
         let (m, a, b, w) = bench.devices();
         Self {
             kind: "sim",
-            motor: Box::new(m),
+            motor: m,
             accelerometer: Box::new(a),
             balance: Box::new(b),
             metering: Box::new(w),
@@ -58,17 +58,18 @@ impl Rig {
         }
     }
 
-    /// The replay rig for a capture file, on `clock`.
+    /// The replay rig for a capture file, on `clock`; `motor` is the motor's settings of the
+    /// original run (the closed loop's trims depend on them).
     pub fn replay(
         path: &std::path::Path,
         clock: Clock,
-        speed_table: Vec<(f64, f64)>,
+        motor: MotorSettings,
     ) -> Result<Self, replay::ReplayError> {
         let rec = replay::Recording::load(path)?;
-        let (m, a, b, w) = replay::devices(rec, clock, speed_table);
+        let (m, a, b, w) = replay::devices(rec, clock);
         Ok(Self {
             kind: "replay",
-            motor: Box::new(m),
+            motor: MotorControl::new(m, motor),
             accelerometer: Box::new(a),
             balance: Box::new(b),
             metering: Box::new(w),

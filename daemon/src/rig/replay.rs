@@ -2,7 +2,8 @@
 //! same pipeline. The accelerometer delivers each recorded chunk at its recorded time (sleeping
 //! on the rig clock until then, so `--speed` works) and stamps it with that time; the balance
 //! answers with the last recorded reading; motor and metering drive accept commands and keep
-//! them (they cannot change the recording). Because the acquisition core is driven by the data,
+//! them (they cannot change the recording); the motor runs under the [`MotorControl`](crate::devices::MotorControl) of
+//! the original run's settings, so its ramp and trims are the original's. Because the acquisition core is driven by the data,
 //! a replay reproduces the original run's estimates and control trace exactly.
 
 use crate::capture::rig::{CaptureLine, RigCaptureReader};
@@ -10,14 +11,14 @@ use crate::capture::CaptureError;
 use crate::clock::Clock;
 use crate::devices::witmotion::{ChunkDecoder, STALE_AFTER_S};
 use crate::devices::{
-    AccelChunk, AccelInfo, AccelSettings, Accelerometer, Balance, BalanceReading, DeviceError,
-    DeviceResult, ErrorKind, MeteringDrive, Motor, MotorStopper,
+    AccelChunk, AccelInfo, AccelSettings, Accelerometer, Balance, BalanceReading, Device,
+    DeviceError, DeviceResult, ErrorKind, MeteringDrive, Motor, MotorStopper,
 };
 use async_trait::async_trait;
 use std::io::BufRead;
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 
 /// Rate assumed when the header does not say, Hz.
 const DEFAULT_RATE_HZ: f64 = 200.0;
@@ -131,7 +132,7 @@ impl Recording {
                     };
                     let field = |k: &str| o.fields.get(k);
                     rec.balance.push(BalanceReading {
-                        t_s,
+                        t_rig_s: t_s,
                         mass_g,
                         stable: field("stable").and_then(|s| s.as_bool()).unwrap_or(false),
                         raw: field("text")
@@ -150,19 +151,21 @@ impl Recording {
     }
 }
 
-/// Replayed motor: keeps the duty it is given.
+/// Replayed motor driver: keeps the duty it is given.
 #[derive(Debug, Clone, Default)]
 pub struct ReplayMotor {
     duty_bits: Arc<AtomicU64>,
-    table: Arc<Mutex<crate::devices::speed_table::SpeedTable>>,
+}
+
+impl Device for ReplayMotor {
+    fn name(&self) -> String {
+        "motor backend replay".into()
+    }
 }
 
 #[async_trait]
 impl Motor for ReplayMotor {
-    fn name(&self) -> String {
-        "motor backend replay".into()
-    }
-    async fn set_duty(&mut self, duty: f64) -> DeviceResult<()> {
+    async fn set_duty(&mut self, duty: f64) -> DeviceResult<f64> {
         if !duty.is_finite() {
             return Err(DeviceError::new(
                 self.name(),
@@ -170,18 +173,12 @@ impl Motor for ReplayMotor {
                 "duty is not a number",
             ));
         }
-        self.duty_bits
-            .store(duty.clamp(0.0, 1.0).to_bits(), Ordering::SeqCst);
-        Ok(())
+        let d = duty.clamp(0.0, 1.0);
+        self.duty_bits.store(d.to_bits(), Ordering::SeqCst);
+        Ok(d)
     }
     async fn duty(&mut self) -> DeviceResult<f64> {
         Ok(f64::from_bits(self.duty_bits.load(Ordering::SeqCst)))
-    }
-    fn duty_for_rpm(&self, rpm: f64) -> f64 {
-        self.table
-            .lock()
-            .map(|t| t.duty_for_rpm(rpm))
-            .unwrap_or(0.0)
     }
     async fn stop(&mut self) -> DeviceResult<()> {
         self.duty_bits.store(0f64.to_bits(), Ordering::SeqCst);
@@ -203,11 +200,14 @@ pub struct ReplayAccelerometer {
     connected: bool,
 }
 
-#[async_trait]
-impl Accelerometer for ReplayAccelerometer {
+impl Device for ReplayAccelerometer {
     fn name(&self) -> String {
         "accelerometer backend replay".into()
     }
+}
+
+#[async_trait]
+impl Accelerometer for ReplayAccelerometer {
     async fn connect(&mut self) -> DeviceResult<()> {
         self.connected = true;
         Ok(())
@@ -251,7 +251,7 @@ pub struct ReplayBalance {
 impl ReplayBalance {
     fn at_now(&self) -> DeviceResult<BalanceReading> {
         let now = self.clock.now_s();
-        let idx = self.rec.balance.partition_point(|r| r.t_s <= now);
+        let idx = self.rec.balance.partition_point(|r| r.t_rig_s <= now);
         match idx.checked_sub(1).and_then(|i| self.rec.balance.get(i)) {
             Some(r) => Ok(r.clone()),
             None => Err(DeviceError::new(
@@ -263,11 +263,14 @@ impl ReplayBalance {
     }
 }
 
-#[async_trait]
-impl Balance for ReplayBalance {
+impl Device for ReplayBalance {
     fn name(&self) -> String {
         "balance backend replay".into()
     }
+}
+
+#[async_trait]
+impl Balance for ReplayBalance {
     async fn tare(&mut self) -> DeviceResult<()> {
         Ok(())
     }
@@ -285,11 +288,14 @@ pub struct ReplayMetering {
     rpm: f64,
 }
 
-#[async_trait]
-impl MeteringDrive for ReplayMetering {
+impl Device for ReplayMetering {
     fn name(&self) -> String {
         "metering backend replay".into()
     }
+}
+
+#[async_trait]
+impl MeteringDrive for ReplayMetering {
     async fn set_speed_rpm(&mut self, rpm: f64) -> DeviceResult<()> {
         self.rpm = rpm;
         Ok(())
@@ -299,12 +305,11 @@ impl MeteringDrive for ReplayMetering {
     }
 }
 
-/// The four replay devices for a recording, on `clock`; `speed_table` is the motor table the
-/// original run used (the closed loop's trims depend on it).
+/// The four replay devices for a recording, on `clock` (the motor's driver: put it under the
+/// original run's [`MotorControl`](crate::devices::MotorControl) settings).
 pub fn devices(
     rec: Recording,
     clock: Clock,
-    speed_table: Vec<(f64, f64)>,
 ) -> (
     ReplayMotor,
     ReplayAccelerometer,
@@ -315,9 +320,6 @@ pub fn devices(
     (
         ReplayMotor {
             duty_bits: Arc::new(AtomicU64::new(0)),
-            table: Arc::new(Mutex::new(crate::devices::speed_table::SpeedTable::new(
-                speed_table,
-            ))),
         },
         ReplayAccelerometer {
             rec: Arc::clone(&rec),

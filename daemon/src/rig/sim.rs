@@ -18,12 +18,12 @@
 //! - balance: tray mass less tare, 0.01 g resolution, stable once no mass arrived for 1 s.
 
 use crate::clock::Clock;
-use crate::devices::ramp::DutyLimits;
 use crate::devices::speed_table::SpeedTable;
 use crate::devices::witmotion::chunk_samples;
 use crate::devices::{
-    AccelChunk, AccelInfo, AccelSettings, Accelerometer, Balance, BalanceReading, DeviceError,
-    DeviceResult, ErrorKind, MeteringDrive, Motor, MotorStopper, StopContext,
+    AccelChunk, AccelInfo, AccelSettings, Accelerometer, Balance, BalanceReading, Device,
+    DeviceError, DeviceResult, ErrorKind, MeteringDrive, Motor, MotorControl, MotorSettings,
+    MotorStopper, StopContext,
 };
 use crate::rng::SplitMix64;
 use async_trait::async_trait;
@@ -271,12 +271,18 @@ impl SimBench {
         self.advanced().tray_g
     }
 
-    /// The four simulated devices on this bench.
-    pub fn devices(&self) -> (SimMotor, SimAccelerometer, SimBalance, SimMeteringDrive) {
+    /// The four simulated devices on this bench, the motor under the configured speed table,
+    /// duty limits and ramp.
+    pub fn devices(&self) -> (MotorControl, SimAccelerometer, SimBalance, SimMeteringDrive) {
+        let settings = {
+            let c = &self.lock().cfg;
+            MotorSettings::new(c.speed_table.clone(), c.duty_min, c.duty_max, c.ramp_s)
+        };
+        let motor = SimMotor {
+            bench: self.clone(),
+        };
         (
-            SimMotor {
-                bench: self.clone(),
-            },
+            MotorControl::new(motor, settings),
             SimAccelerometer {
                 bench: self.clone(),
                 connected: false,
@@ -293,19 +299,21 @@ impl SimBench {
     }
 }
 
-/// The simulated motor.
+/// The simulated motor's driver.
 #[derive(Debug, Clone)]
 pub struct SimMotor {
     bench: SimBench,
 }
 
-#[async_trait]
-impl Motor for SimMotor {
+impl Device for SimMotor {
     fn name(&self) -> String {
         "motor backend sim".to_string()
     }
+}
 
-    async fn set_duty(&mut self, duty: f64) -> DeviceResult<()> {
+#[async_trait]
+impl Motor for SimMotor {
+    async fn set_duty(&mut self, duty: f64) -> DeviceResult<f64> {
         if !duty.is_finite() {
             return Err(DeviceError::new(
                 self.name(),
@@ -313,31 +321,13 @@ impl Motor for SimMotor {
                 "duty is not a number",
             ));
         }
-        let mut s = self.bench.advanced();
-        s.duty = DutyLimits::new(s.cfg.duty_min, s.cfg.duty_max)
-            .apply(duty)
-            .unwrap_or(0.0);
-        Ok(())
+        let d = duty.clamp(0.0, 1.0);
+        self.bench.advanced().duty = d;
+        Ok(d)
     }
 
     async fn duty(&mut self) -> DeviceResult<f64> {
         Ok(self.bench.duty())
-    }
-
-    fn duty_for_rpm(&self, rpm: f64) -> f64 {
-        let s = self.bench.lock();
-        DutyLimits::new(s.cfg.duty_min, s.cfg.duty_max)
-            .apply(s.table.duty_for_rpm(rpm))
-            .unwrap_or(0.0)
-    }
-
-    fn ramp_s(&self) -> f64 {
-        self.bench.lock().cfg.ramp_s
-    }
-
-    fn duty_limits(&self) -> DutyLimits {
-        let s = self.bench.lock();
-        DutyLimits::new(s.cfg.duty_min, s.cfg.duty_max)
     }
 
     async fn stop(&mut self) -> DeviceResult<()> {
@@ -360,12 +350,14 @@ pub struct SimAccelerometer {
     next_index: u64,
 }
 
-#[async_trait]
-impl Accelerometer for SimAccelerometer {
+impl Device for SimAccelerometer {
     fn name(&self) -> String {
         "accelerometer backend sim".to_string()
     }
+}
 
+#[async_trait]
+impl Accelerometer for SimAccelerometer {
     async fn connect(&mut self) -> DeviceResult<()> {
         self.connected = true;
         let mut s = self.bench.advanced();
@@ -485,7 +477,7 @@ impl SimBalance {
             .map(|t| t.trim_end().to_string())
             .unwrap_or_default();
         BalanceReading {
-            t_s: s.t_s,
+            t_rig_s: s.t_s,
             mass_g,
             stable,
             raw,
@@ -493,12 +485,14 @@ impl SimBalance {
     }
 }
 
-#[async_trait]
-impl Balance for SimBalance {
+impl Device for SimBalance {
     fn name(&self) -> String {
         "balance backend sim".to_string()
     }
+}
 
+#[async_trait]
+impl Balance for SimBalance {
     async fn tare(&mut self) -> DeviceResult<()> {
         let mut s = self.bench.advanced();
         s.tare_g = s.tray_g;
@@ -534,12 +528,14 @@ pub struct SimMeteringDrive {
     bench: SimBench,
 }
 
-#[async_trait]
-impl MeteringDrive for SimMeteringDrive {
+impl Device for SimMeteringDrive {
     fn name(&self) -> String {
         "metering backend sim".to_string()
     }
+}
 
+#[async_trait]
+impl MeteringDrive for SimMeteringDrive {
     async fn set_speed_rpm(&mut self, rpm: f64) -> DeviceResult<()> {
         if !rpm.is_finite() || rpm < 0.0 {
             return Err(DeviceError::new(
@@ -565,6 +561,7 @@ impl MeteringDrive for SimMeteringDrive {
 mod tests {
     use super::*;
     use crate::clock::ClockMode;
+    use crate::devices::ramp::DutyLimits;
 
     #[test]
     fn model_is_anchored_on_the_study() {

@@ -9,7 +9,7 @@
 
 pub mod schema;
 
-use crate::procedure::bench::BalanceReading;
+use crate::devices::BalanceSample;
 use crate::procedure::driver::{RunRecord, RunSink, SinkError};
 use crate::procedure::machine::Transition;
 use rig_config::campaign::{Campaign, PlannedRun, RunMetadata};
@@ -1466,7 +1466,7 @@ impl Store {
     fn append_balance(
         &mut self,
         run_id: i64,
-        samples: &[BalanceReading],
+        samples: &[BalanceSample],
     ) -> Result<(), StoreError> {
         self.write(|tx| {
             let mut st = tx.prepare(
@@ -1474,7 +1474,7 @@ impl Store {
                  VALUES (?1, ?2, ?3, ?4)",
             )?;
             for s in samples {
-                st.execute(params![run_id, s.t_s, s.mass_g, s.stable])?;
+                st.execute(params![run_id, s.t_unix_s, s.mass_g, s.stable])?;
             }
             Ok(())
         })
@@ -1582,7 +1582,7 @@ impl RunSink for StoreRunSink<'_> {
         Ok(self.store.append_transition(self.run_id, t)?)
     }
 
-    fn balance_samples(&mut self, samples: &[BalanceReading]) -> Result<(), SinkError> {
+    fn balance_samples(&mut self, samples: &[BalanceSample]) -> Result<(), SinkError> {
         Ok(self.store.append_balance(self.run_id, samples)?)
     }
 
