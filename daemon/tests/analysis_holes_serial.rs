@@ -10,9 +10,10 @@ use rig_daemon::acquisition::{record, RecordPlan};
 use rig_daemon::analysis::{analyze_capture, AnalysisOptions};
 use rig_daemon::capture::{read_capture, ReadOptions};
 use rig_daemon::clock::{Clock, ClockMode};
-use rig_daemon::devices::witmotion_serial::{Link, Opener, Wt9011Serial};
+use rig_daemon::devices::serial::{Link, Opener};
+use rig_daemon::devices::witmotion_serial::Wt9011Serial;
 use rig_daemon::devices::ErrorKind;
-use rig_daemon::emulators::{pty, wt9011};
+use rig_emulators::{pty, wt9011};
 use std::sync::{Arc, Mutex};
 
 fn opener(path: Arc<Mutex<String>>) -> Opener {

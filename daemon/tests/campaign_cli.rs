@@ -821,7 +821,7 @@ fn progress_on_a_terminal_shows_runs_eta_and_the_countdown() {
         .build()
         .unwrap();
     let _guard = rt.enter();
-    let mut pty = rig_daemon::emulators::pty::open().unwrap();
+    let mut pty = rig_emulators::pty::open().unwrap();
     let stderr = std::fs::OpenOptions::new()
         .write(true)
         .open(&pty.path)

@@ -5,7 +5,7 @@
 
 use rig_daemon::clock::ClockMode;
 use rig_daemon::devices::balance_serial::Dialect;
-use rig_daemon::emulators::{balance, mcu, pty, wt9011};
+use rig_emulators::{balance, mcu, pty, wt9011};
 use std::io::Write;
 use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex};

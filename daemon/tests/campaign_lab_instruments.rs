@@ -8,7 +8,7 @@
 
 use rig_daemon::clock::ClockMode;
 use rig_daemon::devices::balance_serial::Dialect;
-use rig_daemon::emulators::{balance, mcu, pty, vaisala, wt9011};
+use rig_emulators::{balance, mcu, pty, vaisala, wt9011};
 use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;

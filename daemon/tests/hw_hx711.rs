@@ -1,11 +1,11 @@
 //! The HX711 driver's real bit-level code (patterns, data-ready, decoding, gain pulses, reset)
-//! against the emulated chip behind its bus trait, on a virtual clock (no hardware, no waits).
+//! against the emulated chip on its embedded-hal SPI bus, on a virtual clock (no hardware, no waits).
 
 use rig_daemon::clock::{Clock, ClockMode};
 use rig_daemon::devices::hx711::{self, Gain, Hx711Source};
 use rig_daemon::devices::load_cell::{Calibration, Stability};
 use rig_daemon::devices::{Balance, ErrorKind};
-use rig_daemon::emulators::hx711::{ChipState, Hx711Chip};
+use rig_emulators::hx711::{ChipState, Hx711Chip};
 
 fn cal() -> Calibration {
     Calibration {
@@ -30,9 +30,9 @@ where
 #[test]
 fn reads_signed_24_bit_values_at_gain_128() {
     virtual_time(|clock| async move {
-        let chip = Hx711Chip::new(ChipState::default(), clock);
+        let chip = Hx711Chip::new(ChipState::default(), move || clock.now_s());
         let state = chip.state();
-        let mut src = Hx711Source::new(Box::new(chip), Gain::A128, clock);
+        let mut src = Hx711Source::new(chip, Gain::A128, clock);
         src.reset().unwrap();
         for v in [0, 1, -1, 123_456, -654_321, 8_388_606, -8_388_607] {
             state.lock().unwrap().input_a_counts = f64::from(v);
@@ -65,10 +65,10 @@ fn gain_pulses_select_channel_and_gain_and_the_first_conversion_is_discarded() {
                     input_b_counts: -777.0,
                     ..ChipState::default()
                 },
-                clock,
+                move || clock.now_s(),
             );
             let state = chip.state();
-            let mut src = Hx711Source::new(Box::new(chip), gain, clock);
+            let mut src = Hx711Source::new(chip, gain, clock);
             src.reset().unwrap();
             for _ in 0..3 {
                 assert_eq!(src.read_counts().await.unwrap(), expect, "{gain:?}");
@@ -97,9 +97,9 @@ fn reads_wait_for_data_ready_at_the_chip_rate() {
                 input_a_counts: 42.0,
                 ..ChipState::default()
             },
-            clock,
+            move || clock.now_s(),
         );
-        let mut src = Hx711Source::new(Box::new(chip), Gain::A128, clock);
+        let mut src = Hx711Source::new(chip, Gain::A128, clock);
         src.reset().unwrap();
         let t0 = clock.now_s();
         src.read_counts().await.unwrap();
@@ -124,10 +124,10 @@ fn reset_powers_down_and_the_gain_is_applied_again() {
                 input_a_counts: 2000.0,
                 ..ChipState::default()
             },
-            clock,
+            move || clock.now_s(),
         );
         let state = chip.state();
-        let mut src = Hx711Source::new(Box::new(chip), Gain::A64, clock);
+        let mut src = Hx711Source::new(chip, Gain::A64, clock);
         src.reset().unwrap();
         assert_eq!(src.read_counts().await.unwrap(), 1000);
         src.reset().unwrap();
@@ -147,9 +147,9 @@ fn stuck_lines_are_typed_errors() {
                 stuck_high: true,
                 ..ChipState::default()
             },
-            clock,
+            move || clock.now_s(),
         );
-        let mut src = Hx711Source::new(Box::new(chip), Gain::A128, clock);
+        let mut src = Hx711Source::new(chip, Gain::A128, clock);
         src.reset().unwrap();
         let e = src.read_counts().await.unwrap_err();
         assert_eq!(e.kind(), ErrorKind::Timeout, "{e}");
@@ -163,9 +163,9 @@ fn stuck_lines_are_typed_errors() {
                 stuck_low: true,
                 ..ChipState::default()
             },
-            clock,
+            move || clock.now_s(),
         );
-        let mut src = Hx711Source::new(Box::new(chip), Gain::A128, clock);
+        let mut src = Hx711Source::new(chip, Gain::A128, clock);
         src.reset().unwrap();
         let e = src.read_counts().await.unwrap_err();
         assert_eq!(e.kind(), ErrorKind::Protocol, "{e}");
@@ -183,11 +183,11 @@ fn the_hx711_balance_tares_reads_stable_and_reports_saturation() {
                 rate_sps: 10.0,
                 ..ChipState::default()
             },
-            clock,
+            move || clock.now_s(),
         );
         let state = chip.state();
         let mut bal = hx711::with_bus(
-            Box::new(chip),
+            chip,
             Gain::A128,
             cal(),
             Stability::default(),

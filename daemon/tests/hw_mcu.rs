@@ -4,9 +4,10 @@
 use firmware_protocol::mcu::FaultKind;
 use rig_daemon::clock::{Clock, ClockMode};
 use rig_daemon::devices::mcu::McuLink;
+use rig_daemon::devices::ramp::DutyLimits;
 use rig_daemon::devices::speed_table::SpeedTable;
-use rig_daemon::devices::{ErrorKind, Motor};
-use rig_daemon::emulators::{mcu, pty};
+use rig_daemon::devices::{ErrorKind, MotorControl, MotorSettings};
+use rig_emulators::{mcu, pty};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -44,7 +45,7 @@ fn mcu_motor_follows_commands_and_stops_on_every_path() {
             .await
             .unwrap();
         let table = SpeedTable::new(vec![(0.0, 0.0), (1.0, 4000.0)]);
-        let mut motor = link.motor(0.0, 0.95, 0.5, table);
+        let mut motor = mcu_motor(&link, 0.0, 0.95, 0.5, table);
         // The heartbeat task has sent its first beat at open: duty is accepted.
         motor.set_duty(0.5).await.unwrap();
         assert_eq!(duty_now(&log), 500);
@@ -149,6 +150,16 @@ async fn open_link(
     (link, log, ctl, slave_keepalive)
 }
 
+/// The MCU's motor driver under `duty_min..=duty_max`, a ramp of `ramp_s` and `table`.
+fn mcu_motor(link: &McuLink, duty_min: f64, duty_max: f64, ramp_s: f64, table: SpeedTable) -> MotorControl {
+    let settings = MotorSettings {
+        table,
+        limits: DutyLimits::new(duty_min, duty_max),
+        ramp_s,
+    };
+    MotorControl::new(link.motor(), settings)
+}
+
 fn table() -> SpeedTable {
     SpeedTable::new(vec![(0.0, 0.0), (1.0, 4000.0)])
 }
@@ -158,7 +169,7 @@ fn mcu_is_lost_after_3_unacked_heartbeats_and_the_motor_stops() {
     let rt = ClockMode::Real.runtime().unwrap();
     rt.block_on(async {
         let (link, log, ctl, _pair) = open_link(mcu::McuControl::default()).await;
-        let mut motor = link.motor(0.0, 1.0, 0.5, table());
+        let mut motor = mcu_motor(&link, 0.0, 1.0, 0.5, table());
         motor.set_duty(0.5).await.unwrap();
         assert!(link.health().is_ok());
         // The MCU keeps hearing the host and obeying, but sends no Ack any more.
@@ -210,7 +221,7 @@ fn a_silent_mcu_is_lost_and_its_watchdog_stops_the_motor() {
     let rt = ClockMode::Real.runtime().unwrap();
     rt.block_on(async {
         let (link, log, ctl, _pair) = open_link(mcu::McuControl::default()).await;
-        let mut motor = link.motor(0.0, 1.0, 0.5, table());
+        let mut motor = mcu_motor(&link, 0.0, 1.0, 0.5, table());
         motor.set_duty(0.6).await.unwrap();
         // A pulled cable: nothing in, nothing out; the MCU's watchdog runs on.
         ctl.lock().unwrap().silent = true;
@@ -242,7 +253,7 @@ fn mcu_faults_give_typed_errors_until_stop() {
     let rt = ClockMode::Real.runtime().unwrap();
     rt.block_on(async {
         let (link, log, ctl, _pair) = open_link(mcu::McuControl::default()).await;
-        let mut motor = link.motor(0.0, 1.0, 0.5, table());
+        let mut motor = mcu_motor(&link, 0.0, 1.0, 0.5, table());
         for (fault, kind) in [
             (FaultKind::Overcurrent, ErrorKind::Overload),
             (FaultKind::WatchdogExpired, ErrorKind::Timeout),
@@ -277,7 +288,7 @@ fn refused_commands_are_typed_errors_and_change_nothing() {
     let rt = ClockMode::Real.runtime().unwrap();
     rt.block_on(async {
         let (link, log, ctl, _pair) = open_link(mcu::McuControl::default()).await;
-        let mut motor = link.motor(0.0, 1.0, 0.5, table());
+        let mut motor = mcu_motor(&link, 0.0, 1.0, 0.5, table());
         motor.set_duty(0.3).await.unwrap();
         for (fault, kind) in [
             (FaultKind::DutyOutOfRange, ErrorKind::InvalidArgument),
@@ -406,7 +417,7 @@ fn open_repeats_hello_for_an_mcu_that_boots_late_and_is_not_lost_meanwhile() {
         wake.await.unwrap();
         // Six unanswered heartbeats went by before the session: they do not count.
         assert!(link.health().is_ok());
-        let mut motor = link.motor(0.0, 1.0, 0.5, table());
+        let mut motor = mcu_motor(&link, 0.0, 1.0, 0.5, table());
         motor.set_duty(0.4).await.unwrap();
         tokio::time::sleep(Duration::from_millis(500)).await;
         assert!(link.health().is_ok());

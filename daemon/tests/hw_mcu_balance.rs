@@ -6,9 +6,9 @@
 use rig_daemon::clock::{Clock, ClockMode};
 use rig_daemon::devices::load_cell::{Calibration, Stability};
 use rig_daemon::devices::mcu::McuLink;
-use rig_daemon::devices::speed_table::SpeedTable;
-use rig_daemon::devices::{Balance, ErrorKind, Motor};
-use rig_daemon::emulators::{mcu, pty};
+use rig_daemon::devices::mcu_balance::McuBalance;
+use rig_daemon::devices::{Balance, Device, ErrorKind, MotorControl, MotorSettings};
+use rig_emulators::{mcu, pty};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -68,7 +68,7 @@ fn tare_read_stable_and_stream_with_time_and_stability() {
             ..noisy()
         })
         .await;
-        let mut bal = link.balance(calibration(), stability());
+        let mut bal = McuBalance::on_link(link.clone(), calibration(), stability());
         assert_eq!(bal.name(), "balance backend mcu pty");
         // Tare: the tray's counts become the zero.
         bal.tare().await.unwrap();
@@ -93,7 +93,7 @@ fn tare_read_stable_and_stream_with_time_and_stability() {
             readings.push(bal.read().await.unwrap());
             tokio::time::sleep(Duration::from_millis(100)).await;
         }
-        assert!(readings.windows(2).all(|w| w[1].t_s > w[0].t_s));
+        assert!(readings.windows(2).all(|w| w[1].t_rig_s > w[0].t_rig_s));
         let first_new = readings
             .iter()
             .position(|r| (r.mass_g - 300.0).abs() < 0.06)
@@ -106,7 +106,7 @@ fn tare_read_stable_and_stream_with_time_and_stability() {
         );
         // The window is 0.5 s: stability comes back within about that.
         let back = readings[first_new..].iter().position(|r| r.stable).unwrap();
-        let dt = readings[first_new + back].t_s - readings[first_new].t_s;
+        let dt = readings[first_new + back].t_rig_s - readings[first_new].t_rig_s;
         assert!((0.3..=0.8).contains(&dt), "stable again after {dt} s");
         assert_eq!(link.load_cell_counts().1, 0, "no sample lost");
     });
@@ -122,7 +122,7 @@ fn read_stable_fails_typed_when_the_load_keeps_moving() {
             ..noisy()
         })
         .await;
-        let mut bal = link.balance(
+        let mut bal = McuBalance::on_link(link.clone(), 
             calibration(),
             Stability {
                 window_s: 0.2,
@@ -152,7 +152,7 @@ fn lost_samples_adc_faults_and_saturation_are_reported() {
     let rt = ClockMode::Real.runtime().unwrap();
     rt.block_on(async {
         let (link, _log, ctl, _keep) = open_link(noisy()).await;
-        let mut bal = link.balance(calibration(), stability());
+        let mut bal = McuBalance::on_link(link.clone(), calibration(), stability());
         let r = bal.read_stable().await.unwrap();
         assert!(r.stable);
         // Three sample numbers skipped: counted, and the window starts again.
@@ -214,7 +214,7 @@ fn the_balance_fails_lost_with_its_mcu_and_times_out_without_samples() {
             ..mcu::McuControl::default()
         })
         .await;
-        let mut bal = link.balance(calibration(), stability());
+        let mut bal = McuBalance::on_link(link.clone(), calibration(), stability());
         let e = bal.read().await.unwrap_err();
         assert_eq!(e.kind(), ErrorKind::Timeout, "{e}");
         assert!(e.to_string().contains("no load-cell sample"), "{e}");
@@ -242,13 +242,9 @@ fn motor_and_balance_share_the_link() {
             ..noisy()
         })
         .await;
-        let mut motor = link.motor(
-            0.0,
-            1.0,
-            0.2,
-            SpeedTable::new(vec![(0.0, 0.0), (1.0, 4000.0)]),
-        );
-        let mut bal = link.balance(calibration(), stability());
+        let settings = MotorSettings::new(vec![(0.0, 0.0), (1.0, 4000.0)], 0.0, 1.0, 0.2);
+        let mut motor = MotorControl::new(link.motor(), settings);
+        let mut bal = McuBalance::on_link(link.clone(), calibration(), stability());
         bal.tare().await.unwrap();
         let before = bal.read().await.unwrap().mass_g;
         motor.set_target_rpm(2000.0, &Clock::real()).await.unwrap();

@@ -7,9 +7,10 @@ use accel_rig::sim_rig_with;
 use rig_daemon::acquisition::{record, RecordPlan};
 use rig_daemon::clock::{Clock, ClockMode};
 use rig_daemon::devices::balance_serial::{Dialect, SerialBalance};
-use rig_daemon::devices::witmotion_serial::{Link, Opener, Wt9011Serial};
+use rig_daemon::devices::serial::{Link, Opener};
+use rig_daemon::devices::witmotion_serial::Wt9011Serial;
 use rig_daemon::devices::{AccelSettings, Accelerometer, Balance, ErrorKind};
-use rig_daemon::emulators::{balance, pty, wt9011};
+use rig_emulators::{balance, pty, wt9011};
 use std::sync::{Arc, Mutex};
 
 /// An opener that opens whatever PTY path the harness offers now, through tokio-serial.

@@ -2,7 +2,7 @@
 
 use rig_daemon::acquisition::{record, RecordPlan};
 use rig_daemon::clock::{Clock, ClockMode};
-use rig_daemon::devices::MotorGuard;
+use rig_daemon::devices::{MotorGuard, MotorSettings};
 use rig_daemon::rig::sim::SimConfig;
 use rig_daemon::rig::Rig;
 
@@ -180,7 +180,7 @@ fn replay_reproduces_the_run_exactly() {
     let s2 = rt.block_on(async {
         let clock = Clock::start(mode);
         let table = rig_config::devices::default_speed_table();
-        let mut rig = Rig::replay(&original, clock, table).unwrap();
+        let mut rig = Rig::replay(&original, clock, MotorSettings::new(table, 0.0, 1.0, 2.0)).unwrap();
         let (_tx, rx) = tokio::sync::watch::channel(false);
         let plan = RecordPlan {
             seconds: 12.0,
@@ -212,7 +212,8 @@ fn replay_rejects_a_broken_capture() {
     std::fs::write(&p, "{\"capture\":\"rig-capture/1\",\"dev\":\"imu\"}\n{\"t\":0.1,\"dev\":\"imu\",\"hex\":\"zz\"}\n").unwrap();
     let rt = ClockMode::AsFastAsPossible.runtime().unwrap();
     let e = rt.block_on(async {
-        Rig::replay(&p, Clock::start(ClockMode::AsFastAsPossible), vec![])
+        let settings = MotorSettings::new(vec![], 0.0, 1.0, 2.0);
+        Rig::replay(&p, Clock::start(ClockMode::AsFastAsPossible), settings)
             .unwrap_err()
             .to_string()
     });

@@ -1,19 +1,20 @@
 //! The motor stops on every exit path — normal end of a run, a device error ending it, a panic
-//! unwinding through a `MotorGuard` — for the Pi's PWM backend (on a recording `PwmOutput`, as
-//! there is no Pi in CI) and the rig-MCU backend (over the MCU emulator on a PTY).
+//! unwinding through a `MotorGuard` — for the Pi's PWM backend (on a recording embedded-hal
+//! `SetDutyCycle` channel, as there is no Pi in CI) and the rig-MCU backend (over the MCU
+//! emulator on a PTY), each under the `MotorControl` every motor runs under.
 
 use async_trait::async_trait;
 use rig_daemon::acquisition::{self, RecordPlan};
 use rig_daemon::clock::{Clock, ClockMode};
 use rig_daemon::devices::mcu::McuLink;
 use rig_daemon::devices::ramp::DutyLimits;
-use rig_daemon::devices::rpi_pwm::{PwmOutput, RpiPwmMotor};
+use rig_daemon::devices::rpi_pwm::RpiPwmMotor;
 use rig_daemon::devices::speed_table::SpeedTable;
 use rig_daemon::devices::{
-    AccelChunk, AccelInfo, AccelSettings, Accelerometer, DeviceError, DeviceResult, ErrorKind,
-    Motor, MotorGuard,
+    AccelChunk, AccelInfo, AccelSettings, Accelerometer, Device, DeviceError, DeviceResult,
+    ErrorKind, MotorControl, MotorGuard, MotorSettings,
 };
-use rig_daemon::emulators::{mcu, pty};
+use rig_emulators::{mcu, pty};
 use rig_daemon::rig::{sim, Rig};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -27,22 +28,42 @@ struct PwmLog {
     disabled: bool,
 }
 
+/// A PWM channel that records what it is set to, and is disabled when dropped (as rppal's
+/// `Pwm` is).
 struct FakePwm(Arc<Mutex<PwmLog>>);
 
-impl PwmOutput for FakePwm {
-    fn set_duty_cycle(&self, duty: f64) -> Result<(), String> {
-        let mut l = self.0.lock().map_err(|_| "poisoned")?;
-        l.duty = duty;
-        l.max_duty = l.max_duty.max(duty);
+/// The log's lock was poisoned.
+#[derive(Debug)]
+struct Poisoned;
+
+impl embedded_hal::pwm::Error for Poisoned {
+    fn kind(&self) -> embedded_hal::pwm::ErrorKind {
+        embedded_hal::pwm::ErrorKind::Other
+    }
+}
+
+impl embedded_hal::pwm::ErrorType for FakePwm {
+    type Error = Poisoned;
+}
+
+impl embedded_hal::pwm::SetDutyCycle for FakePwm {
+    fn max_duty_cycle(&self) -> u16 {
+        1000
+    }
+    fn set_duty_cycle(&mut self, duty: u16) -> Result<(), Poisoned> {
+        let mut l = self.0.lock().map_err(|_| Poisoned)?;
+        l.duty = f64::from(duty) / 1000.0;
+        l.max_duty = l.max_duty.max(l.duty);
         l.writes += 1;
         Ok(())
     }
-    fn duty_cycle(&self) -> Result<f64, String> {
-        Ok(self.0.lock().map_err(|_| "poisoned")?.duty)
-    }
-    fn disable(&self) -> Result<(), String> {
-        self.0.lock().map_err(|_| "poisoned")?.disabled = true;
-        Ok(())
+}
+
+impl Drop for FakePwm {
+    fn drop(&mut self) {
+        if let Ok(mut l) = self.0.lock() {
+            l.disabled = true;
+        }
     }
 }
 
@@ -50,16 +71,15 @@ fn table() -> SpeedTable {
     SpeedTable::new(rig_config::devices::default_speed_table())
 }
 
-fn pi_motor() -> (RpiPwmMotor, Arc<Mutex<PwmLog>>) {
+fn pi_motor() -> (MotorControl, Arc<Mutex<PwmLog>>) {
     let log = Arc::new(Mutex::new(PwmLog::default()));
-    let motor = RpiPwmMotor::with_output(
-        Box::new(FakePwm(Arc::clone(&log))),
-        18,
-        DutyLimits::new(0.05, 0.95),
-        0.5,
-        table(),
-    );
-    (motor, log)
+    let driver = RpiPwmMotor::with_output(FakePwm(Arc::clone(&log)), 18);
+    let settings = MotorSettings {
+        table: table(),
+        limits: DutyLimits::new(0.05, 0.95),
+        ramp_s: 0.5,
+    };
+    (MotorControl::new(driver, settings), log)
 }
 
 /// The simulated accelerometer, failing with a protocol error after `ok_chunks` chunks.
@@ -68,11 +88,14 @@ struct FailingAccel {
     ok_chunks: u32,
 }
 
-#[async_trait]
-impl Accelerometer for FailingAccel {
+impl Device for FailingAccel {
     fn name(&self) -> String {
         "accelerometer that fails".into()
     }
+}
+
+#[async_trait]
+impl Accelerometer for FailingAccel {
     async fn connect(&mut self) -> DeviceResult<()> {
         self.inner.connect().await
     }
@@ -107,7 +130,7 @@ fn plan(seconds: f64) -> RecordPlan {
     }
 }
 
-fn sim_rig(clock: Clock, motor: Box<dyn Motor>, failing_after: Option<u32>) -> Rig {
+fn sim_rig(clock: Clock, motor: MotorControl, failing_after: Option<u32>) -> Rig {
     let bench = sim::SimBench::new(sim::SimConfig::default(), clock);
     let (_motor, accel, balance, metering) = bench.devices();
     let accelerometer: Box<dyn Accelerometer> = match failing_after {
@@ -133,7 +156,7 @@ fn pi_motor_stops_at_the_normal_end_of_a_run() {
     rt.block_on(async {
         let clock = Clock::start(ClockMode::AsFastAsPossible);
         let (motor, log) = pi_motor();
-        let mut rig = sim_rig(clock, Box::new(motor), None);
+        let mut rig = sim_rig(clock, motor, None);
         let dir = tempfile::tempdir().unwrap();
         let (_tx, stop) = tokio::sync::watch::channel(false);
         acquisition::record(
@@ -160,7 +183,7 @@ fn pi_motor_stops_when_a_device_error_ends_the_run() {
     rt.block_on(async {
         let clock = Clock::start(ClockMode::AsFastAsPossible);
         let (motor, log) = pi_motor();
-        let mut rig = sim_rig(clock, Box::new(motor), Some(300));
+        let mut rig = sim_rig(clock, motor, Some(300));
         let dir = tempfile::tempdir().unwrap();
         let (_tx, stop) = tokio::sync::watch::channel(false);
         let e = acquisition::record(
@@ -205,7 +228,7 @@ fn pi_motor_stops_when_a_panic_unwinds_through_its_guard() {
 /// The MCU emulator on a PTY, on a thread and runtime of its own (as a real MCU is: a blocked
 /// or panicking rigd worker must not hold up the emulated firmware's watchdog clock), and the
 /// motor on it, opened the way the hardware rig opens the port.
-async fn mcu_motor() -> (Box<dyn Motor>, McuLink, Arc<Mutex<mcu::McuLog>>) {
+async fn mcu_motor() -> (MotorControl, McuLink, Arc<Mutex<mcu::McuLog>>) {
     let log = Arc::new(Mutex::new(mcu::McuLog::default()));
     let (path_tx, path_rx) = std::sync::mpsc::channel();
     let emulator_log = Arc::clone(&log);
@@ -229,7 +252,12 @@ async fn mcu_motor() -> (Box<dyn Motor>, McuLink, Arc<Mutex<mcu::McuLog>>) {
     let link = McuLink::open_port(&path, 115_200, Clock::real())
         .await
         .unwrap();
-    let motor = Box::new(link.motor(0.0, 1.0, 0.3, table()));
+    let settings = MotorSettings {
+        table: table(),
+        limits: DutyLimits::new(0.0, 1.0),
+        ramp_s: 0.3,
+    };
+    let motor = MotorControl::new(link.motor(), settings);
     (motor, link, log)
 }
 

@@ -15,7 +15,7 @@ pub fn sim_rig_with(accel: Box<dyn Accelerometer>, clock: Clock) -> Rig {
     let (m, _, b, w) = bench.devices();
     Rig {
         kind: "hardware",
-        motor: Box::new(m),
+        motor: m,
         accelerometer: accel,
         balance: Box::new(b),
         metering: Box::new(w),
