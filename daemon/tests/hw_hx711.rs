@@ -186,14 +186,8 @@ fn the_hx711_balance_tares_reads_stable_and_reports_saturation() {
             move || clock.now_s(),
         );
         let state = chip.state();
-        let mut bal = hx711::with_bus(
-            chip,
-            Gain::A128,
-            cal(),
-            Stability::default(),
-            clock,
-        )
-        .unwrap();
+        let mut bal =
+            hx711::with_bus(chip, Gain::A128, cal(), Stability::default(), clock).unwrap();
         bal.tare().await.unwrap();
         assert!((bal.calibration().tare_counts - 60_000.0).abs() < 5.0);
         // 150 g = 75 000 counts on top.

@@ -151,7 +151,13 @@ async fn open_link(
 }
 
 /// The MCU's motor driver under `duty_min..=duty_max`, a ramp of `ramp_s` and `table`.
-fn mcu_motor(link: &McuLink, duty_min: f64, duty_max: f64, ramp_s: f64, table: SpeedTable) -> MotorControl {
+fn mcu_motor(
+    link: &McuLink,
+    duty_min: f64,
+    duty_max: f64,
+    ramp_s: f64,
+    table: SpeedTable,
+) -> MotorControl {
     let settings = MotorSettings {
         table,
         limits: DutyLimits::new(duty_min, duty_max),

@@ -122,7 +122,8 @@ fn read_stable_fails_typed_when_the_load_keeps_moving() {
             ..noisy()
         })
         .await;
-        let mut bal = McuBalance::on_link(link.clone(), 
+        let mut bal = McuBalance::on_link(
+            link.clone(),
             calibration(),
             Stability {
                 window_s: 0.2,

@@ -180,7 +180,8 @@ fn replay_reproduces_the_run_exactly() {
     let s2 = rt.block_on(async {
         let clock = Clock::start(mode);
         let table = rig_config::devices::default_speed_table();
-        let mut rig = Rig::replay(&original, clock, MotorSettings::new(table, 0.0, 1.0, 2.0)).unwrap();
+        let mut rig =
+            Rig::replay(&original, clock, MotorSettings::new(table, 0.0, 1.0, 2.0)).unwrap();
         let (_tx, rx) = tokio::sync::watch::channel(false);
         let plan = RecordPlan {
             seconds: 12.0,

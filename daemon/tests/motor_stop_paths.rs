@@ -14,8 +14,8 @@ use rig_daemon::devices::{
     AccelChunk, AccelInfo, AccelSettings, Accelerometer, Device, DeviceError, DeviceResult,
     ErrorKind, MotorControl, MotorGuard, MotorSettings,
 };
-use rig_emulators::{mcu, pty};
 use rig_daemon::rig::{sim, Rig};
+use rig_emulators::{mcu, pty};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 

@@ -146,6 +146,25 @@ mod tests {
         assert_eq!(Gain::from_pulses(24), None);
     }
 
+    /// The DOUT bytes of a read of `value`: data bit `23 - i` on bit `2i + 1` of the stream.
+    fn dout_of(value: i32) -> [u8; 7] {
+        let v = (value as u32) & 0x00FF_FFFF;
+        let mut out = [0u8; 7];
+        for i in 0..24 {
+            let b = (v >> (23 - i)) & 1;
+            let bit = 2 * i + 1;
+            out[bit / 8] |= (b as u8) << (7 - bit % 8);
+        }
+        out
+    }
+
+    #[test]
+    fn decodes_signed_24_bit_including_both_saturation_codes() {
+        for v in [0, 1, -1, 8_388_607, -8_388_608, 123_456, -654_321] {
+            assert_eq!(decode(&dout_of(v)), v);
+        }
+    }
+
     #[test]
     fn data_ready_is_dout_low() {
         assert!(data_ready(&[0x00]));

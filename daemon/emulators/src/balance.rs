@@ -6,8 +6,8 @@
 //! (and the driver) read.
 
 use firmware_protocol::balance::{
-    write_and, write_mt_sics, AndCommand, Answers, BalanceErrorKind, Weight, BalanceReply,
-    BalanceStatus, Dialect, LineSplitter, MtSicsCommand, ShortText, Unit,
+    write_and, write_mt_sics, AndCommand, Answers, BalanceErrorKind, BalanceReply, BalanceStatus,
+    Dialect, LineSplitter, MtSicsCommand, ShortText, Unit, Weight,
 };
 use std::sync::{Arc, Mutex};
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};

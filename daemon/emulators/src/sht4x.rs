@@ -71,7 +71,9 @@ impl Sht4xChip {
                 self.pending = None;
                 Ok(())
             }
-            _ => Err(BusError(ErrorKind::NoAcknowledge(NoAcknowledgeSource::Data))),
+            _ => Err(BusError(ErrorKind::NoAcknowledge(
+                NoAcknowledgeSource::Data,
+            ))),
         }
     }
 

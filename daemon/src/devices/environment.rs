@@ -227,7 +227,10 @@ impl<B: I2c + Send> EnvironmentSensor for Sht4x<B> {
         let mut frame = [0u8; 6];
         loop {
             // The bus error's kind only: the error itself need not be `Send`.
-            let read = self.bus.read(self.address, &mut frame).map_err(|e| e.kind());
+            let read = self
+                .bus
+                .read(self.address, &mut frame)
+                .map_err(|e| e.kind());
             match read {
                 Ok(()) => break,
                 Err(kind) if self.clock.now_s() >= deadline => {

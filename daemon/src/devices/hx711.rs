@@ -11,10 +11,10 @@ use super::{Device, DeviceError, DeviceResult, ErrorKind};
 use crate::clock::Clock;
 use async_trait::async_trait;
 use embedded_hal::spi::{Error as _, SpiBus};
+pub use firmware_protocol::hx711::Gain;
 use firmware_protocol::hx711::{
     data_ready, decode, dout_high_after_read, read_pattern, POWER_DOWN_PATTERN, PROBE_PATTERN,
 };
-pub use firmware_protocol::hx711::Gain;
 
 /// The device name in errors.
 pub const NAME: &str = "balance backend hx711";

@@ -6,11 +6,11 @@
 //! [`ErrorKind::Disconnected`], after which [`Accelerometer::connect`](super::Accelerometer)
 //! reopens the port (through the [`Opener`], so a test can hand over a new PTY).
 
+use super::serial::{open_port, Link, Opener};
 use super::witmotion::{ByteTransport, Received, WitMotionSession};
 use super::{DeviceError, DeviceResult, ErrorKind};
 use crate::clock::Clock;
 use async_trait::async_trait;
-use super::serial::{open_port, Link, Opener};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
 /// The serial port as a [`ByteTransport`].

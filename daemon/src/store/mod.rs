@@ -1463,11 +1463,7 @@ impl Store {
         })
     }
 
-    fn append_balance(
-        &mut self,
-        run_id: i64,
-        samples: &[BalanceSample],
-    ) -> Result<(), StoreError> {
+    fn append_balance(&mut self, run_id: i64, samples: &[BalanceSample]) -> Result<(), StoreError> {
         self.write(|tx| {
             let mut st = tx.prepare(
                 "INSERT INTO balance_samples (run_id, t_unix_s, mass_g, stable)
