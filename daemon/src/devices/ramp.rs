@@ -1,6 +1,5 @@
-//! The motor's duty limits and soft-start ramp, shared by every real motor backend (the Pi's
-//! hardware PWM in [`super::rpi_pwm`], the rig MCU in [`super::mcu`]) and by
-//! [`super::Motor::set_target_rpm`].
+//! The motor's duty limits and soft-start ramp, applied for every motor backend by
+//! [`super::MotorControl`] (its `set_duty` and [`super::MotorControl::set_target_rpm`]).
 //!
 //! # Shape
 //! A ramp moves the duty from where it is to the target in steps of [`RAMP_STEP_S`] (50 ms), at
