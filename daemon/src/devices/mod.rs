@@ -1,12 +1,20 @@
 //! Device traits of the rig, one small trait per capability (as embedded-hal does), the shared
 //! error type with its [`ErrorKind`], and the real drivers.
 //!
+//! Every device is a [`Device`] (its name); the capabilities are [`Motor`] (a duty, a stop),
+//! [`Accelerometer`], [`Balance`], [`MeteringDrive`] and
+//! [`environment::EnvironmentSensor`]. A motor driver runs under [`MotorControl`], which owns
+//! the speed table, duty limits, soft-start ramp and closed loop for every backend. The buses
+//! under the Pi's drivers are embedded-hal 1.0's (`I2c`, `SpiBus`, `SetDutyCycle`: rppal on a
+//! Pi, any successor HAL, or an emulated chip in the tests); the wire formats are
+//! `firmware_protocol`'s sans-IO codecs, and the drivers here own only the I/O around them.
+//!
 //! # Async, deliberately
 //! The traits are `async` (through `async_trait`, so they can be boxed as `dyn Trait` and chosen
 //! at run time from the configuration). The acquisition core and the web dashboard run on tokio,
 //! the BLE stack (btleplug) is async only, and every device must be waited on together with a
 //! timeout, a stop signal and the other devices: sync traits would need a thread per device and
-//! could not be cancelled. Everything that takes time sleeps on a [`Clock`], so the simulated and
+//! could not be cancelled. Everything that takes time sleeps on a [`Clock`](crate::clock::Clock), so the simulated and
 //! replay rigs run faster than real time through the same code.
 //!
 //! # Safety of the motor
@@ -18,22 +26,26 @@
 //! watchdog, or the systemd unit's `ExecStopPost` for the Pi backend).
 //!
 //! # Layout
-//! - [`rpi_pwm`]: the motor on a Raspberry Pi hardware PWM channel (rppal).
+//! - [`motor`]: [`MotorControl`], the wrapper every motor driver runs under (speed table, duty
+//!   limits, ramp, closed-loop trim).
+//! - [`ramp`]: duty limits and the soft-start ramp.
+//! - [`speed_table`]: the duty-to-speed table of the motor.
+//! - [`guard`]: [`MotorStopper`] and [`MotorGuard`], with the panic hook that fires guards early.
+//! - [`rpi_pwm`]: the motor driver on a PWM channel (embedded-hal `SetDutyCycle`; rppal's
+//!   hardware PWM on a Pi).
+//! - [`mcu`]: the rig microcontroller (motor PWM behind a heartbeat watchdog, load-cell samples).
+//! - [`mcu_balance`]: the balance on the rig MCU's load-cell samples (uses `mcu`).
+//! - [`serial`]: the byte [`serial::Link`] the serial drivers speak over, and the port opener.
 //! - [`witmotion`]: the WitMotion session (configure, read back, stale/lost detection, bytes to
 //!   chunks) shared by both transports.
 //! - [`witmotion_serial`]: the WT9011DCL over a serial port (tokio-serial).
 //! - `witmotion_ble` (feature `ble`, on by default): the WT9011DCL-BT50 over BLE (btleplug).
 //! - [`balance_serial`]: MT-SICS and A&D balances over a serial port.
-//! - [`hx711`]: an HX711 load cell clocked by SPI (rppal), its bit-level protocol behind a bus
-//!   trait.
-//! - [`mcu`]: the rig microcontroller (motor PWM behind a heartbeat watchdog, load-cell samples).
-//! - [`mcu_balance`]: the balance on the rig MCU's load-cell samples.
+//! - [`hx711`]: an HX711 load cell clocked by SPI (embedded-hal `SpiBus`).
 //! - [`load_cell`]: calibration, tare and stability shared by the load-cell balances.
-//! - [`guard`]: [`MotorStopper`] and [`MotorGuard`], with the panic hook that fires guards early.
-//! - [`ramp`]: duty limits and the soft-start ramp shared by the motors.
-//! - [`speed_table`]: the duty-to-speed table of the motor.
+//! - [`environment`]: the lab's temperature and humidity sensor (Vaisala on serial, SHT4x on
+//!   embedded-hal `I2c`).
 
-use crate::clock::Clock;
 use async_trait::async_trait;
 
 pub mod balance_serial;
@@ -43,8 +55,10 @@ pub mod hx711;
 pub mod load_cell;
 pub mod mcu;
 pub mod mcu_balance;
+pub mod motor;
 pub mod ramp;
 pub mod rpi_pwm;
+pub mod serial;
 pub mod speed_table;
 pub mod witmotion;
 #[cfg(feature = "ble")]
@@ -52,6 +66,7 @@ pub mod witmotion_ble;
 pub mod witmotion_serial;
 
 pub use guard::{MotorGuard, MotorStopper, StopContext};
+pub use motor::{MotorControl, MotorSettings};
 
 /// What kind of failure a device reported; match on this, not on the message.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -120,60 +135,31 @@ impl DeviceError {
 /// Result of a device call.
 pub type DeviceResult<T> = Result<T, DeviceError>;
 
-/// The vibration motor.
-#[async_trait]
-pub trait Motor: Send {
-    /// The device name used in errors and listings.
+/// What every device has: a name for errors and listings.
+pub trait Device {
+    /// The device name used in errors and listings, e.g. `motor backend mcu /dev/ttyACM0`.
     fn name(&self) -> String;
+}
 
-    /// Set the PWM duty (0..=1) at once, clamped to the configured duty limits; 0 stops.
-    async fn set_duty(&mut self, duty: f64) -> DeviceResult<()>;
+/// A motor driver: as small as embedded-hal's `SetDutyCycle` (set a duty, stop), plus the
+/// read-back that a soft start ramps from and the synchronous stop that safety needs. The speed
+/// table, duty limits, ramp and closed loop are [`MotorControl`]'s, the same for every driver.
+#[async_trait]
+pub trait Motor: Device + Send {
+    /// Apply `duty` (0..=1) at once; a driver refuses NaN and keeps anything else inside
+    /// 0..=1 (the duty limits are applied before, by [`MotorControl`]). Returns the duty now
+    /// applied (the hardware's resolution may round it).
+    async fn set_duty(&mut self, duty: f64) -> DeviceResult<f64>;
 
-    /// The duty now applied (read back from the hardware where it can be).
+    /// The duty now applied (read back from the hardware, or the driver's record of it, which
+    /// the stopper updates too); fails where the hardware is in an unknown state.
     async fn duty(&mut self) -> DeviceResult<f64>;
-
-    /// The open-loop duty expected to give `rpm` (the configured duty-to-speed table).
-    fn duty_for_rpm(&self, rpm: f64) -> f64;
-
-    /// Seconds the soft-start ramp takes from standstill to full duty.
-    fn ramp_s(&self) -> f64 {
-        2.0
-    }
-
-    /// The duty range the motor runs in (the ramp's steps stay inside it).
-    fn duty_limits(&self) -> ramp::DutyLimits {
-        ramp::DutyLimits::new(0.0, 1.0)
-    }
 
     /// Stop the motor: duty 0. Always safe, idempotent, also when never started.
     async fn stop(&mut self) -> DeviceResult<()>;
 
-    /// A synchronous stop handle for guards and signal handlers.
+    /// A synchronous stop handle for guards, the panic hook and signal handlers.
     fn stopper(&self) -> MotorStopper;
-
-    /// Set the target speed in r/min (0 = stop) with a soft-start ramp ([`ramp::Ramp`]): the
-    /// duty moves in steps of 50 ms from where it is to the table's duty for `rpm`, at a rate of
-    /// full scale per [`Motor::ramp_s`], inside [`Motor::duty_limits`]. Returns when the ramp
-    /// is done. Stopping (`rpm == 0`) is immediate.
-    async fn set_target_rpm(&mut self, rpm: f64, clock: &Clock) -> DeviceResult<()> {
-        if !rpm.is_finite() || rpm < 0.0 {
-            return Err(DeviceError::new(
-                self.name(),
-                ErrorKind::InvalidArgument,
-                format!("target speed {rpm} r/min: must be 0 or positive"),
-            ));
-        }
-        if rpm == 0.0 {
-            return self.stop().await;
-        }
-        let target = self.duty_for_rpm(rpm);
-        let from = self.duty().await?;
-        for duty in ramp::Ramp::new(from, target, self.ramp_s(), self.duty_limits()) {
-            self.set_duty(duty).await?;
-            clock.sleep_s(ramp::RAMP_STEP_S).await;
-        }
-        Ok(())
-    }
 }
 
 /// Rate and bandwidth the accelerometer is set to, as read back from it.
@@ -230,10 +216,7 @@ pub struct AccelInfo {
 
 /// The accelerometer on the hopper.
 #[async_trait]
-pub trait Accelerometer: Send {
-    /// The device name used in errors and listings.
-    fn name(&self) -> String;
-
+pub trait Accelerometer: Device + Send {
     /// Open the link (BLE connect, serial open).
     async fn connect(&mut self) -> DeviceResult<()>;
 
@@ -250,11 +233,11 @@ pub trait Accelerometer: Send {
     async fn disconnect(&mut self) -> DeviceResult<()>;
 }
 
-/// One balance reading.
+/// One balance reading, as a balance device answers it.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct BalanceReading {
-    /// When it was read, rig seconds.
-    pub t_s: f64,
+    /// When it was read, rig seconds (the [`Clock`](crate::clock::Clock) the device runs on).
+    pub t_rig_s: f64,
     /// Net mass, g.
     pub mass_g: f64,
     /// Did the balance call it stable?
@@ -263,12 +246,33 @@ pub struct BalanceReading {
     pub raw: String,
 }
 
+impl BalanceReading {
+    /// The reading as a sample of the run record, for a rig clock whose 0 was at
+    /// `epoch_unix_s`.
+    pub fn sample(&self, epoch_unix_s: f64) -> BalanceSample {
+        BalanceSample {
+            t_unix_s: epoch_unix_s + self.t_rig_s,
+            mass_g: self.mass_g,
+            stable: self.stable,
+        }
+    }
+}
+
+/// A balance reading as the run record keeps it (the store's `balance_samples`): its time in
+/// Unix seconds, mass and stability, without the reply text.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct BalanceSample {
+    /// When it was read, Unix seconds (on the bench clock of the campaign).
+    pub t_unix_s: f64,
+    /// Mass, g.
+    pub mass_g: f64,
+    /// Did the balance report the reading stable?
+    pub stable: bool,
+}
+
 /// The balance (or load cell) under the collection tray.
 #[async_trait]
-pub trait Balance: Send {
-    /// The device name used in errors and listings.
-    fn name(&self) -> String;
-
+pub trait Balance: Device + Send {
     /// Zero the balance with what is on it.
     async fn tare(&mut self) -> DeviceResult<()>;
 
@@ -281,10 +285,7 @@ pub trait Balance: Send {
 
 /// The metering-wheel drive.
 #[async_trait]
-pub trait MeteringDrive: Send {
-    /// The device name used in errors and listings.
-    fn name(&self) -> String;
-
+pub trait MeteringDrive: Device + Send {
     /// Set the wheel speed, r/min (0 = stop).
     async fn set_speed_rpm(&mut self, rpm: f64) -> DeviceResult<()>;
 

@@ -178,7 +178,8 @@ impl Store {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::procedure::bench::{BalanceReading, CaptureFile};
+    use crate::devices::BalanceSample;
+    use crate::procedure::bench::CaptureFile;
     use crate::procedure::driver::RunSink;
     use crate::store::test_support::{begin, record};
     use crate::store::test_support::{store, stored_campaign};
@@ -263,13 +264,13 @@ mod tests {
         let run = begin(&mut store, id, &RunMetadata::default(), T0);
         let rec = record(50.0, T0, Vec::new());
         let readings = [
-            BalanceReading {
-                t_s: T0 + 10.0,
+            BalanceSample {
+                t_unix_s: T0 + 10.0,
                 mass_g: 100.0,
                 stable: true,
             },
-            BalanceReading {
-                t_s: T0 + 25.0,
+            BalanceSample {
+                t_unix_s: T0 + 25.0,
                 mass_g: 125.0,
                 stable: false,
             },

@@ -41,7 +41,7 @@ pub use control::ControlRequest;
 pub use error::StoreError;
 pub use export::{Series, Table};
 pub use runs::{
-    RunStart, RunSummary, StoreRunSink, StoredRatePoint, StoredReading, StoredTransition,
+    RunStart, RunSummary, StoreRunSink, StoredRatePoint, StoredTransition,
 };
 
 use crate::clock::unix_now_s as now_unix_s;

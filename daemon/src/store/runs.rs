@@ -2,7 +2,7 @@
 //! discharge-rate curve, and the final record; [`StoreRunSink`], the procedure driver's sink.
 
 use super::{software_version, FromRow, Store, StoreError, VALID};
-use crate::procedure::bench::BalanceReading;
+use crate::devices::BalanceSample;
 use crate::procedure::driver::{RunRecord, RunSink, SinkError};
 use crate::procedure::machine::Transition;
 use rig_config::campaign::RunMetadata;
@@ -89,22 +89,11 @@ impl FromRow for StoredTransition {
     }
 }
 
-/// One balance reading of a stored series.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct StoredReading {
-    /// When, Unix s.
-    pub t_unix_s: f64,
-    /// Reading, g.
-    pub mass_g: f64,
-    /// Did the balance call it stable?
-    pub stable: bool,
-}
-
-impl FromRow for StoredReading {
+impl FromRow for BalanceSample {
     const FROM: &'static str = "balance_samples b";
     const COLUMNS: &'static str = "b.t_unix_s, b.mass_g, b.stable";
     fn from_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<Self> {
-        Ok(StoredReading {
+        Ok(BalanceSample {
             t_unix_s: r.get(0)?,
             mass_g: r.get(1)?,
             stable: r.get(2)?,
@@ -250,7 +239,7 @@ impl Store {
     }
 
     /// A run's balance series, in the order it was read.
-    pub fn balance_series(&self, run_id: i64) -> Result<Vec<StoredReading>, StoreError> {
+    pub fn balance_series(&self, run_id: i64) -> Result<Vec<BalanceSample>, StoreError> {
         self.rows("WHERE b.run_id = ?1 ORDER BY b.rowid", [run_id])
     }
 
@@ -379,7 +368,7 @@ impl Store {
     fn append_balance(
         &mut self,
         run_id: i64,
-        samples: &[BalanceReading],
+        samples: &[BalanceSample],
     ) -> Result<(), StoreError> {
         self.write(|tx| {
             let mut st = tx.prepare(
@@ -387,7 +376,7 @@ impl Store {
                  VALUES (?1, ?2, ?3, ?4)",
             )?;
             for s in samples {
-                st.execute(params![run_id, s.t_s, s.mass_g, s.stable])?;
+                st.execute(params![run_id, s.t_unix_s, s.mass_g, s.stable])?;
             }
             Ok(())
         })
@@ -406,7 +395,7 @@ impl RunSink for StoreRunSink<'_> {
         Ok(self.store.append_transition(self.run_id, t)?)
     }
 
-    fn balance_samples(&mut self, samples: &[BalanceReading]) -> Result<(), SinkError> {
+    fn balance_samples(&mut self, samples: &[BalanceSample]) -> Result<(), SinkError> {
         Ok(self.store.append_balance(self.run_id, samples)?)
     }
 
@@ -615,18 +604,18 @@ mod tests {
         let run = begin(&mut store, id, &RunMetadata::default(), T0);
         // Not in time order: the series keeps the order the readings came in.
         let written = [
-            BalanceReading {
-                t_s: T0 + 2.0,
+            BalanceSample {
+                t_unix_s: T0 + 2.0,
                 mass_g: 100.125,
                 stable: true,
             },
-            BalanceReading {
-                t_s: T0 + 1.0,
+            BalanceSample {
+                t_unix_s: T0 + 1.0,
                 mass_g: -0.5,
                 stable: false,
             },
-            BalanceReading {
-                t_s: T0 + 3.0,
+            BalanceSample {
+                t_unix_s: T0 + 3.0,
                 mass_g: 250.0,
                 stable: true,
             },
@@ -635,15 +624,7 @@ mod tests {
         sink.balance_samples(&written[..2]).unwrap();
         sink.balance_samples(&written[2..]).unwrap();
         let read = store.balance_series(run).unwrap();
-        let expected: Vec<StoredReading> = written
-            .iter()
-            .map(|b| StoredReading {
-                t_unix_s: b.t_s,
-                mass_g: b.mass_g,
-                stable: b.stable,
-            })
-            .collect();
-        assert_eq!(read, expected);
+        assert_eq!(read, written);
         assert_eq!(store.balance_series(run + 1).unwrap(), vec![]);
     }
 

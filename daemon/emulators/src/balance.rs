@@ -6,8 +6,8 @@
 //! (and the driver) read.
 
 use firmware_protocol::balance::{
-    write_and, write_mt_sics, AndCommand, Answers, BalanceErrorKind, BalanceReading, BalanceReply,
-    BalanceStatus, Dialect, LineSplitter, MtSicsCommand, ShortText, Unit,
+    write_and, write_mt_sics, AndCommand, Answers, BalanceErrorKind, BalanceReply, BalanceStatus,
+    Dialect, LineSplitter, MtSicsCommand, ShortText, Unit, Weight,
 };
 use std::sync::{Arc, Mutex};
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
@@ -48,8 +48,8 @@ impl Default for BalanceState {
     }
 }
 
-fn grams(value_g: f64, stable: bool) -> BalanceReading {
-    BalanceReading {
+fn grams(value_g: f64, stable: bool) -> Weight {
+    Weight {
         value: value_g,
         unit: Unit::Gram,
         stable,
