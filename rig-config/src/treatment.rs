@@ -112,6 +112,12 @@ pub enum TreatmentError {
         /// TOML key of the treatment.
         key: String,
     },
+    /// A name that is neither one of the study's treatments nor of the `<f>Hz/<A>mm` form.
+    #[error("unknown treatment `{name}`: give one of the study's (58.33Hz/1.2mm, 29.17Hz/0.2mm, no-vibration) or a name like 40Hz/0.5mm")]
+    UnknownName {
+        /// The name given.
+        name: String,
+    },
 }
 
 fn check_number(key: String, value: f64) -> Result<f64, TreatmentError> {
@@ -303,6 +309,40 @@ pub fn study_treatments() -> Vec<Treatment> {
     ]
 }
 
+/// A treatment from its name: one of the study's three ([`study_treatments`]), or any name of the
+/// `<f>Hz/<A>mm` form ([`factorial_name`]'s, e.g. `40Hz/0.5mm`; speed = 60 f), with the default
+/// tolerance. Anything else, a negative or non-finite number, or a vibration with zero amplitude
+/// (or the reverse), is refused.
+pub fn treatment_from_name(name: &str) -> Result<Treatment, TreatmentError> {
+    let name = name.trim();
+    if let Some(t) = study_treatments().into_iter().find(|t| t.name == name) {
+        return Ok(t);
+    }
+    let unknown = || TreatmentError::UnknownName {
+        name: name.to_string(),
+    };
+    let (f, a) = name.split_once("Hz/").ok_or_else(unknown)?;
+    let a = a.strip_suffix("mm").ok_or_else(unknown)?;
+    let number = |s: &str| {
+        s.trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite() && *v >= 0.0)
+    };
+    let (frequency_hz, amplitude_mm) = match (number(f), number(a)) {
+        (Some(f), Some(a)) => (f, a),
+        _ => return Err(unknown()),
+    };
+    TreatmentSpec {
+        name: name.to_string(),
+        frequency_hz: Some(frequency_hz),
+        speed_rpm: None,
+        amplitude_mm,
+        tolerance: Tolerance::default(),
+    }
+    .validate(name)
+}
+
 /// The name of a full-factorial cell: `<f>Hz/<A>mm` with the frequency to 2 decimals.
 pub fn factorial_name(speed_rpm: f64, amplitude_mm: f64) -> String {
     format!("{:.2}Hz/{}mm", speed_rpm / 60.0, amplitude_mm)
@@ -339,6 +379,41 @@ mod tests {
         let none = &study_treatments()[2];
         assert!(none.check(Some(0.0), Some(0.01)).ok());
         assert!(!none.check(Some(0.0), Some(0.2)).ok());
+    }
+
+    #[test]
+    fn treatments_from_names() {
+        // the study's names give the study's treatments (speed 3500, not 58.33 × 60)
+        for t in study_treatments() {
+            assert_eq!(treatment_from_name(&t.name).unwrap(), t);
+        }
+        let t = treatment_from_name("40Hz/0.5mm").unwrap();
+        assert_eq!(
+            (t.frequency_hz, t.speed_rpm, t.amplitude_mm),
+            (40.0, 2400.0, 0.5)
+        );
+        assert_eq!(t.tolerance, Tolerance::default());
+        for bad in [
+            "fast",
+            "58.33Hz",
+            "58.33Hz/1.2",
+            "xHz/1mm",
+            "-5Hz/1mm",
+            "NaNHz/1mm",
+            "",
+        ] {
+            let e = treatment_from_name(bad).unwrap_err();
+            assert!(
+                matches!(e, TreatmentError::UnknownName { .. }),
+                "{bad}: {e}"
+            );
+            assert!(e.to_string().contains("unknown treatment"), "{e}");
+        }
+        // vibration without amplitude is a definition error, not an unknown name
+        assert!(matches!(
+            treatment_from_name("40Hz/0mm"),
+            Err(TreatmentError::ZeroMix { .. })
+        ));
     }
 
     #[test]

@@ -205,6 +205,134 @@ impl Wall {
     }
 }
 
+/// How far a wall can move between two neighbour-list rebuilds, so that a rebuild can leave
+/// out the particles it cannot reach before the next one (the engine's wall candidates).
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum Sweep {
+    /// Still: a candidate when its contacts at the reach are not empty.
+    Still,
+    /// Translating only, never more than `extra_m` from where it is now (2A for a sinusoid):
+    /// a candidate when its contacts at reach + `extra_m` are not empty.
+    Shifted {
+        /// Largest displacement from the present position, m.
+        extra_m: f64,
+    },
+    /// Turning (and maybe translating by up to `extra_m`): all of it stays inside the cylinder
+    /// of radius `r_max_m` about the axis through `point` (world, now) along `axis`, between
+    /// axial coordinates `h_lo_m` and `h_hi_m`.
+    Turning {
+        /// A point of the rotation axis, world frame, now.
+        point: V3,
+        /// Unit axis.
+        axis: V3,
+        /// Farthest point of the wall from the axis, m.
+        r_max_m: f64,
+        /// Lowest axial coordinate of the wall relative to `point`, m.
+        h_lo_m: f64,
+        /// Highest axial coordinate, m.
+        h_hi_m: f64,
+        /// Largest translation from the present position, m.
+        extra_m: f64,
+    },
+    /// No bound (a turning plane): always a candidate.
+    Always,
+}
+
+impl Wall {
+    /// The largest displacement of a translating (and not turning) wall from any of its
+    /// positions, m (0 for other walls): what its contact bins must answer beyond the reach.
+    pub(crate) fn shift_extra_m(&self) -> f64 {
+        match (self.motion.translation, self.motion.rotation) {
+            (Some(s), None) => 2.0 * s.amplitude_m,
+            _ => 0.0,
+        }
+    }
+
+    /// This wall's sweep bound at `pose` (its pose now).
+    pub(crate) fn sweep(&self, pose: &Pose) -> Sweep {
+        let extra_m = self.motion.translation.map_or(0.0, |s| 2.0 * s.amplitude_m);
+        let Some(r) = self.motion.rotation else {
+            return if extra_m > 0.0 {
+                Sweep::Shifted { extra_m }
+            } else {
+                Sweep::Still
+            };
+        };
+        let (c, a) = (r.center, r.axis);
+        let mut r_max: f64 = 0.0;
+        let (mut h_lo, mut h_hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        let mut take = |v: V3, pad: f64| {
+            let w = sub(v, c);
+            let h = dot(w, a);
+            let rr = norm(sub(w, scale(a, h)));
+            r_max = r_max.max(rr + pad);
+            h_lo = h_lo.min(h - pad);
+            h_hi = h_hi.max(h + pad);
+        };
+        match &self.shape {
+            Shape::Plane { .. } => return Sweep::Always,
+            Shape::Cylinder {
+                origin,
+                axis,
+                radius_m,
+                extent_m,
+                ..
+            } => {
+                take(add(*origin, scale(*axis, extent_m.0)), *radius_m);
+                take(add(*origin, scale(*axis, extent_m.1)), *radius_m);
+            }
+            Shape::Mesh(m) => {
+                for t in &m.tris {
+                    for v in t {
+                        take(*v, 0.0);
+                    }
+                }
+            }
+        }
+        Sweep::Turning {
+            point: add(c, pose.offset),
+            axis: a,
+            r_max_m: r_max,
+            h_lo_m: h_lo,
+            h_hi_m: h_hi,
+            extra_m,
+        }
+    }
+}
+
+impl Sweep {
+    /// Can the wall touch a sphere at `p` with reach `reach` (radius + gap + skin) before the
+    /// next rebuild? `hits` is scratch space for the contact query.
+    #[inline]
+    pub(crate) fn may_touch(
+        &self,
+        wall: &Wall,
+        pose: &Pose,
+        p: V3,
+        reach: f64,
+        hits: &mut [WallHit; MAX_MESH_HITS],
+    ) -> bool {
+        match *self {
+            Sweep::Still => wall.shape.hits(pose, p, reach, hits) > 0,
+            Sweep::Shifted { extra_m } => wall.shape.hits(pose, p, reach + extra_m, hits) > 0,
+            Sweep::Turning {
+                point,
+                axis,
+                r_max_m,
+                h_lo_m,
+                h_hi_m,
+                extra_m,
+            } => {
+                let w = sub(p, point);
+                let h = dot(w, axis);
+                let m = reach + extra_m;
+                h >= h_lo_m - m && h <= h_hi_m + m && norm(sub(w, scale(axis, h))) <= r_max_m + m
+            }
+            Sweep::Always => true,
+        }
+    }
+}
+
 fn check_v3(name: &str, what: &str, v: V3) -> Result<(), SimError> {
     if !crate::math::finite3(v) {
         return Err(SimError::Config(format!(

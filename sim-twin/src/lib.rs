@@ -9,6 +9,7 @@
 //! - [`io`]: LAMMPS data files, VTK and CSV output, checkpoints.
 //! - [`bench`](mod@bench): the LIGGGHTS peer benchmark case.
 //! - [`study`]: the study's set-up (factory, regions, hopper); [`validate`]: bulk validation cases.
+//! - [`twin`]: the scaled hopper model of the bench (prediction, cache key, JKR case, LIGGGHTS deck).
 // one `unsafe` block in all: the call of the AVX2 build of the batched force pass, after the
 // run-time check that the processor has AVX2 (engine/force.rs, `LaneCtx::chunk_dispatch`)
 #![deny(unsafe_code)]
@@ -25,6 +26,7 @@ pub mod material;
 pub mod math;
 mod par;
 pub mod study;
+pub mod twin;
 pub mod validate;
 
 pub use contact::{History, RollingModel};

@@ -415,6 +415,9 @@ pub struct Simulation {
     /// Keep the batched kernel on the baseline instruction set even where AVX2 is there (the
     /// tests compare the two).
     no_wide_lanes: bool,
+    /// Make every moving wall a candidate of every particle at each rebuild instead of culling
+    /// by its sweep (the reference the tests compare with).
+    no_wall_cull: bool,
     max_gap_m: f64,
     need_rebuild: bool,
     counters: Counters,
@@ -670,6 +673,7 @@ impl Simulation {
             inner_all: false,
             scalar_pairs: false,
             no_wide_lanes: false,
+            no_wall_cull: false,
             max_gap_m: 0.0,
             need_rebuild: true,
             counters: Counters::default(),
@@ -833,8 +837,10 @@ impl Simulation {
     fn prepare_mesh_search(&mut self, rmax: f64) {
         let reach = rmax + self.max_gap_m + self.cfg.skin_m;
         for w in &mut self.walls {
+            // a translating mesh is culled at a rebuild with its sweep added to the reach
+            let extra = w.shift_extra_m();
             if let crate::geometry::Shape::Mesh(m) = &mut w.shape {
-                m.prepare_search(reach);
+                m.prepare_search(reach + extra);
             }
         }
     }
@@ -970,11 +976,22 @@ impl Simulation {
                 }
             },
         );
-        // wall candidates: static walls within reach + skin, moving walls always
+        // wall candidates: the walls that can come within reach + skin of a particle before the
+        // next rebuild (still walls where they are; moving ones anywhere in their sweep)
         self.wmask.clear();
         self.wmask.resize(n, 0);
         let walls = &self.walls;
         let poses = &self.poses;
+        let sweeps: Vec<crate::geometry::Sweep> = walls
+            .iter()
+            .zip(poses)
+            .map(|(w, p)| match w.sweep(p) {
+                crate::geometry::Sweep::Still => crate::geometry::Sweep::Still,
+                _ if self.no_wall_cull => crate::geometry::Sweep::Always,
+                s => s,
+            })
+            .collect();
+        let sweeps = &sweeps;
         let reach_extra = self.max_gap_m + self.cfg.skin_m;
         let nw = walls.len() * WALL_SLOTS;
         let p = &self.particles;
@@ -992,17 +1009,16 @@ impl Simulation {
                     distance_m: 0.0,
                 }; MAX_MESH_HITS];
                 let mut m = 0u64;
-                for (w, (wall, pose)) in walls.iter().zip(poses).enumerate().take(64) {
-                    let moving =
-                        wall.motion.translation.is_some() || wall.motion.rotation.is_some();
-                    if moving
-                        || wall.shape.hits(
-                            pose,
-                            p.position[i],
-                            p.radius[i] + reach_extra,
-                            &mut hits,
-                        ) > 0
-                    {
+                for (w, ((wall, pose), sweep)) in
+                    walls.iter().zip(poses).zip(sweeps).enumerate().take(64)
+                {
+                    if sweep.may_touch(
+                        wall,
+                        pose,
+                        p.position[i],
+                        p.radius[i] + reach_extra,
+                        &mut hits,
+                    ) {
                         m |= 1 << w;
                     } else if wonrow[w * WALL_SLOTS] {
                         wonrow[w * WALL_SLOTS] = false;
@@ -1900,6 +1916,35 @@ mod tests {
             },
             40,
         );
+    }
+
+    #[test]
+    fn culling_moving_walls_by_their_sweep_gives_the_bits_of_checking_them_always() {
+        // the twin's CI slice: a vibrating hopper and box (translation) and a turning, vibrating
+        // wheel (rotation); at each rebuild a particle gets a moving wall as a candidate only if
+        // the wall's sweep can reach it, which must leave every contact in place
+        let case = crate::twin::TwinCase::ci(&rig_config::treatment::study_treatments()[0]);
+        let run = |cull: bool| {
+            let mut m = crate::twin::Model::new(&case).unwrap();
+            m.sim.no_wall_cull = !cull;
+            m.sim.run_steps(2000).unwrap();
+            m.start_metering().unwrap();
+            m.sim.run_steps(3000).unwrap();
+            m
+        };
+        let (a, b) = (run(true), run(false));
+        assert!(a.sim.counters().rebuilds > 5, "{:?}", a.sim.counters());
+        assert!(a.sim.whist.iter().any(|h| h.tangential_m != [0.0; 3]));
+        // culling leaves out most (particle, moving wall) candidates: in a thin slice every
+        // particle is near the slice walls (hopper), few are near the box or the wheel
+        let bits = |s: &Simulation| s.wmask.iter().map(|m| m.count_ones()).sum::<u32>();
+        assert!(
+            3 * bits(&a.sim) < 2 * bits(&b.sim),
+            "{} vs {}",
+            bits(&a.sim),
+            bits(&b.sim)
+        );
+        assert_same_state(&a.sim, &b.sim);
     }
 
     #[test]
