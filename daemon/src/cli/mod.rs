@@ -11,6 +11,7 @@ pub mod runs;
 pub mod sim;
 pub mod stats;
 pub mod synth;
+pub mod twin;
 
 /// rigd: controller daemon for the vibrating urea-discharge test rig.
 #[derive(Debug, Parser)]
@@ -42,6 +43,8 @@ pub enum Command {
     Devices(devices::Args),
     /// Run the motor and record the raw streams to a rig-capture/1 file.
     Record(record::Args),
+    /// The digital twin of the bench: predictions, the JKR case, LIGGGHTS decks.
+    Twin(twin::Args),
 }
 
 /// An error for the user: printed as one line, exit code 1 (2 for usage errors, from clap).
@@ -75,5 +78,6 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Export(args) => export::run(args),
         Command::Devices(args) => devices::run(args),
         Command::Record(args) => record::run(args),
+        Command::Twin(args) => twin::run(args),
     }
 }

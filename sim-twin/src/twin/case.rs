@@ -503,7 +503,7 @@ impl TwinCase {
         pos("duration_s", self.duration_s, 600.0)?;
         pos("settle_max_s", self.settle_max_s, 60.0)?;
         pos("sample_interval_s", self.sample_interval_s, 10.0)?;
-        pos("rate_bin_s", self.rate_bin_s, self.duration_s.max(1e-9))?;
+        pos("rate_bin_s", self.rate_bin_s, 600.0)?;
         pos("settle_speed_m_per_s", self.settle_speed_m_per_s, 10.0)?;
         if !(self.settle_min_s.is_finite()
             && self.settle_min_s >= 0.0

@@ -442,8 +442,14 @@ fn deck_text(
     l("read_data   particles.data");
     l(&format!("neighbor    {:e} bin", s.skin_m));
     l("neigh_modify delay 0");
-    l("# a wall modulus above 1e9 Pa needs hard_particles in SI units");
-    l("hard_particles yes");
+    l("# LIGGGHTS refuses moduli outside 5e6..1e9 Pa in SI units unless told: the unscaled PP wall");
+    l("# (2.03e9 Pa) needs hard_particles, a reduced shear modulus soft_particles");
+    if ew > 1e9 || ep > 1e9 {
+        l("hard_particles yes");
+    }
+    if ep < 5e6 || ew < 5e6 {
+        l("soft_particles yes");
+    }
     l("");
     l("# materials: type 1 = particles, type 2 = walls (E = 2G(1+nu))");
     l(&format!(
@@ -550,7 +556,8 @@ fn deck_text(
     l("fix out all print ${EVERY} \"${st} ${t} ${dis} ${nat} ${vm}\" file ${OUT}/discharge.txt screen no title \"step t_s discharged_kg atoms mean_speed_m_per_s\"");
     l("if \"${DUMPS} == 1\" then \"dump dpart all custom ${DUMP_EVERY} ${OUT}/post/particles_*.liggghts id type x y z vx vy vz radius\" \"dump dmesh all mesh/stl ${DUMP_EVERY} ${OUT}/post/mesh_*.stl\"");
     l("run ${METER_STEPS}");
-    l("print \"METERING_END ${st}\"");
+    l("# the last sample (the run need not end on a multiple of EVERY)");
+    l("print \"METERING_END ${st} ${t} ${dis} ${nat} ${vm}\"");
     l("jump SELF end");
     l("");
     l("label smoke");
@@ -665,12 +672,41 @@ pub fn read_manifest(dir: &Path) -> Result<DeckManifest, TwinError> {
     Ok(m)
 }
 
-/// Where a program is on PATH.
-fn which(program: &str) -> Option<PathBuf> {
-    let path = std::env::var_os("PATH")?;
-    std::env::split_paths(&path)
+/// Where `program` is in the folders of a PATH-style list.
+fn which_in(path: &std::ffi::OsStr, program: &str) -> Option<PathBuf> {
+    std::env::split_paths(path)
         .map(|d| d.join(program))
         .find(|p| p.is_file())
+}
+
+/// The programs a run on `ranks` ranks needs, looked up in `path` (a PATH-style list; the
+/// process's PATH in [`run_deck`]): `liggghts`, and `mpirun` for more than one rank. A missing
+/// one is a [`TwinErrorKind::MissingTool`] error saying what to install.
+pub fn find_tools(
+    path: &std::ffi::OsStr,
+    ranks: usize,
+) -> Result<(PathBuf, Option<PathBuf>), TwinError> {
+    let missing = |what: &str| {
+        TwinError::new(
+            TwinErrorKind::MissingTool,
+            format!(
+                "twin: {what} not found on PATH: install it with apt-get install liggghts openmpi-bin"
+            ),
+        )
+    };
+    if ranks == 0 {
+        return Err(TwinError::new(
+            TwinErrorKind::InvalidCase,
+            "twin: --mpi needs at least 1 rank",
+        ));
+    }
+    let liggghts = which_in(path, "liggghts").ok_or_else(|| missing("liggghts"))?;
+    let mpirun = if ranks > 1 {
+        Some(which_in(path, "mpirun").ok_or_else(|| missing("mpirun"))?)
+    } else {
+        None
+    };
+    Ok((liggghts, mpirun))
 }
 
 fn is_root() -> bool {
@@ -711,21 +747,9 @@ fn launch(
     vars: &[(&str, String)],
     cancel: Option<&AtomicBool>,
 ) -> Result<(PathBuf, f64), TwinError> {
-    let missing = |what: &str| {
-        TwinError::new(
-            TwinErrorKind::MissingTool,
-            format!("twin: {what} not found on PATH: install it with apt-get install liggghts openmpi-bin"),
-        )
-    };
-    if run.ranks == 0 {
-        return Err(TwinError::new(
-            TwinErrorKind::InvalidCase,
-            "twin: --mpi needs at least 1 rank",
-        ));
-    }
-    let liggghts = which("liggghts").ok_or_else(|| missing("liggghts"))?;
-    let mut cmd = if run.ranks > 1 {
-        let mpirun = which("mpirun").ok_or_else(|| missing("mpirun"))?;
+    let path = std::env::var_os("PATH").unwrap_or_default();
+    let (liggghts, mpirun) = find_tools(&path, run.ranks)?;
+    let mut cmd = if let Some(mpirun) = mpirun {
         let mut c = Command::new(mpirun);
         c.args(["-np", &run.ranks.to_string(), "--bind-to", "core"])
             .arg(&liggghts);
@@ -779,12 +803,16 @@ fn launch(
     }
     if !status.success() {
         let log_text = std::fs::read_to_string(&log).unwrap_or_default();
+        let telling = |l: &&str| {
+            let t = l.trim();
+            !t.is_empty() && !t.chars().all(|c| c == '-')
+        };
         let why = log_text
             .lines()
-            .chain(stderr.lines())
             .find(|l| l.contains("ERROR"))
-            .or_else(|| stderr.lines().rev().find(|l| !l.trim().is_empty()))
-            .or_else(|| log_text.lines().rev().find(|l| !l.trim().is_empty()))
+            .or_else(|| stderr.lines().find(|l| l.contains("ERROR")))
+            .or_else(|| log_text.lines().rev().find(telling))
+            .or_else(|| stderr.lines().rev().find(telling))
             .unwrap_or("no message")
             .trim()
             .to_string();
@@ -866,19 +894,27 @@ pub fn run_deck(
     run: &LiggghtsRun,
     cancel: Option<&AtomicBool>,
 ) -> Result<Prediction, TwinError> {
-    let m = read_manifest(dir)?;
+    read_manifest(dir)?;
     fresh_out(dir, "out")?;
-    let (log_path, wall_s) = launch(
+    let (_, wall_s) = launch(
         dir,
         "out",
         run,
         &[("DUMPS", if run.dumps { "1" } else { "0" }.into())],
         cancel,
     )?;
+    read_run(dir, run.ranks, wall_s)
+}
+
+/// Read the output of a finished run of the deck in `dir` (`DIR/out`: the log and
+/// `discharge.txt`) into a prediction; `ranks` and `wall_s` are recorded as given.
+pub fn read_run(dir: &Path, ranks: usize, wall_s: f64) -> Result<Prediction, TwinError> {
+    let m = read_manifest(dir)?;
+    let log_path = dir.join("out").join("log.liggghts");
     let log = std::fs::read_to_string(&log_path)
         .map_err(|e| bad(format!("twin: LIGGGHTS log {}: {e}", log_path.display())))?;
     let ins = tagged(&log, "INSERTED_KG ")
-        .filter(|v| v.len() == 3)
+        .filter(|v| v.len() == 2)
         .ok_or_else(|| bad(format!("twin: {}: no INSERTED_KG line", log_path.display())))?;
     let start = tagged(&log, "METERING_START ")
         .and_then(|v| v.first().copied())
@@ -888,35 +924,43 @@ pub fn run_deck(
                 log_path.display()
             ))
         })?;
-    if tagged(&log, "METERING_END ").is_none() {
-        return Err(bad(format!(
-            "twin: {}: the metering run did not finish (no METERING_END line)",
-            log_path.display()
-        )));
-    }
+    let end = tagged(&log, "METERING_END ")
+        .filter(|v| v.len() == 5)
+        .ok_or_else(|| {
+            bad(format!(
+                "twin: {}: the metering run did not finish (no METERING_END line)",
+                log_path.display()
+            ))
+        })?;
     let rows = table(&dir.join("out").join("discharge.txt"), 5)?;
     let mut mass_curve = vec![MassPoint {
         t_s: 0.0,
         discharged_g: 0.0,
     }];
-    let mut last_step = start;
-    for r in &rows {
-        if r[0] <= start {
+    for r in rows.iter().chain(std::iter::once(&end)) {
+        if r[0] <= start || mass_curve.last().is_some_and(|m| r[1] <= m.t_s) {
             continue;
         }
-        last_step = r[0];
         mass_curve.push(MassPoint {
             t_s: r[1],
             discharged_g: 1e3 * r[2],
         });
     }
+    let last_step = end[0];
     let steps_done = (last_step - start).round() as u64;
     if steps_done != m.metering_steps {
         return Err(bad(format!(
-            "twin: {}: discharge.txt ends at step {} of the {} metering steps (truncated)",
+            "twin: {}: the metering run ended at step {} of {} (truncated)",
             dir.display(),
             steps_done,
             m.metering_steps
+        )));
+    }
+    let expected_rows = m.metering_steps / m.sample_every_steps;
+    if (rows.iter().filter(|r| r[0] > start).count() as u64) < expected_rows {
+        return Err(bad(format!(
+            "twin: {}: discharge.txt has fewer than the {expected_rows} samples of the run (truncated)",
+            dir.join("out").join("discharge.txt").display()
         )));
     }
     let predicted = mass_curve.last().map_or(0.0, |p| p.discharged_g);
@@ -935,24 +979,31 @@ pub fn run_deck(
         inserted_mass_g: inserted_g,
         retained_mass_g: inserted_g - predicted,
         scaling: m.scaling,
-        particles: ins[2].round() as usize,
+        particles: ins[1].round() as usize,
         steps: last_step.round() as u64,
         settle_s: start * m.time_step_s,
         wall_s,
-        threads: run.ranks,
+        threads: ranks,
     })
 }
 
 /// Run the deck's smoke case ([`SMOKE_STEPS`] steps with the walls moving) and report what
 /// LIGGGHTS read back.
 pub fn smoke_deck(dir: &Path, run: &LiggghtsRun) -> Result<SmokeReport, TwinError> {
-    let m = read_manifest(dir)?;
+    read_manifest(dir)?;
     fresh_out(dir, "smoke")?;
-    let (log_path, wall_s) = launch(dir, "smoke", run, &[("SMOKE", "1".into())], None)?;
+    let (_, wall_s) = launch(dir, "smoke", run, &[("SMOKE", "1".into())], None)?;
+    read_smoke(dir, run.ranks, wall_s)
+}
+
+/// Read the output of a finished smoke run (`DIR/smoke/log.liggghts`).
+pub fn read_smoke(dir: &Path, ranks: usize, wall_s: f64) -> Result<SmokeReport, TwinError> {
+    let m = read_manifest(dir)?;
+    let log_path = dir.join("smoke").join("log.liggghts");
     let log = std::fs::read_to_string(&log_path)
         .map_err(|e| bad(format!("twin: LIGGGHTS log {}: {e}", log_path.display())))?;
     let ins = tagged(&log, "INSERTED_KG ")
-        .filter(|v| v.len() == 3)
+        .filter(|v| v.len() == 2)
         .ok_or_else(|| bad(format!("twin: {}: no INSERTED_KG line", log_path.display())))?;
     let end = tagged(&log, "SMOKE_END ")
         .filter(|v| v.len() == 2)
@@ -965,10 +1016,10 @@ pub fn smoke_deck(dir: &Path, run: &LiggghtsRun) -> Result<SmokeReport, TwinErro
     Ok(SmokeReport {
         inserted_mass_g: 1e3 * ins[0],
         deck_inserted_mass_g: m.inserted_mass_g,
-        particles: ins[2].round() as usize,
+        particles: ins[1].round() as usize,
         discharged_mass_g: 1e3 * end[1],
         steps: end[0].round() as u64,
-        ranks: run.ranks,
+        ranks,
         engine_version: version_of(&log),
         wall_s,
     })

@@ -1,10 +1,12 @@
 //! sim-twin's integration tests, one binary. Each module opens with what it proves:
 //! `validation` (contact laws against their analytical results, determinism), `discharge`
 //! (outlet removal, Beverloo), `study_parts` (factory, monitored regions, hopper), `calibration`
-//! (angle of repose, sliding plate); `support` holds what they share.
+//! (angle of repose, sliding plate), `twin` (the scaled hopper model, its cache key and errors,
+//! the LIGGGHTS deck); `support` holds what they share.
 
 mod calibration;
 mod discharge;
 mod study_parts;
 mod support;
+mod twin;
 mod validation;

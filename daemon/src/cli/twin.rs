@@ -1,0 +1,603 @@
+//! `rigd twin`: the digital twin of the bench (`sim_twin::twin`): `run` one treatment's 30 s
+//! prediction on rigd's engine or through LIGGGHTS, `jkr` the study's JKR sensitivity case,
+//! `export` the case as a LIGGGHTS deck, `bench` the 30 s target's benchmark.
+//!
+//! Materials and contacts come from the `[twin]` section of `--rig-config RIG.toml` (the
+//! study's values without it), the metering-wheel speed from its `[devices.metering] rpm`
+//! (30 r/min by default); flags override both. The excitation is the treatment's nominal one,
+//! vertical, unless `--frequency-hz`, `--amplitude-mm` or `--direction` give the measured one.
+
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+
+use super::CliError;
+use rig_config::twin::TwinConfig;
+use sim_twin::twin::liggghts::{self, DeckOptions, LiggghtsRun, SjkrModel};
+use sim_twin::twin::{self, jkr, Prediction, Progress, RunControl, Scale, TwinCase};
+use sim_twin::RollingModel;
+
+/// Arguments of `rigd twin`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: TwinCommand,
+}
+
+/// The `rigd twin` subcommands.
+#[derive(Debug, clap::Subcommand)]
+pub enum TwinCommand {
+    /// Predict the mass one treatment discharges in 30 s (rigd's engine, or LIGGGHTS).
+    Run(RunArgs),
+    /// The study's JKR sensitivity case: velocity, retained mass and contact force per surface
+    /// energy.
+    Jkr(JkrArgs),
+    /// Write the case as a LIGGGHTS input deck (unscaled unless --scale is given).
+    Export(ExportArgs),
+    /// Time one treatment's 30 s prediction (wall, CPU, particle-steps per second, load).
+    Bench(BenchArgs),
+}
+
+/// Which engine.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum EngineArg {
+    /// rigd's own DEM engine.
+    Rigd,
+    /// LIGGGHTS through mpirun (an exported deck).
+    Liggghts,
+}
+
+/// Rolling-friction model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum RollingArg {
+    /// EDEM's constant directional torque (the study's); LIGGGHTS `cdt`.
+    Cdt,
+    /// Elastic–plastic spring–dashpot (damping ratio 0.3); LIGGGHTS `epsd2`.
+    Epsd,
+    /// None.
+    None,
+}
+
+/// Cohesion model of the LIGGGHTS deck.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum CohesionArg {
+    /// `sjkr`.
+    Sjkr,
+    /// `sjkr2`.
+    Sjkr2,
+}
+
+/// What defines the case (shared by the subcommands).
+#[derive(Debug, Clone, clap::Args)]
+pub struct CaseArgs {
+    /// Treatment: one of the study's (58.33Hz/1.2mm, 29.17Hz/0.2mm, no-vibration) or any
+    /// <f>Hz/<A>mm.
+    #[arg(long, default_value = "58.33Hz/1.2mm")]
+    pub treatment: String,
+    /// Measured vibration frequency, Hz (default: the treatment's).
+    #[arg(long)]
+    pub frequency_hz: Option<f64>,
+    /// Measured peak amplitude, mm (default: the treatment's).
+    #[arg(long)]
+    pub amplitude_mm: Option<f64>,
+    /// Principal direction of the vibration, x,y,z (x along the hopper's length, y along the
+    /// wheel's axis, z up; default vertical).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        num_args = 3,
+        allow_negative_numbers = true
+    )]
+    pub direction: Option<Vec<f64>>,
+    /// Metering-wheel speed, r/min (default: the rig file's [devices.metering] rpm, else 30).
+    #[arg(long)]
+    pub metering_rpm: Option<f64>,
+    /// Rig TOML: its [twin] section gives materials and contacts, [devices.metering] the wheel
+    /// speed.
+    #[arg(long)]
+    pub rig_config: Option<PathBuf>,
+    /// Coarse-graining factor k (1: unscaled; default 3 for run/jkr/bench, 1 for export).
+    #[arg(long)]
+    pub scale: Option<f64>,
+    /// Factor on both shear moduli, in (0, 1] (default 0.01 for run/jkr/bench, 1 for export).
+    #[arg(long)]
+    pub shear_factor: Option<f64>,
+    /// Keep only a walled slice |y| <= W/2 of the hopper, mm.
+    #[arg(long)]
+    pub slice_mm: Option<f64>,
+    /// Charge, g (the bench's 1000).
+    #[arg(long)]
+    pub charge_g: Option<f64>,
+    /// Simulated metering time, s (30; the JKR case: 35).
+    #[arg(long)]
+    pub duration_s: Option<f64>,
+    /// Longest settling before metering, s (2).
+    #[arg(long)]
+    pub settle_max_s: Option<f64>,
+    /// Rolling-friction model.
+    #[arg(long, value_enum, default_value_t = RollingArg::Cdt)]
+    pub rolling: RollingArg,
+    /// Seed of the fill's lattice jitter.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+}
+
+/// Arguments of `rigd twin run`.
+#[derive(Debug, clap::Args)]
+pub struct RunArgs {
+    /// The case.
+    #[command(flatten)]
+    pub case: CaseArgs,
+    /// Engine.
+    #[arg(long, value_enum, default_value_t = EngineArg::Rigd)]
+    pub engine: EngineArg,
+    /// Worker threads (rigd's engine).
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+    /// MPI ranks (LIGGGHTS; 1 runs liggghts without mpirun).
+    #[arg(long, default_value_t = 2)]
+    pub mpi: usize,
+    /// Run this deck (written by `rigd twin export`) instead of exporting the case.
+    #[arg(long)]
+    pub deck: Option<PathBuf>,
+    /// LIGGGHTS: run a few hundred steps only, to check an installation.
+    #[arg(long)]
+    pub smoke: bool,
+    /// LIGGGHTS: write particle and mesh dumps.
+    #[arg(long)]
+    pub dumps: bool,
+    /// Print the prediction as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Arguments of `rigd twin jkr`.
+#[derive(Debug, clap::Args)]
+pub struct JkrArgs {
+    /// The case (its charge and settling are the JKR case's own).
+    #[command(flatten)]
+    pub case: CaseArgs,
+    /// Surface energies, J/m², comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = vec![0.0, 0.05, 0.15, 0.30])]
+    pub surface_energy: Vec<f64>,
+    /// Worker threads.
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+    /// Print the results as JSON (with the monitored region's signals).
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Arguments of `rigd twin export`.
+#[derive(Debug, clap::Args)]
+pub struct ExportArgs {
+    /// The case.
+    #[command(flatten)]
+    pub case: CaseArgs,
+    /// Engine of the deck.
+    #[arg(long, value_enum)]
+    pub engine: EngineArg,
+    /// Folder to create.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// LIGGGHTS cohesion model (where a surface energy is set).
+    #[arg(long, value_enum, default_value_t = CohesionArg::Sjkr)]
+    pub cohesion: CohesionArg,
+}
+
+/// Arguments of `rigd twin bench`.
+#[derive(Debug, clap::Args)]
+pub struct BenchArgs {
+    /// The case.
+    #[command(flatten)]
+    pub case: CaseArgs,
+    /// Worker threads.
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+}
+
+/// Run `rigd twin`.
+pub fn run(args: Args) -> Result<(), CliError> {
+    match args.command {
+        TwinCommand::Run(a) => run_cmd(a),
+        TwinCommand::Jkr(a) => jkr_cmd(a),
+        TwinCommand::Export(a) => export_cmd(a),
+        TwinCommand::Bench(a) => bench_cmd(a),
+    }
+}
+
+impl CaseArgs {
+    /// The case these flags describe, with `scale` unless --scale / --shear-factor say
+    /// otherwise; checked.
+    pub fn to_case(&self, scale: Scale) -> Result<TwinCase, CliError> {
+        let mut c = TwinCase::for_treatment_name(&self.treatment).map_err(CliError::new)?;
+        if let Some(p) = &self.rig_config {
+            c.materials = TwinConfig::load(p).map_err(CliError::new)?;
+            let rig = rig_config::RigConfig::load(p).map_err(CliError::new)?;
+            c.metering_rpm = rig.devices.metering.rpm;
+        }
+        if let Some(f) = self.frequency_hz {
+            c.excitation.frequency_hz = f;
+        }
+        if let Some(a) = self.amplitude_mm {
+            c.excitation.amplitude_mm = a;
+        }
+        if let Some(d) = &self.direction {
+            if let [x, y, z] = d[..] {
+                c.excitation.direction = [x, y, z];
+            }
+        }
+        if let Some(r) = self.metering_rpm {
+            c.metering_rpm = r;
+        }
+        c.scale = Scale {
+            coarse_graining: self.scale.unwrap_or(scale.coarse_graining),
+            shear_modulus_factor: self.shear_factor.unwrap_or(scale.shear_modulus_factor),
+        };
+        if let Some(w) = self.slice_mm {
+            c.geometry.slice_width_m = Some(1e-3 * w);
+        }
+        if let Some(m) = self.charge_g {
+            c.charge_g = m;
+        }
+        if let Some(d) = self.duration_s {
+            c.duration_s = d;
+        }
+        if let Some(s) = self.settle_max_s {
+            c.settle_max_s = s;
+            c.settle_min_s = c.settle_min_s.min(s);
+        }
+        c.rolling = match self.rolling {
+            RollingArg::Cdt => RollingModel::ConstantTorque,
+            RollingArg::Epsd => RollingModel::Epsd { damping_ratio: 0.3 },
+            RollingArg::None => RollingModel::None,
+        };
+        c.seed = self.seed;
+        c.check().map_err(CliError::new)?;
+        Ok(c)
+    }
+}
+
+fn progress_bar() -> Result<indicatif::ProgressBar, CliError> {
+    let bar = indicatif::ProgressBar::new(1000);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40} {percent:>3}% {msg} | ETA {eta}")
+            .map_err(|e| CliError::new(format!("progress bar: {e}")))?,
+    );
+    Ok(bar)
+}
+
+/// Run a prediction on rigd's engine with a progress bar on stderr.
+fn predict_with_bar(case: &TwinCase, threads: usize) -> Result<Prediction, CliError> {
+    if threads == 0 {
+        return Err(CliError::new("--threads must be at least 1"));
+    }
+    let bar = progress_bar()?;
+    let cancel = AtomicBool::new(false);
+    let mut show = |p: &Progress| {
+        bar.set_position((p.fraction * 1000.0) as u64);
+        bar.set_message(match p.phase {
+            twin::Phase::Settling => format!("settling, t {:.2} s", p.phase_t_s),
+            twin::Phase::Metering => format!(
+                "metering, t {:.1} s, {:.1} g out",
+                p.phase_t_s, p.discharged_g
+            ),
+        });
+    };
+    let r = twin::predict(
+        case,
+        RunControl {
+            threads,
+            cancel: Some(&cancel),
+            progress: Some(&mut show),
+        },
+    );
+    bar.finish_and_clear();
+    r.map_err(CliError::new)
+}
+
+fn print_prediction(p: &Prediction, json: bool) -> Result<(), CliError> {
+    if json {
+        let s = serde_json::to_string_pretty(p).map_err(|e| CliError::new(format!("json: {e}")))?;
+        println!("{s}");
+        return Ok(());
+    }
+    let e = &p.excitation;
+    let s = &p.scaling;
+    println!(
+        "# rigd twin run: treatment {}, {} Hz / {} mm along ({}, {}, {}), wheel {} r/min, {:.3} s; {}",
+        p.treatment,
+        e.frequency_hz,
+        e.amplitude_mm,
+        e.direction[0],
+        e.direction[1],
+        e.direction[2],
+        p.metering_rpm,
+        p.duration_s,
+        p.engine_version
+    );
+    println!(
+        "# scaling: k {} (radius {:.3} mm, {} particles), shear moduli x {} ({:.3e} / {:.3e} Pa), step {:.4e} s, outlet {:.1} d, flutes {:.1} d deep{}",
+        s.coarse_graining,
+        1e3 * s.particle_radius_m,
+        p.particles,
+        s.shear_modulus_factor,
+        s.particle_shear_modulus_pa,
+        s.wall_shear_modulus_pa,
+        s.time_step_s,
+        s.outlet_over_d,
+        s.flute_depth_over_d,
+        s.slice_width_m
+            .map_or(String::new(), |w| format!(", slice {:.1} mm", 1e3 * w))
+    );
+    println!("predicted_mass_g={:.2}", p.predicted_mass_g);
+    println!("inserted_mass_g={:.2}", p.inserted_mass_g);
+    println!("retained_mass_g={:.2}", p.retained_mass_g);
+    let rates: Vec<f64> = p.rate_curve.iter().map(|r| r.rate_g_per_s).collect();
+    if !rates.is_empty() {
+        let mean = rates.iter().sum::<f64>() / rates.len() as f64;
+        let (lo, hi) = rates
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &r| {
+                (a.min(r), b.max(r))
+            });
+        println!("rate_g_per_s: mean {mean:.2}, min {lo:.2}, max {hi:.2}");
+        let line: Vec<String> = p
+            .rate_curve
+            .iter()
+            .map(|r| format!("{:.1}", r.rate_g_per_s))
+            .collect();
+        println!("rate_curve_g_per_s (bins from t = 0): {}", line.join(" "));
+    }
+    println!(
+        "wall_s={:.1} steps={} particles={} settle_s={:.3} threads={}",
+        p.wall_s, p.steps, p.particles, p.settle_s, p.threads
+    );
+    println!("cache_key={}", p.cache_key);
+    Ok(())
+}
+
+fn run_cmd(a: RunArgs) -> Result<(), CliError> {
+    match a.engine {
+        EngineArg::Rigd => {
+            if a.deck.is_some() || a.smoke || a.dumps {
+                return Err(CliError::new(
+                    "--deck, --smoke and --dumps are for --engine liggghts",
+                ));
+            }
+            let case = a.case.to_case(Scale::RIG)?;
+            let p = predict_with_bar(&case, a.threads)?;
+            print_prediction(&p, a.json)
+        }
+        EngineArg::Liggghts => {
+            let run = LiggghtsRun {
+                ranks: a.mpi,
+                dumps: a.dumps,
+            };
+            let (dir, temporary) = match &a.deck {
+                Some(d) => (d.clone(), false),
+                None => {
+                    let case = a.case.to_case(Scale::RIG)?;
+                    let d =
+                        std::env::temp_dir().join(format!("rigd-twin-deck-{}", std::process::id()));
+                    let _ = std::fs::remove_dir_all(&d);
+                    liggghts::export_deck(&case, &DeckOptions::default(), &d)
+                        .map_err(CliError::new)?;
+                    (d, true)
+                }
+            };
+            let r = if a.smoke {
+                liggghts::smoke_deck(&dir, &run).map(Outcome::Smoke)
+            } else {
+                let cancel = AtomicBool::new(false);
+                liggghts::run_deck(&dir, &run, Some(&cancel)).map(Outcome::Prediction)
+            };
+            if temporary {
+                let _ = std::fs::remove_dir_all(&dir);
+            }
+            match r.map_err(CliError::new)? {
+                Outcome::Smoke(s) => print_smoke(&s, a.json),
+                Outcome::Prediction(p) => print_prediction(&p, a.json),
+            }
+        }
+    }
+}
+
+/// What a LIGGGHTS run gave.
+enum Outcome {
+    Smoke(liggghts::SmokeReport),
+    Prediction(Prediction),
+}
+
+fn print_smoke(s: &liggghts::SmokeReport, json: bool) -> Result<(), CliError> {
+    if json {
+        let t = serde_json::to_string_pretty(s).map_err(|e| CliError::new(format!("json: {e}")))?;
+        println!("{t}");
+        return Ok(());
+    }
+    println!(
+        "# rigd twin run --engine liggghts --smoke: {} ranks, {}",
+        s.ranks, s.engine_version
+    );
+    println!("inserted_mass_g={:.4}", s.inserted_mass_g);
+    println!("deck_inserted_mass_g={:.4}", s.deck_inserted_mass_g);
+    println!("particles={}", s.particles);
+    println!("discharged_mass_g={:.4}", s.discharged_mass_g);
+    println!("steps={}", s.steps);
+    println!("wall_s={:.1}", s.wall_s);
+    Ok(())
+}
+
+fn jkr_cmd(a: JkrArgs) -> Result<(), CliError> {
+    if a.surface_energy.is_empty() {
+        return Err(CliError::new("--surface-energy needs at least one value"));
+    }
+    if a.threads == 0 {
+        return Err(CliError::new("--threads must be at least 1"));
+    }
+    let mut base_args = a.case.clone();
+    base_args.duration_s = None;
+    let base = base_args.to_case(Scale::RIG)?;
+    let mut case = jkr::JkrCase::study(base);
+    if let Some(d) = a.case.duration_s {
+        case.duration_s = d;
+        case.velocity_window_s.1 = case.velocity_window_s.1.min(d);
+        case.velocity_window_s.0 = case.velocity_window_s.0.min(0.5 * case.velocity_window_s.1);
+        case.metering_from_s = case.metering_from_s.min(d);
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(a.threads)
+        .build()
+        .map_err(|e| CliError::new(format!("thread pool: {e}")))?;
+    let mut points = Vec::new();
+    for &g in &a.surface_energy {
+        let bar = progress_bar()?;
+        let r = pool.install(|| {
+            jkr::run_jkr(&case, g, None, |t, f| {
+                bar.set_position((f * 1000.0) as u64);
+                bar.set_message(format!("gamma {g} J/m2, t {t:.1} s"));
+            })
+        });
+        bar.finish_and_clear();
+        points.push(r.map_err(CliError::new)?);
+    }
+    if a.json {
+        let s = serde_json::to_string_pretty(&points)
+            .map_err(|e| CliError::new(format!("json: {e}")))?;
+        println!("{s}");
+        return Ok(());
+    }
+    let s = &points[0].scaling;
+    println!(
+        "# rigd twin jkr: {} g at {} g/s, {} s, vibration from {} s, wheel from {} s; k {}, shear moduli x {}; velocity over {}-{} s",
+        case.generated_g,
+        case.rate_g_per_s,
+        case.duration_s,
+        case.vibration_from_s,
+        case.metering_from_s,
+        s.coarse_graining,
+        s.shear_modulus_factor,
+        case.velocity_window_s.0,
+        case.velocity_window_s.1
+    );
+    println!("# the study (EDEM, unscaled): velocity 0.0613 -> 0.0472 -> 0.0429 -> 0.0397 m/s, peak force 2.283 -> 2.704 N, retained peak 0.1619 -> 0.2057 kg");
+    for p in &points {
+        println!(
+            "surface_energy_j_per_m2={} mean_velocity_m_per_s={:.4} retained_peak_kg={:.4} retained_end_kg={:.4} peak_total_force_n={:.3} discharged_kg={:.4} particles={} wall_s={:.0}",
+            p.surface_energy_j_per_m2,
+            p.mean_velocity_m_per_s,
+            p.retained_peak_kg,
+            p.retained_end_kg,
+            p.peak_total_force_n,
+            p.discharged_kg,
+            p.particles,
+            p.wall_s
+        );
+    }
+    Ok(())
+}
+
+fn export_cmd(a: ExportArgs) -> Result<(), CliError> {
+    if a.engine != EngineArg::Liggghts {
+        return Err(CliError::new(
+            "rigd twin export writes LIGGGHTS decks: give --engine liggghts",
+        ));
+    }
+    let case = a.case.to_case(Scale::UNSCALED)?;
+    let opts = DeckOptions {
+        cohesion: match a.cohesion {
+            CohesionArg::Sjkr => SjkrModel::Sjkr,
+            CohesionArg::Sjkr2 => SjkrModel::Sjkr2,
+        },
+        ..DeckOptions::default()
+    };
+    let m = liggghts::export_deck(&case, &opts, &a.out).map_err(CliError::new)?;
+    println!(
+        "# wrote {}: in.twin, particles.data ({} particles, {:.2} g), {}, twin.json",
+        a.out.display(),
+        m.particles,
+        m.inserted_mass_g,
+        m.meshes.join(", ")
+    );
+    println!(
+        "# run it: rigd twin run --engine liggghts --mpi 2 --deck {}",
+        a.out.display()
+    );
+    println!("cache_key={}", m.cache_key);
+    Ok(())
+}
+
+/// CPU seconds (user + system, all threads) of this process so far: /proc/self/stat's utime
+/// and stime, in the kernel's USER_HZ ticks (100 a second on Linux).
+fn cpu_s() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let f: Vec<&str> = s.rsplit_once(')')?.1.split_whitespace().collect();
+    let u: f64 = f.get(11)?.parse().ok()?;
+    let k: f64 = f.get(12)?.parse().ok()?;
+    Some((u + k) / 100.0)
+}
+
+fn loadavg() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+        .unwrap_or_else(|_| "unknown".into())
+}
+
+fn bench_cmd(a: BenchArgs) -> Result<(), CliError> {
+    let case = a.case.to_case(Scale::RIG)?;
+    let t = a.threads;
+    let load0 = loadavg();
+    let c0 = cpu_s();
+    let p = predict_with_bar(&case, t)?;
+    let cpu = match (c0, cpu_s()) {
+        (Some(a), Some(b)) => format!("{:.1}", b - a),
+        _ => "unknown".into(),
+    };
+    // particle-steps: the particles still in at each sample, summed over its steps
+    let pts = p.particles as f64 * p.settle_s / p.scaling.time_step_s
+        + p.mass_curve
+            .windows(2)
+            .map(|w| {
+                let left = p.inserted_mass_g - w[1].discharged_g;
+                left / (1e3 * p.scaling.particle_mass_kg) * (w[1].t_s - w[0].t_s)
+                    / p.scaling.time_step_s
+            })
+            .sum::<f64>();
+    println!(
+        "# rigd twin bench: treatment {}, {} s metering + {:.2} s settling, {} particles, k {}, threads {t}, load before {load0}, after {}, {}",
+        p.treatment,
+        p.duration_s,
+        p.settle_s,
+        p.particles,
+        p.scaling.coarse_graining,
+        loadavg(),
+        p.engine_version
+    );
+    println!("rigd_twin_wall_s_{t}thread={:.1}", p.wall_s);
+    println!("rigd_twin_cpu_s_{t}thread={cpu}");
+    println!(
+        "rigd_twin_pts_per_s_{t}thread={:.4e}",
+        pts / p.wall_s.max(1e-9)
+    );
+    println!("predicted_mass_g={:.2}", p.predicted_mass_g);
+    println!("steps={}", p.steps);
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Debug, clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        twin: Args,
+    }
+
+    fn parse(argv: &[&str]) -> Args {
+        Cli::try_parse_from(std::iter::once("twin").chain(argv.iter().copied()))
+            .unwrap()
+            .twin
+    }
+}
