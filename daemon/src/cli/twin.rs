@@ -7,6 +7,7 @@
 //! (30 r/min by default); flags override both. The excitation is the treatment's nominal one,
 //! vertical, unless `--frequency-hz`, `--amplitude-mm` or `--direction` give the measured one.
 
+use std::io::Write;
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 
@@ -82,12 +83,7 @@ pub struct CaseArgs {
     pub amplitude_mm: Option<f64>,
     /// Principal direction of the vibration, x,y,z (x along the hopper's length, y along the
     /// wheel's axis, z up; default vertical).
-    #[arg(
-        long,
-        value_delimiter = ',',
-        num_args = 3,
-        allow_negative_numbers = true
-    )]
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
     pub direction: Option<Vec<f64>>,
     /// Metering-wheel speed, r/min (default: the rig file's [devices.metering] rpm, else 30).
     #[arg(long)]
@@ -158,7 +154,12 @@ pub struct JkrArgs {
     #[command(flatten)]
     pub case: CaseArgs,
     /// Surface energies, J/m², comma-separated.
-    #[arg(long, value_delimiter = ',', default_values_t = vec![0.0, 0.05, 0.15, 0.30])]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_negative_numbers = true,
+        default_values_t = vec![0.0, 0.05, 0.15, 0.30]
+    )]
     pub surface_energy: Vec<f64>,
     /// Worker threads.
     #[arg(long, default_value_t = 2)]
@@ -191,18 +192,40 @@ pub struct BenchArgs {
     /// The case.
     #[command(flatten)]
     pub case: CaseArgs,
-    /// Worker threads.
+    /// Engine (LIGGGHTS runs the case exported as a deck, or --deck).
+    #[arg(long, value_enum, default_value_t = EngineArg::Rigd)]
+    pub engine: EngineArg,
+    /// Worker threads (rigd's engine) or MPI ranks (LIGGGHTS).
     #[arg(long, default_value_t = 2)]
     pub threads: usize,
+    /// LIGGGHTS: run this deck instead of exporting the case.
+    #[arg(long)]
+    pub deck: Option<PathBuf>,
 }
 
 /// Run `rigd twin`.
 pub fn run(args: Args) -> Result<(), CliError> {
+    let stdout = std::io::stdout();
+    run_to(args, &mut stdout.lock())
+}
+
+/// Run `rigd twin`, writing its report to `out`.
+pub fn run_to(args: Args, out: &mut dyn Write) -> Result<(), CliError> {
+    let mut w = Out(out);
     match args.command {
-        TwinCommand::Run(a) => run_cmd(a),
-        TwinCommand::Jkr(a) => jkr_cmd(a),
-        TwinCommand::Export(a) => export_cmd(a),
-        TwinCommand::Bench(a) => bench_cmd(a),
+        TwinCommand::Run(a) => run_cmd(a, &mut w),
+        TwinCommand::Jkr(a) => jkr_cmd(a, &mut w),
+        TwinCommand::Export(a) => export_cmd(a, &mut w),
+        TwinCommand::Bench(a) => bench_cmd(a, &mut w),
+    }
+}
+
+/// The report's writer: a failed write is a one-line error.
+struct Out<'a>(&'a mut dyn Write);
+
+impl Out<'_> {
+    fn line(&mut self, s: impl std::fmt::Display) -> Result<(), CliError> {
+        writeln!(self.0, "{s}").map_err(|e| CliError::new(format!("output: {e}")))
     }
 }
 
@@ -223,9 +246,13 @@ impl CaseArgs {
             c.excitation.amplitude_mm = a;
         }
         if let Some(d) = &self.direction {
-            if let [x, y, z] = d[..] {
-                c.excitation.direction = [x, y, z];
-            }
+            let [x, y, z] = d[..] else {
+                return Err(CliError::new(format!(
+                    "--direction needs three numbers x,y,z, got {}",
+                    d.len()
+                )));
+            };
+            c.excitation.direction = [x, y, z];
         }
         if let Some(r) = self.metering_rpm {
             c.metering_rpm = r;
@@ -296,15 +323,15 @@ fn predict_with_bar(case: &TwinCase, threads: usize) -> Result<Prediction, CliEr
     r.map_err(CliError::new)
 }
 
-fn print_prediction(p: &Prediction, json: bool) -> Result<(), CliError> {
+fn print_prediction(w: &mut Out, p: &Prediction, json: bool) -> Result<(), CliError> {
     if json {
         let s = serde_json::to_string_pretty(p).map_err(|e| CliError::new(format!("json: {e}")))?;
-        println!("{s}");
+        w.line(format!("{s}"))?;
         return Ok(());
     }
     let e = &p.excitation;
     let s = &p.scaling;
-    println!(
+    w.line(format!(
         "# rigd twin run: treatment {}, {} Hz / {} mm along ({}, {}, {}), wheel {} r/min, {:.3} s; {}",
         p.treatment,
         e.frequency_hz,
@@ -315,8 +342,8 @@ fn print_prediction(p: &Prediction, json: bool) -> Result<(), CliError> {
         p.metering_rpm,
         p.duration_s,
         p.engine_version
-    );
-    println!(
+    ))?;
+    w.line(format!(
         "# scaling: k {} (radius {:.3} mm, {} particles), shear moduli x {} ({:.3e} / {:.3e} Pa), step {:.4e} s, outlet {:.1} d, flutes {:.1} d deep{}",
         s.coarse_graining,
         1e3 * s.particle_radius_m,
@@ -329,10 +356,10 @@ fn print_prediction(p: &Prediction, json: bool) -> Result<(), CliError> {
         s.flute_depth_over_d,
         s.slice_width_m
             .map_or(String::new(), |w| format!(", slice {:.1} mm", 1e3 * w))
-    );
-    println!("predicted_mass_g={:.2}", p.predicted_mass_g);
-    println!("inserted_mass_g={:.2}", p.inserted_mass_g);
-    println!("retained_mass_g={:.2}", p.retained_mass_g);
+    ))?;
+    w.line(format!("predicted_mass_g={:.2}", p.predicted_mass_g))?;
+    w.line(format!("inserted_mass_g={:.2}", p.inserted_mass_g))?;
+    w.line(format!("retained_mass_g={:.2}", p.retained_mass_g))?;
     let rates: Vec<f64> = p.rate_curve.iter().map(|r| r.rate_g_per_s).collect();
     if !rates.is_empty() {
         let mean = rates.iter().sum::<f64>() / rates.len() as f64;
@@ -341,23 +368,28 @@ fn print_prediction(p: &Prediction, json: bool) -> Result<(), CliError> {
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &r| {
                 (a.min(r), b.max(r))
             });
-        println!("rate_g_per_s: mean {mean:.2}, min {lo:.2}, max {hi:.2}");
+        w.line(format!(
+            "rate_g_per_s: mean {mean:.2}, min {lo:.2}, max {hi:.2}"
+        ))?;
         let line: Vec<String> = p
             .rate_curve
             .iter()
             .map(|r| format!("{:.1}", r.rate_g_per_s))
             .collect();
-        println!("rate_curve_g_per_s (bins from t = 0): {}", line.join(" "));
+        w.line(format!(
+            "rate_curve_g_per_s (bins from t = 0): {}",
+            line.join(" ")
+        ))?;
     }
-    println!(
+    w.line(format!(
         "wall_s={:.1} steps={} particles={} settle_s={:.3} threads={}",
         p.wall_s, p.steps, p.particles, p.settle_s, p.threads
-    );
-    println!("cache_key={}", p.cache_key);
+    ))?;
+    w.line(format!("cache_key={}", p.cache_key))?;
     Ok(())
 }
 
-fn run_cmd(a: RunArgs) -> Result<(), CliError> {
+fn run_cmd(a: RunArgs, w: &mut Out) -> Result<(), CliError> {
     match a.engine {
         EngineArg::Rigd => {
             if a.deck.is_some() || a.smoke || a.dumps {
@@ -367,7 +399,7 @@ fn run_cmd(a: RunArgs) -> Result<(), CliError> {
             }
             let case = a.case.to_case(Scale::RIG)?;
             let p = predict_with_bar(&case, a.threads)?;
-            print_prediction(&p, a.json)
+            print_prediction(w, &p, a.json)
         }
         EngineArg::Liggghts => {
             let run = LiggghtsRun {
@@ -396,8 +428,8 @@ fn run_cmd(a: RunArgs) -> Result<(), CliError> {
                 let _ = std::fs::remove_dir_all(&dir);
             }
             match r.map_err(CliError::new)? {
-                Outcome::Smoke(s) => print_smoke(&s, a.json),
-                Outcome::Prediction(p) => print_prediction(&p, a.json),
+                Outcome::Smoke(s) => print_smoke(w, &s, a.json),
+                Outcome::Prediction(p) => print_prediction(w, &p, a.json),
             }
         }
     }
@@ -409,26 +441,29 @@ enum Outcome {
     Prediction(Prediction),
 }
 
-fn print_smoke(s: &liggghts::SmokeReport, json: bool) -> Result<(), CliError> {
+fn print_smoke(w: &mut Out, s: &liggghts::SmokeReport, json: bool) -> Result<(), CliError> {
     if json {
         let t = serde_json::to_string_pretty(s).map_err(|e| CliError::new(format!("json: {e}")))?;
-        println!("{t}");
+        w.line(format!("{t}"))?;
         return Ok(());
     }
-    println!(
+    w.line(format!(
         "# rigd twin run --engine liggghts --smoke: {} ranks, {}",
         s.ranks, s.engine_version
-    );
-    println!("inserted_mass_g={:.4}", s.inserted_mass_g);
-    println!("deck_inserted_mass_g={:.4}", s.deck_inserted_mass_g);
-    println!("particles={}", s.particles);
-    println!("discharged_mass_g={:.4}", s.discharged_mass_g);
-    println!("steps={}", s.steps);
-    println!("wall_s={:.1}", s.wall_s);
+    ))?;
+    w.line(format!("inserted_mass_g={:.4}", s.inserted_mass_g))?;
+    w.line(format!(
+        "deck_inserted_mass_g={:.4}",
+        s.deck_inserted_mass_g
+    ))?;
+    w.line(format!("particles={}", s.particles))?;
+    w.line(format!("discharged_mass_g={:.4}", s.discharged_mass_g))?;
+    w.line(format!("steps={}", s.steps))?;
+    w.line(format!("wall_s={:.1}", s.wall_s))?;
     Ok(())
 }
 
-fn jkr_cmd(a: JkrArgs) -> Result<(), CliError> {
+fn jkr_cmd(a: JkrArgs, w: &mut Out) -> Result<(), CliError> {
     if a.surface_energy.is_empty() {
         return Err(CliError::new("--surface-energy needs at least one value"));
     }
@@ -444,6 +479,7 @@ fn jkr_cmd(a: JkrArgs) -> Result<(), CliError> {
         case.velocity_window_s.1 = case.velocity_window_s.1.min(d);
         case.velocity_window_s.0 = case.velocity_window_s.0.min(0.5 * case.velocity_window_s.1);
         case.metering_from_s = case.metering_from_s.min(d);
+        case.vibration_from_s = case.vibration_from_s.min(d);
     }
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(a.threads)
@@ -464,11 +500,11 @@ fn jkr_cmd(a: JkrArgs) -> Result<(), CliError> {
     if a.json {
         let s = serde_json::to_string_pretty(&points)
             .map_err(|e| CliError::new(format!("json: {e}")))?;
-        println!("{s}");
+        w.line(format!("{s}"))?;
         return Ok(());
     }
     let s = &points[0].scaling;
-    println!(
+    w.line(format!(
         "# rigd twin jkr: {} g at {} g/s, {} s, vibration from {} s, wheel from {} s; k {}, shear moduli x {}; velocity over {}-{} s",
         case.generated_g,
         case.rate_g_per_s,
@@ -479,10 +515,10 @@ fn jkr_cmd(a: JkrArgs) -> Result<(), CliError> {
         s.shear_modulus_factor,
         case.velocity_window_s.0,
         case.velocity_window_s.1
-    );
-    println!("# the study (EDEM, unscaled): velocity 0.0613 -> 0.0472 -> 0.0429 -> 0.0397 m/s, peak force 2.283 -> 2.704 N, retained peak 0.1619 -> 0.2057 kg");
+    ))?;
+    w.line(format!("# the study (EDEM, unscaled): velocity 0.0613 -> 0.0472 -> 0.0429 -> 0.0397 m/s, peak force 2.283 -> 2.704 N, retained peak 0.1619 -> 0.2057 kg"))?;
     for p in &points {
-        println!(
+        w.line(format!(
             "surface_energy_j_per_m2={} mean_velocity_m_per_s={:.4} retained_peak_kg={:.4} retained_end_kg={:.4} peak_total_force_n={:.3} discharged_kg={:.4} particles={} wall_s={:.0}",
             p.surface_energy_j_per_m2,
             p.mean_velocity_m_per_s,
@@ -492,12 +528,12 @@ fn jkr_cmd(a: JkrArgs) -> Result<(), CliError> {
             p.discharged_kg,
             p.particles,
             p.wall_s
-        );
+        ))?;
     }
     Ok(())
 }
 
-fn export_cmd(a: ExportArgs) -> Result<(), CliError> {
+fn export_cmd(a: ExportArgs, w: &mut Out) -> Result<(), CliError> {
     if a.engine != EngineArg::Liggghts {
         return Err(CliError::new(
             "rigd twin export writes LIGGGHTS decks: give --engine liggghts",
@@ -512,29 +548,32 @@ fn export_cmd(a: ExportArgs) -> Result<(), CliError> {
         ..DeckOptions::default()
     };
     let m = liggghts::export_deck(&case, &opts, &a.out).map_err(CliError::new)?;
-    println!(
+    w.line(format!(
         "# wrote {}: in.twin, particles.data ({} particles, {:.2} g), {}, twin.json",
         a.out.display(),
         m.particles,
         m.inserted_mass_g,
         m.meshes.join(", ")
-    );
-    println!(
+    ))?;
+    w.line(format!(
         "# run it: rigd twin run --engine liggghts --mpi 2 --deck {}",
         a.out.display()
-    );
-    println!("cache_key={}", m.cache_key);
+    ))?;
+    w.line(format!("cache_key={}", m.cache_key))?;
     Ok(())
 }
 
-/// CPU seconds (user + system, all threads) of this process so far: /proc/self/stat's utime
-/// and stime, in the kernel's USER_HZ ticks (100 a second on Linux).
+/// CPU seconds (user + system) of this process and of its waited-for children so far:
+/// /proc/self/stat's utime, stime, cutime and cstime, in the kernel's USER_HZ ticks (100 a
+/// second on Linux).
 fn cpu_s() -> Option<f64> {
     let s = std::fs::read_to_string("/proc/self/stat").ok()?;
     let f: Vec<&str> = s.rsplit_once(')')?.1.split_whitespace().collect();
-    let u: f64 = f.get(11)?.parse().ok()?;
-    let k: f64 = f.get(12)?.parse().ok()?;
-    Some((u + k) / 100.0)
+    let mut t = 0.0;
+    for k in 11..15 {
+        t += f.get(k)?.parse::<f64>().ok()?;
+    }
+    Some(t / 100.0)
 }
 
 fn loadavg() -> String {
@@ -543,28 +582,60 @@ fn loadavg() -> String {
         .unwrap_or_else(|_| "unknown".into())
 }
 
-fn bench_cmd(a: BenchArgs) -> Result<(), CliError> {
+/// Particle-steps of a prediction: the particles loaded over the settling steps, then the
+/// particles still in (loaded less discharged) over each sample's steps of metering.
+fn particle_steps(p: &Prediction) -> f64 {
+    let dt = p.scaling.time_step_s;
+    let m_g = 1e3 * p.scaling.particle_mass_kg;
+    p.particles as f64 * (p.settle_s / dt).round()
+        + p.mass_curve
+            .windows(2)
+            .map(|w| (p.particles as f64 - w[1].discharged_g / m_g) * (w[1].t_s - w[0].t_s) / dt)
+            .sum::<f64>()
+}
+
+fn bench_cmd(a: BenchArgs, w: &mut Out) -> Result<(), CliError> {
     let case = a.case.to_case(Scale::RIG)?;
     let t = a.threads;
     let load0 = loadavg();
     let c0 = cpu_s();
-    let p = predict_with_bar(&case, t)?;
+    let (p, tag) = match a.engine {
+        EngineArg::Rigd => (predict_with_bar(&case, t)?, "rigd"),
+        EngineArg::Liggghts => {
+            let run = LiggghtsRun {
+                ranks: t,
+                dumps: false,
+            };
+            let (dir, temporary) = match &a.deck {
+                Some(d) => (d.clone(), false),
+                None => {
+                    let d = std::env::temp_dir()
+                        .join(format!("rigd-twin-bench-{}", std::process::id()));
+                    let _ = std::fs::remove_dir_all(&d);
+                    liggghts::export_deck(&case, &DeckOptions::default(), &d)
+                        .map_err(CliError::new)?;
+                    (d, true)
+                }
+            };
+            let r = liggghts::run_deck(&dir, &run, None);
+            if temporary {
+                let _ = std::fs::remove_dir_all(&dir);
+            }
+            (r.map_err(CliError::new)?, "liggghts")
+        }
+    };
     let cpu = match (c0, cpu_s()) {
         (Some(a), Some(b)) => format!("{:.1}", b - a),
         _ => "unknown".into(),
     };
-    // particle-steps: the particles still in at each sample, summed over its steps
-    let pts = p.particles as f64 * p.settle_s / p.scaling.time_step_s
-        + p.mass_curve
-            .windows(2)
-            .map(|w| {
-                let left = p.inserted_mass_g - w[1].discharged_g;
-                left / (1e3 * p.scaling.particle_mass_kg) * (w[1].t_s - w[0].t_s)
-                    / p.scaling.time_step_s
-            })
-            .sum::<f64>();
-    println!(
-        "# rigd twin bench: treatment {}, {} s metering + {:.2} s settling, {} particles, k {}, threads {t}, load before {load0}, after {}, {}",
+    let pts = particle_steps(&p);
+    let dt = p.scaling.time_step_s;
+    // the run's wall time scaled to 30 s of metering at the same cost per step (an estimate
+    // when the run was shorter; particles leaving make it an upper bound)
+    let wall_30 = p.wall_s * ((p.settle_s / dt).round() + (30.0 / dt).round())
+        / ((p.settle_s + p.duration_s) / dt).round().max(1.0);
+    w.line(format!(
+        "# rigd twin bench: {tag}, treatment {}, {:.2} s metering + {:.2} s settling, {} particles, k {}, {t} threads/ranks, load before {load0}, after {}, {}",
         p.treatment,
         p.duration_s,
         p.settle_s,
@@ -572,20 +643,26 @@ fn bench_cmd(a: BenchArgs) -> Result<(), CliError> {
         p.scaling.coarse_graining,
         loadavg(),
         p.engine_version
-    );
-    println!("rigd_twin_wall_s_{t}thread={:.1}", p.wall_s);
-    println!("rigd_twin_cpu_s_{t}thread={cpu}");
-    println!(
-        "rigd_twin_pts_per_s_{t}thread={:.4e}",
+    ))?;
+    w.line(format!("{tag}_twin_wall_s_{t}thread={:.1}", p.wall_s))?;
+    w.line(format!("{tag}_twin_cpu_s_{t}thread={cpu}"))?;
+    w.line(format!(
+        "{tag}_twin_pts_per_s_{t}thread={:.4e}",
         pts / p.wall_s.max(1e-9)
-    );
-    println!("predicted_mass_g={:.2}", p.predicted_mass_g);
-    println!("steps={}", p.steps);
+    ))?;
+    w.line(format!(
+        "{tag}_twin_wall_30s_estimate_s_{t}thread={wall_30:.1}"
+    ))?;
+    w.line(format!("predicted_mass_g={:.2}", p.predicted_mass_g))?;
+    w.line(format!("steps={}", p.steps))?;
     Ok(())
 }
 
 #[cfg(test)]
 mod tests {
+    //! The command line of the twin: flags and the rig file reach the case, bad input is a
+    //! one-line error before anything runs, a CI-size prediction prints the JSON the daemon
+    //! side reads, and the export writes a deck that reads back.
     use super::*;
     use clap::Parser;
 
@@ -599,5 +676,201 @@ mod tests {
         Cli::try_parse_from(std::iter::once("twin").chain(argv.iter().copied()))
             .unwrap()
             .twin
+    }
+
+    fn case_of(argv: &[&str], scale: Scale) -> Result<TwinCase, CliError> {
+        match parse(argv).command {
+            TwinCommand::Run(a) => a.case.to_case(scale),
+            _ => panic!("run expected"),
+        }
+    }
+
+    fn out_of(argv: &[&str]) -> Result<String, CliError> {
+        let mut buf = Vec::new();
+        run_to(parse(argv), &mut buf)?;
+        Ok(String::from_utf8(buf).unwrap())
+    }
+
+    fn tmp(name: &str) -> PathBuf {
+        std::env::temp_dir().join(format!("rigd-twin-cli-{}-{name}", std::process::id()))
+    }
+
+    #[test]
+    fn flags_and_the_rig_file_reach_the_case() {
+        let c = case_of(
+            &[
+                "run",
+                "--treatment",
+                "29.17Hz/0.2mm",
+                "--amplitude-mm",
+                "0.25",
+                "--direction",
+                "0.1,-0.2,1",
+                "--scale",
+                "3.5",
+                "--shear-factor",
+                "0.02",
+                "--metering-rpm",
+                "25",
+                "--rolling",
+                "epsd",
+            ],
+            Scale::RIG,
+        )
+        .unwrap();
+        assert_eq!(c.treatment, "29.17Hz/0.2mm");
+        assert_eq!(c.excitation.frequency_hz, 1750.0 / 60.0);
+        assert_eq!(c.excitation.amplitude_mm, 0.25);
+        assert_eq!(c.excitation.direction, [0.1, -0.2, 1.0]);
+        assert_eq!(c.metering_rpm, 25.0);
+        assert_eq!(c.scale.coarse_graining, 3.5);
+        assert_eq!(c.scale.shear_modulus_factor, 0.02);
+        assert_eq!(c.rolling, RollingModel::Epsd { damping_ratio: 0.3 });
+        // defaults: the rig scale for run, unscaled for export
+        assert_eq!(case_of(&["run"], Scale::RIG).unwrap().scale, Scale::RIG);
+        assert_eq!(
+            case_of(&["run"], Scale::UNSCALED).unwrap().scale,
+            Scale::UNSCALED
+        );
+        // the rig file's [twin] and [devices.metering] rpm
+        let f = tmp("rig.toml");
+        std::fs::write(
+            &f,
+            "[devices.metering]\nbackend = \"none\"\nrpm = 40.0\n[twin.particle_particle]\nrolling_friction = 0.3\n",
+        )
+        .unwrap();
+        let c = case_of(&["run", "--rig-config", f.to_str().unwrap()], Scale::RIG).unwrap();
+        assert_eq!(c.metering_rpm, 40.0);
+        assert_eq!(c.materials.particle_particle.rolling_friction, 0.3);
+        assert_eq!(c.materials.particle_wall.rolling_friction, 0.21);
+        let c = case_of(
+            &[
+                "run",
+                "--rig-config",
+                f.to_str().unwrap(),
+                "--metering-rpm",
+                "20",
+            ],
+            Scale::RIG,
+        )
+        .unwrap();
+        assert_eq!(c.metering_rpm, 20.0);
+        let _ = std::fs::remove_file(f);
+    }
+
+    #[test]
+    fn bad_input_is_one_line_before_anything_runs() {
+        let bad = tmp("bad.toml");
+        std::fs::write(&bad, "[twin.particle]\nshear_modulus_pa = -1.0\n").unwrap();
+        for (argv, says) in [
+            (vec!["run", "--treatment", "fast"], "unknown treatment"),
+            (vec!["run", "--scale", "7"], "Beverloo"),
+            (vec!["run", "--frequency-hz", "120"], "120 Hz"),
+            (
+                vec!["run", "--amplitude-mm", "0", "--frequency-hz", "50"],
+                "both zero",
+            ),
+            (vec!["run", "--threads", "0"], "--threads"),
+            (vec!["run", "--direction", "1,0"], "three numbers"),
+            (vec!["run", "--deck", "/nonexistent"], "--engine liggghts"),
+            (
+                vec!["run", "--rig-config", bad.to_str().unwrap()],
+                "twin.particle.shear_modulus_pa",
+            ),
+            (
+                vec!["run", "--engine", "liggghts", "--deck", "/nonexistent/deck"],
+                "not a deck",
+            ),
+            (
+                vec!["export", "--engine", "rigd", "--out", "/tmp/x"],
+                "--engine liggghts",
+            ),
+            (
+                vec!["jkr", "--surface-energy", "-1", "--duration-s", "0.1"],
+                "surface energy",
+            ),
+        ] {
+            let e = out_of(&argv).unwrap_err().to_string();
+            assert!(e.contains(says), "{argv:?}: {e}");
+            assert!(!e.contains('\n'), "{argv:?}: one line: {e}");
+        }
+        let _ = std::fs::remove_file(bad);
+    }
+
+    #[test]
+    fn a_ci_size_run_prints_the_json_the_daemon_side_reads() {
+        let ci = [
+            "run",
+            "--slice-mm",
+            "30",
+            "--charge-g",
+            "40",
+            "--metering-rpm",
+            "60",
+            "--duration-s",
+            "0.3",
+            "--settle-max-s",
+            "0.3",
+            "--threads",
+            "1",
+        ];
+        let json = out_of(&[&ci[..], &["--json"]].concat()).unwrap();
+        let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+        let mass = v["predicted_mass_g"].as_f64().unwrap();
+        let inserted = v["inserted_mass_g"].as_f64().unwrap();
+        let retained = v["retained_mass_g"].as_f64().unwrap();
+        assert!(
+            mass >= 0.0 && (mass + retained - inserted).abs() < 1e-9,
+            "{v}"
+        );
+        assert!((inserted - 40.0).abs() < 0.1, "{inserted}");
+        let curve = v["rate_curve"].as_array().unwrap();
+        assert!(
+            !curve.is_empty()
+                && curve[0]["t_s"].is_number()
+                && curve[0]["rate_g_per_s"].is_number()
+        );
+        assert_eq!(v["scaling"]["coarse_graining"].as_f64(), Some(3.0));
+        assert!(v["wall_s"].as_f64().unwrap() > 0.0);
+        assert_eq!(v["engine"], "rigd");
+        assert!(v["cache_key"].as_str().unwrap().starts_with("tw1-"));
+        // the text report of the same case names the figures
+        let text = out_of(&ci).unwrap();
+        for key in [
+            "predicted_mass_g=",
+            "retained_mass_g=",
+            "rate_g_per_s:",
+            "wall_s=",
+            "cache_key=tw1-",
+        ] {
+            assert!(text.contains(key), "{key}: {text}");
+        }
+    }
+
+    #[test]
+    fn export_writes_a_deck_that_reads_back() {
+        let dir = tmp("deck");
+        let _ = std::fs::remove_dir_all(&dir);
+        let text = out_of(&[
+            "export",
+            "--engine",
+            "liggghts",
+            "--out",
+            dir.to_str().unwrap(),
+            "--scale",
+            "3",
+            "--slice-mm",
+            "30",
+            "--charge-g",
+            "40",
+        ])
+        .unwrap();
+        let m = liggghts::read_manifest(&dir).unwrap();
+        assert!(text.contains(&m.cache_key), "{text}");
+        assert_eq!(m.scaling.coarse_graining, 3.0);
+        // unscaled moduli by default for an export
+        assert_eq!(m.scaling.shear_modulus_factor, 1.0);
+        assert!((m.inserted_mass_g - 40.0).abs() < 0.1);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -151,13 +151,13 @@ pub fn run_jkr(
     cancel: Option<&AtomicBool>,
     mut progress: impl FnMut(f64, f64),
 ) -> Result<JkrPoint, TwinError> {
-    case.check()?;
     if !(gamma.is_finite() && gamma >= 0.0) {
         return Err(TwinError::new(
             TwinErrorKind::InvalidCase,
             format!("twin jkr: surface energy {gamma} J/m2 must be finite and >= 0"),
         ));
     }
+    case.check()?;
     let wall0 = Instant::now();
     let mut base = case.base.clone();
     base.materials.particle_particle.surface_energy_j_per_m2 = gamma;
