@@ -35,14 +35,15 @@
 //!   breaks down) or whose flutes fall under 1.5 d are refused ([`TwinErrorKind::ScaleTooCoarse`]).
 //!   The step (20 % of Rayleigh, ∝ R) grows as k, so the cost falls as k⁴.
 //! - **Reduced shear modulus** (default: both moduli × 0.01, particle 2.8e5 Pa, PP wall 7e6 Pa,
-//!   so every E* and G* ratio is kept): the step grows as the modulus' −1/2 power (×10). Bulk
-//!   flow of dry, non-cohesive grains is insensitive to stiffness as long as overlaps stay
-//!   small (Lommen, Schott & Lodewijks 2014, Particuology 12, 107–112: down to a shear modulus
-//!   of ~1e6–1e7 Pa for flow; here the overlap under the settled bed's weight at the outlet is
-//!   ~1–2 % of d at the default scale, measured in `docs/dem.md`); contact durations grow by
-//!   100^0.4 ≈ 6.3 (to ~0.4 ms, still 1/40 of the 58.33 Hz period). Cohesion is where a soft
-//!   model departs: JKR's pull-off force does not depend on E, but its range and contact area
-//!   do (docs/dem.md gives what the JKR case showed).
+//!   so every E* and G* ratio is kept): the step grows as the modulus' −1/2 power (×10). A
+//!   softer contact is the usual DEM speed-up (Lommen, Schott & Lodewijks 2014, Particuology 12,
+//!   107–112, study its effect on bulk behaviour); overlaps grow as the modulus' −2/3 power, to
+//!   about 1.5 % of d at the bottom of the settled bed (0.07 % unscaled; coarse graining alone
+//!   keeps the ratio), and contact durations as its −2/5 power (×6.3, to ~0.4 ms, 1/40 of the
+//!   58.33 Hz period). Its effect on the metered rate is measured, not assumed (docs/dem.md,
+//!   "Twin": about +20 % at /100 against the full modulus in the slice case). Cohesion is where
+//!   a soft model departs most: JKR's pull-off force does not depend on E, but its range and
+//!   contact radius do.
 //! - **Hopper slice** (optional, [`TwinGeometry::slice_width_m`]): a walled slab |y| ≤ W/2 of the
 //!   whole geometry (wheel and box shortened to fit), for cases small enough to run unscaled;
 //!   its effect on discharge is measured in docs/dem.md.
