@@ -13,6 +13,10 @@
 //! on); [`SynthCapture::record`] feeds the chunks through
 //! [`ByteStreamRecorder`] into the analysis input.
 //!
+//! [`stream`] is the open-ended form of the same generator, for simulations that know the motion
+//! only up to "now" (the simulated rig's accelerometer): [`SynthStream`] takes the vibration span
+//! by span and plans the BLE notifications that carry its frames.
+//!
 //! Not simulated: the sensor's low-pass filter (`bandwidth_hz` is only recorded), gyro and angle
 //! outputs beyond a static attitude, byte corruption.
 
@@ -20,6 +24,9 @@
 #![allow(clippy::needless_range_loop)]
 
 pub use crate::rng::SplitMix64;
+
+pub mod stream;
+pub use stream::{Drive, Notification, StreamSample, StreamSpec, SynthStream};
 
 use crate::accel::{AccelRecord, ByteStreamRecorder};
 use crate::analysis::Axes;
