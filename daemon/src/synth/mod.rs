@@ -30,7 +30,7 @@ pub use stream::{Drive, Notification, StreamSample, StreamSpec, SynthStream};
 
 use crate::accel::{AccelRecord, ByteStreamRecorder};
 use crate::analysis::Axes;
-use firmware_protocol::witmotion::{StreamFrame, STANDARD_GRAVITY_MS2};
+use firmware_protocol::witmotion::StreamFrame;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::TAU;
 
@@ -603,30 +603,38 @@ pub fn generate(spec: &SynthSpec) -> SynthCapture {
         })
         .collect();
     let g = spec.gravity_g;
-    let roll = g[1].atan2(g[2]).to_degrees();
-    let pitch = (-g[0])
-        .atan2((g[1] * g[1] + g[2] * g[2]).sqrt())
-        .to_degrees();
+    let (roll, pitch) = stream::attitude_deg(g);
     let duration = spec.duration_s.max(1e-9);
 
     let sample_t: Vec<f64> = (0..n).map(|k| t_start + k as f64 / rate).collect();
     let mut frames: Vec<StreamFrame> = Vec::with_capacity(n);
     for &t in &sample_t {
         let (phi, dphi, ddphi) = phase.at(t);
-        let (s, c) = phi.sin_cos();
-        // d = A u sin φ + B v cos φ; d'' by the chain rule.
-        let ka = a_m * (-s * dphi * dphi + c * ddphi);
-        let kb = b_m * (-c * dphi * dphi - s * ddphi);
-        let mut acc = [0.0; 3];
+        // d = A u sin φ + B v cos φ; d'' by the chain rule (constant amplitudes here).
+        let kin = stream::Kinematics {
+            phi,
+            dphi,
+            ddphi,
+            a_m,
+            da_m: 0.0,
+            b_m,
+            db_m: 0.0,
+        };
+        let mut bias = [0.0; 3];
         for i in 0..3 {
             let (r1, r2, pb, th) = drift[i];
-            let bias = spec.bias_drift_g
+            bias[i] = spec.bias_drift_g
                 * (r1 * (2.0 * t / duration - 1.0) + r2 * (TAU * t / pb + th).sin());
-            acc[i] = (ka * u[i] + kb * v[i]) / STANDARD_GRAVITY_MS2
-                + g[i]
-                + bias
-                + spec.noise_g * rng.normal();
         }
+        let acc = stream::sensed_g(
+            kin.accel_coefficients(),
+            u,
+            v,
+            g,
+            bias,
+            spec.noise_g,
+            &mut rng,
+        );
         frames.push(StreamFrame::from_physical(
             acc,
             [0.0; 3],
