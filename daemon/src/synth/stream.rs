@@ -267,13 +267,13 @@ impl SynthStream {
     /// Drop every sample not yet taken out and plan notifications afresh from the first sample
     /// after `now_s` (a new connection). The motion goes on unchanged.
     pub fn restart(&mut self, now_s: f64) {
-        if now_s.is_finite() && now_s > self.t_s {
-            let drive = self.drive;
-            self.advance(now_s, drive);
-        }
+        let drive = self.drive;
+        self.skip(now_s, drive);
         self.pending.clear();
         let from = if self.t_s.is_finite() { self.t_s } else { 0.0 };
-        self.next_k = self.next_k.max((from * self.true_rate_hz).ceil().max(0.0) as u64);
+        self.next_k = self
+            .next_k
+            .max((from * self.true_rate_hz).ceil().max(0.0) as u64);
         self.next_notified_k = self.next_k;
         self.last_arrival_s = from;
     }
@@ -291,10 +291,7 @@ impl SynthStream {
         if !to_s.is_finite() || to_s <= self.t_s {
             return;
         }
-        let end = Drive {
-            frequency_hz: clamp_or(drive.frequency_hz, 0.0, 1e4, 0.0),
-            amplitude_mm: clamp_or(drive.amplitude_mm, 0.0, 1e3, 0.0),
-        };
+        let end = sane_drive(drive);
         let span = to_s - self.t_s;
         let (f0, f1) = (self.drive.frequency_hz, end.frequency_hz);
         let (a0, a1) = (self.drive.amplitude_mm * 1e-3, end.amplitude_mm * 1e-3);
@@ -338,6 +335,31 @@ impl SynthStream {
             });
             self.next_k += 1;
         }
+        self.end_span(to_s, end);
+    }
+
+    /// Move the motion on to `to_s` as [`Self::advance`] does, without taking samples (nobody
+    /// listens: the sensor is not connected). The phase goes on, the bias holds, and the sample
+    /// grid moves past `to_s`.
+    pub fn skip(&mut self, to_s: f64, drive: Drive) {
+        if !to_s.is_finite() || to_s <= self.t_s {
+            return;
+        }
+        let mut k = ((to_s * self.true_rate_hz).floor().max(0.0) as u64).max(self.next_k);
+        while k > self.next_k && self.sample_time(k - 1) > to_s {
+            k -= 1;
+        }
+        while self.sample_time(k) <= to_s {
+            k += 1;
+        }
+        self.next_k = k;
+        self.end_span(to_s, sane_drive(drive));
+    }
+
+    /// Close a span at `to_s` where the drive is `end`: phase, drive and time move on.
+    fn end_span(&mut self, to_s: f64, end: Drive) {
+        let span = to_s - self.t_s;
+        let (f0, f1) = (self.drive.frequency_hz, end.frequency_hz);
         self.phase_rad = (self.phase_rad + TAU * (f0 * span + 0.5 * (f1 - f0) * span)) % TAU;
         self.drive = end;
         self.t_s = to_s;
@@ -402,6 +424,13 @@ fn clamp_or(v: f64, lo: f64, hi: f64, fallback: f64) -> f64 {
         v.clamp(lo, hi)
     } else {
         fallback
+    }
+}
+
+fn sane_drive(drive: Drive) -> Drive {
+    Drive {
+        frequency_hz: clamp_or(drive.frequency_hz, 0.0, 1e4, 0.0),
+        amplitude_mm: clamp_or(drive.amplitude_mm, 0.0, 1e3, 0.0),
     }
 }
 
@@ -582,6 +611,31 @@ mod tests {
         let want = (std::f64::consts::PI * 25.0 * 4.0) % TAU;
         let d = (s.phase_rad() - want).rem_euclid(TAU);
         assert!(d.min(TAU - d) < 1e-6, "{} vs {want}", s.phase_rad());
+    }
+
+    #[test]
+    fn skipping_keeps_the_phase_and_takes_nothing() {
+        let drive = Drive {
+            frequency_hz: 40.0,
+            amplitude_mm: 0.5,
+        };
+        let mut listened = SynthStream::new(StreamSpec::default(), 0.0);
+        let mut skipped = SynthStream::new(StreamSpec::default(), 0.0);
+        for i in 1..=300 {
+            let t = f64::from(i) * 0.01;
+            listened.advance(t, drive);
+            skipped.skip(t, drive);
+        }
+        let d = (listened.phase_rad() - skipped.phase_rad()).abs();
+        assert!(d < 1e-9 || (TAU - d) < 1e-9, "{d}");
+        // On reconnection the next notification starts after the skipped span.
+        skipped.restart(3.0);
+        let n = skipped.next_notification();
+        assert!(n.first_index as f64 / skipped.true_rate_hz() > 3.0);
+        skipped.advance(n.t_host_s, drive);
+        let got = skipped.take(&n);
+        assert_eq!(got.len(), n.frames);
+        assert!(got.iter().all(|x| x.t_s > 3.0 && x.t_s < n.t_host_s));
     }
 
     #[test]
