@@ -163,7 +163,7 @@ fn crash_and_resume(rig: &str, speed: &str, replicates: u32, completed: u32) {
 
 #[test]
 fn sigkill_mid_campaign_then_resume_repeats_the_interrupted_replicate() {
-    crash_and_resume("simple-sim", "400", 3, 2);
+    crash_and_resume("sim-factorial", "400", 3, 2);
 }
 
 #[test]
@@ -286,7 +286,7 @@ fn pause_from_another_process_then_resume() {
         .args([
             "campaign",
             "--rig",
-            "simple-sim",
+            "sim-factorial",
             "--speed",
             "400",
             "--replicates",
@@ -663,7 +663,7 @@ fn read_only_database_gives_a_clear_error_and_writes_nothing() {
     assert!(rigd(&[
         "campaign",
         "--rig",
-        "simple-sim",
+        "sim-factorial",
         "--replicates",
         "1",
         "--db",
@@ -684,7 +684,7 @@ fn read_only_database_gives_a_clear_error_and_writes_nothing() {
         .args([
             "campaign",
             "--rig",
-            "simple-sim",
+            "sim-factorial",
             "--replicates",
             "1",
             "--db",
@@ -745,7 +745,7 @@ fn json_report_list_and_status() {
     let out = rigd(&[
         "campaign",
         "--rig",
-        "simple-sim",
+        "sim-factorial",
         "--replicates",
         "3",
         "--order",
@@ -759,7 +759,7 @@ fn json_report_list_and_status() {
         dbs,
     ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
-    // simple-sim has a lab sensor: its readings replace the entered 30 °C, and say so.
+    // sim-factorial has a lab probe: its readings replace the entered 30 °C, and say so.
     assert_eq!(
         count(
             &db,
@@ -830,7 +830,7 @@ fn progress_on_a_terminal_shows_runs_eta_and_the_countdown() {
         .args([
             "campaign",
             "--rig",
-            "simple-sim",
+            "sim-factorial",
             "--speed",
             "100",
             "--replicates",
@@ -891,7 +891,7 @@ fn the_default_database_is_in_the_users_data_directory() {
     let out = run(&[
         "campaign",
         "--rig",
-        "simple-sim",
+        "sim-factorial",
         "--replicates",
         "1",
         "--seed",

@@ -9,17 +9,18 @@
 use rig_config::campaign::CampaignSpec;
 use rig_config::treatment::Treatment;
 use rig_daemon::campaign::{run_campaign, CampaignOutcome, NoControl, NoProgress, RunnerParts};
+use rig_daemon::clock::ClockMode;
 use rig_daemon::procedure::bench::{
     AutoOperator, BalanceReading, Bench, BenchError, CaptureResult, Environment,
 };
-use rig_daemon::procedure::sim_bench::{SimBench, SimSpeed};
+use rig_daemon::procedure::rig_bench::RigBench;
 use rig_daemon::store::Store;
 
 const FAULT: &str = "the MCU stopped the motor: motor driver overcurrent";
 
 /// The simulated bench with an MCU motor-fault latch.
 struct Latching {
-    inner: SimBench,
+    inner: RigBench,
     /// Drive calls, in order.
     log: Vec<String>,
     /// Latch the fault at this speed poll (counted over the bench's life).
@@ -31,7 +32,7 @@ struct Latching {
 impl Latching {
     fn new(seed: u64) -> Self {
         Self {
-            inner: SimBench::new(seed, SimSpeed::Max, 30.0),
+            inner: RigBench::sim(seed, ClockMode::AsFastAsPossible).unwrap(),
             log: Vec::new(),
             fault_at_poll: None,
             polls: 0,

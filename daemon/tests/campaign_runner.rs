@@ -6,10 +6,13 @@ use rig_config::treatment::Treatment;
 use rig_daemon::campaign::{
     run_campaign, CampaignOutcome, CampaignRunError, Control, NoControl, NoProgress, RunnerParts,
 };
+use rig_daemon::clock::ClockMode;
 use rig_daemon::procedure::bench::{
     AutoOperator, BalanceReading, Bench, BenchError, CaptureResult, Environment,
 };
-use rig_daemon::procedure::sim_bench::{SimBench, SimSpeed};
+use rig_daemon::procedure::rig_bench::RigBench;
+use rig_daemon::rig::sim::AmplitudeSource;
+use rig_daemon::rig::RigChoice;
 use rig_daemon::store::{ControlRequest, Store};
 use std::path::PathBuf;
 
@@ -46,9 +49,10 @@ impl Control for After {
     }
 }
 
-/// A bench around the simulated one that logs drive commands and can misbehave.
+/// A bench around the simulated rig (`sim-factorial`: amplitude from the treatment, lab probe)
+/// that logs drive commands and can misbehave.
 struct Wrapped {
-    inner: SimBench,
+    inner: RigBench,
     log: Vec<String>,
     amplitude_scale: f64,
     balance_fails_after: Option<usize>,
@@ -58,7 +62,13 @@ struct Wrapped {
 impl Wrapped {
     fn new(seed: u64) -> Self {
         Self {
-            inner: SimBench::new(seed, SimSpeed::Max, 30.0),
+            inner: RigBench::sim_with(
+                RigChoice::Sim(AmplitudeSource::Treatment)
+                    .sim_config(seed)
+                    .unwrap(),
+                ClockMode::AsFastAsPossible,
+            )
+            .unwrap(),
             log: Vec::new(),
             amplitude_scale: 1.0,
             balance_fails_after: None,

@@ -3,7 +3,7 @@
 use rig_daemon::acquisition::{record, RecordPlan};
 use rig_daemon::clock::{Clock, ClockMode};
 use rig_daemon::devices::MotorGuard;
-use rig_daemon::rig::sim::SimConfig;
+use rig_daemon::rig::sim::SimRigConfig;
 use rig_daemon::rig::Rig;
 
 fn run_sim(
@@ -15,7 +15,7 @@ fn run_sim(
     let rt = ClockMode::AsFastAsPossible.runtime().unwrap();
     rt.block_on(async {
         let clock = Clock::start(ClockMode::AsFastAsPossible);
-        let mut rig = Rig::sim(SimConfig::default(), clock);
+        let mut rig = Rig::sim(SimRigConfig::default(), clock);
         let (_tx, rx) = tokio::sync::watch::channel(false);
         let plan = RecordPlan {
             seconds,
@@ -87,7 +87,7 @@ fn guard_stops_motor_on_panic() {
     let rt = ClockMode::AsFastAsPossible.runtime().unwrap();
     rt.block_on(async {
         let clock = Clock::start(ClockMode::AsFastAsPossible);
-        let rig = Rig::sim(SimConfig::default(), clock);
+        let rig = Rig::sim(SimRigConfig::default(), clock);
         let bench = rig.bench.clone().unwrap();
         let mut motor = rig.motor;
         let task = tokio::spawn(async move {
@@ -109,7 +109,7 @@ fn stop_signal_ends_run_and_stops_motor() {
     let rt = ClockMode::AsFastAsPossible.runtime().unwrap();
     rt.block_on(async {
         let clock = Clock::start(ClockMode::AsFastAsPossible);
-        let mut rig = Rig::sim(SimConfig::default(), clock);
+        let mut rig = Rig::sim(SimRigConfig::default(), clock);
         let bench = rig.bench.clone().unwrap();
         let (tx, rx) = tokio::sync::watch::channel(false);
         tokio::spawn(async move {
@@ -144,7 +144,7 @@ fn dropping_the_run_future_stops_the_motor() {
     let rt = ClockMode::AsFastAsPossible.runtime().unwrap();
     rt.block_on(async {
         let clock = Clock::start(ClockMode::AsFastAsPossible);
-        let mut rig = Rig::sim(SimConfig::default(), clock);
+        let mut rig = Rig::sim(SimRigConfig::default(), clock);
         let bench = rig.bench.clone().unwrap();
         let (_tx, rx) = tokio::sync::watch::channel(false);
         let plan = RecordPlan {
@@ -228,10 +228,10 @@ fn replicate_procedure_on_the_sim_rig() {
     let masses: Vec<f64> = rt.block_on(async {
         let clock = Clock::start(ClockMode::AsFastAsPossible);
         let mut rig = Rig::sim(
-            SimConfig {
+            SimRigConfig {
                 seed: 42,
                 hopper_g: 0.0,
-                ..SimConfig::default()
+                ..SimRigConfig::default()
             },
             clock,
         );

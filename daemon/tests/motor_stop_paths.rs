@@ -108,7 +108,7 @@ fn plan(seconds: f64) -> RecordPlan {
 }
 
 fn sim_rig(clock: Clock, motor: Box<dyn Motor>, failing_after: Option<u32>) -> Rig {
-    let bench = sim::SimBench::new(sim::SimConfig::default(), clock);
+    let bench = sim::SimBench::new(sim::SimRigConfig::default(), clock);
     let (_motor, accel, balance, metering) = bench.devices();
     let accelerometer: Box<dyn Accelerometer> = match failing_after {
         Some(n) => Box::new(FailingAccel {

@@ -15,7 +15,7 @@ use crate::clock::ClockMode;
 use crate::procedure::bench::{AutoOperator, Bench, Operator, OperatorAnswer};
 use crate::procedure::driver::ReplicateProgress;
 use crate::procedure::rig_bench::RigBench;
-use crate::procedure::sim_bench::{SimBench, SimSpeed};
+use crate::rig::RigChoice;
 use crate::store::{default_db_path, ControlRequest, PlannedRow, Store};
 use rig_config::campaign::{CampaignSpec, LoadDetection, ProcedureSpec, RunOrder};
 use std::cell::RefCell;
@@ -100,8 +100,8 @@ pub struct ResumeArgs {
     #[command(flatten)]
     pub target: TargetArgs,
     /// Simulated rig: virtual clock speed, `max` or a factor (N × real time).
-    #[arg(long, default_value = "max")]
-    pub speed: SimSpeed,
+    #[arg(long, default_value = "max", value_parser = ClockMode::parse)]
+    pub speed: ClockMode,
     /// Hardware rig: the rig configuration (TOML with a [devices] section).
     #[arg(long, value_name = "FILE")]
     pub rig_config: Option<PathBuf>,
@@ -116,9 +116,12 @@ pub struct ResumeArgs {
 /// Options of a new campaign.
 #[derive(Debug, Clone, clap::Args)]
 pub struct RunArgs {
-    /// The rig: `sim` (the simulated rig: motor, accelerometer, balance, metering drive),
-    /// `simple-sim` (a self-contained bench model whose amplitude follows the treatment, for
-    /// full-factorial designs) or `hardware` (the devices of `--rig-config`, real clock).
+    /// The rig: `sim` (the simulated rig: motor, accelerometer, balance, metering drive; its
+    /// vibration amplitude follows the motor speed as the study's motor's does),
+    /// `sim-factorial` (the same simulated rig with the amplitude set from each treatment, so
+    /// that amplitude and frequency vary independently as factorial designs need, and a
+    /// simulated lab temperature/RH probe) or `hardware` (the devices of `--rig-config`, real
+    /// clock).
     #[arg(long, default_value = "sim")]
     pub rig: String,
     /// Hardware rig: the rig configuration (TOML with a [devices] section; see `rigd devices`).
@@ -129,8 +132,8 @@ pub struct RunArgs {
     #[arg(long)]
     pub confirm_load: bool,
     /// Simulated rig: virtual clock speed, `max` or a factor (N × real time).
-    #[arg(long, default_value = "max")]
-    pub speed: SimSpeed,
+    #[arg(long, default_value = "max", value_parser = ClockMode::parse)]
+    pub speed: ClockMode,
     /// Seed of the run-order randomisation and of the simulated rig (default: from the clock;
     /// printed and stored either way).
     #[arg(long)]
@@ -268,46 +271,38 @@ fn clock_seed() -> u64 {
         .unwrap_or(1)
 }
 
-/// Which rig, and how it is set up.
+/// The rig a campaign runs on, and how it is set up.
 #[derive(Debug, Clone)]
-struct RigChoice<'a> {
-    kind: &'a str,
-    speed: SimSpeed,
+struct RigSetup<'a> {
+    rig: RigChoice,
+    speed: ClockMode,
     rig_config: Option<&'a Path>,
     confirm_load: bool,
 }
 
-impl RigChoice<'_> {
+impl RigSetup<'_> {
     /// Does the operator confirm each load?
     fn operator_loads(&self) -> bool {
-        self.kind == "hardware" || self.confirm_load
+        self.rig == RigChoice::Hardware || self.confirm_load
     }
 }
 
-fn check_rig(rig: &RigChoice<'_>) -> Result<(), CliError> {
-    match rig.kind {
-        "sim" | "hardware" => {}
-        "simple-sim" if !rig.confirm_load => {}
-        "simple-sim" => {
-            return Err(CliError::new(
-                "--confirm-load: not available with --rig simple-sim (use --rig sim)",
-            ))
-        }
-        other => {
-            return Err(CliError::new(format!(
-                "--rig {other:?}: unknown rig (available: sim, simple-sim, hardware)"
-            )))
-        }
+fn check_rig(setup: &RigSetup<'_>) -> Result<(), CliError> {
+    if let RigChoice::Replay(_) = setup.rig {
+        return Err(CliError::new(
+            "--rig replay: campaigns run on sim, sim-factorial or hardware (replay is for rigd record)",
+        ));
     }
-    if rig.kind == "hardware" && rig.rig_config.is_none() {
+    let hardware = setup.rig == RigChoice::Hardware;
+    if hardware && setup.rig_config.is_none() {
         return Err(CliError::new(
             "--rig hardware needs --rig-config FILE (the [devices] of the bench)",
         ));
     }
-    if rig.kind != "hardware" && rig.rig_config.is_some() {
+    if !hardware && setup.rig_config.is_some() {
         return Err(CliError::new(format!(
             "--rig-config is for --rig hardware, not --rig {}",
-            rig.kind
+            setup.rig.name()
         )));
     }
     Ok(())
@@ -340,27 +335,28 @@ fn hardware_bench(path: &Path, seed: u64) -> Result<Box<dyn Bench>, CliError> {
     Ok(Box::new(bench))
 }
 
-/// Build the bench for a rig kind.
-fn make_bench(rig: &RigChoice<'_>, seed: u64, collect_s: f64) -> Result<Box<dyn Bench>, CliError> {
-    check_rig(rig)?;
-    if rig.kind == "simple-sim" {
-        return Ok(Box::new(SimBench::new(seed, rig.speed, collect_s)));
-    }
-    if rig.kind == "hardware" {
-        if let Some(path) = rig.rig_config {
-            return hardware_bench(path, seed);
+/// Build the bench for a rig.
+fn make_bench(setup: &RigSetup<'_>, seed: u64) -> Result<Box<dyn Bench>, CliError> {
+    check_rig(setup)?;
+    match &setup.rig {
+        RigChoice::Sim(_) => {
+            let cfg = setup.rig.sim_config(seed).unwrap_or_default();
+            let mut bench = RigBench::sim_with(cfg, setup.speed)
+                .map_err(|e| CliError::new(format!("starting the simulated rig: {e}")))?;
+            bench.set_operator_confirms_load(setup.confirm_load);
+            Ok(Box::new(bench))
         }
+        RigChoice::Hardware => match setup.rig_config {
+            Some(path) => hardware_bench(path, seed),
+            None => Err(CliError::new(
+                "--rig hardware needs --rig-config FILE (the [devices] of the bench)",
+            )),
+        },
+        other => Err(CliError::new(format!(
+            "--rig {}: not a campaign rig",
+            other.name()
+        ))),
     }
-    let speed = rig.speed;
-    let mode = match speed {
-        SimSpeed::Max => ClockMode::AsFastAsPossible,
-        SimSpeed::Factor(1.0) => ClockMode::Real,
-        SimSpeed::Factor(f) => ClockMode::Faster(f),
-    };
-    let mut bench = RigBench::sim(seed, mode)
-        .map_err(|e| CliError::new(format!("starting the simulated rig: {e}")))?;
-    bench.set_operator_confirms_load(rig.confirm_load);
-    Ok(Box::new(bench))
 }
 
 /// `procedure.load = "load-cell"` needs a rig with a hopper load cell.
@@ -375,8 +371,8 @@ fn check_load_detection(bench: &dyn Bench, procedure: &ProcedureSpec) -> Result<
 }
 
 fn start(args: RunArgs) -> Result<(), CliError> {
-    let choice = RigChoice {
-        kind: &args.rig,
+    let choice = RigSetup {
+        rig: RigChoice::parse(&[&args.rig]).map_err(CliError::new)?,
         speed: args.speed,
         rig_config: args.rig_config.as_deref(),
         confirm_load: args.confirm_load,
@@ -392,12 +388,12 @@ fn start(args: RunArgs) -> Result<(), CliError> {
     let db_path = args.db.path()?;
     // The rig next (a hardware rig opens its ports), then the database: a rig that cannot run
     // the campaign leaves no database behind.
-    let bench = make_bench(&choice, seed, campaign.procedure.collect_s)?;
+    let bench = make_bench(&choice, seed)?;
     check_load_detection(bench.as_ref(), &campaign.procedure)?;
     let mut store = Store::open(&db_path).map_err(CliError::new)?;
     let rig = bench.describe();
     let id = store
-        .create_campaign(&campaign, &spec_toml, seed, &rig, &args.rig, &plan)
+        .create_campaign(&campaign, &spec_toml, seed, &rig, choice.rig.name(), &plan)
         .map_err(CliError::new)?;
     eprintln!(
         "rigd: campaign {id} \"{}\": {} treatments × {} replicates = {} runs, {} order, seed {seed}, rig {rig}",
@@ -440,8 +436,9 @@ fn resume(args: ResumeArgs) -> Result<(), CliError> {
             })?,
     };
     let row = store.campaign(id).map_err(CliError::new)?;
-    let choice = RigChoice {
-        kind: &row.rig_kind,
+    let choice = RigSetup {
+        rig: RigChoice::from_stored(&row.rig_kind)
+            .map_err(|e| CliError::new(format!("stored campaign {id}: {e}")))?,
         speed: args.speed,
         rig_config: args.rig_config.as_deref(),
         confirm_load: args.confirm_load,
@@ -450,7 +447,7 @@ fn resume(args: ResumeArgs) -> Result<(), CliError> {
     let campaign = CampaignSpec::from_toml(&row.spec_toml)
         .and_then(|s| s.validate())
         .map_err(|e| CliError::new(format!("stored campaign {id}: {e}")))?;
-    let bench = make_bench(&choice, row.seed, campaign.procedure.collect_s)?;
+    let bench = make_bench(&choice, row.seed)?;
     check_load_detection(bench.as_ref(), &campaign.procedure)?;
     eprintln!(
         "rigd: resuming campaign {id} \"{}\" ({})",

@@ -4,8 +4,8 @@
 use super::CliError;
 use crate::acquisition::{record, RecordPlan};
 use crate::clock::{Clock, ClockMode};
-use crate::rig::sim::SimConfig;
-use crate::rig::Rig;
+use crate::rig::sim::{AmplitudeSource, SimRigConfig};
+use crate::rig::{Rig, RigChoice};
 use std::path::PathBuf;
 
 /// Arguments of `rigd record`.
@@ -44,49 +44,32 @@ pub struct Args {
     pub json: bool,
 }
 
-enum Which {
-    Sim,
-    Replay(PathBuf),
-    Hardware,
-}
-
 /// Run `rigd record`.
 pub fn run(args: Args) -> Result<(), CliError> {
-    let which = match args.rig.as_slice() {
-        [] => Which::Sim,
-        [s] if s == "sim" => Which::Sim,
-        [s] if s == "hardware" => Which::Hardware,
-        [s, p] if s == "replay" => Which::Replay(PathBuf::from(p)),
-        [s] if s == "replay" => {
-            return Err(CliError::new(
-                "--rig replay needs the capture: --rig replay PATH",
-            ))
-        }
-        other => {
-            return Err(CliError::new(format!(
-                "--rig {}: expected sim, replay PATH or hardware",
-                other.join(" ")
-            )))
-        }
-    };
+    let which = RigChoice::parse(&args.rig).map_err(CliError::new)?;
+    if which == RigChoice::Sim(AmplitudeSource::Treatment) {
+        return Err(CliError::new(
+            "--rig sim-factorial: its amplitude comes from a campaign's treatments; rigd record runs on sim",
+        ));
+    }
     let cfg = match &args.config {
         Some(p) => rig_config::RigConfig::load(p).map_err(CliError::new)?,
         None => rig_config::RigConfig::default(),
     };
     let mode = match &args.speed {
         Some(s) => ClockMode::parse(s).map_err(CliError::new)?,
-        None if matches!(which, Which::Hardware) => ClockMode::Real,
+        None if which == RigChoice::Hardware => ClockMode::Real,
         None => ClockMode::AsFastAsPossible,
     };
-    if matches!(which, Which::Hardware) && mode != ClockMode::Real {
+    if which == RigChoice::Hardware && mode != ClockMode::Real {
         return Err(CliError::new(
             "--speed: real hardware runs in real time only (use --speed 1)",
         ));
     }
     // Simulated and replayed devices run on the paced virtual clock (see `clock`).
     let mode = match which {
-        Which::Hardware => mode,
-        Which::Sim | Which::Replay(_) => mode.for_simulation(),
+        RigChoice::Hardware => mode,
+        _ => mode.for_simulation(),
     };
     let rt = mode
         .runtime()
@@ -95,21 +78,22 @@ pub fn run(args: Args) -> Result<(), CliError> {
         let clock = Clock::start(mode);
         let table = cfg.devices.motor.speed_table.clone();
         let mut rig = match &which {
-            Which::Sim => {
+            RigChoice::Sim(amplitude) => {
                 let m = &cfg.devices.motor;
-                let sim = SimConfig {
+                let sim = SimRigConfig {
                     seed: args.seed,
                     speed_table: table,
                     duty_min: m.duty_min,
                     duty_max: m.duty_max,
                     ramp_s: m.ramp_s,
                     nominal_wheel_rpm: cfg.devices.metering.rpm.max(1e-3),
-                    ..SimConfig::default()
+                    amplitude: *amplitude,
+                    ..SimRigConfig::default()
                 };
                 Rig::sim(sim, clock)
             }
-            Which::Replay(p) => Rig::replay(p, clock, table).map_err(CliError::new)?,
-            Which::Hardware => crate::rig::hardware::build(&cfg.devices, clock, args.seed)
+            RigChoice::Replay(p) => Rig::replay(p, clock, table).map_err(CliError::new)?,
+            RigChoice::Hardware => crate::rig::hardware::build(&cfg.devices, clock, args.seed)
                 .await
                 .map_err(CliError::new)?,
         };
@@ -119,7 +103,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
             let _ = tx.send(true);
         });
         let mut header = serde_json::Map::new();
-        if let Which::Replay(p) = &which {
+        if let RigChoice::Replay(p) = &which {
             header.insert(
                 "replay_of".into(),
                 serde_json::json!(p.display().to_string()),

@@ -1,8 +1,8 @@
 //! The port the replicate driver runs against: one [`Bench`] (clock, balance, motors, capture),
 //! one [`Operator`], and the data types they return.
 //!
-//! The simulated bench ([`super::sim_bench`]) and the real rig's device adapters implement
-//! [`Bench`]; nothing in the procedure knows which one it drives.
+//! [`super::rig_bench::RigBench`] implements [`Bench`] over a rig's devices, simulated or real;
+//! nothing in the procedure knows which one it drives.
 
 use serde::Serialize;
 

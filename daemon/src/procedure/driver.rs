@@ -511,8 +511,9 @@ fn build_record<B: Bench + ?Sized, S: RunSink + ?Sized>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::clock::ClockMode;
     use crate::procedure::bench::AutoOperator;
-    use crate::procedure::sim_bench::{SimBench, SimSpeed};
+    use crate::procedure::rig_bench::RigBench;
     use rig_config::campaign::{LoadDetection, ProcedureSpec};
     use rig_config::treatment::study_treatments;
 
@@ -536,8 +537,8 @@ mod tests {
         }
     }
 
-    /// The simple bench without its hopper load cell.
-    struct NoLoadCell(SimBench);
+    /// The simulated rig without its hopper load cell.
+    struct NoLoadCell(RigBench);
 
     impl Bench for NoLoadCell {
         fn now_s(&self) -> f64 {
@@ -608,7 +609,7 @@ mod tests {
 
     #[test]
     fn settle_counts_down_every_second() {
-        let mut bench = SimBench::new(2, SimSpeed::Max, 30.0);
+        let mut bench = RigBench::sim(2, ClockMode::AsFastAsPossible).unwrap();
         let procedure = ProcedureSpec {
             settle_s: 12.0,
             ..ProcedureSpec::default()
@@ -638,7 +639,7 @@ mod tests {
 
     #[test]
     fn a_hopper_load_cell_detects_the_load() {
-        let mut bench = SimBench::new(3, SimSpeed::Max, 30.0);
+        let mut bench = RigBench::sim(3, ClockMode::AsFastAsPossible).unwrap();
         assert!(bench.has_hopper_load_cell());
         let procedure = ProcedureSpec {
             load: LoadDetection::LoadCell,
@@ -658,7 +659,7 @@ mod tests {
         assert!((30.0..=52.0).contains(&waited), "{waited}");
 
         // Without a load cell the replicate cannot detect anything: aborted, said why.
-        let mut bench = NoLoadCell(SimBench::new(3, SimSpeed::Max, 30.0));
+        let mut bench = NoLoadCell(RigBench::sim(3, ClockMode::AsFastAsPossible).unwrap());
         assert!(!bench.has_hopper_load_cell());
         let (out, sink, _) = replicate(&mut bench, procedure, 1);
         assert!(

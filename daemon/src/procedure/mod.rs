@@ -7,8 +7,7 @@
 //! - [`bench`](mod@bench): the port (balance, motors, capture, clock) and operator interfaces.
 //! - [`curve`]: the discharge-rate curve and its temporal CV.
 //! - [`measure`]: the run's excitation from the full analysis of its recorded capture.
-//! - [`rig_bench`]: the port over a `rig::Rig`'s devices (the `hw` simulated rig, hardware).
-//! - [`sim_bench`]: a small self-contained simulated bench (independent amplitude settings).
+//! - [`rig_bench`]: the port over a `rig::Rig`'s devices (the simulated rig, hardware).
 
 pub mod bench;
 pub mod curve;
@@ -16,7 +15,6 @@ pub mod driver;
 pub mod machine;
 pub mod measure;
 pub mod rig_bench;
-pub mod sim_bench;
 
 pub use bench::{AutoOperator, Bench, Operator};
 pub use driver::{run_replicate, ReplicateOutcome, RunRecord, RunSink};

@@ -1,6 +1,6 @@
 //! The [`Bench`] port over a [`Rig`]'s async devices (motor, accelerometer, balance, metering
-//! drive) and the shared [`Clock`]: how the replicate procedure runs on the `hw` simulated rig
-//! (and, unchanged, on hardware rigs).
+//! drive) and the shared [`Clock`]: how the replicate procedure runs on the simulated rig
+//! ([`RigBench::sim`], [`RigBench::sim_with`]) and, unchanged, on hardware rigs.
 //!
 //! The driver is synchronous; this adapter owns a tokio runtime from [`ClockMode::runtime`] and
 //! blocks on each device call. The accelerometer streams in a background task from each motor
@@ -93,15 +93,31 @@ impl Drop for RigBench {
 impl RigBench {
     /// The simulated rig with `seed`, at the speed of `mode` (see the module docs: the devices
     /// run on the paused virtual clock, paced on the wall clock unless `mode` is
-    /// [`ClockMode::AsFastAsPossible`]).
+    /// [`ClockMode::AsFastAsPossible`]), its amplitude following the motor speed.
     pub fn sim(seed: u64, mode: ClockMode) -> std::io::Result<Self> {
+        Self::sim_with(
+            sim::SimRigConfig {
+                seed,
+                ..sim::SimRigConfig::default()
+            },
+            mode,
+        )
+    }
+
+    /// The simulated rig configured by `cfg` (its hopper starts empty: the procedure loads it),
+    /// at the speed of `mode`. With [`sim::AmplitudeSource::Treatment`] each replicate's
+    /// amplitude is set from its treatment ([`Bench::prepare`]); with
+    /// [`sim::SimRigConfig::lab_probe`] the bench's lab probe is its environment sensor.
+    pub fn sim_with(cfg: sim::SimRigConfig, mode: ClockMode) -> std::io::Result<Self> {
         let virtual_mode = mode.for_simulation();
         let rt = virtual_mode.runtime()?;
         let clock = rt.block_on(async { Clock::start(virtual_mode) });
-        let cfg = sim::SimConfig {
-            seed,
+        let seed = cfg.seed;
+        let name = crate::rig::RigChoice::Sim(cfg.amplitude).name();
+        let lab_probe = cfg.lab_probe;
+        let cfg = sim::SimRigConfig {
             hopper_g: 0.0,
-            ..sim::SimConfig::default()
+            ..cfg
         };
         let rig = {
             let _guard = rt.enter();
@@ -112,12 +128,21 @@ impl RigBench {
             ClockMode::Real => "1".to_string(),
             ClockMode::Faster(f) | ClockMode::Paced(f) => format!("{f}"),
         };
-        Ok(Self::new(
+        let mut bench = Self::new(
             rt,
             clock,
             rig,
-            format!("sim (seed {seed}, speed {speed})"),
-        ))
+            format!("{name} (seed {seed}, speed {speed})"),
+        );
+        if let (true, Some(b)) = (lab_probe, &bench.sim) {
+            bench.environment_sensor = Some(Box::new(b.lab_probe()));
+        }
+        Ok(bench)
+    }
+
+    /// The simulated bench behind the devices (simulated rigs only).
+    pub fn sim_bench(&self) -> Option<&sim::SimBench> {
+        self.sim.as_ref()
     }
 
     /// A bench over `rig`, whose devices run on `clock` inside `rt`.
@@ -348,11 +373,12 @@ impl Bench for RigBench {
         self.describe.clone()
     }
 
-    fn prepare(&mut self, _treatment: &Treatment, _run_key: u64) {
+    fn prepare(&mut self, treatment: &Treatment, _run_key: u64) {
         self.stop_stream();
         if let Some(b) = &self.sim {
             let _guard = self.rt.enter();
             b.empty_tray();
+            b.set_treatment(treatment.speed_rpm, treatment.amplitude_mm);
         }
     }
 

@@ -15,7 +15,7 @@
 //! these kinds is fatal there, so the run aborts, stops the motor and reports it, whatever the
 //! motor was doing.
 
-use super::sim::{SimBench, SimConfig};
+use super::sim::{SimBench, SimRigConfig};
 use super::Rig;
 use crate::clock::Clock;
 use crate::devices::balance_serial::{Dialect, SerialBalance};
@@ -166,14 +166,14 @@ async fn build_inner(
         _ => None,
     };
     let m = &cfg.motor;
-    let sim_cfg = SimConfig {
+    let sim_cfg = SimRigConfig {
         seed,
         speed_table: m.speed_table.clone(),
         duty_min: m.duty_min,
         duty_max: m.duty_max,
         ramp_s: m.ramp_s,
         nominal_wheel_rpm: cfg.metering.rpm.max(1e-3),
-        ..SimConfig::default()
+        ..SimRigConfig::default()
     };
     let bench = SimBench::new(sim_cfg, clock);
     let (sm, sa, sb, sw) = bench.devices();

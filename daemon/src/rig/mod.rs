@@ -1,5 +1,6 @@
 //! Rigs: the set of four devices a run uses, built from the configuration (`hardware`), the
-//! simulated bench ([`sim`], the default) or a recorded capture ([`replay`]).
+//! simulated bench ([`sim`], the default) or a recorded capture ([`replay`]); [`RigChoice`] is
+//! which of them a command runs on.
 
 use crate::clock::Clock;
 use crate::devices::{Accelerometer, Balance, MeteringDrive, Motor};
@@ -8,15 +9,79 @@ pub mod hardware;
 pub mod replay;
 pub mod sim;
 
-/// Which rig a run is on.
-#[derive(Debug, Clone, PartialEq)]
+/// Which rig a command runs on (`--rig`): what `rigd campaign` and `rigd record` accept and
+/// what a stored campaign names to be resumed on ([`RigChoice::name`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum RigChoice {
-    /// The simulated bench.
-    Sim(sim::SimConfig),
-    /// Play a recorded rig-capture/1 file back.
+    /// The simulated bench ([`sim`]): `sim` (amplitude following the motor speed) or
+    /// `sim-factorial` (amplitude set from each treatment).
+    Sim(sim::AmplitudeSource),
+    /// Play a recorded rig-capture/1 file back: `replay PATH`.
     Replay(std::path::PathBuf),
-    /// The devices of the configuration.
-    Hardware(rig_config::DevicesConfig),
+    /// The devices of the rig configuration: `hardware`.
+    Hardware,
+}
+
+impl RigChoice {
+    /// The names `--rig` takes (`replay` with its file).
+    pub const NAMES: &'static str = "sim, sim-factorial, replay PATH, hardware";
+
+    /// Parse `--rig`'s words: `sim`, `sim-factorial`, `hardware` or `replay PATH`; no words is
+    /// `sim`. The error is one line naming what was given and what is known.
+    pub fn parse<S: AsRef<str>>(words: &[S]) -> Result<Self, String> {
+        let words: Vec<&str> = words.iter().map(AsRef::as_ref).collect();
+        match words.as_slice() {
+            [] | ["sim"] => Ok(Self::Sim(sim::AmplitudeSource::MotorSpeed)),
+            ["sim-factorial"] => Ok(Self::Sim(sim::AmplitudeSource::Treatment)),
+            ["hardware"] => Ok(Self::Hardware),
+            ["replay", path] => Ok(Self::Replay(std::path::PathBuf::from(path))),
+            ["replay"] => Err("--rig replay needs the capture: --rig replay PATH".into()),
+            ["simple-sim"] => Err(
+                "--rig \"simple-sim\": unknown rig; the simulated rig with the amplitude set from the treatment is --rig sim-factorial".into(),
+            ),
+            other => Err(format!(
+                "--rig {:?}: unknown rig (available: {})",
+                other.join(" "),
+                Self::NAMES
+            )),
+        }
+    }
+
+    /// Parse the rig kind stored with a campaign (what [`RigChoice::name`] gave when it was
+    /// created). `simple-sim`, the name of the factorial configuration in earlier databases,
+    /// resumes on `sim-factorial`.
+    pub fn from_stored(kind: &str) -> Result<Self, String> {
+        match kind {
+            "simple-sim" => Ok(Self::Sim(sim::AmplitudeSource::Treatment)),
+            other => Self::parse(&[other]),
+        }
+    }
+
+    /// The simulated rig's configuration for this choice with `seed` (`None` for the others):
+    /// `sim` is [`sim::SimRigConfig::default`]; `sim-factorial` sets the amplitude from the
+    /// treatment and fits the lab probe.
+    pub fn sim_config(&self, seed: u64) -> Option<sim::SimRigConfig> {
+        match self {
+            Self::Sim(amplitude) => Some(sim::SimRigConfig {
+                seed,
+                amplitude: *amplitude,
+                lab_probe: *amplitude == sim::AmplitudeSource::Treatment,
+                ..sim::SimRigConfig::default()
+            }),
+            Self::Replay(_) | Self::Hardware => None,
+        }
+    }
+
+    /// The rig's name as `--rig` takes it (`replay` without its file).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Sim(sim::AmplitudeSource::MotorSpeed) => "sim",
+            Self::Sim(sim::AmplitudeSource::Treatment) => "sim-factorial",
+            Self::Replay(_) => "replay",
+            Self::Hardware => "hardware",
+        }
+    }
 }
 
 /// The four devices of a run.
@@ -45,7 +110,7 @@ impl std::fmt::Debug for Rig {
 
 impl Rig {
     /// The simulated rig on `clock`.
-    pub fn sim(cfg: sim::SimConfig, clock: Clock) -> Self {
+    pub fn sim(cfg: sim::SimRigConfig, clock: Clock) -> Self {
         let bench = sim::SimBench::new(cfg, clock);
         let (m, a, b, w) = bench.devices();
         Self {

@@ -1,23 +1,32 @@
 //! The simulated bench (`--rig sim`, the default): one shared physical state advanced on the
-//! rig clock, seen through a simulated motor, accelerometer, balance and metering drive.
+//! rig clock, seen through a simulated motor, accelerometer, balance, metering drive and lab
+//! probe. It is the one simulated bench: every simulated source (the `sim` rig and its factorial
+//! configuration, the sim backends of a hardware rig, `rigd record --rig sim`) is a [`SimBench`].
 //!
 //! Physics, all in rig seconds:
-//! - motor: speed follows the table's speed for the duty, less [`SimConfig::slip`], through a
-//!   first-order lag of [`SimConfig::motor_tau_s`];
-//! - hopper: vertical displacement `A sin φ` with `A = 0.2 mm · (rpm/1750)^log2(6)` (0.2 mm at
-//!   1750 r/min, 1.2 mm at 3500), a quarter of that horizontally in quadrature (the eccentric
-//!   mass shakes in a plane), φ the integral of the motor speed;
-//! - accelerometer: 1 g on z plus the motion's acceleration, white noise, a slow random-walk
-//!   bias, sampled at the true rate (198.6 Hz for the 200 Hz setting), clipped at ±16 g by the
-//!   real `55 61` frame encoding, delivered in bursts (10–30 ms, now and then 100–240 ms);
-//! - discharge: while the metering wheel turns, mass leaves the hopper for the tray at
-//!   `m30(rpm)/30 s` scaled by the wheel speed, where `m30` is the quadratic through the study's
-//!   means (464.305 g at rest, 492.435 g at 1750 r/min, 566.808 g at 3500 r/min), times
-//!   `1 + cv(rpm)·z` with `z` one standard normal drawn per wheel start (a replicate) and `cv`
-//!   interpolated between the study's CVs (4.303 %, 3.580 %, 3.628 %);
-//! - balance: tray mass less tare, 0.01 g resolution, stable once no mass arrived for 1 s.
+//! - motor: speed follows the table's speed for the duty, less [`SimRigConfig::slip`], through a
+//!   first-order lag of [`SimRigConfig::motor_tau_s`];
+//! - hopper: vertical displacement `A sin φ`, a quarter of that horizontally in quadrature (the
+//!   eccentric mass shakes in a plane), φ the integral of the motor speed. The amplitude follows
+//!   the speed as `A = A_ref · (n / n_ref)^log2(6)` ([`amplitude_mm`]): through 0.2 mm at
+//!   1750 r/min and 1.2 mm at 3500 r/min (the study's motor, [`AmplitudeSource::MotorSpeed`]),
+//!   or through each treatment's amplitude at its speed ([`AmplitudeSource::Treatment`], for
+//!   factorial designs that vary amplitude and frequency separately: the eccentric is set for
+//!   each treatment, [`SimBench::set_treatment`]);
+//! - accelerometer: the [`crate::synth::stream`] generator — 1 g on z plus the motion's
+//!   acceleration, white noise, a random-walk bias, sampled at the true rate (198.6 Hz for the
+//!   200 Hz setting), clipped at ±16 g by the real `55 61` frame encoding, delivered in BLE
+//!   notifications of 1–4 frames with host stalls up to 240 ms;
+//! - discharge: while the metering wheel turns, mass leaves the hopper for the tray at the
+//!   [`discharge`] model's rate for the vibration intensity `Γ = (2πf)²A/g` of the moment, scaled
+//!   by the wheel speed, with one standard-normal draw per wheel start (a replicate);
+//! - balance: tray mass less tare, 0.01 g resolution, stable once no mass arrived for 1 s;
+//! - lab probe: 21 ± 0.5 °C, 45 ± 3 % RH ([`SimBench::lab_probe`]).
+
+pub mod discharge;
 
 use crate::clock::Clock;
+use crate::devices::environment::{EnvironmentReading, EnvironmentSensor};
 use crate::devices::ramp::DutyLimits;
 use crate::devices::speed_table::SpeedTable;
 use crate::devices::witmotion::chunk_samples;
@@ -26,14 +35,26 @@ use crate::devices::{
     DeviceResult, ErrorKind, MeteringDrive, Motor, MotorStopper, StopContext,
 };
 use crate::rng::SplitMix64;
+use crate::synth::stream::{Drive, StreamSpec, SynthStream};
 use async_trait::async_trait;
 use firmware_protocol::balance::{write_mt_sics, BalanceReply, Unit};
-use firmware_protocol::witmotion::{StreamFrame, STANDARD_GRAVITY_MS2};
 use std::sync::{Arc, Mutex, MutexGuard};
+
+/// How the simulated hopper's vibration amplitude is set.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum AmplitudeSource {
+    /// By the motor speed alone, as the study's eccentric-mass motor gives it: 0.2 mm at
+    /// 1750 r/min, 1.2 mm at 3500 r/min.
+    #[default]
+    MotorSpeed,
+    /// From each treatment: the eccentric is set so that the treatment's amplitude is reached at
+    /// its speed ([`SimBench::set_treatment`]), for factorial designs.
+    Treatment,
+}
 
 /// Knobs of the simulated bench.
 #[derive(Debug, Clone, PartialEq)]
-pub struct SimConfig {
+pub struct SimRigConfig {
     /// Seed of all randomness.
     pub seed: u64,
     /// The motor's duty-to-speed table (what the driver believes).
@@ -48,6 +69,8 @@ pub struct SimConfig {
     pub duty_max: f64,
     /// Soft-start ramp, s.
     pub ramp_s: f64,
+    /// How the vibration amplitude is set.
+    pub amplitude: AmplitudeSource,
     /// True sample rate relative to the nominal one (0.993 ⇒ 198.6 Hz at 200 Hz).
     pub rate_ratio: f64,
     /// Accelerometer white noise, g RMS per axis.
@@ -58,9 +81,12 @@ pub struct SimConfig {
     pub nominal_wheel_rpm: f64,
     /// Urea in the hopper at start, g.
     pub hopper_g: f64,
+    /// Is the lab temperature/RH probe ([`SimBench::lab_probe`]) fitted? Procedures that
+    /// build on a bench read it when it is (`procedure::rig_bench::RigBench::sim_with`).
+    pub lab_probe: bool,
 }
 
-impl Default for SimConfig {
+impl Default for SimRigConfig {
     fn default() -> Self {
         Self {
             seed: 1,
@@ -70,58 +96,47 @@ impl Default for SimConfig {
             duty_min: 0.0,
             duty_max: 1.0,
             ramp_s: 2.0,
+            amplitude: AmplitudeSource::MotorSpeed,
             rate_ratio: 0.993,
             noise_g: 0.02,
             drift_g_per_sqrt_s: 0.002,
             nominal_wheel_rpm: 30.0,
             hopper_g: 1000.0,
+            lab_probe: false,
         }
     }
 }
 
-/// Hopper displacement amplitude (peak, mm) at a motor speed.
-pub fn amplitude_mm(rpm: f64) -> f64 {
-    if rpm <= 0.0 {
+/// The study's motor: 0.2 mm at 1750 r/min (and so 1.2 mm at 3500 r/min), as `(r/min, mm)`.
+pub const STUDY_AMPLITUDE_REFERENCE: (f64, f64) = (1750.0, 0.2);
+
+/// Hopper displacement amplitude (peak, mm) at a motor speed, for a motor that gives
+/// `reference.1` mm at `reference.0` r/min: `A = A_ref (n/n_ref)^log2 6` (6 times the amplitude
+/// at twice the speed, as the study's 0.2 mm at 1750 and 1.2 mm at 3500 r/min). 0 when either
+/// is not positive.
+pub fn amplitude_mm(rpm: f64, reference: (f64, f64)) -> f64 {
+    let (ref_rpm, ref_mm) = reference;
+    if rpm > 0.0 && ref_rpm > 0.0 && ref_mm > 0.0 && rpm.is_finite() {
+        ref_mm * (rpm / ref_rpm).powf(6f64.log2())
+    } else {
         0.0
-    } else {
-        0.2 * (rpm / 1750.0).powf(6f64.log2())
-    }
-}
-
-/// Mean mass discharged in 30 s at a motor speed (quadratic through the study's three means).
-pub fn mean_mass_30s_g(rpm: f64) -> f64 {
-    let r = (rpm.max(0.0)) / 1750.0;
-    // m = a + b r + c r² through (0, 464.305), (1, 492.435), (2, 566.808).
-    let a = 464.305;
-    let c = (566.808 - 2.0 * 492.435 + a) / 2.0;
-    let b = 492.435 - a - c;
-    a + b * r + c * r * r
-}
-
-/// Coefficient of variation of the discharged mass at a motor speed (linear between the study's).
-pub fn cv_at(rpm: f64) -> f64 {
-    let r = (rpm.max(0.0) / 1750.0).min(2.0);
-    if r <= 1.0 {
-        0.04303 + (0.03580 - 0.04303) * r
-    } else {
-        0.03580 + (0.03628 - 0.03580) * (r - 1.0)
     }
 }
 
 #[derive(Debug)]
 struct State {
-    cfg: SimConfig,
+    cfg: SimRigConfig,
     table: SpeedTable,
     rng: SplitMix64,
     t_s: f64,
+    // motor
     duty: f64,
     motor_rpm: f64,
-    phase_rad: f64,
-    bias_g: [f64; 3],
+    /// (r/min, mm) the amplitude law passes through.
+    amplitude_reference: (f64, f64),
     // accelerometer
-    nominal_rate_hz: f64,
-    next_sample: u64,
-    pending: Vec<(f64, [i16; 3])>,
+    accel: SynthStream,
+    streaming: bool,
     // discharge
     wheel_rpm: f64,
     replicate_z: f64,
@@ -129,60 +144,47 @@ struct State {
     tray_g: f64,
     tare_g: f64,
     last_mass_in_s: f64,
+    // lab probe
+    lab_rng: SplitMix64,
 }
 
 impl State {
-    fn advance_to(&mut self, t: f64) {
-        while self.t_s < t {
-            let t_sample = self.next_sample as f64 / (self.nominal_rate_hz * self.cfg.rate_ratio);
-            let step_end = (self.t_s + 1e-3).min(t).min(t_sample.max(self.t_s));
-            let dt = step_end - self.t_s;
-            if dt > 0.0 {
-                let target = self.table.rpm_for_duty(self.duty) * (1.0 - self.cfg.slip);
-                let a = (dt / self.cfg.motor_tau_s.max(1e-3)).min(1.0);
-                let before = self.motor_rpm;
-                self.motor_rpm += (target - self.motor_rpm) * a;
-                self.phase_rad +=
-                    std::f64::consts::TAU * 0.5 * (before + self.motor_rpm) / 60.0 * dt;
-                let walk = self.cfg.drift_g_per_sqrt_s * dt.sqrt();
-                for b in &mut self.bias_g {
-                    *b += walk * self.rng.normal();
-                }
-                if self.wheel_rpm > 0.0 && self.hopper_g > 0.0 {
-                    let factor = (1.0 + cv_at(self.motor_rpm) * self.replicate_z).max(0.3);
-                    let rate = mean_mass_30s_g(self.motor_rpm) / 30.0
-                        * factor
-                        * (self.wheel_rpm / self.cfg.nominal_wheel_rpm.max(1e-6));
-                    let dm = (rate * dt).min(self.hopper_g);
-                    self.hopper_g -= dm;
-                    self.tray_g += dm;
-                    if dm > 0.0 {
-                        self.last_mass_in_s = step_end;
-                    }
-                }
-                self.t_s = step_end;
-            }
-            if self.t_s >= t_sample {
-                self.emit_sample(t_sample);
-            }
-        }
+    fn amplitude_now_mm(&self) -> f64 {
+        amplitude_mm(self.motor_rpm, self.amplitude_reference)
     }
 
-    fn emit_sample(&mut self, t_sample: f64) {
-        let rpm = self.motor_rpm.max(0.0);
-        let w = std::f64::consts::TAU * rpm / 60.0;
-        let a_m = amplitude_mm(rpm) / 1000.0;
-        let peak_g = w * w * a_m / STANDARD_GRAVITY_MS2;
-        let (s, c) = self.phase_rad.sin_cos();
-        let n = self.cfg.noise_g;
-        let acc = [
-            -0.25 * peak_g * c + self.bias_g[0] + n * self.rng.normal(),
-            self.bias_g[1] + n * self.rng.normal(),
-            1.0 - peak_g * s + self.bias_g[2] + n * self.rng.normal(),
-        ];
-        let frame = StreamFrame::from_physical(acc, [0.0; 3], [0.0; 3]);
-        self.pending.push((t_sample, frame.acc_raw));
-        self.next_sample += 1;
+    fn advance_to(&mut self, t: f64) {
+        while self.t_s < t {
+            let step_end = (self.t_s + 1e-3).min(t);
+            let dt = step_end - self.t_s;
+            // The simulated motor: first-order lag towards the table's speed less the slip.
+            let target = self.table.rpm_for_duty(self.duty) * (1.0 - self.cfg.slip);
+            let a = (dt / self.cfg.motor_tau_s.max(1e-3)).min(1.0);
+            self.motor_rpm += (target - self.motor_rpm) * a;
+            // The hopper's vibration, as the accelerometer sees it.
+            let drive = Drive {
+                frequency_hz: self.motor_rpm.max(0.0) / 60.0,
+                amplitude_mm: self.amplitude_now_mm(),
+            };
+            if self.streaming {
+                self.accel.advance(step_end, drive);
+            } else {
+                self.accel.skip(step_end, drive);
+            }
+            // Discharge at the intensity of the moment.
+            if self.wheel_rpm > 0.0 && self.hopper_g > 0.0 {
+                let gamma = discharge::intensity(drive.frequency_hz, drive.amplitude_mm);
+                let rate = discharge::replicate_mass_g(gamma, self.replicate_z) / 30.0
+                    * (self.wheel_rpm / self.cfg.nominal_wheel_rpm.max(1e-6));
+                let dm = (rate * dt).min(self.hopper_g);
+                self.hopper_g -= dm;
+                self.tray_g += dm;
+                if dm > 0.0 {
+                    self.last_mass_in_s = step_end;
+                }
+            }
+            self.t_s = step_end;
+        }
     }
 }
 
@@ -195,29 +197,77 @@ pub struct SimBench {
 
 impl SimBench {
     /// A bench at rest on `clock`.
-    pub fn new(cfg: SimConfig, clock: Clock) -> Self {
+    pub fn new(cfg: SimRigConfig, clock: Clock) -> Self {
+        let t_s = clock.now_s();
+        let accel = SynthStream::new(
+            StreamSpec {
+                direction: [0.0, 0.0, 1.0],
+                minor_direction: [1.0, 0.0, 0.0],
+                minor_ratio: 0.25,
+                gravity_g: [0.0, 0.0, 1.0],
+                noise_g: cfg.noise_g,
+                drift_g_per_sqrt_s: cfg.drift_g_per_sqrt_s,
+                nominal_rate_hz: 200.0,
+                rate_ratio: cfg.rate_ratio,
+                seed: cfg.seed ^ 0xACCE_1E50_0000_0001,
+            },
+            t_s,
+        );
         let state = State {
             table: SpeedTable::new(cfg.speed_table.clone()),
             rng: SplitMix64::new(cfg.seed),
-            t_s: clock.now_s(),
+            t_s,
             duty: 0.0,
             motor_rpm: 0.0,
-            phase_rad: 0.0,
-            bias_g: [0.0; 3],
-            nominal_rate_hz: 200.0,
-            next_sample: 0,
-            pending: Vec::new(),
+            amplitude_reference: STUDY_AMPLITUDE_REFERENCE,
+            accel,
+            streaming: false,
             wheel_rpm: 0.0,
             replicate_z: 0.0,
             hopper_g: cfg.hopper_g,
             tray_g: 0.0,
             tare_g: 0.0,
             last_mass_in_s: f64::NEG_INFINITY,
+            lab_rng: SplitMix64::new(cfg.seed ^ 0x1AB0_9E0B_E000_0001),
             cfg,
         };
         Self {
             state: Arc::new(Mutex::new(state)),
             clock,
+        }
+    }
+
+    /// The configuration it was built with.
+    pub fn config(&self) -> SimRigConfig {
+        self.lock().cfg.clone()
+    }
+
+    /// Set the bench up for a treatment at `speed_rpm` and `amplitude_mm`: with
+    /// [`AmplitudeSource::Treatment`] the eccentric is set so that the amplitude law passes
+    /// through the treatment's amplitude at its speed; with [`AmplitudeSource::MotorSpeed`] the
+    /// motor is what it is and nothing changes.
+    pub fn set_treatment(&self, speed_rpm: f64, amplitude_mm: f64) {
+        let mut s = self.advanced();
+        if s.cfg.amplitude == AmplitudeSource::Treatment {
+            s.amplitude_reference = (speed_rpm, amplitude_mm);
+        }
+    }
+
+    /// Hopper displacement amplitude now, mm (truth).
+    pub fn amplitude_now_mm(&self) -> f64 {
+        self.advanced().amplitude_now_mm()
+    }
+
+    /// Vibration intensity Γ = (2πf)²A/g now (truth): the [`discharge`] model's variable.
+    pub fn intensity_now(&self) -> f64 {
+        let s = self.advanced();
+        discharge::intensity(s.motor_rpm / 60.0, s.amplitude_now_mm())
+    }
+
+    /// The bench's lab temperature and humidity probe.
+    pub fn lab_probe(&self) -> SimLabProbe {
+        SimLabProbe {
+            bench: self.clone(),
         }
     }
 
@@ -280,7 +330,6 @@ impl SimBench {
             SimAccelerometer {
                 bench: self.clone(),
                 connected: false,
-                next_delivery_s: 0.0,
                 next_index: 0,
             },
             SimBalance {
@@ -351,12 +400,12 @@ impl Motor for SimMotor {
     }
 }
 
-/// The simulated accelerometer: real `55 61` frames in bursts.
+/// The simulated accelerometer: real `55 61` frames from the [`crate::synth::stream`]
+/// generator, one BLE notification per chunk.
 #[derive(Debug)]
 pub struct SimAccelerometer {
     bench: SimBench,
     connected: bool,
-    next_delivery_s: f64,
     next_index: u64,
 }
 
@@ -369,8 +418,9 @@ impl Accelerometer for SimAccelerometer {
     async fn connect(&mut self) -> DeviceResult<()> {
         self.connected = true;
         let mut s = self.bench.advanced();
-        s.pending.clear();
-        self.next_delivery_s = s.t_s;
+        s.streaming = true;
+        let now = s.t_s;
+        s.accel.restart(now);
         Ok(())
     }
 
@@ -388,9 +438,8 @@ impl Accelerometer for SimAccelerometer {
             10.0
         };
         let mut s = self.bench.advanced();
-        s.nominal_rate_hz = rate;
-        s.next_sample = (s.t_s * rate * s.cfg.rate_ratio).ceil() as u64;
-        s.pending.clear();
+        let now = s.t_s;
+        s.accel.set_nominal_rate_hz(rate, now);
         Ok(AccelSettings {
             rate_hz: rate,
             bandwidth_hz: wanted.bandwidth_hz,
@@ -406,35 +455,21 @@ impl Accelerometer for SimAccelerometer {
             ));
         }
         loop {
-            let gap = {
-                let mut s = self.bench.lock();
-                let u = s.rng.uniform();
-                let v = s.rng.uniform();
-                if u < 0.03 {
-                    0.100 + 0.140 * v
-                } else {
-                    0.010 + 0.020 * v
-                }
-            };
-            self.next_delivery_s += gap;
-            let t = self.next_delivery_s;
+            let notification = self.bench.lock().accel.next_notification();
+            let t = notification.t_host_s;
             self.bench.clock.sleep_until_s(t).await;
             let (samples, rate) = {
                 let mut s = self.bench.lock();
                 s.advance_to(t);
-                (std::mem::take(&mut s.pending), s.nominal_rate_hz)
+                (s.accel.take(&notification), s.accel.nominal_rate_hz())
             };
             if samples.is_empty() {
                 continue;
             }
-            let raws: Vec<[i16; 3]> = samples.into_iter().map(|(_, acc_raw)| acc_raw).collect();
+            let raws: Vec<[i16; 3]> = samples.iter().map(|x| x.frame.acc_raw).collect();
             let mut bytes = Vec::with_capacity(raws.len() * 20);
-            for &acc_raw in &raws {
-                let frame = StreamFrame {
-                    acc_raw,
-                    ..StreamFrame::default()
-                };
-                bytes.extend_from_slice(&frame.encode());
+            for x in &samples {
+                bytes.extend_from_slice(&x.frame.encode());
             }
             let samples = chunk_samples(t, self.next_index, rate, &raws);
             self.next_index += raws.len() as u64;
@@ -456,6 +491,7 @@ impl Accelerometer for SimAccelerometer {
 
     async fn disconnect(&mut self) -> DeviceResult<()> {
         self.connected = false;
+        self.bench.advanced().streaming = false;
         Ok(())
     }
 }
@@ -561,19 +597,43 @@ impl MeteringDrive for SimMeteringDrive {
     }
 }
 
+/// The simulated lab temperature and humidity probe: 21 °C and 45 % RH with a little scatter.
+#[derive(Debug, Clone)]
+pub struct SimLabProbe {
+    bench: SimBench,
+}
+
+#[async_trait]
+impl EnvironmentSensor for SimLabProbe {
+    fn name(&self) -> String {
+        "environment backend sim".to_string()
+    }
+
+    async fn read(&mut self) -> DeviceResult<EnvironmentReading> {
+        let mut s = self.bench.lock();
+        Ok(EnvironmentReading {
+            temperature_c: 21.0 + 0.5 * s.lab_rng.normal(),
+            rh_percent: 45.0 + 3.0 * s.lab_rng.normal(),
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::clock::ClockMode;
 
     #[test]
-    fn model_is_anchored_on_the_study() {
-        assert!((mean_mass_30s_g(0.0) - 464.305).abs() < 1e-9);
-        assert!((mean_mass_30s_g(1750.0) - 492.435).abs() < 1e-9);
-        assert!((mean_mass_30s_g(3500.0) - 566.808).abs() < 1e-9);
-        assert!((amplitude_mm(1750.0) - 0.2).abs() < 1e-12);
-        assert!((amplitude_mm(3500.0) - 1.2).abs() < 1e-9);
-        assert!((cv_at(3500.0) - 0.03628).abs() < 1e-12);
+    fn amplitude_follows_the_speed_or_the_treatment() {
+        // The study's motor: 0.2 mm at 1750 r/min, 1.2 mm at 3500 r/min.
+        let study = STUDY_AMPLITUDE_REFERENCE;
+        assert!((amplitude_mm(1750.0, study) - 0.2).abs() < 1e-12);
+        assert!((amplitude_mm(3500.0, study) - 1.2).abs() < 1e-9);
+        assert_eq!(amplitude_mm(0.0, study), 0.0);
+        assert_eq!(amplitude_mm(f64::NAN, study), 0.0);
+        // A treatment's own amplitude at its own speed (58.33 Hz at 0.2 mm).
+        assert!((amplitude_mm(3500.0, (3500.0, 0.2)) - 0.2).abs() < 1e-12);
+        assert_eq!(amplitude_mm(3500.0, (0.0, 0.0)), 0.0);
     }
 
     #[test]
@@ -581,7 +641,7 @@ mod tests {
         let rt = ClockMode::AsFastAsPossible.runtime().unwrap();
         rt.block_on(async {
             let clock = Clock::start(ClockMode::AsFastAsPossible);
-            let bench = SimBench::new(SimConfig::default(), clock);
+            let bench = SimBench::new(SimRigConfig::default(), clock);
             let (mut motor, ..) = bench.devices();
             let duty = motor.duty_for_rpm(3500.0);
             motor.set_duty(duty).await.unwrap();
@@ -602,10 +662,10 @@ mod tests {
         let rt = ClockMode::AsFastAsPossible.runtime().unwrap();
         rt.block_on(async {
             let clock = Clock::start(ClockMode::AsFastAsPossible);
-            let cfg = SimConfig {
+            let cfg = SimRigConfig {
                 duty_min: 0.2,
                 duty_max: 0.8,
-                ..SimConfig::default()
+                ..SimRigConfig::default()
             };
             let bench = SimBench::new(cfg, clock);
             let (mut motor, ..) = bench.devices();
@@ -625,40 +685,113 @@ mod tests {
         });
     }
 
+    /// One 30 s replicate at `rpm` (motor settled, wheel at 30 r/min), weighed.
+    async fn replicate_g(bench: &SimBench, clock: Clock, rpm: f64) -> f64 {
+        let (mut motor, _, mut balance, mut wheel) = bench.devices();
+        if rpm > 0.0 {
+            motor.set_target_rpm(rpm, &clock).await.unwrap();
+        }
+        clock.sleep_s(3.0).await; // past the lag
+        balance.tare().await.unwrap();
+        wheel.set_speed_rpm(30.0).await.unwrap();
+        clock.sleep_s(30.0).await;
+        wheel.set_speed_rpm(0.0).await.unwrap();
+        motor.stop().await.unwrap();
+        let r = balance.read_stable().await.unwrap();
+        assert!(r.raw.starts_with("S S"), "{}", r.raw);
+        r.mass_g
+    }
+
+    /// Sample mean and SD.
+    fn mean_sd(x: &[f64]) -> (f64, f64) {
+        let n = x.len() as f64;
+        let mean = x.iter().sum::<f64>() / n;
+        let var = x.iter().map(|m| (m - mean).powi(2)).sum::<f64>() / (n - 1.0);
+        (mean, var.sqrt())
+    }
+
     #[test]
-    fn discharge_matches_study_means_over_replicates() {
+    fn discharge_matches_the_study_over_replicates() {
         let rt = ClockMode::AsFastAsPossible.runtime().unwrap();
         rt.block_on(async {
             let clock = Clock::start(ClockMode::AsFastAsPossible);
+            // Table 14 at 3500 r/min (1.2 mm): 566.808 g, SD 20.565 g; a motor without slip
+            // runs at the setting itself.
             let mut masses = Vec::new();
-            for seed in 0..12 {
-                let cfg = SimConfig {
+            for seed in 0..16 {
+                let cfg = SimRigConfig {
                     seed,
+                    slip: 0.0,
                     noise_g: 0.0,
-                    ..SimConfig::default()
+                    ..SimRigConfig::default()
                 };
                 let bench = SimBench::new(cfg, clock);
-                let (mut motor, _, mut balance, mut wheel) = bench.devices();
-                motor.set_target_rpm(3500.0, &clock).await.unwrap();
-                clock.sleep_s(3.0).await; // past the lag
-                balance.tare().await.unwrap();
-                wheel.set_speed_rpm(30.0).await.unwrap();
-                clock.sleep_s(30.0).await;
-                wheel.set_speed_rpm(0.0).await.unwrap();
-                motor.stop().await.unwrap();
-                let r = balance.read_stable().await.unwrap();
-                assert!(r.raw.starts_with("S S"), "{}", r.raw);
-                masses.push(r.mass_g);
+                masses.push(replicate_g(&bench, clock, 3500.0).await);
+                let gamma = bench.intensity_now();
+                assert!(gamma < 1e-3, "motor stopped after the run: Γ {gamma}");
             }
+            let (mean, sd) = mean_sd(&masses);
             let n = masses.len() as f64;
-            let mean = masses.iter().sum::<f64>() / n;
-            let sd = (masses.iter().map(|m| (m - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
-            // 566.808 g with slip 1.5 % (the open loop runs at 3447 r/min): about 564 g.
+            assert!((mean - 566.808).abs() < 3.5 * 20.565 / n.sqrt(), "{mean}");
+            // SD: ±3.5 standard errors of a normal sample's SD, σ/√(2(n−1)).
             assert!(
-                (mean - mean_mass_30s_g(3500.0 * 0.985)).abs() < 3.0 * 21.0 / n.sqrt(),
-                "{mean}"
+                (sd - 20.565).abs() < 3.5 * 20.565 / (2.0 * (n - 1.0)).sqrt(),
+                "{sd}"
             );
-            assert!(sd > 8.0 && sd < 40.0, "{sd}");
+        });
+    }
+
+    #[test]
+    fn treatment_amplitude_is_set_for_each_treatment_and_drives_the_discharge() {
+        let rt = ClockMode::AsFastAsPossible.runtime().unwrap();
+        rt.block_on(async {
+            let clock = Clock::start(ClockMode::AsFastAsPossible);
+            let cfg = SimRigConfig {
+                slip: 0.0,
+                amplitude: AmplitudeSource::Treatment,
+                ..SimRigConfig::default()
+            };
+            let bench = SimBench::new(cfg, clock);
+            let (mut motor, ..) = bench.devices();
+            bench.set_treatment(3500.0, 0.2);
+            motor.set_target_rpm(3500.0, &clock).await.unwrap();
+            clock.sleep_s(3.0).await;
+            assert!((bench.amplitude_now_mm() - 0.2).abs() < 1e-3);
+            // Γ = (2π · 3500/60)² · 0.2 mm / g = 2.74.
+            let want = (std::f64::consts::TAU * 3500.0 / 60.0).powi(2) * 0.2e-3 / 9.80665;
+            assert!(
+                (bench.intensity_now() - want).abs() < 0.01,
+                "{}",
+                bench.intensity_now()
+            );
+            motor.stop().await.unwrap();
+            // The study's motor ignores the treatment's amplitude.
+            let bench = SimBench::new(SimRigConfig::default(), clock);
+            bench.set_treatment(3500.0, 0.2);
+            let (mut motor, ..) = bench.devices();
+            motor.set_target_rpm(3500.0, &clock).await.unwrap();
+            clock.sleep_s(3.0).await;
+            let a = bench.amplitude_now_mm();
+            // 1.5 % slip: 1.2 mm × 0.985^log2(6).
+            assert!((a - 1.2 * 0.985f64.powf(6f64.log2())).abs() < 0.01, "{a}");
+            motor.stop().await.unwrap();
+        });
+    }
+
+    #[test]
+    fn the_lab_probe_reads_about_21_c_and_45_percent() {
+        let rt = ClockMode::AsFastAsPossible.runtime().unwrap();
+        rt.block_on(async {
+            let bench = SimBench::new(
+                SimRigConfig::default(),
+                Clock::start(ClockMode::AsFastAsPossible),
+            );
+            let mut probe = bench.lab_probe();
+            for _ in 0..20 {
+                let r = probe.read().await.unwrap();
+                assert!((r.temperature_c - 21.0).abs() < 3.0, "{r:?}");
+                assert!((r.rh_percent - 45.0).abs() < 15.0, "{r:?}");
+            }
         });
     }
 }

@@ -5,13 +5,13 @@
 use firmware_protocol::witmotion::{Frame, StreamDecoder};
 use rig_daemon::clock::Clock;
 use rig_daemon::devices::Accelerometer;
-use rig_daemon::rig::sim::{SimBench, SimConfig};
+use rig_daemon::rig::sim::{SimBench, SimRigConfig};
 use rig_daemon::rig::Rig;
 use serde_json::Value;
 
 /// The simulated rig with `accel` as its accelerometer.
 pub fn sim_rig_with(accel: Box<dyn Accelerometer>, clock: Clock) -> Rig {
-    let bench = SimBench::new(SimConfig::default(), clock);
+    let bench = SimBench::new(SimRigConfig::default(), clock);
     let (m, _, b, w) = bench.devices();
     Rig {
         kind: "hardware",
