@@ -1,5 +1,6 @@
 //! The campaign runner against the simulated bench, through the library: pause now, pause after
-//! the run, abort, flagged runs, device faults, resume.
+//! the run, abort, flagged runs, device faults, resume; and the study's campaign on the simulated
+//! rig lands in the sampling bands of the study's bench results.
 
 use rig_config::campaign::CampaignSpec;
 use rig_config::treatment::Treatment;
@@ -458,4 +459,53 @@ fn an_older_schema_is_migrated_keeping_its_data() {
         assert!(columns.iter().any(|c| c == col), "no column {col}");
     }
     assert!(Store::open_read(&path).is_ok());
+}
+
+/// The study's campaign on the simulated rig (`rigd campaign --rig sim`: closed-loop motor,
+/// measured excitation, weighed masses; 3 treatments × 20 replicates, seed 42) lands each
+/// treatment's mean and SD within the sampling bands of the study's bench results (Table 14 of
+/// Wu, Gao, Wang, Agronomy 2026, 16, 1728), the bands worked out here from the study's SD and n.
+#[test]
+fn a_simulated_study_campaign_lands_in_the_sampling_bands_of_table_14() {
+    // Table 14: treatment, mean g, sample SD g (20 replicates each).
+    const TABLE_14: [(&str, f64, f64); 3] = [
+        ("58.33Hz/1.2mm", 566.808, 20.565),
+        ("29.17Hz/0.2mm", 492.435, 17.630),
+        ("no-vibration", 464.305, 19.980),
+    ];
+    // Two-sided 99.9 % standard-normal quantile.
+    const Z: f64 = 3.2905;
+    let path = temp_db("table-14");
+    let (mut store, mut cdb, id) = new_campaign(&path, "[procedure]\nsettle_s = 5\n", 42);
+    let mut bench = RigBench::sim(42, ClockMode::AsFastAsPossible).unwrap();
+    let out = run(&mut store, &mut cdb, id, &mut bench, &mut NoControl).unwrap();
+    assert_eq!(out, CampaignOutcome::Completed);
+    let masses = store.valid_masses(id).unwrap();
+    assert_eq!(masses.len(), 60);
+    for (name, mu, sigma) in TABLE_14 {
+        let x: Vec<f64> = masses
+            .iter()
+            .filter(|(t, _)| t == name)
+            .map(|(_, m)| *m)
+            .collect();
+        let n = x.len() as f64;
+        assert_eq!(n, 20.0, "{name}");
+        let mean = x.iter().sum::<f64>() / n;
+        let sd = (x.iter().map(|m| (m - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+        // The mean of n normal draws: μ ± z σ/√n.
+        let half = Z * sigma / n.sqrt();
+        assert!(
+            (mean - mu).abs() < half,
+            "{name}: mean {mean:.3} g outside {mu} ± {half:.3} g"
+        );
+        // The SD: (n−1)s²/σ² is χ²(n−1); its quantiles by Wilson–Hilferty,
+        // k (1 − 2/(9k) ± z √(2/(9k)))³.
+        let k = n - 1.0;
+        let q = |z: f64| k * (1.0 - 2.0 / (9.0 * k) + z * (2.0 / (9.0 * k)).sqrt()).powi(3);
+        let (lo, hi) = (sigma * (q(-Z) / k).sqrt(), sigma * (q(Z) / k).sqrt());
+        assert!(
+            sd > lo && sd < hi,
+            "{name}: SD {sd:.3} g outside {lo:.3}–{hi:.3} g"
+        );
+    }
 }

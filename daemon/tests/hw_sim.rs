@@ -1,4 +1,5 @@
-//! The simulated rig through the acquisition core: closed loop, motor guard, capture contents.
+//! The simulated rig through the acquisition core: closed loop, motor guard, capture contents;
+//! and every simulated source weighs what the one discharge model gives.
 
 use rig_daemon::acquisition::{record, RecordPlan};
 use rig_daemon::clock::{Clock, ClockMode};
@@ -268,4 +269,69 @@ fn replicate_procedure_on_the_sim_rig() {
         masses.windows(2).all(|w| (w[0] - w[1]).abs() > 1e-6),
         "{masses:?}"
     );
+}
+
+/// Every simulated source is the one bench with the one discharge model: the sim rig (what
+/// `--rig sim` campaigns and `rigd record --rig sim` build), its factorial configuration
+/// (`sim-factorial`) set for a study treatment, and a hardware rig whose devices are all `sim`
+/// weigh, for one seed and one motor command, the mass `rig::sim::discharge` gives for the
+/// intensity they ran at and the replicate's draw — and so the same mass.
+#[test]
+fn every_simulated_source_weighs_what_the_one_discharge_model_gives() {
+    use rig_daemon::rig::sim::{discharge, AmplitudeSource, SimBench};
+    use rig_daemon::rig::RigChoice;
+    let rt = ClockMode::AsFastAsPossible.runtime().unwrap();
+    let weighed: Vec<(&str, f64, f64)> = rt.block_on(async {
+        let clock = Clock::start(ClockMode::AsFastAsPossible);
+        let seed = 9;
+        let sim = RigChoice::Sim(AmplitudeSource::MotorSpeed);
+        let factorial = RigChoice::Sim(AmplitudeSource::Treatment);
+        let factorial_rig = Rig::sim(factorial.sim_config(seed).unwrap(), clock);
+        // The factorial rig's eccentric set for the study's 58.33 Hz / 1.2 mm.
+        factorial_rig
+            .bench
+            .as_ref()
+            .unwrap()
+            .set_treatment(3500.0, 1.2);
+        let hardware =
+            rig_daemon::rig::hardware::build(&rig_config::DevicesConfig::default(), clock, seed)
+                .await
+                .unwrap();
+        let mut out = Vec::new();
+        for (name, mut rig) in [
+            ("sim", Rig::sim(sim.sim_config(seed).unwrap(), clock)),
+            ("sim-factorial", factorial_rig),
+            ("hardware, all sim", hardware),
+        ] {
+            let bench: SimBench = rig.bench.clone().expect("a simulated rig has its bench");
+            let start = clock.now_s();
+            rig.motor.set_target_rpm(3500.0, &clock).await.unwrap();
+            clock.sleep_until_s(start + 5.0).await; // well past the soft start and the lag
+            rig.balance.tare().await.unwrap();
+            let gamma = bench.intensity_now();
+            rig.metering.set_speed_rpm(30.0).await.unwrap();
+            clock.sleep_until_s(start + 35.0).await;
+            rig.metering.set_speed_rpm(0.0).await.unwrap();
+            rig.motor.stop().await.unwrap();
+            let mass = rig.balance.read_stable().await.unwrap().mass_g;
+            let model = discharge::replicate_mass_g(gamma, bench.replicate_z());
+            out.push((name, mass, model));
+        }
+        out
+    });
+    for (name, mass, model) in &weighed {
+        // 0.01 g balance resolution.
+        assert!(
+            (mass - model).abs() < 0.02,
+            "{name}: weighed {mass} g, model {model} g"
+        );
+        assert!(
+            (mass - weighed[0].1).abs() < 0.02,
+            "{name}: {mass} vs sim {}",
+            weighed[0].1
+        );
+    }
+    // The open loop runs 1.5 % under 3500 r/min, so a little under the study's 566.8 g on
+    // average; one replicate is within 4 SD of it.
+    assert!((weighed[0].1 - 566.808).abs() < 4.0 * 20.565, "{weighed:?}");
 }

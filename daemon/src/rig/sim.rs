@@ -264,6 +264,13 @@ impl SimBench {
         discharge::intensity(s.motor_rpm / 60.0, s.amplitude_now_mm())
     }
 
+    /// The standard-normal draw of the replicate under way or last run (drawn when the metering
+    /// wheel starts; truth, for tests): the replicate discharges
+    /// [`discharge::replicate_mass_g`]`(Γ, z)` per 30 s at nominal wheel speed.
+    pub fn replicate_z(&self) -> f64 {
+        self.lock().replicate_z
+    }
+
     /// The bench's lab temperature and humidity probe.
     pub fn lab_probe(&self) -> SimLabProbe {
         SimLabProbe {
