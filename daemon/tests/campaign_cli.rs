@@ -539,6 +539,8 @@ fn bad_input_is_refused_before_anything_is_written() {
         ),
         (&["--settle-s=-1"], "procedure.settle_s"),
         (&["--rig", "bench9"], "--rig \"bench9\": unknown rig"),
+        (&["--rig", "simple-sim"], "is --rig sim-factorial"),
+        (&["--rig", "replay"], "replay is for rigd record"),
     ];
     for (extra, message) in cases {
         let mut args = vec!["campaign", "--db", dbs];

@@ -287,11 +287,20 @@ impl RigSetup<'_> {
     }
 }
 
+const NOT_REPLAY: &str =
+    "--rig replay: campaigns run on sim, sim-factorial or hardware (replay is for rigd record)";
+
+/// `--rig` of a campaign: one word, any rig but `replay`.
+fn campaign_rig(kind: &str) -> Result<RigChoice, CliError> {
+    if kind == "replay" {
+        return Err(CliError::new(NOT_REPLAY));
+    }
+    RigChoice::parse(&[kind]).map_err(CliError::new)
+}
+
 fn check_rig(setup: &RigSetup<'_>) -> Result<(), CliError> {
     if let RigChoice::Replay(_) = setup.rig {
-        return Err(CliError::new(
-            "--rig replay: campaigns run on sim, sim-factorial or hardware (replay is for rigd record)",
-        ));
+        return Err(CliError::new(NOT_REPLAY));
     }
     let hardware = setup.rig == RigChoice::Hardware;
     if hardware && setup.rig_config.is_none() {
@@ -372,7 +381,7 @@ fn check_load_detection(bench: &dyn Bench, procedure: &ProcedureSpec) -> Result<
 
 fn start(args: RunArgs) -> Result<(), CliError> {
     let choice = RigSetup {
-        rig: RigChoice::parse(&[&args.rig]).map_err(CliError::new)?,
+        rig: campaign_rig(&args.rig)?,
         speed: args.speed,
         rig_config: args.rig_config.as_deref(),
         confirm_load: args.confirm_load,

@@ -141,3 +141,62 @@ impl Rig {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::sim::AmplitudeSource;
+    use super::*;
+
+    #[test]
+    fn every_choice_parses_back_from_its_name_and_nonsense_says_what_is_known() {
+        for choice in [
+            RigChoice::Sim(AmplitudeSource::MotorSpeed),
+            RigChoice::Sim(AmplitudeSource::Treatment),
+            RigChoice::Hardware,
+        ] {
+            assert_eq!(RigChoice::parse(&[choice.name()]), Ok(choice.clone()));
+            assert_eq!(RigChoice::from_stored(choice.name()), Ok(choice));
+        }
+        assert_eq!(
+            RigChoice::parse(&["replay", "run.jsonl"]),
+            Ok(RigChoice::Replay("run.jsonl".into()))
+        );
+        assert_eq!(
+            RigChoice::parse::<&str>(&[]),
+            Ok(RigChoice::Sim(AmplitudeSource::MotorSpeed))
+        );
+        let e = RigChoice::parse(&["bench9"]).unwrap_err();
+        assert!(
+            e.contains("\"bench9\"") && e.contains(RigChoice::NAMES),
+            "{e}"
+        );
+        assert!(RigChoice::parse(&["replay"]).unwrap_err().contains("PATH"));
+        // Databases from before the factorial configuration had its name resume on it.
+        assert_eq!(
+            RigChoice::from_stored("simple-sim"),
+            Ok(RigChoice::Sim(AmplitudeSource::Treatment))
+        );
+        assert!(RigChoice::parse(&["simple-sim"])
+            .unwrap_err()
+            .contains("sim-factorial"));
+    }
+
+    #[test]
+    fn the_factorial_configuration_sets_amplitude_from_the_treatment_and_fits_the_probe() {
+        let sim = RigChoice::Sim(AmplitudeSource::MotorSpeed)
+            .sim_config(4)
+            .unwrap();
+        assert_eq!(
+            (sim.seed, sim.amplitude, sim.lab_probe),
+            (4, AmplitudeSource::MotorSpeed, false)
+        );
+        let f = RigChoice::Sim(AmplitudeSource::Treatment)
+            .sim_config(4)
+            .unwrap();
+        assert_eq!(
+            (f.seed, f.amplitude, f.lab_probe),
+            (4, AmplitudeSource::Treatment, true)
+        );
+        assert_eq!(RigChoice::Hardware.sim_config(4), None);
+    }
+}

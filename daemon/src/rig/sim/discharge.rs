@@ -38,10 +38,13 @@
 //! | 29.17 Hz, 0.2 mm | 0.685 | 492.435 / 17.630 | 492.435 / 17.630 |
 //! | 58.33 Hz, 1.2 mm | 16.44 | 566.808 / 20.565 | 566.808 / 20.565 |
 //!
-//! `rigd campaign --rig sim --speed max --seed 42` (3 × 20 replicates through the whole rig:
-//! closed-loop motor, measured excitation, weighed masses) lands within the sampling bands of
-//! these figures; the rig's tests check that for a whole campaign, bands computed from the SD and
-//! n.
+//! Through the whole rig (closed-loop motor, measured excitation, weighed masses),
+//! `rigd campaign --rig sim --speed max --seed 42` reports 567.119 / 15.269, 496.243 / 15.780
+//! and 463.491 / 22.114 g (mean / SD of 20), one-way ANOVA F(2, 57) = 173.3, p < 0.001, and
+//! Tukey HSD separates all three pairs (p < 0.001): the study reports F = 148.54 and the same
+//! three groups. Each mean lies within 1 standard error (σ/√20, 4.0–4.6 g) of the study's, each
+//! SD within the χ² sampling band of 20 replicates; the daemon's tests check a whole campaign
+//! against bands computed from the study's SD and n.
 //!
 //! # Assumptions
 //! - The discharge depends on the vibration only through `Γ` (untested by the study, whose two
