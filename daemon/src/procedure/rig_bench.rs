@@ -140,11 +140,6 @@ impl RigBench {
         Ok(bench)
     }
 
-    /// The simulated bench behind the devices (simulated rigs only).
-    pub fn sim_bench(&self) -> Option<&sim::SimBench> {
-        self.sim.as_ref()
-    }
-
     /// A bench over `rig`, whose devices run on `clock` inside `rt`.
     pub fn new(rt: tokio::runtime::Runtime, clock: Clock, rig: Rig, describe: String) -> Self {
         let epoch_unix_s = crate::clock::unix_now_s();

@@ -237,11 +237,6 @@ impl SimBench {
         }
     }
 
-    /// The configuration it was built with.
-    pub fn config(&self) -> SimRigConfig {
-        self.lock().cfg.clone()
-    }
-
     /// Set the bench up for a treatment at `speed_rpm` and `amplitude_mm`: with
     /// [`AmplitudeSource::Treatment`] the eccentric is set so that the amplitude law passes
     /// through the treatment's amplitude at its speed; with [`AmplitudeSource::MotorSpeed`] the
