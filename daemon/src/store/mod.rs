@@ -40,9 +40,7 @@ pub use campaigns::{CampaignRow, CampaignStatus, PlannedRow, Progress};
 pub use control::ControlRequest;
 pub use error::StoreError;
 pub use export::{Series, Table};
-pub use runs::{
-    RunStart, RunSummary, StoreRunSink, StoredRatePoint, StoredTransition,
-};
+pub use runs::{RunStart, RunSummary, StoreRunSink, StoredRatePoint, StoredTransition};
 
 use crate::clock::unix_now_s as now_unix_s;
 use error::{map_err, TxError};
