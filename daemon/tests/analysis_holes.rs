@@ -4,9 +4,11 @@
 //! back and analysed: the rate is the true one, each hole is exactly one gap with its length, and
 //! frequency and amplitude come from the segments.
 
-use rig_daemon::analysis::{analyze, analyze_capture, AnalysisOptions, VibrationReport};
-use rig_daemon::capture::{read_capture_bytes, CaptureHeader, CaptureWriter, ReadOptions};
-use rig_daemon::synth::{generate, Link, SynthCapture, SynthHole, SynthSpec};
+use rig_analysis::synth::{generate, Link, SynthCapture, SynthHole, SynthSpec};
+use rig_analysis::{analyze, AnalysisOptions, VibrationReport};
+use rig_daemon::capture::{
+    analyze_capture, read_capture_bytes, CaptureHeader, CaptureWriter, ReadOptions,
+};
 use serde_json::{json, Map, Value};
 
 /// The capture as rig-capture/1 bytes; with `events`, the acquisition core's event lines around

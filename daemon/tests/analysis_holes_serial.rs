@@ -6,9 +6,9 @@
 mod accel_rig;
 
 use accel_rig::sim_rig_with;
+use rig_analysis::AnalysisOptions;
 use rig_daemon::acquisition::{record, RecordPlan};
-use rig_daemon::analysis::{analyze_capture, AnalysisOptions};
-use rig_daemon::capture::{read_capture, ReadOptions};
+use rig_daemon::capture::{analyze_capture, read_capture, ReadOptions};
 use rig_daemon::clock::{Clock, ClockMode};
 use rig_daemon::devices::witmotion_serial::{Link, Opener, Wt9011Serial};
 use rig_daemon::devices::ErrorKind;

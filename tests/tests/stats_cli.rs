@@ -7,7 +7,7 @@ use serde_json::Value;
 
 fn fixture(name: &str) -> String {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../daemon/tests/fixtures/stats")
+        .join("../daemon/stats/tests/fixtures")
         .join(name)
         .display()
         .to_string()

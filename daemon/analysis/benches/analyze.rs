@@ -2,9 +2,9 @@
 //! `AccelRecord`, then the whole analysis. Target (issue 2): under 50 ms in release.
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
-use rig_daemon::accel::ByteStreamRecorder;
-use rig_daemon::analysis::{analyze, analyze_window, AnalysisOptions};
-use rig_daemon::synth::{generate, SynthPreset};
+use rig_analysis::accel::ByteStreamRecorder;
+use rig_analysis::synth::{generate, SynthPreset};
+use rig_analysis::{analyze, analyze_window, AnalysisOptions};
 
 fn bench_analyze(c: &mut Criterion) {
     let mut group = c.benchmark_group("analyze");

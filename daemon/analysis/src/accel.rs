@@ -3,7 +3,7 @@
 //! Every source of accelerometer data — a recorded capture of any format, the synthetic capture
 //! generator, the live acquisition — turns what it has into an [`AccelRecord`]: the samples in
 //! stream order, which of them were clipped, and when the host received each chunk. The analysis
-//! (`crate::analysis`) only ever sees this type.
+//! ([`crate::analyze`]) only ever sees this type.
 
 use firmware_protocol::witmotion::{DecodeStats, Frame, StreamDecoder, ACC_FULL_SCALE_G};
 

@@ -1,6 +1,25 @@
-//! Vibration analysis: from accelerometer samples to frequency and displacement amplitude.
+//! rig-analysis: from accelerometer samples to vibration frequency and displacement amplitude.
 //!
-//! This module owns everything between an [`AccelRecord`] and a [`VibrationReport`]:
+//! A library that depends on nothing of the daemon (only on `firmware-protocol` for the sensor's
+//! frames, `rig-config` for the workspace's PRNG, and `rig-stats` for the mean and median): it
+//! takes plain data, an [`AccelRecord`] and [`AnalysisOptions`], and gives a [`VibrationReport`].
+//! Reading captures from files, and their gap events, is the daemon's `capture` module.
+//!
+//! # Layout
+//! - [`accel`]: accelerometer samples as received ([`AccelRecord`]), the one input of the
+//!   analysis, and the byte-stream decoder that builds one.
+//! - this file: [`analyze`] (the whole record, in named steps), [`analyze_window`] (the last
+//!   seconds, for a live tachometer), the options, the report and its errors.
+//! - [`timing`]: the true sample rate and the lost samples, from host arrival times.
+//! - [`spectrum`]: the uniform series, spectra, the spectral peak and the frequency-domain double
+//!   integration.
+//! - [`sinefit`]: the windowed, clipping-aware least-squares sine fit.
+//! - [`linalg`]: the little linear algebra of the estimators (a dense solver, the axes of the
+//!   displacement ellipse, a symmetric 3×3 eigen-decomposition) and quantiles.
+//! - [`synth`]: synthetic captures with known truth, for tests, benchmarks and demos.
+//!
+//! # The analysis
+//! [`analyze`] owns everything between an [`AccelRecord`] and a [`VibrationReport`]:
 //!
 //! 1. **Sample rate** ([`timing`]): frames carry no timestamps, so samples are counted against
 //!    host arrival times; the rate is the slope of the lower envelope of (sample index, arrival
@@ -29,12 +48,14 @@
 // Index loops over the three axes read better than iterator chains in this numeric code.
 #![allow(clippy::needless_range_loop)]
 
+pub mod accel;
 pub mod linalg;
 pub mod sinefit;
 pub mod spectrum;
+pub mod synth;
 pub mod timing;
 
-use crate::accel::{AccelRecord, Arrival};
+use accel::{AccelRecord, Arrival};
 use firmware_protocol::witmotion::STANDARD_GRAVITY_MS2;
 use linalg::{ellipse_axes, median, orient, quantile};
 use serde::Serialize;
@@ -106,8 +127,8 @@ pub struct AnalysisOptions {
     pub min_peak_to_noise: f64,
     /// Record indices of the first sample after each gap the capture itself reports (the
     /// acquisition core's `gap` events, `next_index`): holes are looked for there even after a
-    /// short silence. Empty: holes are found from arrival times alone. [`analyze_capture`] fills
-    /// it from the capture's event lines.
+    /// short silence. Empty: holes are found from arrival times alone. The daemon's
+    /// `capture::analyze_capture` fills it from a capture's event lines.
     pub known_gaps: Vec<usize>,
 }
 
@@ -1026,35 +1047,6 @@ pub fn analyze(
         warnings,
     };
     finite_or_error(report)
-}
-
-/// Record indices of the first sample after each gap the capture's event lines report: the
-/// `next_index` of its `gap` events (written by the acquisition core at each link loss or stale
-/// stream). Lines that are not such events are ignored.
-pub fn known_gaps(capture: &crate::capture::Capture) -> Vec<usize> {
-    let mut v: Vec<usize> = capture
-        .other_lines
-        .iter()
-        .filter(|l| l.fields.get("event").and_then(|e| e.as_str()) == Some("gap"))
-        .filter_map(|l| l.fields.get("next_index").and_then(|i| i.as_u64()))
-        .filter_map(|i| usize::try_from(i).ok())
-        .collect();
-    v.sort_unstable();
-    v.dedup();
-    v
-}
-
-/// [`analyze`] a read capture, with the gaps its event lines report ([`known_gaps`]) added to
-/// `options.known_gaps`: what `rigd analyze` and the campaigns' stored analyses run.
-pub fn analyze_capture(
-    capture: &crate::capture::Capture,
-    options: &AnalysisOptions,
-) -> Result<VibrationReport, AnalysisError> {
-    let mut o = options.clone();
-    o.known_gaps.extend(known_gaps(capture));
-    o.known_gaps.sort_unstable();
-    o.known_gaps.dedup();
-    analyze(&capture.record, &o)
 }
 
 /// Every number of an estimator result.

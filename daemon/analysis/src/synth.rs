@@ -19,10 +19,10 @@
 // Index loops over the three axes read better than iterator chains in this numeric code.
 #![allow(clippy::needless_range_loop)]
 
-pub use crate::rng::SplitMix64;
+pub use rig_config::rng::SplitMix64;
 
 use crate::accel::{AccelRecord, ByteStreamRecorder};
-use crate::analysis::Axes;
+use crate::Axes;
 use firmware_protocol::witmotion::{StreamFrame, STANDARD_GRAVITY_MS2};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::TAU;

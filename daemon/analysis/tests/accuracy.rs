@@ -1,4 +1,4 @@
-//! Accuracy of `rig_daemon::analysis` against synthetic captures with known truth.
+//! Accuracy of `rig_analysis` against synthetic captures with known truth.
 //!
 //! Targets (issue 2): on 30 s captures at a nominal 200 Hz with noise, bias drift, tilt and
 //! gravity, amplitude within 1 % and frequency within 0.2 % for 29.17 Hz / 0.2 mm, for
@@ -6,9 +6,9 @@
 //! when the motor speed wanders by about 1 % and a few notifications are lost. Plus a grid of
 //! frequencies, amplitudes and rates.
 
-use rig_daemon::accel::AccelRecord;
-use rig_daemon::analysis::{analyze, AnalysisOptions, Estimator, VibrationReport};
-use rig_daemon::synth::{generate, Link, SynthCapture, SynthPreset, SynthSpec, SynthTruth};
+use rig_analysis::accel::AccelRecord;
+use rig_analysis::synth::{generate, Link, SynthCapture, SynthPreset, SynthSpec, SynthTruth};
+use rig_analysis::{analyze, AnalysisOptions, Estimator, VibrationReport};
 
 fn run(spec: &SynthSpec) -> (SynthCapture, VibrationReport) {
     let cap = generate(spec);
@@ -290,8 +290,8 @@ fn live_window_tracks_the_speed() {
     let record = cap.record();
     let full = analyze(&record, &AnalysisOptions::default()).expect("full");
     // Rate estimated inside the window itself.
-    let w = rig_daemon::analysis::analyze_window(&record, 2.0, &AnalysisOptions::default())
-        .expect("window");
+    let w =
+        rig_analysis::analyze_window(&record, 2.0, &AnalysisOptions::default()).expect("window");
     assert!(w.samples < 450 && w.samples > 350, "{}", w.samples);
     assert!(
         rel(w.frequency_hz, cap.truth.frequency_hz) < 0.002,
@@ -308,7 +308,7 @@ fn live_window_tracks_the_speed() {
         sample_rate_hz: Some(full.sample_rate_hz),
         ..AnalysisOptions::default()
     };
-    let w1 = rig_daemon::analysis::analyze_window(&record, 1.0, &opts).expect("1 s window");
+    let w1 = rig_analysis::analyze_window(&record, 1.0, &opts).expect("1 s window");
     assert!(
         rel(w1.frequency_hz, cap.truth.frequency_hz) < 0.001,
         "{}",

@@ -1,9 +1,9 @@
-//! Bad input to `rig_daemon::analysis`: errors with clear messages, never a panic, never NaN.
+//! Bad input to `rig_analysis`: errors with clear messages, never a panic, never NaN.
 
 use proptest::prelude::*;
-use rig_daemon::accel::AccelRecord;
-use rig_daemon::analysis::{analyze, analyze_window, AnalysisError, AnalysisOptions};
-use rig_daemon::synth::{generate, SynthPreset, SynthSpec};
+use rig_analysis::accel::AccelRecord;
+use rig_analysis::synth::{generate, SynthPreset, SynthSpec};
+use rig_analysis::{analyze, analyze_window, AnalysisError, AnalysisOptions};
 
 fn opts() -> AnalysisOptions {
     AnalysisOptions::default()
@@ -183,9 +183,7 @@ fn invalid_options() {
         assert!(matches!(err, AnalysisError::InvalidOption { .. }), "{err}");
     }
     assert!(analyze_window(&r, -2.0, &opts()).is_err());
-    assert!("nonsense"
-        .parse::<rig_daemon::analysis::Estimator>()
-        .is_err());
+    assert!("nonsense".parse::<rig_analysis::Estimator>().is_err());
 }
 
 #[test]
@@ -284,7 +282,7 @@ proptest! {
         let mut record = generate(&SynthSpec::default()).record();
         record.arrivals = arrivals
             .iter()
-            .map(|&(first_sample, samples, t_host_s)| rig_daemon::accel::Arrival {
+            .map(|&(first_sample, samples, t_host_s)| rig_analysis::accel::Arrival {
                 first_sample,
                 samples,
                 t_host_s,
@@ -296,7 +294,7 @@ proptest! {
             let json = serde_json::to_value(&rep).expect("json");
             prop_assert!(no_unexpected_null(&json, ""));
         }
-        let sliced = rig_daemon::analysis::slice_record(&record, cut..cut + 500);
+        let sliced = rig_analysis::slice_record(&record, cut..cut + 500);
         let _ = analyze(&sliced, &AnalysisOptions::default());
     }
 

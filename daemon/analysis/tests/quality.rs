@@ -1,9 +1,9 @@
-//! Data-quality reporting of `rig_daemon::analysis`: bandwidth, aliasing, garbled frames,
+//! Data-quality reporting of `rig_analysis`: bandwidth, aliasing, garbled frames,
 //! headline choice.
 
-use rig_daemon::accel::ByteStreamRecorder;
-use rig_daemon::analysis::{analyze, AnalysisOptions, Estimator, Risk};
-use rig_daemon::synth::{generate, SynthPreset, SynthSpec};
+use rig_analysis::accel::ByteStreamRecorder;
+use rig_analysis::synth::{generate, SynthPreset, SynthSpec};
+use rig_analysis::{analyze, AnalysisOptions, Estimator, Risk};
 
 #[test]
 fn bandwidth_warnings() {

@@ -1,6 +1,6 @@
 //! The acquisition core: runs the devices of a [`Rig`] for a fixed time, records every stream
 //! as rig-capture/1 (with [`crate::capture::CaptureWriter`], the format `rigd analyze` reads),
-//! estimates frequency and amplitude every second ([`tacho`], on [`crate::analysis`]) and holds
+//! estimates frequency and amplitude every second ([`tacho`], on [`rig_analysis`]) and holds
 //! the motor speed in closed loop.
 //!
 //! One tokio task per streaming device (accelerometer, balance) feeds a bounded channel; the run

@@ -2,16 +2,16 @@
 //! frequency and amplitude of the last second, every second while a run records. It is the speed
 //! feedback of the closed loop (frequency × 60 = r/min).
 //!
-//! It computes nothing itself: the rate is [`crate::analysis::timing`]'s lower envelope of
-//! (sample index, arrival time), and the tone is [`crate::analysis::analyze_window`] on a short
+//! It computes nothing itself: the rate is [`rig_analysis::timing`]'s lower envelope of
+//! (sample index, arrival time), and the tone is [`rig_analysis::analyze_window`] on a short
 //! window of an [`AccelRecord`] with the long-run rate given, so the live figures and those of
 //! `rigd analyze` on the recorded capture come from the same code. This module only keeps the
 //! history bounded and turns a [`VibrationReport`] into the few numbers the loop needs.
 
-use crate::accel::{AccelRecord, Arrival};
-use crate::analysis::{self, timing, AnalysisError, AnalysisOptions, VibrationReport};
 use crate::devices::AccelSample;
 use firmware_protocol::witmotion::STANDARD_GRAVITY_MS2;
+use rig_analysis::accel::{AccelRecord, Arrival};
+use rig_analysis::{timing, AnalysisError, AnalysisOptions, VibrationReport};
 
 /// Band searched for the motor's tone, Hz (the motor runs 300–5700 r/min).
 pub const TONE_BAND_HZ: (f64, f64) = (5.0, 95.0);
@@ -158,7 +158,7 @@ pub fn estimate_tone(
     for s in samples {
         record.push_raw(*s);
     }
-    analysis::analyze(&record, &live_options(rate_hz, f_lo_hz, f_hi_hz))
+    rig_analysis::analyze(&record, &live_options(rate_hz, f_lo_hz, f_hi_hz))
         .ok()
         .map(|r| ToneEstimate::from(&r))
 }
@@ -194,7 +194,7 @@ impl Tachometer {
         let keep = (WINDOW_HISTORY_S * self.nominal_hz.max(1.0)).ceil() as usize;
         let n = self.record.len();
         if n > 2 * keep {
-            self.record = analysis::slice_record(&self.record, n - keep..n);
+            self.record = rig_analysis::slice_record(&self.record, n - keep..n);
         }
     }
 
@@ -207,7 +207,8 @@ impl Tachometer {
     /// [`TONE_BAND_HZ`]. [`AnalysisError::NoTone`] (see [`is_no_tone`]) means nothing vibrates.
     pub fn estimate(&self, window_s: f64) -> Result<ToneEstimate, AnalysisError> {
         let options = live_options(self.rate_hz(), TONE_BAND_HZ.0, TONE_BAND_HZ.1);
-        analysis::analyze_window(&self.record, window_s, &options).map(|r| ToneEstimate::from(&r))
+        rig_analysis::analyze_window(&self.record, window_s, &options)
+            .map(|r| ToneEstimate::from(&r))
     }
 }
 

@@ -91,7 +91,7 @@ fn shell_quote(s: &str) -> String {
     }
 }
 
-/// The statistics of the valid masses as text (the stats module's tables: per-treatment
+/// The statistics of the valid masses as text ([`rig_stats::StatsReport::to_text`]: per-treatment
 /// summary like the study's Table 14, Levene, ANOVA, Tukey with letter groups, Welch,
 /// Games–Howell); a one-line note when they cannot be computed yet.
 pub fn statistics_text(pairs: &[(String, f64)], id: i64) -> String {
@@ -99,16 +99,16 @@ pub fn statistics_text(pairs: &[(String, f64)], id: i64) -> String {
         return "No valid runs yet: no statistics.\n".to_string();
     }
     let title = format!("Discharged mass in campaign {id}'s valid runs, g");
-    match crate::cli::stats::render(pairs, &format!("campaign {id}"), &title, false) {
-        Ok(text) => text,
-        Err(e) => format!("Statistics not available: {e}\n"),
+    match rig_stats::analyze_pairs(pairs) {
+        Ok(report) => report.to_text(&title),
+        Err(e) => format!("Statistics not available: campaign {id}: {e}\n"),
     }
 }
 
 /// The statistics of the valid masses as JSON (the `rigd stats --json` object), or
 /// `{"error": ...}` when they cannot be computed.
 pub fn statistics_json(pairs: &[(String, f64)]) -> serde_json::Value {
-    match crate::stats::analyze_pairs(pairs) {
+    match rig_stats::analyze_pairs(pairs) {
         Ok(report) => serde_json::to_value(&report)
             .unwrap_or_else(|e| serde_json::json!({ "error": e.to_string() })),
         Err(e) => serde_json::json!({ "error": e.to_string() }),

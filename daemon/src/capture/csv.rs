@@ -27,8 +27,8 @@
 //! row cut short (no final newline) is dropped with a warning.
 
 use super::{Capture, CaptureError, CaptureWarning, Format, Location};
-use crate::accel::AccelRecord;
 use firmware_protocol::witmotion::{ACC_FULL_SCALE_G, STANDARD_GRAVITY_MS2};
+use rig_analysis::accel::AccelRecord;
 
 /// |a| at or above this (in g) counts as clipped.
 pub const CLIP_THRESHOLD_G: f64 = ACC_FULL_SCALE_G * (1.0 - 0.00125);

@@ -4,7 +4,8 @@
 //! This module owns the file formats of recorded sensor data and everything that can be wrong
 //! with such a file. It does no analysis: every reader ends in an [`AccelRecord`] (samples,
 //! clipping flags, host arrival times, nominal rate, bandwidth, decoder counters), which is what
-//! [`crate::analysis`] takes.
+//! [`rig_analysis`] takes. [`analyze_capture`] runs that analysis on a read capture, with the
+//! gaps its event lines report.
 //!
 //! - [`rig`]: the `rig-capture/1` JSON Lines format (reader and streaming writer), the format the
 //!   daemon records in.
@@ -21,14 +22,17 @@
 //! a truncated last line (a capture cut by a crash or power loss), host times that go backwards,
 //! rows of a second device in a CSV, a CSV without units in its header.
 
-use crate::accel::AccelRecord;
+use rig_analysis::accel::AccelRecord;
 use std::fmt;
 use std::io::{self, Write};
 use std::path::Path;
 
+mod analyze;
 pub mod csv;
 pub mod raw;
 pub mod rig;
+
+pub use analyze::{analyze_capture, known_gaps};
 
 pub use rig::{
     CaptureHeader, CaptureLine, CaptureWriter, Fsync, OtherDeviceLine, RigCaptureReader,

@@ -8,7 +8,7 @@
 //! run 0.5–1 % under nominal) cannot be measured from it.
 
 use super::{Capture, CaptureError, Format};
-use crate::accel::ByteStreamRecorder;
+use rig_analysis::accel::ByteStreamRecorder;
 
 /// Read a raw byte capture; `rate_hz` is the sensor's nominal rate (required).
 pub(crate) fn read(

@@ -16,7 +16,7 @@
 //! capture cut by a crash) is dropped and the rest is read; host times that go backwards.
 
 use super::{Capture, CaptureError, CaptureWarning, Format, Location};
-use crate::accel::ByteStreamRecorder;
+use rig_analysis::accel::ByteStreamRecorder;
 use serde_json::{Map, Value};
 use std::io::{self, BufRead, Write};
 

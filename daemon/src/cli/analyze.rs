@@ -2,8 +2,8 @@
 //! vibration analysis, print the report (text, or one JSON object with `--json`).
 
 use super::CliError;
-use crate::analysis::{self, AnalysisOptions};
 use crate::capture::{self, Capture, Format, ReadOptions};
+use rig_analysis::AnalysisOptions;
 use serde_json::{Map, Value};
 use std::io::Read;
 use std::path::PathBuf;
@@ -74,7 +74,7 @@ pub fn analyze_to_string(args: &Args) -> Result<String, CliError> {
     if bandwidth_hz.is_some() {
         capture.record.bandwidth_hz = bandwidth_hz;
     }
-    let mut report = analysis::analyze_capture(&capture, &AnalysisOptions::default())
+    let mut report = capture::analyze_capture(&capture, &AnalysisOptions::default())
         .map_err(|e| CliError::new(format!("{label}: {e}")))?;
     let capture_warnings: Vec<String> = capture
         .warnings

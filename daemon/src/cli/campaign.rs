@@ -6,7 +6,7 @@
 //! answer comes from stdin (Enter; `p` pauses, `a` aborts) or from another process
 //! (`rigd campaign confirm-load`, a request in the database like `rigd campaign pause`).
 
-use super::CliError;
+use super::{CliError, DbArgs};
 use crate::campaign::report;
 use crate::campaign::{
     run_campaign, CampaignOutcome, CampaignProgress, Control, NoControl, RunnerParts,
@@ -16,7 +16,7 @@ use crate::procedure::bench::{AutoOperator, Bench, Operator, OperatorAnswer};
 use crate::procedure::driver::ReplicateProgress;
 use crate::procedure::rig_bench::RigBench;
 use crate::procedure::sim_bench::{SimBench, SimSpeed};
-use crate::store::{default_db_path, ControlRequest, PlannedRow, Store};
+use crate::store::{ControlRequest, PlannedRow, Store};
 use rig_config::campaign::{CampaignSpec, LoadDetection, ProcedureSpec, RunOrder};
 use std::cell::RefCell;
 use std::io::IsTerminal;
@@ -51,24 +51,6 @@ pub enum Action {
     Status(TargetArgs),
     /// List the stored campaigns.
     List(DbArgs),
-}
-
-/// The database option.
-#[derive(Debug, Clone, clap::Args)]
-pub struct DbArgs {
-    /// Database file (default: $XDG_DATA_HOME/rigd/rigd.sqlite).
-    #[arg(long, value_name = "PATH")]
-    pub db: Option<PathBuf>,
-}
-
-impl DbArgs {
-    /// The database path to use.
-    pub fn path(&self) -> Result<PathBuf, CliError> {
-        match &self.db {
-            Some(p) => Ok(p.clone()),
-            None => default_db_path().map_err(CliError::new),
-        }
-    }
 }
 
 /// Which campaign.

@@ -2,8 +2,8 @@
 //! `--series balance|rate-curve`: the runs' time series instead, one row per sample (balance
 //! readings, or points of the discharge-rate curve) with the run's identity in front.
 
-use super::campaign::DbArgs;
 use super::CliError;
+use super::DbArgs;
 use crate::store::{Series, Store, Table};
 use std::io::Write;
 use std::path::PathBuf;

@@ -1,6 +1,8 @@
-//! The `rigd` command line: one module per subcommand, each with its clap arguments and a `run`.
+//! The `rigd` command line: one module per subcommand, each with its clap arguments and a `run`;
+//! argument groups that several subcommands share ([`DbArgs`]) live here.
 
 use clap::{Parser, Subcommand};
+use std::path::PathBuf;
 
 pub mod analyze;
 pub mod campaign;
@@ -42,6 +44,24 @@ pub enum Command {
     Devices(devices::Args),
     /// Run the motor and record the raw streams to a rig-capture/1 file.
     Record(record::Args),
+}
+
+/// The database option.
+#[derive(Debug, Clone, clap::Args)]
+pub struct DbArgs {
+    /// Database file (default: $XDG_DATA_HOME/rigd/rigd.sqlite).
+    #[arg(long, value_name = "PATH")]
+    pub db: Option<PathBuf>,
+}
+
+impl DbArgs {
+    /// The database path to use.
+    pub fn path(&self) -> Result<PathBuf, CliError> {
+        match &self.db {
+            Some(p) => Ok(p.clone()),
+            None => crate::store::default_db_path().map_err(CliError::new),
+        }
+    }
 }
 
 /// An error for the user: printed as one line, exit code 1 (2 for usage errors, from clap).

@@ -1,8 +1,8 @@
 //! `rigd runs`: list stored runs; `rigd runs show ID`: one run in full (metadata, transitions,
 //! balance series, rate curve, stored files: the capture and its analysis).
 
-use super::campaign::DbArgs;
 use super::CliError;
+use super::DbArgs;
 use crate::store::{iso_utc, Store};
 
 /// Arguments of `rigd runs`.

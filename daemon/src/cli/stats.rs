@@ -1,14 +1,14 @@
 //! `rigd stats`: descriptive statistics, tests of equal variances, one-way ANOVA, Tukey HSD with
 //! letters, Welch's ANOVA and Games–Howell for a tidy CSV of (group, value) rows.
 //!
-//! The analysis itself is [`crate::stats`]; this module reads the input and prints the result.
-//! Other data sources (a stored campaign) call [`render`] with their own pairs.
+//! The analysis and its text rendering are [`rig_stats`] ([`rig_stats::StatsReport::to_text`]);
+//! this module reads the input and prints the result.
 
 use std::path::PathBuf;
 
 use super::CliError;
-use crate::stats::analyze_pairs;
-use crate::stats::input::read_tidy_csv_file;
+use rig_stats::analyze_pairs;
+use rig_stats::input::read_tidy_csv_file;
 
 /// Arguments of `rigd stats`.
 #[derive(Debug, clap::Args)]
@@ -21,7 +21,7 @@ pub struct Args {
     pub campaign: Option<i64>,
     /// The database of `--campaign`.
     #[command(flatten)]
-    pub db: super::campaign::DbArgs,
+    pub db: super::DbArgs,
     /// Print one JSON object instead of the tables.
     #[arg(long)]
     pub json: bool,
@@ -56,7 +56,7 @@ pub fn run(args: Args) -> Result<(), CliError> {
 
 /// Analyse `(group, value)` pairs and render the report: JSON (one object and a newline) or the
 /// text tables under `title`. `source` names the data in error messages (a file, a campaign).
-pub fn render(
+fn render(
     pairs: &[(String, f64)],
     source: &str,
     title: &str,

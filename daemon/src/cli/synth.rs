@@ -1,12 +1,12 @@
 //! `rigd synth`: write a synthetic accelerometer capture (rig-capture/1) with known truth.
 //!
-//! The generator is [`crate::synth::generate`]; this module picks the spec from a preset and
+//! The generator is [`rig_analysis::synth::generate`]; this module picks the spec from a preset and
 //! flags, writes the chunks atomically with [`crate::capture::CaptureWriter`], and puts the truth
 //! both in the header (keys `spec` and `truth`) and on stdout (or in `--truth PATH`).
 
 use super::CliError;
 use crate::capture::{self, CaptureHeader, CaptureWriter};
-use crate::synth::{self, Link, SynthPreset, SynthSpec};
+use rig_analysis::synth::{self, Link, SynthPreset, SynthSpec};
 use serde_json::Value;
 use std::io::Write;
 use std::path::PathBuf;

@@ -3,7 +3,7 @@
 //!
 //! Every bench records its collection as a rig-capture/1 file ([`RunCapture`]: one line per
 //! chunk as received, with its arrival time) and hands it to [`measure_capture`], which reads it
-//! back with [`crate::capture::read_capture_bytes`] and runs [`crate::analysis::analyze`] with
+//! back with [`crate::capture::read_capture_bytes`] and runs [`rig_analysis::analyze`] with
 //! the default options, exactly what `rigd analyze FILE --json` does with the stored file. So the
 //! stored frequency, speed and amplitude are what anyone gets by analysing the stored capture
 //! again, and the quality flags are the analysis's (clipping, lost samples, garbled frames,
@@ -11,8 +11,8 @@
 //! stay what they are for: the speed feedback.
 
 use super::bench::{CaptureFile, Excitation};
-use crate::analysis::{self, AnalysisError, AnalysisOptions, RateSource, Risk, VibrationReport};
 use crate::capture::{self, CaptureHeader, CaptureWriter, ReadOptions};
+use rig_analysis::{AnalysisError, AnalysisOptions, RateSource, Risk, VibrationReport};
 
 /// The capture kind of the accelerometer file of a run (stored in the `captures` table).
 pub const ACCEL_CAPTURE_KIND: &str = "accel";
@@ -93,7 +93,7 @@ pub fn measure_capture(label: &str, capture: Vec<u8>, vibrates: bool) -> Measure
             for w in &c.warnings {
                 excitation.quality_flags.push(format!("capture {w}"));
             }
-            let known = analysis::known_gaps(&c);
+            let known = crate::capture::known_gaps(&c);
             (c.record, known)
         }
         Err(e) => {
@@ -107,7 +107,7 @@ pub fn measure_capture(label: &str, capture: Vec<u8>, vibrates: bool) -> Measure
         known_gaps,
         ..AnalysisOptions::default()
     };
-    match analysis::analyze(&record, &options) {
+    match rig_analysis::analyze(&record, &options) {
         Ok(report) => {
             excitation.frequency_hz = Some(report.frequency_hz);
             excitation.speed_rpm = Some(report.speed_rpm);
@@ -182,7 +182,7 @@ pub fn quality_flags(r: &VibrationReport) -> Vec<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::synth::{generate, SynthPreset};
+    use rig_analysis::synth::{generate, SynthPreset};
 
     fn capture_of(preset: SynthPreset, seconds: f64) -> Vec<u8> {
         let mut spec = preset.spec();
@@ -203,7 +203,7 @@ mod tests {
         let bytes = capture_of(SynthPreset::High, 10.0);
         let m = measure_capture("t", bytes.clone(), true);
         let cap = capture::read_capture_bytes("t", &bytes, &ReadOptions::default()).unwrap();
-        let r = analysis::analyze(&cap.record, &AnalysisOptions::default()).unwrap();
+        let r = rig_analysis::analyze(&cap.record, &AnalysisOptions::default()).unwrap();
         let x = &m.excitation;
         assert_eq!(x.amplitude_mm, Some(r.amplitude_mm));
         assert_eq!(x.frequency_hz, Some(r.frequency_hz));

@@ -675,8 +675,7 @@ mod tests {
         .unwrap();
         assert_eq!(cap.format, crate::capture::Format::RigCapture);
         let report =
-            crate::analysis::analyze(&cap.record, &crate::analysis::AnalysisOptions::default())
-                .unwrap();
+            rig_analysis::analyze(&cap.record, &rig_analysis::AnalysisOptions::default()).unwrap();
         assert_eq!(rec.excitation.amplitude_mm, Some(report.amplitude_mm));
         assert_eq!(rec.excitation.frequency_hz, Some(report.frequency_hz));
         assert_eq!(rec.excitation.speed_rpm, Some(report.speed_rpm));

@@ -3,7 +3,7 @@
 
 use serde::Serialize;
 
-use super::{f_sf, mean, sum_sq_dev, validate, Group, StatsError};
+use super::{f_sf, sum_sq_dev, valid_mean, validate, Group, StatsError};
 
 /// The one-way ANOVA table.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -39,11 +39,11 @@ pub fn one_way_anova(groups: &[Group]) -> Result<AnovaTable, StatsError> {
         .collect();
     let n_total = all.len() as f64;
     let k = groups.len() as f64;
-    let grand = mean(&all);
+    let grand = valid_mean(&all)?;
     let mut ss_between = 0.0;
     let mut ss_within = 0.0;
     for g in groups {
-        let m = mean(&g.values);
+        let m = valid_mean(&g.values)?;
         ss_between += g.values.len() as f64 * (m - grand) * (m - grand);
         ss_within += sum_sq_dev(&g.values, m);
     }
@@ -94,7 +94,7 @@ pub fn welch_anova(groups: &[Group]) -> Result<WelchAnova, StatsError> {
     let mut means = Vec::with_capacity(groups.len());
     for g in groups {
         let n = g.values.len() as f64;
-        let m = mean(&g.values);
+        let m = valid_mean(&g.values)?;
         let var = sum_sq_dev(&g.values, m) / (n - 1.0);
         if var <= 1e-26 * m * m || var == 0.0 {
             return Err(StatsError::Undefined {
@@ -172,6 +172,7 @@ mod tests {
         let b = [6.0, 9.5, 7.7, 12.0, 8.1, 5.5];
         let g = vec![Group::new("a", a.to_vec()), Group::new("b", b.to_vec())];
         let w = welch_anova(&g).unwrap_or_else(|e| panic!("{e}"));
+        let mean = |v: &[f64]| valid_mean(v).unwrap_or_else(|e| panic!("{e}"));
         let (ma, mb) = (mean(&a), mean(&b));
         let va = sum_sq_dev(&a, ma) / 4.0 / 5.0;
         let vb = sum_sq_dev(&b, mb) / 5.0 / 6.0;

@@ -1,10 +1,48 @@
-//! Per-group descriptive statistics: n, mean, sample SD, t-based 95 % confidence interval of the
-//! mean, and coefficient of variation — the columns of the study's Table 14.
+//! Descriptive statistics: the workspace's one [`mean`] and one [`median`], and per-group n,
+//! mean, sample SD, t-based 95 % confidence interval of the mean, and coefficient of variation —
+//! the columns of the study's Table 14.
+//!
+//! # The contract of [`mean`] and [`median`]
+//! Both return `None` when the input is empty or holds a value that is not finite (NaN, +∞ or
+//! −∞), and `Some` of a finite number otherwise (`None` too in the one case where the result
+//! would overflow, sums of values near `f64::MAX`). No NaN ever comes out, and no value is
+//! silently skipped: a caller that wants to ignore non-finite values filters them first.
 
 use serde::Serialize;
 use statrs::distribution::{ContinuousCDF, StudentsT};
 
-use super::{mean, sum_sq_dev, Group, StatsError};
+use super::{sum_sq_dev, valid_mean, Group, StatsError};
+
+/// Arithmetic mean, two-pass corrected (a second pass over the deviations from the first mean
+/// removes most of its rounding). `None` for empty input or any non-finite value (see the
+/// [module contract](self#the-contract-of-mean-and-median)).
+pub fn mean(values: &[f64]) -> Option<f64> {
+    if values.is_empty() || !values.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let n = values.len() as f64;
+    let m = values.iter().sum::<f64>() / n;
+    let m = m + values.iter().map(|x| x - m).sum::<f64>() / n;
+    m.is_finite().then_some(m)
+}
+
+/// Median: the middle value, or half the sum of the two middle ones for an even count. `None`
+/// for empty input or any non-finite value (see the
+/// [module contract](self#the-contract-of-mean-and-median)).
+pub fn median(values: &[f64]) -> Option<f64> {
+    if values.is_empty() || !values.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    let m = if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    };
+    m.is_finite().then_some(m)
+}
 
 /// Descriptive statistics of one group.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -32,7 +70,7 @@ pub fn summarize(group: &Group) -> Result<GroupSummary, StatsError> {
             n,
         });
     }
-    let m = mean(&group.values);
+    let m = valid_mean(&group.values)?;
     let sd = (sum_sq_dev(&group.values, m) / (n - 1) as f64).sqrt();
     let t = StudentsT::new(0.0, 1.0, (n - 1) as f64)
         .map_err(|e| StatsError::Distribution(e.to_string()))?
@@ -52,6 +90,50 @@ pub fn summarize(group: &Group) -> Result<GroupSummary, StatsError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn mean_and_median_by_hand() {
+        assert_eq!(mean(&[2.0]), Some(2.0));
+        assert_eq!(mean(&[1.0, 2.0, 3.0, 6.0]), Some(3.0));
+        assert_eq!(median(&[5.0]), Some(5.0));
+        assert_eq!(median(&[3.0, 1.0, 2.0]), Some(2.0));
+        assert_eq!(median(&[4.0, 1.0, 3.0, 2.0]), Some(2.5));
+        assert_eq!(median(&[-1.0, -3.0]), Some(-2.0));
+    }
+
+    #[test]
+    fn empty_input_has_no_mean_or_median() {
+        assert_eq!(mean(&[]), None);
+        assert_eq!(median(&[]), None);
+    }
+
+    #[test]
+    fn any_non_finite_value_gives_none() {
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            for data in [vec![bad], vec![1.0, bad], vec![bad, 1.0, 2.0]] {
+                assert_eq!(mean(&data), None, "{data:?}");
+                assert_eq!(median(&data), None, "{data:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn overflowing_mean_is_none_not_infinite() {
+        // Finite values whose sum exceeds f64::MAX: the mean does not exist in f64 arithmetic.
+        assert_eq!(mean(&[f64::MAX, f64::MAX]), None);
+        assert_eq!(median(&[f64::MAX, f64::MAX]), None);
+        // ...while the median of an odd count is a value of the data, always representable.
+        assert_eq!(median(&[f64::MAX, f64::MAX, f64::MAX]), Some(f64::MAX));
+    }
+
+    #[test]
+    fn corrected_mean_is_exact_where_one_pass_rounds() {
+        // 0.1 + 0.2 + 0.3 sums to 0.6000000000000001 in one pass; the correction pass brings the
+        // mean of the three back to the double nearest 0.2.
+        let one_pass = (0.1 + 0.2 + 0.3) / 3.0;
+        assert_ne!(one_pass, 0.2);
+        assert_eq!(mean(&[0.1, 0.2, 0.3]), Some(0.2));
+    }
 
     #[test]
     fn small_example_by_hand() {

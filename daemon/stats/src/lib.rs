@@ -1,7 +1,13 @@
-//! Statistics of discharge masses (or any one-factor data): the analysis behind `rigd stats`.
+//! rig-stats: statistics of discharge masses (or any one-factor data), the analysis behind
+//! `rigd stats` and the campaign reports.
 //!
-//! Owns, as pure functions without I/O:
-//! - [`descriptive`]: per-group n, mean, sample SD, t-based 95 % CI, CV %;
+//! A library of pure functions that depends on nothing of the daemon; rigd's command line and
+//! campaign runner call it.
+//!
+//! # Layout
+//! - [`descriptive`]: the workspace's one [`descriptive::mean`] and [`descriptive::median`]
+//!   (`None` for empty input or any non-finite value), and per-group n, mean, sample SD,
+//!   t-based 95 % CI, CV %;
 //! - [`variance`]: Levene's test (mean-centred) and Brown–Forsythe (median-centred);
 //! - [`anova`]: one-way ANOVA with the full table, and Welch's ANOVA;
 //! - [`posthoc`]: Tukey HSD (Tukey–Kramer for unequal n) and Games–Howell, with adjusted p and
@@ -9,9 +15,10 @@
 //! - [`letters`]: compact letter display (insert-and-absorb);
 //! - [`studentized_range`]: the studentized range distribution (CDF, upper tail, quantile);
 //! - [`report`]: everything above for one data set ([`analyze_pairs`], [`analyze_groups`]) and
-//!   its text rendering; the JSON form is the serde serialisation of [`StatsReport`].
-//!
-//! Reading a tidy CSV into `(group, value)` pairs lives apart in [`input`] (the only I/O here).
+//!   its text rendering ([`StatsReport::to_text`]); the JSON form is the serde serialisation of
+//!   [`StatsReport`];
+//! - [`input`]: reading a tidy CSV into `(group, value)` pairs (the only I/O here);
+//! - this file: [`Group`], [`validate`] and [`StatsError`], shared by the tests above.
 //!
 //! Groups keep the order in which they first appear in the data; pairs `(a, b)` run over
 //! `a` before `b` in that order, and a pair's difference is `mean(a) − mean(b)`.
@@ -154,29 +161,26 @@ pub fn validate(groups: &[Group]) -> Result<(), StatsError> {
     Ok(())
 }
 
-/// Arithmetic mean (two-pass corrected); `values` must be non-empty.
-pub(crate) fn mean(values: &[f64]) -> f64 {
-    let n = values.len() as f64;
-    let m = values.iter().sum::<f64>() / n;
-    // One correction pass removes most of the rounding of the first.
-    m + values.iter().map(|x| x - m).sum::<f64>() / n
+/// The [`descriptive::mean`] of values that passed [`validate`] (for them it always exists).
+pub(crate) fn valid_mean(values: &[f64]) -> Result<f64, StatsError> {
+    descriptive::mean(values).ok_or_else(|| undefined_centre("a mean"))
+}
+
+/// The [`descriptive::median`] of values that passed [`validate`] (for them it always exists).
+pub(crate) fn valid_median(values: &[f64]) -> Result<f64, StatsError> {
+    descriptive::median(values).ok_or_else(|| undefined_centre("a median"))
+}
+
+fn undefined_centre(statistic: &'static str) -> StatsError {
+    StatsError::Undefined {
+        statistic,
+        reason: "no values, or a value that is not finite".into(),
+    }
 }
 
 /// Sum of squared deviations from `m`.
 pub(crate) fn sum_sq_dev(values: &[f64], m: f64) -> f64 {
     values.iter().map(|x| (x - m) * (x - m)).sum()
-}
-
-/// Median; `values` must be non-empty.
-pub(crate) fn median(values: &[f64]) -> f64 {
-    let mut v = values.to_vec();
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
 }
 
 /// Upper tail of F(d1, d2) at `f`.
@@ -235,8 +239,22 @@ mod tests {
     }
 
     #[test]
-    fn median_of_even_and_odd() {
-        assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
-        assert_eq!(median(&[4.0, 1.0, 3.0, 2.0]), 2.5);
+    fn valid_centres_are_the_descriptive_ones() {
+        assert_eq!(valid_mean(&[1.0, 2.0, 6.0]), Ok(3.0));
+        assert_eq!(valid_median(&[4.0, 1.0, 3.0, 2.0]), Ok(2.5));
+        assert!(matches!(
+            valid_mean(&[]),
+            Err(StatsError::Undefined {
+                statistic: "a mean",
+                ..
+            })
+        ));
+        assert!(matches!(
+            valid_median(&[1.0, f64::NAN]),
+            Err(StatsError::Undefined {
+                statistic: "a median",
+                ..
+            })
+        ));
     }
 }

@@ -5,7 +5,7 @@
 use serde::Serialize;
 
 use super::studentized_range::StudentizedRange;
-use super::{mean, sum_sq_dev, validate, Group, StatsError};
+use super::{sum_sq_dev, valid_mean, validate, Group, StatsError};
 
 /// One pairwise comparison `a − b`.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -43,17 +43,17 @@ struct Moments {
     var: f64,
 }
 
-fn moments(groups: &[Group]) -> Vec<Moments> {
+fn moments(groups: &[Group]) -> Result<Vec<Moments>, StatsError> {
     groups
         .iter()
         .map(|g| {
             let n = g.values.len() as f64;
-            let m = mean(&g.values);
-            Moments {
+            let m = valid_mean(&g.values)?;
+            Ok(Moments {
                 n,
                 mean: m,
                 var: sum_sq_dev(&g.values, m) / (n - 1.0),
-            }
+            })
         })
         .collect()
 }
@@ -83,7 +83,7 @@ fn comparison(
 /// Tukey's HSD (Tukey–Kramer): `se = √(MSE/2 · (1/nₐ + 1/n_b))`, df = N − k.
 pub fn tukey_hsd(groups: &[Group]) -> Result<Vec<PairComparison>, StatsError> {
     validate(groups)?;
-    let mo = moments(groups);
+    let mo = moments(groups)?;
     let k = groups.len();
     let n_total: f64 = mo.iter().map(|m| m.n).sum();
     let df = n_total - k as f64;
@@ -118,7 +118,7 @@ pub fn tukey_hsd(groups: &[Group]) -> Result<Vec<PairComparison>, StatsError> {
 /// Games–Howell: `se = √((sₐ²/nₐ + s_b²/n_b)/2)`, df by Welch–Satterthwaite for each pair.
 pub fn games_howell(groups: &[Group]) -> Result<Vec<PairComparison>, StatsError> {
     validate(groups)?;
-    let mo = moments(groups);
+    let mo = moments(groups)?;
     let k = groups.len();
     let mut out = Vec::new();
     for i in 0..k {

@@ -5,7 +5,7 @@
 
 use serde::Serialize;
 
-use super::{f_sf, mean, median, sum_sq_dev, validate, Group, StatsError};
+use super::{f_sf, sum_sq_dev, valid_mean, valid_median, validate, Group, StatsError};
 
 /// Which centre the absolute deviations are taken from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -43,20 +43,20 @@ pub fn levene(groups: &[Group], center: Center) -> Result<LeveneTest, StatsError
         .iter()
         .map(|g| {
             let c = match center {
-                Center::Mean => mean(&g.values),
-                Center::Median => median(&g.values),
+                Center::Mean => valid_mean(&g.values)?,
+                Center::Median => valid_median(&g.values)?,
             };
-            g.values.iter().map(|x| (x - c).abs()).collect()
+            Ok(g.values.iter().map(|x| (x - c).abs()).collect())
         })
-        .collect();
+        .collect::<Result<_, StatsError>>()?;
     let k = groups.len() as f64;
     let n_total: usize = deviations.iter().map(Vec::len).sum();
     let all: Vec<f64> = deviations.iter().flatten().copied().collect();
-    let grand = mean(&all);
+    let grand = valid_mean(&all)?;
     let mut between = 0.0;
     let mut within = 0.0;
     for d in &deviations {
-        let m = mean(d);
+        let m = valid_mean(d)?;
         between += d.len() as f64 * (m - grand) * (m - grand);
         within += sum_sq_dev(d, m);
     }

@@ -1,10 +1,10 @@
-//! Properties of `rig_daemon::stats` that hold for any data: letters agree with the pairwise
+//! Properties of `rig_stats` that hold for any data: letters agree with the pairwise
 //! decisions, the ANOVA table adds up, location/scale invariance, and the two-group special
 //! cases (Tukey = pooled t-test, Games–Howell = Welch's t-test, ANOVA F = t²).
 
 use proptest::prelude::*;
-use rig_daemon::stats::letters::compact_letters;
-use rig_daemon::stats::{analyze_groups, Group};
+use rig_stats::letters::compact_letters;
+use rig_stats::{analyze_groups, Group};
 use statrs::distribution::{ContinuousCDF, StudentsT};
 
 fn shares(a: &str, b: &str) -> bool {

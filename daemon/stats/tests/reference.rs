@@ -1,17 +1,17 @@
-//! `rig_daemon::stats` against independent results: the study's Table 14 and its Levene, ANOVA
+//! `rig_stats` against independent results: the study's Table 14 and its Levene, ANOVA
 //! and Tukey figures (to the printed precision), and scipy/statsmodels on classic data sets with
-//! equal and unequal n (fixtures written by tests/fixtures/stats/make_expected.py).
+//! equal and unequal n (fixtures written by tests/fixtures/make_expected.py).
 
 use std::path::PathBuf;
 
-use rig_daemon::stats::input::read_tidy_csv_file;
-use rig_daemon::stats::posthoc::PairComparison;
-use rig_daemon::stats::{analyze_pairs, StatsReport};
+use rig_stats::input::read_tidy_csv_file;
+use rig_stats::posthoc::PairComparison;
+use rig_stats::{analyze_pairs, StatsReport};
 use serde_json::Value;
 
 fn fixture(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures/stats")
+        .join("tests/fixtures")
         .join(name)
 }
 

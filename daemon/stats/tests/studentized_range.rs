@@ -1,14 +1,14 @@
 //! The studentized range distribution against scipy.stats.studentized_range (fixture written by
-//! daemon/tests/fixtures/stats/make_expected.py): CDF and upper tail to 1e-6 for k = 2…20 and
+//! tests/fixtures/make_expected.py): CDF and upper tail to 1e-6 for k = 2…20 and
 //! df = 2…∞, quantiles to 1e-6 relative.
 
-use rig_daemon::stats::studentized_range::StudentizedRange;
+use rig_stats::studentized_range::StudentizedRange;
 use serde_json::Value;
 
 fn table() -> Value {
     let path = concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/tests/fixtures/stats/studentized_range.json"
+        "/tests/fixtures/studentized_range.json"
     );
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{path}: {e}"));
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("{path}: {e}"))
