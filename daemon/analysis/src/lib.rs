@@ -671,12 +671,58 @@ fn combine_windows(
     Some((r, freqs, kept.len()))
 }
 
-/// Analyse a whole record.
+/// Analyse a whole record: the method of the crate doc in seven steps, each a function of its
+/// own, after checks of the options and the record (the steps' warnings collect in this order):
+///
+/// 1. `estimate_rate`: the sample rate and the lost samples ([`timing`]);
+/// 2. `count_clipping`: the samples at ±16 g;
+/// 3. `find_tone`: the spectrum and the coarse frequency of the tone;
+/// 4. `fit_sine`: the windowed sine fit at that frequency;
+/// 5. `integrate_tone`: the double integration around the (refined) tone;
+/// 6. `choose_headline`: which estimator's figures are the headline;
+/// 7. `assess_quality`: data quality and its warnings;
+///
+/// then the report, checked to hold only finite numbers.
 pub fn analyze(
     record: &AccelRecord,
     options: &AnalysisOptions,
 ) -> Result<VibrationReport, AnalysisError> {
     check_options(options)?;
+    check_record(record)?;
+    let mut warnings = Vec::new();
+    let rate = estimate_rate(record, options, &mut warnings)?;
+    let clipping = count_clipping(record)?;
+    let (spectra, peak) = find_tone(record, &rate, options)?;
+    let sine = fit_sine(record, &rate, &peak, options, &mut warnings);
+    let integration = integrate_tone(&spectra, sine.as_ref(), &peak);
+    let found = Findings {
+        rate,
+        clipping,
+        peak,
+        sine,
+        integration,
+    };
+    let headline = choose_headline(&found, options, &mut warnings)?;
+    let quality = assess_quality(record, &found, &headline, options, &mut warnings);
+    finite_or_error(build_report(record, found, headline, quality, warnings))
+}
+
+/// What steps 1–5 found, the input of the headline choice and the quality checks.
+struct Findings {
+    /// Step 1.
+    rate: Rate,
+    /// Step 2.
+    clipping: Clipping,
+    /// Step 3: the coarse tone.
+    peak: spectrum::Peak,
+    /// Step 4 (`None`: the fit failed or its windows disagree).
+    sine: Option<SineFit>,
+    /// Step 5 (`None`: no band estimate).
+    integration: Option<EstimatorResult>,
+}
+
+/// The record is analysable at all: enough samples, one clipping flag per sample, all finite.
+fn check_record(record: &AccelRecord) -> Result<(), AnalysisError> {
     let n = record.len();
     if n == 0 {
         return Err(AnalysisError::NoSamples);
@@ -700,10 +746,37 @@ pub fn analyze(
     {
         return Err(AnalysisError::NonFiniteSample { index });
     }
-    let nominal = record.nominal_rate_hz.filter(|r| r.is_finite() && *r > 0.0);
-    let mut warnings = Vec::new();
+    Ok(())
+}
 
-    // 1. Sample rate and lost samples.
+/// Step 1's result: the sampling grid and what follows from it.
+struct Rate {
+    /// Rate, source, grid position of every sample, gaps.
+    timeline: Timeline,
+    /// The record's nominal rate, when it is a usable one, Hz.
+    nominal_hz: Option<f64>,
+    /// The rate used, Hz.
+    rate_hz: f64,
+    /// Half of it, Hz.
+    nyquist_hz: f64,
+    /// (rate / nominal − 1) × 100.
+    offset_percent: Option<f64>,
+    /// Length of the sampling grid (received + lost samples).
+    grid_len: usize,
+    /// Time the grid spans, s.
+    duration_s: f64,
+}
+
+/// Step 1, the sample rate and the lost samples: the rate given in the options, else the one
+/// [`timing`] finds in the arrival times, else (no usable arrival times, or ones far off the
+/// nominal rate) the nominal rate, with a warning.
+fn estimate_rate(
+    record: &AccelRecord,
+    options: &AnalysisOptions,
+    warnings: &mut Vec<String>,
+) -> Result<Rate, AnalysisError> {
+    let n = record.len();
+    let nominal = record.nominal_rate_hz.filter(|r| r.is_finite() && *r > 0.0);
     let timeline = if let Some(rate) = options.sample_rate_hz {
         Timeline::uniform(n, rate, RateSource::Given)
     } else {
@@ -731,9 +804,8 @@ pub fn analyze(
         }
     };
     let rate = timeline.rate_hz;
-    let nyquist = 0.5 * rate;
-    let rate_offset_percent = nominal.map(|nom| 100.0 * (rate / nom - 1.0));
-    if let Some(off) = rate_offset_percent {
+    let offset_percent = nominal.map(|nom| 100.0 * (rate / nom - 1.0));
+    if let Some(off) = offset_percent {
         if timeline.source == RateSource::ArrivalTimes && off.abs() > 3.0 {
             warnings.push(format!(
                 "the sample rate from arrival times ({rate:.2} Hz) is {off:+.1} % off the nominal rate: check the sensor's rate setting"
@@ -741,26 +813,58 @@ pub fn analyze(
         }
     }
     let grid_len = timeline.grid_len();
-    let duration_s = grid_len as f64 / rate;
+    Ok(Rate {
+        nominal_hz: nominal,
+        rate_hz: rate,
+        nyquist_hz: 0.5 * rate,
+        offset_percent,
+        grid_len,
+        duration_s: grid_len as f64 / rate,
+        timeline,
+    })
+}
 
-    // 2. Clipping.
-    let clipped_samples = record
+/// Step 2's result.
+struct Clipping {
+    /// Samples with at least one axis at ±16 g.
+    samples: usize,
+    /// Their share of all samples.
+    fraction: f64,
+}
+
+/// Step 2, clipping: the samples with an axis at the converter's limit; an error when every
+/// sample is clipped.
+fn count_clipping(record: &AccelRecord) -> Result<Clipping, AnalysisError> {
+    let n = record.len();
+    let samples = record
         .clipped
         .iter()
         .filter(|c| c.iter().any(|&x| x))
         .count();
-    let clipped_fraction = clipped_samples as f64 / n as f64;
-    if clipped_samples == n {
+    if samples == n {
         return Err(AnalysisError::AllClipped);
     }
+    Ok(Clipping {
+        samples,
+        fraction: samples as f64 / n as f64,
+    })
+}
 
-    // 3. Spectrum and coarse frequency.
-    let series = spectrum::uniform_series(record, &timeline);
-    let sp = spectrum::spectra(&series, rate);
+/// Step 3, the spectrum and the coarse frequency: the strongest peak of the summed spectra
+/// between the lowest searched frequency and Nyquist; an error when there is no clear tone, it
+/// sits at Nyquist, or the record holds too few of its cycles.
+fn find_tone(
+    record: &AccelRecord,
+    rate: &Rate,
+    options: &AnalysisOptions,
+) -> Result<(spectrum::Spectra, spectrum::Peak), AnalysisError> {
+    let nyquist = rate.nyquist_hz;
+    let series = spectrum::uniform_series(record, &rate.timeline);
+    let sp = spectrum::spectra(&series, rate.rate_hz);
     let f_lo = options.min_frequency_hz.max(3.0 * sp.df());
     if nyquist < 1.5 * f_lo {
         return Err(AnalysisError::RateTooLow {
-            rate_hz: rate,
+            rate_hz: rate.rate_hz,
             min_frequency_hz: f_lo,
         });
     }
@@ -787,53 +891,105 @@ pub fn analyze(
         return Err(AnalysisError::ToneNearNyquist {
             frequency_hz: peak.frequency_hz,
             nyquist_hz: nyquist,
-            rate_hz: rate,
+            rate_hz: rate.rate_hz,
         });
     }
-    let cycles = duration_s * peak.frequency_hz;
+    let cycles = rate.duration_s * peak.frequency_hz;
     if cycles < MIN_CYCLES {
         return Err(AnalysisError::TooFewCycles {
-            duration_s,
+            duration_s: rate.duration_s,
             frequency_hz: peak.frequency_hz,
             cycles,
             needed: MIN_CYCLES,
         });
     }
+    Ok((sp, peak))
+}
 
-    // 4. Windowed sine fit.
-    let per_cycle = rate / peak.frequency_hz;
+/// Step 4's result: the sine fit combined over its windows.
+struct SineFit {
+    /// The combined figures.
+    result: EstimatorResult,
+    /// Half the 5–95 % range of the kept windows' frequencies, % of the mean.
+    speed_wander_percent: f64,
+}
+
+/// Step 4, the windowed sine fit at the coarse frequency: windows of `options.window_cycles`
+/// cycles (at least 48 samples, at most 2 s), combined after rejecting outliers; `None`, with a
+/// warning when windows were fitted, when they disagree too much to combine.
+fn fit_sine(
+    record: &AccelRecord,
+    rate: &Rate,
+    peak: &spectrum::Peak,
+    options: &AnalysisOptions,
+    warnings: &mut Vec<String>,
+) -> Option<SineFit> {
+    let per_cycle = rate.rate_hz / peak.frequency_hz;
     let window = ((options.window_cycles * per_cycle).round() as usize)
         .max(48)
-        .min((2.0 * rate).round().max(48.0) as usize)
-        .min(grid_len);
-    let (fits, total) =
-        sinefit::fit_windows(record, &timeline, TAU * peak.frequency_hz, window, 0.03);
-    let sine = combine_windows(&fits, total, duration_s);
+        .min((2.0 * rate.rate_hz).round().max(48.0) as usize)
+        .min(rate.grid_len);
+    let (fits, total) = sinefit::fit_windows(
+        record,
+        &rate.timeline,
+        TAU * peak.frequency_hz,
+        window,
+        0.03,
+    );
+    let sine = combine_windows(&fits, total, rate.duration_s);
     if sine.is_none() && !fits.is_empty() {
         warnings.push(format!(
             "the sine fit is unreliable: its {} windows disagree too much",
             fits.len()
         ));
     }
-
-    // 5. Integration around the (refined) tone.
-    let f_ref = sine
-        .as_ref()
-        .map(|s| s.0.frequency_hz)
-        .unwrap_or(peak.frequency_hz);
-    let integration = spectrum::integrate(&sp, f_ref)
-        .map(|b| EstimatorResult::new(b.major_mm, b.minor_mm, b.axes_mm, b.direction, f_ref));
-
-    // 6. Headline by data quality.
-    let (sine_result, wander) = match &sine {
-        Some((r, freqs, _)) => {
-            let lo = quantile(freqs, 0.05).unwrap_or(r.frequency_hz);
-            let hi = quantile(freqs, 0.95).unwrap_or(r.frequency_hz);
-            (Some(r.clone()), Some(50.0 * (hi - lo) / r.frequency_hz))
+    sine.map(|(result, freqs, _)| {
+        let lo = quantile(&freqs, 0.05).unwrap_or(result.frequency_hz);
+        let hi = quantile(&freqs, 0.95).unwrap_or(result.frequency_hz);
+        SineFit {
+            speed_wander_percent: 50.0 * (hi - lo) / result.frequency_hz,
+            result,
         }
-        None => (None, None),
-    };
-    let steady_sine = sine_result.as_ref().is_some_and(|r| {
+    })
+}
+
+/// Step 5, the frequency-domain double integration around the tone: at the sine fit's
+/// frequency when it succeeded, else at the spectral peak.
+fn integrate_tone(
+    sp: &spectrum::Spectra,
+    sine: Option<&SineFit>,
+    peak: &spectrum::Peak,
+) -> Option<EstimatorResult> {
+    let f_ref = sine
+        .map(|s| s.result.frequency_hz)
+        .unwrap_or(peak.frequency_hz);
+    spectrum::integrate(sp, f_ref)
+        .map(|b| EstimatorResult::new(b.major_mm, b.minor_mm, b.axes_mm, b.direction, f_ref))
+}
+
+/// Step 6's result.
+struct Headline {
+    /// The estimator the headline figures come from.
+    estimator: Estimator,
+    /// Its figures.
+    result: EstimatorResult,
+    /// The vibration frequency: the sine fit's, else the spectral peak's, Hz.
+    frequency_hz: f64,
+}
+
+/// Step 6, the headline by data quality: the sine fit when it is a steady sine (small residual,
+/// window amplitudes within 10 %) or when samples are clipped or lost, else the integration;
+/// `options.headline` overrides, falling back (with a warning) when the requested one failed.
+/// An error when only the integration of a heavily clipped wave is left, or nothing is.
+fn choose_headline(
+    found: &Findings,
+    options: &AnalysisOptions,
+    warnings: &mut Vec<String>,
+) -> Result<Headline, AnalysisError> {
+    let clipping = &found.clipping;
+    let integration = found.integration.as_ref();
+    let sine_result = found.sine.as_ref().map(|s| &s.result);
+    let steady_sine = sine_result.is_some_and(|r| {
         // Residual small next to the signal's RMS acceleration (major axis).
         let acc_rms_g =
             r.amplitude_mm * 1e-3 * (TAU * r.frequency_hz).powi(2) / STANDARD_GRAVITY_MS2 / SQRT_2;
@@ -841,30 +997,30 @@ pub fn analyze(
         r.residual_rms_g.unwrap_or(0.0) < 0.3 * acc_rms_g
             && r.window_spread_percent.unwrap_or(0.0) < 10.0
     });
-    let lost = timeline.lost_samples();
-    let auto = if sine_result.is_some() && (steady_sine || clipped_samples > 0 || lost > 0) {
+    let lost = found.rate.timeline.lost_samples();
+    let auto = if sine_result.is_some() && (steady_sine || clipping.samples > 0 || lost > 0) {
         Estimator::SineFit
     } else if integration.is_some() {
         Estimator::Integration
     } else {
         Estimator::SineFit
     };
-    let headline = options.headline.unwrap_or(auto);
+    let requested = options.headline.unwrap_or(auto);
     // The integration of a heavily clipped wave is no measurement: refuse rather than mislead.
-    if sine_result.is_none() && clipped_fraction > HEAVY_CLIPPING {
+    if sine_result.is_none() && clipping.fraction > HEAVY_CLIPPING {
         return Err(AnalysisError::TooMuchClipping {
-            percent: 100.0 * clipped_fraction,
+            percent: 100.0 * clipping.fraction,
         });
     }
-    let head = match headline {
-        Estimator::SineFit => sine_result.clone().or_else(|| integration.clone()),
-        Estimator::Integration => integration.clone().or_else(|| sine_result.clone()),
+    let head = match requested {
+        Estimator::SineFit => sine_result.or(integration),
+        Estimator::Integration => integration.or(sine_result),
     };
     let head = match head {
-        Some(h) => h,
-        None if clipped_samples > 0 => {
+        Some(h) => h.clone(),
+        None if clipping.samples > 0 => {
             return Err(AnalysisError::TooMuchClipping {
-                percent: 100.0 * clipped_fraction,
+                percent: 100.0 * clipping.fraction,
             })
         }
         None => {
@@ -873,30 +1029,74 @@ pub fn analyze(
             ))
         }
     };
-    let headline = if Some(&head) == sine_result.as_ref() {
+    let estimator = if Some(&head) == sine_result {
         Estimator::SineFit
     } else {
         Estimator::Integration
     };
-    if options.headline.is_some_and(|h| h != headline) {
+    if options.headline.is_some_and(|h| h != estimator) {
         warnings.push(format!(
             "the requested {} estimator failed; the headline is the {}",
             options.headline.map(|h| h.name()).unwrap_or(""),
-            headline
+            estimator
         ));
     }
-    let frequency_hz = sine_result
-        .as_ref()
-        .map(|r| r.frequency_hz)
-        .unwrap_or(peak.frequency_hz);
-    let omega = TAU * frequency_hz;
-    let a_mm = head.amplitude_mm;
+    Ok(Headline {
+        estimator,
+        result: head,
+        frequency_hz: sine_result
+            .map(|r| r.frequency_hz)
+            .unwrap_or(found.peak.frequency_hz),
+    })
+}
 
-    // 7. Data quality and warnings.
-    if clipped_samples > 0 {
+/// Step 7's result: what the data-quality checks found, beside their warnings.
+struct Quality {
+    /// Every gap, as reported.
+    gap_list: Vec<GapReport>,
+    /// How many of them are link-loss holes.
+    holes: usize,
+    /// Frames the decoder could not use.
+    garbled_frames: u64,
+    /// The aliasing assessment.
+    aliasing: Aliasing,
+}
+
+/// Step 7, data quality: clipping, holes and lost samples ([`report_losses`]), garbled frames,
+/// aliasing and the sensor's bandwidth ([`assess_aliasing`]), and whether the result hangs
+/// together ([`warn_inconsistencies`]); each adds its warnings in that order.
+fn assess_quality(
+    record: &AccelRecord,
+    found: &Findings,
+    headline: &Headline,
+    options: &AnalysisOptions,
+    warnings: &mut Vec<String>,
+) -> Quality {
+    let (gap_list, holes) = report_losses(&found.rate, &found.clipping, warnings);
+    let garbled_frames = count_garbled(record, warnings);
+    let aliasing = assess_aliasing(record, found, headline.frequency_hz, warnings);
+    warn_inconsistencies(found, options, warnings);
+    Quality {
+        gap_list,
+        holes,
+        garbled_frames,
+        aliasing,
+    }
+}
+
+/// Step 7a: warnings on clipping, link-loss holes and lost notifications, and the list of gaps
+/// with their times on the sampling grid; also the number of holes.
+fn report_losses(
+    rate: &Rate,
+    clipping: &Clipping,
+    warnings: &mut Vec<String>,
+) -> (Vec<GapReport>, usize) {
+    let timeline = &rate.timeline;
+    let rate_hz = rate.rate_hz;
+    if clipping.samples > 0 {
         warnings.push(format!(
             "{:.1} % of samples are clipped at ±16 g (the crest is cut off): the sine fit leaves them out; the integration reads low and clipping harmonics alias",
-            100.0 * clipped_fraction
+            100.0 * clipping.fraction
         ));
     }
     let holes: Vec<&Gap> = timeline.gaps.iter().filter(|g| g.hole).collect();
@@ -905,18 +1105,18 @@ pub fn analyze(
         warnings.push(format!(
             "the record has {} link-loss hole(s), {:.2} s and {lost_h} samples in all: rate, frequency and amplitude come from the {} segments around them",
             holes.len(),
-            lost_h as f64 / rate,
+            lost_h as f64 / rate_hz,
             holes.len() + 1
         ));
     }
-    let lost_n = lost - holes.iter().map(|g| g.lost).sum::<usize>();
+    let lost_n = timeline.lost_samples() - holes.iter().map(|g| g.lost).sum::<usize>();
     if lost_n > 0 {
         warnings.push(format!(
             "{lost_n} samples lost in {} gaps (steps in the arrival-time envelope): the sine fit skips the windows they spoil",
             timeline.gaps.len() - holes.len()
         ));
     }
-    let gap_list: Vec<GapReport> = timeline
+    let gap_list = timeline
         .gaps
         .iter()
         .map(|g| GapReport {
@@ -924,12 +1124,18 @@ pub fn analyze(
             at_s: timeline
                 .grid_index
                 .get(g.before_sample)
-                .map_or(0.0, |&gi| (gi - g.lost) as f64 / rate),
+                .map_or(0.0, |&gi| (gi - g.lost) as f64 / rate_hz),
             lost_samples: g.lost,
-            duration_s: g.lost as f64 / rate,
+            duration_s: g.lost as f64 / rate_hz,
             hole: g.hole,
         })
         .collect();
+    (gap_list, holes.len())
+}
+
+/// Step 7b: frames the decoder could not use (discarded bytes / 20, plus checksum errors), with
+/// a warning when there are any.
+fn count_garbled(record: &AccelRecord, warnings: &mut Vec<String>) -> u64 {
     let d = record.decode;
     let garbled_frames = d.discarded_bytes.div_ceil(20) + d.checksum_errors;
     if garbled_frames > 0 {
@@ -938,7 +1144,19 @@ pub fn analyze(
             d.discarded_bytes, d.checksum_errors
         ));
     }
-    let spc = rate / frequency_hz;
+    garbled_frames
+}
+
+/// Step 7c: the aliasing risk from the samples per cycle, clipping and the sensor's bandwidth;
+/// warnings on a bandwidth that attenuates the tone (or is unknown) and on a high risk.
+fn assess_aliasing(
+    record: &AccelRecord,
+    found: &Findings,
+    frequency_hz: f64,
+    warnings: &mut Vec<String>,
+) -> Aliasing {
+    let nyquist = found.rate.nyquist_hz;
+    let spc = found.rate.rate_hz / frequency_hz;
     let mut reasons = Vec::new();
     let mut risk = Risk::Low;
     if spc < 2.5 {
@@ -952,7 +1170,7 @@ pub fn analyze(
             "{spc:.2} samples a cycle: harmonics fold back below Nyquist"
         ));
     }
-    if clipped_samples > 0 {
+    if found.clipping.samples > 0 {
         risk = risk.max(Risk::Moderate);
         reasons.push("clipping makes harmonics that alias".to_string());
     }
@@ -977,40 +1195,79 @@ pub fn analyze(
     if risk == Risk::High {
         warnings.push(format!("aliasing risk is high: {}", reasons.join("; ")));
     }
-    if let Some(w) = wander {
+    Aliasing {
+        risk,
+        samples_per_cycle: spc,
+        nyquist_hz: nyquist,
+        reasons,
+    }
+}
+
+/// Step 7d: warnings on what makes the result less certain: speed wander, estimators that
+/// disagree on clean data, a weak tone, a capture too short for a good rate estimate.
+fn warn_inconsistencies(found: &Findings, options: &AnalysisOptions, warnings: &mut Vec<String>) {
+    let sine = found.sine.as_ref();
+    if let Some(w) = sine.map(|s| s.speed_wander_percent) {
         if w > 0.5 {
             warnings.push(format!(
                 "the motor speed wanders by about ±{w:.1} % over the capture"
             ));
         }
     }
-    if let (Some(s), Some(i)) = (&sine_result, &integration) {
+    if let (Some(s), Some(i)) = (sine.map(|s| &s.result), &found.integration) {
         let diff = 100.0 * (i.amplitude_mm / s.amplitude_mm - 1.0);
-        if clipped_samples == 0 && lost == 0 && diff.abs() > 3.0 {
+        let clean = found.clipping.samples == 0 && found.rate.timeline.lost_samples() == 0;
+        if clean && diff.abs() > 3.0 {
             warnings.push(format!(
                 "the estimators disagree: integration {:.4} mm vs sine fit {:.4} mm ({diff:+.1} %)",
                 i.amplitude_mm, s.amplitude_mm
             ));
         }
     }
-    if fmt_db(peak.peak_to_noise) < 30.0 {
+    let peak_to_noise_db = fmt_db(found.peak.peak_to_noise);
+    if peak_to_noise_db < 30.0 {
         warnings.push(format!(
-            "weak tone: only {:.0} dB above the noise",
-            fmt_db(peak.peak_to_noise)
+            "weak tone: only {peak_to_noise_db:.0} dB above the noise"
         ));
     }
+    let duration_s = found.rate.duration_s;
     if duration_s < 5.0 && options.sample_rate_hz.is_none() {
         warnings.push(format!(
             "short capture ({duration_s:.1} s): the rate estimate is rough"
         ));
     }
+}
 
+/// The report from the steps' results: the headline figures with the derived ones (peak-to-peak,
+/// RMS, acceleration, velocity), both estimators, and the data quality.
+fn build_report(
+    record: &AccelRecord,
+    found: Findings,
+    headline: Headline,
+    quality: Quality,
+    warnings: Vec<String>,
+) -> VibrationReport {
+    let Findings {
+        rate,
+        clipping,
+        peak,
+        sine,
+        integration,
+    } = found;
+    let frequency_hz = headline.frequency_hz;
+    let omega = TAU * frequency_hz;
+    let head = headline.result;
+    let a_mm = head.amplitude_mm;
     let mean_acc = [0, 1, 2].map(|i| mean(&record.acc_g.iter().map(|s| s[i]).collect::<Vec<_>>()));
-    let report = VibrationReport {
-        sample_rate_hz: rate,
-        sample_rate_source: timeline.source,
-        nominal_rate_hz: nominal,
-        rate_offset_percent,
+    let (sine_result, wander) = match sine {
+        Some(s) => (Some(s.result), Some(s.speed_wander_percent)),
+        None => (None, None),
+    };
+    VibrationReport {
+        sample_rate_hz: rate.rate_hz,
+        sample_rate_source: rate.timeline.source,
+        nominal_rate_hz: rate.nominal_hz,
+        rate_offset_percent: rate.offset_percent,
         frequency_hz,
         speed_rpm: 60.0 * frequency_hz,
         amplitude_mm: a_mm,
@@ -1021,32 +1278,26 @@ pub fn analyze(
         rms_velocity_mm_s: omega * a_mm / SQRT_2,
         direction: head.direction,
         axes: head.axes,
-        headline,
+        headline: headline.estimator,
         estimators: Estimators {
             integration,
             sine_fit: sine_result,
         },
         speed_wander_percent: wander,
-        clipped_fraction,
-        samples: n,
-        duration_s,
-        lost_samples: lost,
-        gaps: timeline.gaps.len(),
-        holes: holes.len(),
-        gap_list,
-        garbled_frames,
+        clipped_fraction: clipping.fraction,
+        samples: record.len(),
+        duration_s: rate.duration_s,
+        lost_samples: rate.timeline.lost_samples(),
+        gaps: rate.timeline.gaps.len(),
+        holes: quality.holes,
+        gap_list: quality.gap_list,
+        garbled_frames: quality.garbled_frames,
         bandwidth_hz: record.bandwidth_hz,
-        aliasing: Aliasing {
-            risk,
-            samples_per_cycle: spc,
-            nyquist_hz: nyquist,
-            reasons,
-        },
+        aliasing: quality.aliasing,
         mean_acc_g: Axes::from_array(mean_acc),
         peak_to_noise_db: fmt_db(peak.peak_to_noise),
         warnings,
-    };
-    finite_or_error(report)
+    }
 }
 
 /// Every number of an estimator result.
