@@ -57,7 +57,8 @@ pub mod timing;
 
 use accel::{AccelRecord, Arrival};
 use firmware_protocol::witmotion::STANDARD_GRAVITY_MS2;
-use linalg::{ellipse_axes, median, orient, quantile};
+use linalg::{ellipse_axes, orient, quantile};
+use rig_stats::descriptive::{mean, median};
 use serde::Serialize;
 use std::f64::consts::{SQRT_2, TAU};
 pub use timing::{Gap, RateSource, Timeline};
@@ -551,14 +552,6 @@ fn check_options(o: &AnalysisOptions) -> Result<(), AnalysisError> {
     Ok(())
 }
 
-fn mean(v: &[f64]) -> f64 {
-    if v.is_empty() {
-        0.0
-    } else {
-        v.iter().sum::<f64>() / v.len() as f64
-    }
-}
-
 fn fmt_db(ratio: f64) -> f64 {
     10.0 * ratio.max(1e-30).log10()
 }
@@ -620,9 +613,10 @@ fn combine_windows(
     if kept.is_empty() || kept.len() * 3 < fits.len() {
         return None;
     }
-    let major = mean(&kept.iter().map(|w| w.major).collect::<Vec<_>>());
-    let minor = mean(&kept.iter().map(|w| w.minor).collect::<Vec<_>>());
+    let major = mean(&kept.iter().map(|w| w.major).collect::<Vec<_>>())?;
+    let minor = mean(&kept.iter().map(|w| w.minor).collect::<Vec<_>>())?;
     let axes = [0, 1, 2].map(|i| mean(&kept.iter().map(|w| w.axes[i]).collect::<Vec<_>>()));
+    let axes = [axes[0]?, axes[1]?, axes[2]?];
     let mut dir = [0.0; 3];
     let ref_dir = kept[0].dir;
     for w in &kept {
@@ -655,7 +649,7 @@ fn combine_windows(
         if span > 0.0 && area.is_finite() && area > 0.0 {
             area / span
         } else {
-            mean(&freqs)
+            mean(&freqs)?
         }
     };
     let sd = {
@@ -1258,7 +1252,10 @@ fn build_report(
     let omega = TAU * frequency_hz;
     let head = headline.result;
     let a_mm = head.amplitude_mm;
-    let mean_acc = [0, 1, 2].map(|i| mean(&record.acc_g.iter().map(|s| s[i]).collect::<Vec<_>>()));
+    // A checked record (non-empty, finite) has a mean per axis unless its sum overflows; that
+    // one case becomes NaN here and an error in the finite guard, like any other bad figure.
+    let mean_acc = [0, 1, 2]
+        .map(|i| mean(&record.acc_g.iter().map(|s| s[i]).collect::<Vec<_>>()).unwrap_or(f64::NAN));
     let (sine_result, wander) = match sine {
         Some(s) => (Some(s.result), Some(s.speed_wander_percent)),
         None => (None, None),

@@ -9,10 +9,11 @@
 //! measured beside the band is subtracted. The displacement covariance of the band gives the
 //! per-axis amplitudes and, from its largest eigenvalue, the major semi-axis of the motion.
 
-use super::linalg::{median, sym3_eigen};
+use super::linalg::sym3_eigen;
 use super::timing::Timeline;
 use crate::accel::AccelRecord;
 use firmware_protocol::witmotion::STANDARD_GRAVITY_MS2;
+use rig_stats::descriptive::median;
 use rustfft::{num_complex::Complex, FftPlanner};
 use std::f64::consts::{LN_2, TAU};
 

@@ -22,7 +22,7 @@
 //! hole. The rest of the fit then runs on the samples moved past the holes, so the rate is that
 //! of the segments and every hole is one gap.
 
-use super::linalg::median;
+use rig_stats::descriptive::median;
 use crate::accel::{AccelRecord, Arrival};
 
 /// Where the sample rate came from.

@@ -460,11 +460,6 @@ fn drive<B: Bench + ?Sized, S: RunSink + ?Sized>(
     )))
 }
 
-fn mean(v: &[f64]) -> Option<f64> {
-    let finite: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
-    (!finite.is_empty()).then(|| finite.iter().sum::<f64>() / finite.len() as f64)
-}
-
 fn build_record<B: Bench + ?Sized, S: RunSink + ?Sized>(
     machine: &Replicate,
     ctx: &mut Ctx<'_, B, S>,
@@ -480,7 +475,7 @@ fn build_record<B: Bench + ?Sized, S: RunSink + ?Sized>(
         .map(|r| (r.t_s - start, r.mass_g - tare))
         .filter(|(t, _)| *t <= collect_s + 1e-9)
         .collect();
-    let live_speed_rpm = mean(&ctx.speeds);
+    let live_speed_rpm = rig_stats::descriptive::mean(&ctx.speeds);
     let mut excitation = capture.excitation;
     let achieved_speed_rpm = match excitation.speed_rpm {
         Some(rpm) => Some(rpm),
@@ -498,7 +493,7 @@ fn build_record<B: Bench + ?Sized, S: RunSink + ?Sized>(
         mass_g: m.discharged_g(),
         achieved_speed_rpm,
         live_speed_rpm,
-        metering_speed_rpm: mean(&ctx.metering),
+        metering_speed_rpm: rig_stats::descriptive::mean(&ctx.metering),
         excitation,
         check,
         rate_curve: rate_curve(&rel, collect_s),

@@ -300,20 +300,6 @@ fn band_hz(rpm: f64) -> (f64, f64) {
     }
 }
 
-fn median(mut v: Vec<f64>) -> Option<f64> {
-    v.retain(|x| x.is_finite());
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        (v[n / 2 - 1] + v[n / 2]) / 2.0
-    })
-}
-
 impl Bench for RigBench {
     fn now_s(&self) -> f64 {
         self.epoch_unix_s + self.rig_now()
@@ -535,7 +521,7 @@ impl Bench for RigBench {
             ));
         }
         measured.excitation.live_amplitude_mm =
-            median(std::mem::take(&mut self.live_amplitudes_mm));
+            rig_stats::descriptive::median(&std::mem::take(&mut self.live_amplitudes_mm));
         Ok(CaptureResult {
             excitation: measured.excitation,
             files: measured.files,
