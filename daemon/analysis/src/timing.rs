@@ -22,8 +22,8 @@
 //! hole. The rest of the fit then runs on the samples moved past the holes, so the rate is that
 //! of the segments and every hole is one gap.
 
-use rig_stats::descriptive::median;
 use crate::accel::{AccelRecord, Arrival};
+use rig_stats::descriptive::median;
 
 /// Where the sample rate came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -40,7 +40,10 @@ pub enum RateSource {
 /// Shortest silence between arrivals that is examined as a link-loss hole, s.
 pub const HOLE_MIN_S: f64 = 0.5;
 
-/// A run of samples lost between two received samples.
+/// A run of samples lost between two received samples, as the analysis finds it in a record (a
+/// step in the arrival-time envelope, or a link-loss hole). What the acquisition saw happen, the
+/// stream's outage in host time (the daemon's `acquisition::StreamOutage`, a capture's `gap`
+/// event), is the cause of a hole; this is its trace in the samples.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 pub struct Gap {
     /// Index (in the record) of the first sample after the gap.

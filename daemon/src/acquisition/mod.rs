@@ -91,40 +91,43 @@ pub struct LiveEstimate {
     pub sample_rate_hz: f64,
 }
 
-/// A hole in the accelerometer stream: the link was lost (and restored with backoff), or the
-/// sensor went silent for [`crate::devices::witmotion::STALE_AFTER_S`] or more.
+/// An outage of the accelerometer stream as the acquisition saw it happen: the link was lost
+/// (and restored with backoff), or the sensor went silent for
+/// [`crate::devices::witmotion::STALE_AFTER_S`] or more. Host times, reason and reconnects; it is
+/// written to the capture as a `gap` event, whose `next_index` tells the analysis where the
+/// record has the [`rig_analysis::timing::Gap`] (the run of lost samples) it left.
 #[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Gap {
-    /// Arrival of the last data before the gap, rig seconds of the run (0 when none came).
+pub struct StreamOutage {
+    /// Arrival of the last data before the outage, rig seconds of the run (0 when none came).
     pub from_s: f64,
     /// Arrival of the first data after it (the run's end when none came).
     pub to_s: f64,
     /// Why (`link lost: …`, `stale: …`).
     pub reason: String,
-    /// Position of the first sample after the gap among the run's recorded samples (= samples
-    /// recorded before it; the capture's samples are numbered the same way).
+    /// Position of the first sample after the outage among the run's recorded samples
+    /// (= samples recorded before it; the capture's samples are numbered the same way).
     pub next_index: u64,
-    /// Samples the sensor took in the gap that never arrived, estimated from the sample times
+    /// Samples the sensor took in the outage that never arrived, estimated from the sample times
     /// on either side at the nominal rate.
     pub missing_samples_est: u64,
     /// Reconnect attempts it took (0 when the stream resumed by itself).
     pub reconnect_attempts: u32,
 }
 
-/// Opens a [`Gap`] when the link is lost or the stream goes stale and closes it at the next
-/// data, from what came before and after (times relative to the run start).
+/// Opens a [`StreamOutage`] when the link is lost or the stream goes stale and closes it at the
+/// next data, from what came before and after (times relative to the run start).
 #[derive(Debug, Clone)]
-struct GapTracker {
+struct OutageTracker {
     rate_hz: f64,
     /// Driver index of the run's first recorded sample.
     base_index: Option<u64>,
     /// Arrival and estimated time of the last sample, and the run position after it.
     last: Option<(f64, f64, u64)>,
-    /// Reason and reconnect attempts of the gap being in progress.
+    /// Reason and reconnect attempts of the outage in progress.
     open: Option<(String, u32)>,
 }
 
-impl GapTracker {
+impl OutageTracker {
     fn new(rate_hz: f64) -> Self {
         Self {
             rate_hz,
@@ -158,21 +161,21 @@ impl GapTracker {
     }
 
     /// `samples` arrived at `t_s` (relative to the run start `t0_s`, which their times are not).
-    fn data(&mut self, t_s: f64, samples: &[AccelSample], t0_s: f64) -> Option<Gap> {
+    fn data(&mut self, t_s: f64, samples: &[AccelSample], t0_s: f64) -> Option<StreamOutage> {
         let (Some(first), Some(last)) = (samples.first(), samples.last()) else {
             return None;
         };
         let base = *self.base_index.get_or_insert(first.index);
         let at = first.index.saturating_sub(base);
-        let gap = self.open.take().map(|(reason, attempts)| {
+        let outage = self.open.take().map(|(reason, attempts)| {
             self.close(t_s, Some(first.t_est_s - t0_s), at, reason, attempts)
         });
         self.last = Some((t_s, last.t_est_s - t0_s, last.index + 1 - base));
-        gap
+        outage
     }
 
-    /// The run ended at `end_s`: a gap still open ends there.
-    fn finish(&mut self, end_s: f64) -> Option<Gap> {
+    /// The run ended at `end_s`: an outage still open ends there.
+    fn finish(&mut self, end_s: f64) -> Option<StreamOutage> {
         let next = self.last.map_or(0, |l| l.2);
         self.open.take().map(|(reason, attempts)| {
             self.close(
@@ -192,7 +195,7 @@ impl GapTracker {
         next_index: u64,
         reason: String,
         reconnect_attempts: u32,
-    ) -> Gap {
+    ) -> StreamOutage {
         let (from_s, last_t_est) = self.last.map_or((0.0, None), |l| (l.0, Some(l.1)));
         let span_s = match (last_t_est, first_t_est_s) {
             (Some(a), Some(b)) => b - a,
@@ -201,7 +204,7 @@ impl GapTracker {
             (None, None) => to_s,
         };
         let missing = (span_s * self.rate_hz).round() - 1.0;
-        Gap {
+        StreamOutage {
             from_s,
             to_s,
             reason,
@@ -233,8 +236,8 @@ pub struct RecordSummary {
     pub achieved_rpm: Option<f64>,
     /// Worst deviation from the target over that span, r/min.
     pub max_error_rpm: Option<f64>,
-    /// Holes in the stream.
-    pub gaps: Vec<Gap>,
+    /// Outages of the stream, in order (each also a `gap` event in the capture).
+    pub gaps: Vec<StreamOutage>,
     /// Last balance reading.
     pub last_balance: Option<BalanceReading>,
     /// The run was cut short by the stop signal.
@@ -722,7 +725,7 @@ async fn run_loop(
         json!({"event": "ramp done", "duty": duty, "target_rpm": plan.target_rpm}),
     )?;
     let mut tacho = Tachometer::new(got.rate_hz);
-    let mut gaps = GapTracker::new(got.rate_hz);
+    let mut outages = OutageTracker::new(got.rate_hz);
     let mut next_tick = 1.0;
     let run_s = end_t - t0;
     let hard_stop = end_t + 3.0;
@@ -766,8 +769,8 @@ async fn run_loop(
                             // Arrived while the sensor was being configured, before the capture.
                             continue;
                         }
-                        if let Some(g) = gaps.data(t, &c.samples, t0) {
-                            report_gap(rec, &mut summary, warnings, g)?;
+                        if let Some(g) = outages.data(t, &c.samples, t0) {
+                            report_outage(rec, &mut summary, warnings, g)?;
                         }
                         rec.imu(t, &c.bytes)?;
                         summary.chunks += 1;
@@ -781,20 +784,20 @@ async fn run_loop(
                         }
                         rec.other(t, "event", json!({"event": "stale", "detail": "no accelerometer data for 2 s"}))?;
                         warnings.push(format!("accelerometer stale at {t:.3} s (no data for 2 s)"));
-                        gaps.stale();
+                        outages.stale();
                     }
                     AccelEvent::LinkLost { at_s, detail } => {
                         let t = at_s - t0;
                         rec.other(t, "event", json!({"event": "link lost", "detail": detail}))?;
-                        gaps.lost(&detail);
+                        outages.lost(&detail);
                     }
                     AccelEvent::ReconnectFailed { at_s, attempt, detail } => {
                         rec.other(at_s - t0, "event", json!({"event": "reconnect failed", "attempt": attempt, "detail": detail, "next_backoff_s": backoff_s(attempt)}))?;
-                        gaps.attempts(attempt);
+                        outages.attempts(attempt);
                     }
                     AccelEvent::Reconnected { at_s, attempts, settings } => {
                         rec.other(at_s - t0, "event", json!({"event": "reconnected", "attempts": attempts, "rate_hz": settings.rate_hz, "bandwidth_hz": settings.bandwidth_hz}))?;
-                        gaps.attempts(attempts);
+                        outages.attempts(attempts);
                         if settings != got {
                             warnings.push(format!(
                                 "accelerometer reads back {} Hz / {} Hz bandwidth after the reconnect at {:.3} s, {} Hz / {} Hz before",
@@ -824,8 +827,8 @@ async fn run_loop(
             _ = clock.sleep_until_s(hard_stop) => break,
         }
     }
-    if let Some(g) = gaps.finish(run_s) {
-        report_gap(rec, &mut summary, warnings, g)?;
+    if let Some(g) = outages.finish(run_s) {
+        report_outage(rec, &mut summary, warnings, g)?;
     }
     let settled: Vec<f64> = summary
         .estimates
@@ -843,12 +846,12 @@ async fn run_loop(
     Ok(summary)
 }
 
-/// Record a closed gap: an event line, a warning, and the summary's list.
-fn report_gap(
+/// Record a closed outage: a `gap` event line, a warning, and the summary's list.
+fn report_outage(
     rec: &mut Recorder,
     summary: &mut RecordSummary,
     warnings: &mut Vec<String>,
-    g: Gap,
+    g: StreamOutage,
 ) -> Result<(), AcquisitionError> {
     rec.other(
         g.to_s,
@@ -933,7 +936,7 @@ mod tests {
     fn a_lost_link_is_one_gap_from_the_last_to_the_next_data() {
         // The run starts at rig time 100 s; the driver had counted 7 samples before it.
         let t0 = 100.0;
-        let mut g = GapTracker::new(200.0);
+        let mut g = OutageTracker::new(200.0);
         assert!(g.data(0.5, &chunk(100.5, 7, 4), t0).is_none());
         assert!(g.data(0.52, &chunk(100.52, 11, 4), t0).is_none());
         g.lost("link closed");
@@ -951,7 +954,7 @@ mod tests {
 
     #[test]
     fn stale_then_lost_keeps_one_gap_and_an_open_one_ends_with_the_run() {
-        let mut g = GapTracker::new(200.0);
+        let mut g = OutageTracker::new(200.0);
         assert!(g.data(1.0, &chunk(1.0, 0, 2), 0.0).is_none());
         g.stale();
         g.stale();
