@@ -20,7 +20,7 @@
 //! bracketing root-finder (Brent) on whichever tail is smaller.
 //!
 //! Accuracy: agrees with `scipy.stats.studentized_range` to better than 1e-6 in probability for
-//! k = 2…20 and df from 2 to ∞ (see `daemon/tests/stats_studentized_range.rs`).
+//! k = 2…20 and df from 2 to ∞ (see `tests/studentized_range.rs` of this crate).
 
 use std::sync::OnceLock;
 
