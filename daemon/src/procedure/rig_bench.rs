@@ -320,20 +320,6 @@ fn band_hz(rpm: f64) -> (f64, f64) {
     }
 }
 
-fn median(mut v: Vec<f64>) -> Option<f64> {
-    v.retain(|x| x.is_finite());
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        (v[n / 2 - 1] + v[n / 2]) / 2.0
-    })
-}
-
 impl Bench for RigBench {
     fn now_s(&self) -> f64 {
         self.epoch_unix_s + self.rig_now()
@@ -549,7 +535,7 @@ impl Bench for RigBench {
             ));
         }
         measured.excitation.live_amplitude_mm =
-            median(std::mem::take(&mut self.live_amplitudes_mm));
+            rig_stats::descriptive::median(&std::mem::take(&mut self.live_amplitudes_mm));
         Ok(CaptureResult {
             excitation: measured.excitation,
             files: measured.files,
@@ -689,8 +675,7 @@ mod tests {
         .unwrap();
         assert_eq!(cap.format, crate::capture::Format::RigCapture);
         let report =
-            crate::analysis::analyze(&cap.record, &crate::analysis::AnalysisOptions::default())
-                .unwrap();
+            rig_analysis::analyze(&cap.record, &rig_analysis::AnalysisOptions::default()).unwrap();
         assert_eq!(rec.excitation.amplitude_mm, Some(report.amplitude_mm));
         assert_eq!(rec.excitation.frequency_hz, Some(report.frequency_hz));
         assert_eq!(rec.excitation.speed_rpm, Some(report.speed_rpm));

@@ -13,7 +13,7 @@
 //!   or through each treatment's amplitude at its speed ([`AmplitudeSource::Treatment`], for
 //!   factorial designs that vary amplitude and frequency separately: the eccentric is set for
 //!   each treatment, [`SimBench::set_treatment`]);
-//! - accelerometer: the [`crate::synth::stream`] generator — 1 g on z plus the motion's
+//! - accelerometer: the [`rig_analysis::synth::stream`] generator — 1 g on z plus the motion's
 //!   acceleration, white noise, a random-walk bias, sampled at the true rate (198.6 Hz for the
 //!   200 Hz setting), clipped at ±16 g by the real `55 61` frame encoding, delivered in BLE
 //!   notifications of 1–4 frames with host stalls up to 240 ms;
@@ -35,9 +35,9 @@ use crate::devices::{
     MotorStopper, StopContext,
 };
 use crate::rng::SplitMix64;
-use crate::synth::stream::{Drive, StreamSpec, SynthStream};
 use async_trait::async_trait;
 use firmware_protocol::balance::{write_mt_sics, BalanceReply, Unit};
+use rig_analysis::synth::stream::{Drive, StreamSpec, SynthStream};
 use std::sync::{Arc, Mutex, MutexGuard};
 
 /// How the simulated hopper's vibration amplitude is set.
@@ -392,7 +392,7 @@ impl Motor for SimMotor {
     }
 }
 
-/// The simulated accelerometer: real `55 61` frames from the [`crate::synth::stream`]
+/// The simulated accelerometer: real `55 61` frames from the [`rig_analysis::synth::stream`]
 /// generator, one BLE notification per chunk.
 #[derive(Debug)]
 pub struct SimAccelerometer {

@@ -460,7 +460,7 @@ fn sanitised(spec: StreamSpec) -> StreamSpec {
 mod tests {
     use super::*;
     use crate::accel::ByteStreamRecorder;
-    use crate::analysis::{analyze, AnalysisOptions};
+    use crate::{analyze, AnalysisOptions};
 
     /// Stream `seconds` of a constant drive, advancing in spans of `span_s`, and collect every
     /// notification with its samples.

@@ -23,13 +23,13 @@
 // Index loops over the three axes read better than iterator chains in this numeric code.
 #![allow(clippy::needless_range_loop)]
 
-pub use crate::rng::SplitMix64;
+pub use rig_config::rng::SplitMix64;
 
 pub mod stream;
 pub use stream::{Drive, Notification, StreamSample, StreamSpec, SynthStream};
 
 use crate::accel::{AccelRecord, ByteStreamRecorder};
-use crate::analysis::Axes;
+use crate::Axes;
 use firmware_protocol::witmotion::StreamFrame;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::TAU;
