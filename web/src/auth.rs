@@ -1,13 +1,16 @@
-//! The guards: a body-size check before anything else, the token on writes (and on reads where
+//! The guards: the body read (up to its limit) before anything else, the token on writes (and on reads where
 //! the configuration says), and the [`Caller`] of each request, put in its extensions for the
 //! handlers that log and record who asked.
 
 use std::net::SocketAddr;
+use std::time::Duration;
 
+use axum::body::{Body, BodyDataStream};
 use axum::extract::{ConnectInfo, Request, State};
-use axum::http::{header, HeaderMap};
+use axum::http::{header, HeaderMap, HeaderValue};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
+use futures_util::StreamExt;
 
 use crate::backend::Caller;
 use crate::config::ReadAccess;
@@ -56,8 +59,18 @@ fn peer(req: &Request) -> Option<SocketAddr> {
         .map(|ConnectInfo(addr)| *addr)
 }
 
-/// Refuse a body whose declared length is over the limit before reading any of it. Bodies
-/// without a length (chunked) are cut at the limit by the extractors.
+/// Most bytes of an over-limit body read and thrown away before the 413, so that the client,
+/// still sending, reads the reply instead of a reset connection.
+const DRAIN_MAX_BYTES: u64 = 64 * 1024 * 1024;
+
+/// Longest time spent so, s.
+const DRAIN_MAX_S: u64 = 5;
+
+/// Bodies are read here, whole, up to the limit (every body this API takes is small), and
+/// handed on as bytes. Over the limit, declared or found while reading: 413. Unless the client
+/// asked `Expect: 100-continue` (then it sends nothing more), the rest of the body is read and
+/// dropped first, within [`DRAIN_MAX_BYTES`] and [`DRAIN_MAX_S`]; past those the connection is
+/// closed.
 pub(crate) async fn limit_body(
     State(state): State<AppState>,
     req: Request,
@@ -69,10 +82,59 @@ pub(crate) async fn limit_body(
         .get(header::CONTENT_LENGTH)
         .and_then(|v| v.to_str().ok())
         .and_then(|v| v.trim().parse::<u64>().ok());
+    let expects_continue = req
+        .headers()
+        .get(header::EXPECT)
+        .is_some_and(|v| v.as_bytes().eq_ignore_ascii_case(b"100-continue"));
+    let (parts, body) = req.into_parts();
+    let mut stream = body.into_data_stream();
     if declared.is_some_and(|n| n > limit as u64) {
-        return ApiError::payload_too_large(limit).into_response();
+        return too_large(limit, expects_continue, stream).await;
     }
-    next.run(req).await
+    let mut bytes: Vec<u8> = Vec::new();
+    while let Some(chunk) = stream.next().await {
+        match chunk {
+            Ok(chunk) if bytes.len() + chunk.len() > limit => {
+                return too_large(limit, expects_continue, stream).await;
+            }
+            Ok(chunk) => bytes.extend_from_slice(&chunk),
+            Err(e) => {
+                return ApiError::bad_request(format!("the body could not be read: {e}"))
+                    .into_response()
+            }
+        }
+    }
+    next.run(Request::from_parts(parts, Body::from(bytes)))
+        .await
+}
+
+async fn too_large(limit: usize, expects_continue: bool, mut rest: BodyDataStream) -> Response {
+    let mut drained = !expects_continue;
+    if drained {
+        let drain = async {
+            let mut total = 0u64;
+            while let Some(chunk) = rest.next().await {
+                match chunk {
+                    Ok(c) => total += c.len() as u64,
+                    Err(_) => return false,
+                }
+                if total > DRAIN_MAX_BYTES {
+                    return false;
+                }
+            }
+            true
+        };
+        drained = tokio::time::timeout(Duration::from_secs(DRAIN_MAX_S), drain)
+            .await
+            .unwrap_or(false);
+    }
+    let mut response = ApiError::payload_too_large(limit).into_response();
+    if !drained {
+        response
+            .headers_mut()
+            .insert(header::CONNECTION, HeaderValue::from_static("close"));
+    }
+    response
 }
 
 /// Writes: the token, always. The caller goes into the request's extensions.

@@ -57,7 +57,7 @@ pub struct ApiError {
     kind: ErrorKind,
     message: String,
     field: Option<String>,
-    running: Option<Running>,
+    running: Option<Box<Running>>,
 }
 
 impl ApiError {
@@ -99,7 +99,7 @@ impl ApiError {
     /// Something else is running: `running` says what (it goes into the reply).
     pub fn conflict(message: impl Into<String>, running: Option<Running>) -> Self {
         Self {
-            running,
+            running: running.map(Box::new),
             ..Self::new(ErrorKind::Conflict, message)
         }
     }
@@ -152,7 +152,7 @@ impl ApiError {
 
     /// On a conflict: what is running.
     pub fn running(&self) -> Option<&Running> {
-        self.running.as_ref()
+        self.running.as_deref()
     }
 
     /// The reply body.
@@ -160,7 +160,7 @@ impl ApiError {
         ErrorBody {
             error: self.message.clone(),
             field: self.field.clone(),
-            running: self.running.clone(),
+            running: self.running.as_deref().cloned(),
         }
     }
 }

@@ -150,14 +150,14 @@ fn check_key(key: &str, value: &Value) -> Result<(), ApiError> {
                     Value::String(_) => {
                         return Err(ApiError::invalid(
                             format!("treatments[{i}]"),
-                            "a treatment name is empty",
+                            format!("treatments[{i}] is empty"),
                         ))
                     }
                     other => {
                         return Err(ApiError::invalid(
                             format!("treatments[{i}]"),
                             format!(
-                                "a treatment name must be a string, got {}",
+                                "treatments[{i}] must be a treatment name (a string), got {}",
                                 type_name(other)
                             ),
                         ))
@@ -174,7 +174,7 @@ fn check_key(key: &str, value: &Value) -> Result<(), ApiError> {
                     return Err(ApiError::invalid(
                         format!("treatment[{i}]"),
                         format!(
-                            "a treatment definition must be an object, got {}",
+                            "treatment[{i}] must be a treatment definition (an object), got {}",
                             type_name(item)
                         ),
                     ));

@@ -75,9 +75,9 @@ impl Decimator {
         match &mut self.current {
             Some(w) if w.index == index => {
                 w.n += 1;
-                for k in 0..3 {
-                    w.min[k] = w.min[k].min(accel_m_s2[k]);
-                    w.max[k] = w.max[k].max(accel_m_s2[k]);
+                for (k, &a) in accel_m_s2.iter().enumerate() {
+                    w.min[k] = w.min[k].min(a);
+                    w.max[k] = w.max[k].max(a);
                 }
                 None
             }
@@ -209,7 +209,7 @@ mod tests {
             .map(|e| e.min_m_s2[0])
             .fold(f64::INFINITY, f64::min);
         assert!(top > 0.98 * 161.2 && top <= 161.2, "{top}");
-        assert!(bottom < -0.98 * 161.2 && bottom >= -161.2, "{bottom}");
+        assert!((-161.2..-0.98 * 161.2).contains(&bottom), "{bottom}");
         assert!(out
             .iter()
             .all(|e| e.min_m_s2[2] == 9.81 && e.max_m_s2[2] == 9.81));
