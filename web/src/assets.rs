@@ -52,6 +52,7 @@ pub(crate) static ASSETS: &[Asset] = &[
     own!("campaign.js", JS),
     own!("runs.js", JS),
     own!("run.js", JS),
+    own!("favicon.svg", "image/svg+xml"),
     vendor!("uPlot.iife.min.js", JS),
     vendor!("uPlot.min.css", "text/css; charset=utf-8"),
     vendor!("LICENSE", "text/plain; charset=utf-8"),

@@ -155,16 +155,81 @@ pub(crate) async fn require_token(
     next.run(req).await
 }
 
-/// Reads: the token where the configuration says (off loopback always, or `--read-token`).
+/// Reads: the token where the configuration says (off loopback always, or `--read-token`), and
+/// also for a request naming a host that is not this machine's loopback (`Host: evil.example`
+/// that resolves to 127.0.0.1 is a page elsewhere reading through DNS rebinding).
 pub(crate) async fn require_read(
     State(state): State<AppState>,
     req: Request,
     next: Next,
 ) -> Response {
-    if state.config.reads() == ReadAccess::Token
-        && presented(&state, req.headers()) != Presented::Valid
-    {
+    let open = state.config.reads() == ReadAccess::Open && loopback_host(req.headers());
+    if !open && presented(&state, req.headers()) != Presented::Valid {
         return ApiError::unauthorized().into_response();
     }
     next.run(req).await
+}
+
+/// Whether the `Host` header names the loopback: `localhost`, `127.x.y.z` or `[::1]`, with any
+/// port. A request without one (HTTP/1.0) counts as loopback: the socket is.
+pub(crate) fn loopback_host(headers: &HeaderMap) -> bool {
+    let Some(host) = headers.get(header::HOST) else {
+        return true;
+    };
+    let Ok(host) = host.to_str() else {
+        return false;
+    };
+    let name = match host.strip_prefix('[') {
+        Some(v6) => match v6.split_once(']') {
+            Some((addr, rest)) if rest.is_empty() || rest.starts_with(':') => addr,
+            _ => return false,
+        },
+        None => host.split(':').next().unwrap_or_default(),
+    };
+    if name.eq_ignore_ascii_case("localhost") {
+        return true;
+    }
+    name.parse::<std::net::IpAddr>()
+        .is_ok_and(|ip| ip.is_loopback())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn host(h: &str) -> bool {
+        let mut m = HeaderMap::new();
+        m.insert(
+            header::HOST,
+            HeaderValue::from_str(h).unwrap_or(HeaderValue::from_static("x")),
+        );
+        loopback_host(&m)
+    }
+
+    #[test]
+    fn only_loopback_names_are_loopback_hosts() {
+        for ok in [
+            "localhost",
+            "LOCALHOST:8080",
+            "127.0.0.1",
+            "127.0.0.1:8080",
+            "127.1.2.3:1",
+            "[::1]",
+            "[::1]:8080",
+        ] {
+            assert!(host(ok), "{ok}");
+        }
+        for bad in [
+            "evil.example",
+            "evil.example:8080",
+            "localhost.evil.example",
+            "10.0.0.2:8080",
+            "[::2]:80",
+            "[::1]x",
+            "0.0.0.0:8080",
+        ] {
+            assert!(!host(bad), "{bad}");
+        }
+        assert!(loopback_host(&HeaderMap::new()));
+    }
 }

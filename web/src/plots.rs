@@ -102,14 +102,16 @@ pub fn line_plot(plot: &LinePlot) -> Result<String, ApiError> {
         let mut chart = ChartBuilder::on(&root)
             .caption(&plot.title, ("sans-serif", 18))
             .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(64)
+            .x_label_area_size(48)
+            .y_label_area_size(72)
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(draw_error)?;
         chart
             .configure_mesh()
             .x_desc(plot.x_desc.as_str())
             .y_desc(plot.y_desc.as_str())
+            .label_style(("sans-serif", 14))
+            .axis_desc_style(("sans-serif", 15))
             .light_line_style(WHITE.mix(0.0))
             .draw()
             .map_err(draw_error)?;
@@ -328,6 +330,8 @@ pub fn strip_plot(strips: &[Strip]) -> Result<String, ApiError> {
             .disable_x_mesh()
             .x_labels(0)
             .y_desc("mass, g")
+            .label_style(("sans-serif", 14))
+            .axis_desc_style(("sans-serif", 15))
             .light_line_style(WHITE.mix(0.0))
             .draw()
             .map_err(draw_error)?;

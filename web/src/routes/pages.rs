@@ -57,7 +57,10 @@ fn render(page: Page<'_>) -> Response {
         };
         format!("<a href=\"{href}\" data-nav=\"{label}\"{current}>{label}</a>")
     };
-    let mut head = String::new();
+    let mut head = format!(
+        "<link rel=\"icon\" href=\"{}\" type=\"image/svg+xml\">\n",
+        url("favicon.svg")
+    );
     if page.uplot {
         head.push_str(&format!(
             "<link rel=\"stylesheet\" href=\"{}\">\n",

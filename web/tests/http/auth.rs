@@ -195,6 +195,27 @@ async fn reads_are_open_on_loopback_and_need_the_token_elsewhere() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn open_reads_need_a_loopback_host_name() {
+    // A page elsewhere whose name was made to resolve to 127.0.0.1 (DNS rebinding) sends its
+    // own name as Host: it reads nothing without the token.
+    let server = serve().await;
+    for host in ["localhost:8080", "127.0.0.1", "[::1]:8080"] {
+        let (status, _) = raw_request_to(server.addr, host, "GET", "/api/status").await;
+        assert_eq!(status, 200, "{host}");
+    }
+    for host in [
+        "evil.example",
+        "evil.example:8080",
+        "localhost.evil.example",
+    ] {
+        let (status, body) = raw_request_to(server.addr, host, "GET", "/api/status").await;
+        assert_eq!(status, 401, "{host}: {body}");
+        let (status, _) = raw_request_to(server.addr, host, "GET", "/").await;
+        assert_eq!(status, 200, "{host}: the page shell holds no data");
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn control_requests_are_logged_with_who_and_what_and_never_the_token() {
     let server = serve().await;
     let http = client();

@@ -77,10 +77,10 @@ async fn pages_are_html_that_names_only_embedded_assets() {
                 .and_then(|v| v.to_str().ok())
                 .unwrap_or_default()
                 .to_string();
-            let want = if url.ends_with(".js") {
-                "text/javascript"
-            } else {
-                "text/css"
+            let want = match url.rsplit('.').next() {
+                Some("js") => "text/javascript",
+                Some("svg") => "image/svg+xml",
+                _ => "text/css",
             };
             assert!(ct.starts_with(want), "{url}: {ct}");
         }

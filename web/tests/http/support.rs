@@ -581,12 +581,22 @@ impl SseParser {
 /// Send `request` (raw HTTP/1.1, the path exactly as written) and read one response: its
 /// status and body (bodies are small here; `Connection: close` is added).
 pub async fn raw_request(addr: SocketAddr, method: &str, path: &str) -> (u16, String) {
+    raw_request_to(addr, &addr.to_string(), method, path).await
+}
+
+/// [`raw_request`] with `host` as the `Host` header.
+pub async fn raw_request_to(
+    addr: SocketAddr,
+    host: &str,
+    method: &str,
+    path: &str,
+) -> (u16, String) {
     use tokio::io::{AsyncReadExt, AsyncWriteExt};
     let mut s = tokio::net::TcpStream::connect(addr)
         .await
         .unwrap_or_else(|e| panic!("connect: {e}"));
     let req = format!(
-        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nContent-Length: 0\r\nConnection: close\r\n\r\n"
+        "{method} {path} HTTP/1.1\r\nHost: {host}\r\nContent-Length: 0\r\nConnection: close\r\n\r\n"
     );
     s.write_all(req.as_bytes())
         .await
