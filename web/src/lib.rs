@@ -34,7 +34,8 @@
 //! # Endpoints
 //! Auth: *write* needs `Authorization: Bearer <token>`; *read* needs it where
 //! [`WebConfig::reads`] is [`ReadAccess::Token`] (any non-loopback listen address, or
-//! `read_token(true)`); *open* never does. `docs/api.md` has every body and curl examples.
+//! `read_token(true)`), and for a request whose `Host` is not a loopback name (DNS rebinding);
+//! *open* never does. `docs/api.md` has every body and curl examples.
 //!
 //! | method | path | auth | reply |
 //! | --- | --- | --- | --- |
