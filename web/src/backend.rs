@@ -122,7 +122,9 @@ pub trait Control: Send + Sync {
 }
 
 /// The live data: the SSE endpoint subscribes once per client. [`LiveHub`](crate::LiveHub) is
-/// a ready implementation the publisher sends into.
+/// a ready implementation the publisher sends into. A live response ends when its
+/// subscription does: for a graceful shutdown close the hub ([`LiveHub::close`](crate::LiveHub::close)),
+/// or axum's graceful shutdown waits for every open live client.
 pub trait LiveFeed: Send + Sync {
     /// A new subscription to every event published from now on.
     fn subscribe(&self) -> broadcast::Receiver<Arc<LiveEvent>>;

@@ -1,7 +1,9 @@
 //! [`LiveHub`]: where the publisher sends live events. A `tokio::sync::broadcast` channel: a send
 //! never waits for anyone, and a subscriber that falls a whole ring behind misses the oldest.
+//! [`LiveHub::close`] ends every subscription (and so every live response), for a graceful
+//! shutdown.
 
-use std::sync::Arc;
+use std::sync::{Arc, Mutex, PoisonError};
 
 use tokio::sync::broadcast;
 
@@ -12,7 +14,8 @@ use crate::backend::LiveFeed;
 /// [`LiveFeed`].
 #[derive(Debug, Clone)]
 pub struct LiveHub {
-    tx: broadcast::Sender<Arc<LiveEvent>>,
+    /// `None` once closed. The lock is held only to clone or send, never across an await.
+    tx: Arc<Mutex<Option<broadcast::Sender<Arc<LiveEvent>>>>>,
 }
 
 impl LiveHub {
@@ -21,18 +24,40 @@ impl LiveHub {
     /// buffer ([`WebConfig::sse_client_buffer`](crate::WebConfig::sse_client_buffer)).
     pub fn new(capacity: usize) -> Self {
         let (tx, _) = broadcast::channel(capacity.max(16));
-        Self { tx }
+        Self {
+            tx: Arc::new(Mutex::new(Some(tx))),
+        }
     }
 
-    /// Publish an event to every subscriber. Never blocks and never fails: with no
-    /// subscriber the event is dropped. Returns how many subscribers it went to.
+    fn sender(&self) -> Option<broadcast::Sender<Arc<LiveEvent>>> {
+        self.tx
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .clone()
+    }
+
+    /// Publish an event to every subscriber. Never waits for a subscriber and never fails:
+    /// with none (or after [`close`](Self::close)) the event is dropped. Returns how many
+    /// subscribers it went to.
     pub fn publish(&self, event: LiveEvent) -> usize {
-        self.tx.send(Arc::new(event)).unwrap_or(0)
+        self.sender()
+            .map(|tx| tx.send(Arc::new(event)).unwrap_or(0))
+            .unwrap_or(0)
     }
 
     /// Subscribers now (one per connected live client, plus any other).
     pub fn subscribers(&self) -> usize {
-        self.tx.receiver_count()
+        self.sender().map(|tx| tx.receiver_count()).unwrap_or(0)
+    }
+
+    /// End every subscription, for good, in every clone: each subscriber gets what is already
+    /// in its ring, then the end, so each live response finishes (axum's graceful shutdown
+    /// waits for open responses). Later subscriptions end at once; later publishes go nowhere.
+    pub fn close(&self) {
+        self.tx
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .take();
     }
 }
 
@@ -45,7 +70,11 @@ impl Default for LiveHub {
 
 impl LiveFeed for LiveHub {
     fn subscribe(&self) -> broadcast::Receiver<Arc<LiveEvent>> {
-        self.tx.subscribe()
+        match self.sender() {
+            Some(tx) => tx.subscribe(),
+            // A receiver whose sender is gone: it reports the end at once.
+            None => broadcast::channel(1).1,
+        }
     }
 }
 
@@ -84,5 +113,27 @@ mod tests {
         }
         let next = stalled.try_recv().map(|e| e.t_s()).ok();
         assert_eq!(next, Some((10_000 - 16) as f64));
+    }
+
+    #[test]
+    fn closing_ends_every_subscription_in_every_clone() {
+        let hub = LiveHub::new(16);
+        let publisher = hub.clone();
+        let mut rx = hub.subscribe();
+        publisher.publish(rate(1.0));
+        hub.close();
+        // What was sent is still delivered, then the end.
+        assert_eq!(rx.try_recv().map(|e| e.t_s()).ok(), Some(1.0));
+        assert_eq!(
+            rx.try_recv().err(),
+            Some(broadcast::error::TryRecvError::Closed)
+        );
+        assert_eq!(publisher.publish(rate(2.0)), 0);
+        let mut late = publisher.subscribe();
+        assert_eq!(
+            late.try_recv().err(),
+            Some(broadcast::error::TryRecvError::Closed)
+        );
+        assert_eq!(hub.subscribers(), 0);
     }
 }

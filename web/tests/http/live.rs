@@ -2,7 +2,8 @@
 //! own SSE event type with the inner JSON (with `t_s`) as data; a client that connects and never
 //! reads is dropped (its subscription released) and, when it finally reads, finds the events it
 //! got in order and a last `lagged` event, while every publish returned at once and a reading
-//! client beside it got every event; a client that goes away releases its subscription.
+//! client beside it got every event; a client that goes away releases its subscription; closing
+//! the hub ends every live response.
 
 use std::time::Duration;
 
@@ -308,4 +309,30 @@ async fn a_client_that_goes_away_releases_its_subscription() {
         tokio::time::sleep(Duration::from_millis(5)).await;
     }
     assert!(released);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn closing_the_hub_ends_every_live_response() {
+    // What a graceful shutdown needs: open live responses finish instead of holding it up.
+    let server = serve().await;
+    let hub = server.fake.hub.clone();
+    let mut a = Reader::open(&server).await;
+    let mut b = Reader::open(&server).await;
+    assert!(wait_subscribers(&hub, 2).await);
+    hub.publish(big(1.0, 4));
+    a.until(1).await;
+    b.until(1).await;
+    hub.close();
+    for reader in [&mut a, &mut b] {
+        let end = tokio::time::timeout(Duration::from_secs(10), async {
+            while let Some(chunk) = reader.stream.next().await {
+                if chunk.is_err() {
+                    return false;
+                }
+            }
+            true
+        })
+        .await;
+        assert_eq!(end.ok(), Some(true), "the response did not end cleanly");
+    }
 }

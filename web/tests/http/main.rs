@@ -6,7 +6,8 @@
 //! token), the errors (404 for ids that are not integers and traversal paths, 413 for a 10 MB
 //! body, 400 naming the field, 409 with what is running), the JSON shapes of the issue, the live
 //! stream (order, `t_s`, a stalled client dropped and told while the publisher never waits and
-//! the other client gets everything), the pages (embedded assets only) and the SVG plots.
+//! the other client gets everything; closing the hub ends every response), the pages (embedded
+//! assets only) and the SVG plots.
 
 mod api;
 mod auth;
