@@ -120,6 +120,7 @@ use axum::middleware::{from_fn_with_state, map_response};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::Router;
+use tower_http::catch_panic::CatchPanicLayer;
 use tower_http::cors::{AllowOrigin, CorsLayer};
 
 pub use api::{
@@ -201,7 +202,20 @@ pub fn router<B: Backend>(backend: Arc<B>, config: WebConfig) -> Router {
         app = app.layer(cors);
     }
     app.layer(from_fn_with_state(state.clone(), auth::limit_body))
+        .layer(CatchPanicLayer::custom(panic_response))
         .with_state(state)
+}
+
+/// A handler or the backend panicked: log it, answer 500 JSON, keep serving.
+fn panic_response(panic: Box<dyn std::any::Any + Send + 'static>) -> Response {
+    let what = panic
+        .downcast_ref::<String>()
+        .map(String::as_str)
+        .or_else(|| panic.downcast_ref::<&str>().copied())
+        .unwrap_or("(no message)");
+    tracing::error!(panic = what, "a request handler panicked");
+    ApiError::internal("internal error: the daemon failed on this request (it is logged)")
+        .into_response()
 }
 
 async fn security_headers(mut response: Response) -> Response {

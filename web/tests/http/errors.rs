@@ -2,7 +2,8 @@
 //! that are not integers and for traversal paths (sent raw, as a client that does not tidy them
 //! would), 413 for a 10 MB body (declared or chunked), 400 naming the field, the backend's
 //! 400/409/422 passed through with its field and what is running, 405 and unknown paths as
-//! JSON, 503 when the backend never confirms a STOP.
+//! JSON, 503 when the backend never confirms a STOP, 500 (and the server going on) when it
+//! panics.
 
 use rig_web::{ApiError, Running, STOP_TIMEOUT_S};
 
@@ -320,6 +321,25 @@ async fn unknown_paths_methods_and_actions_are_json_errors() {
         "{e}"
     );
     assert_eq!(server.fake.control_calls(), vec![]);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_panicking_backend_gets_a_500_and_the_server_goes_on() {
+    let server = serve().await;
+    let r = client()
+        .get(server.url(&format!("/api/runs/{PANICS}")))
+        .send()
+        .await
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(r.status(), 500);
+    assert!(json_of(r).await["error"].is_string());
+    let r = client()
+        .get(server.url("/api/runs/11"))
+        .send()
+        .await
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(r.status(), 200);
+    assert!(log_text().contains("fake backend: run 666 panics"));
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -25,6 +25,9 @@ pub const TOKEN: &str = "test-token-0123456789abcdef";
 pub const CAMPAIGN: i64 = 1;
 pub const RUN: i64 = 11;
 
+/// The run whose detail makes the fake panic.
+pub const PANICS: i64 = 666;
+
 /// A call the fake saw.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Call {
@@ -216,6 +219,9 @@ impl RunRead for Fake {
     }
     async fn run(&self, id: i64) -> Result<RunDetail, ApiError> {
         self.record(Call::Run(id));
+        if id == PANICS {
+            panic!("fake backend: run {PANICS} panics");
+        }
         let summary = self.run_of(id)?.clone();
         let mut metadata = serde_json::Map::new();
         metadata.insert("operator".into(), json!("A. Tech"));
