@@ -345,7 +345,7 @@ impl ProcedureSpec {
 impl CampaignSpec {
     /// Parse TOML text.
     pub fn from_toml(text: &str) -> Result<Self, CampaignError> {
-        toml::from_str(text).map_err(|e| CampaignError::Toml(e.message().to_string()))
+        toml::from_str(text).map_err(|e| CampaignError::Toml(crate::toml_error_line(&e, text)))
     }
 
     /// Serialise to TOML (what is stored with a campaign).

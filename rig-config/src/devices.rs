@@ -316,6 +316,72 @@ pub enum MeteringBackend {
     None,
 }
 
+impl MotorBackend {
+    /// The backend's word in the TOML (`sim`, `rpi-pwm`, `mcu`).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Sim => "sim",
+            Self::RpiPwm { .. } => "rpi-pwm",
+            Self::Mcu => "mcu",
+        }
+    }
+}
+
+impl AccelBackend {
+    /// The backend's word in the TOML (`sim`, `wt9011-serial`, `wt9011-ble`).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Sim => "sim",
+            Self::Wt9011Serial { .. } => "wt9011-serial",
+            Self::Wt9011Ble { .. } => "wt9011-ble",
+        }
+    }
+}
+
+impl BalanceBackend {
+    /// The backend's word in the TOML (`sim`, `mt-sics`, `and`, `hx711`, `mcu`).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Sim => "sim",
+            Self::MtSics { .. } => "mt-sics",
+            Self::And { .. } => "and",
+            Self::Hx711 { .. } => "hx711",
+            Self::Mcu { .. } => "mcu",
+        }
+    }
+}
+
+impl MeteringBackend {
+    /// The backend's word in the TOML (`sim`, `mcu`, `none`).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Sim => "sim",
+            Self::Mcu => "mcu",
+            Self::None => "none",
+        }
+    }
+}
+
+impl EnvironmentBackend {
+    /// The backend's word in the TOML (`vaisala`, `sht4x`).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Vaisala { .. } => "vaisala",
+            Self::Sht4x { .. } => "sht4x",
+        }
+    }
+}
+
+impl DevicesConfig {
+    /// Is every device of the run (motor, accelerometer, balance, metering drive) simulated?
+    pub fn all_simulated(&self) -> bool {
+        self.motor.backend == MotorBackend::Sim
+            && self.accelerometer.backend == AccelBackend::Sim
+            && self.balance.backend == BalanceBackend::Sim
+            && self.metering.backend == MeteringBackend::Sim
+    }
+}
+
 /// The rig microcontroller's link.
 #[derive(Debug, Clone, PartialEq)]
 pub struct McuConfig {

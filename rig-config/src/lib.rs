@@ -15,6 +15,95 @@ pub mod twin;
 
 pub use devices::DevicesConfig;
 
+/// One line for a TOML error in `text`: where (line and column), which key (its dotted path,
+/// from the table it is in) and what is wrong; a duplicate key names both places,
+/// ``line 3, column 1: duplicate key `devices.motor.ramp_s` (first set on line 2)``.
+pub fn toml_error_line(e: &toml::de::Error, text: &str) -> String {
+    let message = e.message().trim().replace('\n', " ");
+    let Some(span) = e.span() else {
+        return message;
+    };
+    let at = span.start.min(text.len());
+    let before = &text[..at];
+    let line = before.matches('\n').count() + 1;
+    let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+    let line_start = before.rfind('\n').map_or(0, |i| i + 1);
+    let whole_line = text[line_start..].split('\n').next().unwrap_or("").trim();
+    let header = |l: &str| -> Option<String> {
+        let l = l.trim();
+        let inner = l
+            .strip_prefix("[[")
+            .and_then(|r| r.split("]]").next())
+            .or_else(|| l.strip_prefix('[').and_then(|r| r.split(']').next()))?;
+        Some(inner.trim().to_string())
+    };
+    let key_of = |l: &str| -> Option<String> {
+        let (k, _) = l.split_once('=')?;
+        let k = k.trim().trim_matches('"');
+        (!k.is_empty() && !k.starts_with('#')).then(|| k.to_string())
+    };
+    // The table the line is in: the last header above it.
+    let table = before[..line_start]
+        .lines()
+        .rev()
+        .find_map(header)
+        .unwrap_or_default();
+    let dotted = |k: &str| {
+        if table.is_empty() {
+            k.to_string()
+        } else {
+            format!("{table}.{k}")
+        }
+    };
+    if message == "duplicate key" {
+        // A table header twice, or a key twice in one table: find the first one.
+        if let Some(h) = header(whole_line) {
+            let first = before[..line_start]
+                .lines()
+                .position(|l| header(l).as_deref() == Some(h.as_str()));
+            return match first {
+                Some(i) => format!(
+                    "line {line}, column {column}: duplicate table [{h}] (first on line {})",
+                    i + 1
+                ),
+                None => format!("line {line}, column {column}: duplicate table [{h}]"),
+            };
+        }
+        if let Some(k) = key_of(whole_line) {
+            let mut current = String::new();
+            let mut first = None;
+            for (i, l) in before[..line_start].lines().enumerate() {
+                if let Some(h) = header(l) {
+                    current = h;
+                } else if current == table && key_of(l).as_deref() == Some(k.as_str()) {
+                    first = Some(i + 1);
+                    break;
+                }
+            }
+            return match first {
+                Some(n) => format!(
+                    "line {line}, column {column}: duplicate key `{}` (first set on line {n})",
+                    dotted(&k)
+                ),
+                None => format!(
+                    "line {line}, column {column}: duplicate key `{}`",
+                    dotted(&k)
+                ),
+            };
+        }
+    }
+    match key_of(whole_line) {
+        Some(k) => format!(
+            "line {line}, column {column}: key `{}`: {message}",
+            dotted(&k)
+        ),
+        None if !table.is_empty() => {
+            format!("line {line}, column {column}: in [{table}]: {message}")
+        }
+        None => format!("line {line}, column {column}: {message}"),
+    }
+}
+
 /// An error reading the rig configuration: one line naming the file or device.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -64,7 +153,7 @@ impl RigConfig {
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
         let raw: RawRigConfig = toml::from_str(text).map_err(|e| ConfigError::Toml {
             path: origin.to_string(),
-            message: e.to_string().trim().replace('\n', " "),
+            message: toml_error_line(&e, text),
         })?;
         let devices = raw.devices.check().map_err(|source| ConfigError::Device {
             path: origin.to_string(),
@@ -81,6 +170,46 @@ impl RigConfig {
             source,
         })?;
         Self::from_toml_str(&text, &shown)
+    }
+}
+
+#[cfg(test)]
+mod toml_error_tests {
+    use super::*;
+
+    fn error(text: &str) -> String {
+        RigConfig::from_toml_str(text, "rig.toml")
+            .unwrap_err()
+            .to_string()
+    }
+
+    #[test]
+    fn a_duplicate_key_names_the_file_the_key_and_both_lines() {
+        let e = error("[devices.motor]\nramp_s = 1.0\nduty_max = 0.9\nramp_s = 2.0\n");
+        assert_eq!(
+            e,
+            "config rig.toml: line 4, column 1: duplicate key `devices.motor.ramp_s` (first set on line 2)"
+        );
+        let e = error("[devices.motor]\nramp_s = 1.0\n[devices.balance]\n[devices.motor]\n");
+        assert_eq!(
+            e,
+            "config rig.toml: line 4, column 10: duplicate table [devices.motor] (first on line 1)"
+        );
+    }
+
+    #[test]
+    fn a_wrong_value_names_the_key_and_its_table() {
+        let e = error("[devices.motor]\nramp_s = \"fast\"\n");
+        assert!(
+            e.starts_with("config rig.toml: line 2, column 10: key `devices.motor.ramp_s`: "),
+            "{e}"
+        );
+        assert!(!e.contains('\n'), "{e}");
+        let e = error("[devices.motor]\nramp = 1.0\n");
+        assert!(
+            e.contains("line 2") && e.contains("`devices.motor.ramp`"),
+            "{e}"
+        );
     }
 }
 

@@ -287,7 +287,7 @@ impl TwinConfig {
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, TwinLoadError> {
         let raw: RawFile = toml::from_str(text).map_err(|e| TwinLoadError::Toml {
             path: origin.to_string(),
-            message: e.to_string().trim().replace('\n', " "),
+            message: crate::toml_error_line(&e, text),
         })?;
         let t = raw.twin;
         let d = Self::STUDY;
