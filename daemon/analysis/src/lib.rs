@@ -1182,9 +1182,9 @@ fn assess_aliasing(
             "the sensor bandwidth {bw} Hz is less than 2.5 × the {frequency_hz:.1} Hz tone: its filter may attenuate the amplitude by a few % (not corrected)"
         )),
         Some(_) => {}
-        None => warnings.push(
-            "sensor bandwidth unknown: a low setting (20 Hz is common) attenuates a 58 Hz vibration heavily; record it in the capture header".to_string(),
-        ),
+        None => warnings.push(format!(
+            "sensor bandwidth unknown: a low setting (20 Hz is common) attenuates the {frequency_hz:.1} Hz vibration measured here heavily; record it in the capture header"
+        )),
     }
     if risk == Risk::High {
         warnings.push(format!("aliasing risk is high: {}", reasons.join("; ")));
