@@ -16,6 +16,7 @@
 //! - [`procedure`]: the replicate state machine, its driver, the bench port, a simulated bench.
 //! - [`rig`]: the simulated, replay and hardware rigs.
 //! - [`rng`]: the seedable PRNG of the daemon's simulations (the simulated rigs, emulators).
+//! - [`shutdown`]: the one shutdown path (SIGINT, SIGTERM) of every process that drives the rig.
 //! - [`store`]: SQLite storage of campaigns, runs and captures.
 #![forbid(unsafe_code)]
 
@@ -28,4 +29,5 @@ pub mod devices;
 pub mod procedure;
 pub mod rig;
 pub mod rng;
+pub mod shutdown;
 pub mod store;

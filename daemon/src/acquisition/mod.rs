@@ -263,6 +263,23 @@ pub enum AcquisitionError {
     /// A plan value is out of range.
     #[error("record plan: {0}")]
     Plan(String),
+    /// The motor's driver did not confirm the stop at the end of the run (after `run`, the
+    /// run's own failure, if it failed too). The guard fired its stopper, but nobody confirmed.
+    #[error("{}motor stop not confirmed: {stop}", run.as_ref().map(|r| format!("{r}; ")).unwrap_or_default())]
+    StopUnconfirmed {
+        /// The run's own failure.
+        run: Option<Box<AcquisitionError>>,
+        /// Why the stop failed.
+        stop: DeviceError,
+    },
+}
+
+impl AcquisitionError {
+    /// Did the motor's driver confirm the stop at the end of the run? (Every error but
+    /// [`AcquisitionError::StopUnconfirmed`]: [`record`] stops the motor however it ends.)
+    pub fn motor_stop_confirmed(&self) -> bool {
+        !matches!(self, Self::StopUnconfirmed { .. })
+    }
 }
 
 /// The capture being written: [`CaptureWriter`] on a buffered file, errors naming the file.
@@ -542,13 +559,22 @@ pub async fn record(
             plan.target_rpm
         )));
     }
+    rig.motor
+        .settings()
+        .check_rpm(plan.target_rpm)
+        .map_err(|e| AcquisitionError::Plan(format!("rpm: {e}")))?;
     let _guard = MotorGuard::new(rig.motor.stopper());
     let result = run(rig, plan, out, clock, &mut stop).await;
     let stopped = rig.motor.stop().await;
     let _ = rig.metering.set_speed_rpm(0.0).await;
-    let summary = result?;
-    stopped?;
-    Ok(summary)
+    match (result, stopped) {
+        (Ok(summary), Ok(())) => Ok(summary),
+        (Err(run), Ok(())) => Err(run),
+        (result, Err(stop)) => Err(AcquisitionError::StopUnconfirmed {
+            run: result.err().map(Box::new),
+            stop,
+        }),
+    }
 }
 
 async fn run(
@@ -714,7 +740,21 @@ async fn run_loop(
         // seconds.
         let from = rig.motor.duty().await?;
         ramp_end = rig.motor.ramp(from, plan.target_rpm).duration_s();
-        rig.motor.set_target_rpm(plan.target_rpm, &clock).await?;
+        // The ramp gives way to the stop signal at once (the motor is stopped after the run).
+        let stopped = tokio::select! {
+            biased;
+            _ = stop.wait_for(|s| *s) => true,
+            ramped = rig.motor.set_target_rpm(plan.target_rpm, &clock) => match ramped {
+                Ok(()) => false,
+                // The process is shutting down (its motors halted): the run ends here.
+                Err(_) if crate::devices::guard::halted() => true,
+                Err(e) => return Err(e.into()),
+            }
+        };
+        if stopped {
+            summary.interrupted = true;
+            return Ok(summary);
+        }
         duty = rig.motor.duty().await?;
     }
     rec.other(
@@ -727,7 +767,7 @@ async fn run_loop(
     let mut next_tick = 1.0;
     let run_s = end_t - t0;
     let hard_stop = end_t + 3.0;
-    loop {
+    'run: loop {
         tokio::select! {
             biased;
             changed = stop.changed() => {
@@ -743,7 +783,15 @@ async fn run_loop(
                         // Rounded as the capture keeps it, so that a replay sees the same times.
                         let t = round_us(c.t_host_s - t0);
                         while t >= next_tick && next_tick < run_s {
-                            let (est, no_tone) = tick(rig, plan, next_tick, ramp_end, &tacho, &mut duty).await?;
+                            let (est, no_tone) = match tick(rig, plan, next_tick, ramp_end, &tacho, &mut duty).await {
+                                Ok(x) => x,
+                                // Shutting down (the motors halted, a trim refused): as the stop.
+                                Err(_) if crate::devices::guard::halted() => {
+                                    summary.interrupted = true;
+                                    break 'run;
+                                }
+                                Err(e) => return Err(e),
+                            };
                             let mut line = json!({
                                 "target_rpm": plan.target_rpm,
                                 "measured_rpm": est.speed_rpm,

@@ -5,12 +5,18 @@
 //! Crash safety comes from the store: every transition is committed before its commands run, and
 //! [`Store::claim`] marks a run left `running` by a dead process `interrupted` (its data kept),
 //! so the next [`run_campaign`] repeats that replicate.
+//!
+//! A shutdown signal ([`crate::shutdown`], seen through [`Control::shutdown_signal`]) ends the
+//! campaign as [`CampaignOutcome::Interrupted`]: the drives are stopped (and the stop confirmed
+//! by the motor's driver), the run it cut short is stored `interrupted` with reason
+//! `signal: SIGINT` (or `SIGTERM`) and repeated on resume, and the campaign is `paused`.
 
 pub mod report;
 
 use crate::procedure::bench::{Bench, Operator};
 use crate::procedure::driver::{run_replicate, DriverError, ReplicateOutcome, ReplicateProgress};
 use crate::procedure::machine::Replicate;
+use crate::shutdown::{Shutdown, Signal};
 use crate::store::{
     config_version, CampaignStatus, ControlRequest, PlannedRow, RunStart, Store, StoreError,
 };
@@ -48,12 +54,94 @@ pub enum CampaignOutcome {
     Paused(String),
     /// Aborted.
     Aborted(String),
+    /// Stopped by a shutdown signal; the campaign is paused (see the module docs).
+    Interrupted(Interruption),
+}
+
+/// How a shutdown signal ended a campaign's runner.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Interruption {
+    /// The signal.
+    pub signal: Signal,
+    /// The run it cut short (stored `interrupted`, repeated on resume); `None` when it came
+    /// between runs.
+    pub run_id: Option<i64>,
+    /// The stop of the drives after the signal, as the drivers confirmed it (`Err`: what
+    /// failed; the motor's guard and the rig MCU's watchdog are still there, but nobody
+    /// confirmed the stop).
+    pub motor_stop: Result<(), String>,
+}
+
+impl CampaignOutcome {
+    /// The status the campaign is left in.
+    pub fn status(&self) -> CampaignStatus {
+        match self {
+            Self::Completed => CampaignStatus::Completed,
+            Self::Paused(_) | Self::Interrupted(_) => CampaignStatus::Paused,
+            Self::Aborted(_) => CampaignStatus::Aborted,
+        }
+    }
 }
 
 /// Where control requests come from besides the database (stdin, the web, tests).
 pub trait Control {
     /// A pending request, if any.
     fn poll(&mut self) -> Option<ControlRequest>;
+    /// The shutdown signal the process got, if any: the runner stops the current run at once
+    /// and stores it `interrupted` (see the module docs). None by default.
+    fn shutdown_signal(&mut self) -> Option<Signal> {
+        None
+    }
+}
+
+/// Another control source, with the process's shutdown signal.
+#[derive(Debug)]
+pub struct WithShutdown<C> {
+    /// Where the requests come from.
+    pub inner: C,
+    /// The process's shutdown.
+    pub shutdown: Shutdown,
+}
+
+impl<C: Control> Control for WithShutdown<C> {
+    fn poll(&mut self) -> Option<ControlRequest> {
+        self.inner.poll()
+    }
+    fn shutdown_signal(&mut self) -> Option<Signal> {
+        self.shutdown
+            .requested()
+            .or_else(|| self.inner.shutdown_signal())
+    }
+}
+
+impl<C: Control + ?Sized> Control for &mut C {
+    fn poll(&mut self) -> Option<ControlRequest> {
+        (**self).poll()
+    }
+    fn shutdown_signal(&mut self) -> Option<Signal> {
+        (**self).shutdown_signal()
+    }
+}
+
+impl<C: Control + ?Sized> Control for Box<C> {
+    fn poll(&mut self) -> Option<ControlRequest> {
+        (**self).poll()
+    }
+    fn shutdown_signal(&mut self) -> Option<Signal> {
+        (**self).shutdown_signal()
+    }
+}
+
+/// Stop the drives, motor first, and say whether the drivers confirmed it.
+fn confirm_stop(bench: &mut dyn Bench) -> Result<(), String> {
+    let motor = bench.set_vibration_rpm(0.0);
+    let wheel = bench.set_metering_rpm(0.0);
+    match (motor, wheel) {
+        (Ok(()), Ok(())) => Ok(()),
+        (Err(m), Ok(())) => Err(format!("motor: {m}")),
+        (Ok(()), Err(w)) => Err(format!("metering wheel: {w}")),
+        (Err(m), Err(w)) => Err(format!("motor: {m}; metering wheel: {w}")),
+    }
 }
 
 /// No control source.
@@ -137,6 +225,10 @@ pub fn run_campaign(
     let campaign = CampaignSpec::from_toml(&row.spec_toml)?.validate()?;
     let treatments = store.treatments(id)?;
     store.claim(id)?;
+    if let Some(t) = store.latest_bench_time(id)? {
+        // A resumed campaign's times go on from where they stopped, never back.
+        parts.bench.not_before(t);
+    }
     let cfg_version = config_version(&row.spec_toml);
     let rig = parts.bench.describe();
     let max_attempts = campaign.procedure.max_attempts;
@@ -144,6 +236,13 @@ pub fn run_campaign(
     parts.progress.start(p0.planned, p0.done);
 
     let outcome = loop {
+        if let Some(signal) = parts.control.shutdown_signal() {
+            break CampaignOutcome::Interrupted(Interruption {
+                signal,
+                run_id: None,
+                motor_stop: confirm_stop(parts.bench),
+            });
+        }
         // Requests that arrived between runs.
         let mut pause_after = false;
         let mut between: Option<ControlRequest> = parts.control.poll();
@@ -164,7 +263,8 @@ pub fn run_campaign(
         let Some(treatment) = treatments.iter().find(|t| t.name == planned.treatment) else {
             break CampaignOutcome::Aborted(format!(
                 "planned run {} names treatment {:?}, which the campaign lacks",
-                planned.position, planned.treatment
+                planned.position + 1,
+                planned.treatment
             ));
         };
         let run_id = store.begin_run(&RunStart {
@@ -189,6 +289,9 @@ pub fn run_campaign(
             let control = &mut *parts.control;
             let progress = &mut *parts.progress;
             let mut interrupt = || {
+                if let Some(signal) = control.shutdown_signal() {
+                    return Some(signal.reason());
+                }
                 let req = match control.poll() {
                     Some(r) => Some(r),
                     None => match control_db.take_request(id) {
@@ -249,6 +352,21 @@ pub fn run_campaign(
                 };
                 parts.progress.run_finished(valid, &line);
             }
+            ReplicateOutcome::Aborted { .. } if parts.control.shutdown_signal().is_some() => {
+                let signal = parts.control.shutdown_signal().unwrap_or(Signal::Interrupt);
+                // The drives first (the shutdown already fired the motor's guard), then the record.
+                let motor_stop = confirm_stop(parts.bench);
+                store.interrupt_run(run_id, &signal.reason(), parts.bench.now_s())?;
+                parts.progress.run_finished(
+                    false,
+                    &format!("{label}: interrupted ({}; to be repeated)", signal.reason()),
+                );
+                break CampaignOutcome::Interrupted(Interruption {
+                    signal,
+                    run_id: Some(run_id),
+                    motor_stop,
+                });
+            }
             ReplicateOutcome::Aborted { reason, fault } => {
                 store.abort_run(run_id, &reason, fault, parts.bench.now_s())?;
                 parts
@@ -277,12 +395,18 @@ pub fn run_campaign(
             break CampaignOutcome::Paused("paused after the current run".into());
         }
     };
-    let (status, note) = match &outcome {
-        CampaignOutcome::Completed => (CampaignStatus::Completed, None),
-        CampaignOutcome::Paused(n) => (CampaignStatus::Paused, Some(n.as_str())),
-        CampaignOutcome::Aborted(n) => (CampaignStatus::Aborted, Some(n.as_str())),
+    let note = match &outcome {
+        CampaignOutcome::Completed => None,
+        CampaignOutcome::Paused(n) | CampaignOutcome::Aborted(n) => Some(n.clone()),
+        CampaignOutcome::Interrupted(i) => Some(match i.run_id {
+            Some(run) => format!(
+                "interrupted by {}; run {run} will be repeated",
+                i.signal.name()
+            ),
+            None => format!("interrupted by {} between runs", i.signal.name()),
+        }),
     };
-    store.set_status(id, status, note)?;
+    store.set_status(id, outcome.status(), note.as_deref())?;
     parts.progress.finish(&outcome);
     Ok(outcome)
 }

@@ -1,7 +1,9 @@
-//! The end-of-campaign report: what ran, the statistics of the valid masses (a table like the
-//! study's Table 14, the ANOVA, the Tukey groups) and where the data are.
+//! The end-of-campaign report: what ran, the treatments without a valid run (and why), the
+//! statistics of the valid masses (a verdict line, then a table like the study's Table 14, the
+//! ANOVA, the Tukey groups) and where the data are, with commands to paste.
 
-use crate::store::{Store, StoreError};
+use crate::store::{Attempt, Store, StoreError, TreatmentTally};
+use rig_stats::StatsReport;
 use serde::Serialize;
 use std::fmt::Write as _;
 
@@ -55,40 +57,199 @@ pub fn header(store: &Store, id: i64) -> Result<String, StoreError> {
     );
     let _ = writeln!(
         s,
-        "  {} of {} planned runs valid; {} runs in all ({} flagged, {} aborted, {} interrupted)",
-        p.done, p.planned, p.attempts, p.flagged, p.aborted, p.interrupted
+        "  {} of {} planned runs valid; {} in all ({} flagged, {} aborted, {} interrupted)",
+        p.done,
+        p.planned,
+        count(p.attempts as usize, "run"),
+        p.flagged,
+        p.aborted,
+        p.interrupted
     );
     let _ = writeln!(
         s,
-        "  rig {}; run order {} (seed {}); {} replicates per treatment",
-        c.rig, c.run_order, c.seed, c.replicates
+        "  rig {}; run order {} (seed {}); {} per treatment",
+        c.rig,
+        c.run_order,
+        c.seed,
+        count(c.replicates as usize, "replicate")
     );
+    if c.status == crate::store::CampaignStatus::Completed {
+        for line in lacking_valid_runs(store, id)? {
+            let _ = writeln!(s, "  NO VALID RUN: {line}");
+        }
+    }
     Ok(s)
 }
 
-/// The data-location footer, as text.
+/// `n` and the word, in the plural unless `n` is 1: `1 replicate`, `20 replicates`.
+pub fn count(n: usize, word: &str) -> String {
+    if n == 1 {
+        format!("1 {word}")
+    } else {
+        format!("{n} {word}s")
+    }
+}
+
+/// The treatments of campaign `id` without a single valid run, each as one line saying why:
+/// `fast-small: 0 of 2 replicates valid, all 6 attempts flagged: amplitude 1.2 mm vs 0.2 ± 0.03 mm`.
+pub fn lacking_valid_runs(store: &Store, id: i64) -> Result<Vec<String>, StoreError> {
+    Ok(store
+        .treatment_tallies(id)?
+        .iter()
+        .filter(|t| t.valid == 0 && t.planned > 0)
+        .map(why_no_valid_run)
+        .collect())
+}
+
+/// One treatment's account as a line (see [`lacking_valid_runs`]).
+pub fn why_no_valid_run(t: &TreatmentTally) -> String {
+    let head = format!(
+        "{}: {} of {} valid",
+        t.treatment,
+        t.valid,
+        count(t.planned as usize, "replicate")
+    );
+    if t.attempts.is_empty() {
+        return format!("{head}, never run");
+    }
+    // Each kind of outcome with its most frequent reason.
+    let mut kinds: Vec<(&str, Vec<&str>)> = Vec::new();
+    for a in &t.attempts {
+        let (kind, reason) = match a {
+            Attempt::Flagged(r) => ("flagged", r.as_str()),
+            Attempt::Aborted(r) => ("aborted", r.as_str()),
+            Attempt::Interrupted(r) => ("interrupted", r.as_str()),
+            Attempt::Running => ("running", ""),
+            Attempt::Valid => ("valid", ""),
+        };
+        match kinds.iter_mut().find(|(k, _)| *k == kind) {
+            Some((_, reasons)) => reasons.push(reason),
+            None => kinds.push((kind, vec![reason])),
+        }
+    }
+    let commonest = |reasons: &[&str]| -> String {
+        let mut best: Option<(&str, usize)> = None;
+        for r in reasons.iter().filter(|r| !r.is_empty()) {
+            let n = reasons.iter().filter(|x| *x == r).count();
+            if best.is_none_or(|(_, m)| n > m) {
+                best = Some((r, n));
+            }
+        }
+        best.map(|(r, _)| format!(": {r}")).unwrap_or_default()
+    };
+    let n = t.attempts.len();
+    if let [(kind, reasons)] = kinds.as_slice() {
+        let all = if n == 1 { "its 1 attempt" } else { "all" };
+        let attempts = if n == 1 {
+            String::new()
+        } else {
+            format!(" {n} attempts")
+        };
+        return format!("{head}, {all}{attempts} {kind}{}", commonest(reasons));
+    }
+    let parts: Vec<String> = kinds
+        .iter()
+        .map(|(kind, reasons)| format!("{} {kind}{}", reasons.len(), commonest(reasons)))
+        .collect();
+    format!("{head}, {}: {}", count(n, "attempt"), parts.join("; "))
+}
+
+/// The data-location footer, as text: where the data are and commands to paste.
 pub fn footer(store: &Store, id: i64) -> String {
     let loc = data_location(store, id);
     let db = shell_quote(&loc.database);
-    format!(
+    let mut s = format!(
         "Data: database {} (campaign {id}); raw captures in {}\n  \
          rigd runs --db {db} --campaign {id}\n  \
-         rigd export {id} --csv --db {db}\n  \
-         rigd export {id} --csv --series balance --db {db}   (or rate-curve)\n  \
-         rigd analyze <raw captures>/run-<run>-accel.jsonl   (a run's stored excitation)\n  \
+         rigd export --campaign {id} --csv --valid --db {db} -o campaign-{id}.csv   (the valid runs: for statistics)\n  \
+         rigd export --campaign {id} --csv --db {db}   (every attempt, flagged, aborted and interrupted ones too)\n  \
+         rigd export --campaign {id} --csv --series balance --db {db}   (or rate-curve)\n  \
          rigd stats --campaign {id} --db {db}\n",
         loc.database, loc.captures
-    )
+    );
+    if let Some(run) = store
+        .runs(Some(id))
+        .ok()
+        .and_then(|runs| runs.into_iter().rev().find(|r| r.status == "completed"))
+    {
+        let _ = writeln!(
+            s,
+            "  rigd analyze --run {} --db {db}   (a run's stored excitation, e.g. run {})",
+            run.id, run.id
+        );
+    }
+    s
 }
 
-fn shell_quote(s: &str) -> String {
-    if s.chars()
-        .all(|c| c.is_ascii_alphanumeric() || "/._-+:@".contains(c))
+/// `s` as one shell word: as it is when it has only safe characters, else single-quoted.
+pub fn shell_quote(s: &str) -> String {
+    if !s.is_empty()
+        && s.chars()
+            .all(|c| c.is_ascii_alphanumeric() || "/._-+:@".contains(c))
     {
         s.to_string()
     } else {
         format!("'{}'", s.replace('\'', "'\\''"))
     }
+}
+
+/// What to conclude, in one line: do the treatments differ, are the variances equal (Levene),
+/// and which post-hoc table to read (Tukey when they are, Games–Howell when not).
+/// `Treatments differ (ANOVA p < 0.001); variances equal (Levene p = 0.920): read Tukey`.
+pub fn verdict(report: &StatsReport) -> String {
+    use rig_stats::report::{p_clause, ALPHA};
+    let differ = |p: f64| {
+        if p < ALPHA {
+            "Treatments differ"
+        } else {
+            "Treatments do not differ"
+        }
+    };
+    match report
+        .levene
+        .as_ref()
+        .map(|l| l.p)
+        .filter(|p| p.is_finite())
+    {
+        Some(lp) if lp < ALPHA => {
+            let test = match report.welch.as_ref() {
+                Some(w) => format!("{} (Welch's ANOVA {})", differ(w.p), p_clause(w.p)),
+                None => "Welch's ANOVA not available".to_string(),
+            };
+            format!(
+                "{test}; variances differ (Levene {}): read Games–Howell",
+                p_clause(lp)
+            )
+        }
+        levene => {
+            let test = match report.anova.as_ref() {
+                Some(a) => format!("{} (ANOVA {})", differ(a.p), p_clause(a.p)),
+                None => "ANOVA not available".to_string(),
+            };
+            match levene {
+                Some(lp) => format!(
+                    "{test}; variances equal (Levene {}): read Tukey",
+                    p_clause(lp)
+                ),
+                None => format!("{test}; variances not testable (Levene undefined): read Tukey"),
+            }
+        }
+    }
+}
+
+/// The verdict line, a blank line, then the report's tables under `title`.
+pub fn report_text(report: &StatsReport, title: &str) -> String {
+    format!("{}\n\n{}", verdict(report), report.to_text(title))
+}
+
+/// The report as a JSON object, with the verdict line under `verdict`.
+pub fn report_json(report: &StatsReport) -> serde_json::Value {
+    let mut value = serde_json::to_value(report)
+        .unwrap_or_else(|e| serde_json::json!({ "error": e.to_string() }));
+    if let serde_json::Value::Object(m) = &mut value {
+        m.insert("verdict".into(), serde_json::Value::from(verdict(report)));
+    }
+    value
 }
 
 /// The statistics of the valid masses as text ([`rig_stats::StatsReport::to_text`]: per-treatment
@@ -100,8 +261,36 @@ pub fn statistics_text(pairs: &[(String, f64)], id: i64) -> String {
     }
     let title = format!("Discharged mass in campaign {id}'s valid runs, g");
     match rig_stats::analyze_pairs(pairs) {
-        Ok(report) => report.to_text(&title),
-        Err(e) => format!("Statistics not available: campaign {id}: {e}\n"),
+        Ok(report) => report_text(&report, &title),
+        Err(e) => {
+            // No comparison, but what is valid is still summarised.
+            let mut s = format!("No comparison of treatments: campaign {id}: {e}\n");
+            for g in rig_stats::groups_from_pairs(pairs) {
+                match rig_stats::descriptive::summarize(&g) {
+                    Ok(d) => {
+                        let _ = writeln!(
+                            s,
+                            "  {}: n {}, mean {:.3} g, SD {:.3} g, 95 % CI {:.3}–{:.3} g",
+                            d.name, d.n, d.mean, d.sd, d.ci95[0], d.ci95[1]
+                        );
+                    }
+                    Err(_) => {
+                        let _ = writeln!(
+                            s,
+                            "  {}: {}: {}",
+                            g.name,
+                            count(g.values.len(), "valid run"),
+                            g.values
+                                .iter()
+                                .map(|m| format!("{m:.3} g"))
+                                .collect::<Vec<_>>()
+                                .join(", ")
+                        );
+                    }
+                }
+            }
+            s
+        }
     }
 }
 
@@ -109,8 +298,7 @@ pub fn statistics_text(pairs: &[(String, f64)], id: i64) -> String {
 /// `{"error": ...}` when they cannot be computed.
 pub fn statistics_json(pairs: &[(String, f64)]) -> serde_json::Value {
     match rig_stats::analyze_pairs(pairs) {
-        Ok(report) => serde_json::to_value(&report)
-            .unwrap_or_else(|e| serde_json::json!({ "error": e.to_string() })),
+        Ok(report) => report_json(&report),
         Err(e) => serde_json::json!({ "error": e.to_string() }),
     }
 }

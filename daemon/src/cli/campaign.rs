@@ -9,13 +9,16 @@
 use super::{CliError, DbArgs};
 use crate::campaign::report;
 use crate::campaign::{
-    run_campaign, CampaignOutcome, CampaignProgress, Control, NoControl, RunnerParts,
+    run_campaign, CampaignOutcome, CampaignProgress, Control, Interruption, NoControl, RunnerParts,
+    WithShutdown,
 };
 use crate::clock::ClockMode;
 use crate::procedure::bench::{AutoOperator, Bench, Operator, OperatorAnswer};
 use crate::procedure::driver::ReplicateProgress;
 use crate::procedure::rig_bench::RigBench;
+use crate::rig::sim::SimRigConfig;
 use crate::rig::RigChoice;
+use crate::shutdown::Shutdown;
 use crate::store::{ControlRequest, PlannedRow, Store};
 use rig_config::campaign::{CampaignSpec, LoadDetection, ProcedureSpec, RunOrder};
 use std::cell::RefCell;
@@ -82,10 +85,11 @@ pub struct ResumeArgs {
     #[command(flatten)]
     pub target: TargetArgs,
     /// Simulated rig: virtual clock speed, `max` or a factor (N × real time).
-    #[arg(long, default_value = "max", value_parser = ClockMode::parse)]
+    #[arg(long, default_value = "max", value_parser = ClockMode::parse, allow_hyphen_values = true)]
     pub speed: ClockMode,
-    /// Hardware rig: the rig configuration (TOML with a [devices] section).
-    #[arg(long, value_name = "FILE")]
+    /// The rig file (TOML: the bench's [devices]; on the simulated rig its [devices.motor]
+    /// and [twin]); needed to resume on --rig hardware.
+    #[arg(long, value_name = "RIG.toml")]
     pub rig_config: Option<PathBuf>,
     /// Simulated rig: have the operator confirm each load (as on the real bench).
     #[arg(long)]
@@ -106,15 +110,16 @@ pub struct RunArgs {
     /// clock).
     #[arg(long, default_value = "sim")]
     pub rig: String,
-    /// Hardware rig: the rig configuration (TOML with a [devices] section; see `rigd devices`).
-    #[arg(long, value_name = "FILE")]
+    /// The rig file (TOML: the bench's [devices], see `rigd devices`; needed by --rig
+    /// hardware; on the simulated rig its [devices.motor] and [twin] are read).
+    #[arg(long, value_name = "RIG.toml")]
     pub rig_config: Option<PathBuf>,
     /// Simulated rig: have the operator confirm each load (as on the real bench) instead of
     /// the simulation loading the hopper itself.
     #[arg(long)]
     pub confirm_load: bool,
     /// Simulated rig: virtual clock speed, `max` or a factor (N × real time).
-    #[arg(long, default_value = "max", value_parser = ClockMode::parse)]
+    #[arg(long, default_value = "max", value_parser = ClockMode::parse, allow_hyphen_values = true)]
     pub speed: ClockMode,
     /// Seed of the run-order randomisation and of the simulated rig (default: from the clock;
     /// printed and stored either way).
@@ -123,10 +128,14 @@ pub struct RunArgs {
     /// The database.
     #[command(flatten)]
     pub db: DbArgs,
-    /// Campaign TOML file (treatments, replicates, order, procedure, metadata).
-    #[arg(long, value_name = "FILE")]
+    /// The campaign design (TOML: treatments, replicates, order, procedure, metadata).
+    #[arg(long, value_name = "FILE.toml")]
+    pub campaign_file: Option<PathBuf>,
+    /// Deprecated spelling of --campaign-file.
+    #[arg(long, hide = true, value_name = "FILE.toml")]
     pub config: Option<PathBuf>,
-    /// Campaign name.
+    /// Campaign name (default: `study-replication` for the study's design, else the design
+    /// file's name, else `custom`).
     #[arg(long)]
     pub name: Option<String>,
     /// Treatment to run (repeat; built-in names: 58.33Hz/1.2mm, 29.17Hz/0.2mm, no-vibration).
@@ -190,8 +199,16 @@ pub fn run(args: Args) -> Result<(), CliError> {
     }
 }
 
-fn spec_from(args: &RunArgs) -> Result<CampaignSpec, CliError> {
-    let mut spec = match &args.config {
+fn spec_from(args: &RunArgs) -> Result<(CampaignSpec, Option<PathBuf>), CliError> {
+    let file = match (&args.campaign_file, &args.config) {
+        (Some(p), _) => Some(p.clone()),
+        (None, Some(p)) => {
+            super::deprecated("--config", "--campaign-file");
+            Some(p.clone())
+        }
+        (None, None) => None,
+    };
+    let mut spec = match &file {
         Some(path) => {
             let text = std::fs::read_to_string(path)
                 .map_err(|e| CliError::new(format!("{}: {e}", path.display())))?;
@@ -240,10 +257,25 @@ fn spec_from(args: &RunArgs) -> Result<CampaignSpec, CliError> {
     if args.notes.is_some() {
         m.notes = args.notes.clone();
     }
-    if spec.name.is_none() {
-        spec.name = Some("study-replication".into());
+    Ok((spec, file))
+}
+
+/// The name of a campaign not given one: `study-replication` for the study's own design (its
+/// three treatments × 20, randomised), else the design file's stem, else `custom`.
+fn default_name(campaign: &rig_config::campaign::Campaign, file: Option<&Path>) -> String {
+    let study = CampaignSpec::default().validate();
+    let is_study = study.is_ok_and(|s| {
+        campaign.treatments == s.treatments
+            && campaign.replicates == s.replicates
+            && campaign.order == s.order
+    });
+    if is_study {
+        return "study-replication".into();
     }
-    Ok(spec)
+    file.and_then(|f| f.file_stem())
+        .map(|s| s.to_string_lossy().into_owned())
+        .filter(|s| !s.is_empty())
+        .unwrap_or_else(|| "custom".into())
 }
 
 fn clock_seed() -> u64 {
@@ -284,25 +316,45 @@ fn check_rig(setup: &RigSetup<'_>) -> Result<(), CliError> {
     if let RigChoice::Replay(_) = setup.rig {
         return Err(CliError::new(NOT_REPLAY));
     }
-    let hardware = setup.rig == RigChoice::Hardware;
-    if hardware && setup.rig_config.is_none() {
+    if setup.rig == RigChoice::Hardware && setup.rig_config.is_none() {
         return Err(CliError::new(
-            "--rig hardware needs --rig-config FILE (the [devices] of the bench)",
+            "--rig hardware needs --rig-config RIG.toml (the [devices] of the bench)",
         ));
     }
-    if !hardware && setup.rig_config.is_some() {
-        return Err(CliError::new(format!(
-            "--rig-config is for --rig hardware, not --rig {}",
-            setup.rig.name()
-        )));
-    }
     Ok(())
+}
+
+/// The rig file's settings of the simulated rig: its `[devices.motor]` (speed table, duty
+/// limits, ramp) and metering speed, its `[twin]` checked (errors name the file and key).
+fn sim_rig_file(path: &Path, mut cfg: SimRigConfig) -> Result<SimRigConfig, CliError> {
+    let rig = super::load_rig_config(path)?;
+    rig_config::twin::TwinConfig::load(path).map_err(CliError::new)?;
+    let m = &rig.devices.motor;
+    cfg.speed_table = m.speed_table.clone();
+    cfg.duty_min = m.duty_min;
+    cfg.duty_max = m.duty_max;
+    cfg.ramp_s = m.ramp_s;
+    cfg.nominal_wheel_rpm = rig.devices.metering.rpm.max(1e-3);
+    Ok(cfg)
+}
+
+/// The description a hardware rig is stored under: `hardware (RIG.toml)`, the file's full path
+/// (so that two runners on one bench are recognised whatever path each was given).
+fn hardware_description(path: &Path) -> String {
+    let shown = std::fs::canonicalize(path).unwrap_or_else(|_| path.to_path_buf());
+    format!("hardware ({})", shown.display())
 }
 
 /// Build the hardware rig from a rig configuration, on the real clock, with its hopper load cell
 /// and lab environment sensor when configured.
 fn hardware_bench(path: &Path, seed: u64) -> Result<Box<dyn Bench>, CliError> {
-    let cfg = rig_config::RigConfig::load(path).map_err(CliError::new)?;
+    let cfg = super::load_rig_config(path)?;
+    if !super::declares_devices(path)? {
+        return Err(CliError::new(format!(
+            "{}: no [devices] section: --rig hardware has nothing real to drive (see `rigd devices --rig-config FILE`)",
+            path.display()
+        )));
+    }
     let mode = ClockMode::Real;
     let rt = mode
         .runtime()
@@ -315,7 +367,7 @@ fn hardware_bench(path: &Path, seed: u64) -> Result<Box<dyn Bench>, CliError> {
             seed,
         ))
         .map_err(|e| CliError::new(format!("{}: {e}", path.display())))?;
-    let mut bench = RigBench::new(rt, clock, rig, format!("hardware ({})", path.display()));
+    let mut bench = RigBench::new(rt, clock, rig, hardware_description(path));
     bench.set_operator_confirms_load(true);
     if let Some(cell) = lab.hopper_load_cell {
         bench.set_hopper_load_cell(cell);
@@ -326,27 +378,67 @@ fn hardware_bench(path: &Path, seed: u64) -> Result<Box<dyn Bench>, CliError> {
     Ok(Box::new(bench))
 }
 
+/// The simulated rig's configuration for a setup (`None` for the hardware rig).
+fn sim_config(setup: &RigSetup<'_>, seed: u64) -> Result<Option<SimRigConfig>, CliError> {
+    let Some(cfg) = setup.rig.sim_config(seed) else {
+        return Ok(None);
+    };
+    match setup.rig_config {
+        Some(path) => sim_rig_file(path, cfg).map(Some),
+        None => Ok(Some(cfg)),
+    }
+}
+
+/// The speed range of the setup's motor, to check the treatments against before anything runs.
+fn motor_settings(
+    setup: &RigSetup<'_>,
+    seed: u64,
+) -> Result<crate::devices::MotorSettings, CliError> {
+    if let Some(sim) = sim_config(setup, seed)? {
+        return Ok(crate::devices::MotorSettings::new(
+            sim.speed_table,
+            sim.duty_min,
+            sim.duty_max,
+            sim.ramp_s,
+        ));
+    }
+    match setup.rig_config {
+        Some(path) => Ok(crate::devices::MotorSettings::from_config(
+            &super::load_rig_config(path)?.devices.motor,
+        )),
+        None => Err(CliError::new(
+            "--rig hardware needs --rig-config RIG.toml (the [devices] of the bench)",
+        )),
+    }
+}
+
+/// Every treatment's speed within the motor's range, before anything moves.
+fn check_speeds(
+    treatments: &[rig_config::treatment::Treatment],
+    motor: &crate::devices::MotorSettings,
+) -> Result<(), CliError> {
+    for t in treatments {
+        motor
+            .check_rpm(t.speed_rpm)
+            .map_err(|e| CliError::new(format!("treatment {}: {e}", t.name)))?;
+    }
+    Ok(())
+}
+
 /// Build the bench for a rig.
 fn make_bench(setup: &RigSetup<'_>, seed: u64) -> Result<Box<dyn Bench>, CliError> {
     check_rig(setup)?;
-    match &setup.rig {
-        RigChoice::Sim(_) => {
-            let cfg = setup.rig.sim_config(seed).unwrap_or_default();
-            let mut bench = RigBench::sim_with(cfg, setup.speed)
-                .map_err(|e| CliError::new(format!("starting the simulated rig: {e}")))?;
-            bench.set_operator_confirms_load(setup.confirm_load);
-            Ok(Box::new(bench))
-        }
-        RigChoice::Hardware => match setup.rig_config {
-            Some(path) => hardware_bench(path, seed),
-            None => Err(CliError::new(
-                "--rig hardware needs --rig-config FILE (the [devices] of the bench)",
-            )),
-        },
-        other => Err(CliError::new(format!(
-            "--rig {}: not a campaign rig",
-            other.name()
-        ))),
+    if let Some(cfg) = sim_config(setup, seed)? {
+        let mut bench = RigBench::sim_with(cfg, setup.speed)
+            .map_err(|e| CliError::new(format!("starting the simulated rig: {e}")))?;
+        bench.set_operator_confirms_load(setup.confirm_load);
+        return Ok(Box::new(bench));
+    }
+    match setup.rig_config {
+        Some(path) => hardware_bench(path, seed),
+        None => Err(CliError::new(
+            "--rig hardware needs --rig-config RIG.toml (the [devices] of the bench)",
+        )),
     }
 }
 
@@ -370,13 +462,21 @@ fn start(args: RunArgs) -> Result<(), CliError> {
     };
     check_rig(&choice)?;
     // Everything is validated before the database is touched.
-    let mut spec = spec_from(&args)?;
-    let campaign = spec.validate().map_err(CliError::new)?;
+    let (mut spec, file) = spec_from(&args)?;
+    let mut campaign = spec.validate().map_err(CliError::new)?;
+    if spec.name.is_none() {
+        let name = default_name(&campaign, file.as_deref());
+        spec.name = Some(name.clone());
+        campaign.name = name;
+    }
     let seed = args.seed.or(campaign.seed).unwrap_or_else(clock_seed);
     spec.seed = Some(seed);
     let spec_toml = spec.to_toml().map_err(CliError::new)?;
     let plan = campaign.plan(seed);
     let db_path = args.db.path()?;
+    check_speeds(&campaign.treatments, &motor_settings(&choice, seed)?)?;
+    refuse_busy_bench(&db_path, &choice)?;
+    let shutdown = listen()?;
     // The rig next (a hardware rig opens its ports), then the database: a rig that cannot run
     // the campaign leaves no database behind.
     let bench = make_bench(&choice, seed)?;
@@ -387,11 +487,11 @@ fn start(args: RunArgs) -> Result<(), CliError> {
         .create_campaign(&campaign, &spec_toml, seed, &rig, choice.rig.name(), &plan)
         .map_err(CliError::new)?;
     eprintln!(
-        "rigd: campaign {id} \"{}\": {} treatments × {} replicates = {} runs, {} order, seed {seed}, rig {rig}",
+        "rigd: campaign {id} \"{}\": {} × {} = {}, {} order, seed {seed}, rig {rig}",
         campaign.name,
-        campaign.treatments.len(),
-        campaign.replicates,
-        plan.len(),
+        report::count(campaign.treatments.len(), "treatment"),
+        report::count(campaign.replicates as usize, "replicate"),
+        report::count(plan.len(), "run"),
         campaign.order.as_str()
     );
     eprintln!("rigd: database {}", db_path.display());
@@ -402,17 +502,50 @@ fn start(args: RunArgs) -> Result<(), CliError> {
         bench,
         choice.operator_loads(),
         args.json,
+        shutdown,
     )
 }
 
-fn resume(args: ResumeArgs) -> Result<(), CliError> {
-    let db_path = args.target.db.path()?;
-    if !db_path.exists() {
-        return Err(CliError::new(format!(
-            "database {} does not exist",
-            db_path.display()
-        )));
+/// Listen for SIGINT and SIGTERM: the campaign's shutdown path.
+fn listen() -> Result<Shutdown, CliError> {
+    Shutdown::listen()
+        .map_err(|e| CliError::new(format!("cannot listen for SIGINT and SIGTERM: {e}")))
+}
+
+/// Refuse to start a campaign on a bench another live runner of this database drives: a
+/// hardware rig of the same rig file. (Each simulated rig is its own: sim campaigns may run
+/// side by side.)
+fn refuse_busy_bench(db_path: &Path, setup: &RigSetup<'_>) -> Result<(), CliError> {
+    if !db_path.exists() || setup.rig != RigChoice::Hardware {
+        return Ok(());
     }
+    let Some(path) = setup.rig_config else {
+        return Ok(());
+    };
+    let mine = hardware_description(path);
+    // A database that cannot be read yet (an empty file, an older schema) has no runner: the
+    // campaign's own open creates or migrates it, or says why not.
+    let Ok(store) = Store::open_read(db_path) else {
+        return Ok(());
+    };
+    for (c, pid) in store.live_runners().map_err(CliError::new)? {
+        if c.rig_kind == "hardware" && c.rig == mine {
+            return Err(CliError::new(format!(
+                "campaign {} \"{}\" is running on this bench ({}) in {} (runner pid {pid}): wait for it, or pause it with `rigd campaign pause --campaign {} --db {}`",
+                c.id,
+                c.name,
+                c.rig,
+                db_path.display(),
+                c.id,
+                db_path.display()
+            )));
+        }
+    }
+    Ok(())
+}
+
+fn resume(args: ResumeArgs) -> Result<(), CliError> {
+    let db_path = args.target.db.existing()?;
     let store = Store::open(&db_path).map_err(CliError::new)?;
     let id = match args.target.campaign {
         Some(id) => id,
@@ -438,6 +571,8 @@ fn resume(args: ResumeArgs) -> Result<(), CliError> {
     let campaign = CampaignSpec::from_toml(&row.spec_toml)
         .and_then(|s| s.validate())
         .map_err(|e| CliError::new(format!("stored campaign {id}: {e}")))?;
+    check_speeds(&campaign.treatments, &motor_settings(&choice, row.seed)?)?;
+    let shutdown = listen()?;
     let bench = make_bench(&choice, row.seed)?;
     check_load_detection(bench.as_ref(), &campaign.procedure)?;
     eprintln!(
@@ -452,6 +587,7 @@ fn resume(args: ResumeArgs) -> Result<(), CliError> {
         bench,
         choice.operator_loads(),
         args.json,
+        shutdown,
     )
 }
 
@@ -501,6 +637,8 @@ struct TerminalOperator {
     campaign_id: i64,
     /// Set when something failed: the load prompt aborts the run with it.
     error: Option<String>,
+    /// The process's shutdown: a signal ends the prompt (the run is stored interrupted).
+    shutdown: Shutdown,
 }
 
 impl TerminalOperator {
@@ -508,6 +646,9 @@ impl TerminalOperator {
         let id = self.campaign_id;
         let mut stdin_open = true;
         loop {
+            if let Some(signal) = self.shutdown.requested() {
+                return Ok(OperatorAnswer::Abort(signal.reason()));
+            }
             if stdin_open {
                 let next = self.lines.borrow().try_recv();
                 match next {
@@ -574,6 +715,7 @@ impl Operator for TerminalOperator {
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 fn drive(
     mut store: Store,
     db_path: &Path,
@@ -581,20 +723,25 @@ fn drive(
     mut bench: Box<dyn Bench>,
     operator_loads: bool,
     json: bool,
+    shutdown: Shutdown,
 ) -> Result<(), CliError> {
     let mut control_db = Store::open(db_path).map_err(CliError::new)?;
     let terminal = std::io::stdin().is_terminal();
     let lines = (terminal || operator_loads).then(stdin_lines);
-    let mut control: Box<dyn Control> = match &lines {
+    let inner: Box<dyn Control> = match &lines {
         Some(l) => {
             if terminal {
                 eprintln!(
-                    "rigd: type p⏎ to pause after this run, n⏎ to pause now, a⏎ to abort; Ctrl-C = crash (resume repeats the run)"
+                    "rigd: type p⏎ to pause after this run, n⏎ to pause now, a⏎ to abort; Ctrl-C stops the motor now (the run is repeated on resume)"
                 );
             }
             Box::new(LineControl(Rc::clone(l)))
         }
         None => Box::new(NoControl),
+    };
+    let mut control = WithShutdown {
+        inner,
+        shutdown: shutdown.clone(),
     };
     let mut progress = BarProgress::new();
     let mut auto = AutoOperator;
@@ -605,6 +752,7 @@ fn drive(
             db_path: db_path.to_path_buf(),
             campaign_id: id,
             error: None,
+            shutdown: shutdown.clone(),
         }),
         _ => None,
     };
@@ -619,28 +767,72 @@ fn drive(
         RunnerParts {
             bench: bench.as_mut(),
             operator,
-            control: control.as_mut(),
+            control: &mut control,
             progress: &mut progress,
         },
     )
     .map_err(CliError::new)?;
+    // The bench goes first: its guard has stopped the motor, its ports close.
+    drop(bench);
     if let Some(e) = terminal_operator.as_ref().and_then(|t| t.error.as_ref()) {
         eprintln!("rigd: {e}");
     }
+    let resume_hint = format!(
+        "rigd campaign resume --db {}",
+        report::shell_quote(&db_path.display().to_string())
+    );
+    if let CampaignOutcome::Interrupted(i) = &outcome {
+        // Say it before the report: what the operator needs to know first.
+        return Err(interrupted(id, i, &resume_hint));
+    }
     print_report(&store, id, json)?;
     match outcome {
-        CampaignOutcome::Completed => Ok(()),
+        CampaignOutcome::Completed => {
+            let lacking = report::lacking_valid_runs(&store, id).map_err(CliError::new)?;
+            if lacking.is_empty() {
+                return Ok(());
+            }
+            Err(CliError::with_code(
+                super::EXIT_TREATMENT_WITHOUT_VALID_RUNS,
+                format!(
+                    "campaign {id} completed, but {} no valid run: {}",
+                    if lacking.len() == 1 {
+                        "a treatment has".to_string()
+                    } else {
+                        format!("{} treatments have", lacking.len())
+                    },
+                    lacking.join("; ")
+                ),
+            ))
+        }
         CampaignOutcome::Paused(note) => {
-            eprintln!(
-                "rigd: campaign {id} paused ({note}); go on with: rigd campaign resume --db {}",
-                db_path.display()
-            );
+            eprintln!("rigd: campaign {id} paused ({note}); go on with: {resume_hint}");
             Ok(())
         }
         CampaignOutcome::Aborted(note) => {
             Err(CliError::new(format!("campaign {id} aborted ({note})")))
         }
+        CampaignOutcome::Interrupted(i) => Err(interrupted(id, &i, &resume_hint)),
     }
+}
+
+/// The line a signal ends a campaign with, and its exit status (130, 143).
+fn interrupted(id: i64, i: &Interruption, resume_hint: &str) -> CliError {
+    let what = match i.run_id {
+        Some(run) => format!("run {run} interrupted by {}", i.signal.spoken()),
+        None => format!(
+            "campaign {id} interrupted by {} between runs",
+            i.signal.spoken()
+        ),
+    };
+    let motor = match &i.motor_stop {
+        Ok(()) => "motor stopped".to_string(),
+        Err(e) => format!("motor stop NOT confirmed ({e}): check the bench"),
+    };
+    CliError::with_code(
+        i.signal.exit_code(),
+        format!("{what}; {motor}; go on with: {resume_hint}"),
+    )
 }
 
 /// Print the campaign report (header, statistics, data location).
@@ -674,7 +866,7 @@ pub fn print_report(store: &Store, id: i64, json: bool) -> Result<(), CliError> 
 
 fn target_id(store: &Store, t: &TargetArgs) -> Result<i64, CliError> {
     match t.campaign {
-        Some(id) => Ok(id),
+        Some(id) => super::known_campaign(store, id).map(|()| id),
         None => store
             .latest_unfinished()
             .map_err(CliError::new)?
@@ -683,13 +875,7 @@ fn target_id(store: &Store, t: &TargetArgs) -> Result<i64, CliError> {
 }
 
 fn control(t: &TargetArgs, request: ControlRequest) -> Result<(), CliError> {
-    let path = t.db.path()?;
-    if !path.exists() {
-        return Err(CliError::new(format!(
-            "database {} does not exist",
-            path.display()
-        )));
-    }
+    let path = t.db.existing()?;
     let mut store = Store::open(&path).map_err(CliError::new)?;
     let id = target_id(&store, t)?;
     store.request(id, request).map_err(CliError::new)?;
@@ -698,9 +884,12 @@ fn control(t: &TargetArgs, request: ControlRequest) -> Result<(), CliError> {
 }
 
 fn status(t: &TargetArgs) -> Result<(), CliError> {
-    let store = Store::open_read(&t.db.path()?).map_err(CliError::new)?;
+    let store = Store::open_read(&t.db.existing()?).map_err(CliError::new)?;
     let id = match t.campaign {
-        Some(id) => id,
+        Some(id) => {
+            super::known_campaign(&store, id)?;
+            id
+        }
         None => match store.latest_unfinished().map_err(CliError::new)? {
             Some(id) => id,
             None => store
@@ -715,7 +904,7 @@ fn status(t: &TargetArgs) -> Result<(), CliError> {
 }
 
 fn list(a: &DbArgs) -> Result<(), CliError> {
-    let store = Store::open_read(&a.path()?).map_err(CliError::new)?;
+    let store = Store::open_read(&a.existing()?).map_err(CliError::new)?;
     println!(
         "{:>4}  {:<24} {:<12} {:>9}  {:<24} rig",
         "id", "name", "status", "valid", "created"

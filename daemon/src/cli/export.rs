@@ -1,6 +1,9 @@
-//! `rigd export CAMPAIGN --csv|--json`: a tidy table, one row per run with all its metadata;
-//! `--series balance|rate-curve`: the runs' time series instead, one row per sample (balance
-//! readings, or points of the discharge-rate curve) with the run's identity in front.
+//! `rigd export --campaign ID --csv|--json`: a tidy table, one row per run with all its
+//! metadata (`--valid`: only the runs that count, ready for `rigd stats`); `--series
+//! balance|rate-curve`: the runs' time series instead, one row per sample (balance readings, or
+//! points of the discharge-rate curve) with the run's identity in front. The CSV keeps machine
+//! values (`true`/`false`, full precision, Unix seconds beside ISO times); `position` counts
+//! from 1, as everywhere.
 
 use super::CliError;
 use super::DbArgs;
@@ -11,9 +14,14 @@ use std::path::PathBuf;
 /// Arguments of `rigd export`.
 #[derive(Debug, clap::Args)]
 #[command(group(clap::ArgGroup::new("format").required(true).args(["csv", "json"])))]
+#[command(group(clap::ArgGroup::new("which").required(true).args(["campaign", "campaign_id"])))]
 pub struct Args {
     /// Campaign id.
-    pub campaign: i64,
+    #[arg(long, value_name = "ID")]
+    pub campaign: Option<i64>,
+    /// The campaign id as a positional argument (the older spelling of --campaign).
+    #[arg(hide = true, value_name = "ID")]
+    pub campaign_id: Option<i64>,
     /// Tidy CSV (one row per run).
     #[arg(long)]
     pub csv: bool,
@@ -84,10 +92,14 @@ pub fn to_json(t: &Table) -> Result<String, serde_json::Error> {
 
 /// Run `rigd export`.
 pub fn run(args: Args) -> Result<(), CliError> {
-    let store = Store::open_read(&args.db.path()?).map_err(CliError::new)?;
+    let Some(id) = args.campaign.or(args.campaign_id) else {
+        return Err(CliError::usage("give the campaign: --campaign ID"));
+    };
+    let store = Store::open_read(&args.db.existing()?).map_err(CliError::new)?;
+    super::known_campaign(&store, id)?;
     let table = match args.series {
-        None => store.export(args.campaign, args.valid),
-        Some(series) => store.export_series(args.campaign, series.into(), args.valid),
+        None => store.export(id, args.valid),
+        Some(series) => store.export_series(id, series.into(), args.valid),
     }
     .map_err(CliError::new)?;
     let text = if args.csv {
@@ -100,9 +112,11 @@ pub fn run(args: Args) -> Result<(), CliError> {
     match args.out {
         None => {
             let mut out = std::io::stdout().lock();
-            out.write_all(&text)
-                .and_then(|_| out.flush())
-                .map_err(|e| CliError::new(format!("standard output: {e}")))
+            match out.write_all(&text).and_then(|_| out.flush()) {
+                // `rigd export … | head`: the reader has what it wanted.
+                Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+                other => other.map_err(|e| CliError::new(format!("standard output: {e}"))),
+            }
         }
         Some(path) => crate::capture::write_atomically(&path, |out| out.write_all(&text))
             .map_err(|e| CliError::new(format!("{}: {e}", path.display()))),
@@ -138,7 +152,7 @@ mod tests {
     }
 
     /// The export's columns, in order: the runs' fields, then an ISO twin of each Unix time.
-    const HEADER: [&str; 59] = [
+    const HEADER: [&str; 60] = [
         "campaign_id",
         "campaign",
         "run_id",
@@ -165,6 +179,7 @@ mod tests {
         "speed_ok",
         "amplitude_ok",
         "excitation_quality",
+        "excitation_conditions",
         "tare_g",
         "final_g",
         "mass_g",

@@ -52,9 +52,9 @@ pub fn run(args: Args) -> Result<(), CliError> {
 }
 
 fn list(args: Args) -> Result<(), CliError> {
-    let store = Store::open_read(&args.db.path()?).map_err(CliError::new)?;
+    let store = Store::open_read(&args.db.existing()?).map_err(CliError::new)?;
     if let Some(c) = args.campaign {
-        store.campaign(c).map_err(CliError::new)?;
+        super::known_campaign(&store, c)?;
     }
     let runs = store.runs(args.campaign).map_err(CliError::new)?;
     if args.json {
@@ -77,7 +77,7 @@ fn list(args: Args) -> Result<(), CliError> {
             "{:>5} {:>4} {:>4}  {:<16} {:>4} {:>3}  {:<11} {:<12} {:>9}  {}",
             r.id,
             r.campaign_id,
-            r.position + 1,
+            r.position,
             r.treatment,
             r.replicate,
             r.attempt,
@@ -91,7 +91,7 @@ fn list(args: Args) -> Result<(), CliError> {
 }
 
 fn show(args: ShowArgs) -> Result<(), CliError> {
-    let store = Store::open_read(&args.db.path()?).map_err(CliError::new)?;
+    let store = Store::open_read(&args.db.existing()?).map_err(CliError::new)?;
     let table = store.run_row(args.id).map_err(CliError::new)?;
     let transitions = store.transitions(args.id).map_err(CliError::new)?;
     let balance = store.balance_series(args.id).map_err(CliError::new)?;
@@ -122,10 +122,8 @@ fn show(args: ShowArgs) -> Result<(), CliError> {
         return Ok(());
     }
     for (c, v) in table.columns.iter().zip(row) {
-        let text = match v {
-            serde_json::Value::Null => continue,
-            serde_json::Value::String(s) => s.clone(),
-            other => other.to_string(),
+        let Some(text) = for_people(c, v) else {
+            continue;
         };
         println!("{c:<24} {text}");
     }
@@ -164,7 +162,7 @@ fn show(args: ShowArgs) -> Result<(), CliError> {
                 (a.min(r), b.max(r))
             });
         println!(
-            "discharge rate: {} points, mean {mean:.2} g/s, min {lo:.2}, max {hi:.2}",
+            "discharge rate: {} points, mean {mean:.2} g/s, min {lo:.2} g/s, max {hi:.2} g/s",
             curve.len()
         );
     }
@@ -175,4 +173,100 @@ fn show(args: ShowArgs) -> Result<(), CliError> {
         }
     }
     Ok(())
+}
+
+/// The columns that hold yes/no (stored as 0/1).
+const YES_NO: [&str; 4] = ["flagged", "speed_ok", "amplitude_ok", "fresh_urea"];
+
+/// One field of a run as people read it: rounded with its unit (`1.203 mm`, `3498 r/min`),
+/// yes/no, lists joined; `None` for what is not shown (empty fields, and the Unix times, whose
+/// `*_utc` twins are shown).
+fn for_people(column: &str, v: &serde_json::Value) -> Option<String> {
+    use serde_json::Value;
+    if v.is_null() || column.ends_with("_unix_s") {
+        return None;
+    }
+    if YES_NO.contains(&column) {
+        let yes = match v {
+            Value::Bool(b) => *b,
+            Value::Number(n) => n.as_f64().is_some_and(|x| x != 0.0),
+            _ => return Some(v.to_string()),
+        };
+        return Some(if yes { "yes" } else { "no" }.to_string());
+    }
+    if let Value::String(s) = v {
+        if s.is_empty() {
+            return None;
+        }
+        // A stored JSON list (the excitation's quality flags): its items, or none.
+        if let Ok(items) = serde_json::from_str::<Vec<String>>(s) {
+            return Some(if items.is_empty() {
+                "none".to_string()
+            } else {
+                items.join("; ")
+            });
+        }
+        return Some(s.clone());
+    }
+    let Some(x) = v.as_f64() else {
+        return Some(v.to_string());
+    };
+    if v.is_i64() || v.is_u64() {
+        return Some(v.to_string());
+    }
+    // (suffix, decimals, unit) of the measured quantities.
+    const UNITS: [(&str, usize, &str); 9] = [
+        ("_mm", 3, "mm"),
+        ("_rpm", 0, "r/min"),
+        ("_hz", 2, "Hz"),
+        ("_kg", 3, "kg"),
+        ("_g", 2, "g"),
+        ("_percent", 1, "%"),
+        ("_c", 1, "°C"),
+        ("_s", 1, "s"),
+        ("_m", 4, "m"),
+    ];
+    Some(
+        match UNITS.iter().find(|(suffix, _, _)| column.ends_with(suffix)) {
+            Some((_, decimals, unit)) => format!("{x:.decimals$} {unit}"),
+            None => format!("{x:.3}"),
+        },
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    #[test]
+    fn fields_read_as_figures_with_units_and_yes_or_no() {
+        let cases = [
+            ("measured_amplitude_mm", json!(1.2034567), Some("1.203 mm")),
+            ("achieved_speed_rpm", json!(3498.61), Some("3499 r/min")),
+            ("measured_frequency_hz", json!(58.3123), Some("58.31 Hz")),
+            ("mass_g", json!(101.23456), Some("101.23 g")),
+            ("hopper_charge_kg", json!(1.0), Some("1.000 kg")),
+            ("discharge_cv_percent", json!(12.345), Some("12.3 %")),
+            ("temperature_c", json!(21.04), Some("21.0 °C")),
+            ("settle_s", json!(150.0), Some("150.0 s")),
+            ("flagged", json!(1), Some("yes")),
+            ("speed_ok", json!(0), Some("no")),
+            ("fresh_urea", json!(true), Some("yes")),
+            ("attempt", json!(2), Some("2")),
+            ("excitation_quality", json!("[]"), Some("none")),
+            ("excitation_quality", json!("[\"a\",\"b\"]"), Some("a; b")),
+            ("treatment", json!("58.33Hz/1.2mm"), Some("58.33Hz/1.2mm")),
+            ("started_unix_s", json!(1.8e9), None),
+            ("notes", serde_json::Value::Null, None),
+            ("collect_start_utc", json!(""), None),
+        ];
+        for (column, value, shown) in cases {
+            assert_eq!(
+                for_people(column, &value).as_deref(),
+                shown,
+                "{column} = {value}"
+            );
+        }
+    }
 }

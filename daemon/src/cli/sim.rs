@@ -3,7 +3,8 @@
 //! bin-discharge check, `repose` and `sliding` for the study's two calibration tests).
 //!
 //! Materials and contact coefficients come from rig-config's `[twin]` section
-//! ([`rig_config::twin::TwinConfig`]): the study's values unless `--config FILE` gives others.
+//! ([`rig_config::twin::TwinConfig`]): the study's values unless `--rig-config RIG.toml` gives
+//! others.
 
 use std::path::PathBuf;
 
@@ -15,9 +16,12 @@ use sim_twin::{Interaction, LeavePolicy, MaterialTable, SimConfig, Simulation, T
 /// Arguments of `rigd sim`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Rig TOML whose `[twin]` section overrides the study's materials and contact coefficients
-    /// (any key left out keeps the study's value).
-    #[arg(long, global = true)]
+    /// The rig file whose `[twin]` section overrides the study's materials and contact
+    /// coefficients (any key left out keeps the study's value).
+    #[arg(long, global = true, value_name = "RIG.toml")]
+    pub rig_config: Option<PathBuf>,
+    /// Deprecated spelling of --rig-config.
+    #[arg(long, global = true, hide = true, value_name = "RIG.toml")]
     pub config: Option<PathBuf>,
     /// What to do.
     #[command(subcommand)]
@@ -174,9 +178,12 @@ pub struct RunArgs {
     /// Vibration frequency of the hopper, Hz (0: none).
     #[arg(long, default_value_t = 58.33)]
     pub frequency_hz: f64,
-    /// Vibration amplitude (peak) of the hopper, m.
-    #[arg(long, default_value_t = 1.2e-3)]
-    pub amplitude_m: f64,
+    /// Vibration amplitude (peak) of the hopper, mm.
+    #[arg(long, default_value_t = 1.2, value_name = "MM")]
+    pub amplitude_mm: f64,
+    /// Deprecated: the amplitude in metres (use --amplitude-mm).
+    #[arg(long, hide = true, value_name = "M")]
+    pub amplitude_m: Option<f64>,
     /// Output folder (VTK snapshots, signals.csv).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -196,8 +203,8 @@ pub struct RunArgs {
 
 /// Run `rigd sim`.
 pub fn run(args: Args) -> Result<(), CliError> {
-    let twin = match &args.config {
-        Some(path) => Some(TwinConfig::load(path).map_err(CliError::new)?),
+    let twin = match super::rig_config_path(&args.rig_config, &args.config) {
+        Some(path) => Some(TwinConfig::load(&path).map_err(CliError::new)?),
         None => None,
     };
     let cfg = twin.unwrap_or_default();
@@ -287,9 +294,13 @@ fn repose(a: ReposeArgs, cfg: &TwinConfig) -> Result<(), CliError> {
     pp.rolling_friction = pick(a.mu_r, pp.rolling_friction);
     pp.restitution = pick(a.restitution, pp.restitution);
     let pool = pool(a.threads)?;
-    let r = pool
-        .install(|| angle_of_repose(&spec))
-        .map_err(CliError::new)?;
+    let bar = spinner(format!(
+        "pouring {} particles, then letting the pile come to rest (at most {} s simulated)",
+        spec.particles, spec.max_time_s
+    ));
+    let r = pool.install(|| angle_of_repose(&spec));
+    bar.finish_and_clear();
+    let r = r.map_err(CliError::new)?;
     println!(
         "# rigd sim repose: {} particles, G {} Pa, urea-urea e {} mu_s {} mu_r {}; pile at rest after {:.3} s ({} steps)",
         r.particles,
@@ -308,7 +319,40 @@ fn repose(a: ReposeArgs, cfg: &TwinConfig) -> Result<(), CliError> {
         r.radial_angle_deg
     );
     println!("# the study: EDEM 33.80 deg, physical 33.23 deg");
+    println!("{}", repose_verdict(r.angle_deg));
     Ok(())
+}
+
+/// The study's EDEM angle of repose, degrees, and the band the twin's full-size pile is held
+/// to (docs/dem.md's validation table).
+pub const STUDY_REPOSE_DEG: f64 = 33.80;
+/// Half-width of that band, degrees.
+pub const REPOSE_BAND_DEG: f64 = 4.0;
+
+/// Whether an angle of repose agrees with the study's within the band, in one line.
+fn repose_verdict(angle_deg: f64) -> String {
+    let off = angle_deg - STUDY_REPOSE_DEG;
+    let agrees = off.abs() <= REPOSE_BAND_DEG;
+    format!(
+        "# {}: {angle_deg:.2} deg is {:.2} deg {} the study's {STUDY_REPOSE_DEG:.2} deg ({} the ±{REPOSE_BAND_DEG:.0} deg band)",
+        if agrees { "agrees" } else { "DISAGREES" },
+        off.abs(),
+        if off >= 0.0 { "above" } else { "below" },
+        if agrees { "within" } else { "outside" }
+    )
+}
+
+/// A spinner on standard error with the elapsed time, for a computation without steps to count.
+fn spinner(message: String) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new_spinner();
+    if let Ok(style) =
+        indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] {msg}")
+    {
+        bar.set_style(style);
+    }
+    bar.set_message(message);
+    bar.enable_steady_tick(std::time::Duration::from_millis(200));
+    bar
 }
 
 fn sliding(a: SlidingArgs, cfg: &TwinConfig) -> Result<(), CliError> {
@@ -391,6 +435,13 @@ fn bench(a: BenchArgs) -> Result<(), CliError> {
 }
 
 fn run_scenario(a: RunArgs, twin: &TwinConfig) -> Result<(), CliError> {
+    let amplitude_m = match a.amplitude_m {
+        Some(m) => {
+            super::deprecated("--amplitude-m", "--amplitude-mm (in mm)");
+            m
+        }
+        None => a.amplitude_mm / 1000.0,
+    };
     if !(a.time_s > 0.0 && a.time_s.is_finite()) {
         return Err(CliError::new(format!(
             "--time-s must be positive, got {}",
@@ -407,7 +458,7 @@ fn run_scenario(a: RunArgs, twin: &TwinConfig) -> Result<(), CliError> {
             let spec = HopperSpec {
                 vibration: (a.frequency_hz > 0.0).then_some((
                     a.frequency_hz,
-                    a.amplitude_m,
+                    amplitude_m,
                     [0.0, 0.0, 1.0],
                 )),
                 ..HopperSpec::default()
@@ -521,8 +572,13 @@ fn run_scenario(a: RunArgs, twin: &TwinConfig) -> Result<(), CliError> {
     bar.finish_and_clear();
     let (t, c, created) = table;
     println!(
-        "# scenario {:?}: {steps} steps, created {:.4} kg, discharged {:.4} kg",
-        a.scenario, created, c.removed_mass_kg
+        "# scenario {}: {steps} steps, created {:.4} kg, discharged {:.4} kg",
+        match a.scenario {
+            Scenario::Hopper => "hopper",
+            Scenario::Bin => "bin",
+        },
+        created,
+        c.removed_mass_kg
     );
     if let Some(last) = t.rows.last() {
         for (k, name) in t.columns.iter().enumerate() {
@@ -575,6 +631,19 @@ mod tests {
             .contains("/nonexistent/rig.toml"));
         let _ = std::fs::remove_file(bad);
         let _ = std::fs::remove_file(unknown);
+    }
+
+    #[test]
+    fn the_repose_verdict_holds_the_angle_to_the_band() {
+        // 33.80 ± 4 deg: 29.80 and 37.80 are the band's edges.
+        assert!(repose_verdict(31.28).starts_with("# agrees: 31.28 deg is 2.52 deg below"));
+        assert!(repose_verdict(37.8).contains("within"));
+        let off = repose_verdict(28.74);
+        assert!(
+            off.starts_with("# DISAGREES: 28.74 deg is 5.06 deg below"),
+            "{off}"
+        );
+        assert!(off.contains("outside the ±4 deg band"), "{off}");
     }
 
     #[test]

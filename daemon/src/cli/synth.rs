@@ -42,7 +42,12 @@ pub struct Args {
     #[arg(long, value_name = "NAME")]
     pub preset: Option<String>,
     /// Vibration frequency, Hz (overrides the preset's).
-    #[arg(long, value_name = "HZ", allow_negative_numbers = true)]
+    #[arg(
+        long = "frequency-hz",
+        alias = "freq",
+        value_name = "HZ",
+        allow_negative_numbers = true
+    )]
     pub freq: Option<f64>,
     /// Peak displacement amplitude along the principal direction, mm (overrides the preset's).
     #[arg(long, value_name = "MM", allow_negative_numbers = true)]
@@ -50,11 +55,22 @@ pub struct Args {
     /// Capture length, s.
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     pub seconds: Option<f64>,
-    /// Nominal sensor rate, Hz; the true rate follows at the preset's ratio unless --true-rate.
-    #[arg(long, value_name = "HZ", allow_negative_numbers = true)]
+    /// Nominal sensor rate, Hz; the true rate follows at the preset's ratio unless
+    /// --true-rate-hz.
+    #[arg(
+        long = "rate-hz",
+        alias = "rate",
+        value_name = "HZ",
+        allow_negative_numbers = true
+    )]
     pub rate: Option<f64>,
     /// True sample rate, Hz (real units run 0.5–1 % under nominal).
-    #[arg(long, value_name = "HZ", allow_negative_numbers = true)]
+    #[arg(
+        long = "true-rate-hz",
+        alias = "true-rate",
+        value_name = "HZ",
+        allow_negative_numbers = true
+    )]
     pub true_rate: Option<f64>,
     /// Random seed (noise, drift, arrival jitter).
     #[arg(long, value_name = "N")]
@@ -164,7 +180,7 @@ pub fn build_spec(args: &Args) -> Result<(SynthSpec, Option<SynthPreset>), CliEr
         }
     };
     if let Some(f) = args.freq {
-        spec.frequency_hz = positive("--freq", f)?;
+        spec.frequency_hz = positive("--frequency-hz", f)?;
     }
     if let Some(a) = args.amplitude_mm {
         if !(a.is_finite() && a >= 0.0) {
@@ -180,11 +196,11 @@ pub fn build_spec(args: &Args) -> Result<(SynthSpec, Option<SynthPreset>), CliEr
     }
     if let Some(r) = args.rate {
         let ratio = spec.true_rate_hz / spec.nominal_rate_hz;
-        spec.nominal_rate_hz = positive("--rate", r)?;
+        spec.nominal_rate_hz = positive("--rate-hz", r)?;
         spec.true_rate_hz = r * ratio;
     }
     if let Some(r) = args.true_rate {
-        spec.true_rate_hz = positive("--true-rate", r)?;
+        spec.true_rate_hz = positive("--true-rate-hz", r)?;
     }
     if let Some(seed) = args.seed {
         spec.seed = seed;
@@ -224,13 +240,13 @@ mod tests {
         let (spec, preset) = build_spec(&args(&[
             "--preset",
             "low",
-            "--freq",
+            "--frequency-hz",
             "40",
             "--amplitude-mm",
             "0.5",
             "--seconds",
             "3",
-            "--rate",
+            "--rate-hz",
             "100",
             "--seed",
             "9",
@@ -248,8 +264,22 @@ mod tests {
         assert!((spec.true_rate_hz - 100.0 * ratio).abs() < 1e-9);
         assert_eq!(spec.seed, 9);
         assert_eq!(spec.link, Link::Serial);
-        let (spec, _) = build_spec(&args(&["--rate", "100", "--true-rate", "99"])).unwrap();
+        let (spec, _) = build_spec(&args(&["--rate-hz", "100", "--true-rate-hz", "99"])).unwrap();
         assert_eq!(spec.true_rate_hz, 99.0);
+        // The old spellings, for one release.
+        let (old, _) = build_spec(&args(&[
+            "--freq",
+            "40",
+            "--rate",
+            "100",
+            "--true-rate",
+            "99",
+        ]))
+        .unwrap();
+        assert_eq!(
+            (old.frequency_hz, old.nominal_rate_hz, old.true_rate_hz),
+            (40.0, 100.0, 99.0)
+        );
     }
 
     #[test]

@@ -13,8 +13,14 @@
 //! unwinds (stopping twice is harmless). A guard moved to another task keeps its first owner:
 //! the hook may miss it, its drop still stops the motor. A panic that is caught inside the task
 //! still stops the motor of its guards: the safe side.
+//!
+//! # Halting the process's motors
+//! [`halt_all`] (the shutdown path of [`crate::shutdown`] calls it on SIGINT and SIGTERM) fires
+//! the stopper of every armed guard, from whatever thread, and halts the process's motors for
+//! good: from then on [`halted`] is true and [`super::MotorControl`] refuses any non-zero duty,
+//! so a ramp or a closed-loop trim still in flight cannot start the motor again.
 
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard, Once, TryLockError};
 
 /// Where a stopper is called from, so that it knows whether it may wait for a lock.
@@ -95,6 +101,23 @@ struct Armed {
 static ARMED: Mutex<Vec<Armed>> = Mutex::new(Vec::new());
 static NEXT_GUARD_ID: AtomicU64 = AtomicU64::new(1);
 static HOOK: Once = Once::new();
+static HALTED: AtomicBool = AtomicBool::new(false);
+
+/// Stop every motor of this process now and keep it stopped (see the module docs): fires the
+/// stopper of every armed guard, whichever task or thread armed it, and makes [`halted`] true
+/// for the rest of the process's life. Safe to call from any thread, any number of times.
+pub fn halt_all() {
+    HALTED.store(true, Ordering::SeqCst);
+    let stoppers: Vec<MotorStopper> = armed().iter().map(|a| a.stopper.clone()).collect();
+    for s in stoppers {
+        s.stop();
+    }
+}
+
+/// Has [`halt_all`] halted this process's motors?
+pub fn halted() -> bool {
+    HALTED.load(Ordering::SeqCst)
+}
 
 fn armed() -> MutexGuard<'static, Vec<Armed>> {
     ARMED.lock().unwrap_or_else(|e| e.into_inner())

@@ -49,6 +49,25 @@ impl MotorSettings {
     pub fn from_config(m: &rig_config::devices::MotorConfig) -> Self {
         Self::new(m.speed_table.clone(), m.duty_min, m.duty_max, m.ramp_s)
     }
+
+    /// The fastest speed the motor is set up for: the speed table's speed at `duty_max`, r/min
+    /// (the default table of the stock 545 motor: 4000 r/min at full duty).
+    pub fn max_rpm(&self) -> f64 {
+        self.table.rpm_for_duty(self.limits.duty_max)
+    }
+
+    /// Check a target speed before anything moves: 0 (motor off) or a positive speed up to
+    /// [`MotorSettings::max_rpm`]. The error is one line naming the range.
+    pub fn check_rpm(&self, rpm: f64) -> Result<(), String> {
+        let max = self.max_rpm();
+        if rpm.is_finite() && rpm >= 0.0 && rpm <= max {
+            return Ok(());
+        }
+        Err(format!(
+            "{rpm} r/min is outside the motor's range: 0 (off) to {max:.0} r/min (its speed table at duty_max {:.2})",
+            self.limits.duty_max
+        ))
+    }
 }
 
 /// A motor driver under its speed table, duty limits, soft-start ramp and closed loop.
@@ -97,7 +116,9 @@ impl MotorControl {
         self.settings.ramp_s
     }
 
-    /// Set the duty at once, inside the duty limits (0 or less stops; NaN is refused).
+    /// Set the duty at once, inside the duty limits (0 or less stops; NaN is refused; a
+    /// non-zero duty is refused once the process halted its motors, see
+    /// [`super::guard::halt_all`]).
     pub async fn set_duty(&mut self, duty: f64) -> DeviceResult<()> {
         let Some(d) = self.settings.limits.apply(duty) else {
             return Err(DeviceError::new(
@@ -106,6 +127,13 @@ impl MotorControl {
                 "duty is not a number",
             ));
         };
+        if d > 0.0 && super::guard::halted() {
+            return Err(DeviceError::new(
+                self.name(),
+                ErrorKind::Refused,
+                "rigd is shutting down: the motor stays stopped",
+            ));
+        }
         self.motor.set_duty(d).await.map(|_| ())
     }
 
@@ -282,5 +310,24 @@ mod tests {
             assert_eq!(m.trim(0.0, 3000.0).await.unwrap(), None);
             assert_eq!(rec.last(), d);
         });
+    }
+
+    #[test]
+    fn speeds_beyond_the_table_at_duty_max_are_refused_naming_the_range() {
+        // The stock table reaches 4000 r/min at full duty; capped at duty 0.8875 it is
+        // 0.1 + (3500/4000)·0.9 = 0.8875, i.e. 3500 r/min, the 545's rating.
+        let full = MotorSettings::new(rig_config::devices::default_speed_table(), 0.0, 1.0, 2.0);
+        assert_eq!(full.max_rpm(), 4000.0);
+        for ok in [0.0, 1750.0, 3500.0, 4000.0] {
+            assert_eq!(full.check_rpm(ok), Ok(()), "{ok}");
+        }
+        for bad in [99999.0, 4000.5, -5.0, f64::NAN, f64::INFINITY] {
+            let e = full.check_rpm(bad).unwrap_err();
+            assert!(e.contains("0 (off) to 4000 r/min"), "{bad}: {e}");
+        }
+        let capped =
+            MotorSettings::new(rig_config::devices::default_speed_table(), 0.0, 0.8875, 2.0);
+        assert!((capped.max_rpm() - 3500.0).abs() < 1e-9);
+        assert!(capped.check_rpm(3600.0).unwrap_err().contains("3500 r/min"));
     }
 }

@@ -21,9 +21,13 @@ pub struct Excitation {
     pub speed_rpm: Option<f64>,
     /// Measured peak displacement amplitude, mm.
     pub amplitude_mm: Option<f64>,
-    /// Data-quality flags of the measurement (clipping, gaps, low rate, analysis warnings),
-    /// plain words.
+    /// Warnings on the measurement, plain words: what a technician should act on (clipping
+    /// where the treatment should not clip, gaps, a low rate, analysis warnings).
     pub quality_flags: Vec<String>,
+    /// Conditions the treatment has by design, recorded as facts (its crest clips the sensor,
+    /// its aliasing risk, the control's "no vibration measured"; see
+    /// [`super::measure::Expected`]).
+    pub conditions: Vec<String>,
     /// How the figures were measured (e.g. `rigd analyze of the run's capture`).
     pub method: Option<String>,
     /// Median of the live per-second amplitude estimates during collection, mm.
@@ -82,8 +86,14 @@ impl BenchError {
 
 /// The bench: clock, balance, hopper load cell, vibration motor, metering wheel, capture.
 pub trait Bench {
-    /// Bench clock, Unix seconds (a simulated bench's virtual time).
+    /// Bench clock, Unix seconds: the wall clock on a real bench; on a simulated one the wall
+    /// time it started at plus its (virtual) elapsed time.
     fn now_s(&self) -> f64;
+    /// Make the bench clock read at least `t_unix_s` from now on (the runner calls it when it
+    /// takes a campaign over with the latest time stored for it, so that a resumed campaign's
+    /// times never go backwards: a simulated bench's clock may run far ahead of the wall
+    /// clock). A real bench's clock is the wall clock and ignores it.
+    fn not_before(&mut self, _t_unix_s: f64) {}
     /// Wait until the bench clock reads `t_s` (a simulated bench may jump).
     fn wait_until(&mut self, t_s: f64);
     /// How often to poll the balance and the motor, s.

@@ -17,14 +17,15 @@
 //! however slow the machine). The hardware rig runs on the real clock, unpaced.
 
 use super::bench::{BalanceSample, Bench, BenchError, CaptureResult, Environment, Excitation};
-use super::measure::{measure_capture, Measured, RunCapture};
+use super::measure::{measure_capture, Expected, Measured, RunCapture};
 use crate::acquisition::tacho::{estimate_tone, RateEstimator};
 use crate::capture::rig::DEFAULT_IMU_DEV;
 use crate::capture::CaptureHeader;
 use crate::clock::{Clock, ClockMode};
 use crate::devices::environment::EnvironmentSensor;
 use crate::devices::{
-    AccelSettings, Accelerometer, Balance, DeviceError, MeteringDrive, MotorControl, MotorStopper,
+    AccelSettings, Accelerometer, Balance, DeviceError, MeteringDrive, MotorControl, MotorGuard,
+    MotorStopper,
 };
 use crate::rig::{sim, Rig};
 use rig_config::treatment::Treatment;
@@ -55,6 +56,9 @@ pub struct RigBench {
     describe: String,
     motor: MotorControl,
     stopper: MotorStopper,
+    /// Armed for the bench's life: stops the motor on a panic of the thread that made the
+    /// bench, and when the process halts its motors ([`crate::devices::guard::halt_all`]).
+    _guard: MotorGuard,
     accelerometer: Option<Box<dyn Accelerometer>>,
     task: Option<tokio::task::JoinHandle<Box<dyn Accelerometer>>>,
     active: Arc<std::sync::atomic::AtomicBool>,
@@ -73,6 +77,9 @@ pub struct RigBench {
     capture_from: Option<(usize, usize, f64, f64)>,
     /// Live amplitude estimates made during the capture, mm.
     live_amplitudes_mm: Vec<f64>,
+    /// What the current treatment shows by design (set by [`Bench::prepare`]; `None` before
+    /// the first: then only the motor's set point says whether anything vibrates).
+    expected: Option<Expected>,
 }
 
 impl std::fmt::Debug for RigBench {
@@ -144,6 +151,7 @@ impl RigBench {
     pub fn new(rt: tokio::runtime::Runtime, clock: Clock, rig: Rig, describe: String) -> Self {
         let epoch_unix_s = crate::clock::unix_now_s();
         let stopper = rig.motor.stopper();
+        let _guard = MotorGuard::new(stopper.clone());
         Self {
             rt,
             clock,
@@ -151,6 +159,7 @@ impl RigBench {
             describe,
             motor: rig.motor,
             stopper,
+            _guard,
             accelerometer: Some(rig.accelerometer),
             task: None,
             active: Arc::new(std::sync::atomic::AtomicBool::new(false)),
@@ -167,6 +176,7 @@ impl RigBench {
             last_speed: None,
             capture_from: None,
             live_amplitudes_mm: Vec::new(),
+            expected: None,
         }
     }
 
@@ -325,6 +335,14 @@ impl Bench for RigBench {
         self.epoch_unix_s + self.rig_now()
     }
 
+    fn not_before(&mut self, t_unix_s: f64) {
+        // Only a simulated bench's clock runs ahead of the wall clock.
+        let behind = t_unix_s - self.now_s();
+        if self.sim.is_some() && behind.is_finite() && behind > 0.0 {
+            self.epoch_unix_s += behind;
+        }
+    }
+
     fn wait_until(&mut self, t_s: f64) {
         let target = t_s - self.epoch_unix_s;
         let clock = self.clock;
@@ -355,6 +373,7 @@ impl Bench for RigBench {
     }
 
     fn prepare(&mut self, treatment: &Treatment, _run_key: u64) {
+        self.expected = Some(Expected::of_treatment(treatment));
         self.stop_stream();
         if let Some(b) = &self.sim {
             let _guard = self.rt.enter();
@@ -510,8 +529,19 @@ impl Bench for RigBench {
             capture.chunk(t - t0, bytes);
         }
         let vibrating = target_rpm > 0.0;
+        let expected = match self.expected {
+            Some(e) if e.vibrates == vibrating => e,
+            // A set point that disagrees with the treatment: nothing is taken as by design.
+            _ if vibrating => Expected {
+                vibrates: true,
+                frequency_hz: target_rpm / 60.0,
+                clips: false,
+                aliasing: rig_analysis::Risk::Low,
+            },
+            _ => Expected::of(0.0, 0.0),
+        };
         let mut measured = match capture.finish() {
-            Ok(bytes) if !chunks.is_empty() => measure_capture("run capture", bytes, vibrating),
+            Ok(bytes) if !chunks.is_empty() => measure_capture("run capture", bytes, expected),
             Ok(_) => Measured {
                 excitation: Excitation {
                     quality_flags: vec!["no accelerometer data during the collection".into()],

@@ -175,6 +175,35 @@ pub struct Progress {
     pub interrupted: u32,
 }
 
+/// How one run attempt ended.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[non_exhaustive]
+pub enum Attempt {
+    /// Completed and not flagged.
+    Valid,
+    /// Completed and flagged, with the flag reasons.
+    Flagged(String),
+    /// Aborted, with the reason.
+    Aborted(String),
+    /// Interrupted (a crash or a shutdown signal), with the reason if one was stored.
+    Interrupted(String),
+    /// Still running.
+    Running,
+}
+
+/// One treatment's account in a campaign ([`Store::treatment_tallies`]).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct TreatmentTally {
+    /// The treatment.
+    pub treatment: String,
+    /// Planned replicates.
+    pub planned: u32,
+    /// Replicates with a valid run.
+    pub valid: u32,
+    /// Every attempt, in order.
+    pub attempts: Vec<Attempt>,
+}
+
 /// The counts of [`Progress`], in its field order, of campaign `?1`.
 const PROGRESS: &str = "SELECT
     (SELECT COUNT(*) FROM planned_runs WHERE campaign_id = ?1),
@@ -387,6 +416,95 @@ impl Store {
             )?
             .unwrap_or(0);
         Ok(Some((planned, earlier + 1)))
+    }
+
+    /// The campaigns of this database that another live process is running now (status
+    /// `running`, runner alive), with the runner's pid.
+    pub fn live_runners(&self) -> Result<Vec<(CampaignRow, i64)>, StoreError> {
+        let me = i64::from(std::process::id());
+        let running: Vec<CampaignRow> =
+            self.rows("WHERE c.status = 'running' ORDER BY c.id", [])?;
+        let mut live = Vec::new();
+        for c in running {
+            let pid: Option<i64> = self
+                .row_with(
+                    "SELECT runner_pid FROM campaigns WHERE id = ?1",
+                    [c.id],
+                    |r| r.get(0),
+                )?
+                .flatten();
+            if let Some(pid) = pid.filter(|p| *p != me && process_alive(*p)) {
+                live.push((c, pid));
+            }
+        }
+        Ok(live)
+    }
+
+    /// One treatment's account in campaign `id`, per treatment in listed order: planned
+    /// replicates, those with a valid run, and every attempt's outcome.
+    pub fn treatment_tallies(&self, id: i64) -> Result<Vec<TreatmentTally>, StoreError> {
+        let mut out = Vec::new();
+        for t in self.treatments(id)? {
+            let planned: u32 = self
+                .row_with(
+                    "SELECT COUNT(*) FROM planned_runs WHERE campaign_id = ?1 AND treatment = ?2",
+                    params![id, t.name],
+                    |r| r.get(0),
+                )?
+                .unwrap_or(0);
+            let valid: u32 = self
+                .row_with(
+                    "SELECT COUNT(DISTINCT planned_run_id) FROM runs
+                     WHERE campaign_id = ?1 AND treatment = ?2 AND status = 'completed'
+                       AND flagged = 0",
+                    params![id, t.name],
+                    |r| r.get(0),
+                )?
+                .unwrap_or(0);
+            let attempts = self.rows_with(
+                "SELECT status, flagged, flag_reasons, abort_reason FROM runs
+                 WHERE campaign_id = ?1 AND treatment = ?2 ORDER BY id",
+                params![id, t.name],
+                |r| {
+                    let status: String = r.get(0)?;
+                    let flagged: Option<bool> = r.get(1)?;
+                    let flags: Option<String> = r.get(2)?;
+                    let abort: Option<String> = r.get(3)?;
+                    Ok(match (status.as_str(), flagged) {
+                        ("completed", Some(true)) => Attempt::Flagged(flags.unwrap_or_default()),
+                        ("completed", _) => Attempt::Valid,
+                        ("aborted", _) => Attempt::Aborted(abort.unwrap_or_default()),
+                        ("interrupted", _) => Attempt::Interrupted(abort.unwrap_or_default()),
+                        _ => Attempt::Running,
+                    })
+                },
+            )?;
+            out.push(TreatmentTally {
+                treatment: t.name,
+                planned,
+                valid,
+                attempts,
+            });
+        }
+        Ok(out)
+    }
+
+    /// The latest bench time stored for campaign `id` (its runs' starts and ends, their
+    /// transitions and balance readings), Unix s; `None` before its first run.
+    pub fn latest_bench_time(&self, id: i64) -> Result<Option<f64>, StoreError> {
+        Ok(self
+            .row_with(
+                "SELECT MAX(t) FROM (
+                    SELECT MAX(started_unix_s) AS t FROM runs WHERE campaign_id = ?1
+                    UNION ALL SELECT MAX(ended_unix_s) FROM runs WHERE campaign_id = ?1
+                    UNION ALL SELECT MAX(x.t_unix_s) FROM transitions x
+                        JOIN runs r ON r.id = x.run_id WHERE r.campaign_id = ?1
+                    UNION ALL SELECT MAX(b.t_unix_s) FROM balance_samples b
+                        JOIN runs r ON r.id = b.run_id WHERE r.campaign_id = ?1)",
+                [id],
+                |r| r.get::<_, Option<f64>>(0),
+            )?
+            .flatten())
     }
 
     /// Progress counts of a campaign.

@@ -1,7 +1,8 @@
 //! The tidy tables of `rigd export` and `rigd runs show`: one row per run with all its metadata,
 //! or one row per sample of the runs' time series. Columns are named by the SQL that selects
 //! them; every `*_unix_s` column gets an ISO 8601 `*_utc` twin, and capture paths are made
-//! absolute.
+//! absolute. `position` is the run's place in the run order from 1, as everywhere rigd prints
+//! it.
 
 use super::{iso_utc, Store, StoreError, VALID};
 
@@ -38,13 +39,14 @@ fn json_value(v: rusqlite::types::ValueRef<'_>) -> serde_json::Value {
 
 /// The export's columns, one row per run.
 const EXPORT_SELECT: &str = "SELECT
-    r.campaign_id, c.name AS campaign, r.id AS run_id, p.position, r.treatment, p.replicate,
+    r.campaign_id, c.name AS campaign, r.id AS run_id, p.position + 1 AS position, r.treatment,
+    p.replicate,
     p.block, r.attempt, r.status, r.state, r.flagged, r.flag_reasons, r.abort_reason,
     t.frequency_hz AS nominal_frequency_hz, t.speed_rpm AS nominal_speed_rpm,
     t.amplitude_mm AS nominal_amplitude_mm,
     r.achieved_speed_rpm, r.measured_speed_rpm, r.measured_frequency_hz,
     r.measured_amplitude_mm, r.excitation_method, r.live_speed_rpm, r.live_amplitude_mm,
-    r.speed_ok, r.amplitude_ok, r.excitation_quality, r.tare_g, r.final_g, r.mass_g,
+    r.speed_ok, r.amplitude_ok, r.excitation_quality, r.excitation_conditions, r.tare_g, r.final_g, r.mass_g,
     r.discharge_cv_percent,
     (SELECT COUNT(*) FROM balance_samples b WHERE b.run_id = r.id) AS balance_readings,
     (SELECT COUNT(*) FROM rate_curve k WHERE k.run_id = r.id) AS rate_curve_points,

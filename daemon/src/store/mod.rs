@@ -36,7 +36,7 @@ mod error;
 mod export;
 mod runs;
 
-pub use campaigns::{CampaignRow, CampaignStatus, PlannedRow, Progress};
+pub use campaigns::{Attempt, CampaignRow, CampaignStatus, PlannedRow, Progress, TreatmentTally};
 pub use control::ControlRequest;
 pub use error::StoreError;
 pub use export::{Series, Table};

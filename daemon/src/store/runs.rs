@@ -19,7 +19,8 @@ pub struct RunSummary {
     pub id: i64,
     /// Campaign id.
     pub campaign_id: i64,
-    /// Position in the run order.
+    /// Position in the run order, from 1 (as printed and exported everywhere; the planned
+    /// run's stored position is from 0).
     pub position: u32,
     /// Treatment.
     pub treatment: String,
@@ -41,7 +42,7 @@ pub struct RunSummary {
 
 impl FromRow for RunSummary {
     const FROM: &'static str = "runs r JOIN planned_runs p ON p.id = r.planned_run_id";
-    const COLUMNS: &'static str = "r.id, r.campaign_id, p.position, r.treatment, p.replicate,
+    const COLUMNS: &'static str = "r.id, r.campaign_id, p.position + 1, r.treatment, p.replicate,
         r.attempt, r.status, r.state, r.flagged, r.mass_g, r.started_unix_s";
     fn from_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<Self> {
         Ok(RunSummary {
@@ -205,6 +206,24 @@ impl Store {
         })
     }
 
+    /// End a run as interrupted by a shutdown signal (`reason`: `signal: SIGINT`): not a fault,
+    /// so its replicate is repeated on resume without counting an attempt.
+    pub fn interrupt_run(
+        &mut self,
+        run_id: i64,
+        reason: &str,
+        t_unix_s: f64,
+    ) -> Result<(), StoreError> {
+        self.write(|tx| {
+            tx.execute(
+                "UPDATE runs SET status = 'interrupted', abort_reason = ?2, abort_is_fault = 0,
+                    ended_unix_s = ?3 WHERE id = ?1",
+                params![run_id, reason, t_unix_s],
+            )?;
+            Ok(())
+        })
+    }
+
     /// A sink recording run `run_id`.
     pub fn run_sink(&mut self, run_id: i64) -> StoreRunSink<'_> {
         StoreRunSink {
@@ -279,6 +298,7 @@ impl Store {
         }
         let x = &rec.excitation;
         let quality = serde_json::to_string(&x.quality_flags).unwrap_or_default();
+        let conditions = serde_json::to_string(&x.conditions).unwrap_or_default();
         let env = &rec.environment;
         let sensor = |v: Option<f64>| v.map(|_| "sensor");
         self.write(|tx| {
@@ -296,7 +316,8 @@ impl Store {
                     temperature_source = COALESCE(?21, temperature_source),
                     rh_source = COALESCE(?22, rh_source),
                     measured_speed_rpm = ?23, live_speed_rpm = ?24, live_amplitude_mm = ?25,
-                    excitation_method = ?26, hopper_charge_source = ?27
+                    excitation_method = ?26, hopper_charge_source = ?27,
+                    excitation_conditions = ?28
                  WHERE id = ?1",
                 params![
                     run_id,
@@ -330,6 +351,7 @@ impl Store {
                     } else {
                         "nominal"
                     },
+                    conditions,
                 ],
             )?;
             let mut st = tx.prepare(
@@ -491,7 +513,8 @@ mod tests {
             vec![RunSummary {
                 id: run,
                 campaign_id: id,
-                position: first.position,
+                // Printed from 1; the plan counts from 0.
+                position: first.position + 1,
                 treatment: first.treatment.clone(),
                 replicate: first.replicate,
                 attempt: 1,
@@ -548,7 +571,7 @@ mod tests {
         assert_eq!((p.attempts, p.aborted, p.interrupted, p.done), (2, 1, 1, 0));
         // Same planned run again, third attempt.
         let (next, attempt) = store.next_planned(id, 3).unwrap().unwrap();
-        assert_eq!((next.position, attempt), (runs[0].position, 3));
+        assert_eq!((next.position + 1, attempt), (runs[0].position, 3));
         assert_eq!(store.valid_masses(id).unwrap(), vec![]);
     }
 

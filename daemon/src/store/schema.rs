@@ -2,7 +2,7 @@
 //! `i` to `i + 1`. Append new migrations; never edit an old one.
 
 /// The migrations, in order.
-pub const MIGRATIONS: &[&str] = &[V1, V2, V3];
+pub const MIGRATIONS: &[&str] = &[V1, V2, V3, V4];
 
 /// Schema version 1.
 const V1: &str = r#"
@@ -168,4 +168,11 @@ ALTER TABLE runs ADD COLUMN live_amplitude_mm REAL;
 ALTER TABLE runs ADD COLUMN temperature_source TEXT;
 ALTER TABLE runs ADD COLUMN rh_source TEXT;
 ALTER TABLE runs ADD COLUMN hopper_charge_source TEXT;
+"#;
+
+/// Schema version 4: the conditions a run's treatment has by design, recorded as facts apart
+/// from the warnings of `excitation_quality` (a JSON list of plain-word lines, as that one is).
+/// Older runs keep NULL there (their facts are among their warnings).
+const V4: &str = r#"
+ALTER TABLE runs ADD COLUMN excitation_conditions TEXT;
 "#;
