@@ -514,7 +514,7 @@ fn runs_and_export_show_what_was_recorded() {
     let missing = rigd(&["export", "42", "--csv", "--db", dbs]);
     assert_eq!(
         text(&missing.stderr).trim(),
-        "rigd: no campaign 42 in the database"
+        format!("rigd: no campaign 42 in {dbs} (campaigns: 1)")
     );
     let _ = std::fs::remove_dir_all(&dir);
 }

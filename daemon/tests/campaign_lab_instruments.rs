@@ -183,7 +183,7 @@ fn load_detected_by_the_hopper_cell_and_lab_conditions_from_the_probe() {
         listing.contains("probe environment    ok: 18.4 °C, 61.7 % RH"),
         "{listing}"
     );
-    assert!(listing.contains("environment    Vaisala"), "{listing}");
+    assert!(listing.contains("environment    vaisala on "), "{listing}");
 
     let stdout = String::from_utf8_lossy(&output.stdout);
     assert!(

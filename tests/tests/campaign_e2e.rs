@@ -98,15 +98,22 @@ fn campaign_on_the_sim_rig_reports_table_anova_tukey_and_data() {
             .unwrap_or_else(|| panic!("run {} has no accelerometer capture: {files}", r["run_id"]));
         let out = rigd(&["analyze", accel, "--json"]);
         if r["treatment"] == "no-vibration" {
-            // Nothing vibrates: the analysis finds no tone, stored as 0 mm at 0 r/min.
-            assert!(!out.status.success());
-            assert!(
-                text(&out.stderr).contains("no clear vibration tone"),
-                "{}",
-                text(&out.stderr)
-            );
+            // Nothing vibrates: "no vibration", 0 mm at 0 r/min, as stored.
+            assert!(out.status.success(), "{}", text(&out.stderr));
+            let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+            assert_eq!(report["vibration"], false);
+            assert_eq!(r["measured_amplitude_mm"], report["amplitude_mm"]);
+            assert_eq!(r["achieved_speed_rpm"], report["speed_rpm"]);
             assert_eq!(r["measured_amplitude_mm"], 0.0);
             assert_eq!(r["achieved_speed_rpm"], 0.0);
+            // With --require-tone, the analysis's refusal.
+            let strict = rigd(&["analyze", accel, "--require-tone"]);
+            assert!(!strict.status.success());
+            assert!(
+                text(&strict.stderr).contains("no clear vibration tone"),
+                "{}",
+                text(&strict.stderr)
+            );
             continue;
         }
         assert!(out.status.success(), "{accel}: {}", text(&out.stderr));

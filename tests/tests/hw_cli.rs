@@ -86,7 +86,13 @@ fn sigterm_stops_the_motor_and_completes_the_capture() {
     let killed = Command::new("kill").args(["-TERM", &pid]).status().unwrap();
     assert!(killed.success());
     let o = child.wait_with_output().unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // 128 + SIGTERM's 15, as shells expect of a command a signal stopped.
+    assert_eq!(
+        o.status.code(),
+        Some(143),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     assert!(String::from_utf8_lossy(&o.stderr).contains("motor stopped"));
     assert!(String::from_utf8_lossy(&o.stdout).contains("interrupted"));
     let text = std::fs::read_to_string(&out).unwrap();

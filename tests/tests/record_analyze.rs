@@ -77,7 +77,17 @@ fn motor_off_records_no_tone_and_analyze_says_so() {
         let why = c["no_tone"].as_str().unwrap_or_default();
         assert!(why.contains("no clear vibration tone"), "{c}");
     }
+    // Motor off: "no vibration", amplitude 0 (exit 0); --require-tone refuses it.
     let o = rigd(&["analyze", out.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let report: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(report["vibration"], false);
+    assert_eq!(report["amplitude_mm"], 0.0);
+    assert!(report["no_vibration"]
+        .as_str()
+        .unwrap_or_default()
+        .contains("no clear vibration tone"));
+    let o = rigd(&["analyze", out.to_str().unwrap(), "--require-tone"]);
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("no clear vibration tone"), "{err}");
