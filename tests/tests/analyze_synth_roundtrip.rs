@@ -258,7 +258,7 @@ fn raw_byte_capture_with_rate() {
         "-5",
     ]);
     assert_eq!(o.status.code(), Some(1), "{o:?}");
-    assert!(String::from_utf8_lossy(&o.stderr).contains("--bandwidth must be a positive"));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--bandwidth-hz must be a positive"));
 }
 
 /// A WitMotion-style tab-separated export of a synthetic capture (4 decimals in g, the PC's

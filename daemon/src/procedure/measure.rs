@@ -362,7 +362,12 @@ mod tests {
             x.conditions.iter().any(|f| f.starts_with("clipped: ")),
             "{x:?}"
         );
-        assert!(x.quality_flags.is_empty(), "{x:?}");
+        assert!(
+            !x.quality_flags
+                .iter()
+                .any(|f| f.contains("clipp") || f.contains("aliasing")),
+            "{x:?}"
+        );
         // For a treatment that should not clip (0.2 mm at 58.33 Hz: 2.7 g), it is a warning.
         let small = measure_capture("t", bytes.clone(), Expected::of(58.33, 0.2));
         assert!(

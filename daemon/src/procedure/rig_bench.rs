@@ -672,12 +672,18 @@ mod tests {
             assert!(!rec.captures.is_empty());
             assert!(sink.samples > 300);
         }
-        // 1.2 mm at 58.33 Hz is 16.4 g: the crest clips, and the record says so.
+        // 1.2 mm at 58.33 Hz is 16.4 g: the crest clips, and the record says so, as a condition
+        // of the treatment (by design), not as a warning.
         let (out, _, _) = one(0, None);
         let ReplicateOutcome::Recorded(rec) = out else {
             panic!()
         };
         assert!(rec
+            .excitation
+            .conditions
+            .iter()
+            .any(|f| f.contains("clipped")));
+        assert!(!rec
             .excitation
             .quality_flags
             .iter()
