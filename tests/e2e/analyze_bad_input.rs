@@ -1,22 +1,14 @@
 //! `rigd analyze` on bad input: every case exits non-zero with one line on stderr naming the file
 //! (and the line and column where there is one); a cut-short last line is only a warning.
 
-use std::path::{Path, PathBuf};
+use crate::support::rigd::{rigd, temp_dir, workspace_file};
 use std::process::Output;
 
 fn fixture(name: &str) -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("fixtures")
+    workspace_file("tests/fixtures")
         .join(name)
         .display()
         .to_string()
-}
-
-fn scratch(test: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("analyze-bad-{test}"));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("scratch dir");
-    dir
 }
 
 fn stderr_line(out: &Output) -> String {
@@ -30,7 +22,7 @@ fn stderr_line(out: &Output) -> String {
 fn fails(args: &[&str]) -> String {
     let mut all = vec!["analyze"];
     all.extend_from_slice(args);
-    let out = rig_e2e::rigd(&all);
+    let out = rigd(&all);
     assert_eq!(out.status.code(), Some(1), "args {args:?}: {out:?}");
     assert!(out.stdout.is_empty(), "stdout not empty: {out:?}");
     let line = stderr_line(&out);
@@ -131,7 +123,8 @@ fn forced_format_that_does_not_fit() {
 
 #[test]
 fn raw_capture_needs_a_rate_and_unknown_bytes_are_refused() {
-    let dir = scratch("raw");
+    let tmp = temp_dir("raw");
+    let dir = tmp.path();
     let raw = dir.join("stream.bin");
     let frame: Vec<u8> = (0..20)
         .map(|i| {
@@ -164,10 +157,10 @@ fn raw_capture_needs_a_rate_and_unknown_bytes_are_refused() {
 
 #[test]
 fn bad_arguments_are_usage_errors() {
-    let out = rig_e2e::rigd(&["analyze"]);
+    let out = rigd(&["analyze"]);
     assert_eq!(out.status.code(), Some(2), "{out:?}");
-    let out = rig_e2e::rigd(&["analyze", "x.jsonl", "--format", "xml"]);
+    let out = rigd(&["analyze", "x.jsonl", "--format", "xml"]);
     assert_eq!(out.status.code(), Some(2), "{out:?}");
-    let out = rig_e2e::rigd(&["analyze", "x.jsonl", "--rate", "fast"]);
+    let out = rigd(&["analyze", "x.jsonl", "--rate", "fast"]);
     assert_eq!(out.status.code(), Some(2), "{out:?}");
 }

@@ -1,15 +1,12 @@
 //! The example capture the README's main command analyses: it must analyse to the truth
 //! recorded in its own header (made by `rigd synth --preset high`).
 
+use crate::support::rigd::{rigd, workspace_file};
 use serde_json::Value;
-use std::path::Path;
 
 #[test]
 fn example_capture_analyses_to_its_truth() {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("..")
-        .join("examples")
-        .join("capture-58hz-1.2mm.jsonl");
+    let path = workspace_file("examples/capture-58hz-1.2mm.jsonl");
     let text = std::fs::read_to_string(&path).expect("example capture is committed");
     assert!(
         text.len() < 1_000_000,
@@ -20,7 +17,7 @@ fn example_capture_analyses_to_its_truth() {
     let truth = &header["truth"];
     assert_eq!(header["capture"], "rig-capture/1");
 
-    let o = rig_e2e::rigd(&["analyze", path.to_str().unwrap(), "--json"]);
+    let o = rigd(&["analyze", path.to_str().unwrap(), "--json"]);
     assert!(o.status.success(), "{o:?}");
     let report: Value = serde_json::from_slice(&o.stdout).unwrap();
     let rel = |key: &str| {
@@ -35,7 +32,7 @@ fn example_capture_analyses_to_its_truth() {
     assert_eq!(report["samples"], truth["samples"]);
 
     // The text form (what the README's main command prints) names the source first.
-    let o = rig_e2e::rigd(&["analyze", path.to_str().unwrap()]);
+    let o = rigd(&["analyze", path.to_str().unwrap()]);
     assert!(o.status.success(), "{o:?}");
     let text = String::from_utf8(o.stdout).unwrap();
     assert!(text.starts_with("capture "), "{text}");

@@ -3,22 +3,16 @@
 //! notifications), through every capture format: rig-capture/1 (BLE and serial), with other
 //! devices' lines interleaved, cut short by a crash, as raw bytes, and as a WitMotion CSV export.
 
+use crate::support::rigd::{rigd, temp_dir, RIGD};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
-
-fn scratch(test: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("analyze-rt-{test}"));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("scratch dir");
-    dir
-}
 
 /// `rigd synth --out DIR/NAME.jsonl ARGS`; returns the path and the printed truth.
 fn synth(dir: &Path, name: &str, args: &[&str]) -> (PathBuf, Value) {
     let out = dir.join(format!("{name}.jsonl"));
     let mut all = vec!["synth", "--out", out.to_str().unwrap()];
     all.extend_from_slice(args);
-    let o = rig_e2e::rigd(&all);
+    let o = rigd(&all);
     assert!(o.status.success(), "synth {args:?}: {o:?}");
     let stdout = String::from_utf8(o.stdout).unwrap();
     let truth = stdout
@@ -32,7 +26,7 @@ fn synth(dir: &Path, name: &str, args: &[&str]) -> (PathBuf, Value) {
 fn analyze(path: &Path, args: &[&str]) -> Value {
     let mut all = vec!["analyze", path.to_str().unwrap(), "--json"];
     all.extend_from_slice(args);
-    let o = rig_e2e::rigd(&all);
+    let o = rigd(&all);
     assert!(o.status.success(), "analyze {args:?}: {o:?}");
     let text = String::from_utf8(o.stdout).unwrap();
     assert!(!text.contains("NaN") && !text.contains("inf"), "{text}");
@@ -106,7 +100,8 @@ fn check_against_truth(report: &Value, truth: &Value, tol_amp: f64, what: &str) 
 
 #[test]
 fn presets_within_tolerance() {
-    let dir = scratch("presets");
+    let tmp = temp_dir("presets");
+    let dir = tmp.path();
     for (preset, tol) in [
         ("low", 0.01),
         ("high", 0.01),
@@ -138,7 +133,8 @@ fn presets_within_tolerance() {
 
 #[test]
 fn serial_link_and_text_output() {
-    let dir = scratch("serial");
+    let tmp = temp_dir("serial");
+    let dir = tmp.path();
     let (path, truth) = synth(
         &dir,
         "serial",
@@ -147,7 +143,7 @@ fn serial_link_and_text_output() {
     let report = analyze(&path, &[]);
     check_against_truth(&report, &truth, 0.01, "serial");
     // Without --json: the source line first, then the report's text.
-    let o = rig_e2e::rigd(&["analyze", path.to_str().unwrap()]);
+    let o = rigd(&["analyze", path.to_str().unwrap()]);
     assert!(o.status.success(), "{o:?}");
     let text = String::from_utf8(o.stdout).unwrap();
     let first = text.lines().next().unwrap();
@@ -161,7 +157,8 @@ fn serial_link_and_text_output() {
 
 #[test]
 fn other_devices_interleaved_and_a_cut_last_line() {
-    let dir = scratch("interleaved");
+    let tmp = temp_dir("interleaved");
+    let dir = tmp.path();
     let (path, truth) = synth(&dir, "low", &["--preset", "low", "--seconds", "30"]);
     let text = std::fs::read_to_string(&path).unwrap();
     let lines: Vec<&str> = text.lines().collect();
@@ -228,7 +225,8 @@ fn chunks(path: &Path) -> Vec<(f64, Vec<u8>)> {
 
 #[test]
 fn raw_byte_capture_with_rate() {
-    let dir = scratch("raw");
+    let tmp = temp_dir("raw");
+    let dir = tmp.path();
     // A true rate equal to nominal: a raw capture has no host times to measure the rate with.
     let (path, truth) = synth(
         &dir,
@@ -249,7 +247,7 @@ fn raw_byte_capture_with_rate() {
     assert_eq!(report["bandwidth_hz"], Value::Null);
     let with_bw = analyze(&raw_path, &["--rate", "200", "--bandwidth", "98"]);
     assert_eq!(with_bw["bandwidth_hz"], 98.0);
-    let o = rig_e2e::rigd(&[
+    let o = rigd(&[
         "analyze",
         raw_path.to_str().unwrap(),
         "--rate",
@@ -301,7 +299,8 @@ fn to_witmotion_csv(path: &Path) -> String {
 
 #[test]
 fn witmotion_csv_export() {
-    let dir = scratch("csv");
+    let tmp = temp_dir("csv");
+    let dir = tmp.path();
     for preset in ["low", "high"] {
         let (path, truth) = synth(&dir, preset, &["--preset", preset, "--link", "serial"]);
         let csv_path = dir.join(format!("{preset}.txt"));
@@ -331,16 +330,17 @@ fn witmotion_csv_export() {
 
 #[test]
 fn tones_the_rate_cannot_resolve_and_no_tone() {
-    let dir = scratch("unresolvable");
+    let tmp = temp_dir("unresolvable");
+    let dir = tmp.path();
     let run = |name: &str, args: &[&str]| {
         let out = dir.join(format!("{name}.jsonl"));
         let mut all = vec!["synth", "--out", out.to_str().unwrap()];
         all.extend_from_slice(args);
-        let o = rig_e2e::rigd(&all);
+        let o = rigd(&all);
         assert!(o.status.success(), "{o:?}");
         (
             out.clone(),
-            rig_e2e::rigd(&["analyze", out.to_str().unwrap(), "--json"]),
+            rigd(&["analyze", out.to_str().unwrap(), "--json"]),
         )
     };
     // Just under Nyquist: 2.01 samples a cycle cannot be resolved. An error naming the file.
@@ -394,9 +394,10 @@ fn tones_the_rate_cannot_resolve_and_no_tone() {
 fn capture_on_standard_input() {
     use std::io::Write;
     use std::process::{Command, Stdio};
-    let dir = scratch("stdin");
+    let tmp = temp_dir("stdin");
+    let dir = tmp.path();
     let (path, truth) = synth(&dir, "low", &["--preset", "low", "--seconds", "10"]);
-    let mut child = Command::new(rig_e2e::rigd_path())
+    let mut child = Command::new(RIGD)
         .args(["analyze", "-", "--json"])
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
@@ -412,7 +413,7 @@ fn capture_on_standard_input() {
     check_against_truth(&report, &truth, 0.01, "stdin");
 
     // Bad input on stdin is named <stdin>.
-    let mut child = Command::new(rig_e2e::rigd_path())
+    let mut child = Command::new(RIGD)
         .args(["analyze", "-"])
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())

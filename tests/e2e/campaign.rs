@@ -2,16 +2,12 @@
 //! Table-14-like summary, the ANOVA, the Tukey groups and where the data are, and the stored
 //! campaign feeds `rigd stats --campaign` and `rigd export`.
 
-use rig_e2e::rigd;
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
+use crate::support::rigd::{rigd, temp_dir, text};
 
 #[test]
 fn campaign_on_the_sim_rig_reports_table_anova_tukey_and_data() {
-    let dir = std::env::temp_dir().join(format!("rigd-e2e-campaign-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let tmp = temp_dir("e2e-campaign");
+    let dir = tmp.path();
     let db = dir.join("rigd.sqlite");
     let dbs = db.to_str().unwrap();
     // Fewer replicates than the study's 20 keep the debug-build suite quick; the command is the
@@ -123,5 +119,4 @@ fn campaign_on_the_sim_rig_reports_table_anova_tukey_and_data() {
         analysed += 1;
     }
     assert!(analysed >= 8, "{analysed} runs analysed");
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -1,13 +1,13 @@
 //! `rigd record` and `rigd devices` end to end: the built binary on the simulated rig.
 
-use rig_e2e::{rigd, rigd_path};
+use crate::support::rigd::{rigd, temp_dir, RIGD};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 #[test]
 fn record_on_sim_holds_speed_and_writes_capture() {
-    let dir = std::env::temp_dir().join(format!("rigd-hw-rec-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = temp_dir("hw-rec");
+    let dir = tmp.path();
     let out = dir.join("run.jsonl");
     let o = rigd(&[
         "record",
@@ -50,15 +50,14 @@ fn record_on_sim_holds_speed_and_writes_capture() {
     );
     let v2: serde_json::Value = serde_json::from_slice(&o2.stdout).unwrap();
     assert_eq!(v["estimates"], v2["estimates"]);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn sigterm_stops_the_motor_and_completes_the_capture() {
-    let dir = std::env::temp_dir().join(format!("rigd-hw-term-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = temp_dir("hw-term");
+    let dir = tmp.path();
     let out = dir.join("run.jsonl");
-    let child = Command::new(rigd_path())
+    let child = Command::new(RIGD)
         .args([
             "record",
             "--seconds",
@@ -97,13 +96,12 @@ fn sigterm_stops_the_motor_and_completes_the_capture() {
             .contains("\"interrupted\":true"),
         "capture ends with the end event"
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn bad_device_config_names_the_device() {
-    let dir = std::env::temp_dir().join(format!("rigd-hw-cfg-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = temp_dir("hw-cfg");
+    let dir = tmp.path();
     let cfg = dir.join("rig.toml");
     std::fs::write(&cfg, "[devices.motor]\nbackend = \"rpi-pwm\"\npin = 7\n").unwrap();
     let o = rigd(&["devices", "--config", cfg.to_str().unwrap()]);
@@ -156,5 +154,4 @@ fn bad_device_config_names_the_device() {
     let o = rigd(&["devices", "--probe"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(String::from_utf8_lossy(&o.stdout).contains("probe accelerometer  ok: 200 Hz"));
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -2,14 +2,8 @@
 //! the capture with the offline analysis, and compare with the rig's truth (3500 r/min makes a
 //! 1.2 mm vibration on the simulated hopper).
 
-use rig_e2e::rigd;
+use crate::support::rigd::{rigd, temp_dir};
 use serde_json::Value;
-
-fn temp_dir(tag: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("rigd-{tag}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
 
 fn record(out: &std::path::Path, extra: &[&str]) -> Value {
     let mut args = vec![
@@ -32,7 +26,8 @@ fn record(out: &std::path::Path, extra: &[&str]) -> Value {
 
 #[test]
 fn recorded_capture_analyses_to_the_rigs_truth() {
-    let dir = temp_dir("rec-analyze");
+    let tmp = temp_dir("rec-analyze");
+    let dir = tmp.path();
     let out = dir.join("run.jsonl");
     let summary = record(&out, &["--rpm", "3500"]);
     let o = rigd(&["analyze", out.to_str().unwrap(), "--json"]);
@@ -51,12 +46,12 @@ fn recorded_capture_analyses_to_the_rigs_truth() {
     // The sim's sensor runs slow (198.6 Hz for 200): the analysis finds it from arrival times.
     let rate = v["sample_rate_hz"].as_f64().unwrap();
     assert!((rate - 198.6).abs() < 0.5, "rate {rate}");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn motor_off_records_no_tone_and_analyze_says_so() {
-    let dir = temp_dir("rec-off");
+    let tmp = temp_dir("rec-off");
+    let dir = tmp.path();
     let out = dir.join("off.jsonl");
     let summary = record(&out, &[]);
     let estimates = summary["estimates"].as_array().unwrap();
@@ -81,5 +76,4 @@ fn motor_off_records_no_tone_and_analyze_says_so() {
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("no clear vibration tone"), "{err}");
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -2,14 +2,8 @@
 //! (the accelerometer's 10–30 ms chunks never fall behind the clock), the closed loop reaches
 //! speed, and the capture is the one `--speed max` records, byte for byte.
 
-use rig_e2e::rigd;
+use crate::support::rigd::{rigd, temp_dir};
 use serde_json::Value;
-
-fn temp_dir(tag: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("rigd-{tag}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
 
 /// Record 10 s at 3500 r/min at `speed`; the summary and the wall seconds it took.
 fn record(out: &std::path::Path, speed: &str) -> (Value, f64) {
@@ -35,7 +29,8 @@ fn record(out: &std::path::Path, speed: &str) -> (Value, f64) {
 
 #[test]
 fn speed_500_records_the_full_capture_of_speed_max() {
-    let dir = temp_dir("rec-paced");
+    let tmp = temp_dir("rec-paced");
+    let dir = tmp.path();
     let paced = dir.join("paced.jsonl");
     let max = dir.join("max.jsonl");
     let (summary, _) = record(&paced, "500");
@@ -53,16 +48,15 @@ fn speed_500_records_the_full_capture_of_speed_max() {
         std::fs::read(&max).unwrap(),
         "speed 500 and max captures differ"
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn a_paced_recording_is_never_faster_than_asked() {
-    let dir = temp_dir("rec-paced-wall");
+    let tmp = temp_dir("rec-paced-wall");
+    let dir = tmp.path();
     let out = dir.join("run.jsonl");
     // 10 s of capture (plus the ramp before it) at 40×: at least 0.25 s of wall time.
     let (summary, wall_s) = record(&out, "40");
     assert!(wall_s >= 0.25, "took {wall_s} s");
     assert!(summary["samples"].as_u64().unwrap() >= 1950, "{summary}");
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -1,23 +1,22 @@
-//! End-to-end: `rigd stats` on the study's bench data (this package's fixture, checked against
-//! the study's Tables 11–13) and on bad input, through the built binary.
+//! End-to-end: `rigd stats` on the study's bench data (rig-stats' fixture, checked against the
+//! study's Tables 11–13) and on bad input, through the built binary.
 
-use std::path::PathBuf;
+use crate::support::rigd::{rigd, temp_dir, workspace_file};
+use std::path::Path;
 
-use rig_e2e::rigd;
 use serde_json::Value;
 
-/// A data file of this package's `fixtures/stats`.
+/// A data file of rig-stats' fixtures (`daemon/stats/tests/fixtures`).
 fn fixture(name: &str) -> String {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("fixtures/stats")
+    workspace_file("daemon/stats/tests/fixtures")
         .join(name)
         .display()
         .to_string()
 }
 
-/// A scratch CSV with `content`; the name is unique to this process and test.
-fn scratch(name: &str, content: &str) -> String {
-    let path = std::env::temp_dir().join(format!("rigd-stats-e2e-{}-{name}", std::process::id()));
+/// A CSV named `name` with `content` in `dir`.
+fn scratch(dir: &Path, name: &str, content: &str) -> String {
+    let path = dir.join(name);
     std::fs::write(&path, content).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     path.display().to_string()
 }
@@ -124,7 +123,8 @@ fn fixture_is_the_studys_tables_11_to_13() {
     for (t, n, m) in &want {
         csv.push_str(&format!("{t},{n},{m}\n"));
     }
-    let typed = scratch("tables-11-13.csv", &csv);
+    let tmp = temp_dir("stats-tables");
+    let typed = scratch(tmp.path(), "tables-11-13.csv", &csv);
     let a = rigd(&["stats", &typed, "--json"]);
     let b = rigd(&["stats", &fixture("bench-discharge-masses.csv"), "--json"]);
     assert!(a.status.success() && b.status.success(), "{}", stderr(&a));
@@ -211,45 +211,63 @@ fn one_line_error(args: &[&str]) -> String {
 
 #[test]
 fn bad_input_gives_one_line_errors() {
-    let missing = std::env::temp_dir().join("rigd-stats-e2e-does-not-exist.csv");
+    let tmp = temp_dir("stats-bad");
+    let missing = tmp.path().join("does-not-exist.csv");
     let missing = missing.display().to_string();
     let e = one_line_error(&["stats", &missing]);
     assert!(e.contains(&missing) && e.contains("cannot read"), "{e}");
 
-    let f = scratch("nocol.csv", "treatment,mass\na,1\na,2\nb,3\nb,4\n");
+    let f = scratch(
+        tmp.path(),
+        "nocol.csv",
+        "treatment,mass\na,1\na,2\nb,3\nb,4\n",
+    );
     let e = one_line_error(&["stats", &f]);
     assert!(e.contains(&f) && e.contains("no column \"mass_g\""), "{e}");
 
-    let f = scratch("nan.csv", "treatment,mass_g\na,1\na,2\nb,3\nb,heavy\n");
+    let f = scratch(
+        tmp.path(),
+        "nan.csv",
+        "treatment,mass_g\na,1\na,2\nb,3\nb,heavy\n",
+    );
     let e = one_line_error(&["stats", &f]);
     assert!(
         e.contains("line 5") && e.contains("\"mass_g\"") && e.contains("heavy"),
         "{e}"
     );
 
-    let f = scratch("empty.csv", "treatment,mass_g\na,1\na,\nb,3\nb,4\n");
+    let f = scratch(
+        tmp.path(),
+        "empty.csv",
+        "treatment,mass_g\na,1\na,\nb,3\nb,4\n",
+    );
     let e = one_line_error(&["stats", &f]);
     assert!(
         e.contains("line 3") && e.contains("\"mass_g\"") && e.contains("empty"),
         "{e}"
     );
 
-    let f = scratch("small.csv", "treatment,mass_g\na,1\na,2\nb,3\n");
+    let f = scratch(tmp.path(), "small.csv", "treatment,mass_g\na,1\na,2\nb,3\n");
     let e = one_line_error(&["stats", &f]);
     assert!(e.contains("\"b\"") && e.contains("at least 2"), "{e}");
 
-    let f = scratch("one.csv", "treatment,mass_g\na,1\na,2\na,3\n");
+    let f = scratch(tmp.path(), "one.csv", "treatment,mass_g\na,1\na,2\na,3\n");
     let e = one_line_error(&["stats", &f]);
     assert!(e.contains("at least 2 groups"), "{e}");
 
-    let f = scratch("ragged.csv", "treatment,mass_g\na,1\na\n");
+    let f = scratch(tmp.path(), "ragged.csv", "treatment,mass_g\na,1\na\n");
     let e = one_line_error(&["stats", &f]);
     assert!(e.contains("line 3"), "{e}");
 }
 
 #[test]
 fn constant_data_say_undefined_instead_of_nan() {
-    let f = scratch("const.csv", "treatment,mass_g\na,5\na,5\nb,5\nb,5\n");
+    let tmp = temp_dir("stats-const");
+    let f = scratch(
+        tmp.path(),
+        "const.csv",
+        "treatment,mass_g\na,5\na,5\nb,5\nb,5\n",
+    );
     let out = rigd(&["stats", &f, "--json"]);
     assert!(out.status.success(), "{}", stderr(&out));
     let text = stdout(&out);

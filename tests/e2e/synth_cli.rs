@@ -1,20 +1,14 @@
 //! `rigd synth`: what it writes (a rig-capture/1 file with the truth in its header), what it
 //! prints, determinism, and that bad arguments leave nothing behind.
 
+use crate::support::rigd::{rigd, temp_dir};
 use serde_json::Value;
-use std::path::{Path, PathBuf};
-
-fn scratch(test: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("synth-cli-{test}"));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("scratch dir");
-    dir
-}
+use std::path::Path;
 
 fn synth(args: &[&str]) -> std::process::Output {
     let mut all = vec!["synth"];
     all.extend_from_slice(args);
-    rig_e2e::rigd(&all)
+    rigd(&all)
 }
 
 fn header_of(path: &Path) -> serde_json::Map<String, Value> {
@@ -28,7 +22,8 @@ fn header_of(path: &Path) -> serde_json::Map<String, Value> {
 
 #[test]
 fn writes_a_capture_with_the_truth_in_header_and_stdout() {
-    let dir = scratch("writes");
+    let tmp = temp_dir("writes");
+    let dir = tmp.path();
     let out = dir.join("low.jsonl");
     let o = synth(&[
         "--out",
@@ -89,7 +84,8 @@ fn writes_a_capture_with_the_truth_in_header_and_stdout() {
 
 #[test]
 fn truth_to_a_file_and_flags_override_the_preset() {
-    let dir = scratch("truthfile");
+    let tmp = temp_dir("truthfile");
+    let dir = tmp.path();
     let out = dir.join("c.jsonl");
     let truth = dir.join("c.truth.json");
     let o = synth(&[
@@ -125,7 +121,8 @@ fn truth_to_a_file_and_flags_override_the_preset() {
 
 #[test]
 fn same_seed_same_file_other_seed_other_file() {
-    let dir = scratch("seed");
+    let tmp = temp_dir("seed");
+    let dir = tmp.path();
     let run = |name: &str, seed: &str| {
         let p = dir.join(name);
         let o = synth(&[
@@ -150,7 +147,8 @@ fn same_seed_same_file_other_seed_other_file() {
 
 #[test]
 fn bad_arguments_leave_nothing_written() {
-    let dir = scratch("bad");
+    let tmp = temp_dir("bad");
+    let dir = tmp.path();
     let out = dir.join("x.jsonl");
     let out_s = out.to_str().unwrap();
     for args in [

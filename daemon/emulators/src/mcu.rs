@@ -7,6 +7,11 @@
 //! that adds mass while the motor runs), its calibration and noise, and faults — stop sending
 //! `Ack` (an MCU that hears but cannot answer), go silent (a pulled cable: nothing in or out,
 //! the watchdog still running), report the ADC not ready, or send a fault of any kind.
+//!
+//! [`McuLog`] records what it did on its own clock, the instants at which the model took each
+//! message and made each change (the same instant the model was given), so that tests measure
+//! real-time behaviour — the watchdog's 500 ms, a stop before a panic unwinds — from what the
+//! MCU saw, not from when a loaded test machine got round to looking.
 
 use crate::SplitMix64;
 use firmware_protocol::mcu::{
@@ -14,18 +19,29 @@ use firmware_protocol::mcu::{
     MAX_DUTY_PERMILLE,
 };
 use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
-use tokio::time::{Duration, Instant};
 
-/// What the emulator did, for the tests.
+/// What the emulator did, for the tests. Every instant is on the emulator's clock: the moment
+/// it handed the event to the model (or the model acted on its own, at a tick).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct McuLog {
+    /// The emulator's clock origin: `t_us` 0 of its load-cell samples (set when it starts).
+    pub started_at: Option<Instant>,
     /// Every duty change: (when, permille).
-    pub duty_changes: Vec<(std::time::Instant, u16)>,
-    /// Host messages received.
+    pub duty_changes: Vec<(Instant, u16)>,
+    /// Host messages received (and handled; see `ignored` for those a silent MCU dropped).
     pub received: Vec<HostToMcu>,
-    /// Times the watchdog stopped the motor.
-    pub watchdog_trips: u32,
+    /// When the model took each `Heartbeat`.
+    pub heartbeats_at: Vec<Instant>,
+    /// When the model took each `Heartbeat` whose `Ack` was withheld (`acks` off).
+    pub unanswered_heartbeats_at: Vec<Instant>,
+    /// When the model took each `Stop`.
+    pub stops_at: Vec<Instant>,
+    /// Messages that reached a silent MCU and were dropped unheard: (when, message).
+    pub ignored: Vec<(Instant, HostToMcu)>,
+    /// Every time the watchdog stopped the motor.
+    pub watchdog_trips: Vec<WatchdogTrip>,
     /// Load-cell samples sent.
     pub samples_sent: u32,
 }
@@ -38,11 +54,26 @@ impl McuLog {
 
     /// Heartbeats received.
     pub fn heartbeats(&self) -> usize {
-        self.received
-            .iter()
-            .filter(|m| matches!(m, HostToMcu::Heartbeat { .. }))
-            .count()
+        self.heartbeats_at.len()
     }
+
+    /// The instant of a load-cell sample's `t_us` (None before the emulator started).
+    pub fn instant_of(&self, t_us: u64) -> Option<Instant> {
+        self.started_at.map(|t0| t0 + Duration::from_micros(t_us))
+    }
+}
+
+/// One watchdog trip: when the model stopped the motor, and the instants that bracket its
+/// deadline (the last heartbeat + 500 ms).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WatchdogTrip {
+    /// When the model stopped the motor.
+    pub at: Instant,
+    /// The last heartbeat the model had taken (None: it never had one).
+    pub last_heartbeat_at: Option<Instant>,
+    /// The model's look at the time just before (a tick or a message), when it let the motor
+    /// run on.
+    pub previous_check_at: Option<Instant>,
 }
 
 /// The emulated MCU's programmable state.
@@ -119,20 +150,17 @@ pub async fn run_with<L: AsyncRead + AsyncWrite + Unpin>(
 ) {
     let (mut rx, mut tx) = tokio::io::split(link);
     let start = Instant::now();
-    let mut model = McuModel::new(FirmwareVersion {
-        major: 0,
-        minor: 2,
-        patch: 0,
-    });
+    if let Ok(mut l) = log.lock() {
+        l.started_at = Some(start);
+    }
+    let mut mcu = Recorded::new(start, log.clone());
     let mut decoder: FrameDecoder<HostToMcu> = FrameDecoder::new();
     let mut tick = tokio::time::interval(Duration::from_millis(5));
     let mut buf = [0u8; 256];
-    let mut last_duty = 0u16;
     let mut sample_seq = 0u32;
     let mut next_sample = control.lock().map(|c| c.sample_period_s).unwrap_or(0.1);
     let mut next_status = 1.0;
     let mut next_adc_fault = 0.0;
-    let mut last_t = 0.0;
     let mut rng = SplitMix64::new(0x004D_4355);
     let ctl = |f: &mut dyn FnMut(&mut McuControl)| {
         if let Ok(mut c) = control.lock() {
@@ -148,37 +176,56 @@ pub async fn run_with<L: AsyncRead + AsyncWrite + Unpin>(
                     // Host end closed: the MCU keeps running its watchdog; poll again shortly.
                     tokio::time::sleep(Duration::from_millis(5)).await;
                 }
-                let (mut silent, mut refuse) = (false, None);
+                // One look at the faults per chunk: what is heard is answered as it was heard.
+                let (mut silent, mut refuse, mut acks) = (false, None, true);
                 ctl(&mut |c: &mut McuControl| {
                     silent = c.silent;
                     refuse = c.refuse_duty;
+                    acks = c.acks;
                 });
-                if !silent {
-                    let now_us = start.elapsed().as_micros() as u64;
-                    let mut msgs = Vec::new();
-                    decoder.push(&buf[..n], |m| if let Ok(m) = m { msgs.push(m) });
-                    for m in msgs {
-                        if let Ok(mut l) = log.lock() { l.received.push(m); }
-                        match (m, refuse) {
-                            (HostToMcu::SetDuty { seq, .. }, Some(kind)) => {
-                                out.push(McuToHost::Fault { kind, seq: Some(seq) });
+                let now = Instant::now();
+                let mut msgs = Vec::new();
+                decoder.push(&buf[..n], |m| if let Ok(m) = m { msgs.push(m) });
+                for m in msgs {
+                    if silent {
+                        if let Ok(mut l) = log.lock() { l.ignored.push((now, m)); }
+                        continue;
+                    }
+                    if let Ok(mut l) = log.lock() {
+                        l.received.push(m);
+                        match m {
+                            HostToMcu::Heartbeat { .. } => {
+                                l.heartbeats_at.push(now);
+                                if !acks { l.unanswered_heartbeats_at.push(now); }
                             }
-                            _ => model.handle(&m, now_us, |r| out.push(r)),
+                            HostToMcu::Stop { .. } => l.stops_at.push(now),
+                            _ => {}
                         }
                     }
+                    match (m, refuse) {
+                        (HostToMcu::SetDuty { seq, .. }, Some(kind)) => {
+                            out.push(McuToHost::Fault { kind, seq: Some(seq) });
+                        }
+                        _ => mcu.handle(&m, now, &control, &mut out),
+                    }
+                }
+                if !acks {
+                    out.retain(|m| !matches!(m, McuToHost::Ack { .. }));
+                }
+                if silent {
+                    continue;
                 }
             }
             _ = tick.tick() => {
-                let now_us = start.elapsed().as_micros() as u64;
-                model.tick(now_us, |r| out.push(r));
-                let t = start.elapsed().as_secs_f64();
-                let dt = t - last_t;
-                last_t = t;
-                let duty = f64::from(model.duty_permille()) / f64::from(MAX_DUTY_PERMILLE);
+                let now = Instant::now();
+                mcu.tick(now, &control, &mut out);
+                let t = now.duration_since(start).as_secs_f64();
+                let now_us = mcu.us(now);
                 let mut fault = None;
                 let mut sample = None;
+                let mut silent = false;
                 ctl(&mut |c: &mut McuControl| {
-                    c.mass_g += c.discharge_g_per_s * duty * dt;
+                    silent = c.silent;
                     fault = c.inject_fault.take();
                     if c.adc_not_ready {
                         if t >= next_adc_fault {
@@ -195,47 +242,119 @@ pub async fn run_with<L: AsyncRead + AsyncWrite + Unpin>(
                 });
                 if let Some(raw_counts) = sample {
                     out.push(McuToHost::LoadCellSample { seq: sample_seq, raw_counts, t_us: now_us });
-                    if let Ok(mut l) = log.lock() { l.samples_sent += 1; }
+                    if !silent {
+                        if let Ok(mut l) = log.lock() { l.samples_sent += 1; }
+                    }
                 }
                 if let Some(kind) = fault {
                     if matches!(kind, FaultKind::Overcurrent | FaultKind::Other(_) | FaultKind::WatchdogExpired) {
                         // The firmware stops the motor on its own (as Stop would, without the Ack).
                         let mut sink = Vec::new();
-                        model.handle(&HostToMcu::Stop { seq: 0 }, now_us, |r| sink.push(r));
+                        mcu.handle(&HostToMcu::Stop { seq: 0 }, now, &control, &mut sink);
                     }
                     out.push(McuToHost::Fault { kind, seq: None });
                 }
                 if t >= next_status {
                     next_status += 1.0;
-                    out.push(model.status());
+                    out.push(mcu.model.status());
+                }
+                if silent {
+                    continue;
                 }
             }
-        }
-        let duty = model.duty_permille();
-        if duty != last_duty {
-            last_duty = duty;
-            if let Ok(mut l) = log.lock() {
-                l.duty_changes.push((std::time::Instant::now(), duty));
-                if duty == 0 && model.watchdog_tripped() {
-                    l.watchdog_trips += 1;
-                }
-            }
-        }
-        let (mut acks, mut silent) = (true, false);
-        ctl(&mut |c: &mut McuControl| {
-            acks = c.acks;
-            silent = c.silent;
-        });
-        if silent {
-            continue;
         }
         for m in out {
-            if !acks && matches!(m, McuToHost::Ack { .. }) {
-                continue;
-            }
             if let Ok(f) = encode(&m) {
                 let _ = tx.write_all(f.as_bytes()).await;
             }
         }
+    }
+}
+
+/// The model with what the log records around it: every call given one instant, the duty
+/// changes and watchdog trips it makes at that instant, and the discharge onto the load cell
+/// integrated exactly over the duty the model applied between calls.
+struct Recorded {
+    model: McuModel,
+    start: Instant,
+    log: Arc<Mutex<McuLog>>,
+    last_duty: u16,
+    last_heartbeat_at: Option<Instant>,
+    last_check_at: Option<Instant>,
+}
+
+impl Recorded {
+    fn new(start: Instant, log: Arc<Mutex<McuLog>>) -> Self {
+        Self {
+            model: McuModel::new(FirmwareVersion {
+                major: 0,
+                minor: 2,
+                patch: 0,
+            }),
+            start,
+            log,
+            last_duty: 0,
+            last_heartbeat_at: None,
+            last_check_at: None,
+        }
+    }
+
+    /// `now` on the model's clock, microseconds since the emulator started.
+    fn us(&self, now: Instant) -> u64 {
+        now.duration_since(self.start).as_micros() as u64
+    }
+
+    /// Add the discharge since the last call, at the duty applied since then.
+    fn discharge_until(&mut self, now: Instant, control: &Mutex<McuControl>) {
+        let dt = self
+            .last_check_at
+            .map_or(0.0, |t| now.saturating_duration_since(t).as_secs_f64());
+        let duty = f64::from(self.model.duty_permille()) / f64::from(MAX_DUTY_PERMILLE);
+        if let Ok(mut c) = control.lock() {
+            c.mass_g += c.discharge_g_per_s * duty * dt;
+        }
+    }
+
+    /// Let the model look at the time (its watchdog), then record what changed.
+    fn tick(&mut self, now: Instant, control: &Mutex<McuControl>, out: &mut Vec<McuToHost>) {
+        self.discharge_until(now, control);
+        let now_us = self.us(now);
+        self.model.tick(now_us, |r| out.push(r));
+        self.note(now);
+    }
+
+    /// Hand `message` to the model at `now` (after a tick at the same instant, so that a trip
+    /// is recorded as the watchdog's even when a message clears the latch at once).
+    fn handle(
+        &mut self,
+        message: &HostToMcu,
+        now: Instant,
+        control: &Mutex<McuControl>,
+        out: &mut Vec<McuToHost>,
+    ) {
+        self.tick(now, control, out);
+        self.model.handle(message, self.us(now), |r| out.push(r));
+        if matches!(message, HostToMcu::Heartbeat { .. }) {
+            self.last_heartbeat_at = Some(now);
+        }
+        self.note(now);
+    }
+
+    fn note(&mut self, now: Instant) {
+        let duty = self.model.duty_permille();
+        if duty != self.last_duty {
+            if let Ok(mut l) = self.log.lock() {
+                l.duty_changes.push((now, duty));
+                if duty == 0 && self.model.watchdog_tripped() {
+                    l.watchdog_trips.push(WatchdogTrip {
+                        at: now,
+                        last_heartbeat_at: self.last_heartbeat_at,
+                        previous_check_at: self.last_check_at,
+                    });
+                }
+            }
+            self.last_duty = duty;
+        }
+        self.last_check_at = Some(now);
     }
 }

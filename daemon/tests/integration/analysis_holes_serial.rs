@@ -1,35 +1,16 @@
 //! A serial link drop recorded through the acquisition core (emulated WT9011 on PTY pairs, clock
-//! 10× faster), then the written rig-capture/1 analysed: the true rate within 0.5 %, the tone
+//! 4× faster), then the written rig-capture/1 analysed: the true rate within 0.5 %, the tone
 //! within 0.2 %, and exactly one gap, a hole, for the one drop.
 
-#[path = "support/accel_rig.rs"]
-mod accel_rig;
-
-use accel_rig::sim_rig_with;
+use crate::support::accel_rig::sim_rig_with;
+use crate::support::serial::opener;
 use rig_analysis::AnalysisOptions;
 use rig_daemon::acquisition::{record, RecordPlan};
 use rig_daemon::capture::{analyze_capture, read_capture, ReadOptions};
 use rig_daemon::clock::{Clock, ClockMode};
-use rig_daemon::devices::serial::{Link, Opener};
 use rig_daemon::devices::witmotion_serial::Wt9011Serial;
-use rig_daemon::devices::ErrorKind;
 use rig_emulators::{pty, wt9011};
 use std::sync::{Arc, Mutex};
-
-fn opener(path: Arc<Mutex<String>>) -> Opener {
-    Box::new(move || {
-        let p = path.lock().map(|p| p.clone()).unwrap_or_default();
-        let port =
-            tokio_serial::SerialStream::open(&tokio_serial::new(&p, 115_200)).map_err(|e| {
-                rig_daemon::devices::DeviceError::new(
-                    "test accelerometer",
-                    ErrorKind::NotPresent,
-                    e.to_string(),
-                )
-            })?;
-        Ok(Box::new(port) as Box<dyn Link>)
-    })
-}
 
 #[test]
 fn serial_drop_through_the_acquisition_core_analyses_as_one_hole() {

@@ -1,28 +1,10 @@
 //! `rigd campaign`, `rigd runs`, `rigd export` as a user runs them: crash (SIGKILL) and resume,
 //! pause from another process, bad input, locked, read-only and newer-schema databases.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use crate::support::rigd::{rigd, temp_dir, text, RIGD};
+use std::path::Path;
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-
-fn rigd(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_rigd"))
-        .args(args)
-        .stdin(Stdio::null())
-        .output()
-        .expect("rigd runs")
-}
-
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("rigd-cli-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
 
 fn count(db: &Path, sql: &str) -> i64 {
     let conn =
@@ -54,10 +36,11 @@ fn wait_for(db: &Path, sql: &str) {
 /// Start a campaign, SIGKILL it while a run is collecting (after `completed` finished runs),
 /// resume, and check the interrupted replicate was kept, marked, and repeated.
 fn crash_and_resume(rig: &str, speed: &str, replicates: u32, completed: u32) {
-    let dir = temp_dir(&format!("crash-{rig}"));
+    let tmp = temp_dir(&format!("crash-{rig}"));
+    let dir = tmp.path();
     let db = dir.join("rigd.sqlite");
     let dbs = db.to_str().unwrap();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_rigd"))
+    let mut child = Command::new(RIGD)
         .args([
             "campaign",
             "--rig",
@@ -158,7 +141,6 @@ fn crash_and_resume(rig: &str, speed: &str, replicates: u32, completed: u32) {
     let again = rigd(&["campaign", "resume", "--db", dbs]);
     assert!(!again.status.success());
     assert!(text(&again.stderr).contains("no paused or interrupted campaign"));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -176,7 +158,8 @@ fn sigkill_on_the_device_level_sim_rig_then_resume() {
 #[test]
 fn any_speed_factor_runs_the_device_level_sim_rig() {
     for speed in ["5000", "max"] {
-        let dir = temp_dir(&format!("speed-{speed}"));
+        let tmp = temp_dir(&format!("speed-{speed}"));
+        let dir = tmp.path();
         let db = dir.join("rigd.sqlite");
         let dbs = db.to_str().unwrap();
         let out = rigd(&[
@@ -216,7 +199,6 @@ fn any_speed_factor_runs_the_device_level_sim_rig() {
             "SELECT CAST(ROUND(achieved_speed_rpm) AS INTEGER) FROM runs",
         );
         assert!((rpm - 3500).abs() <= 35, "--speed {speed}: {rpm} r/min");
-        let _ = std::fs::remove_dir_all(&dir);
     }
 }
 
@@ -225,7 +207,8 @@ fn any_speed_factor_runs_the_device_level_sim_rig() {
 /// with its mass, left out of the statistics and repeated up to `max_attempts`.
 #[test]
 fn a_run_outside_the_treatments_excitation_is_flagged_kept_and_repeated() {
-    let dir = temp_dir("off-curve");
+    let tmp = temp_dir("off-curve");
+    let dir = tmp.path();
     let db = dir.join("rigd.sqlite");
     let dbs = db.to_str().unwrap();
     let toml = dir.join("c.toml");
@@ -274,15 +257,15 @@ fn a_run_outside_the_treatments_excitation_is_flagged_kept_and_repeated() {
             .unwrap()
             .contains("clipped"));
     }
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn pause_from_another_process_then_resume() {
-    let dir = temp_dir("pause");
+    let tmp = temp_dir("pause");
+    let dir = tmp.path();
     let db = dir.join("rigd.sqlite");
     let dbs = db.to_str().unwrap();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_rigd"))
+    let mut child = Command::new(RIGD)
         .args([
             "campaign",
             "--rig",
@@ -323,12 +306,12 @@ fn pause_from_another_process_then_resume() {
         count(&db, "SELECT COUNT(DISTINCT planned_run_id) FROM runs WHERE status = 'completed' AND flagged = 0"),
         6
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn runs_and_export_show_what_was_recorded() {
-    let dir = temp_dir("export");
+    let tmp = temp_dir("export");
+    let dir = tmp.path();
     let db = dir.join("r.sqlite");
     let dbs = db.to_str().unwrap();
     let out = rigd(&[
@@ -516,12 +499,12 @@ fn runs_and_export_show_what_was_recorded() {
         text(&missing.stderr).trim(),
         "rigd: no campaign 42 in the database"
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn bad_input_is_refused_before_anything_is_written() {
-    let dir = temp_dir("bad");
+    let tmp = temp_dir("bad");
+    let dir = tmp.path();
     let db = dir.join("r.sqlite");
     let dbs = db.to_str().unwrap();
     let cases: &[(&[&str], &str)] = &[
@@ -564,12 +547,12 @@ fn bad_input_is_refused_before_anything_is_written() {
     assert!(!db.exists());
     let out = rigd(&["campaign", "--speed", "fast", "--db", dbs]);
     assert_eq!(out.status.code(), Some(2));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn newer_schema_is_refused() {
-    let dir = temp_dir("newer");
+    let tmp = temp_dir("newer");
+    let dir = tmp.path();
     let db = dir.join("r.sqlite");
     {
         let conn = rusqlite::Connection::open(&db).unwrap();
@@ -595,12 +578,12 @@ fn newer_schema_is_refused() {
     assert_eq!(tables, 0, "nothing written");
     let out = rigd(&["runs", "--db", db.to_str().unwrap()]);
     assert!(text(&out.stderr).contains("newer"));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn locked_database_gives_a_clear_error_and_writes_nothing() {
-    let dir = temp_dir("locked");
+    let tmp = temp_dir("locked");
+    let dir = tmp.path();
     let db = dir.join("r.sqlite");
     let dbs = db.to_str().unwrap();
     // A first campaign creates the schema.
@@ -615,7 +598,6 @@ fn locked_database_gives_a_clear_error_and_writes_nothing() {
     assert!(err.contains("locked by another process"), "{err}");
     conn.execute_batch("ROLLBACK").unwrap();
     assert_eq!(count(&db, "SELECT COUNT(*) FROM campaigns"), 1);
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Is this process root (the owner of /proc/self is the effective uid)?
@@ -633,25 +615,25 @@ const NOBODY: u32 = 65534;
 fn rigd_without_write_access(dir: &Path) -> Command {
     use std::os::unix::process::CommandExt;
     if !running_as_root() {
-        return Command::new(env!("CARGO_BIN_EXE_rigd"));
+        return Command::new(RIGD);
     }
     let as_nobody = |bin: &Path| {
         let mut c = Command::new(bin);
         c.uid(NOBODY).gid(NOBODY).current_dir(dir);
         c
     };
-    let reachable = as_nobody(Path::new(env!("CARGO_BIN_EXE_rigd")))
+    let reachable = as_nobody(Path::new(RIGD))
         .arg("--version")
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .status()
         .is_ok_and(|s| s.success());
     if reachable {
-        return as_nobody(Path::new(env!("CARGO_BIN_EXE_rigd")));
+        return as_nobody(Path::new(RIGD));
     }
     use std::os::unix::fs::PermissionsExt;
     let copy = dir.join("rigd");
-    std::fs::copy(env!("CARGO_BIN_EXE_rigd"), &copy).unwrap();
+    std::fs::copy(RIGD, &copy).unwrap();
     std::fs::set_permissions(&copy, std::fs::Permissions::from_mode(0o755)).unwrap();
     as_nobody(&copy)
 }
@@ -659,7 +641,8 @@ fn rigd_without_write_access(dir: &Path) -> Command {
 #[test]
 fn read_only_database_gives_a_clear_error_and_writes_nothing() {
     use std::os::unix::fs::PermissionsExt;
-    let dir = temp_dir("ro");
+    let tmp = temp_dir("ro");
+    let dir = tmp.path();
     let db = dir.join("r.sqlite");
     let dbs = db.to_str().unwrap();
     assert!(rigd(&[
@@ -736,12 +719,12 @@ fn read_only_database_gives_a_clear_error_and_writes_nothing() {
     assert_eq!(std::fs::read(&db).unwrap(), before);
 
     std::fs::set_permissions(&db, std::fs::Permissions::from_mode(0o644)).unwrap();
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn json_report_list_and_status() {
-    let dir = temp_dir("json");
+    let tmp = temp_dir("json");
+    let dir = tmp.path();
     let db = dir.join("r.sqlite");
     let dbs = db.to_str().unwrap();
     let out = rigd(&[
@@ -808,7 +791,6 @@ fn json_report_list_and_status() {
     let missing = rigd(&["runs", "--db", dir.join("none.sqlite").to_str().unwrap()]);
     assert!(text(&missing.stderr).contains("does not exist"));
     assert!(!dir.join("none.sqlite").exists());
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// On a terminal, `rigd campaign` draws its indicatif progress: runs done of planned, the ETA,
@@ -816,7 +798,8 @@ fn json_report_list_and_status() {
 #[test]
 fn progress_on_a_terminal_shows_runs_eta_and_the_countdown() {
     use tokio::io::AsyncReadExt;
-    let dir = temp_dir("progress");
+    let tmp = temp_dir("progress");
+    let dir = tmp.path();
     let db = dir.join("rigd.sqlite");
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
@@ -828,7 +811,7 @@ fn progress_on_a_terminal_shows_runs_eta_and_the_countdown() {
         .write(true)
         .open(&pty.path)
         .unwrap();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_rigd"))
+    let mut child = Command::new(RIGD)
         .args([
             "campaign",
             "--rig",
@@ -874,16 +857,16 @@ fn progress_on_a_terminal_shows_runs_eta_and_the_countdown() {
     for needle in ["/3 runs", "ETA", ": settle", "s left", ": collect"] {
         assert!(shown.contains(needle), "{needle:?} not drawn in:\n{shown}");
     }
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Without `--db` the database is `$XDG_DATA_HOME/rigd/rigd.sqlite`, for writing and reading
 /// commands alike; captures go beside it.
 #[test]
 fn the_default_database_is_in_the_users_data_directory() {
-    let dir = temp_dir("xdg");
+    let tmp = temp_dir("xdg");
+    let dir = tmp.path();
     let run = |args: &[&str]| {
-        Command::new(env!("CARGO_BIN_EXE_rigd"))
+        Command::new(RIGD)
             .args(args)
             .env("XDG_DATA_HOME", &dir)
             .stdin(Stdio::null())
@@ -913,5 +896,4 @@ fn the_default_database_is_in_the_users_data_directory() {
         text(&runs.stdout).lines().count() as i64,
         1 + count(&db, "SELECT COUNT(*) FROM runs")
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -3,21 +3,15 @@
 //! another process runs `rigd campaign confirm-load`, and the confirmation is stored as the
 //! await-load → settle state change at the time it came.
 
+use crate::support::rigd::{temp_dir, RIGD};
 use rig_daemon::store::Store;
 use std::io::{BufRead, BufReader, Write};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 const PROMPT: &str = "Load 1.0 kg of urea into the hopper, then press Enter (p = pause, a = abort)";
-
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("rigd-load-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
 
 fn unix_now() -> f64 {
     SystemTime::now()
@@ -28,7 +22,7 @@ fn unix_now() -> f64 {
 
 /// Start a one-replicate campaign that waits for the operator; stderr lines come on the channel.
 fn start(db: &Path) -> (Child, Receiver<String>) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_rigd"))
+    let mut child = Command::new(RIGD)
         .args([
             "campaign",
             "--rig",
@@ -151,7 +145,8 @@ fn assert_confirmed_at(db: &Path, confirmed_unix_s: f64) {
 
 #[test]
 fn load_confirmed_on_stdin() {
-    let dir = temp_dir("stdin");
+    let tmp = temp_dir("stdin");
+    let dir = tmp.path();
     let db = dir.join("rigd.sqlite");
     let (mut child, rx) = start(&db);
     wait_for_prompt(&rx);
@@ -179,7 +174,8 @@ fn load_confirmed_on_stdin() {
 
 #[test]
 fn load_confirmed_by_another_process() {
-    let dir = temp_dir("process");
+    let tmp = temp_dir("process");
+    let dir = tmp.path();
     let db = dir.join("rigd.sqlite");
     let (mut child, rx) = start(&db);
     wait_for_prompt(&rx);
@@ -187,7 +183,7 @@ fn load_confirmed_by_another_process() {
     assert!(child.try_wait().unwrap().is_none(), "rigd went on alone");
     assert_waiting(&db);
     let confirmed = unix_now();
-    let out = Command::new(env!("CARGO_BIN_EXE_rigd"))
+    let out = Command::new(RIGD)
         .args(["campaign", "confirm-load", "--db", db.to_str().unwrap()])
         .stdin(Stdio::null())
         .output()
@@ -213,7 +209,8 @@ fn load_confirmed_by_another_process() {
 
 #[test]
 fn abort_at_the_load_prompt_stops_before_anything_runs() {
-    let dir = temp_dir("abort");
+    let tmp = temp_dir("abort");
+    let dir = tmp.path();
     let db = dir.join("rigd.sqlite");
     let (mut child, rx) = start(&db);
     wait_for_prompt(&rx);

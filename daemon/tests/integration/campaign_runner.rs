@@ -2,6 +2,7 @@
 //! the run, abort, flagged runs, device faults, resume; and the study's campaign on the simulated
 //! rig lands in the sampling bands of the study's bench results.
 
+use crate::support::rigd::temp_dir;
 use rig_config::campaign::CampaignSpec;
 use rig_config::treatment::Treatment;
 use rig_daemon::campaign::{
@@ -15,14 +16,6 @@ use rig_daemon::procedure::rig_bench::RigBench;
 use rig_daemon::rig::sim::AmplitudeSource;
 use rig_daemon::rig::RigChoice;
 use rig_daemon::store::{ControlRequest, Store};
-use std::path::PathBuf;
-
-fn temp_db(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("rigd-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join("rigd.sqlite")
-}
 
 fn new_campaign(path: &std::path::Path, toml: &str, seed: u64) -> (Store, Store, i64) {
     let spec = CampaignSpec::from_toml(toml).unwrap();
@@ -161,7 +154,8 @@ const SMALL: &str = "replicates = 2\n[procedure]\nsettle_s = 5\n";
 
 #[test]
 fn pause_now_aborts_the_run_motor_first_and_resume_repeats_it() {
-    let path = temp_db("pause-now");
+    let tmp = temp_dir("pause-now");
+    let path = tmp.path().join("rigd.sqlite");
     let (mut store, mut cdb, id) = new_campaign(&path, SMALL, 3);
     let mut bench = Wrapped::new(3);
     // Polls happen every 0.1 s of virtual time: poll 600 is inside the second run.
@@ -201,7 +195,8 @@ fn pause_now_aborts_the_run_motor_first_and_resume_repeats_it() {
 
 #[test]
 fn pause_after_run_finishes_the_run_first() {
-    let path = temp_db("pause-after");
+    let tmp = temp_dir("pause-after");
+    let path = tmp.path().join("rigd.sqlite");
     let (mut store, mut cdb, id) = new_campaign(&path, SMALL, 4);
     let mut bench = Wrapped::new(4);
     let mut control = After {
@@ -219,7 +214,8 @@ fn pause_after_run_finishes_the_run_first() {
 
 #[test]
 fn abort_ends_the_campaign_for_good() {
-    let path = temp_db("abort");
+    let tmp = temp_dir("abort");
+    let path = tmp.path().join("rigd.sqlite");
     let (mut store, mut cdb, id) = new_campaign(&path, SMALL, 5);
     let mut bench = Wrapped::new(5);
     let mut control = After {
@@ -239,7 +235,8 @@ fn abort_ends_the_campaign_for_good() {
 
 #[test]
 fn requests_from_another_connection_are_seen() {
-    let path = temp_db("db-request");
+    let tmp = temp_dir("db-request");
+    let path = tmp.path().join("rigd.sqlite");
     let (mut store, mut cdb, id) = new_campaign(&path, SMALL, 6);
     let mut other = Store::open(&path).unwrap();
     other.request(id, ControlRequest::PauseAfterRun).unwrap();
@@ -282,7 +279,8 @@ fn requests_from_another_connection_are_seen() {
 
 #[test]
 fn out_of_tolerance_runs_are_flagged_kept_and_repeated() {
-    let path = temp_db("flagged");
+    let tmp = temp_dir("flagged");
+    let path = tmp.path().join("rigd.sqlite");
     let (mut store, mut cdb, id) = new_campaign(
         &path,
         "replicates = 1\ntreatments = [\"58.33Hz/1.2mm\", \"no-vibration\"]\n[procedure]\nsettle_s = 1\nmax_attempts = 2\n",
@@ -317,7 +315,8 @@ fn out_of_tolerance_runs_are_flagged_kept_and_repeated() {
 
 #[test]
 fn a_device_fault_aborts_the_run_and_pauses_the_campaign() {
-    let path = temp_db("fault");
+    let tmp = temp_dir("fault");
+    let path = tmp.path().join("rigd.sqlite");
     let (mut store, mut cdb, id) = new_campaign(
         &path,
         "replicates = 1\ntreatments = [\"58.33Hz/1.2mm\"]\n[procedure]\nsettle_s = 1\n",
@@ -349,7 +348,8 @@ fn a_device_fault_aborts_the_run_and_pauses_the_campaign() {
 
 #[test]
 fn a_replicate_follows_the_protocol_and_collects_exactly_30_s() {
-    let path = temp_db("protocol");
+    let tmp = temp_dir("protocol");
+    let path = tmp.path().join("rigd.sqlite");
     let (mut store, mut cdb, id) = new_campaign(
         &path,
         "replicates = 1\ntreatments = [\"29.17Hz/0.2mm\"]\n",
@@ -420,7 +420,8 @@ fn a_replicate_follows_the_protocol_and_collects_exactly_30_s() {
 #[test]
 fn an_older_schema_is_migrated_keeping_its_data() {
     use rig_daemon::store::schema::MIGRATIONS;
-    let path = temp_db("migrate");
+    let tmp = temp_dir("migrate");
+    let path = tmp.path().join("rigd.sqlite");
     {
         let conn = rusqlite::Connection::open(&path).unwrap();
         for (i, sql) in MIGRATIONS.iter().take(2).enumerate() {
@@ -475,7 +476,8 @@ fn a_simulated_study_campaign_lands_in_the_sampling_bands_of_table_14() {
     ];
     // Two-sided 99.9 % standard-normal quantile.
     const Z: f64 = 3.2905;
-    let path = temp_db("table-14");
+    let tmp = temp_dir("table-14");
+    let path = tmp.path().join("rigd.sqlite");
     let (mut store, mut cdb, id) = new_campaign(&path, "[procedure]\nsettle_s = 5\n", 42);
     let mut bench = RigBench::sim(42, ClockMode::AsFastAsPossible).unwrap();
     let out = run(&mut store, &mut cdb, id, &mut bench, &mut NoControl).unwrap();

@@ -11,10 +11,7 @@
 //! own fake BlueZ on it and stopping it at the end.
 #![cfg(feature = "ble")]
 
-#[path = "support/accel_rig.rs"]
-mod accel_rig;
-
-use accel_rig::{events, imu_frames, runs, sim_rig_with};
+use crate::support::accel_rig::{self, events, imu_frames, runs, sim_rig_with};
 use rig_daemon::acquisition::{backoff_s, record, AcquisitionError, RecordPlan, RecordSummary};
 use rig_daemon::clock::{Clock, ClockMode};
 use rig_daemon::devices::witmotion_ble::Wt9011Ble;

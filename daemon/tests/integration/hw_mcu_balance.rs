@@ -3,37 +3,16 @@
 //! stability, lost samples, ADC faults, saturation, and `rigd record` on a rig whose motor and
 //! balance share the MCU.
 
+use crate::support::mcu::{open_link, rig_toml, spawn};
+use crate::support::rigd::RIGD;
 use rig_daemon::clock::{Clock, ClockMode};
 use rig_daemon::devices::load_cell::{Calibration, Stability};
-use rig_daemon::devices::mcu::McuLink;
 use rig_daemon::devices::mcu_balance::McuBalance;
-use rig_daemon::devices::{Balance, Device, ErrorKind, MotorControl, MotorSettings};
-use rig_emulators::{mcu, pty};
-use std::sync::{Arc, Mutex};
+use rig_daemon::devices::{
+    Balance, BalanceReading, Device, ErrorKind, MotorControl, MotorSettings,
+};
+use rig_emulators::mcu;
 use std::time::{Duration, Instant};
-
-async fn open_link(
-    control: mcu::McuControl,
-) -> (
-    McuLink,
-    Arc<Mutex<mcu::McuLog>>,
-    Arc<Mutex<mcu::McuControl>>,
-    tokio_serial::SerialStream,
-) {
-    let pty::PtyPair {
-        master,
-        slave_keepalive,
-        path,
-    } = pty::open().unwrap();
-    let log = Arc::new(Mutex::new(mcu::McuLog::default()));
-    let ctl = Arc::new(Mutex::new(control));
-    tokio::spawn(mcu::run_with(master, Arc::clone(&log), Arc::clone(&ctl)));
-    let port = tokio_serial::SerialStream::open(&tokio_serial::new(&path, 115_200)).unwrap();
-    let link = McuLink::open(Box::new(port), "mcu pty".into(), Clock::real())
-        .await
-        .unwrap();
-    (link, log, ctl, slave_keepalive)
-}
 
 /// 100 counts per gram with 1000 counts at zero (the emulator's defaults), 2 counts of noise.
 fn noisy() -> mcu::McuControl {
@@ -78,12 +57,12 @@ fn tare_read_stable_and_stream_with_time_and_stability() {
         assert!(r.stable && r.mass_g.abs() < 0.06, "{r:?}");
         // 250 g on the tray: a stable reading of 250 g.
         ctl.lock().unwrap().mass_g = 287.5;
-        let r = bal.read_stable().await.unwrap();
-        assert!((r.mass_g - 250.0).abs() < 0.06, "{r:?}");
+        let at_250 = bal.read_stable().await.unwrap();
+        assert!((at_250.mass_g - 250.0).abs() < 0.06, "{at_250:?}");
         assert!(
-            r.raw.starts_with("mcu load cell #") && r.raw.contains(" counts t_us="),
+            at_250.raw.starts_with("mcu load cell #") && at_250.raw.contains(" counts t_us="),
             "{}",
-            r.raw
+            at_250.raw
         );
         // Streamed: times increase, a change is unstable until the window has settled.
         ctl.lock().unwrap().mass_g = 337.5;
@@ -104,10 +83,22 @@ fn tare_read_stable_and_stream_with_time_and_stability() {
             last.stable && (last.mass_g - 300.0).abs() < 0.06,
             "{last:?}"
         );
-        // The window is 0.5 s: stability comes back within about that.
-        let back = readings[first_new..].iter().position(|r| r.stable).unwrap();
-        let dt = readings[first_new + back].t_rig_s - readings[first_new].t_rig_s;
-        assert!((0.3..=0.8).contains(&dt), "stable again after {dt} s");
+        // The window is 0.5 s of arrivals, the readings' times: stable only once the old load's
+        // last sample is 0.5 s back, and stable as soon as that is so (the last unstable
+        // reading is within 0.5 s of the step's first) — however the readings were spaced.
+        let last_old_t = std::iter::once(&at_250)
+            .chain(&readings[..first_new])
+            .filter(|r| (r.mass_g - 250.0).abs() < 0.06)
+            .map(|r| r.t_rig_s)
+            .fold(f64::NEG_INFINITY, f64::max);
+        let first_stable = first_new + readings[first_new..].iter().position(|r| r.stable).unwrap();
+        let settled = readings[first_stable].t_rig_s - last_old_t;
+        assert!(settled >= 0.5, "stable {settled} s after the old load");
+        let unsettled = readings[first_stable - 1].t_rig_s - readings[first_new].t_rig_s;
+        assert!(
+            unsettled < 0.5,
+            "still unstable {unsettled} s after the step"
+        );
         assert_eq!(link.load_cell_counts().1, 0, "no sample lost");
     });
 }
@@ -234,6 +225,19 @@ fn the_balance_fails_lost_with_its_mcu_and_times_out_without_samples() {
     });
 }
 
+/// When the MCU took the sample behind `r` (its `t_us`, on the emulator's clock).
+fn taken_at(log: &std::sync::Mutex<mcu::McuLog>, r: &BalanceReading) -> Instant {
+    let t_us = r
+        .raw
+        .split_once("t_us=")
+        .and_then(|(_, us)| us.trim().parse::<u64>().ok())
+        .unwrap_or_else(|| panic!("no t_us in {:?}", r.raw));
+    log.lock()
+        .unwrap()
+        .instant_of(t_us)
+        .expect("the emulator started")
+}
+
 #[test]
 fn motor_and_balance_share_the_link() {
     let rt = ClockMode::Real.runtime().unwrap();
@@ -247,17 +251,35 @@ fn motor_and_balance_share_the_link() {
         let mut motor = MotorControl::new(link.motor(), settings);
         let mut bal = McuBalance::on_link(link.clone(), calibration(), stability());
         bal.tare().await.unwrap();
-        let before = bal.read().await.unwrap().mass_g;
+        let before = bal.read().await.unwrap();
         motor.set_target_rpm(2000.0, &Clock::real()).await.unwrap();
         tokio::time::sleep(Duration::from_millis(600)).await;
         motor.stop().await.unwrap();
-        let after = bal.read().await.unwrap().mass_g;
-        // 100 g/s at half duty for about 0.7 s (ramp included).
-        assert!(
-            after - before > 20.0 && after - before < 60.0,
-            "{before} → {after}"
-        );
         assert_eq!(log.lock().unwrap().duty_now(), 0);
+        let duty = log.lock().unwrap().duty_changes.clone();
+        let stopped = duty.last().expect("duty changes").0;
+        // A reading of a sample the MCU took after the stop.
+        let after = loop {
+            let r = bal.read().await.unwrap();
+            if taken_at(&log, &r) > stopped {
+                break r;
+            }
+        };
+        // What fell while the motor ran: 100 g/s at full duty, over the duty the MCU applied
+        // (its log, on its clock: a late test thread does not change it), about 0.7 s at half
+        // duty with the ramp.
+        let fell_g: f64 = duty
+            .windows(2)
+            .map(|w| {
+                100.0 * f64::from(w[0].1) / 1000.0 * w[1].0.duration_since(w[0].0).as_secs_f64()
+            })
+            .sum();
+        assert!(fell_g > 20.0, "the motor ran: {duty:?}");
+        let gained = after.mass_g - before.mass_g;
+        assert!(
+            (gained - fell_g).abs() < 0.2,
+            "the balance gained {gained} g of the {fell_g} g that fell"
+        );
     });
 }
 
@@ -265,27 +287,20 @@ fn motor_and_balance_share_the_link() {
 fn rigd_record_streams_the_mcu_balance() {
     let rt = ClockMode::Real.runtime().unwrap();
     rt.block_on(async {
-        let pair = pty::open().unwrap();
-        let log = Arc::new(Mutex::new(mcu::McuLog::default()));
-        let ctl = Arc::new(Mutex::new(mcu::McuControl {
+        let emulator = spawn(mcu::McuControl {
             mass_g: 12.0,
             discharge_g_per_s: 40.0,
             ..noisy()
-        }));
-        tokio::spawn(mcu::run_with(
-            pair.master,
-            Arc::clone(&log),
-            Arc::clone(&ctl),
-        ));
+        });
+        let log = std::sync::Arc::clone(&emulator.log);
         let dir = tempfile::tempdir().unwrap();
         let cfg = dir.path().join("rig.toml");
         std::fs::write(
             &cfg,
-            format!(
-                "[devices.motor]\nbackend = \"mcu\"\nramp_s = 0.5\n\n\
-                 [devices.balance]\nbackend = \"mcu\"\ncalibration_g_per_count = 0.01\n\
-                 tare_counts = 1000\n\n[devices.mcu]\nport = \"{}\"\n",
-                pair.path
+            rig_toml(
+                &emulator.path,
+                "[devices.balance]\nbackend = \"mcu\"\ncalibration_g_per_count = 0.01\n\
+                 tare_counts = 1000\n",
             ),
         )
         .unwrap();
@@ -294,7 +309,7 @@ fn rigd_record_streams_the_mcu_balance() {
             let cfg = cfg.clone();
             let out = out.clone();
             move || {
-                std::process::Command::new(env!("CARGO_BIN_EXE_rigd"))
+                std::process::Command::new(RIGD)
                     .args([
                         "record",
                         "--rig",
@@ -341,7 +356,6 @@ fn rigd_record_streams_the_mcu_balance() {
         // About 40 g/s × duty 0.55 × 2.5 s running.
         assert!(last - first > 20.0, "{first} → {last}");
         assert_eq!(log.lock().unwrap().duty_now(), 0);
-        drop(pair.slave_keepalive);
     });
 }
 
@@ -349,17 +363,10 @@ fn rigd_record_streams_the_mcu_balance() {
 fn rigd_devices_probes_the_mcu_motor_and_balance() {
     let rt = ClockMode::Real.runtime().unwrap();
     rt.block_on(async {
-        let pair = pty::open().unwrap();
-        let log = Arc::new(Mutex::new(mcu::McuLog::default()));
-        let ctl = Arc::new(Mutex::new(mcu::McuControl {
+        let emulator = spawn(mcu::McuControl {
             mass_g: 123.45,
             ..mcu::McuControl::default()
-        }));
-        tokio::spawn(mcu::run_with(
-            pair.master,
-            Arc::clone(&log),
-            Arc::clone(&ctl),
-        ));
+        });
         let dir = tempfile::tempdir().unwrap();
         let cfg = dir.path().join("rig.toml");
         std::fs::write(
@@ -368,12 +375,12 @@ fn rigd_devices_probes_the_mcu_motor_and_balance() {
                 "[devices.motor]\nbackend = \"mcu\"\n[devices.balance]\nbackend = \"mcu\"\n\
                  calibration_g_per_count = 0.01\ntare_counts = 1000\n\
                  [devices.mcu]\nport = \"{}\"\n",
-                pair.path
+                emulator.path
             ),
         )
         .unwrap();
         let o = tokio::task::spawn_blocking(move || {
-            std::process::Command::new(env!("CARGO_BIN_EXE_rigd"))
+            std::process::Command::new(RIGD)
                 .args(["devices", "--probe", "--config"])
                 .arg(&cfg)
                 .output()
@@ -395,6 +402,5 @@ fn rigd_devices_probes_the_mcu_motor_and_balance() {
             stdout.contains("probe balance        ok: 123.45 g"),
             "{stdout}"
         );
-        drop(pair.slave_keepalive);
     });
 }

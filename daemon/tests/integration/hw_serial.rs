@@ -1,33 +1,14 @@
 //! The real serial drivers against the emulators on PTY pairs.
 
-#[path = "support/accel_rig.rs"]
-mod accel_rig;
-
-use accel_rig::sim_rig_with;
+use crate::support::accel_rig::{self, sim_rig_with};
+use crate::support::serial::opener;
 use rig_daemon::acquisition::{record, RecordPlan};
 use rig_daemon::clock::{Clock, ClockMode};
 use rig_daemon::devices::balance_serial::{Dialect, SerialBalance};
-use rig_daemon::devices::serial::{Link, Opener};
 use rig_daemon::devices::witmotion_serial::Wt9011Serial;
 use rig_daemon::devices::{AccelSettings, Accelerometer, Balance, ErrorKind};
 use rig_emulators::{balance, pty, wt9011};
 use std::sync::{Arc, Mutex};
-
-/// An opener that opens whatever PTY path the harness offers now, through tokio-serial.
-fn opener(path: Arc<Mutex<String>>) -> Opener {
-    Box::new(move || {
-        let p = path.lock().map(|p| p.clone()).unwrap_or_default();
-        let port =
-            tokio_serial::SerialStream::open(&tokio_serial::new(&p, 115_200)).map_err(|e| {
-                rig_daemon::devices::DeviceError::new(
-                    "test accelerometer",
-                    ErrorKind::NotPresent,
-                    e.to_string(),
-                )
-            })?;
-        Ok(Box::new(port) as Box<dyn Link>)
-    })
-}
 
 /// Yaw counters of every frame in the capture's imu lines.
 fn counters_in_capture(text: &str) -> Vec<i16> {

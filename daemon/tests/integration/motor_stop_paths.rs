@@ -1,7 +1,9 @@
 //! The motor stops on every exit path — normal end of a run, a device error ending it, a panic
 //! unwinding through a `MotorGuard` — for the Pi's PWM backend (on a recording embedded-hal
 //! `SetDutyCycle` channel, as there is no Pi in CI) and the rig-MCU backend (over the MCU
-//! emulator on a PTY), each under the `MotorControl` every motor runs under.
+//! emulator on a PTY), each under the `MotorControl` every motor runs under. On a panic the stop
+//! comes before the unwinding: the channel's stop, and the Stop the MCU took, are timed before a
+//! marker dropped as the panic (held up 1 s in its hook) begins to unwind.
 
 use async_trait::async_trait;
 use rig_daemon::acquisition::{self, RecordPlan};
@@ -25,6 +27,8 @@ struct PwmLog {
     duty: f64,
     max_duty: f64,
     writes: u32,
+    /// When the duty was first set to 0 after the motor had run.
+    stopped_at: Option<Instant>,
     disabled: bool,
 }
 
@@ -55,6 +59,9 @@ impl embedded_hal::pwm::SetDutyCycle for FakePwm {
         l.duty = f64::from(duty) / 1000.0;
         l.max_duty = l.max_duty.max(l.duty);
         l.writes += 1;
+        if duty == 0 && l.max_duty > 0.0 && l.stopped_at.is_none() {
+            l.stopped_at = Some(Instant::now());
+        }
         Ok(())
     }
 }
@@ -202,21 +209,69 @@ fn pi_motor_stops_when_a_device_error_ends_the_run() {
     });
 }
 
+/// The message of the panics that [`slow_panic_hook`] holds up.
+const SLOW_PANIC: &str = "bug in the middle of a run (a slow panic)";
+
+/// Make every panic with the message [`SLOW_PANIC`] block its thread for 1 s after the earlier
+/// hooks, as the standard hook does with `RUST_BACKTRACE=1` while it resolves a backtrace from
+/// debug info (other panics of this binary go on at once).
+fn slow_panic_hook() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let previous = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            previous(info);
+            if info.payload().downcast_ref::<&str>() == Some(&SLOW_PANIC) {
+                std::thread::sleep(Duration::from_secs(1));
+            }
+        }));
+    });
+}
+
+/// Notes when it is dropped: declared after a `MotorGuard`, it is dropped first as a panic
+/// unwinds, so it marks when the unwinding began.
+struct UnwindMarker(Arc<Mutex<Option<Instant>>>);
+
+impl Drop for UnwindMarker {
+    fn drop(&mut self) {
+        if let Ok(mut t) = self.0.lock() {
+            *t = Some(Instant::now());
+        }
+    }
+}
+
 #[test]
 fn pi_motor_stops_when_a_panic_unwinds_through_its_guard() {
+    // The panic is held up for 1 s before it unwinds: the guard's stop must come before that.
+    slow_panic_hook();
     let (mut motor, log) = pi_motor();
+    let unwound = Arc::new(Mutex::new(None));
+    let marker = Arc::clone(&unwound);
     let rt = ClockMode::AsFastAsPossible.runtime().unwrap();
     let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
         rt.block_on(async {
             let clock = Clock::start(ClockMode::AsFastAsPossible);
             let _guard = MotorGuard::new(motor.stopper());
             motor.set_target_rpm(3000.0, &clock).await.unwrap();
+            let _unwinding = UnwindMarker(marker);
             assert!(log.lock().unwrap().duty > 0.6);
-            panic!("bug in the middle of a run");
+            std::panic::panic_any(SLOW_PANIC);
         })
     }));
     assert!(result.is_err());
     assert_eq!(log.lock().unwrap().duty, 0.0);
+    // Stopped by the guard's panic hook, the 1 s hold-up before the unwinding began.
+    let stopped = log
+        .lock()
+        .unwrap()
+        .stopped_at
+        .expect("the motor was stopped");
+    let unwound = unwound.lock().unwrap().expect("the panic unwound");
+    assert!(
+        unwound.saturating_duration_since(stopped) >= Duration::from_secs(1),
+        "stopped {:?} before the unwinding",
+        unwound.saturating_duration_since(stopped)
+    );
     assert!(
         !log.lock().unwrap().disabled,
         "the stopper stops, drop disables"
@@ -294,25 +349,12 @@ fn mcu_motor_stops_at_the_normal_end_and_on_an_error() {
             // Stopped by rigd's Stop (not by the watchdog), before record returned.
             let l = log.lock().unwrap();
             assert_eq!(l.duty_now(), 0, "{failing:?}");
-            assert_eq!(l.watchdog_trips, 0);
+            assert!(l.watchdog_trips.is_empty(), "{:?}", l.watchdog_trips);
             assert!(l
                 .received
                 .iter()
                 .any(|m| matches!(m, firmware_protocol::mcu::HostToMcu::Stop { .. })));
         }
-    });
-}
-
-/// Make every panic of this test binary block its thread for 1 s after the earlier hooks, as
-/// the standard hook does with `RUST_BACKTRACE=1` while it resolves a backtrace from debug info.
-fn slow_panic_hook() {
-    static ONCE: std::sync::Once = std::sync::Once::new();
-    ONCE.call_once(|| {
-        let previous = std::panic::take_hook();
-        std::panic::set_hook(Box::new(move |info| {
-            previous(info);
-            std::thread::sleep(Duration::from_secs(1));
-        }));
     });
 }
 
@@ -324,28 +366,44 @@ fn mcu_motor_stops_when_a_panic_unwinds_through_its_guard() {
     let rt = ClockMode::Real.runtime().unwrap();
     rt.block_on(async {
         let (mut motor, _link, log) = mcu_motor().await;
+        let unwound = Arc::new(Mutex::new(None));
+        let marker = Arc::clone(&unwound);
         let task = tokio::spawn(async move {
             let _guard = MotorGuard::new(motor.stopper());
             motor.set_target_rpm(3000.0, &Clock::real()).await.unwrap();
-            panic!("bug in the middle of a run");
+            let _unwinding = UnwindMarker(marker);
+            std::panic::panic_any(SLOW_PANIC);
         });
         let joined = task.await;
+        let joined_at = Instant::now();
         assert!(joined.unwrap_err().is_panic());
-        let panicked = Instant::now();
-        while log.lock().unwrap().duty_now() != 0 && panicked.elapsed() < Duration::from_secs(5) {
+        while log.lock().unwrap().duty_now() != 0 && joined_at.elapsed() < Duration::from_secs(5) {
             tokio::time::sleep(Duration::from_millis(2)).await;
         }
         assert!(max_duty(&log) > 700, "the motor ran");
-        assert_eq!(log.lock().unwrap().duty_now(), 0);
-        // Stopped by the guard's Stop, not by the watchdog (no wall-time bound: a loaded CI box
-        // may take longer than the watchdog's 500 ms to schedule the stop, and that is still
-        // the guard's stop as long as the watchdog never tripped).
-        assert_eq!(log.lock().unwrap().watchdog_trips, 0);
-        assert!(log
-            .lock()
-            .unwrap()
-            .received
+        let l = log.lock().unwrap();
+        assert_eq!(l.duty_now(), 0);
+        // Stopped by the guard's Stop, not by the watchdog, and before the panic unwound: the
+        // MCU took that Stop (on its own thread and clock) while the panic was still held up.
+        assert!(l.watchdog_trips.is_empty(), "{:?}", l.watchdog_trips);
+        let started = l
+            .duty_changes
             .iter()
-            .any(|m| matches!(m, firmware_protocol::mcu::HostToMcu::Stop { .. })));
+            .find(|d| d.1 > 0)
+            .map(|d| d.0)
+            .expect("the motor ran");
+        let stop = *l
+            .stops_at
+            .iter()
+            .find(|&&t| t > started)
+            .expect("a Stop after the motor started");
+        let unwound = unwound.lock().unwrap().expect("the panic unwound");
+        assert!(
+            stop < unwound,
+            "the Stop came {:?} after the unwinding began",
+            stop.saturating_duration_since(unwound)
+        );
+        assert!(stop < joined_at);
+        assert!(l.duty_changes.contains(&(stop, 0)), "that Stop stopped it");
     });
 }

@@ -1,38 +1,35 @@
-//! Support for the workspace-level end-to-end tests: finding (and if need be building) the
-//! `rigd` binary and running it.
-#![forbid(unsafe_code)]
+//! The built `rigd` (Cargo builds it for this package's integration tests and names it in
+//! `CARGO_BIN_EXE_rigd`), scratch folders, and the workspace's fixtures.
 
 use std::path::PathBuf;
 use std::process::{Command, Output};
-use std::sync::OnceLock;
 
-/// Path of the `rigd` binary of this workspace, built on first use if missing.
-pub fn rigd_path() -> PathBuf {
-    static PATH: OnceLock<PathBuf> = OnceLock::new();
-    PATH.get_or_init(|| {
-        let workspace = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-            .parent()
-            .map(PathBuf::from)
-            .unwrap_or_else(|| PathBuf::from("."));
-        let target = std::env::var_os("CARGO_TARGET_DIR")
-            .map(PathBuf::from)
-            .unwrap_or_else(|| workspace.join("target"));
-        let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-        let status = Command::new(cargo)
-            .args(["build", "--quiet", "-p", "rig-daemon", "--bin", "rigd"])
-            .current_dir(&workspace)
-            .status()
-            .expect("cargo runs");
-        assert!(status.success(), "building rigd failed");
-        target.join("debug").join("rigd")
-    })
-    .clone()
-}
+/// Path of the `rigd` binary under test.
+pub const RIGD: &str = env!("CARGO_BIN_EXE_rigd");
 
-/// Run `rigd` with `args` and collect its output.
+/// Run `rigd` with `args` (stdin closed) and collect its output.
 pub fn rigd(args: &[&str]) -> Output {
-    Command::new(rigd_path())
+    Command::new(RIGD)
         .args(args)
         .output()
-        .expect("rigd starts")
+        .unwrap_or_else(|e| panic!("{RIGD} does not start: {e}"))
+}
+
+/// Output bytes as text.
+pub fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+/// A fresh scratch folder named after `tag`, removed when dropped.
+pub fn temp_dir(tag: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("rigd-{tag}-"))
+        .tempdir()
+        .unwrap_or_else(|e| panic!("no scratch folder for {tag}: {e}"))
+}
+
+/// A file of the workspace, by its path from the workspace's root (`tests/fixtures/...`).
+pub fn workspace_file(path: &str) -> PathBuf {
+    // This package is `daemon/`, one below the root.
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/..")).join(path)
 }
