@@ -33,8 +33,87 @@ fn wait_for(db: &Path, sql: &str) {
     panic!("timed out waiting for: {sql}");
 }
 
+/// A completed run as stored: its row (id, planned run, attempt, masses, times, outcome), its
+/// balance samples and state changes, and its capture files with their bytes.
+#[derive(Debug, PartialEq)]
+struct StoredRun {
+    row: Vec<String>,
+    samples: Vec<String>,
+    transitions: Vec<String>,
+    captures: Vec<(String, Vec<u8>)>,
+}
+
+/// Every row of `sql` (one `?1` parameter), each column as text.
+fn rows(conn: &rusqlite::Connection, sql: &str, id: i64) -> Vec<String> {
+    let mut st = conn.prepare(sql).unwrap();
+    let n = st.column_count();
+    st.query_map([id], |r| {
+        (0..n)
+            .map(|i| {
+                r.get::<_, rusqlite::types::Value>(i)
+                    .map(|v| format!("{v:?}"))
+            })
+            .collect::<rusqlite::Result<Vec<_>>>()
+            .map(|cols| cols.join(" | "))
+    })
+    .unwrap()
+    .collect::<rusqlite::Result<Vec<_>>>()
+    .unwrap()
+}
+
+/// Every completed run of `db`, by id.
+fn completed_runs(db: &Path) -> Vec<(i64, StoredRun)> {
+    let conn =
+        rusqlite::Connection::open_with_flags(db, rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY)
+            .unwrap();
+    let ids: Vec<i64> = conn
+        .prepare("SELECT id FROM runs WHERE status = 'completed' ORDER BY id")
+        .unwrap()
+        .query_map([], |r| r.get(0))
+        .unwrap()
+        .collect::<rusqlite::Result<_>>()
+        .unwrap();
+    let folder = db.parent().unwrap();
+    ids.into_iter()
+        .map(|id| {
+            let paths: Vec<String> = conn
+                .prepare("SELECT path FROM captures WHERE run_id = ?1 ORDER BY id")
+                .unwrap()
+                .query_map([id], |r| r.get(0))
+                .unwrap()
+                .collect::<rusqlite::Result<_>>()
+                .unwrap();
+            let captures = paths
+                .into_iter()
+                .map(|path| {
+                    let bytes = std::fs::read(folder.join(&path))
+                        .unwrap_or_else(|e| panic!("run {id}'s capture {path}: {e}"));
+                    (path, bytes)
+                })
+                .collect();
+            let run = StoredRun {
+                row: rows(&conn, "SELECT * FROM runs WHERE id = ?1", id),
+                samples: rows(
+                    &conn,
+                    "SELECT * FROM balance_samples WHERE run_id = ?1 ORDER BY rowid",
+                    id,
+                ),
+                transitions: rows(
+                    &conn,
+                    "SELECT * FROM transitions WHERE run_id = ?1 ORDER BY seq",
+                    id,
+                ),
+                captures,
+            };
+            (id, run)
+        })
+        .collect()
+}
+
 /// Start a campaign, SIGKILL it while a run is collecting (after `completed` finished runs),
-/// resume, and check the interrupted replicate was kept, marked, and repeated.
+/// resume, and check the interrupted replicate was kept, marked, and repeated, every run
+/// completed before the crash is unchanged (row, samples, state changes, capture bytes), and
+/// the campaign ends with exactly one completed run per planned run.
 fn crash_and_resume(rig: &str, speed: &str, replicates: u32, completed: u32) {
     let tmp = temp_dir(&format!("crash-{rig}"));
     let dir = tmp.path();
@@ -86,6 +165,15 @@ fn crash_and_resume(rig: &str, speed: &str, replicates: u32, completed: u32) {
         &db,
         &format!("SELECT planned_run_id FROM runs WHERE id = {running}"),
     );
+    let before = completed_runs(&db);
+    assert!(
+        before.len() >= completed as usize,
+        "{} completed",
+        before.len()
+    );
+    assert!(before
+        .iter()
+        .all(|(_, r)| !r.captures.is_empty() && !r.samples.is_empty()));
 
     let out = rigd(&["campaign", "resume", "--db", dbs]);
     assert!(out.status.success(), "{}", text(&out.stderr));
@@ -137,6 +225,26 @@ fn crash_and_resume(rig: &str, speed: &str, replicates: u32, completed: u32) {
     assert_eq!(
         count(&db, "SELECT COUNT(*) FROM planned_runs"),
         3 * i64::from(replicates)
+    );
+    // What was completed before the crash is as it was; one completed run per planned run.
+    let after = completed_runs(&db);
+    for (id, run) in &before {
+        let now = after.iter().find(|(a, _)| a == id).map(|(_, r)| r);
+        assert_eq!(now, Some(run), "completed run {id} changed by the resume");
+    }
+    assert_eq!(
+        after.len() as i64,
+        count(&db, "SELECT COUNT(*) FROM planned_runs"),
+        "completed runs = planned runs"
+    );
+    assert_eq!(
+        count(
+            &db,
+            "SELECT COUNT(*) FROM planned_runs p WHERE (SELECT COUNT(*) FROM runs r
+             WHERE r.planned_run_id = p.id AND r.status = 'completed') != 1"
+        ),
+        0,
+        "one completed run per planned run"
     );
     let again = rigd(&["campaign", "resume", "--db", dbs]);
     assert!(!again.status.success());
