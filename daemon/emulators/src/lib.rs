@@ -3,13 +3,15 @@
 //! the *real* drivers of `rig_daemon::devices` are what the tests exercise.
 //!
 //! A dev-only crate: rig-daemon has it as a dev-dependency, so the production `rigd` does not
-//! link it. It speaks through `firmware-protocol`'s codecs and never depends on rig-daemon (no
-//! cycle): what it needs of the daemon's world is passed in (a clock as a function, say).
+//! link it. It speaks through `firmware-protocol`'s codecs, makes its motion with rig-analysis'
+//! generator, and never depends on rig-daemon (no cycle): what it needs of the daemon's world is
+//! passed in (a clock as a function, say).
 //!
 //! # Layout
 //! - [`wt9011`]: the WT9011DCL on serial: answers `FF AA` commands (rate, bandwidth, register
-//!   reads) and streams `55 61` frames of a programmed motion at a programmed true rate, with
-//!   programmable link drops and stalls.
+//!   reads) and streams `55 61` frames of a programmed vibration (from `rig_analysis::synth`'s
+//!   stream, the workspace's one generator) at a programmed true rate, with programmable link
+//!   drops and stalls.
 //! - [`balance`]: MT-SICS and A&D balances with programmable mass, stability, overload and
 //!   refusals.
 //! - [`mcu`]: the rig microcontroller, running `firmware_protocol::mcu::McuModel` (so enforcing

@@ -3,14 +3,16 @@
 //! The sensor starts at 10 Hz (rate code 0x06) and bandwidth 20 Hz (code 0x04), as shipped, and
 //! like a real unit takes configuration writes only after the unlock command. It
 //! samples at `rate × true_rate_ratio` (real units run 0.5–1 % slow) and, with `time_scale`
-//! above 1, that many times faster in wall time (a 30 s stream in 3 s). Each frame carries the
-//! programmed motion on z (1 g plus `A (2πf)² sin 2πft`, clipped at ±16 g by the encoding) and
-//! its sample counter in the yaw field (`index mod 32768`), so tests can prove that no frame was
-//! lost.
+//! above 1, that many times faster in wall time (a 30 s stream in 3 s). The frames are those of
+//! the workspace's one generator, `rig_analysis::synth::stream`: the programmed vibration along
+//! z, in gravity on z, without noise or drift (clipped at ±16 g by the encoding); each carries
+//! the emulator's frame counter in the yaw field (`index mod 32768`), so tests can prove that no
+//! frame was lost. The sensor's time stands still while it stalls or is gone, so a reconnected
+//! unit (`first_index`, `start_s` from the last one's log) goes on with the same motion.
 
-use firmware_protocol::witmotion::{
-    reg, Bandwidth, Command, CommandDecoder, Rate, RegisterReply, StreamFrame, STANDARD_GRAVITY_MS2,
-};
+use firmware_protocol::witmotion::{reg, Bandwidth, Command, CommandDecoder, Rate, RegisterReply};
+use rig_analysis::synth::{Drive, StreamSample, StreamSpec, SynthStream};
+use std::collections::VecDeque;
 use std::sync::{Arc, Mutex};
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use tokio::time::{Duration, Instant};
@@ -32,8 +34,12 @@ pub struct Wt9011Program {
     pub drop_after_frames: Option<u64>,
     /// Stop sending for this many wall seconds after this many frames (a stall).
     pub stall: Option<(u64, f64)>,
-    /// First sample index (to continue a counter across a reconnect).
+    /// First sample index (to continue a counter across a reconnect: the last log's
+    /// `next_index`).
     pub first_index: u64,
+    /// Sensor time at the start, s (to continue the motion across a reconnect: the last log's
+    /// `t_s`).
+    pub start_s: f64,
 }
 
 impl Default for Wt9011Program {
@@ -47,6 +53,7 @@ impl Default for Wt9011Program {
             drop_after_frames: None,
             stall: None,
             first_index: 0,
+            start_s: 0.0,
         }
     }
 }
@@ -64,6 +71,8 @@ pub struct Wt9011Log {
     pub rate_code: u8,
     /// Bandwidth code now.
     pub bandwidth_code: u8,
+    /// Sensor time of the last frame sent, s.
+    pub t_s: f64,
 }
 
 /// Output rate of a rate code as a real unit delivers it: the typed codes at their nominal
@@ -105,6 +114,31 @@ impl Registers {
     }
 }
 
+/// The sensor's motion: the programmed vibration from the first sample on, at `rate_code`.
+fn sensor(program: &Wt9011Program, rate_code: u8) -> (SynthStream, Drive) {
+    let spec = StreamSpec {
+        noise_g: 0.0,
+        drift_g_per_sqrt_s: 0.0,
+        nominal_rate_hz: rate_hz(rate_code),
+        rate_ratio: program.true_rate_ratio,
+        ..StreamSpec::default()
+    };
+    let drive = Drive {
+        frequency_hz: program.frequency_hz,
+        amplitude_mm: program.amplitude_mm,
+    };
+    let t0 = if program.start_s.is_finite() {
+        program.start_s.max(0.0)
+    } else {
+        0.0
+    };
+    let mut stream = SynthStream::new(spec, t0);
+    // Vibrating already: the drive holds from the start (no run-up), and a sample exactly at
+    // `start_s` is the last unit's last frame.
+    stream.skip(t0 + 1e-9, drive);
+    (stream, drive)
+}
+
 /// Run the emulator until the link closes or the program drops it; returns the log.
 pub async fn run<L: AsyncRead + AsyncWrite + Unpin>(
     link: L,
@@ -117,10 +151,16 @@ pub async fn run<L: AsyncRead + AsyncWrite + Unpin>(
         bandwidth_code: Bandwidth::Hz20.code(),
         unlocked: false,
     };
+    let (mut stream, drive) = sensor(&program, regs.rate_code);
     let mut index = program.first_index;
     let mut sent = 0u64;
+    let mut t_sent = stream.t_s();
     let scale = program.time_scale.max(1e-3);
-    let mut anchor = (Instant::now(), index);
+    // Wall instant and sensor time of the last re-anchoring (start, rate change, stall).
+    let mut anchor = (Instant::now(), stream.t_s());
+    let sensor_now = |anchor: (Instant, f64)| anchor.1 + anchor.0.elapsed().as_secs_f64() * scale;
+    // Sampled, not sent yet (what was left when a stall began).
+    let mut backlog: VecDeque<StreamSample> = VecDeque::new();
     let mut commands = CommandDecoder::new();
     let mut tick = tokio::time::interval(Duration::from_millis(5));
     let mut rbuf = [0u8; 256];
@@ -137,22 +177,30 @@ pub async fn run<L: AsyncRead + AsyncWrite + Unpin>(
                     if let Ok(mut l) = log.lock() {
                         l.commands.push((command.register(), lo, hi));
                     }
-                    match command {
-                        Command::Unlock => regs.unlocked = true,
-                        Command::Save => {}
-                        Command::SetRate(rate) if regs.unlocked => {
-                            regs.rate_code = rate.code();
-                            anchor = (Instant::now(), index);
+                    let new_rate = match command {
+                        Command::Unlock => {
+                            regs.unlocked = true;
+                            None
                         }
-                        Command::Write { register: reg::RATE, value } if regs.unlocked => {
-                            regs.rate_code = value as u8;
-                            anchor = (Instant::now(), index);
-                        }
+                        Command::SetRate(rate) if regs.unlocked => Some(rate.code()),
+                        Command::Write { register: reg::RATE, value } if regs.unlocked => Some(value as u8),
                         Command::SetBandwidth(bw) if regs.unlocked && !program.ignore_bandwidth => {
                             regs.bandwidth_code = bw.code();
+                            None
                         }
-                        Command::ReadRegister(r) => replies.extend_from_slice(&regs.reply(r).encode()),
-                        _ => {}
+                        Command::ReadRegister(r) => {
+                            replies.extend_from_slice(&regs.reply(r).encode());
+                            None
+                        }
+                        _ => None,
+                    };
+                    if let Some(code) = new_rate {
+                        regs.rate_code = code;
+                        let now_s = sensor_now(anchor);
+                        stream.advance(now_s, drive);
+                        backlog.extend(stream.take_sampled());
+                        stream.set_nominal_rate_hz(rate_hz(code), now_s);
+                        anchor = (Instant::now(), stream.t_s());
                     }
                 }
                 if !replies.is_empty() && tx.write_all(&replies).await.is_err() {
@@ -160,23 +208,22 @@ pub async fn run<L: AsyncRead + AsyncWrite + Unpin>(
                 }
             }
             _ = tick.tick() => {
-                let true_hz = rate_hz(regs.rate_code) * program.true_rate_ratio;
-                let elapsed = anchor.0.elapsed().as_secs_f64() * scale;
-                let due = anchor.1 + (elapsed * true_hz).floor() as u64;
+                stream.advance(sensor_now(anchor), drive);
+                backlog.extend(stream.take_sampled());
                 let mut bytes = Vec::new();
-                while index < due {
-                    let t = index as f64 / true_hz;
-                    let w = std::f64::consts::TAU * program.frequency_hz;
-                    let peak_g = w * w * program.amplitude_mm / 1000.0 / STANDARD_GRAVITY_MS2;
-                    let mut frame = StreamFrame::from_physical([0.0, 0.0, 1.0 + peak_g * (w * t).sin()], [0.0; 3], [0.0; 3]);
+                let mut stall_now = false;
+                while let Some(sample) = backlog.pop_front() {
+                    let mut frame = sample.frame;
                     frame.angle_raw[2] = (index & 0x7FFF) as i16;
                     bytes.extend_from_slice(&frame.encode());
+                    t_sent = sample.t_s;
                     index += 1;
                     sent += 1;
                     if program.drop_after_frames.is_some_and(|d| sent >= d) {
                         break;
                     }
                     if !stall_done && program.stall.is_some_and(|(after, _)| sent == after) {
+                        stall_now = true;
                         break;
                     }
                 }
@@ -188,16 +235,16 @@ pub async fn run<L: AsyncRead + AsyncWrite + Unpin>(
                     l.next_index = index;
                     l.rate_code = regs.rate_code;
                     l.bandwidth_code = regs.bandwidth_code;
+                    l.t_s = t_sent;
                 }
                 if program.drop_after_frames.is_some_and(|d| sent >= d) {
                     break;
                 }
-                if let Some((after, secs)) = program.stall {
-                    if !stall_done && sent == after {
-                        stall_done = true;
-                        tokio::time::sleep(Duration::from_secs_f64(secs)).await;
-                        anchor = (Instant::now(), index);
-                    }
+                if let (true, Some((_, secs))) = (stall_now, program.stall) {
+                    stall_done = true;
+                    tokio::time::sleep(Duration::from_secs_f64(secs)).await;
+                    // The sensor's time stood still: it goes on from where it was.
+                    anchor = (Instant::now(), stream.t_s());
                 }
             }
         }
@@ -205,6 +252,7 @@ pub async fn run<L: AsyncRead + AsyncWrite + Unpin>(
     if let Ok(mut l) = log.lock() {
         l.frames_sent = sent;
         l.next_index = index;
+        l.t_s = t_sent;
     }
 }
 

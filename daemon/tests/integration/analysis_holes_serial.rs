@@ -38,10 +38,15 @@ fn serial_drop_through_the_acquisition_core_analyses_as_one_hole() {
             tokio::time::sleep(std::time::Duration::from_millis(150)).await;
             let second = pty::open().unwrap();
             *harness_path.lock().unwrap() = second.path.clone();
-            let next = log.lock().unwrap().next_index;
+            // The same unit re-plugged: its counter and its motion go on.
+            let (next, t_s) = {
+                let l = log.lock().unwrap();
+                (l.next_index, l.t_s)
+            };
             let p2 = wt9011::Wt9011Program {
                 time_scale: 4.0,
                 first_index: next,
+                start_s: t_s,
                 ..Default::default()
             };
             let _keep = second.slave_keepalive;

@@ -96,10 +96,15 @@ fn link_dropped_and_restored_reports_the_gap() {
             tokio::time::sleep(std::time::Duration::from_secs_f64(1.0 / SCALE)).await;
             let second = pty::open().unwrap();
             *harness_path.lock().unwrap() = second.path.clone();
-            let next = log.lock().unwrap().next_index;
+            // The same unit re-plugged: its counter and its motion go on.
+            let (next, t_s) = {
+                let l = log.lock().unwrap();
+                (l.next_index, l.t_s)
+            };
             let p2 = wt9011::Wt9011Program {
                 time_scale: SCALE,
                 first_index: next,
+                start_s: t_s,
                 ..Default::default()
             };
             let _keep = second.slave_keepalive;

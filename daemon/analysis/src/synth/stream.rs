@@ -19,11 +19,13 @@
 //! received after a short exponential latency, and held back by host stalls (20–235 ms, one every
 //! 2.5 s on average) — the rules of [`generate`](super::generate)'s BLE link, drawn lazily.
 //! The caller waits until [`Notification::t_host_s`], advances the motion that far and
-//! [`SynthStream::take`]s the notification's samples. Motion, sensor and link draw from separate
+//! [`SynthStream::take`]s the notification's samples; a serial link takes every sample as it is
+//! sampled ([`SynthStream::take_sampled`]). Motion, sensor and link draw from separate
 //! generators seeded from [`StreamSpec::seed`], so the samples do not depend on how the caller
 //! slices time into spans or when it asks for notifications.
 //!
-//! Not simulated here: lost notifications, serial links, holes (see [`generate`](super::generate)).
+//! Not simulated here: lost notifications, holes, the way serial reads split the bytes (see
+//! [`generate`](super::generate)).
 
 use super::{directions, group_size, SplitMix64};
 use firmware_protocol::witmotion::{StreamFrame, STANDARD_GRAVITY_MS2};
@@ -397,6 +399,12 @@ impl SynthStream {
         }
     }
 
+    /// Hand out every sample taken and not yet handed out, in order (a serial link sends each
+    /// frame as it is sampled, with no notifications to plan).
+    pub fn take_sampled(&mut self) -> Vec<StreamSample> {
+        self.pending.drain(..).collect()
+    }
+
     /// Hand out the samples of `n` that have been taken (all of them once the motion was advanced
     /// to its arrival time); samples taken before it and never handed out are dropped.
     pub fn take(&mut self, n: &Notification) -> Vec<StreamSample> {
@@ -636,6 +644,26 @@ mod tests {
         let got = skipped.take(&n);
         assert_eq!(got.len(), n.frames);
         assert!(got.iter().all(|x| x.t_s > 3.0 && x.t_s < n.t_host_s));
+    }
+
+    #[test]
+    fn take_sampled_hands_out_every_sample_once_on_the_grid() {
+        // Independent reference: sample k at k / (200 Hz × 0.993); 1 s holds samples 0..=198.
+        let mut s = SynthStream::new(StreamSpec::default(), 0.0);
+        let drive = Drive {
+            frequency_hz: 29.17,
+            amplitude_mm: 0.2,
+        };
+        s.advance(0.5, drive);
+        let mut got = s.take_sampled();
+        s.advance(1.0, drive);
+        got.extend(s.take_sampled());
+        assert!(s.take_sampled().is_empty(), "each sample once");
+        let indices: Vec<u64> = got.iter().map(|x| x.index).collect();
+        assert_eq!(indices, (0..=198).collect::<Vec<u64>>());
+        for x in &got {
+            assert!((x.t_s - x.index as f64 / 198.6).abs() < 1e-12, "{x:?}");
+        }
     }
 
     #[test]
