@@ -377,6 +377,11 @@ mod tests {
     #[test]
     fn sht4x_off_a_pi_is_a_clear_error() {
         if std::path::Path::new("/dev/i2c-1").exists() {
+            // An I2C bus is there: nothing to assert without an SHT4x on it. CI runs off a Pi,
+            // so there the check must run, not pass unseen.
+            let why = "the off-a-Pi error needs a machine without /dev/i2c-1";
+            assert!(std::env::var_os("CI").is_none(), "CI is set but {why}");
+            eprintln!("SKIPPED: {why}");
             return;
         }
         let rt = ClockMode::Real.runtime().unwrap();

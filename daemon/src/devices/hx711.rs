@@ -177,7 +177,12 @@ mod tests {
     #[test]
     fn off_a_pi_says_so() {
         if std::path::Path::new("/dev/spidev0.0").exists() {
-            return; // an SPI bus is there: nothing to assert without an HX711
+            // An SPI bus is there: nothing to assert without an HX711 on it. CI runs off a Pi,
+            // so there the check must run, not pass unseen.
+            let why = "the off-a-Pi error needs a machine without /dev/spidev0.0";
+            assert!(std::env::var_os("CI").is_none(), "CI is set but {why}");
+            eprintln!("SKIPPED: {why}");
+            return;
         }
         let rt = tokio::runtime::Builder::new_current_thread()
             .enable_all()

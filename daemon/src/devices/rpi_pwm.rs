@@ -182,7 +182,12 @@ mod tests {
     #[test]
     fn off_a_pi_says_so() {
         if std::path::Path::new("/sys/firmware/devicetree/base/model").exists() {
-            return; // might be a Pi: nothing to assert without hardware
+            // Perhaps a Pi, where the PWM may open: nothing to assert without the hardware. CI
+            // runs off a Pi, so there the check must run, not pass unseen.
+            let why = "the off-a-Pi error needs a machine without a device tree";
+            assert!(std::env::var_os("CI").is_none(), "CI is set but {why}");
+            eprintln!("SKIPPED: {why}");
+            return;
         }
         let err = RpiPwmMotor::open(0, 18, 20_000.0)
             .err()
