@@ -34,10 +34,11 @@ use firmware_protocol::witmotion::StreamFrame;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::TAU;
 
-/// How the sensor was linked to the host: decides chunking and arrival jitter.
+/// How the sensor's frames travelled to the host (a spec's `link`): decides chunking and arrival
+/// jitter. Not the daemon's byte link (`rig_daemon::devices::serial::Link`) a driver speaks over.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
-pub enum Link {
+pub enum Transport {
     /// BLE notifications of 1–4 frames, bursty arrival.
     #[default]
     Ble,
@@ -80,8 +81,8 @@ pub struct SynthSpec {
     pub true_rate_hz: f64,
     /// Random seed.
     pub seed: u64,
-    /// Link kind.
-    pub link: Link,
+    /// How the frames reach the host.
+    pub link: Transport,
     /// Sensor bandwidth to record in the capture header, Hz (not simulated).
     pub bandwidth_hz: Option<f64>,
     /// Link-loss holes: spans in which no chunk arrives. The sensor keeps sampling (its sample
@@ -122,7 +123,7 @@ impl Default for SynthSpec {
             nominal_rate_hz: 200.0,
             true_rate_hz: 198.6,
             seed: 1,
-            link: Link::Ble,
+            link: Transport::Ble,
             bandwidth_hz: None,
             holes: Vec::new(),
         }
@@ -658,7 +659,7 @@ pub fn generate(spec: &SynthSpec) -> SynthCapture {
     }
     let lost_groups;
     let chunks = match spec.link {
-        Link::Ble => {
+        Transport::Ble => {
             let mut groups = Vec::new();
             let mut k = 0;
             while k < n {
@@ -699,7 +700,7 @@ pub fn generate(spec: &SynthSpec) -> SynthCapture {
             }
             chunks
         }
-        Link::Serial => {
+        Transport::Serial => {
             // Overruns: runs of 1–4 frames never sent.
             let runs = pick_lost(&mut rng, n / 3, spec.lost_notifications);
             lost_groups = runs.len();
@@ -847,7 +848,7 @@ mod tests {
     #[test]
     fn serial_chunks_split_frames_anywhere() {
         let cap = generate(&SynthSpec {
-            link: Link::Serial,
+            link: Transport::Serial,
             duration_s: 5.0,
             ..SynthSpec::default()
         });
@@ -894,7 +895,7 @@ mod tests {
 
     #[test]
     fn a_hole_is_a_span_without_chunks_whose_samples_are_lost() {
-        for link in [Link::Ble, Link::Serial] {
+        for link in [Transport::Ble, Transport::Serial] {
             let spec = SynthSpec {
                 link,
                 duration_s: 10.0,

@@ -7,7 +7,7 @@
 //! frequencies, amplitudes and rates.
 
 use rig_analysis::accel::AccelRecord;
-use rig_analysis::synth::{generate, Link, SynthCapture, SynthPreset, SynthSpec, SynthTruth};
+use rig_analysis::synth::{generate, SynthCapture, SynthPreset, SynthSpec, SynthTruth, Transport};
 use rig_analysis::{analyze, AnalysisOptions, Estimator, VibrationReport};
 
 fn run(spec: &SynthSpec) -> (SynthCapture, VibrationReport) {
@@ -133,7 +133,7 @@ fn high_setting_58hz_1_2mm_crest_clipped() {
 #[test]
 fn high_setting_over_serial_link() {
     let spec = SynthSpec {
-        link: Link::Serial,
+        link: Transport::Serial,
         seed: 5,
         ..SynthPreset::High.spec()
     };
@@ -324,7 +324,7 @@ fn live_window_tracks_the_speed() {
 /// Lost notifications are counted exactly and cost no accuracy, over seeds and both links.
 #[test]
 fn lost_samples_counted_over_seeds_and_links() {
-    for link in [Link::Ble, Link::Serial] {
+    for link in [Transport::Ble, Transport::Serial] {
         for seed in 20..24 {
             let spec = SynthSpec {
                 seed,

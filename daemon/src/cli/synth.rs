@@ -6,7 +6,7 @@
 
 use super::CliError;
 use crate::capture::{self, CaptureHeader, CaptureWriter};
-use rig_analysis::synth::{self, Link, SynthPreset, SynthSpec};
+use rig_analysis::synth::{self, SynthPreset, SynthSpec, Transport};
 use serde_json::Value;
 use std::io::Write;
 use std::path::PathBuf;
@@ -23,11 +23,11 @@ pub enum LinkArg {
     Serial,
 }
 
-impl From<LinkArg> for Link {
+impl From<LinkArg> for Transport {
     fn from(l: LinkArg) -> Self {
         match l {
-            LinkArg::Ble => Link::Ble,
-            LinkArg::Serial => Link::Serial,
+            LinkArg::Ble => Transport::Ble,
+            LinkArg::Serial => Transport::Serial,
         }
     }
 }
@@ -89,8 +89,8 @@ pub fn run(args: Args) -> Result<(), CliError> {
     let mut header = CaptureHeader::new(crate::capture::rig::DEFAULT_IMU_DEV);
     header.sensor = Some(SYNTH_SENSOR.into());
     let link_name = match capture.spec.link {
-        Link::Ble => "ble",
-        Link::Serial => "serial",
+        Transport::Ble => "ble",
+        Transport::Serial => "serial",
     };
     header.link = Some(link_name.into());
     header.rate_hz = Some(capture.spec.nominal_rate_hz);
@@ -247,7 +247,7 @@ mod tests {
         let ratio = low.true_rate_hz / low.nominal_rate_hz;
         assert!((spec.true_rate_hz - 100.0 * ratio).abs() < 1e-9);
         assert_eq!(spec.seed, 9);
-        assert_eq!(spec.link, Link::Serial);
+        assert_eq!(spec.link, Transport::Serial);
         let (spec, _) = build_spec(&args(&["--rate", "100", "--true-rate", "99"])).unwrap();
         assert_eq!(spec.true_rate_hz, 99.0);
     }

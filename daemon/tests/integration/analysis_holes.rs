@@ -4,7 +4,7 @@
 //! back and analysed: the rate is the true one, each hole is exactly one gap with its length, and
 //! frequency and amplitude come from the segments.
 
-use rig_analysis::synth::{generate, Link, SynthCapture, SynthHole, SynthSpec};
+use rig_analysis::synth::{generate, SynthCapture, SynthHole, SynthSpec, Transport};
 use rig_analysis::{analyze, AnalysisOptions, VibrationReport};
 use rig_daemon::capture::{
     analyze_capture, read_capture_bytes, CaptureHeader, CaptureWriter, ReadOptions,
@@ -149,7 +149,7 @@ fn serial_capture_with_one_hole() {
     }];
     let spec = SynthSpec {
         holes: holes.clone(),
-        link: Link::Serial,
+        link: Transport::Serial,
         seed: 7,
         ..SynthSpec::default()
     };
