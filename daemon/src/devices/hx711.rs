@@ -129,7 +129,7 @@ impl<B: SpiBus + Send> CountsSource for Hx711Source<B> {
     async fn next_samples(&mut self, out: &mut Vec<CountsSample>) -> DeviceResult<()> {
         let counts = self.read_counts().await?;
         out.push(CountsSample {
-            t_s: self.clock.now_s(),
+            t_rig_s: self.clock.now_s(),
             counts,
             seq: None,
             device_t_us: None,

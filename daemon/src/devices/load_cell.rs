@@ -70,7 +70,7 @@ impl Default for Stability {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CountsSample {
     /// When it arrived, rig s.
-    pub t_s: f64,
+    pub t_rig_s: f64,
     /// Signed 24-bit reading.
     pub counts: i32,
     /// The source's sample counter, if it has one (the MCU's `seq`).
@@ -103,8 +103,8 @@ impl SampleWindow {
         if s.lost_before > 0 {
             self.samples.clear();
         }
-        self.samples.push_back((s.t_s, s.counts));
-        let from = s.t_s - self.stability.window_s;
+        self.samples.push_back((s.t_rig_s, s.counts));
+        let from = s.t_rig_s - self.stability.window_s;
         while self.samples.front().is_some_and(|&(t, _)| t <= from) {
             self.samples.pop_front();
         }
@@ -252,7 +252,7 @@ impl<S: CountsSource> LoadCellBalance<S> {
             ));
         }
         Ok(BalanceReading {
-            t_rig_s: s.t_s,
+            t_rig_s: s.t_rig_s,
             mass_g,
             stable: self.window.is_stable(self.calibration.g_per_count),
             raw: self.source.raw_text(s),
@@ -315,9 +315,9 @@ impl<S: CountsSource> Balance for LoadCellBalance<S> {
 mod tests {
     use super::*;
 
-    fn sample(t_s: f64, counts: i32, lost_before: u32) -> CountsSample {
+    fn sample(t_rig_s: f64, counts: i32, lost_before: u32) -> CountsSample {
         CountsSample {
-            t_s,
+            t_rig_s,
             counts,
             seq: None,
             device_t_us: None,

@@ -211,7 +211,7 @@ fn absorb(s: &mut Shared, m: McuToHost, now_s: f64, beats: &mut VecDeque<(u32, b
             s.last_sample_seq = Some(seq);
             s.load_cell_fault = false;
             s.samples.push_back(CountsSample {
-                t_s: now_s,
+                t_rig_s: now_s,
                 counts: raw_counts,
                 seq: Some(seq),
                 device_t_us: Some(t_us),
