@@ -84,7 +84,7 @@ pub struct ResumeArgs {
     /// Simulated rig: virtual clock speed, `max` or a factor (N × real time).
     #[arg(long, default_value = "max", value_parser = ClockMode::parse)]
     pub speed: ClockMode,
-    /// Hardware rig: the rig configuration (TOML with a [devices] section).
+    /// Hardware rig: the rig configuration (TOML with a `[devices]` section).
     #[arg(long, value_name = "FILE")]
     pub rig_config: Option<PathBuf>,
     /// Simulated rig: have the operator confirm each load (as on the real bench).
@@ -106,7 +106,7 @@ pub struct RunArgs {
     /// clock).
     #[arg(long, default_value = "sim")]
     pub rig: String,
-    /// Hardware rig: the rig configuration (TOML with a [devices] section; see `rigd devices`).
+    /// Hardware rig: the rig configuration (TOML with a `[devices]` section; see `rigd devices`).
     #[arg(long, value_name = "FILE")]
     pub rig_config: Option<PathBuf>,
     /// Simulated rig: have the operator confirm each load (as on the real bench) instead of

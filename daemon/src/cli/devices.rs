@@ -8,7 +8,7 @@ use std::path::PathBuf;
 /// Arguments of `rigd devices`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Rig configuration (TOML with a [devices] section); default: everything simulated.
+    /// Rig configuration (TOML with a `[devices]` section); default: everything simulated.
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Open each device and read from it.

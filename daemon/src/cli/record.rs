@@ -30,7 +30,7 @@ pub struct Args {
     /// replay, real time on hardware.
     #[arg(long)]
     pub speed: Option<String>,
-    /// Rig configuration (TOML with a [devices] section).
+    /// Rig configuration (TOML with a `[devices]` section).
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Seed of the simulated rig.
