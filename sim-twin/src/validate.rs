@@ -13,7 +13,8 @@
 //! urea's calibrated restitution and static friction, but no rolling friction. The study's
 //! calibrated μr = 0.49 (EDEM type A) stands in for the urea's shape; with it the spheres flow
 //! like angular grains, for which Beverloo's k is larger (up to ~2.9) and C smaller: the
-//! discharge is then 15–40 % below the spherical correlation (the README gives the figures).
+//! discharge is then 15–40 % below the spherical correlation (docs/dem.md, "Beverloo", gives the
+//! figures).
 
 use crate::engine::{LeavePolicy, ParticleInit, SimConfig, Simulation, TimeStep};
 use crate::error::SimError;

@@ -40,7 +40,7 @@
 //!
 //! The headline is the sine fit, unless it failed or the motion is not a steady sine (large fit
 //! residual, or window amplitudes that disagree by over 10 %) and nothing is clipped or lost:
-//! then the integration. See the README, "Vibration analysis".
+//! then the integration. See docs/analysis.md, "The method".
 //!
 //! For a live tachometer, [`analyze_window`] analyses the last seconds of a growing record; a
 //! few seconds at 200 Hz cost well under a millisecond.

@@ -1,7 +1,7 @@
 //! The study's calibration tests (angle of repose, sliding plate) in small, softer versions:
 //! each asserts the angle lies in a sensible band and moves the right way with the friction
 //! coefficient that controls it. The full runs (`rigd sim repose`, `rigd sim sliding`) and their
-//! figures are in the README.
+//! figures are in docs/dem.md.
 
 use sim_twin::calibration::{
     angle_of_repose, sliding_angle, ReposeResult, ReposeSpec, SlidingSpec,
@@ -96,9 +96,9 @@ fn calibration_specs_refuse_bad_input() {
 
 /// The study's full-size calibration tests (1000 spheres poured; 50 spheres on the tilting
 /// plate), calibrated parameters, G 2.8e7 Pa, 20 % of Rayleigh. Minutes in release; run with
-/// `--ignored --release` (figures in the README).
+/// `--ignored --release` (figures in docs/dem.md, "Validation").
 #[test]
-#[ignore = "minutes in release; run with --ignored --release (figures in the README)"]
+#[ignore = "minutes in release; run with --ignored --release (figures in docs/dem.md)"]
 fn study_calibration_tests_full_size() {
     let t = std::time::Instant::now();
     let s = sliding_angle(&SlidingSpec::default()).unwrap();
@@ -115,7 +115,7 @@ fn study_calibration_tests_full_size() {
             row[0], row[1], row[2], row[3]
         );
     }
-    // the study's procedure and onset criterion: within 3° of its EDEM 15.93° (README)
+    // the study's procedure and onset criterion: within 3° of its EDEM 15.93° (docs/study.md)
     assert!((s.angle_deg - 15.93).abs() < 3.0, "{}", s.angle_deg);
     assert_eq!(s.particles, 50);
     let t = std::time::Instant::now();
@@ -130,7 +130,7 @@ fn study_calibration_tests_full_size() {
         t.elapsed().as_secs_f64()
     );
     // the study's procedure as far as it is recorded, its measurement: within 4° of its EDEM
-    // 33.80° (4.07° is the residual SD of the study's own response-surface fit; README)
+    // 33.80° (4.07° is the residual SD of the study's own response-surface fit; docs/study.md)
     assert!((r.angle_deg - 33.80).abs() < 4.0, "{r:?}");
     assert_eq!(r.particles, 1000);
 }

@@ -105,7 +105,7 @@ fn beverloo_fast_three_orifices_within_15_percent() {
 }
 
 /// With the calibrated rolling friction (μr 0.49, EDEM type A: the urea's shape) the spheres
-/// flow like angular grains, well below the spherical correlation (README).
+/// flow like angular grains, well below the spherical correlation (docs/dem.md, "Beverloo").
 #[test]
 fn calibrated_rolling_friction_slows_the_discharge() {
     let spheres = BinDischargeSpec::ci();
@@ -126,7 +126,7 @@ fn calibrated_rolling_friction_slows_the_discharge() {
 /// The full check: three orifices in a 20 d bin, each within 15 % of Beverloo. Minutes in
 /// release (`rigd sim beverloo` runs the same); too slow for CI.
 #[test]
-#[ignore = "minutes in release; run with --ignored --release (figures in the README)"]
+#[ignore = "minutes in release; run with --ignored --release (figures in docs/dem.md)"]
 fn beverloo_full_within_15_percent() {
     let spec = BinDischargeSpec::default();
     let d = spec.particle_diameter_m;

@@ -149,7 +149,7 @@ fn normal_impact_restitution_within_1_percent() {
 
 /// At the study's step (20 % of Rayleigh) the dashpot sees velocity Verlet's half-step
 /// velocities, a lag of h/2 in a contact of ~15 steps: the restitution comes out a few percent
-/// low for strong damping (documented in the README), exact as h → 0 (test above).
+/// low for strong damping (documented in docs/dem.md), exact as h → 0 (test above).
 #[test]
 fn normal_impact_restitution_at_the_study_step() {
     for &(e, tol) in &[(0.24, 0.07), (0.39, 0.04), (0.9, 0.01)] {
