@@ -6,9 +6,10 @@
 //! test instead of hiding it.
 //!
 //! btleplug finds the bus through `DBUS_SYSTEM_BUS_ADDRESS`, which libdbus reads once per
-//! process: so this binary runs one private bus for all its tests (a shell watches our stdin and
-//! stops the bus when this process ends), and the tests take turns (a lock), each starting its
-//! own fake BlueZ on it and stopping it at the end.
+//! process: so the test binary runs one private bus for all of this module's tests (a shell
+//! watches our stdin and stops the bus when the process ends; the variable then names it for the
+//! whole process, whose other tests use no BLE), and the tests take turns (a lock), each starting
+//! its own fake BlueZ on it and stopping it at the end.
 #![cfg(feature = "ble")]
 
 use crate::support::accel_rig::{self, events, imu_frames, runs, sim_rig_with};
