@@ -108,7 +108,7 @@ fn presets_within_tolerance() {
         ("oblique", 0.01),
         ("wander", 0.02),
     ] {
-        let (path, truth) = synth(&dir, preset, &["--preset", preset]);
+        let (path, truth) = synth(dir, preset, &["--preset", preset]);
         let report = analyze(&path, &[]);
         check_against_truth(&report, &truth, tol, preset);
         assert_eq!(report["source"]["format"], "rig-capture/1");
@@ -136,7 +136,7 @@ fn serial_link_and_text_output() {
     let tmp = temp_dir("serial");
     let dir = tmp.path();
     let (path, truth) = synth(
-        &dir,
+        dir,
         "serial",
         &["--preset", "low", "--link", "serial", "--seed", "5"],
     );
@@ -159,7 +159,7 @@ fn serial_link_and_text_output() {
 fn other_devices_interleaved_and_a_cut_last_line() {
     let tmp = temp_dir("interleaved");
     let dir = tmp.path();
-    let (path, truth) = synth(&dir, "low", &["--preset", "low", "--seconds", "30"]);
+    let (path, truth) = synth(dir, "low", &["--preset", "low", "--seconds", "30"]);
     let text = std::fs::read_to_string(&path).unwrap();
     let lines: Vec<&str> = text.lines().collect();
     let mut mixed = String::new();
@@ -229,7 +229,7 @@ fn raw_byte_capture_with_rate() {
     let dir = tmp.path();
     // A true rate equal to nominal: a raw capture has no host times to measure the rate with.
     let (path, truth) = synth(
-        &dir,
+        dir,
         "low",
         &["--preset", "low", "--link", "serial", "--true-rate", "200"],
     );
@@ -302,7 +302,7 @@ fn witmotion_csv_export() {
     let tmp = temp_dir("csv");
     let dir = tmp.path();
     for preset in ["low", "high"] {
-        let (path, truth) = synth(&dir, preset, &["--preset", preset, "--link", "serial"]);
+        let (path, truth) = synth(dir, preset, &["--preset", preset, "--link", "serial"]);
         let csv_path = dir.join(format!("{preset}.txt"));
         let csv = to_witmotion_csv(&path);
         let bytes = if preset == "high" {
@@ -396,7 +396,7 @@ fn capture_on_standard_input() {
     use std::process::{Command, Stdio};
     let tmp = temp_dir("stdin");
     let dir = tmp.path();
-    let (path, truth) = synth(&dir, "low", &["--preset", "low", "--seconds", "10"]);
+    let (path, truth) = synth(dir, "low", &["--preset", "low", "--seconds", "10"]);
     let mut child = Command::new(RIGD)
         .args(["analyze", "-", "--json"])
         .stdin(Stdio::piped())

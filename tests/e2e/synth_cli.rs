@@ -79,7 +79,7 @@ fn writes_a_capture_with_the_truth_in_header_and_stdout() {
     assert!(lines > 100, "{lines} chunks");
     assert!((4.5..5.6).contains(&last_t), "last t {last_t}");
     // No temporary file left beside it.
-    assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 1);
+    assert_eq!(std::fs::read_dir(dir).unwrap().count(), 1);
 }
 
 #[test]
@@ -178,7 +178,7 @@ fn bad_arguments_leave_nothing_written() {
     // The output path is a directory: refused, the directory untouched.
     let o = synth(&["--out", dir.to_str().unwrap(), "--seconds", "1"]);
     assert_eq!(o.status.code(), Some(1), "{o:?}");
-    assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0);
+    assert_eq!(std::fs::read_dir(dir).unwrap().count(), 0);
     // Missing --out is a usage error.
     assert_eq!(synth(&[]).status.code(), Some(2));
 }

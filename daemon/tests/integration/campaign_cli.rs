@@ -765,15 +765,15 @@ fn read_only_database_gives_a_clear_error_and_writes_nothing() {
     .status
     .success());
     // Everyone may read the folder and the file; nobody but root may write them.
-    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o755)).unwrap();
+    std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o755)).unwrap();
     std::fs::set_permissions(&db, std::fs::Permissions::from_mode(0o444)).unwrap();
     let before = std::fs::read(&db).unwrap();
-    let files_before: Vec<_> = std::fs::read_dir(&dir)
+    let files_before: Vec<_> = std::fs::read_dir(dir)
         .unwrap()
         .map(|e| e.unwrap().file_name())
         .collect();
 
-    let out = rigd_without_write_access(&dir)
+    let out = rigd_without_write_access(dir)
         .args([
             "campaign",
             "--rig",
@@ -795,7 +795,7 @@ fn read_only_database_gives_a_clear_error_and_writes_nothing() {
     );
     // Nothing written half-way: the file is byte for byte what it was, no file was added.
     assert_eq!(std::fs::read(&db).unwrap(), before);
-    let mut files_after: Vec<_> = std::fs::read_dir(&dir)
+    let mut files_after: Vec<_> = std::fs::read_dir(dir)
         .unwrap()
         .map(|e| e.unwrap().file_name())
         .filter(|n| n != "rigd")
@@ -807,7 +807,7 @@ fn read_only_database_gives_a_clear_error_and_writes_nothing() {
     assert_eq!(count(&db, "SELECT COUNT(*) FROM campaigns"), 1);
 
     // Pausing (a write) is refused the same way; reading still works.
-    let out = rigd_without_write_access(&dir)
+    let out = rigd_without_write_access(dir)
         .args(["campaign", "pause", "--db", dbs, "--campaign", "1"])
         .output()
         .unwrap();
@@ -817,7 +817,7 @@ fn read_only_database_gives_a_clear_error_and_writes_nothing() {
         "{}",
         text(&out.stderr)
     );
-    let out = rigd_without_write_access(&dir)
+    let out = rigd_without_write_access(dir)
         .args(["runs", "--db", dbs])
         .output()
         .unwrap();
@@ -976,7 +976,7 @@ fn the_default_database_is_in_the_users_data_directory() {
     let run = |args: &[&str]| {
         Command::new(RIGD)
             .args(args)
-            .env("XDG_DATA_HOME", &dir)
+            .env("XDG_DATA_HOME", dir)
             .stdin(Stdio::null())
             .output()
             .unwrap()
