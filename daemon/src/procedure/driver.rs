@@ -460,11 +460,6 @@ fn drive<B: Bench + ?Sized, S: RunSink + ?Sized>(
     )))
 }
 
-fn mean(v: &[f64]) -> Option<f64> {
-    let finite: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
-    (!finite.is_empty()).then(|| finite.iter().sum::<f64>() / finite.len() as f64)
-}
-
 fn build_record<B: Bench + ?Sized, S: RunSink + ?Sized>(
     machine: &Replicate,
     ctx: &mut Ctx<'_, B, S>,
@@ -480,7 +475,7 @@ fn build_record<B: Bench + ?Sized, S: RunSink + ?Sized>(
         .map(|r| (r.t_unix_s - start, r.mass_g - tare))
         .filter(|(t, _)| *t <= collect_s + 1e-9)
         .collect();
-    let live_speed_rpm = mean(&ctx.speeds);
+    let live_speed_rpm = rig_stats::descriptive::mean(&ctx.speeds);
     let mut excitation = capture.excitation;
     let achieved_speed_rpm = match excitation.speed_rpm {
         Some(rpm) => Some(rpm),
@@ -498,7 +493,7 @@ fn build_record<B: Bench + ?Sized, S: RunSink + ?Sized>(
         mass_g: m.discharged_g(),
         achieved_speed_rpm,
         live_speed_rpm,
-        metering_speed_rpm: mean(&ctx.metering),
+        metering_speed_rpm: rig_stats::descriptive::mean(&ctx.metering),
         excitation,
         check,
         rate_curve: rate_curve(&rel, collect_s),
@@ -511,8 +506,9 @@ fn build_record<B: Bench + ?Sized, S: RunSink + ?Sized>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::clock::ClockMode;
     use crate::procedure::bench::AutoOperator;
-    use crate::procedure::sim_bench::{SimBench, SimSpeed};
+    use crate::procedure::rig_bench::RigBench;
     use rig_config::campaign::{LoadDetection, ProcedureSpec};
     use rig_config::treatment::study_treatments;
 
@@ -536,8 +532,8 @@ mod tests {
         }
     }
 
-    /// The simple bench without its hopper load cell.
-    struct NoLoadCell(SimBench);
+    /// The simulated rig without its hopper load cell.
+    struct NoLoadCell(RigBench);
 
     impl Bench for NoLoadCell {
         fn now_s(&self) -> f64 {
@@ -608,7 +604,7 @@ mod tests {
 
     #[test]
     fn settle_counts_down_every_second() {
-        let mut bench = SimBench::new(2, SimSpeed::Max, 30.0);
+        let mut bench = RigBench::sim(2, ClockMode::AsFastAsPossible).unwrap();
         let procedure = ProcedureSpec {
             settle_s: 12.0,
             ..ProcedureSpec::default()
@@ -638,7 +634,7 @@ mod tests {
 
     #[test]
     fn a_hopper_load_cell_detects_the_load() {
-        let mut bench = SimBench::new(3, SimSpeed::Max, 30.0);
+        let mut bench = RigBench::sim(3, ClockMode::AsFastAsPossible).unwrap();
         assert!(bench.has_hopper_load_cell());
         let procedure = ProcedureSpec {
             load: LoadDetection::LoadCell,
@@ -658,7 +654,7 @@ mod tests {
         assert!((30.0..=52.0).contains(&waited), "{waited}");
 
         // Without a load cell the replicate cannot detect anything: aborted, said why.
-        let mut bench = NoLoadCell(SimBench::new(3, SimSpeed::Max, 30.0));
+        let mut bench = NoLoadCell(RigBench::sim(3, ClockMode::AsFastAsPossible).unwrap());
         assert!(!bench.has_hopper_load_cell());
         let (out, sink, _) = replicate(&mut bench, procedure, 1);
         assert!(

@@ -36,13 +36,11 @@ mod error;
 mod export;
 mod runs;
 
-pub use campaigns::{CampaignRow, CampaignStatus, PlannedRow, Progress};
+pub use campaigns::{Attempt, CampaignRow, CampaignStatus, PlannedRow, Progress, TreatmentTally};
 pub use control::ControlRequest;
 pub use error::StoreError;
 pub use export::{Series, Table};
-pub use runs::{
-    RunStart, RunSummary, StoreRunSink, StoredRatePoint, StoredTransition,
-};
+pub use runs::{RunStart, RunSummary, StoreRunSink, StoredRatePoint, StoredTransition};
 
 use crate::clock::unix_now_s as now_unix_s;
 use error::{map_err, TxError};
