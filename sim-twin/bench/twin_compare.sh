@@ -9,7 +9,8 @@
 #
 # Needs: apt-get install -y liggghts openmpi-bin; cargo build --release -p rig-daemon.
 # Env: TREATMENT=58.33Hz/1.2mm SCALE=3 SHEAR=0.01 DURATION=1 (metering seconds; the 30 s wall
-#      time is estimated from the run's cost per step) RIGD=target/release/rigd WORK=/tmp/twin-compare
+#      time is estimated from the run's cost per step) CHARGE=1000 (g) RIGD=target/release/rigd
+#      WORK=/tmp/twin-compare NICE=10 (the niceness both engines run at)
 # Output: one line per run (wall, CPU = user+sys of the run and its children, particle-steps
 # per second of wall and of CPU, the 30 s estimate, load), then the paired ratio rigd/LIGGGHTS
 # of each repetition and thread count. CPU efficiency cpu/(threads*wall) below ~0.9 means the
@@ -19,25 +20,26 @@ HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 ROOT="$(cd "$HERE/../.." && pwd)"
 REPS="${1:-2}"
 TREATMENT="${TREATMENT:-58.33Hz/1.2mm}"
-SCALE="${SCALE:-3}"; SHEAR="${SHEAR:-0.01}"; DURATION="${DURATION:-1}"
+SCALE="${SCALE:-3}"; SHEAR="${SHEAR:-0.01}"; DURATION="${DURATION:-1}"; CHARGE="${CHARGE:-1000}"
+NICE="${NICE:-10}"
 RIGD="${RIGD:-$ROOT/target/release/rigd}"
 WORK="${WORK:-/tmp/twin-compare}"
 command -v liggghts >/dev/null || { echo "liggghts not found: apt-get install -y liggghts openmpi-bin" >&2; exit 1; }
 [ -x "$RIGD" ] || { echo "$RIGD missing: cargo build --release -p rig-daemon" >&2; exit 1; }
 mkdir -p "$WORK"
-CASE=(--treatment "$TREATMENT" --scale "$SCALE" --shear-factor "$SHEAR" --duration-s "$DURATION")
+CASE=(--treatment "$TREATMENT" --scale "$SCALE" --shear-factor "$SHEAR" --duration-s "$DURATION" --charge-g "$CHARGE")
 DECK="$WORK/deck"
 rm -rf "$DECK"
 "$RIGD" twin export --engine liggghts --out "$DECK" "${CASE[@]}" >/dev/null
 RES="$WORK/compare_$(date -u +%Y%m%dT%H%M%SZ).txt"
-echo "# twin_compare $(date -u +%FT%TZ) host=$(hostname) cores=$(nproc) treatment=$TREATMENT k=$SCALE G=x$SHEAR metering=${DURATION}s reps=$REPS commit=$(git -C "$ROOT" rev-parse --short HEAD 2>/dev/null || echo unknown)" | tee "$RES"
+echo "# twin_compare $(date -u +%FT%TZ) host=$(hostname) cores=$(nproc) treatment=$TREATMENT k=$SCALE G=x$SHEAR charge=${CHARGE}g metering=${DURATION}s reps=$REPS nice=$NICE commit=$(git -C "$ROOT" rev-parse --short HEAD 2>/dev/null || echo unknown)" | tee "$RES"
 one() { # one ENGINE T REP
   local engine=$1 t=$2 rep=$3 out="$WORK/run_${1}_t${2}_r${3}.txt" load
   load=$(cut -d' ' -f1-3 /proc/loadavg)
   if [ "$engine" = liggghts ]; then
-    "$RIGD" twin bench --engine liggghts --deck "$DECK" --threads "$t" "${CASE[@]}" > "$out"
+    nice -n "$NICE" "$RIGD" twin bench --engine liggghts --deck "$DECK" --threads "$t" "${CASE[@]}" > "$out"
   else
-    "$RIGD" twin bench --threads "$t" "${CASE[@]}" > "$out"
+    nice -n "$NICE" "$RIGD" twin bench --threads "$t" "${CASE[@]}" > "$out"
   fi
   awk -F= -v e="$engine" -v t="$t" -v r="$rep" -v load="$load" '
     /_wall_s_/ {w=$2} /_cpu_s_/ {c=$2} /_pts_per_s_/ {p=$2} /_wall_30s_estimate_s_/ {e30=$2} /^steps=/ {s=$2}
