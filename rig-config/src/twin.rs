@@ -32,7 +32,21 @@
 //! static_friction = 0.57
 //! rolling_friction = 0.21
 //! surface_energy_j_per_m2 = 0.0
+//!
+//! [twin.prediction]          # how the scaled hopper runs (TwinPrediction)
+//! coarse_graining = 3.0      # particles k times larger
+//! shear_modulus_factor = 0.01
+//! # slice_width_mm = 30.0    # a walled slice of the hopper instead of all of it
+//! charge_g = 1000.0
+//! # duration_s = 30.0        # default: the campaign's collection time (30 s by hand)
+//! settle_max_s = 2.0
+//! threads = 2                # threads of one twin run
+//! workers = 1                # twin runs at once beside a campaign
+//! first_runs = 2             # completed runs whose measured excitation a treatment's twin takes
 //! ```
+//!
+//! [`TwinConfig`] holds the materials and contacts (what a calibration changes);
+//! [`TwinPrediction`] how the twin's prediction is run (scale, slice, charge, duration, threads).
 
 use serde::Deserialize;
 
@@ -221,6 +235,8 @@ struct RawTwin {
     particle_radius_m: Option<f64>,
     rayleigh_fraction: Option<f64>,
     #[serde(default)]
+    prediction: RawPrediction,
+    #[serde(default)]
     particle: RawMaterial,
     #[serde(default)]
     wall: RawMaterial,
@@ -323,6 +339,166 @@ impl Default for TwinConfig {
     }
 }
 
+/// How the twin runs a prediction (`[twin.prediction]`): the scaled model's size and the work it
+/// may take. The physics checks (the outlet at least 5 particle diameters wide, the step
+/// resolving the vibration) are sim-twin's, on the case these settings make.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TwinPrediction {
+    /// Coarse-graining factor k ≥ 1 (particles k times the configured radius).
+    pub coarse_graining: f64,
+    /// Factor on both shear moduli, in (0, 1].
+    pub shear_modulus_factor: f64,
+    /// Keep only a walled slice |y| ≤ W/2 of the hopper, mm (None: the whole hopper).
+    pub slice_width_mm: Option<f64>,
+    /// Charge loaded into the hopper, g.
+    pub charge_g: f64,
+    /// Simulated metering time, s (None: the campaign's collection time; 30 s by hand).
+    pub duration_s: Option<f64>,
+    /// Longest settling before metering, s.
+    pub settle_max_s: f64,
+    /// Threads of one twin run.
+    pub threads: usize,
+    /// Twin runs at once beside a campaign.
+    pub workers: usize,
+    /// Completed (valid) runs of a treatment whose measured excitation its twin run takes.
+    pub first_runs: usize,
+}
+
+impl TwinPrediction {
+    /// The rig's defaults: k = 3, moduli / 100, the whole hopper, 1 kg, 2 s of settling at
+    /// most, 2 threads, 1 worker, the first 2 completed runs.
+    pub const RIG: Self = Self {
+        coarse_graining: 3.0,
+        shear_modulus_factor: 0.01,
+        slice_width_mm: None,
+        charge_g: 1000.0,
+        duration_s: None,
+        settle_max_s: 2.0,
+        threads: 2,
+        workers: 1,
+        first_runs: 2,
+    };
+
+    /// Check every value; the error names the key.
+    pub fn check(&self) -> Result<(), TwinConfigError> {
+        let t = "twin.prediction";
+        let k = self.coarse_graining;
+        if !(k.is_finite() && k >= 1.0) {
+            return Err(TwinConfigError {
+                key: format!("{t}.coarse_graining"),
+                value: k,
+                allowed: "must be finite and >= 1 (1 = unscaled)",
+            });
+        }
+        let g = self.shear_modulus_factor;
+        if !(g.is_finite() && g > 0.0 && g <= 1.0) {
+            return Err(TwinConfigError {
+                key: format!("{t}.shear_modulus_factor"),
+                value: g,
+                allowed: "must be in (0, 1]",
+            });
+        }
+        if let Some(w) = self.slice_width_mm {
+            positive(format!("{t}.slice_width_mm"), w)?;
+        }
+        positive(format!("{t}.charge_g"), self.charge_g)?;
+        if let Some(d) = self.duration_s {
+            positive(format!("{t}.duration_s"), d)?;
+        }
+        positive(format!("{t}.settle_max_s"), self.settle_max_s)?;
+        for (key, v, max) in [
+            ("threads", self.threads, 64),
+            ("workers", self.workers, 16),
+            ("first_runs", self.first_runs, 1000),
+        ] {
+            if !(1..=max).contains(&v) {
+                return Err(TwinConfigError {
+                    key: format!("{t}.{key}"),
+                    value: v as f64,
+                    allowed: match key {
+                        "threads" => "must be a whole number from 1 to 64",
+                        "workers" => "must be a whole number from 1 to 16",
+                        _ => "must be a whole number from 1 to 1000",
+                    },
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Parse the `[twin.prediction]` table of a TOML text (missing keys keep [`Self::RIG`]'s
+    /// values; the rest of `[twin]` is checked too); `origin` names the text in errors.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, TwinLoadError> {
+        TwinConfig::from_toml_str(text, origin)?;
+        let raw: RawFile = toml::from_str(text).map_err(|e| TwinLoadError::Toml {
+            path: origin.to_string(),
+            message: crate::toml_error_line(&e, text),
+        })?;
+        let p = raw.twin.prediction;
+        let d = Self::RIG;
+        let whole = |key: &str, v: Option<i64>, dflt: usize| -> Result<usize, TwinLoadError> {
+            match v {
+                None => Ok(dflt),
+                Some(n) => usize::try_from(n).map_err(|_| TwinLoadError::Value {
+                    path: origin.to_string(),
+                    source: TwinConfigError {
+                        key: format!("twin.prediction.{key}"),
+                        value: n as f64,
+                        allowed: "must be a positive whole number",
+                    },
+                }),
+            }
+        };
+        let c = Self {
+            coarse_graining: p.coarse_graining.unwrap_or(d.coarse_graining),
+            shear_modulus_factor: p.shear_modulus_factor.unwrap_or(d.shear_modulus_factor),
+            slice_width_mm: p.slice_width_mm.or(d.slice_width_mm),
+            charge_g: p.charge_g.unwrap_or(d.charge_g),
+            duration_s: p.duration_s.or(d.duration_s),
+            settle_max_s: p.settle_max_s.unwrap_or(d.settle_max_s),
+            threads: whole("threads", p.threads, d.threads)?,
+            workers: whole("workers", p.workers, d.workers)?,
+            first_runs: whole("first_runs", p.first_runs, d.first_runs)?,
+        };
+        c.check().map_err(|source| TwinLoadError::Value {
+            path: origin.to_string(),
+            source,
+        })?;
+        Ok(c)
+    }
+
+    /// Read a TOML file's `[twin.prediction]` table.
+    pub fn load(path: &std::path::Path) -> Result<Self, TwinLoadError> {
+        let shown = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| TwinLoadError::Read {
+            path: shown.clone(),
+            source,
+        })?;
+        Self::from_toml_str(&text, &shown)
+    }
+}
+
+impl Default for TwinPrediction {
+    fn default() -> Self {
+        Self::RIG
+    }
+}
+
+/// `[twin.prediction]` as written: every key optional.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawPrediction {
+    coarse_graining: Option<f64>,
+    shear_modulus_factor: Option<f64>,
+    slice_width_mm: Option<f64>,
+    charge_g: Option<f64>,
+    duration_s: Option<f64>,
+    settle_max_s: Option<f64>,
+    threads: Option<i64>,
+    workers: Option<i64>,
+    first_runs: Option<i64>,
+}
+
 fn positive(key: String, value: f64) -> Result<(), TwinConfigError> {
     if value.is_finite() && value > 0.0 {
         Ok(())
@@ -359,6 +535,49 @@ mod tests {
         // other tables are not this parser's business
         let c = TwinConfig::from_toml_str("[devices.motor]\nbackend = \"sim\"\n", "t").unwrap();
         assert_eq!(c, TwinConfig::STUDY);
+    }
+
+    #[test]
+    fn the_prediction_table_overrides_the_rig_defaults_and_names_bad_keys() {
+        assert_eq!(
+            TwinPrediction::from_toml_str("", "t").unwrap(),
+            TwinPrediction::RIG
+        );
+        let p = TwinPrediction::from_toml_str(
+            "[twin.prediction]\ncoarse_graining = 3.5\nslice_width_mm = 30.0\nduration_s = 2.0\nworkers = 2\n",
+            "t",
+        )
+        .unwrap();
+        assert_eq!(p.coarse_graining, 3.5);
+        assert_eq!(p.slice_width_mm, Some(30.0));
+        assert_eq!(p.duration_s, Some(2.0));
+        assert_eq!(p.workers, 2);
+        assert_eq!(p.charge_g, 1000.0);
+        assert_eq!(p.first_runs, 2);
+        // the materials parser takes the same file
+        assert_eq!(
+            TwinConfig::from_toml_str("[twin.prediction]\nthreads = 1\n", "t").unwrap(),
+            TwinConfig::STUDY
+        );
+        for (text, key) in [
+            ("[twin.prediction]\ncoarse_graining = 0.5\n", "twin.prediction.coarse_graining"),
+            ("[twin.prediction]\nshear_modulus_factor = 2.0\n", "twin.prediction.shear_modulus_factor"),
+            ("[twin.prediction]\ncharge_g = nan\n", "twin.prediction.charge_g"),
+            ("[twin.prediction]\nduration_s = -1.0\n", "twin.prediction.duration_s"),
+            ("[twin.prediction]\nthreads = 0\n", "twin.prediction.threads"),
+            ("[twin.prediction]\nworkers = -3\n", "twin.prediction.workers"),
+            ("[twin.prediction]\nfirst_runs = 0\n", "twin.prediction.first_runs"),
+            ("[twin.particle]\nshear_modulus_pa = -1.0\n", "twin.particle.shear_modulus_pa"),
+        ] {
+            let e = TwinPrediction::from_toml_str(text, "rig.toml")
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(key) && e.contains("rig.toml"), "{text}: {e}");
+        }
+        let e = TwinPrediction::from_toml_str("[twin.prediction]\nscale = 3\n", "rig.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("scale"), "{e}");
     }
 
     #[test]

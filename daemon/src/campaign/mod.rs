@@ -12,6 +12,7 @@
 //! `signal: SIGINT` (or `SIGTERM`) and repeated on resume, and the campaign is `paused`.
 
 pub mod report;
+pub mod twin;
 
 use crate::procedure::bench::{Bench, Operator};
 use crate::procedure::driver::{run_replicate, DriverError, ReplicateOutcome, ReplicateProgress};

@@ -8,6 +8,7 @@
 
 use super::{CliError, DbArgs};
 use crate::campaign::report;
+use crate::campaign::twin::{self as campaign_twin, TwinSettings};
 use crate::campaign::{
     run_campaign, CampaignOutcome, CampaignProgress, Control, Interruption, NoControl, RunnerParts,
     WithShutdown,
@@ -94,6 +95,9 @@ pub struct ResumeArgs {
     /// Simulated rig: have the operator confirm each load (as on the real bench).
     #[arg(long)]
     pub confirm_load: bool,
+    /// Run the digital twin alongside (see `rigd campaign --twin`).
+    #[arg(long)]
+    pub twin: bool,
     /// Print the final report as JSON.
     #[arg(long)]
     pub json: bool,
@@ -174,6 +178,12 @@ pub struct RunArgs {
     /// Notes stored with every run.
     #[arg(long)]
     pub notes: Option<String>,
+    /// Run the digital twin alongside: each treatment's 30 s prediction on the scaled hopper
+    /// with the excitation its first valid runs measured, on low-priority background threads
+    /// (materials from the rig file's [twin], size from its [twin.prediction]); the report sets
+    /// it against the bench.
+    #[arg(long)]
+    pub twin: bool,
     /// Print the final report as JSON.
     #[arg(long)]
     pub json: bool,
@@ -475,6 +485,12 @@ fn start(args: RunArgs) -> Result<(), CliError> {
     let plan = campaign.plan(seed);
     let db_path = args.db.path()?;
     check_speeds(&campaign.treatments, &motor_settings(&choice, seed)?)?;
+    let twin = twin_settings(
+        args.twin,
+        choice.rig_config,
+        &campaign.treatments,
+        campaign.procedure.collect_s,
+    )?;
     refuse_busy_bench(&db_path, &choice)?;
     let shutdown = listen()?;
     // The rig next (a hardware rig opens its ports), then the database: a rig that cannot run
@@ -503,7 +519,25 @@ fn start(args: RunArgs) -> Result<(), CliError> {
         choice.operator_loads(),
         args.json,
         shutdown,
+        twin,
     )
+}
+
+/// The twin's settings when `--twin` is given: the rig file's `[twin]` and `[twin.prediction]`,
+/// every treatment's nominal case checked against what the model covers (before anything is
+/// stored).
+fn twin_settings(
+    wanted: bool,
+    rig_config: Option<&Path>,
+    treatments: &[rig_config::treatment::Treatment],
+    collect_s: f64,
+) -> Result<Option<TwinSettings>, CliError> {
+    if !wanted {
+        return Ok(None);
+    }
+    let s = TwinSettings::from_rig_file(rig_config).map_err(CliError::new)?;
+    s.check(treatments, collect_s).map_err(CliError::new)?;
+    Ok(Some(s))
 }
 
 /// Listen for SIGINT and SIGTERM: the campaign's shutdown path.
@@ -572,6 +606,12 @@ fn resume(args: ResumeArgs) -> Result<(), CliError> {
         .and_then(|s| s.validate())
         .map_err(|e| CliError::new(format!("stored campaign {id}: {e}")))?;
     check_speeds(&campaign.treatments, &motor_settings(&choice, row.seed)?)?;
+    let twin = twin_settings(
+        args.twin,
+        choice.rig_config,
+        &campaign.treatments,
+        campaign.procedure.collect_s,
+    )?;
     let shutdown = listen()?;
     let bench = make_bench(&choice, row.seed)?;
     check_load_detection(bench.as_ref(), &campaign.procedure)?;
@@ -588,6 +628,7 @@ fn resume(args: ResumeArgs) -> Result<(), CliError> {
         choice.operator_loads(),
         args.json,
         shutdown,
+        twin,
     )
 }
 
@@ -724,8 +765,17 @@ fn drive(
     operator_loads: bool,
     json: bool,
     shutdown: Shutdown,
+    twin: Option<TwinSettings>,
 ) -> Result<(), CliError> {
     let mut control_db = Store::open(db_path).map_err(CliError::new)?;
+    // The twin watches the database on its own connections and threads (low priority): the
+    // acquisition below is the same with or without it.
+    let twin = match twin {
+        Some(settings) => {
+            Some(campaign_twin::start(db_path, id, settings).map_err(CliError::new)?)
+        }
+        None => None,
+    };
     let terminal = std::io::stdin().is_terminal();
     let lines = (terminal || operator_loads).then(stdin_lines);
     let inner: Box<dyn Control> = match &lines {
@@ -782,8 +832,13 @@ fn drive(
         report::shell_quote(&db_path.display().to_string())
     );
     if let CampaignOutcome::Interrupted(i) = &outcome {
-        // Say it before the report: what the operator needs to know first.
+        // Say it before the report: what the operator needs to know first. Twin runs still
+        // going are cancelled (the handle's drop); a resume with --twin runs them again.
+        drop(twin);
         return Err(interrupted(id, i, &resume_hint));
+    }
+    if let Some(t) = twin {
+        wait_for_twin(t, &shutdown);
     }
     print_report(&store, id, json)?;
     match outcome {
@@ -816,6 +871,51 @@ fn drive(
     }
 }
 
+/// Wait for the twin runs still queued or running, with their progress on standard error; a
+/// signal cancels them (the campaign's records are complete; the report shows what was stored).
+fn wait_for_twin(twin: campaign_twin::CampaignTwin, shutdown: &Shutdown) {
+    twin.campaign_ended();
+    let pending = twin.status().pending();
+    if pending > 0 {
+        eprintln!(
+            "rigd: waiting for the digital twin ({} queued or running; Ctrl-C skips it)",
+            report::count(pending, "run")
+        );
+    }
+    let bar = indicatif::ProgressBar::with_draw_target(None, indicatif::ProgressDrawTarget::stderr());
+    if let Ok(style) = indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] twin: {msg}") {
+        bar.set_style(style);
+    }
+    let hidden = bar.is_hidden();
+    let mut last = String::new();
+    let status = twin.wait(
+        std::time::Duration::from_millis(200),
+        |s| {
+            let line = s.line();
+            if hidden {
+                // Not a terminal: a line when it changes, at most every few seconds' worth.
+                if line != last && !line.contains('%') {
+                    eprintln!("rigd: twin: {line}");
+                }
+            } else {
+                bar.set_message(line.clone());
+                bar.tick();
+            }
+            last = line;
+        },
+        || shutdown.requested().is_some(),
+    );
+    bar.finish_and_clear();
+    if let Some(e) = &status.error {
+        eprintln!("rigd: {e}");
+    }
+    for j in &status.jobs {
+        if let campaign_twin::JobState::Failed { error } = &j.state {
+            eprintln!("rigd: twin run of {} not stored: {error}", j.treatment);
+        }
+    }
+}
+
 /// The line a signal ends a campaign with, and its exit status (130, 143).
 fn interrupted(id: i64, i: &Interruption, resume_hint: &str) -> CliError {
     let what = match i.run_id {
@@ -838,6 +938,8 @@ fn interrupted(id: i64, i: &Interruption, resume_hint: &str) -> CliError {
 /// Print the campaign report (header, statistics, data location).
 pub fn print_report(store: &Store, id: i64, json: bool) -> Result<(), CliError> {
     let pairs = report::ordered_masses(store, id).map_err(CliError::new)?;
+    let twin = campaign_twin::comparisons(store, id).map_err(CliError::new)?;
+    let twin_failures = campaign_twin::failures(store, id).map_err(CliError::new)?;
     if json {
         let c = store.campaign(id).map_err(CliError::new)?;
         let p = store.progress(id).map_err(CliError::new)?;
@@ -848,6 +950,7 @@ pub fn print_report(store: &Store, id: i64, json: bool) -> Result<(), CliError> 
             },
             "progress": p,
             "statistics": report::statistics_json(&pairs),
+            "twin": campaign_twin::report_json(&twin, &twin_failures),
             "data": report::data_location(store, id),
         });
         println!(
@@ -860,7 +963,19 @@ pub fn print_report(store: &Store, id: i64, json: bool) -> Result<(), CliError> 
     println!();
     print!("{}", report::statistics_text(&pairs, id));
     println!();
+    let twin_text = campaign_twin::report_text(&twin, &twin_failures);
+    if !twin_text.is_empty() {
+        print!("{twin_text}");
+        println!();
+    }
     print!("{}", report::footer(store, id));
+    if !twin.is_empty() {
+        let loc = report::data_location(store, id);
+        println!(
+            "  rigd export --campaign {id} --csv --series twin --db {}   (the twin's predictions)",
+            report::shell_quote(&loc.database)
+        );
+    }
     Ok(())
 }
 

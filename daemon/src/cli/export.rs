@@ -1,6 +1,7 @@
 //! `rigd export --campaign ID --csv|--json`: a tidy table, one row per run with all its
 //! metadata (`--valid`: only the runs that count, ready for `rigd stats`); `--series
-//! balance|rate-curve`: the runs' time series instead, one row per sample (balance readings, or
+//! balance|rate-curve|twin`: the runs' time series (or the digital twin's predictions with
+//! their rate curves) instead, one row per sample (balance readings, or
 //! points of the discharge-rate curve) with the run's identity in front. The CSV keeps machine
 //! values (`true`/`false`, full precision, Unix seconds beside ISO times); `position` counts
 //! from 1, as everywhere.
@@ -50,6 +51,9 @@ pub enum SeriesArg {
     Balance,
     /// The discharge-rate curve of every completed run.
     RateCurve,
+    /// The digital twin's predictions (`rigd campaign --twin`): one row per point of each
+    /// prediction's discharge-rate curve, with its excitation, scaling and predicted mass.
+    Twin,
 }
 
 impl From<SeriesArg> for Series {
@@ -57,6 +61,7 @@ impl From<SeriesArg> for Series {
         match s {
             SeriesArg::Balance => Series::Balance,
             SeriesArg::RateCurve => Series::RateCurve,
+            SeriesArg::Twin => Series::Twin,
         }
     }
 }
@@ -95,6 +100,11 @@ pub fn run(args: Args) -> Result<(), CliError> {
     let Some(id) = args.campaign.or(args.campaign_id) else {
         return Err(CliError::usage("give the campaign: --campaign ID"));
     };
+    if args.valid && args.series == Some(SeriesArg::Twin) {
+        return Err(CliError::usage(
+            "--valid keeps the bench's valid runs; --series twin exports the twin's predictions: give one of them",
+        ));
+    }
     let store = Store::open_read(&args.db.existing()?).map_err(CliError::new)?;
     super::known_campaign(&store, id)?;
     let table = match args.series {

@@ -12,7 +12,7 @@ use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 
 use super::CliError;
-use rig_config::twin::TwinConfig;
+use rig_config::twin::{TwinConfig, TwinPrediction};
 use sim_twin::twin::liggghts::{self, DeckOptions, LiggghtsRun, SjkrModel};
 use sim_twin::twin::{self, jkr, Prediction, Progress, RunControl, Scale, TwinCase};
 use sim_twin::RollingModel;
@@ -88,14 +88,16 @@ pub struct CaseArgs {
     /// Metering-wheel speed, r/min (default: the rig file's [devices.metering] rpm, else 30).
     #[arg(long)]
     pub metering_rpm: Option<f64>,
-    /// Rig TOML: its [twin] section gives materials and contacts, [devices.metering] the wheel
-    /// speed.
+    /// Rig TOML: its [twin] section gives materials and contacts, [twin.prediction] the scale,
+    /// slice, charge and settling of run/jkr/bench, [devices.metering] the wheel speed.
     #[arg(long)]
     pub rig_config: Option<PathBuf>,
-    /// Coarse-graining factor k (1: unscaled; default 3 for run/jkr/bench, 1 for export).
+    /// Coarse-graining factor k (1: unscaled; default [twin.prediction]'s, else 3, for
+    /// run/jkr/bench; 1 for export).
     #[arg(long)]
     pub scale: Option<f64>,
-    /// Factor on both shear moduli, in (0, 1] (default 0.01 for run/jkr/bench, 1 for export).
+    /// Factor on both shear moduli, in (0, 1] (default [twin.prediction]'s, else 0.01, for
+    /// run/jkr/bench; 1 for export).
     #[arg(long)]
     pub shear_factor: Option<f64>,
     /// Keep only a walled slice |y| <= W/2 of the hopper, mm.
@@ -145,6 +147,9 @@ pub struct RunArgs {
     /// Print the prediction as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Store the prediction in this database's `twin_runs` (as a run by hand, of no campaign).
+    #[arg(long, value_name = "PATH")]
+    pub db: Option<PathBuf>,
 }
 
 /// Arguments of `rigd twin jkr`.
@@ -230,15 +235,24 @@ impl Out<'_> {
 }
 
 impl CaseArgs {
-    /// The case these flags describe, with `scale` unless --scale / --shear-factor say
-    /// otherwise; checked.
-    pub fn to_case(&self, scale: Scale) -> Result<TwinCase, CliError> {
+    /// The case these flags describe, checked. `scaled` (run, jkr, bench): the rig file's
+    /// `[twin.prediction]` (else the rig's defaults: k 3, moduli / 100, 1 kg) under the flags;
+    /// otherwise (export) the unscaled model unless --scale / --shear-factor say otherwise.
+    pub fn to_case(&self, scaled: bool) -> Result<TwinCase, CliError> {
         let mut c = TwinCase::for_treatment_name(&self.treatment).map_err(CliError::new)?;
+        let mut prediction = TwinPrediction::RIG;
         if let Some(p) = &self.rig_config {
             c.materials = TwinConfig::load(p).map_err(CliError::new)?;
+            prediction = TwinPrediction::load(p).map_err(CliError::new)?;
             let rig = rig_config::RigConfig::load(p).map_err(CliError::new)?;
             c.metering_rpm = rig.devices.metering.rpm;
         }
+        let scale = if scaled {
+            c = c.with_prediction(&prediction);
+            c.scale
+        } else {
+            Scale::UNSCALED
+        };
         if let Some(f) = self.frequency_hz {
             c.excitation.frequency_hz = f;
         }
@@ -390,32 +404,49 @@ fn print_prediction(w: &mut Out, p: &Prediction, json: bool) -> Result<(), CliEr
 }
 
 fn run_cmd(a: RunArgs, w: &mut Out) -> Result<(), CliError> {
-    match a.engine {
+    if a.db.is_some() && a.smoke {
+        return Err(CliError::new(
+            "--db stores predictions; --smoke checks an installation and predicts nothing: give one of them",
+        ));
+    }
+    // The database opens first, so that a bad --db fails before a long run, not after it.
+    let mut store = match &a.db {
+        Some(p) => Some(crate::store::Store::open(p).map_err(CliError::new)?),
+        None => None,
+    };
+    let source = if a.case.frequency_hz.is_some()
+        || a.case.amplitude_mm.is_some()
+        || a.case.direction.is_some()
+    {
+        "given by hand"
+    } else {
+        "the treatment's nominal, vertical"
+    };
+    let (p, case) = match a.engine {
         EngineArg::Rigd => {
             if a.deck.is_some() || a.smoke || a.dumps {
                 return Err(CliError::new(
                     "--deck, --smoke and --dumps are for --engine liggghts",
                 ));
             }
-            let case = a.case.to_case(Scale::RIG)?;
-            let p = predict_with_bar(&case, a.threads)?;
-            print_prediction(w, &p, a.json)
+            let case = a.case.to_case(true)?;
+            (predict_with_bar(&case, a.threads)?, Some(case))
         }
         EngineArg::Liggghts => {
             let run = LiggghtsRun {
                 ranks: a.mpi,
                 dumps: a.dumps,
             };
-            let (dir, temporary) = match &a.deck {
-                Some(d) => (d.clone(), false),
+            let (dir, temporary, case) = match &a.deck {
+                Some(d) => (d.clone(), false, None),
                 None => {
-                    let case = a.case.to_case(Scale::RIG)?;
+                    let case = a.case.to_case(true)?;
                     let d =
                         std::env::temp_dir().join(format!("rigd-twin-deck-{}", std::process::id()));
                     let _ = std::fs::remove_dir_all(&d);
                     liggghts::export_deck(&case, &DeckOptions::default(), &d)
                         .map_err(CliError::new)?;
-                    (d, true)
+                    (d, true, Some(case))
                 }
             };
             let r = if a.smoke {
@@ -428,11 +459,37 @@ fn run_cmd(a: RunArgs, w: &mut Out) -> Result<(), CliError> {
                 let _ = std::fs::remove_dir_all(&dir);
             }
             match r.map_err(CliError::new)? {
-                Outcome::Smoke(s) => print_smoke(w, &s, a.json),
-                Outcome::Prediction(p) => print_prediction(w, &p, a.json),
+                Outcome::Smoke(s) => return print_smoke(w, &s, a.json),
+                Outcome::Prediction(p) => (p, case),
             }
         }
+    };
+    if let Some(store) = store.as_mut() {
+        let parameters = match &case {
+            Some(c) => c.parameters(),
+            None => serde_json::json!({ "deck": a.deck.as_ref().map(|d| d.display().to_string()) }),
+        };
+        let id = store
+            .insert_twin_run(&crate::store::NewTwinRun {
+                campaign_id: None,
+                prediction: &p,
+                parameters,
+                excitation_source: if case.is_some() {
+                    source.to_string()
+                } else {
+                    "the deck's".to_string()
+                },
+                measured: None,
+                cached_from: None,
+                created_unix_s: crate::clock::unix_now_s(),
+            })
+            .map_err(CliError::new)?;
+        eprintln!(
+            "rigd: stored as twin run {id} in {}",
+            store.path().display()
+        );
     }
+    print_prediction(w, &p, a.json)
 }
 
 /// What a LIGGGHTS run gave.
@@ -472,7 +529,7 @@ fn jkr_cmd(a: JkrArgs, w: &mut Out) -> Result<(), CliError> {
     }
     let mut base_args = a.case.clone();
     base_args.duration_s = None;
-    let base = base_args.to_case(Scale::RIG)?;
+    let base = base_args.to_case(true)?;
     let mut case = jkr::JkrCase::study(base);
     if let Some(d) = a.case.duration_s {
         case.duration_s = d;
@@ -539,7 +596,7 @@ fn export_cmd(a: ExportArgs, w: &mut Out) -> Result<(), CliError> {
             "rigd twin export writes LIGGGHTS decks: give --engine liggghts",
         ));
     }
-    let case = a.case.to_case(Scale::UNSCALED)?;
+    let case = a.case.to_case(false)?;
     let opts = DeckOptions {
         cohesion: match a.cohesion {
             CohesionArg::Sjkr => SjkrModel::Sjkr,
@@ -595,7 +652,7 @@ fn particle_steps(p: &Prediction) -> f64 {
 }
 
 fn bench_cmd(a: BenchArgs, w: &mut Out) -> Result<(), CliError> {
-    let case = a.case.to_case(Scale::RIG)?;
+    let case = a.case.to_case(true)?;
     let t = a.threads;
     let load0 = loadavg();
     let c0 = cpu_s();
@@ -678,9 +735,9 @@ mod tests {
             .twin
     }
 
-    fn case_of(argv: &[&str], scale: Scale) -> Result<TwinCase, CliError> {
+    fn case_of(argv: &[&str], scaled: bool) -> Result<TwinCase, CliError> {
         match parse(argv).command {
-            TwinCommand::Run(a) => a.case.to_case(scale),
+            TwinCommand::Run(a) => a.case.to_case(scaled),
             _ => panic!("run expected"),
         }
     }
@@ -715,7 +772,7 @@ mod tests {
                 "--rolling",
                 "epsd",
             ],
-            Scale::RIG,
+            true,
         )
         .unwrap();
         assert_eq!(c.treatment, "29.17Hz/0.2mm");
@@ -727,22 +784,27 @@ mod tests {
         assert_eq!(c.scale.shear_modulus_factor, 0.02);
         assert_eq!(c.rolling, RollingModel::Epsd { damping_ratio: 0.3 });
         // defaults: the rig scale for run, unscaled for export
-        assert_eq!(case_of(&["run"], Scale::RIG).unwrap().scale, Scale::RIG);
-        assert_eq!(
-            case_of(&["run"], Scale::UNSCALED).unwrap().scale,
-            Scale::UNSCALED
-        );
+        assert_eq!(case_of(&["run"], true).unwrap().scale, Scale::RIG);
+        assert_eq!(case_of(&["run"], false).unwrap().scale, Scale::UNSCALED);
         // the rig file's [twin] and [devices.metering] rpm
         let f = tmp("rig.toml");
         std::fs::write(
             &f,
-            "[devices.metering]\nbackend = \"none\"\nrpm = 40.0\n[twin.particle_particle]\nrolling_friction = 0.3\n",
+            "[devices.metering]\nbackend = \"none\"\nrpm = 40.0\n[twin.particle_particle]\nrolling_friction = 0.3\n[twin.prediction]\ncoarse_graining = 3.5\nslice_width_mm = 40.0\ncharge_g = 60.0\nduration_s = 2.0\n",
         )
         .unwrap();
-        let c = case_of(&["run", "--rig-config", f.to_str().unwrap()], Scale::RIG).unwrap();
+        let c = case_of(&["run", "--rig-config", f.to_str().unwrap()], true).unwrap();
         assert_eq!(c.metering_rpm, 40.0);
         assert_eq!(c.materials.particle_particle.rolling_friction, 0.3);
         assert_eq!(c.materials.particle_wall.rolling_friction, 0.21);
+        // its [twin.prediction] sizes the scaled case, under the flags; an export stays unscaled
+        assert_eq!(c.scale.coarse_graining, 3.5);
+        assert_eq!(c.scale.shear_modulus_factor, 0.01);
+        assert_eq!(c.geometry.slice_width_m, Some(0.040));
+        assert_eq!((c.charge_g, c.duration_s), (60.0, 2.0));
+        let e = case_of(&["run", "--rig-config", f.to_str().unwrap()], false).unwrap();
+        assert_eq!(e.scale, Scale::UNSCALED);
+        assert_eq!(e.geometry.slice_width_m, None);
         let c = case_of(
             &[
                 "run",
@@ -751,7 +813,7 @@ mod tests {
                 "--metering-rpm",
                 "20",
             ],
-            Scale::RIG,
+            true,
         )
         .unwrap();
         assert_eq!(c.metering_rpm, 20.0);
@@ -845,6 +907,55 @@ mod tests {
         ] {
             assert!(text.contains(key), "{key}: {text}");
         }
+    }
+
+    #[test]
+    fn a_run_by_hand_is_stored_with_db_and_refused_with_smoke() {
+        let dir = tempfile::tempdir().unwrap();
+        let db = dir.path().join("twin.sqlite");
+        let dbs = db.to_str().unwrap();
+        let ci = [
+            "run",
+            "--slice-mm",
+            "30",
+            "--charge-g",
+            "20",
+            "--duration-s",
+            "0.1",
+            "--settle-max-s",
+            "0.1",
+            "--threads",
+            "1",
+            "--frequency-hz",
+            "50",
+            "--json",
+            "--db",
+            dbs,
+        ];
+        let v: serde_json::Value = serde_json::from_str(&out_of(&ci).unwrap()).unwrap();
+        let store = crate::store::Store::open_read(&db).unwrap();
+        let rows = store.twin_runs(None).unwrap();
+        assert_eq!(rows.len(), 1);
+        let r = &rows[0];
+        assert_eq!(r.campaign_id, None);
+        assert_eq!(Some(r.predicted_mass_g), v["predicted_mass_g"].as_f64());
+        assert_eq!(r.frequency_hz, 50.0);
+        assert_eq!(r.excitation_source, "given by hand");
+        assert_eq!(Some(r.cache_key.as_str()), v["cache_key"].as_str());
+        let params: serde_json::Value = serde_json::from_str(&r.parameters_json).unwrap();
+        assert_eq!(params["charge_g"], 20.0);
+        let curve = store.twin_rate_curve(r.id).unwrap();
+        assert_eq!(curve.len(), v["rate_curve"].as_array().unwrap().len());
+        // a smoke run predicts nothing to store; a --db that cannot be opened fails first
+        let e = out_of(&["run", "--engine", "liggghts", "--smoke", "--db", dbs])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("--smoke") && !e.contains('\n'), "{e}");
+        let e = out_of(&["run", "--db", "/proc/rigd-none/x.sqlite"])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("/proc/rigd-none") && !e.contains('\n'), "{e}");
+        assert_eq!(store.twin_runs(None).unwrap().len(), 1);
     }
 
     #[test]

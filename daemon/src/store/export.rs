@@ -22,6 +22,9 @@ pub enum Series {
     Balance,
     /// The discharge-rate curve of every completed run.
     RateCurve,
+    /// The digital twin's predictions for the campaign, one row per point of each one's
+    /// discharge-rate curve (a prediction without one: one row, its curve columns null).
+    Twin,
 }
 
 /// A column value as JSON (blobs as null, non-finite reals as null).
@@ -91,20 +94,33 @@ impl Store {
         valid_only: bool,
     ) -> Result<Table, StoreError> {
         self.campaign(campaign)?;
+        if series == Series::Twin {
+            return self.table(
+                "SELECT t.campaign_id, t.id AS twin_run_id, t.treatment, t.engine,
+                    t.engine_version, t.cache_key, t.cached_from, t.excitation_source,
+                    t.frequency_hz, t.amplitude_mm, t.direction_x, t.direction_y, t.direction_z,
+                    t.metering_rpm, t.coarse_graining, t.shear_modulus_factor, t.duration_s,
+                    t.predicted_mass_g, t.inserted_mass_g, t.retained_mass_g, t.particles,
+                    t.wall_s, t.created_unix_s, k.t_s, k.rate_g_per_s
+                 FROM twin_runs t LEFT JOIN twin_rate_curve k ON k.twin_run_id = t.id
+                 WHERE t.campaign_id = ?1 ORDER BY t.id, k.t_s",
+                rusqlite::params![campaign],
+            );
+        }
         let (columns, from) = match series {
             Series::Balance => (
                 "b.t_unix_s, b.t_unix_s - r.collect_start_unix_s AS t_s, b.mass_g,
                  b.mass_g - r.tare_g AS discharged_g, b.stable",
                 "JOIN balance_samples b ON b.run_id = r.id",
             ),
-            Series::RateCurve => (
+            Series::RateCurve | Series::Twin => (
                 "k.t_s, k.rate_g_per_s",
                 "JOIN rate_curve k ON k.run_id = r.id",
             ),
         };
         let order = match series {
             Series::Balance => "r.id, b.rowid",
-            Series::RateCurve => "r.id, k.t_s",
+            Series::RateCurve | Series::Twin => "r.id, k.t_s",
         };
         let sql = format!(
             "SELECT r.campaign_id, r.id AS run_id, r.treatment, p.replicate, r.attempt,

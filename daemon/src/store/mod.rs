@@ -1,4 +1,5 @@
-//! SQLite storage of campaigns, runs, state transitions, balance series and raw captures.
+//! SQLite storage of campaigns, runs, state transitions, balance series, raw captures and the
+//! digital twin's predictions.
 //!
 //! One database file (`--db PATH`; default [`default_db_path`]), opened in WAL mode with foreign
 //! keys on and `synchronous = FULL`, so a committed transaction survives a crash or power cut.
@@ -21,6 +22,8 @@
 //! - `captures.rs`: the raw capture files beside the database.
 //! - `control.rs`: [`ControlRequest`]s to a running campaign (pause, abort, load confirmed).
 //! - `export.rs`: the tidy [`Table`]s of `rigd export` and `rigd runs show`.
+//! - `twin_runs.rs`: the digital twin's predictions and their rate curves ([`NewTwinRun`],
+//!   [`TwinRunRow`]), found again by cache key.
 //!
 //! Each table has one row mapping, a `FromRow` impl in the file of its concern: the table (with
 //! the joins its rows need), its column list and the reader of one row. Every query that reads
@@ -35,12 +38,14 @@ mod control;
 mod error;
 mod export;
 mod runs;
+mod twin_runs;
 
 pub use campaigns::{Attempt, CampaignRow, CampaignStatus, PlannedRow, Progress, TreatmentTally};
 pub use control::ControlRequest;
 pub use error::StoreError;
 pub use export::{Series, Table};
 pub use runs::{RunStart, RunSummary, StoreRunSink, StoredRatePoint, StoredTransition};
+pub use twin_runs::{NewTwinRun, TwinRunRow};
 
 use crate::clock::unix_now_s as now_unix_s;
 use error::{map_err, TxError};

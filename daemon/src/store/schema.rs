@@ -2,7 +2,7 @@
 //! `i` to `i + 1`. Append new migrations; never edit an old one.
 
 /// The migrations, in order.
-pub const MIGRATIONS: &[&str] = &[V1, V2, V3, V4];
+pub const MIGRATIONS: &[&str] = &[V1, V2, V3, V4, V5];
 
 /// Schema version 1.
 const V1: &str = r#"
@@ -175,4 +175,53 @@ ALTER TABLE runs ADD COLUMN hopper_charge_source TEXT;
 /// Older runs keep NULL there (their facts are among their warnings).
 const V4: &str = r#"
 ALTER TABLE runs ADD COLUMN excitation_conditions TEXT;
+"#;
+
+/// Schema version 5: the digital twin's predictions (`rigd campaign --twin`, `rigd twin run
+/// --db`): one row per prediction with its parameters (the case as JSON), the excitation it
+/// simulated (rounded to the cache key's tolerances) and the measured one it came from, the
+/// scaling, the predicted mass, the engine and its version, the wall time, and the cache key
+/// it is found by; its discharge-rate curve in `twin_rate_curve`. `campaign_id` is NULL for a
+/// prediction made by hand; `cached_from` names the row whose result a row reuses.
+const V5: &str = r#"
+CREATE TABLE twin_runs (
+    id                    INTEGER PRIMARY KEY,
+    campaign_id           INTEGER REFERENCES campaigns(id) ON DELETE CASCADE,
+    treatment             TEXT    NOT NULL,
+    engine                TEXT    NOT NULL CHECK (engine IN ('rigd', 'liggghts')),
+    engine_version        TEXT    NOT NULL,
+    cache_key             TEXT    NOT NULL,
+    cached_from           INTEGER REFERENCES twin_runs(id) ON DELETE SET NULL,
+    parameters_json       TEXT    NOT NULL,
+    frequency_hz          REAL    NOT NULL,
+    amplitude_mm          REAL    NOT NULL,
+    direction_x           REAL    NOT NULL,
+    direction_y           REAL    NOT NULL,
+    direction_z           REAL    NOT NULL,
+    metering_rpm          REAL    NOT NULL,
+    excitation_source     TEXT    NOT NULL,
+    measured_json         TEXT,
+    coarse_graining       REAL    NOT NULL,
+    shear_modulus_factor  REAL    NOT NULL,
+    scaling_json          TEXT    NOT NULL,
+    duration_s            REAL    NOT NULL,
+    predicted_mass_g      REAL    NOT NULL,
+    inserted_mass_g       REAL    NOT NULL,
+    retained_mass_g       REAL    NOT NULL,
+    particles             INTEGER NOT NULL,
+    steps                 INTEGER NOT NULL,
+    threads               INTEGER NOT NULL,
+    wall_s                REAL    NOT NULL,
+    created_unix_s        REAL    NOT NULL,
+    software_version      TEXT    NOT NULL
+);
+CREATE INDEX twin_runs_by_key ON twin_runs(cache_key);
+CREATE INDEX twin_runs_by_campaign ON twin_runs(campaign_id, treatment);
+
+CREATE TABLE twin_rate_curve (
+    twin_run_id   INTEGER NOT NULL REFERENCES twin_runs(id) ON DELETE CASCADE,
+    t_s           REAL    NOT NULL,
+    rate_g_per_s  REAL    NOT NULL
+);
+CREATE INDEX twin_rate_by_run ON twin_rate_curve(twin_run_id);
 "#;

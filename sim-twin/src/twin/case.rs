@@ -6,7 +6,7 @@
 use serde::{Deserialize, Serialize};
 
 use rig_config::treatment::{treatment_from_name, Treatment};
-use rig_config::twin::TwinConfig;
+use rig_config::twin::{TwinConfig, TwinPrediction};
 
 use super::geometry::TwinGeometry;
 use crate::contact::RollingModel;
@@ -405,6 +405,24 @@ impl TwinCase {
         Ok(Self::for_treatment(&t))
     }
 
+    /// The case run as `p` (rig-config's `[twin.prediction]`) says: its scale, slice, charge,
+    /// settling limit and, when given, duration (threads, workers and first runs are the
+    /// caller's business). Not checked: [`TwinCase::check`] says what does not fit.
+    pub fn with_prediction(mut self, p: &TwinPrediction) -> Self {
+        self.scale = Scale {
+            coarse_graining: p.coarse_graining,
+            shear_modulus_factor: p.shear_modulus_factor,
+        };
+        self.geometry.slice_width_m = p.slice_width_mm.map(|w| 1e-3 * w);
+        self.charge_g = p.charge_g;
+        if let Some(d) = p.duration_s {
+            self.duration_s = d;
+        }
+        self.settle_max_s = p.settle_max_s;
+        self.settle_min_s = self.settle_min_s.min(p.settle_max_s);
+        self
+    }
+
     /// The case with its excitation and metering speed rounded to the cache key's tolerances:
     /// what [`crate::twin::predict`] simulates, so a cached result is exactly its key's.
     pub fn quantised(&self) -> Self {
@@ -574,6 +592,56 @@ impl TwinCase {
             flute_depth_over_d: self.geometry.flute_depth_m / d,
             slice_width_m: self.geometry.slice_width_m,
         }
+    }
+
+    /// Every input of the case as JSON, for the record of a prediction (`twin_runs`): the
+    /// treatment, metering speed, materials and contacts, rolling model, geometry, scale,
+    /// charge, phases, seed and sampling, and the cache key's canonical text.
+    pub fn parameters(&self) -> serde_json::Value {
+        let c = &self.materials;
+        let m = |x: &rig_config::twin::TwinMaterial| {
+            serde_json::json!({
+                "density_kg_per_m3": x.density_kg_per_m3,
+                "shear_modulus_pa": x.shear_modulus_pa,
+                "poisson_ratio": x.poisson_ratio,
+            })
+        };
+        let i = |x: &rig_config::twin::TwinInteraction| {
+            serde_json::json!({
+                "restitution": x.restitution,
+                "static_friction": x.static_friction,
+                "rolling_friction": x.rolling_friction,
+                "surface_energy_j_per_m2": x.surface_energy_j_per_m2,
+            })
+        };
+        serde_json::json!({
+            "treatment": self.treatment,
+            "metering_rpm": self.metering_rpm,
+            "materials": {
+                "particle_radius_m": c.particle_radius_m,
+                "rayleigh_fraction": c.rayleigh_fraction,
+                "particle": m(&c.particle),
+                "wall": m(&c.wall),
+                "particle_particle": i(&c.particle_particle),
+                "particle_wall": i(&c.particle_wall),
+            },
+            "rolling": match self.rolling {
+                RollingModel::None => "none".to_string(),
+                RollingModel::ConstantTorque => "cdt".to_string(),
+                RollingModel::Epsd { damping_ratio } => format!("epsd (damping ratio {damping_ratio})"),
+            },
+            "geometry": self.geometry,
+            "scale": self.scale,
+            "charge_g": self.charge_g,
+            "duration_s": self.duration_s,
+            "settle_min_s": self.settle_min_s,
+            "settle_speed_m_per_s": self.settle_speed_m_per_s,
+            "settle_max_s": self.settle_max_s,
+            "seed": self.seed,
+            "sample_interval_s": self.sample_interval_s,
+            "rate_bin_s": self.rate_bin_s,
+            "cache_text": self.cache_key().text,
+        })
     }
 
     /// The key a result of this case is cached under: the canonical text of every input
