@@ -36,9 +36,9 @@ fn campaign(db: &Path, extra: &[&str]) -> std::process::Output {
         "--replicates",
         "2",
         "--settle-s",
-        "20",
+        "30",
         "--collect-s",
-        "3",
+        "10",
         "--db",
         db.to_str().unwrap(),
     ];

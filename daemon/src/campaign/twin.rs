@@ -1077,7 +1077,7 @@ pub fn report_text(c: &[TwinComparison], failures: &[String]) -> String {
         };
         let twin = match &x.twin {
             None => "twin: no prediction stored".to_string(),
-            Some(r) => format!("twin {:.2} g ({} s)", r.predicted_mass_g, r.duration_s),
+            Some(r) => format!("twin {:.2} g ({:.1} s)", r.predicted_mass_g, r.duration_s),
         };
         let diff = match (x.difference_g, &x.bench) {
             (Some(d), Some(b)) if b.mean_g != 0.0 => format!(
@@ -1091,7 +1091,13 @@ pub fn report_text(c: &[TwinComparison], failures: &[String]) -> String {
             ),
             _ => String::new(),
         };
-        let _ = writeln!(s, "  {}: {bench}; {twin}{diff}", x.treatment);
+        let durations = match (&x.bench, &x.twin) {
+            (Some(b), Some(r)) if (r.duration_s - b.collect_s).abs() > 0.01 * b.collect_s => {
+                " (not over the same time: compare the rates)"
+            }
+            _ => "",
+        };
+        let _ = writeln!(s, "  {}: {bench}; {twin}{diff}{durations}", x.treatment);
         if let Some(r) = &x.twin {
             let _ = writeln!(
                 s,
