@@ -103,7 +103,7 @@ pub struct CaseArgs {
     /// Keep only a walled slice |y| <= W/2 of the hopper, mm.
     #[arg(long)]
     pub slice_mm: Option<f64>,
-    /// Charge, g (the bench's 1000).
+    /// Charge, g (the bench's 1000; the JKR case: generated, the study's 950, over 0.5 s).
     #[arg(long)]
     pub charge_g: Option<f64>,
     /// Simulated metering time, s (30; the JKR case: 35).
@@ -531,6 +531,11 @@ fn jkr_cmd(a: JkrArgs, w: &mut Out) -> Result<(), CliError> {
     base_args.duration_s = None;
     let base = base_args.to_case(true)?;
     let mut case = jkr::JkrCase::study(base);
+    if let Some(g) = a.case.charge_g {
+        // a smaller charge (e.g. for a slice) is generated over the study's 0.5 s
+        case.rate_g_per_s = g / (case.generated_g / case.rate_g_per_s);
+        case.generated_g = g;
+    }
     if let Some(d) = a.case.duration_s {
         case.duration_s = d;
         case.velocity_window_s.1 = case.velocity_window_s.1.min(d);

@@ -19,8 +19,8 @@
 //! The study gives the hopper's inside dimensions, the outlet and the wheel's diameter and flute
 //! count; its Figure 14 (dimensions in cm) is not reproduced in the text, so the taper, the duct and
 //! slot, the shell, the flute depth and width and the wheel's length are this model's assumptions,
-//! chosen as documented in `docs/dem.md` ("Twin"): a flat 300 × 200 mm floor with a 50 mm hole
-//! would keep all but ~0.1 kg of the 1 kg charge at the urea's 33° angle of repose, against the
+//! chosen as documented in `docs/dem.md` ("The twin: the scaled hopper"): a flat 300 × 200 mm
+//! floor with a 50 mm hole would keep all but ~0.1 kg of the 1 kg charge at the urea's 33° angle of repose, against the
 //! 464 g the bench discharges in 30 s without vibration, so the hopper must converge on the
 //! outlet.
 //!

@@ -25,7 +25,8 @@
 //!   the same overlap *relative* to the radius, so bulk stresses, packing and the dissipation
 //!   per collision (set by e) are unchanged; friction and rolling-friction coefficients are
 //!   ratios of forces and torques and stay as they are. Cohesion: the JKR surface energy is
-//!   scaled by k. The pull-off force 1.5 πγR* grows as k γ, so the bulk cohesive stress
+//!   scaled by k. The pull-off force 1.5 πγR* then grows as k² (γ and R* both × k), as the
+//!   contact forces do, so the bulk cohesive stress
 //!   (pull-off force per d² of section) stays the same, and with it the critical arching span
 //!   of the study's Equation (2), B_cr ∝ c/(ρb g); the granular Bond number (pull-off over
 //!   weight) falls as 1/k. What coarse graining cannot keep: anything measured in particle
@@ -41,7 +42,8 @@
 //!   about 1.5 % of d at the bottom of the settled bed (0.07 % unscaled; coarse graining alone
 //!   keeps the ratio), and contact durations as its −2/5 power (×6.3, to ~0.4 ms, 1/40 of the
 //!   58.33 Hz period). Its effect on the metered rate is measured, not assumed (docs/dem.md,
-//!   "Twin": about +20 % at /100 against the full modulus in the slice case). Cohesion is where
+//!   "Effect of the scaling on the discharge rate": about +20 % at /100 against the full
+//!   modulus at k = 3 in the slice case). Cohesion is where
 //!   a soft model departs most: JKR's pull-off force does not depend on E, but its range and
 //!   contact radius do.
 //! - **Hopper slice** (optional, [`TwinGeometry::slice_width_m`]): a walled slab |y| ≤ W/2 of the
