@@ -195,8 +195,13 @@ pub struct RunExcitation {
     pub direction: Option<[f64; 3]>,
 }
 
-/// The valid runs of campaign `id` with their measured excitation, oldest first.
-pub fn run_excitations(store: &Store, id: i64) -> Result<Vec<RunExcitation>, StoreError> {
+/// The valid runs of campaign `id` with their measured excitation, oldest first, after the
+/// first `skip` of them (whose analysis reports are not read again).
+pub fn run_excitations(
+    store: &Store,
+    id: i64,
+    skip: usize,
+) -> Result<Vec<RunExcitation>, StoreError> {
     let t = store.export(id, true)?;
     let col = |name: &str| t.columns.iter().position(|c| c == name);
     let (Some(run), Some(tr), Some(f), Some(a), Some(rpm), Some(cap)) = (
@@ -211,6 +216,7 @@ pub fn run_excitations(store: &Store, id: i64) -> Result<Vec<RunExcitation>, Sto
     };
     Ok(t.rows
         .iter()
+        .skip(skip)
         .filter_map(|r| {
             Some(RunExcitation {
                 run_id: r[run].as_i64()?,
@@ -447,7 +453,7 @@ pub struct CampaignTwin {
 }
 
 /// How often the watcher looks for new valid runs.
-const POLL: Duration = Duration::from_millis(250);
+const POLL: Duration = Duration::from_millis(500);
 
 /// Start the twin of campaign `campaign_id` in the database at `db_path`: its watcher and
 /// workers, on their own connections (see the module docs). Refused (nothing started) when the
@@ -601,6 +607,7 @@ fn watch(
     let resumed: Vec<String> = simulated.keys().cloned().collect();
     let mut seen = 0usize;
     let mut first_scan = true;
+    let mut runs: Vec<RunExcitation> = Vec::new();
     loop {
         let ended = shared.lock().campaign_ended;
         if shared.cancel.load(Ordering::Relaxed) {
@@ -612,7 +619,10 @@ fn watch(
             }
             return Ok(());
         }
-        let runs = run_excitations(&store, id)?;
+        // Valid runs only ever join at the end (runs complete in id order, one at a time).
+        let new = run_excitations(&store, id, runs.len())?;
+        runs.extend(new);
+        let runs = &runs;
         let of = |name: &str, upto: usize| -> Vec<&RunExcitation> {
             runs[..upto].iter().filter(|r| r.treatment == name).collect()
         };
