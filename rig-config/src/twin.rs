@@ -560,14 +560,38 @@ mod tests {
             TwinConfig::STUDY
         );
         for (text, key) in [
-            ("[twin.prediction]\ncoarse_graining = 0.5\n", "twin.prediction.coarse_graining"),
-            ("[twin.prediction]\nshear_modulus_factor = 2.0\n", "twin.prediction.shear_modulus_factor"),
-            ("[twin.prediction]\ncharge_g = nan\n", "twin.prediction.charge_g"),
-            ("[twin.prediction]\nduration_s = -1.0\n", "twin.prediction.duration_s"),
-            ("[twin.prediction]\nthreads = 0\n", "twin.prediction.threads"),
-            ("[twin.prediction]\nworkers = -3\n", "twin.prediction.workers"),
-            ("[twin.prediction]\nfirst_runs = 0\n", "twin.prediction.first_runs"),
-            ("[twin.particle]\nshear_modulus_pa = -1.0\n", "twin.particle.shear_modulus_pa"),
+            (
+                "[twin.prediction]\ncoarse_graining = 0.5\n",
+                "twin.prediction.coarse_graining",
+            ),
+            (
+                "[twin.prediction]\nshear_modulus_factor = 2.0\n",
+                "twin.prediction.shear_modulus_factor",
+            ),
+            (
+                "[twin.prediction]\ncharge_g = nan\n",
+                "twin.prediction.charge_g",
+            ),
+            (
+                "[twin.prediction]\nduration_s = -1.0\n",
+                "twin.prediction.duration_s",
+            ),
+            (
+                "[twin.prediction]\nthreads = 0\n",
+                "twin.prediction.threads",
+            ),
+            (
+                "[twin.prediction]\nworkers = -3\n",
+                "twin.prediction.workers",
+            ),
+            (
+                "[twin.prediction]\nfirst_runs = 0\n",
+                "twin.prediction.first_runs",
+            ),
+            (
+                "[twin.particle]\nshear_modulus_pa = -1.0\n",
+                "twin.particle.shear_modulus_pa",
+            ),
         ] {
             let e = TwinPrediction::from_toml_str(text, "rig.toml")
                 .unwrap_err()

@@ -128,7 +128,9 @@ fn the_twin_runs_beside_the_campaign_without_changing_its_records() {
     for treatment in ["58.33Hz/1.2mm", "no-vibration"] {
         let first_valid = b
             .iter()
-            .find(|r| r["treatment"] == treatment && r["status"] == "completed" && r["flagged"] == 0)
+            .find(|r| {
+                r["treatment"] == treatment && r["status"] == "completed" && r["flagged"] == 0
+            })
             .unwrap_or_else(|| panic!("no valid run of {treatment}"));
         let rows: Vec<&serde_json::Value> = twin_rows
             .iter()
@@ -141,7 +143,10 @@ fn the_twin_runs_beside_the_campaign_without_changing_its_records() {
         );
         assert_eq!(t["engine"], "rigd");
         assert!(t["cached_from"].is_null());
-        assert_eq!(t["duration_s"].as_f64().map(|d| (d - 0.2).abs() < 0.01), Some(true));
+        assert_eq!(
+            t["duration_s"].as_f64().map(|d| (d - 0.2).abs() < 0.01),
+            Some(true)
+        );
         let mass = t["predicted_mass_g"].as_f64().unwrap();
         let inserted = t["inserted_mass_g"].as_f64().unwrap();
         let retained = t["retained_mass_g"].as_f64().unwrap();
@@ -177,7 +182,10 @@ fn the_twin_runs_beside_the_campaign_without_changing_its_records() {
         "rate, g/s, twin:",
         "--series twin",
     ] {
-        assert!(report.contains(needle), "{needle:?} missing from:\n{report}");
+        assert!(
+            report.contains(needle),
+            "{needle:?} missing from:\n{report}"
+        );
     }
 
     // The same design again in the same database: the stored results are reused.
@@ -209,8 +217,14 @@ fn a_twin_the_model_refuses_is_one_line_before_any_database() {
     let db = dir.join("rigd.sqlite");
     for (toml, says) in [
         ("[twin.prediction]\ncoarse_graining = 7.0\n", "Beverloo"),
-        ("[twin.prediction]\nthreads = 0\n", "twin.prediction.threads"),
-        ("[twin.particle]\nshear_modulus_pa = -1.0\n", "twin.particle.shear_modulus_pa"),
+        (
+            "[twin.prediction]\nthreads = 0\n",
+            "twin.prediction.threads",
+        ),
+        (
+            "[twin.particle]\nshear_modulus_pa = -1.0\n",
+            "twin.particle.shear_modulus_pa",
+        ),
     ] {
         let rig = dir.join("rig.toml");
         std::fs::write(&rig, toml).unwrap();
@@ -234,5 +248,9 @@ fn a_twin_the_model_refuses_is_one_line_before_any_database() {
         db.to_str().unwrap(),
     ]);
     assert!(!out.status.success());
-    assert!(text(&out.stderr).contains("--series twin"), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("--series twin"),
+        "{}",
+        text(&out.stderr)
+    );
 }

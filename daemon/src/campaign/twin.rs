@@ -624,11 +624,14 @@ fn watch(
         runs.extend(new);
         let runs = &runs;
         let of = |name: &str, upto: usize| -> Vec<&RunExcitation> {
-            runs[..upto].iter().filter(|r| r.treatment == name).collect()
+            runs[..upto]
+                .iter()
+                .filter(|r| r.treatment == name)
+                .collect()
         };
         // Each new run in order, as if seen one by one.
-        for k in seen..runs.len() {
-            let t_name = runs[k].treatment.as_str();
+        for (k, run) in runs.iter().enumerate().skip(seen) {
+            let t_name = run.treatment.as_str();
             if first_scan && resumed.iter().any(|r| r == t_name) {
                 continue;
             }
@@ -644,13 +647,27 @@ fn watch(
             } else {
                 &mine[..first_runs]
             };
-            consider(shared, &mut simulated, settings, treatment, window, collect_s);
+            consider(
+                shared,
+                &mut simulated,
+                settings,
+                treatment,
+                window,
+                collect_s,
+            );
         }
         if first_scan {
             for t in treatments.iter().filter(|t| resumed.contains(&t.name)) {
                 let mine = of(&t.name, runs.len());
                 let from = mine.len().saturating_sub(first_runs);
-                consider(shared, &mut simulated, settings, t, &mine[from..], collect_s);
+                consider(
+                    shared,
+                    &mut simulated,
+                    settings,
+                    t,
+                    &mine[from..],
+                    collect_s,
+                );
             }
             first_scan = false;
         }
@@ -675,10 +692,12 @@ fn watch(
 /// The campaign's collection time, s (the twin's default duration).
 fn collect_time(store: &Store, id: i64) -> Result<f64, StoreError> {
     let row = store.campaign(id)?;
-    Ok(rig_config::campaign::CampaignSpec::from_toml(&row.spec_toml)
-        .ok()
-        .and_then(|s| s.validate().ok())
-        .map_or(30.0, |c| c.procedure.collect_s))
+    Ok(
+        rig_config::campaign::CampaignSpec::from_toml(&row.spec_toml)
+            .ok()
+            .and_then(|s| s.validate().ok())
+            .map_or(30.0, |c| c.procedure.collect_s),
+    )
 }
 
 /// Queue a twin run of `treatment` on `window`'s excitation when it has none yet or the
@@ -988,11 +1007,9 @@ pub fn comparisons(store: &Store, id: i64) -> Result<Vec<TwinComparison>, StoreE
             let mut bins: BTreeMap<i64, (f64, f64, usize)> = BTreeMap::new();
             for r in valid_ids {
                 for k in store.rate_curve(r)? {
-                    let e = bins.entry((k.t_s * 1000.0).round() as i64).or_insert((
-                        k.t_s,
-                        0.0,
-                        0,
-                    ));
+                    let e = bins
+                        .entry((k.t_s * 1000.0).round() as i64)
+                        .or_insert((k.t_s, 0.0, 0));
                     e.1 += k.rate_g_per_s;
                     e.2 += 1;
                 }
@@ -1028,9 +1045,12 @@ pub fn comparisons(store: &Store, id: i64) -> Result<Vec<TwinComparison>, StoreE
             _ => None,
         };
         let inside_ci = match (&bench, &latest) {
-            (Some(BenchFigures { ci95_g: Some(ci), .. }), Some(r)) => {
-                Some(ci[0] <= r.predicted_mass_g && r.predicted_mass_g <= ci[1])
-            }
+            (
+                Some(BenchFigures {
+                    ci95_g: Some(ci), ..
+                }),
+                Some(r),
+            ) => Some(ci[0] <= r.predicted_mass_g && r.predicted_mass_g <= ci[1]),
             _ => None,
         };
         out.push(TwinComparison {
@@ -1184,19 +1204,29 @@ mod tests {
         assert_eq!(m.excitation.frequency_hz, 58.25);
         assert!((m.excitation.amplitude_mm - 1.2).abs() < 1e-12);
         let d = m.excitation.unit_direction().unwrap();
-        assert!((d[1] - 0.6).abs() < 1e-12 && (d[2] - 0.8).abs() < 1e-12, "{d:?}");
+        assert!(
+            (d[1] - 0.6).abs() < 1e-12 && (d[2] - 0.8).abs() < 1e-12,
+            "{d:?}"
+        );
         assert_eq!(m.runs, [3, 5]);
         assert_eq!(m.source(), "measured in runs 3, 5");
         // no report stored: vertical, said so
         let c = run(7, Some(58.0), Some(1.2), None);
         let m = mean_excitation(t, &[&c], 25.0).unwrap();
         assert_eq!(m.excitation.direction, [0.0, 0.0, 1.0]);
-        assert!(m.direction_source.contains("vertical"), "{}", m.direction_source);
+        assert!(
+            m.direction_source.contains("vertical"),
+            "{}",
+            m.direction_source
+        );
         assert_eq!(m.metering_rpm, 30.0);
         // the control, or a run that measured nothing: no vibration
         let none = &study_treatments()[2];
         let z = run(9, None, Some(0.0), None);
-        assert!(!mean_excitation(none, &[&z], 30.0).unwrap().excitation.vibrates());
+        assert!(!mean_excitation(none, &[&z], 30.0)
+            .unwrap()
+            .excitation
+            .vibrates());
         assert!(mean_excitation(t, &[], 30.0).is_none());
     }
 
@@ -1236,7 +1266,10 @@ mod tests {
         let e = s.check(&study_treatments(), 30.0).unwrap_err();
         assert_eq!(e.kind(), TwinErrorKind::ScaleTooCoarse);
         let m = e.to_string();
-        assert!(m.contains("treatment 58.33Hz/1.2mm") && m.contains("Beverloo"), "{m}");
+        assert!(
+            m.contains("treatment 58.33Hz/1.2mm") && m.contains("Beverloo"),
+            "{m}"
+        );
         assert!(!m.contains('\n'));
         // the duration is the campaign's collection time unless [twin.prediction] sets one
         let s = TwinSettings::study();

@@ -771,9 +771,7 @@ fn drive(
     // The twin watches the database on its own connections and threads (low priority): the
     // acquisition below is the same with or without it.
     let twin = match twin {
-        Some(settings) => {
-            Some(campaign_twin::start(db_path, id, settings).map_err(CliError::new)?)
-        }
+        Some(settings) => Some(campaign_twin::start(db_path, id, settings).map_err(CliError::new)?),
         None => None,
     };
     let terminal = std::io::stdin().is_terminal();
@@ -882,8 +880,11 @@ fn wait_for_twin(twin: campaign_twin::CampaignTwin, shutdown: &Shutdown) {
             report::count(pending, "run")
         );
     }
-    let bar = indicatif::ProgressBar::with_draw_target(None, indicatif::ProgressDrawTarget::stderr());
-    if let Ok(style) = indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] twin: {msg}") {
+    let bar =
+        indicatif::ProgressBar::with_draw_target(None, indicatif::ProgressDrawTarget::stderr());
+    if let Ok(style) =
+        indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] twin: {msg}")
+    {
         bar.set_style(style);
     }
     let hidden = bar.is_hidden();

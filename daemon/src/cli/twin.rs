@@ -340,7 +340,7 @@ fn predict_with_bar(case: &TwinCase, threads: usize) -> Result<Prediction, CliEr
 fn print_prediction(w: &mut Out, p: &Prediction, json: bool) -> Result<(), CliError> {
     if json {
         let s = serde_json::to_string_pretty(p).map_err(|e| CliError::new(format!("json: {e}")))?;
-        w.line(format!("{s}"))?;
+        w.line(s)?;
         return Ok(());
     }
     let e = &p.excitation;
@@ -453,14 +453,15 @@ fn run_cmd(a: RunArgs, w: &mut Out) -> Result<(), CliError> {
                 liggghts::smoke_deck(&dir, &run).map(Outcome::Smoke)
             } else {
                 let cancel = AtomicBool::new(false);
-                liggghts::run_deck(&dir, &run, Some(&cancel)).map(Outcome::Prediction)
+                liggghts::run_deck(&dir, &run, Some(&cancel))
+                    .map(|p| Outcome::Prediction(Box::new(p)))
             };
             if temporary {
                 let _ = std::fs::remove_dir_all(&dir);
             }
             match r.map_err(CliError::new)? {
                 Outcome::Smoke(s) => return print_smoke(w, &s, a.json),
-                Outcome::Prediction(p) => (p, case),
+                Outcome::Prediction(p) => (*p, case),
             }
         }
     };
@@ -495,13 +496,13 @@ fn run_cmd(a: RunArgs, w: &mut Out) -> Result<(), CliError> {
 /// What a LIGGGHTS run gave.
 enum Outcome {
     Smoke(liggghts::SmokeReport),
-    Prediction(Prediction),
+    Prediction(Box<Prediction>),
 }
 
 fn print_smoke(w: &mut Out, s: &liggghts::SmokeReport, json: bool) -> Result<(), CliError> {
     if json {
         let t = serde_json::to_string_pretty(s).map_err(|e| CliError::new(format!("json: {e}")))?;
-        w.line(format!("{t}"))?;
+        w.line(t)?;
         return Ok(());
     }
     w.line(format!(
@@ -562,7 +563,7 @@ fn jkr_cmd(a: JkrArgs, w: &mut Out) -> Result<(), CliError> {
     if a.json {
         let s = serde_json::to_string_pretty(&points)
             .map_err(|e| CliError::new(format!("json: {e}")))?;
-        w.line(format!("{s}"))?;
+        w.line(s)?;
         return Ok(());
     }
     let s = &points[0].scaling;
@@ -578,7 +579,7 @@ fn jkr_cmd(a: JkrArgs, w: &mut Out) -> Result<(), CliError> {
         case.velocity_window_s.0,
         case.velocity_window_s.1
     ))?;
-    w.line(format!("# the study (EDEM, unscaled): velocity 0.0613 -> 0.0472 -> 0.0429 -> 0.0397 m/s, peak force 2.283 -> 2.704 N, retained peak 0.1619 -> 0.2057 kg"))?;
+    w.line("# the study (EDEM, unscaled): velocity 0.0613 -> 0.0472 -> 0.0429 -> 0.0397 m/s, peak force 2.283 -> 2.704 N, retained peak 0.1619 -> 0.2057 kg")?;
     for p in &points {
         w.line(format!(
             "surface_energy_j_per_m2={} mean_velocity_m_per_s={:.4} retained_peak_kg={:.4} retained_end_kg={:.4} peak_total_force_n={:.3} discharged_kg={:.4} particles={} wall_s={:.0}",

@@ -149,7 +149,10 @@ fn non_finite(p: &Prediction) -> Option<&'static str> {
     let scalars = [
         ("frequency_hz", e.frequency_hz),
         ("amplitude_mm", e.amplitude_mm),
-        ("direction", e.direction[0] + e.direction[1] + e.direction[2]),
+        (
+            "direction",
+            e.direction[0] + e.direction[1] + e.direction[2],
+        ),
         ("metering_rpm", p.metering_rpm),
         ("duration_s", p.duration_s),
         ("predicted_mass_g", p.predicted_mass_g),
@@ -473,9 +476,17 @@ mod tests {
             .unwrap();
         let r = &store.twin_runs(None).unwrap()[0];
         assert_eq!((r.id, r.engine, r.threads), (id, Engine::Liggghts, 2));
-        assert!((r.predicted_mass_g - 1e3 * end_kg).abs() < 1e-9, "{}", r.predicted_mass_g);
+        assert!(
+            (r.predicted_mass_g - 1e3 * end_kg).abs() < 1e-9,
+            "{}",
+            r.predicted_mass_g
+        );
         assert_eq!(r.cache_key, case.cache_key().to_string());
-        assert!(r.engine_version.contains("LIGGGHTS"), "{}", r.engine_version);
+        assert!(
+            r.engine_version.contains("LIGGGHTS"),
+            "{}",
+            r.engine_version
+        );
         assert_eq!(store.twin_rate_curve(id).unwrap().len(), p.rate_curve.len());
     }
 
