@@ -1278,4 +1278,108 @@ mod tests {
         p.prediction.duration_s = Some(2.0);
         assert_eq!(p.case(&study_treatments()[0], None, 12.0).duration_s, 2.0);
     }
+
+    /// The twin beside a stored campaign on the library's own database: the first two valid
+    /// runs give the first prediction; a third within the tolerance gives none; a fourth that
+    /// moves the window's amplitude by more than 0.02 mm gives a second one, on the latest two
+    /// runs; the comparison reads the latest against the bench.
+    #[test]
+    fn the_watcher_predicts_on_the_first_runs_and_again_on_drift() {
+        use crate::procedure::bench::Excitation as Measured;
+        use crate::procedure::driver::RunSink;
+        use crate::store::test_support::{begin, campaign, record, store};
+        let (dir, mut store) = store();
+        let (c, text) =
+            campaign("replicates = 4\norder = \"listed\"\ntreatments = [\"58.33Hz/1.2mm\"]\n");
+        let id = store
+            .create_campaign(&c, &text, 1, "test rig", "sim", &c.plan(1))
+            .unwrap();
+        let mut settings = TwinSettings::study();
+        settings.prediction = TwinPrediction {
+            slice_width_mm: Some(30.0),
+            charge_g: 20.0,
+            duration_s: Some(0.05),
+            settle_max_s: 0.05,
+            threads: 1,
+            ..TwinPrediction::RIG
+        };
+        let twin = start(store.path(), id, settings).unwrap();
+        let t0 = 1_796_900_000.0;
+        let add = |store: &mut Store, k: u32, amplitude_mm: f64| {
+            let run = begin(store, id, &Default::default(), t0 + 100.0 * f64::from(k));
+            let mut r = record(500.0 + f64::from(k), t0, Vec::new());
+            r.metering_speed_rpm = Some(30.0);
+            r.excitation = Measured {
+                frequency_hz: Some(58.3),
+                amplitude_mm: Some(amplitude_mm),
+                ..Measured::default()
+            };
+            store.run_sink(run).record(&r).unwrap();
+            run
+        };
+        let wait_stored = |n: usize| {
+            for _ in 0..600 {
+                let s = twin.status();
+                let stored = s
+                    .jobs
+                    .iter()
+                    .filter(|j| matches!(j.state, JobState::Stored { .. }))
+                    .count();
+                if stored >= n {
+                    return s;
+                }
+                assert!(
+                    !s.jobs
+                        .iter()
+                        .any(|j| matches!(j.state, JobState::Failed { .. })),
+                    "{s:?}"
+                );
+                std::thread::sleep(Duration::from_millis(100));
+            }
+            panic!("no {n} stored twin runs: {:?}", twin.status());
+        };
+        let r1 = add(&mut store, 1, 1.20);
+        let r2 = add(&mut store, 2, 1.24);
+        let s = wait_stored(1);
+        assert_eq!(s.jobs.len(), 1);
+        assert_eq!(
+            s.jobs[0].excitation_source,
+            format!("measured in runs {r1}, {r2}")
+        );
+        let r3 = add(&mut store, 3, 1.23);
+        let r4 = add(&mut store, 4, 1.42);
+        let s = wait_stored(2);
+        assert_eq!(s.jobs.len(), 2, "{s:?}");
+        assert_eq!(
+            s.jobs[1].excitation_source,
+            format!("measured in runs {r3}, {r4}")
+        );
+        let status = twin.wait(Duration::from_millis(50), |_| {}, || false);
+        assert!(status.finished && status.error.is_none(), "{status:?}");
+        let rows = store.twin_runs(Some(id)).unwrap();
+        let amplitudes: Vec<f64> = rows.iter().map(|r| r.amplitude_mm).collect();
+        // the windows' means, 1.22 and 1.325, on the 0.02 mm grid
+        assert_eq!(rows.len(), 2);
+        assert!((amplitudes[0] - 1.22).abs() < 1e-9, "{amplitudes:?}");
+        assert!((amplitudes[1] - 1.32).abs() < 1e-9, "{amplitudes:?}");
+        assert!(rows
+            .iter()
+            .all(|r| r.frequency_hz == 58.25 && r.direction == [0.0, 0.0, 1.0]));
+        let measured: serde_json::Value =
+            serde_json::from_str(rows[1].measured_json.as_deref().unwrap()).unwrap();
+        assert_eq!(measured["runs"], serde_json::json!([r3, r4]));
+        // the report compares the latest with the four runs (500 + k g)
+        let c = comparisons(&store, id).unwrap();
+        assert_eq!(c.len(), 1);
+        let b = c[0].bench.as_ref().unwrap();
+        assert_eq!((b.n, b.mean_g), (4, 502.5));
+        assert_eq!(c[0].twin.as_ref().map(|r| r.id), Some(rows[1].id));
+        assert_eq!(c[0].twin_runs, 2);
+        assert_eq!(c[0].difference_g, Some(rows[1].predicted_mass_g - 502.5));
+        assert_eq!(c[0].inside_ci, Some(false));
+        let text = report_text(&c, &[]);
+        assert!(text.contains("the latest of 2"), "{text}");
+        assert!(text.contains("rate, g/s, bench: 10.2 9.8"), "{text}");
+        drop(dir);
+    }
 }
