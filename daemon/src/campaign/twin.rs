@@ -1382,4 +1382,47 @@ mod tests {
         assert!(text.contains("rate, g/s, bench: 10.2 9.8"), "{text}");
         drop(dir);
     }
+
+    /// A measured excitation the model does not cover: the twin run stores nothing, the failure
+    /// is a one-line campaign event and the report lists it.
+    #[test]
+    fn a_twin_run_that_fails_stores_nothing_and_is_logged() {
+        use crate::procedure::bench::Excitation as Measured;
+        use crate::procedure::driver::RunSink;
+        use crate::store::test_support::{begin, campaign, record, store};
+        let (_dir, mut store) = store();
+        let (c, text) = campaign("replicates = 1\ntreatments = [\"58.33Hz/1.2mm\"]\n");
+        let id = store
+            .create_campaign(&c, &text, 1, "test rig", "sim", &c.plan(1))
+            .unwrap();
+        let run = begin(&mut store, id, &Default::default(), 1_796_900_000.0);
+        let mut r = record(500.0, 1_796_900_000.0, Vec::new());
+        r.excitation = Measured {
+            frequency_hz: Some(58.3),
+            amplitude_mm: Some(3.0),
+            ..Measured::default()
+        };
+        store.run_sink(run).record(&r).unwrap();
+        let twin = start(store.path(), id, TwinSettings::study()).unwrap();
+        // first_runs is 2: the one run is taken when the campaign ends
+        let status = twin.wait(Duration::from_millis(50), |_| {}, || false);
+        assert_eq!(status.jobs.len(), 1, "{status:?}");
+        let JobState::Failed { error } = &status.jobs[0].state else {
+            panic!("{status:?}");
+        };
+        assert!(
+            error.contains("3 mm") && error.contains("2.5 mm"),
+            "{error}"
+        );
+        assert!(!error.contains('\n'));
+        assert!(store.twin_runs(None).unwrap().is_empty());
+        let f = failures(&store, id).unwrap();
+        assert_eq!(f.len(), 1);
+        assert!(
+            f[0].starts_with("58.33Hz/1.2mm: twin: excitation amplitude 3 mm"),
+            "{f:?}"
+        );
+        assert!(comparisons(&store, id).unwrap().is_empty());
+        assert!(report_text(&[], &f).contains("twin failed: 58.33Hz/1.2mm"));
+    }
 }
