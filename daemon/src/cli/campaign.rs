@@ -180,7 +180,7 @@ pub struct RunArgs {
     pub notes: Option<String>,
     /// Run the digital twin alongside: each treatment's 30 s prediction on the scaled hopper
     /// with the excitation its first valid runs measured, on low-priority background threads
-    /// (materials from the rig file's [twin], size from its [twin.prediction]); the report sets
+    /// (materials from the rig file's `[twin]`, size from its `[twin.prediction]`); the report sets
     /// it against the bench.
     #[arg(long)]
     pub twin: bool,

@@ -72,7 +72,7 @@ pub enum CohesionArg {
 #[derive(Debug, Clone, clap::Args)]
 pub struct CaseArgs {
     /// Treatment: one of the study's (58.33Hz/1.2mm, 29.17Hz/0.2mm, no-vibration) or any
-    /// <f>Hz/<A>mm.
+    /// `<f>Hz/<A>mm`.
     #[arg(long, default_value = "58.33Hz/1.2mm")]
     pub treatment: String,
     /// Measured vibration frequency, Hz (default: the treatment's).
@@ -85,18 +85,18 @@ pub struct CaseArgs {
     /// wheel's axis, z up; default vertical).
     #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
     pub direction: Option<Vec<f64>>,
-    /// Metering-wheel speed, r/min (default: the rig file's [devices.metering] rpm, else 30).
+    /// Metering-wheel speed, r/min (default: the rig file's `[devices.metering]` rpm, else 30).
     #[arg(long)]
     pub metering_rpm: Option<f64>,
-    /// Rig TOML: its [twin] section gives materials and contacts, [twin.prediction] the scale,
-    /// slice, charge and settling of run/jkr/bench, [devices.metering] the wheel speed.
+    /// Rig TOML: its `[twin]` section gives materials and contacts, `[twin.prediction]` the scale,
+    /// slice, charge and settling of run/jkr/bench, `[devices.metering]` the wheel speed.
     #[arg(long)]
     pub rig_config: Option<PathBuf>,
-    /// Coarse-graining factor k (1: unscaled; default [twin.prediction]'s, else 3, for
+    /// Coarse-graining factor k (1: unscaled; default `[twin.prediction]`'s, else 3, for
     /// run/jkr/bench; 1 for export).
     #[arg(long)]
     pub scale: Option<f64>,
-    /// Factor on both shear moduli, in (0, 1] (default [twin.prediction]'s, else 0.01, for
+    /// Factor on both shear moduli, in (0, 1] (default `[twin.prediction]`'s, else 0.01, for
     /// run/jkr/bench; 1 for export).
     #[arg(long)]
     pub shear_factor: Option<f64>,
