@@ -222,10 +222,11 @@ fn a_treatment_without_valid_runs_is_named_and_exits_3() {
         "29.17Hz/0.2mm",
         "--replicates",
         "1",
+        // The speed loop needs more than 1 s to settle at 1750 r/min (runs flagged otherwise).
         "--settle-s",
-        "1",
+        "5",
         "--collect-s",
-        "3",
+        "5",
         "--db",
         s(&db),
     ]);
