@@ -318,6 +318,40 @@ impl ClassicFrame {
         (self.kind == ClassicKind::Acceleration)
             .then(|| [self.values[0], self.values[1], self.values[2]])
     }
+    /// For a `55 50` time frame: the sensor's clock (bytes YY MM DD hh mm ss, then milliseconds
+    /// as a little-endian `u16`). The fields are as sent, unchecked: a clock that was never set
+    /// reads whatever it counts from.
+    pub fn time(&self) -> Option<ClassicTime> {
+        if self.kind != ClassicKind::Time {
+            return None;
+        }
+        let [yy, mo] = self.values[0].to_le_bytes();
+        let [dd, hh] = self.values[1].to_le_bytes();
+        let [mi, ss] = self.values[2].to_le_bytes();
+        Some(ClassicTime {
+            year: 2000 + u16::from(yy),
+            month: mo,
+            day: dd,
+            hour: hh,
+            minute: mi,
+            second: ss,
+            millisecond: u16::from_le_bytes(self.values[3].to_le_bytes()),
+        })
+    }
+    /// A `55 50` time frame carrying `t`.
+    pub fn from_time(t: ClassicTime) -> Self {
+        let word = |lo: u8, hi: u8| i16::from_le_bytes([lo, hi]);
+        let year = u8::try_from(t.year.saturating_sub(2000)).unwrap_or(u8::MAX);
+        Self {
+            kind: ClassicKind::Time,
+            values: [
+                word(year, t.month),
+                word(t.day, t.hour),
+                word(t.minute, t.second),
+                i16::from_le_bytes(t.millisecond.to_le_bytes()),
+            ],
+        }
+    }
     /// The frame's 11 bytes on the wire, checksum included.
     pub fn encode(&self) -> [u8; CLASSIC_FRAME_LEN] {
         let mut out = [0u8; CLASSIC_FRAME_LEN];
@@ -344,6 +378,26 @@ impl ClassicFrame {
             ],
         })
     }
+}
+
+/// The sensor's clock as a `55 50` time frame carries it (the sample clock of classic-frame
+/// models that send one with every sample group).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ClassicTime {
+    /// Year (2000 + the frame's two-digit year).
+    pub year: u16,
+    /// Month, 1–12 on a set clock.
+    pub month: u8,
+    /// Day of the month, 1–31 on a set clock.
+    pub day: u8,
+    /// Hour, 0–23.
+    pub hour: u8,
+    /// Minute, 0–59.
+    pub minute: u8,
+    /// Second, 0–59.
+    pub second: u8,
+    /// Millisecond, 0–999.
+    pub millisecond: u16,
 }
 
 /// One decoded frame.
@@ -658,6 +712,39 @@ mod tests {
         let (_, n, stats) = decode_all(&bytes);
         assert_eq!(n, 0);
         assert_eq!(stats.checksum_errors, 1);
+    }
+
+    #[test]
+    fn a_time_frame_carries_the_sensor_clock_byte_by_byte() {
+        // 2025-06-29 21:59:00.246: YY MM DD hh mm ss, then 246 = 0x00F6 little-endian.
+        let bytes = [0x55, 0x50, 25, 6, 29, 21, 59, 0, 0xF6, 0x00, 0];
+        let mut bytes = bytes;
+        bytes[10] = checksum(&bytes[..10]);
+        let (frames, n, _) = decode_all(&bytes);
+        assert_eq!(n, 1);
+        let Some(Frame::Classic(frame)) = frames[0] else {
+            panic!("not a classic frame: {:?}", frames[0]);
+        };
+        let t = frame.time().unwrap();
+        assert_eq!(
+            (
+                t.year,
+                t.month,
+                t.day,
+                t.hour,
+                t.minute,
+                t.second,
+                t.millisecond
+            ),
+            (2025, 6, 29, 21, 59, 0, 246)
+        );
+        assert_eq!(ClassicFrame::from_time(t).encode(), bytes);
+        assert_eq!(frame.acc_raw(), None);
+        let acc = ClassicFrame {
+            kind: ClassicKind::Acceleration,
+            values: [0; 4],
+        };
+        assert_eq!(acc.time(), None);
     }
 
     #[test]

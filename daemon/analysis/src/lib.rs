@@ -16,15 +16,18 @@
 //! - [`sinefit`]: the windowed, clipping-aware least-squares sine fit.
 //! - [`linalg`]: the little linear algebra of the estimators (a dense solver, the axes of the
 //!   displacement ellipse, a symmetric 3×3 eigen-decomposition) and quantiles.
+//! - [`lowpass`]: the model of the sensor's low-pass filter at its bandwidth settings.
 //! - [`synth`]: synthetic captures with known truth, for tests, benchmarks and demos.
 //!
 //! # The analysis
 //! [`analyze`] owns everything between an [`AccelRecord`] and a [`VibrationReport`]:
 //!
-//! 1. **Sample rate** ([`timing`]): frames carry no timestamps, so samples are counted against
-//!    host arrival times; the rate is the slope of the lower envelope of (sample index, arrival
-//!    time), which bursty, late arrival cannot bias. Steps in that envelope are lost
-//!    notifications: later samples move along the sampling grid by the lost count.
+//! 1. **Sample rate** ([`timing`]): where the record carries the sensor's own clock (a chip-time
+//!    column, `55 50` time frames) that is the sample clock: rate and gaps come from it. Else
+//!    frames carry no timestamps, so samples are counted against host arrival times; the rate is
+//!    the slope of the lower envelope of (sample index, arrival time), which bursty, late
+//!    arrival cannot bias. Steps in that envelope are lost notifications: later samples move
+//!    along the sampling grid by the lost count.
 //! 2. **Frequency**: the strongest peak of the Hann-windowed spectrum (rustfft, three axes
 //!    summed, Gaussian interpolation), refined by the least-squares sine fit.
 //! 3. **Amplitude, two ways**: (a) [`spectrum::integrate`], frequency-domain (ω-arithmetic)
@@ -35,8 +38,11 @@
 //!    bias in the constant term; the windows are combined after rejecting outliers.
 //! 4. **Direction**: per-axis complex amplitudes form a 3×2 matrix whose largest singular value
 //!    is the major semi-axis of the displacement ellipse, the "principal direction".
-//! 5. **Data quality**: clipped fraction, aliasing risk, lost and garbled frames, sensor bandwidth,
-//!    plain-word warnings.
+//! 5. **Data quality**: clipped fraction, aliasing risk, lost and garbled frames, sensor bandwidth
+//!    (judged with the model of [`lowpass`]), plain-word warnings.
+//! 6. **Uncertainty**: a standard uncertainty for frequency, speed and amplitude from the sine-fit
+//!    windows' scatter (clipped samples left out of each window, so the clipped share shows in
+//!    it) and the rate's uncertainty ([`Uncertainty`]).
 //!
 //! The headline is the sine fit, unless it failed or the motion is not a steady sine (large fit
 //! residual, or window amplitudes that disagree by over 10 %) and nothing is clipped or lost:
@@ -50,6 +56,7 @@
 
 pub mod accel;
 pub mod linalg;
+pub mod lowpass;
 pub mod sinefit;
 pub mod spectrum;
 pub mod synth;
@@ -61,7 +68,7 @@ use linalg::{ellipse_axes, orient, quantile};
 use rig_stats::descriptive::{mean, median};
 use serde::Serialize;
 use std::f64::consts::{SQRT_2, TAU};
-pub use timing::{Gap, RateSource, Timeline};
+pub use timing::{Gap, RateSource, Timeline, NOMINAL_RATE_SPREAD};
 
 /// Fewest samples the analysis accepts.
 pub const MIN_SAMPLES: usize = 32;
@@ -69,6 +76,11 @@ pub const MIN_SAMPLES: usize = 32;
 pub const HEAVY_CLIPPING: f64 = 0.05;
 /// Fewest cycles of the tone the analysis accepts.
 pub const MIN_CYCLES: f64 = 4.0;
+/// Relative standard uncertainty of an amplitude that has no window scatter to go by (the
+/// integration alone): the 1 % the estimators are tested to.
+pub const FALLBACK_AMPLITUDE_U: f64 = 0.01;
+/// The coverage factor of the expanded intervals in the text report (about 95 %).
+pub const COVERAGE_K: f64 = 2.0;
 
 /// Which amplitude estimator.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -176,7 +188,7 @@ pub enum AnalysisError {
         /// Clipping flags.
         clipped: usize,
     },
-    /// No host arrival times and no nominal rate: the rate is unknown.
+    /// No sensor clock, no host arrival times and no nominal rate: the rate is unknown.
     #[error(
         "sample rate unknown: the capture has no arrival times and no nominal rate (give --rate)"
     )]
@@ -375,18 +387,29 @@ pub struct GapReport {
 pub struct VibrationReport {
     /// Sample rate used, Hz (estimated from arrival times unless `sample_rate_source` says not).
     pub sample_rate_hz: f64,
+    /// Standard uncertainty of the sample rate, Hz.
+    pub sample_rate_hz_u: f64,
     /// Where the rate came from.
     pub sample_rate_source: RateSource,
+    /// With the sensor clock as the rate's source: the rate the host arrival times give, Hz, for
+    /// comparison (`null` without usable arrival times, or when the clock is not the source).
+    pub host_rate_hz: Option<f64>,
     /// The rate the sensor was set to, Hz.
     pub nominal_rate_hz: Option<f64>,
     /// (rate / nominal − 1) × 100.
     pub rate_offset_percent: Option<f64>,
     /// Vibration frequency, Hz.
     pub frequency_hz: f64,
+    /// Standard uncertainty of the frequency, Hz.
+    pub frequency_hz_u: f64,
     /// Motor speed, r/min (60 × frequency).
     pub speed_rpm: f64,
+    /// Standard uncertainty of the speed, r/min.
+    pub speed_rpm_u: f64,
     /// Peak displacement along the principal direction (major semi-axis), mm: the headline.
     pub amplitude_mm: f64,
+    /// Standard uncertainty of the amplitude, mm.
+    pub amplitude_mm_u: f64,
     /// Minor semi-axis of the displacement ellipse, mm.
     pub minor_amplitude_mm: f64,
     /// Peak-to-peak displacement along the principal direction, mm.
@@ -439,15 +462,20 @@ pub struct VibrationReport {
 impl std::fmt::Display for VibrationReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let d = self.direction;
+        let k = COVERAGE_K;
         writeln!(
             f,
-            "vibration     {:.3} Hz = {:.0} r/min",
-            self.frequency_hz, self.speed_rpm
+            "vibration     {} = {} (k = {k}, about 95 %)",
+            interval(self.frequency_hz, k * self.frequency_hz_u, 3, "Hz"),
+            interval(self.speed_rpm, k * self.speed_rpm_u, 0, "r/min")
         )?;
         writeln!(
             f,
-            "amplitude     {:.4} mm peak, {:.4} mm peak-to-peak, {:.4} mm RMS ({})",
-            self.amplitude_mm, self.displacement_pp_mm, self.displacement_rms_mm, self.headline
+            "amplitude     {} peak, {:.4} mm peak-to-peak, {:.4} mm RMS ({})",
+            interval(self.amplitude_mm, k * self.amplitude_mm_u, 4, "mm"),
+            self.displacement_pp_mm,
+            self.displacement_rms_mm,
+            self.headline
         )?;
         writeln!(
             f,
@@ -479,8 +507,16 @@ impl std::fmt::Display for VibrationReport {
             RateSource::ArrivalTimes => "from arrival times",
             RateSource::Nominal => "nominal, assumed",
             RateSource::Given => "given",
+            RateSource::SensorClock => "from the sensor clock",
         };
-        write!(f, "sample rate   {:.3} Hz ({src}", self.sample_rate_hz)?;
+        write!(
+            f,
+            "sample rate   {} ({src}",
+            interval(self.sample_rate_hz, k * self.sample_rate_hz_u, 3, "Hz")
+        )?;
+        if let Some(h) = self.host_rate_hz {
+            write!(f, "; host times {h:.3} Hz")?;
+        }
         if let (Some(n), Some(o)) = (self.nominal_rate_hz, self.rate_offset_percent) {
             write!(f, "; nominal {n} Hz, {o:+.2} %")?;
         }
@@ -514,6 +550,20 @@ impl std::fmt::Display for VibrationReport {
         }
         Ok(())
     }
+}
+
+/// `value ± expanded` with `unit`: the expanded uncertainty rounded to one significant digit (two
+/// when it starts with 1 or 2) and the value to the same place, e.g. `1.200 ± 0.004 mm`; with
+/// no uncertainty, the value to `default_decimals` places.
+pub fn interval(value: f64, expanded: f64, default_decimals: usize, unit: &str) -> String {
+    if !(expanded.is_finite() && expanded > 0.0) {
+        return format!("{value:.default_decimals$} {unit}");
+    }
+    let exponent = expanded.log10().floor();
+    let leading = expanded / 10f64.powf(exponent);
+    let digits = if leading < 2.95 { 2.0 } else { 1.0 };
+    let decimals = (digits - 1.0 - exponent).clamp(0.0, 9.0) as usize;
+    format!("{value:.decimals$} ± {expanded:.decimals$} {unit}")
 }
 
 fn check_options(o: &AnalysisOptions) -> Result<(), AnalysisError> {
@@ -561,7 +611,7 @@ fn combine_windows(
     fits: &[sinefit::WindowFit],
     total: usize,
     duration_s: f64,
-) -> Option<(EstimatorResult, Vec<f64>, usize)> {
+) -> Option<(EstimatorResult, Vec<f64>, WindowScatter)> {
     if fits.is_empty() {
         return None;
     }
@@ -662,7 +712,40 @@ fn combine_windows(
     r.windows_total = Some(total);
     r.residual_rms_g = median(&kept.iter().map(|w| w.resid).collect::<Vec<_>>());
     r.window_spread_percent = Some(if major > 0.0 { 100.0 * sd / major } else { 0.0 });
-    Some((r, freqs, kept.len()))
+    let majors: Vec<f64> = kept.iter().map(|w| w.major).collect();
+    let scatter = WindowScatter {
+        amplitude_u_mm: mean_u(&majors).max(sd / (majors.len() as f64 - 1.0).max(1.0).sqrt()),
+        frequency_u_hz: mean_u(&freqs),
+    };
+    Some((r, freqs, scatter))
+}
+
+/// Standard uncertainty of the mean of a series of window results: the scatter from
+/// differences of successive windows (half their mean square, so that a slow drift such as
+/// speed wander is not counted as noise) over the square root of their number. Infinite for
+/// fewer than two windows. For the amplitude, which does not wander, the plain standard
+/// deviation is taken when larger: on a clipped crest the windows' errors follow the slowly
+/// shifting sampling phase, and successive windows agree more than distant ones.
+fn mean_u(values: &[f64]) -> f64 {
+    if values.len() < 2 {
+        return f64::INFINITY;
+    }
+    let n = values.len() as f64;
+    let mssd = values
+        .windows(2)
+        .map(|w| (w[1] - w[0]).powi(2))
+        .sum::<f64>()
+        / (n - 1.0);
+    (0.5 * mssd / n).sqrt()
+}
+
+/// The scatter of the kept sine-fit windows.
+#[derive(Debug, Clone, Copy)]
+struct WindowScatter {
+    /// Standard uncertainty of the mean window amplitude, mm.
+    amplitude_u_mm: f64,
+    /// Standard uncertainty of the mean window frequency, Hz.
+    frequency_u_hz: f64,
 }
 
 /// Analyse a whole record: the method of the crate doc in seven steps, each a function of its
@@ -675,6 +758,7 @@ fn combine_windows(
 /// 5. `integrate_tone`: the double integration around the (refined) tone;
 /// 6. `choose_headline`: which estimator's figures are the headline;
 /// 7. `assess_quality`: data quality and its warnings;
+/// 8. `estimate_uncertainty`: the standard uncertainties of frequency, speed and amplitude;
 ///
 /// then the report, checked to hold only finite numbers.
 pub fn analyze(
@@ -698,7 +782,15 @@ pub fn analyze(
     };
     let headline = choose_headline(&found, options, &mut warnings)?;
     let quality = assess_quality(record, &found, &headline, options, &mut warnings);
-    finite_or_error(build_report(record, found, headline, quality, warnings))
+    let uncertainty = estimate_uncertainty(&found, &headline);
+    finite_or_error(build_report(
+        record,
+        found,
+        headline,
+        quality,
+        uncertainty,
+        warnings,
+    ))
 }
 
 /// What steps 1–5 found, the input of the headline choice and the quality checks.
@@ -757,13 +849,16 @@ struct Rate {
     offset_percent: Option<f64>,
     /// Length of the sampling grid (received + lost samples).
     grid_len: usize,
+    /// With the sensor clock as the source: the host arrival times' rate, Hz.
+    host_rate_hz: Option<f64>,
     /// Time the grid spans, s.
     duration_s: f64,
 }
 
-/// Step 1, the sample rate and the lost samples: the rate given in the options, else the one
-/// [`timing`] finds in the arrival times, else (no usable arrival times, or ones far off the
-/// nominal rate) the nominal rate, with a warning.
+/// Step 1, the sample rate and the lost samples: the rate given in the options, else the
+/// sensor's own clock when the record has one ([`timing::from_sensor_clock`], compared with the
+/// arrival times), else the one [`timing`] finds in the arrival times, else (no usable arrival
+/// times, or ones far off the nominal rate) the nominal rate, with a warning.
 fn estimate_rate(
     record: &AccelRecord,
     options: &AnalysisOptions,
@@ -771,8 +866,37 @@ fn estimate_rate(
 ) -> Result<Rate, AnalysisError> {
     let n = record.len();
     let nominal = record.nominal_rate_hz.filter(|r| r.is_finite() && *r > 0.0);
+    let clock = if options.sample_rate_hz.is_none() && record.has_sensor_clock() {
+        let t = timing::from_sensor_clock(&record.sensor_time_s);
+        if t.is_none() {
+            warnings.push(
+                "the sensor clock does not advance: it is not used (host times or the nominal rate instead)"
+                    .to_string(),
+            );
+        }
+        t
+    } else {
+        None
+    };
+    let mut host_rate_hz = None;
     let timeline = if let Some(rate) = options.sample_rate_hz {
         Timeline::uniform(n, rate, RateSource::Given)
+    } else if let Some(t) = clock {
+        host_rate_hz = timing::from_arrival_list_with(&record.arrivals, n, &options.known_gaps)
+            .map(|h| h.rate_hz)
+            .filter(|r| r.is_finite() && *r > 0.0);
+        if let Some(h) = host_rate_hz {
+            let apart = h / t.rate_hz - 1.0;
+            if apart.abs() > NOMINAL_RATE_SPREAD {
+                warnings.push(format!(
+                    "the sensor clock gives {:.3} Hz but the host arrival times {h:.3} Hz ({:+.2} %, more than the {:.0} % a sensor's clock drifts): one of the clocks is wrong; the sensor clock is used",
+                    t.rate_hz,
+                    100.0 * apart,
+                    100.0 * NOMINAL_RATE_SPREAD
+                ));
+            }
+        }
+        t
     } else {
         match timing::from_arrival_list_with(&record.arrivals, n, &options.known_gaps)
             .filter(|t| t.rate_hz.is_finite() && t.rate_hz > 0.0)
@@ -800,9 +924,14 @@ fn estimate_rate(
     let rate = timeline.rate_hz;
     let offset_percent = nominal.map(|nom| 100.0 * (rate / nom - 1.0));
     if let Some(off) = offset_percent {
-        if timeline.source == RateSource::ArrivalTimes && off.abs() > 3.0 {
+        let measured = match timeline.source {
+            RateSource::ArrivalTimes => Some("arrival times"),
+            RateSource::SensorClock => Some("the sensor clock"),
+            RateSource::Nominal | RateSource::Given => None,
+        };
+        if let Some(from) = measured.filter(|_| off.abs() > 3.0) {
             warnings.push(format!(
-                "the sample rate from arrival times ({rate:.2} Hz) is {off:+.1} % off the nominal rate: check the sensor's rate setting"
+                "the sample rate from {from} ({rate:.2} Hz) is {off:+.1} % off the nominal rate: check the sensor's rate setting"
             ));
         }
     }
@@ -813,6 +942,7 @@ fn estimate_rate(
         nyquist_hz: 0.5 * rate,
         offset_percent,
         grid_len,
+        host_rate_hz,
         duration_s: grid_len as f64 / rate,
         timeline,
     })
@@ -906,6 +1036,8 @@ struct SineFit {
     result: EstimatorResult,
     /// Half the 5–95 % range of the kept windows' frequencies, % of the mean.
     speed_wander_percent: f64,
+    /// The scatter of its windows.
+    scatter: WindowScatter,
 }
 
 /// Step 4, the windowed sine fit at the coarse frequency: windows of `options.window_cycles`
@@ -937,12 +1069,13 @@ fn fit_sine(
             fits.len()
         ));
     }
-    sine.map(|(result, freqs, _)| {
+    sine.map(|(result, freqs, scatter)| {
         let lo = quantile(&freqs, 0.05).unwrap_or(result.frequency_hz);
         let hi = quantile(&freqs, 0.95).unwrap_or(result.frequency_hz);
         SineFit {
             speed_wander_percent: 50.0 * (hi - lo) / result.frequency_hz,
             result,
+            scatter,
         }
     })
 }
@@ -1176,10 +1309,16 @@ fn assess_aliasing(
             ));
         }
         Some(bw) if bw < frequency_hz => warnings.push(format!(
-            "the sensor bandwidth {bw} Hz is below the {frequency_hz:.1} Hz tone: its filter attenuates the vibration heavily and every amplitude here reads low (not corrected); set the bandwidth to at least 98 Hz"
+            "the sensor bandwidth {bw} Hz is below the {frequency_hz:.1} Hz tone: its filter attenuates the vibration heavily (to about {:.0} % of it, {}) and every amplitude here reads low (not corrected); {}",
+            100.0 * lowpass::SensorLowPass::new(bw).gain(frequency_hz),
+            lowpass::MODEL,
+            advice_setting(frequency_hz)
         )),
-        Some(bw) if bw < 2.5 * frequency_hz => warnings.push(format!(
-            "the sensor bandwidth {bw} Hz is less than 2.5 × the {frequency_hz:.1} Hz tone: its filter may attenuate the amplitude by a few % (not corrected)"
+        Some(bw) if lowpass::SensorLowPass::new(bw).attenuation(frequency_hz) > lowpass::NOTICEABLE_LOSS => warnings.push(format!(
+            "the sensor bandwidth {bw} Hz is close to the {frequency_hz:.1} Hz tone: its filter attenuates the amplitude by a few % (about {:.1} %, {}; not corrected); {}",
+            100.0 * lowpass::SensorLowPass::new(bw).attenuation(frequency_hz),
+            lowpass::MODEL,
+            advice_setting(frequency_hz)
         )),
         Some(_) => {}
         None => warnings.push(
@@ -1194,6 +1333,16 @@ fn assess_aliasing(
         samples_per_cycle: spc,
         nyquist_hz: nyquist,
         reasons,
+    }
+}
+
+/// Advice on the bandwidth setting for a tone at `frequency_hz`.
+fn advice_setting(frequency_hz: f64) -> String {
+    match lowpass::lowest_setting_for(frequency_hz) {
+        Some(bw) => format!("set the bandwidth to at least {bw} Hz"),
+        None => {
+            "even the widest setting (256 Hz) attenuates it: raise the bandwidth to 256 Hz".into()
+        }
     }
 }
 
@@ -1232,6 +1381,73 @@ fn warn_inconsistencies(found: &Findings, options: &AnalysisOptions, warnings: &
     }
 }
 
+/// Step 8's result: standard uncertainties of the headline figures.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Uncertainty {
+    /// Of the sample rate, Hz.
+    pub sample_rate_hz: f64,
+    /// Of the frequency, Hz.
+    pub frequency_hz: f64,
+    /// Of the speed, r/min (60 × that of the frequency).
+    pub speed_rpm: f64,
+    /// Of the amplitude, mm.
+    pub amplitude_mm: f64,
+}
+
+/// Step 8, the standard uncertainties, each a root sum of squares of independent parts:
+///
+/// - frequency: the scatter of the sine-fit windows' frequencies (the mean's standard
+///   uncertainty from successive differences; without a sine fit, the spectrum's resolution as a
+///   rectangular distribution), and the rate's relative uncertainty times the frequency (the
+///   frequency scales with the rate);
+/// - amplitude: the scatter of the windows' amplitudes and twice the rate's relative
+///   uncertainty (amplitude = acceleration / (2πf)²); with the integration as the headline, also
+///   its difference from the sine fit as a rectangular distribution (or
+///   [`FALLBACK_AMPLITUDE_U`] without a sine fit). The clipped share enters through the windows:
+///   each leaves its clipped samples out, so the more is clipped, the more they scatter (the
+///   intervals are tested to cover at 75 % of samples clipped);
+/// - speed: 60 × the frequency's.
+///
+/// Not included: the sensor's filter (see the bandwidth warning), the accelerometer's
+/// calibration, and a sensor clock's own calibration against true time.
+fn estimate_uncertainty(found: &Findings, headline: &Headline) -> Uncertainty {
+    let rate = &found.rate;
+    let rate_rel = if rate.rate_hz > 0.0 {
+        rate.timeline.rate_u_hz / rate.rate_hz
+    } else {
+        0.0
+    };
+    let f = headline.frequency_hz;
+    let a = headline.result.amplitude_mm;
+    let sine = found.sine.as_ref();
+    let resolution_u = rate.rate_hz / rate.grid_len.max(1) as f64 / 12f64.sqrt();
+    let f_stat = sine
+        .map(|s| s.scatter.frequency_u_hz)
+        .filter(|u| u.is_finite())
+        .unwrap_or(resolution_u);
+    let frequency_u = f_stat.hypot(f * rate_rel);
+    let a_stat = match (headline.estimator, sine) {
+        (Estimator::SineFit, Some(s)) => s.scatter.amplitude_u_mm,
+        (Estimator::Integration, Some(s)) => s
+            .scatter
+            .amplitude_u_mm
+            .hypot((a - s.result.amplitude_mm) / 3f64.sqrt()),
+        (_, None) => a * FALLBACK_AMPLITUDE_U,
+    };
+    let a_stat = if a_stat.is_finite() {
+        a_stat
+    } else {
+        a * FALLBACK_AMPLITUDE_U
+    };
+    let amplitude_u = a_stat.hypot(2.0 * a * rate_rel);
+    Uncertainty {
+        sample_rate_hz: rate.timeline.rate_u_hz,
+        frequency_hz: frequency_u,
+        speed_rpm: 60.0 * frequency_u,
+        amplitude_mm: amplitude_u,
+    }
+}
+
 /// The report from the steps' results: the headline figures with the derived ones (peak-to-peak,
 /// RMS, acceleration, velocity), both estimators, and the data quality.
 fn build_report(
@@ -1239,6 +1455,7 @@ fn build_report(
     found: Findings,
     headline: Headline,
     quality: Quality,
+    uncertainty: Uncertainty,
     warnings: Vec<String>,
 ) -> VibrationReport {
     let Findings {
@@ -1262,12 +1479,17 @@ fn build_report(
     };
     VibrationReport {
         sample_rate_hz: rate.rate_hz,
+        sample_rate_hz_u: uncertainty.sample_rate_hz,
         sample_rate_source: rate.timeline.source,
+        host_rate_hz: rate.host_rate_hz,
         nominal_rate_hz: rate.nominal_hz,
         rate_offset_percent: rate.offset_percent,
         frequency_hz,
+        frequency_hz_u: uncertainty.frequency_hz,
         speed_rpm: 60.0 * frequency_hz,
+        speed_rpm_u: uncertainty.speed_rpm,
         amplitude_mm: a_mm,
+        amplitude_mm_u: uncertainty.amplitude_mm,
         minor_amplitude_mm: head.minor_amplitude_mm,
         displacement_pp_mm: 2.0 * a_mm,
         displacement_rms_mm: a_mm / SQRT_2,
@@ -1318,9 +1540,13 @@ impl VibrationReport {
     fn numbers(&self) -> Vec<f64> {
         let mut v = vec![
             self.sample_rate_hz,
+            self.sample_rate_hz_u,
             self.frequency_hz,
+            self.frequency_hz_u,
             self.speed_rpm,
+            self.speed_rpm_u,
             self.amplitude_mm,
+            self.amplitude_mm_u,
             self.minor_amplitude_mm,
             self.displacement_pp_mm,
             self.displacement_rms_mm,
@@ -1333,6 +1559,7 @@ impl VibrationReport {
             self.aliasing.nyquist_hz,
         ];
         v.extend(self.nominal_rate_hz);
+        v.extend(self.host_rate_hz);
         v.extend(self.rate_offset_percent);
         v.extend(self.speed_wander_percent);
         v.extend(self.bandwidth_hz);
@@ -1386,6 +1613,11 @@ pub fn slice_record(record: &AccelRecord, range: std::ops::Range<usize>) -> Acce
             .map(<[_]>::to_vec)
             .unwrap_or_default(),
         arrivals,
+        sensor_time_s: record
+            .sensor_time_s
+            .get(start..end)
+            .map(<[_]>::to_vec)
+            .unwrap_or_default(),
         nominal_rate_hz: record.nominal_rate_hz,
         bandwidth_hz: record.bandwidth_hz,
         decode: Default::default(),

@@ -17,8 +17,13 @@
 //! only up to "now" (the simulated rig's accelerometer): [`SynthStream`] takes the vibration span
 //! by span and plans the BLE notifications that carry its frames.
 //!
-//! Not simulated: the sensor's low-pass filter (`bandwidth_hz` is only recorded), gyro and angle
-//! outputs beyond a static attitude, byte corruption.
+//! With `bandwidth_hz` set, the vibration passes the sensor's low-pass filter as
+//! [`crate::lowpass`] models it (gain and phase at the instantaneous frequency; gravity and bias
+//! pass unchanged, the noise is added after it): the analysis then reads the amplitude times
+//! [`SynthTruth::filter_gain`], and warns.
+//!
+//! Not simulated: gyro and angle outputs beyond a static attitude, byte corruption. The open-ended
+//! [`stream`] does not filter.
 
 // Index loops over the three axes read better than iterator chains in this numeric code.
 #![allow(clippy::needless_range_loop)]
@@ -82,7 +87,8 @@ pub struct SynthSpec {
     pub seed: u64,
     /// Link kind.
     pub link: Link,
-    /// Sensor bandwidth to record in the capture header, Hz (not simulated).
+    /// Sensor bandwidth, Hz: recorded in the capture header and applied to the vibration with
+    /// the model of [`crate::lowpass`] (`None`: no filter).
     pub bandwidth_hz: Option<f64>,
     /// Link-loss holes: spans in which no chunk arrives. The sensor keeps sampling (its sample
     /// index runs on), but the samples it takes in a hole never reach the host.
@@ -370,6 +376,9 @@ pub struct SynthTruth {
     pub wander_fraction: f64,
     /// Sampled span, s.
     pub duration_s: f64,
+    /// The sensor filter's gain at the vibration frequency ([`crate::lowpass`]; 1 without a
+    /// bandwidth): the analysis reads `amplitude_mm × filter_gain`.
+    pub filter_gain: f64,
 }
 
 /// A synthetic capture: what the host received, and the truth.
@@ -379,6 +388,9 @@ pub struct SynthCapture {
     pub spec: SynthSpec,
     /// The received chunks in order.
     pub chunks: Vec<SynthChunk>,
+    /// When the sensor took each received sample (in chunk order), s since capture start on
+    /// the host's clock: what a sensor clock that runs true reads, before its resolution.
+    pub sample_times_s: Vec<f64>,
     /// What an ideal analysis should find.
     pub truth: SynthTruth,
 }
@@ -605,19 +617,26 @@ pub fn generate(spec: &SynthSpec) -> SynthCapture {
     let g = spec.gravity_g;
     let (roll, pitch) = stream::attitude_deg(g);
     let duration = spec.duration_s.max(1e-9);
+    let filter = spec.bandwidth_hz.map(crate::lowpass::SensorLowPass::new);
 
     let sample_t: Vec<f64> = (0..n).map(|k| t_start + k as f64 / rate).collect();
     let mut frames: Vec<StreamFrame> = Vec::with_capacity(n);
     for &t in &sample_t {
         let (phi, dphi, ddphi) = phase.at(t);
         // d = A u sin φ + B v cos φ; d'' by the chain rule (constant amplitudes here).
+        // The filter at the instantaneous frequency: the output lags by its phase and is
+        // scaled by its gain (exact for a steady tone, quasi-static under slow wander).
+        let (gain, lag) = filter.map_or((1.0, 0.0), |f| {
+            let f_hz = dphi / TAU;
+            (f.gain(f_hz), f.phase_rad(f_hz))
+        });
         let kin = stream::Kinematics {
-            phi,
+            phi: phi + lag,
             dphi,
             ddphi,
-            a_m,
+            a_m: a_m * gain,
             da_m: 0.0,
-            b_m,
+            b_m: b_m * gain,
             db_m: 0.0,
         };
         let mut bias = [0.0; 3];
@@ -794,10 +813,18 @@ pub fn generate(spec: &SynthSpec) -> SynthCapture {
         },
         wander_fraction: spec.wander_fraction,
         duration_s: if n > 0 { n as f64 / rate } else { 0.0 },
+        filter_gain: filter.map_or(1.0, |f| f.gain(frequency_hz)),
     };
+    let sample_times_s = sample_t
+        .iter()
+        .zip(&kept)
+        .filter(|(_, &k)| k)
+        .map(|(&t, _)| t)
+        .collect();
     SynthCapture {
         spec,
         chunks,
+        sample_times_s,
         truth,
     }
 }

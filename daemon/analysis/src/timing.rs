@@ -21,6 +21,23 @@
 //! segment; a silence with no step (a host stall whose samples come in a burst after it) is no
 //! hole. The rest of the fit then runs on the samples moved past the holes, so the rate is that
 //! of the segments and every hole is one gap.
+//!
+//! # The sensor's own clock
+//! Where the record carries the sensor's clock per sample ([`AccelRecord::sensor_time_s`]: a
+//! chip-time column, `55 50` time frames), that is the sample clock and [`from_sensor_clock`]
+//! reads the grid from it: each step between two timed samples is a whole number of sample
+//! periods (one, or more where samples are missing: a gap), and the period is the least-squares
+//! slope of sensor time against grid index. Host arrival times then only show arrival bursts.
+//! Only differences of the clock are used, so a clock that was never set (a date in 2000, or
+//! years off) serves as well.
+//!
+//! # Uncertainty of the rate
+//! Each timeline carries a standard uncertainty of its rate ([`Timeline::rate_u_hz`]): from
+//! arrival times, the scatter of the per-block envelope floors about the fitted line, propagated
+//! to the slope as in a least-squares fit of the floors, times [`ENVELOPE_U_FACTOR`] (the hull
+//! follows the floors' extremes); from the sensor clock, the least-squares slope's standard error (the clock's
+//! resolution); for a nominal rate, real units' 0.5–1 % shortfall as a rectangular distribution
+//! of half-width [`NOMINAL_RATE_SPREAD`]; for a given rate, none.
 
 use crate::accel::{AccelRecord, Arrival};
 use rig_stats::descriptive::median;
@@ -35,7 +52,15 @@ pub enum RateSource {
     Nominal,
     /// Given by the caller.
     Given,
+    /// The sensor's own clock (chip time, `55 50` time frames).
+    SensorClock,
 }
+
+/// How far a real unit's rate may be off its nominal rate, as a fraction: real rates run
+/// 0.5–1 % under nominal. Half-width of the rectangular distribution behind the uncertainty of
+/// an assumed nominal rate, and the drift beyond which a sensor clock and host arrival times
+/// that disagree are reported.
+pub const NOMINAL_RATE_SPREAD: f64 = 0.01;
 
 /// Shortest silence between arrivals that is examined as a link-loss hole, s.
 pub const HOLE_MIN_S: f64 = 0.5;
@@ -71,11 +96,18 @@ pub struct Timeline {
     pub median_latency_s: Option<f64>,
     /// Largest arrival latency above the envelope, s.
     pub max_latency_s: Option<f64>,
+    /// Standard uncertainty of `rate_hz`, Hz (see the module doc).
+    pub rate_u_hz: f64,
 }
 
 impl Timeline {
-    /// A gap-free timeline at `rate_hz`.
+    /// A gap-free timeline at `rate_hz`; its uncertainty is none for a given rate and that of
+    /// an assumed nominal rate ([`NOMINAL_RATE_SPREAD`], rectangular) otherwise.
     pub fn uniform(samples: usize, rate_hz: f64, source: RateSource) -> Self {
+        let rate_u_hz = match source {
+            RateSource::Given => 0.0,
+            _ => rate_hz * NOMINAL_RATE_SPREAD / 3f64.sqrt(),
+        };
         Self {
             rate_hz,
             source,
@@ -83,6 +115,7 @@ impl Timeline {
             gaps: Vec::new(),
             median_latency_s: None,
             max_latency_s: None,
+            rate_u_hz,
         }
     }
 
@@ -490,6 +523,7 @@ pub fn from_arrival_list_with(
         .iter()
         .map(|&(x, t)| t - offset - slope * x)
         .collect();
+    let slope_u = envelope_slope_u(&shifted, &lat, block);
     Some(Timeline {
         rate_hz: 1.0 / slope,
         source: RateSource::ArrivalTimes,
@@ -497,7 +531,199 @@ pub fn from_arrival_list_with(
         gaps,
         median_latency_s: median(&lat),
         max_latency_s: lat.iter().cloned().reduce(f64::max),
+        rate_u_hz: slope_u / (slope * slope),
     })
+}
+
+/// The hull follows the floors' extremes rather than their mean: its slope scatters more than a
+/// least-squares line through the floors would. Factor on the latter, found on synthetic
+/// captures of 5–60 s (BLE bursts, host stalls): with it the rate's expanded interval covers
+/// the true rate about 95 % of the time.
+pub const ENVELOPE_U_FACTOR: f64 = 1.5;
+
+/// Standard uncertainty of the envelope's slope, s per sample: the floors (least latency) of
+/// blocks of `block` samples scatter about the fitted line; that scatter propagated to the slope
+/// as for a least-squares line through the floors, times [`ENVELOPE_U_FACTOR`].
+fn envelope_slope_u(points: &[(f64, f64)], latency: &[f64], block: f64) -> f64 {
+    let mut floors: Vec<(f64, f64)> = Vec::new();
+    let mut i = 0;
+    while i < points.len() {
+        let limit = points[i].0 + block;
+        let (mut lo, mut n, mut sum_x) = (f64::INFINITY, 0usize, 0.0);
+        while i < points.len() && points[i].0 < limit {
+            lo = lo.min(latency[i]);
+            sum_x += points[i].0;
+            n += 1;
+            i += 1;
+        }
+        floors.push((sum_x / n as f64, lo));
+    }
+    if floors.len() < 3 {
+        // Too short to see the floor's scatter: the span's two ends, each good to the median
+        // latency.
+        let span = match (points.first(), points.last()) {
+            (Some(a), Some(b)) if b.0 > a.0 => b.0 - a.0,
+            _ => return f64::INFINITY,
+        };
+        return median(latency).unwrap_or(0.0) * std::f64::consts::SQRT_2 / span;
+    }
+    let n = floors.len() as f64;
+    let mean_x = floors.iter().map(|f| f.0).sum::<f64>() / n;
+    let mean_y = floors.iter().map(|f| f.1).sum::<f64>() / n;
+    let sxx: f64 = floors.iter().map(|f| (f.0 - mean_x).powi(2)).sum();
+    let sxy: f64 = floors.iter().map(|f| (f.0 - mean_x) * (f.1 - mean_y)).sum();
+    let b = if sxx > 0.0 { sxy / sxx } else { 0.0 };
+    let ss: f64 = floors
+        .iter()
+        .map(|f| (f.1 - mean_y - b * (f.0 - mean_x)).powi(2))
+        .sum();
+    let s2 = ss / (n - 2.0);
+    if sxx > 0.0 {
+        ENVELOPE_U_FACTOR * (s2 / sxx).sqrt()
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// The timeline from the sensor's own clock ([`AccelRecord::sensor_time_s`], NaN where a
+/// sample's time is missing); `None` when fewer than 8 samples have a time or the clock does
+/// not advance. See the module doc: each step between timed samples is a whole number of
+/// periods, a step of more than the samples between them is a gap (a hole when it lasts
+/// [`HOLE_MIN_S`] or more), and the period is the least-squares slope. A step backwards (the
+/// clock was reset) or of zero counts as the samples between them, no gap.
+pub fn from_sensor_clock(times: &[f64]) -> Option<Timeline> {
+    let n = times.len();
+    let timed: Vec<(usize, f64)> = times
+        .iter()
+        .enumerate()
+        .filter(|(_, t)| t.is_finite())
+        .map(|(i, &t)| (i, t))
+        .collect();
+    if timed.len() < 8 {
+        return None;
+    }
+    let per_sample: Vec<f64> = timed
+        .windows(2)
+        .filter(|w| w[1].1 > w[0].1)
+        .map(|w| (w[1].1 - w[0].1) / (w[1].0 - w[0].0) as f64)
+        .collect();
+    let mut period = median(&per_sample).filter(|p| p.is_finite() && *p > 0.0)?;
+    // Grid index of each timed sample for a period; then the least-squares period; twice, so
+    // that a median thrown off by a coarse clock is corrected.
+    let grid_of = |period: f64| -> Vec<usize> {
+        let mut g = Vec::with_capacity(timed.len());
+        let mut cur = timed[0].0;
+        g.push(cur);
+        for w in timed.windows(2) {
+            let di = w[1].0 - w[0].0;
+            let dt = w[1].1 - w[0].1;
+            let steps = if dt > 0.0 {
+                ((dt / period).round() as usize).max(di)
+            } else {
+                di
+            };
+            cur += steps;
+            g.push(cur);
+        }
+        g
+    };
+    let mut grid = grid_of(period);
+    let mut fit = (0.0, 0.0, f64::INFINITY);
+    for _ in 0..3 {
+        // Segments between backward steps are fitted with their own offsets.
+        fit = clock_fit(&timed, &grid)?;
+        if !(fit.0.is_finite() && fit.0 > 0.0) {
+            return None;
+        }
+        period = fit.0;
+        let next = grid_of(period);
+        if next == grid {
+            break;
+        }
+        grid = next;
+    }
+    let (period, _, period_u) = fit;
+    let rate_hz = 1.0 / period;
+    // Every sample's grid index: timed ones from the clock, untimed ones follow their
+    // predecessor.
+    let mut grid_index = Vec::with_capacity(n);
+    let mut gaps = Vec::new();
+    let mut ti = 0;
+    for i in 0..n {
+        let g = if ti < timed.len() && timed[ti].0 == i {
+            ti += 1;
+            grid[ti - 1]
+        } else {
+            grid_index.last().map_or(i, |&p: &usize| p + 1)
+        };
+        if let Some(&prev) = grid_index.last() {
+            let lost = g.saturating_sub(prev + 1);
+            if lost > 0 {
+                gaps.push(Gap {
+                    before_sample: i,
+                    lost,
+                    hole: lost as f64 / rate_hz >= HOLE_MIN_S,
+                });
+            }
+        }
+        grid_index.push(g);
+    }
+    Some(Timeline {
+        rate_hz,
+        source: RateSource::SensorClock,
+        grid_index,
+        gaps,
+        median_latency_s: None,
+        max_latency_s: None,
+        // Floating point floors the clock's resolution.
+        rate_u_hz: (period_u / period).max(1e-12) * rate_hz,
+    })
+}
+
+/// Least-squares line of sensor time against grid index, with a separate offset for each run
+/// between backward steps of the clock: `(period, offset of the first run, standard error of
+/// the period)`.
+fn clock_fit(timed: &[(usize, f64)], grid: &[usize]) -> Option<(f64, f64, f64)> {
+    // Runs: split where the clock goes back.
+    let mut runs: Vec<std::ops::Range<usize>> = Vec::new();
+    let mut start = 0;
+    for j in 1..timed.len() {
+        if timed[j].1 < timed[j - 1].1 {
+            runs.push(start..j);
+            start = j;
+        }
+    }
+    runs.push(start..timed.len());
+    let mut sxx = 0.0;
+    let mut sxy = 0.0;
+    let mut count = 0usize;
+    let mut means = Vec::new();
+    for r in &runs {
+        let m = r.len() as f64;
+        let mx = r.clone().map(|j| grid[j] as f64).sum::<f64>() / m;
+        let my = r.clone().map(|j| timed[j].1).sum::<f64>() / m;
+        for j in r.clone() {
+            let dx = grid[j] as f64 - mx;
+            sxx += dx * dx;
+            sxy += dx * (timed[j].1 - my);
+        }
+        count += r.len();
+        means.push((mx, my));
+    }
+    if sxx <= 0.0 {
+        return None;
+    }
+    let period = sxy / sxx;
+    let mut ss = 0.0;
+    for (r, &(mx, my)) in runs.iter().zip(&means) {
+        for j in r.clone() {
+            let e = timed[j].1 - my - period * (grid[j] as f64 - mx);
+            ss += e * e;
+        }
+    }
+    let dof = count.saturating_sub(runs.len() + 1).max(1) as f64;
+    let (mx, my) = means[0];
+    Some((period, my - period * mx, (ss / dof / sxx).sqrt()))
 }
 
 #[cfg(test)]
@@ -589,6 +815,60 @@ mod tests {
         assert!(tl.gaps[0].hole);
         assert!((tl.gaps[0].lost as i64 - 200).abs() <= 4, "{:?}", tl.gaps);
         assert!((tl.rate_hz / 200.0 - 1.0).abs() < 1e-4, "{}", tl.rate_hz);
+    }
+
+    /// Sensor times of `n` samples at `rate` Hz read by a clock of 1 ms resolution that starts
+    /// at `origin_s`, with the samples `lost` never received.
+    fn clock(n: usize, rate: f64, origin_s: f64, lost: &[std::ops::Range<usize>]) -> Vec<f64> {
+        (0..n)
+            .filter(|k| !lost.iter().any(|r| r.contains(k)))
+            .map(|k| origin_s + (k as f64 / rate * 1000.0).floor() / 1000.0)
+            .collect()
+    }
+
+    #[test]
+    fn the_sensor_clock_gives_rate_and_gaps_exactly() {
+        let rate = 198.6;
+        // Three samples lost after sample 1000, and a 1 s hole (199 samples) from 3000.
+        let times = clock(6000, rate, 0.0, &[1000..1003, 3000..3199]);
+        let tl = from_sensor_clock(&times).unwrap();
+        assert_eq!(tl.source, RateSource::SensorClock);
+        assert!((tl.rate_hz / rate - 1.0).abs() < 1e-5, "{}", tl.rate_hz);
+        let gaps: Vec<(usize, usize, bool)> = tl
+            .gaps
+            .iter()
+            .map(|g| (g.before_sample, g.lost, g.hole))
+            .collect();
+        assert_eq!(gaps, [(1000, 3, false), (2997, 199, true)]);
+        assert_eq!(tl.grid_len(), 6000);
+        // The standard uncertainty is that of 1 ms steps (σ = 1/√12 ms) on a 30 s slope:
+        // about √12 σ / (T √N) relative.
+        let want = (1e-3 / 12f64.sqrt()) * 12f64.sqrt() / (30.2 * 5800f64.sqrt());
+        let got = tl.rate_u_hz / tl.rate_hz;
+        assert!(got > 0.3 * want && got < 3.0 * want, "{got} vs {want}");
+    }
+
+    #[test]
+    fn a_clock_never_set_counts_intervals_as_well() {
+        // Years off (an unset chip clock near 2000-01-01) or reset midway: the same grid.
+        let set = from_sensor_clock(&clock(2000, 100.0, 1.75e9, &[])).unwrap();
+        let unset = from_sensor_clock(&clock(2000, 100.0, 9.5e8, &[])).unwrap();
+        // (Seconds since 1970 in an f64 keep 0.2 µs: the rate to 1e-6.)
+        assert!((set.rate_hz - 100.0).abs() < 1e-4 && (unset.rate_hz - 100.0).abs() < 1e-4);
+        assert!(set.gaps.is_empty() && unset.gaps.is_empty());
+        let mut reset = clock(2000, 100.0, 0.0, &[]);
+        for t in &mut reset[1000..] {
+            *t -= 500.0;
+        }
+        let tl = from_sensor_clock(&reset).unwrap();
+        assert!(tl.gaps.is_empty(), "{:?}", tl.gaps);
+        assert!((tl.rate_hz - 100.0).abs() < 1e-3, "{}", tl.rate_hz);
+        // Missing times (NaN) follow their predecessor; a clock that never moves is no clock.
+        let mut holes = clock(2000, 100.0, 0.0, &[]);
+        holes[10] = f64::NAN;
+        assert_eq!(from_sensor_clock(&holes).unwrap().grid_index[10], 10);
+        assert!(from_sensor_clock(&[5.0; 100]).is_none());
+        assert!(from_sensor_clock(&[0.0, 0.01]).is_none());
     }
 
     #[test]

@@ -192,6 +192,10 @@ fn report_json_has_the_documented_keys_and_no_nulls_in_them() {
     let v = serde_json::to_value(&r).expect("json");
     for key in [
         "sample_rate_hz",
+        "sample_rate_hz_u",
+        "frequency_hz_u",
+        "speed_rpm_u",
+        "amplitude_mm_u",
         "frequency_hz",
         "speed_rpm",
         "amplitude_mm",
@@ -222,8 +226,9 @@ fn report_json_has_the_documented_keys_and_no_nulls_in_them() {
 
 /// serde_json writes NaN as null: nulls are allowed only where a value is optional.
 fn no_unexpected_null(v: &serde_json::Value, key: &str) -> bool {
-    const OPTIONAL: [&str; 6] = [
+    const OPTIONAL: [&str; 7] = [
         "nominal_rate_hz",
+        "host_rate_hz",
         "rate_offset_percent",
         "speed_wander_percent",
         "bandwidth_hz",

@@ -1,5 +1,5 @@
-//! Data-quality reporting of `rig_analysis`: bandwidth, aliasing, garbled frames,
-//! headline choice.
+//! Data-quality reporting of `rig_analysis`: bandwidth (on data its filter attenuated),
+//! aliasing, garbled frames, headline choice, the uncertainty's text form.
 
 use rig_analysis::accel::ByteStreamRecorder;
 use rig_analysis::synth::{generate, SynthPreset, SynthSpec};
@@ -139,4 +139,70 @@ fn headline_follows_data_quality_or_the_option() {
     }
     let beat = analyze(&record, &AnalysisOptions::default()).expect("ok");
     assert_eq!(beat.headline, Estimator::Integration, "{beat}");
+}
+
+/// The sensor's filter, as `synth` applies it, attenuates the vibration by what
+/// `rig_analysis::lowpass` says; the analysis reads that much less and says so.
+#[test]
+fn a_narrow_bandwidth_reads_low_by_the_filter_s_gain_and_is_warned_of() {
+    for (bw, warned) in [
+        (20.0, "attenuates the vibration heavily"),
+        (98.0, "a few %"),
+    ] {
+        let spec = SynthSpec {
+            bandwidth_hz: Some(bw),
+            duration_s: 10.0,
+            ..SynthPreset::High.spec()
+        };
+        let cap = generate(&spec);
+        // 2nd-order Butterworth written out: 1 / sqrt(1 + (f/fc)^4).
+        let want_gain = 1.0 / (1.0 + (cap.truth.frequency_hz / bw).powi(4)).sqrt();
+        assert!((cap.truth.filter_gain - want_gain).abs() < 1e-9);
+        let r = analyze(&cap.record(), &AnalysisOptions::default()).expect("ok");
+        let read = r.amplitude_mm / cap.truth.amplitude_mm;
+        assert!(
+            (read / want_gain - 1.0).abs() < 0.01,
+            "{bw} Hz: reads {read:.4} of the truth, the filter passes {want_gain:.4}"
+        );
+        assert!((r.frequency_hz / cap.truth.frequency_hz - 1.0).abs() < 1e-4);
+        assert!(
+            r.warnings.iter().any(|w| w.contains(warned)),
+            "{bw} Hz: {:?}",
+            r.warnings
+        );
+    }
+    // At 256 Hz the loss is 0.13 %: no warning, and the figure is within 0.3 %.
+    let cap = generate(&SynthSpec {
+        bandwidth_hz: Some(256.0),
+        duration_s: 10.0,
+        ..SynthPreset::High.spec()
+    });
+    let r = analyze(&cap.record(), &AnalysisOptions::default()).expect("ok");
+    assert!(!r.warnings.iter().any(|w| w.contains("attenuates")));
+    assert!((r.amplitude_mm / cap.truth.amplitude_mm - 1.0).abs() < 0.003);
+}
+
+#[test]
+fn the_text_report_gives_expanded_intervals() {
+    assert_eq!(
+        rig_analysis::interval(1.2, 0.004, 4, "mm"),
+        "1.200 ± 0.004 mm"
+    );
+    assert_eq!(
+        rig_analysis::interval(1.2, 0.0123, 4, "mm"),
+        "1.200 ± 0.012 mm"
+    );
+    assert_eq!(
+        rig_analysis::interval(3499.8, 0.6, 0, "r/min"),
+        "3499.8 ± 0.6 r/min"
+    );
+    assert_eq!(rig_analysis::interval(58.33, 0.0, 3, "Hz"), "58.330 Hz");
+    let r = analyze(
+        &generate(&SynthPreset::Low.spec()).record(),
+        &AnalysisOptions::default(),
+    )
+    .expect("ok");
+    let text = r.to_string();
+    let want = rig_analysis::interval(r.amplitude_mm, 2.0 * r.amplitude_mm_u, 4, "mm");
+    assert!(text.contains(&want) && text.contains("(k = 2"), "{text}");
 }
