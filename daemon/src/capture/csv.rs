@@ -1,34 +1,57 @@
-//! The CSV / text export of WitMotion's PC software (and look-alikes), read liberally.
+//! The text exports of WitMotion's software (PC software in its English and Chinese editions,
+//! the phone app, the legacy MiniIMU record) and look-alikes, read liberally.
 //!
 //! What is accepted:
 //! - Separators: tab, semicolon or comma, taken from the header line (tab wins, then `;`, then
-//!   `,`). Cells may be quoted. Decimal commas are accepted where the separator is not a comma,
-//!   and in the `a, b` style some locales export (comma-space between fields, comma in numbers).
+//!   `,`), else runs of spaces (a date and a time in two tokens are joined again). Cells may be
+//!   quoted and have spaces around them (the Chinese edition writes a space before every
+//!   value). Decimal commas are accepted where the separator is not a comma, and in the `a, b`
+//!   style some locales export (comma-space between fields, comma in numbers). A separator after
+//!   the last value (one more, empty, field per row than the header names) is fine.
 //! - Encoding: UTF-8 (with or without BOM), UTF-16 with BOM, or anything else read lossily (the
-//!   Chinese-locale exports write `°` in GBK; only ASCII matters here).
-//! - Lines before the header (e.g. `StartTime:` or `#`/`%` comments) are skipped: the header is
-//!   the first line, among the first 64, that names three acceleration axes.
-//! - Acceleration columns: `Acceleration X(g)`, `Acc X(g)`, `AccX(g)`, `ax(g)`, `accel_x [m/s²]`,
-//!   `acc_x_g`…: case, spaces, `_`, `-` and `.` are ignored; the unit sits in `(…)` or `[…]` or
-//!   after a last `_`. Units: `g`, `mg`, `m/s²` (any spelling: `m/s^2`, `m/s2`, `ms2`, `m·s⁻²`).
-//!   With no unit the values are taken as g unless their mean (gravity) is near 9.8 (warning).
-//! - Time: the column named `Time` (the PC's clock as each row arrived), else `Chip Time`, else
-//!   `timestamp`/`t`. Cells may be times of day (`16:44:16.689`, `16:44:16:689` with milliseconds
-//!   after a colon), dates with times (`2024-3-19 16:44:16.689`, ISO `T`), or seconds (a unit
-//!   `(ms)` in the header means milliseconds). Rows with the same time form one arrival; times
-//!   are relative to the first row; a time of day that drops by over 12 h has passed midnight.
-//! - A `Device name` column with several devices: the first device's rows are read, the others
-//!   skipped (warning).
+//!   Chinese-locale exports write `°` in GBK; only ASCII matters there). Line ends LF or CRLF.
+//! - Lines before the header (e.g. `StartTime:` or `#`/`%` comments) are skipped and counted:
+//!   the header is the first line, among the first 64, that names three acceleration axes.
+//! - Column names ([`columns`]): acceleration `Acceleration X(g)`, `Acc X(g)`, `AccX(g)`, `ax(g)`,
+//!   `加速度X(g)`, `accel_x [m/s²]`, `acc_x_g`… in `g`, `mg` or `m/s²` (no unit: g, unless the
+//!   mean looks like 9.8 m/s², with a warning); angular rate `Angular velocity X`, `AsX`, `wx`,
+//!   `角速度X`; host time `Time`, `time`, `时间`, `Time(s)`, `timestamp`, `t`; the sensor's own
+//!   clock `Chip Time()`, `ChipTime`, `片上时间()`; the device `Device name`, `DeviceName`,
+//!   `设备名称`, `address`. `null` is an empty cell; columns empty in every row are ignored and
+//!   listed.
+//! - Times ([`times`]): times of day (`16:44:16.689`, `16:44:16:689` with milliseconds after a
+//!   colon), dates with times (`2024-3-19 16:44:16.689`, ISO `T`), or seconds (a unit `(ms)` in
+//!   the header means milliseconds); a time of day that drops by over 12 h has passed midnight.
+//!   Milliseconds written without zero padding (the phone app's `21:59:0.50` for 21:59:00.050)
+//!   are recognised: a column whose fractions differ in length is read as milliseconds when that
+//!   makes it run forwards.
+//! - Clocks: the host time gives arrival times (rows with the same time form one arrival); the
+//!   chip time is the sensor's own sample clock ([`AccelRecord::sensor_time_s`]), used for
+//!   differences only (a clock never set, reading 2000 or years off, is noted and serves).
+//! - A device column with several devices: the first device's rows are read, the others skipped
+//!   (warning).
+//! - Rows faster than samples: a row that repeats the reading before it (every acceleration and
+//!   angular-rate value unchanged, and the same chip time if there is one) is software writing
+//!   rows at its own pace; it is collapsed into the reading, whose arrival is its first row's
+//!   time, and a warning says how many rows carried how many readings. Without a chip time this
+//!   needs repeats in at least 10 % of the rows and more than one distinct reading.
 //! - Clipping: a value within 0.125 % of ±16 g (|a| ≥ 15.98 g, allowing for rounded printing and
 //!   exports that convert with g = 9.8 m/s²) is flagged as clipped.
 //!
-//! Errors name the line and the field (1-based, as `path:line:field`): a row with too few fields,
-//! an empty or non-numeric acceleration cell, an unreadable time, a unit not understood. A last
-//! row cut short (no final newline) is dropped with a warning.
+//! Unreadable rows (too few fields, an empty or non-numeric acceleration cell, an unreadable
+//! time) are skipped and listed when they are at most 1 % of the rows; more, and the first is an
+//! error naming the line and the field (1-based, as `path:line:field`). A last row cut short (no
+//! final newline) is dropped with a warning.
 
+use super::describe::{ColumnInfo, Layout, Skipped, TextLayout, UNREADABLE_SHOWN};
 use super::{Capture, CaptureError, CaptureWarning, Format, Location};
+use columns::{role_of, split_name, unit_to_g, ColumnName, Role};
 use firmware_protocol::witmotion::{ACC_FULL_SCALE_G, STANDARD_GRAVITY_MS2};
 use rig_analysis::accel::AccelRecord;
+use times::{backward_steps, is_blank, parse_number, parse_time_cell, Interpretation, TimeCell};
+
+pub(crate) mod columns;
+pub(crate) mod times;
 
 /// |a| at or above this (in g) counts as clipped.
 pub const CLIP_THRESHOLD_G: f64 = ACC_FULL_SCALE_G * (1.0 - 0.00125);
@@ -36,8 +59,13 @@ pub const CLIP_THRESHOLD_G: f64 = ACC_FULL_SCALE_G * (1.0 - 0.00125);
 /// Lines searched for the header.
 const HEADER_SEARCH_LINES: usize = 64;
 
-/// One data row: acceleration in the file's units and its time, if any.
-type Row = ([f64; 3], Option<f64>);
+/// Unreadable rows tolerated, per row: more and the first one is an error.
+const UNREADABLE_SHARE: f64 = 0.01;
+
+/// Share of rows repeating the reading before them (without a chip time to tell) from which
+/// they are taken for software writing rows faster than the sensor samples. A noisy sensor
+/// printed to 0.1–1 mg repeats itself far more rarely.
+const REPEATS_SHARE: f64 = 0.1;
 
 /// Does this look like text (a CSV) rather than binary sensor bytes?
 pub fn looks_like_text(bytes: &[u8]) -> bool {
@@ -55,8 +83,9 @@ pub fn looks_like_text(bytes: &[u8]) -> bool {
     control * 100 <= head.len()
 }
 
-/// Bytes to text: UTF-8 (BOM stripped), UTF-16 by BOM, else lossy UTF-8.
-fn decode_text(bytes: &[u8]) -> String {
+/// Bytes to text: UTF-8 (BOM stripped), UTF-16 by BOM, else lossy UTF-8; and the encoding in
+/// words.
+fn decode_text(bytes: &[u8]) -> (String, &'static str) {
     let utf16 = |be: bool| {
         let units: Vec<u16> = bytes[2..]
             .chunks_exact(2)
@@ -71,116 +100,83 @@ fn decode_text(bytes: &[u8]) -> String {
         String::from_utf16_lossy(&units)
     };
     if bytes.starts_with(&[0xFF, 0xFE]) {
-        return utf16(false);
+        return (utf16(false), "UTF-16 LE");
     }
     if bytes.starts_with(&[0xFE, 0xFF]) {
-        return utf16(true);
+        return (utf16(true), "UTF-16 BE");
     }
     let body = super::strip_utf8_bom(bytes);
-    String::from_utf8_lossy(body).into_owned()
-}
-
-/// One header name taken apart: compact lowercase base and the unit, if any.
-#[derive(Debug, Clone, PartialEq)]
-struct ColumnName {
-    compact: String,
-    unit: Option<String>,
-}
-
-fn split_name(name: &str) -> ColumnName {
-    let name = name.trim().trim_matches('"').trim();
-    let mut base = name.to_owned();
-    let mut unit = None;
-    for (open, close) in [('(', ')'), ('[', ']')] {
-        if let (Some(o), Some(c)) = (base.rfind(open), base.rfind(close)) {
-            if o < c {
-                let u = base[o + 1..c].trim().to_owned();
-                base = format!("{}{}", &base[..o], &base[c + 1..]);
-                unit = Some(u);
-                break;
-            }
-        }
-    }
-    if unit.is_none() {
-        // `acc_x_g`, `ax_ms2`: a unit after the last underscore.
-        if let Some((head, tail)) = base.rsplit_once('_') {
-            if unit_to_g(tail).is_some() && compact(head).len() > 1 {
-                unit = Some(tail.to_owned());
-                base = head.to_owned();
-            }
-        }
-    }
-    ColumnName {
-        compact: compact(&base),
-        unit: unit.filter(|u| !u.is_empty()),
-    }
-}
-
-fn compact(s: &str) -> String {
-    s.chars()
-        .filter(|c| !matches!(c, ' ' | '_' | '-' | '.' | ':' | '\t'))
-        .flat_map(char::to_lowercase)
-        .collect()
-}
-
-/// Which acceleration axis a compact name is, if any.
-fn accel_axis(compact: &str) -> Option<usize> {
-    let last = compact.chars().last()?;
-    let axis = match last {
-        'x' => 0,
-        'y' => 1,
-        'z' => 2,
-        _ => return None,
+    let encoding = match (body.len() < bytes.len(), std::str::from_utf8(body).is_ok()) {
+        (true, true) => "UTF-8 with BOM",
+        (false, true) => "UTF-8",
+        (_, false) => "not UTF-8 (read lossily)",
     };
-    let stem = &compact[..compact.len() - 1];
-    matches!(
-        stem,
-        "acceleration" | "accelerationaxis" | "accel" | "acc" | "accl" | "a" | "accelerometer"
-    )
-    .then_some(axis)
+    (String::from_utf8_lossy(body).into_owned(), encoding)
 }
 
-/// The factor from a unit to g; `None` if not an acceleration unit.
-fn unit_to_g(unit: &str) -> Option<f64> {
-    let u: String = unit
-        .chars()
-        .filter(|c| !c.is_whitespace())
-        .flat_map(char::to_lowercase)
-        .collect();
-    match u.as_str() {
-        "g" | "g0" | "gn" => Some(1.0),
-        "mg" => Some(1e-3),
-        "m/s²" | "m/s^2" | "m/s2" | "ms2" | "ms^-2" | "ms-2" | "m/s/s" | "m·s⁻²" | "m*s^-2"
-        | "m·s^-2" | "ms⁻²" | "mps2" | "m/sec2" | "m/sec^2" => Some(1.0 / STANDARD_GRAVITY_MS2),
-        _ => None,
+/// The field separator.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Sep {
+    Tab,
+    Semicolon,
+    Comma,
+    /// Runs of spaces.
+    Spaces,
+}
+
+impl Sep {
+    fn of(line: &str) -> Self {
+        if line.contains('\t') {
+            Sep::Tab
+        } else if line.contains(';') {
+            Sep::Semicolon
+        } else if line.contains(',') {
+            Sep::Comma
+        } else {
+            Sep::Spaces
+        }
+    }
+
+    fn words(self) -> &'static str {
+        match self {
+            Sep::Tab => "tab",
+            Sep::Semicolon => "semicolon",
+            Sep::Comma => "comma",
+            Sep::Spaces => "space",
+        }
     }
 }
 
-/// Time columns, best first.
-fn time_rank(compact: &str) -> Option<u8> {
-    match compact {
-        "time" => Some(0),
-        "chiptime" => Some(1),
-        "timestamp" | "datetime" => Some(2),
-        "t" | "times" | "elapsedtime" => Some(3),
-        _ => None,
+fn split_fields(line: &str, sep: Sep) -> Vec<String> {
+    let clean = |f: &str| f.trim().trim_matches('"').trim().to_owned();
+    match sep {
+        Sep::Tab => line.split('\t').map(clean).collect(),
+        Sep::Semicolon => line.split(';').map(clean).collect(),
+        Sep::Comma => line.split(',').map(clean).collect(),
+        Sep::Spaces => {
+            // A date and a time of day are one cell written in two tokens.
+            let tokens: Vec<&str> = line.split_whitespace().collect();
+            let mut out: Vec<String> = Vec::with_capacity(tokens.len());
+            let mut i = 0;
+            while i < tokens.len() {
+                let joined = tokens
+                    .get(i + 1)
+                    .filter(|next| times::parse_date(tokens[i]).is_some() && next.contains(':'))
+                    .map(|next| format!("{} {next}", tokens[i]));
+                match joined {
+                    Some(j) => {
+                        out.push(j);
+                        i += 2;
+                    }
+                    None => {
+                        out.push(clean(tokens[i]));
+                        i += 1;
+                    }
+                }
+            }
+            out
+        }
     }
-}
-
-fn choose_delimiter(line: &str) -> char {
-    if line.contains('\t') {
-        '\t'
-    } else if line.contains(';') {
-        ';'
-    } else {
-        ','
-    }
-}
-
-fn split_fields(line: &str, delimiter: char) -> Vec<String> {
-    line.split(delimiter)
-        .map(|f| f.trim().trim_matches('"').trim().to_owned())
-        .collect()
 }
 
 fn is_decimal_comma_number(s: &str) -> bool {
@@ -197,11 +193,15 @@ fn is_decimal_comma_number(s: &str) -> bool {
     }
 }
 
-/// Split a data row. With a comma separator and more fields than the header, try the
-/// `a, b` style: fields split at comma-space, numbers keep their decimal comma.
-fn split_row(line: &str, delimiter: char, header_fields: usize) -> (Vec<String>, bool) {
-    let fields = split_fields(line, delimiter);
-    if delimiter != ',' || fields.len() <= header_fields || !line.contains(", ") {
+/// Split a data row. A last empty field beyond the header's is a separator after the last value
+/// and is dropped. With a comma separator and still more fields than the header, try the `a, b`
+/// style: fields split at comma-space, numbers keep their decimal comma.
+fn split_row(line: &str, sep: Sep, header_fields: usize) -> (Vec<String>, bool) {
+    let mut fields = split_fields(line, sep);
+    if fields.len() == header_fields + 1 && fields.last().is_some_and(String::is_empty) {
+        fields.pop();
+    }
+    if sep != Sep::Comma || fields.len() <= header_fields || !line.contains(", ") {
         return (fields, false);
     }
     let mut parts: Vec<String> = line
@@ -230,102 +230,30 @@ fn split_row(line: &str, delimiter: char, header_fields: usize) -> (Vec<String>,
     }
 }
 
-/// A number, with a decimal comma allowed when `decimal_comma`; finite only.
-fn parse_number(cell: &str, decimal_comma: bool) -> Option<f64> {
-    let s = cell.trim();
-    if s.is_empty() {
-        return None;
-    }
-    let owned;
-    let s = if decimal_comma && s.contains(',') && !s.contains('.') {
-        owned = s.replace(',', ".");
-        owned.as_str()
-    } else {
-        s
-    };
-    s.parse::<f64>().ok().filter(|x| x.is_finite())
-}
-
-/// A date (`Y-M-D`, `Y/M/D`, `D-M-Y` or `D/M/Y`, four-digit year) as days since 1970-01-01 of
-/// the proleptic Gregorian calendar; `None` unless it is a real date.
-fn parse_date(token: &str) -> Option<i64> {
-    let parts: Vec<&str> = token.split(['-', '/']).collect();
-    if parts.len() != 3 {
-        return None;
-    }
-    let (y, m, d) = if parts[0].len() == 4 {
-        (parts[0], parts[1], parts[2])
-    } else if parts[2].len() == 4 {
-        (parts[2], parts[1], parts[0])
-    } else {
-        return None;
-    };
-    let date = jiff::civil::Date::new(y.parse().ok()?, m.parse().ok()?, d.parse().ok()?).ok()?;
-    let since_epoch = date.duration_since(jiff::civil::date(1970, 1, 1));
-    Some(since_epoch.as_secs().div_euclid(86_400))
-}
-
-/// `H:M:S`, `H:M:S.fff`, `H:M:S,fff` or `H:M:S:fff` (milliseconds) to seconds of the day.
-fn parse_time_of_day(token: &str) -> Option<f64> {
-    let fields: Vec<&str> = token.split(':').collect();
-    let (h, m, s, ms) = match fields.as_slice() {
-        [h, m, s] => (*h, *m, *s, None),
-        [h, m, s, ms] => (*h, *m, *s, Some(*ms)),
-        _ => return None,
-    };
-    let h: u32 = h.parse().ok()?;
-    let m: u32 = m.parse().ok()?;
-    let s: f64 = s.replace(',', ".").parse().ok()?;
-    if h > 24 || m > 59 || !(0.0..61.0).contains(&s) {
-        return None;
-    }
-    let extra = match ms {
-        Some(ms) if !ms.is_empty() && ms.chars().all(|c| c.is_ascii_digit()) => {
-            ms.parse::<f64>().ok()? / 1000.0
-        }
-        Some(_) => return None,
-        None => 0.0,
-    };
-    Some(f64::from(h) * 3600.0 + f64::from(m) * 60.0 + s + extra)
-}
-
-/// A time cell to seconds: `(seconds, has_date)`; `ms_unit` scales plain numbers.
-fn parse_time(cell: &str, decimal_comma: bool, scale_s: f64) -> Option<(f64, bool)> {
-    let cell = cell.trim();
-    if let Some(x) = parse_number(cell, decimal_comma) {
-        return Some((x * scale_s, true));
-    }
-    let mut day = None;
-    let mut tod = None;
-    for token in cell.split([' ', 'T']).filter(|t| !t.is_empty()) {
-        if token.contains(':') {
-            if tod.is_some() {
-                return None;
-            }
-            tod = Some(parse_time_of_day(token)?);
-        } else {
-            if day.is_some() {
-                return None;
-            }
-            day = Some(parse_date(token)?);
-        }
-    }
-    let tod = tod?;
-    Some(match day {
-        Some(d) => (d as f64 * 86_400.0 + tod, true),
-        None => (tod, false),
-    })
-}
-
+/// The header line and what its columns are.
 struct Header {
     line_no: usize,
     fields: Vec<String>,
-    delimiter: char,
+    names: Vec<ColumnName>,
+    roles: Vec<Role>,
+    sep: Sep,
     acc: [usize; 3],
     /// Factor to g per axis; `None`: no unit given.
     acc_scale: [Option<f64>; 3],
-    time: Vec<(u8, usize, f64)>,
+    gyro: Option<[usize; 3]>,
+    /// Host time candidates, best first: (column, scale to s).
+    host: Vec<(usize, f64)>,
+    /// The chip-time column and its scale to s.
+    chip: Option<(usize, f64)>,
     device: Option<usize>,
+}
+
+fn time_scale(name: &ColumnName) -> f64 {
+    match name.unit.as_deref().map(str::to_lowercase).as_deref() {
+        Some("ms") => 1e-3,
+        Some("us") | Some("µs") => 1e-6,
+        _ => 1.0,
+    }
 }
 
 fn find_header(label: &str, lines: &[&str]) -> Result<Header, CaptureError> {
@@ -335,13 +263,24 @@ fn find_header(label: &str, lines: &[&str]) -> Result<Header, CaptureError> {
             continue;
         }
         first_nonblank.get_or_insert(i);
-        let delimiter = choose_delimiter(line);
-        let fields = split_fields(line, delimiter);
+        let sep = Sep::of(line);
+        let mut fields = split_fields(line, sep);
+        if fields.len() > 1 && fields.last().is_some_and(String::is_empty) {
+            fields.pop();
+        }
         let names: Vec<ColumnName> = fields.iter().map(|f| split_name(f)).collect();
+        let roles: Vec<Role> = names.iter().map(role_of).collect();
         let mut acc = [None; 3];
-        for (k, n) in names.iter().enumerate() {
-            if let Some(axis) = accel_axis(&n.compact) {
-                acc[axis].get_or_insert(k);
+        let mut gyro = [None; 3];
+        for (k, r) in roles.iter().enumerate() {
+            match *r {
+                Role::Acc(axis) => {
+                    acc[axis].get_or_insert(k);
+                }
+                Role::Gyro(axis) => {
+                    gyro[axis].get_or_insert(k);
+                }
+                _ => {}
             }
         }
         let found = acc.iter().filter(|a| a.is_some()).count();
@@ -383,30 +322,35 @@ fn find_header(label: &str, lines: &[&str]) -> Result<Header, CaptureError> {
                 }
             }
         }
-        let mut time: Vec<(u8, usize, f64)> = names
+        let mut host: Vec<(u8, usize, f64)> = roles
             .iter()
             .enumerate()
-            .filter_map(|(k, n)| {
-                let rank = time_rank(&n.compact)?;
-                let scale = match n.unit.as_deref().map(str::to_lowercase).as_deref() {
-                    Some("ms") => 1e-3,
-                    Some("us") | Some("µs") => 1e-6,
-                    _ => 1.0,
-                };
-                Some((rank, k, scale))
+            .filter_map(|(k, r)| match r {
+                Role::HostTime(rank) => Some((*rank, k, time_scale(&names[k]))),
+                _ => None,
             })
             .collect();
-        time.sort_by_key(|t| t.0);
-        let device = names
+        host.sort_by_key(|t| t.0);
+        let chip = roles
             .iter()
-            .position(|n| n.compact == "devicename" || n.compact == "device");
+            .position(|r| *r == Role::ChipTime)
+            .map(|k| (k, time_scale(&names[k])));
+        let device = roles.iter().position(|r| *r == Role::Device);
+        let gyro = match gyro {
+            [Some(a), Some(b), Some(c)] => Some([a, b, c]),
+            _ => None,
+        };
         return Ok(Header {
             line_no: i + 1,
             fields,
-            delimiter,
+            names,
+            roles,
+            sep,
             acc,
             acc_scale,
-            time,
+            gyro,
+            host: host.into_iter().map(|(_, k, s)| (k, s)).collect(),
+            chip,
             device,
         });
     }
@@ -421,33 +365,174 @@ fn find_header(label: &str, lines: &[&str]) -> Result<Header, CaptureError> {
     ))
 }
 
-/// Read a WitMotion CSV export held in memory.
+/// Which tool wrote the file, from its header (and preamble).
+fn layout_of(header: &Header, lines: &[&str]) -> Layout {
+    let has = |name: &str| header.fields.iter().any(|f| f == name);
+    let preamble = &lines[..header.line_no - 1];
+    if header.fields.iter().any(|f| f.contains("加速度")) {
+        Layout::PcCsvChinese
+    } else if has("address") && header.chip.is_some()
+        || preamble
+            .iter()
+            .any(|l| l.trim_start().starts_with("StartTime"))
+            && header.names.iter().any(|n| n.compact == "ax")
+    {
+        Layout::MiniImu
+    } else if has("DeviceName") {
+        Layout::AppTxt
+    } else if has("Device name") || has("Chip Time()") {
+        Layout::PcCsv
+    } else {
+        Layout::OtherText
+    }
+}
+
+/// The text layout of a file whose header can be found (for `--describe` of a file that fails
+/// later): its columns, which of them are empty in every row, and how it is written.
+pub(crate) fn inspect(bytes: &[u8]) -> Option<TextLayout> {
+    let (text, encoding) = decode_text(bytes);
+    let lines: Vec<&str> = text.lines().collect();
+    let header = find_header("", &lines).ok()?;
+    let mut filled = vec![false; header.fields.len()];
+    let mut trailing = false;
+    for line in lines.iter().skip(header.line_no) {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let raw = split_fields(line, header.sep);
+        trailing |=
+            raw.len() == header.fields.len() + 1 && raw.last().is_some_and(String::is_empty);
+        let (fields, _) = split_row(line, header.sep, header.fields.len());
+        for (k, f) in fields.iter().enumerate().take(filled.len()) {
+            filled[k] |= !is_blank(f);
+        }
+    }
+    Some(text_layout(
+        &header, &text, encoding, &filled, trailing, None,
+    ))
+}
+
+fn text_layout(
+    header: &Header,
+    text: &str,
+    encoding: &str,
+    filled: &[bool],
+    trailing_separator: bool,
+    time_note: Option<String>,
+) -> TextLayout {
+    TextLayout {
+        encoding: encoding.to_owned(),
+        line_ends: if text.contains("\r\n") { "CRLF" } else { "LF" },
+        separator: header.sep.words(),
+        header_line: header.line_no,
+        trailing_separator,
+        columns: header
+            .fields
+            .iter()
+            .enumerate()
+            .map(|(k, name)| ColumnInfo {
+                name: name.clone(),
+                meaning: header.roles[k].meaning(header.names[k].unit.as_deref()),
+                empty: !filled.get(k).copied().unwrap_or(false),
+            })
+            .collect(),
+        time_note,
+    }
+}
+
+/// One data row as read.
+struct Row {
+    line_no: usize,
+    acc: [f64; 3],
+    gyro: Option<[f64; 3]>,
+    host: Option<TimeCell>,
+    chip: Option<TimeCell>,
+}
+
+/// A time column's cells relative to its first one, s, with the midnight rule for undated
+/// times; also how many times it steps backwards and the line of the first.
+fn relative_times(
+    rows: &[Row],
+    cell: impl Fn(&Row) -> Option<TimeCell>,
+    how: Interpretation,
+) -> (Vec<Option<f64>>, usize, usize) {
+    let mut out = Vec::with_capacity(rows.len());
+    let mut t0 = None;
+    let mut day_offset = 0.0;
+    let mut prev: Option<f64> = None;
+    let (mut backwards, mut first_backwards) = (0usize, 0usize);
+    for r in rows {
+        let Some(c) = cell(r) else {
+            out.push(None);
+            continue;
+        };
+        let t = c.seconds(how);
+        let t0 = *t0.get_or_insert(t);
+        let mut rel = t - t0 + day_offset;
+        if let Some(p) = prev {
+            if !c.dated && rel < p - 43_200.0 {
+                day_offset += 86_400.0;
+                rel += 86_400.0;
+            }
+            if rel < p {
+                if backwards == 0 {
+                    first_backwards = r.line_no;
+                }
+                backwards += 1;
+            }
+        }
+        prev = Some(rel);
+        out.push(Some(rel));
+    }
+    (out, backwards, first_backwards)
+}
+
+/// A date as `YYYY-MM-DD`.
+fn date_words(day: i64) -> String {
+    jiff::civil::date(1970, 1, 1)
+        .checked_add(jiff::Span::new().days(day))
+        .map(|d| d.to_string())
+        .unwrap_or_else(|_| format!("day {day}"))
+}
+
+/// Read a WitMotion text export held in memory.
 pub(crate) fn read(
     label: &str,
     bytes: &[u8],
     rate_hz: Option<f64>,
 ) -> Result<Capture, CaptureError> {
-    let text = decode_text(bytes);
+    let (text, encoding) = decode_text(bytes);
     let ends_with_newline = text.ends_with('\n');
     let lines: Vec<&str> = text.lines().collect();
     let header = find_header(label, &lines)?;
-    let decimal_comma = header.delimiter != ',';
+    let layout = layout_of(&header, &lines);
+    let decimal_comma = header.sep != Sep::Comma;
     let needed = header
         .acc
         .iter()
-        .chain(header.time.iter().map(|t| &t.1))
+        .chain(header.host.iter().map(|t| &t.0))
+        .chain(header.chip.iter().map(|t| &t.0))
         .chain(header.device.iter())
         .copied()
         .max()
         .unwrap_or(0)
         + 1;
+    let mut skipped = Skipped {
+        preamble_lines: lines[..header.line_no - 1]
+            .iter()
+            .filter(|l| !l.trim().is_empty())
+            .count(),
+        ..Skipped::default()
+    };
 
     let mut warnings = Vec::new();
-    let mut rows: Vec<([f64; 3], Option<f64>, usize)> = Vec::new();
-    let mut time_col: Option<(usize, f64)> = None;
-    let mut time_has_date = true;
+    let mut rows: Vec<Row> = Vec::new();
+    let mut unreadable: Vec<CaptureError> = Vec::new();
+    let mut data_rows = 0usize;
+    let mut host_col: Option<(usize, f64)> = None;
+    let mut filled = vec![false; header.fields.len()];
+    let mut trailing = false;
     let mut first_device: Option<String> = None;
-    let mut skipped_device_rows = 0usize;
     let last_index = lines
         .iter()
         .rposition(|l| !l.trim().is_empty())
@@ -456,9 +541,15 @@ pub(crate) fn read(
         if line.trim().is_empty() {
             continue;
         }
+        data_rows += 1;
         let line_no = i + 1;
         let cut_last = i == last_index && !ends_with_newline;
-        let (fields, comma_style) = split_row(line, header.delimiter, header.fields.len());
+        let raw_len = split_fields(line, header.sep).len();
+        let (fields, comma_style) = split_row(line, header.sep, header.fields.len());
+        trailing |= raw_len == header.fields.len() + 1 && fields.len() == header.fields.len();
+        for (k, f) in fields.iter().enumerate().take(filled.len()) {
+            filled[k] |= !is_blank(f);
+        }
         let row_decimal_comma = decimal_comma || comma_style;
         let result = (|| -> Result<Option<Row>, CaptureError> {
             if fields.len() < needed {
@@ -477,7 +568,7 @@ pub(crate) fn read(
                 match &first_device {
                     None => first_device = Some(dev.clone()),
                     Some(first) if first != dev => {
-                        skipped_device_rows += 1;
+                        skipped.other_device_rows += 1;
                         return Ok(None);
                     }
                     Some(_) => {}
@@ -489,7 +580,7 @@ pub(crate) fn read(
                 *slot = parse_number(cell, row_decimal_comma).ok_or_else(|| {
                     CaptureError::malformed(
                         Location::at(label, line_no, k + 1),
-                        if cell.is_empty() {
+                        if is_blank(cell) {
                             format!("field {} (\"{}\") is empty", k + 1, header.fields[k])
                         } else {
                             format!(
@@ -501,34 +592,58 @@ pub(crate) fn read(
                     )
                 })?;
             }
-            if time_col.is_none() {
-                time_col = header.time.iter().find_map(|&(_, k, scale)| {
-                    parse_time(&fields[k], row_decimal_comma, scale).map(|_| (k, scale))
+            let gyro = header.gyro.and_then(|g| {
+                let v = g.map(|k| {
+                    fields
+                        .get(k)
+                        .and_then(|c| parse_number(c, row_decimal_comma))
+                });
+                match v {
+                    [Some(a), Some(b), Some(c)] => Some([a, b, c]),
+                    _ => None,
+                }
+            });
+            let time_at = |k: usize, scale: f64| -> Result<Option<TimeCell>, CaptureError> {
+                let cell = &fields[k];
+                if is_blank(cell) {
+                    return Ok(None);
+                }
+                parse_time_cell(cell, row_decimal_comma, scale)
+                    .map(Some)
+                    .ok_or_else(|| {
+                        CaptureError::malformed(
+                            Location::at(label, line_no, k + 1),
+                            format!(
+                                "field {} (\"{}\"): \"{cell}\" is not a time",
+                                k + 1,
+                                header.fields[k]
+                            ),
+                        )
+                    })
+            };
+            if host_col.is_none() {
+                host_col = header.host.iter().copied().find(|&(k, scale)| {
+                    parse_time_cell(&fields[k], row_decimal_comma, scale).is_some()
                 });
             }
-            let t = match time_col {
-                Some((k, scale)) => {
-                    let (t, dated) =
-                        parse_time(&fields[k], row_decimal_comma, scale).ok_or_else(|| {
-                            CaptureError::malformed(
-                                Location::at(label, line_no, k + 1),
-                                format!(
-                                    "field {} (\"{}\"): \"{}\" is not a time",
-                                    k + 1,
-                                    header.fields[k],
-                                    fields[k]
-                                ),
-                            )
-                        })?;
-                    time_has_date &= dated;
-                    Some(t)
-                }
+            let host = match host_col {
+                Some((k, scale)) => time_at(k, scale)?,
                 None => None,
             };
-            Ok(Some((acc, t)))
+            let chip = match header.chip {
+                Some((k, scale)) => time_at(k, scale)?,
+                None => None,
+            };
+            Ok(Some(Row {
+                line_no,
+                acc,
+                gyro,
+                host,
+                chip,
+            }))
         })();
         match result {
-            Ok(Some((acc, t))) => rows.push((acc, t, line_no)),
+            Ok(Some(row)) => rows.push(row),
             Ok(None) => {}
             Err(_) if cut_last => {
                 warnings.push(CaptureWarning {
@@ -538,14 +653,48 @@ pub(crate) fn read(
                         .into(),
                 });
             }
-            Err(e) => return Err(e),
+            Err(e) => {
+                skipped.unreadable_rows += 1;
+                if skipped.unreadable_lines.len() < UNREADABLE_SHOWN {
+                    skipped.unreadable_lines.push(line_no);
+                }
+                unreadable.push(e);
+            }
         }
     }
-    if skipped_device_rows > 0 {
+    if !unreadable.is_empty() {
+        let allowed = (UNREADABLE_SHARE * data_rows as f64).floor() as usize;
+        if unreadable.len() > allowed {
+            return Err(unreadable.swap_remove(0));
+        }
         warnings.push(CaptureWarning {
             at: Location::file(label),
             message: format!(
-                "{skipped_device_rows} rows of other devices skipped; read only \"{}\"",
+                "{} unreadable row(s) skipped ({}); the first: {}",
+                unreadable.len(),
+                Skipped {
+                    unreadable_rows: skipped.unreadable_rows,
+                    unreadable_lines: skipped.unreadable_lines.clone(),
+                    ..Skipped::default()
+                }
+                .summary(),
+                unreadable[0]
+            ),
+        });
+    }
+    skipped.empty_columns = header
+        .fields
+        .iter()
+        .zip(&filled)
+        .filter(|(name, f)| !**f && !name.is_empty())
+        .map(|(name, _)| name.clone())
+        .collect();
+    if skipped.other_device_rows > 0 {
+        warnings.push(CaptureWarning {
+            at: Location::file(label),
+            message: format!(
+                "{} rows of other devices skipped; read only \"{}\"",
+                skipped.other_device_rows,
                 first_device.clone().unwrap_or_default()
             ),
         });
@@ -559,10 +708,64 @@ pub(crate) fn read(
             ),
         });
     }
-    if time_col.is_none() && rate_hz.is_none() {
+    let rows_read = rows.len();
+
+    // Rows faster than samples: a row repeating the reading before it is no new sample. With
+    // the same chip time that is certain; without a chip time only when repeats are common
+    // (REPEATS_SHARE of the rows) and the readings are not all one value (a constant signal
+    // cannot tell a repeat from a sample).
+    let same = |p: &Row, r: &Row| p.acc == r.acc && p.gyro == r.gyro;
+    let repeats: Vec<bool> = rows
+        .iter()
+        .enumerate()
+        .map(|(i, r)| {
+            i > 0
+                && same(&rows[i - 1], r)
+                && match (rows[i - 1].chip, r.chip) {
+                    (Some(a), Some(b)) => a == b,
+                    (None, None) => true,
+                    _ => false,
+                }
+        })
+        .collect();
+    let unclocked = repeats
+        .iter()
+        .zip(&rows)
+        .filter(|(&rep, r)| rep && r.chip.is_none())
+        .count();
+    let constant = rows.iter().all(|r| same(&rows[0], r));
+    let collapse_unclocked = !constant && unclocked as f64 >= REPEATS_SHARE * rows_read as f64;
+    let mut readings: Vec<Row> = Vec::with_capacity(rows.len());
+    for (r, rep) in rows.into_iter().zip(repeats) {
+        if rep && (r.chip.is_some() || collapse_unclocked) {
+            skipped.repeated_rows += 1;
+        } else {
+            readings.push(r);
+        }
+    }
+
+    let host_cells: Vec<TimeCell> = readings.iter().filter_map(|r| r.host).collect();
+    let host_how = Interpretation::choose(&host_cells);
+    let chip_cells: Vec<TimeCell> = readings.iter().filter_map(|r| r.chip).collect();
+    let chip_how = Interpretation::choose(&chip_cells);
+    let mut time_note = None;
+    if host_how == Interpretation::UnpaddedMs {
+        time_note = Some(format!(
+            "the host times' milliseconds are written without zero padding (e.g. 21:59:0.50 \
+             for 21:59:00.050): read as milliseconds ({} steps back as decimals, {} so)",
+            backward_steps(&host_cells, Interpretation::Decimal),
+            backward_steps(&host_cells, Interpretation::UnpaddedMs)
+        ));
+    }
+    let (host_rel, backwards, first_backwards) = relative_times(&readings, |r| r.host, host_how);
+    let (chip_rel, _, _) = relative_times(&readings, |r| r.chip, chip_how);
+    let has_chip = chip_rel.iter().filter(|t| t.is_some()).count() >= 2;
+    let has_host = host_rel.iter().any(Option::is_some);
+
+    if !has_host && !has_chip && rate_hz.is_none() {
         return Err(CaptureError::NoTiming {
             path: label.to_owned(),
-            what: if header.time.is_empty() {
+            what: if header.host.is_empty() && header.chip.is_none() {
                 "a CSV without a time column".to_owned()
             } else {
                 "a CSV whose time column cannot be read".to_owned()
@@ -573,8 +776,8 @@ pub(crate) fn read(
     // Units: as the header says, else guessed from gravity (the mean vector's length).
     let mut scale = header.acc_scale;
     if scale.iter().any(Option::is_none) {
-        let n = rows.len() as f64;
-        let mean = [0, 1, 2].map(|a| rows.iter().map(|r| r.0[a]).sum::<f64>() / n);
+        let n = readings.len() as f64;
+        let mean = [0, 1, 2].map(|a| readings.iter().map(|r| r.acc[a]).sum::<f64>() / n);
         let gravity = mean.iter().map(|m| m * m).sum::<f64>().sqrt();
         let guess = if (4.0..20.0).contains(&gravity) {
             warnings.push(CaptureWarning {
@@ -604,38 +807,22 @@ pub(crate) fn read(
     let scale = scale.map(|s| s.unwrap_or(1.0));
 
     let mut record = AccelRecord::new(rate_hz);
-    let t0 = rows.iter().find_map(|r| r.1);
-    let mut day_offset = 0.0;
-    let mut prev_t: Option<f64> = None;
     let mut pending_t: Option<f64> = None;
-    let mut backwards = 0usize;
-    let mut first_backwards = 0usize;
-    for (acc, t, line_no) in &rows {
-        if let (Some(t), Some(t0)) = (t, t0) {
-            let mut rel = t - t0 + day_offset;
-            if let Some(p) = prev_t {
-                if !time_has_date && rel < p - 43_200.0 {
-                    day_offset += 86_400.0;
-                    rel += 86_400.0;
-                }
-                if rel < p {
-                    if backwards == 0 {
-                        first_backwards = *line_no;
-                    }
-                    backwards += 1;
-                }
+    for (r, t) in readings.iter().zip(&host_rel) {
+        if let Some(t) = *t {
+            if pending_t.is_some_and(|p| p != t) {
+                record.mark_arrival(pending_t.unwrap_or(t));
             }
-            prev_t = Some(rel);
-            if pending_t.is_some_and(|p| p != rel) {
-                record.mark_arrival(pending_t.unwrap_or(rel));
-            }
-            pending_t = Some(rel);
+            pending_t = Some(t);
         }
-        let g = [0, 1, 2].map(|a| acc[a] * scale[a]);
+        let g = [0, 1, 2].map(|a| r.acc[a] * scale[a]);
         record.push_g(g, g.map(|v| v.abs() >= CLIP_THRESHOLD_G));
     }
     if let Some(p) = pending_t {
         record.mark_arrival(p);
+    }
+    if has_chip {
+        record.sensor_time_s = chip_rel.iter().map(|t| t.unwrap_or(f64::NAN)).collect();
     }
     if backwards > 0 {
         warnings.push(CaptureWarning {
@@ -646,13 +833,67 @@ pub(crate) fn read(
             ),
         });
     }
+    if skipped.repeated_rows > 0 {
+        let span = host_rel.iter().flatten().copied().fold(0.0, f64::max);
+        let pace = if span > 0.0 {
+            format!(
+                ": {:.0} rows/s carry {:.0} new readings/s",
+                rows_read as f64 / span,
+                readings.len() as f64 / span
+            )
+        } else {
+            String::new()
+        };
+        warnings.push(CaptureWarning {
+            at: Location::file(label),
+            message: format!(
+                "{} of {rows_read} rows repeat the reading before them (the software wrote rows \
+                 faster than the sensor sampled{pace}); they were collapsed into {} readings and \
+                 the rate comes from the new readings",
+                skipped.repeated_rows,
+                readings.len()
+            ),
+        });
+    }
+
+    let column = |k: usize| format!("column {} \"{}\"", k + 1, header.fields[k]);
+    let mut notes = Vec::new();
+    if has_chip {
+        // A chip clock far from the host's date was never set: it still counts intervals.
+        let chip_day = readings.iter().find_map(|r| r.chip.and_then(|c| c.day));
+        let host_day = readings.iter().find_map(|r| r.host.and_then(|c| c.day));
+        if let Some(cd) = chip_day {
+            let off = host_day.map(|hd| (cd - hd).abs());
+            if off.is_some_and(|d| d > 1) || (host_day.is_none() && cd < 10_957 + 3_653) {
+                notes.push(format!(
+                    "the sensor clock reads {}{}: it was never set, and is used for intervals \
+                     only",
+                    date_words(cd),
+                    host_day
+                        .map(|hd| format!(" while the host reads {}", date_words(hd)))
+                        .unwrap_or_default()
+                ));
+            }
+        }
+    }
+    if let Some(n) = &time_note {
+        notes.push(n.clone());
+    }
     Ok(Capture {
         format: Format::WitmotionCsv,
         detected: true,
+        layout,
         record,
         header: None,
         other_lines: Vec::new(),
-        units_read: rows.len(),
+        units_read: rows_read,
+        skipped,
+        sensor_clock: header.chip.filter(|_| has_chip).map(|(k, _)| column(k)),
+        host_clock: host_col.filter(|_| has_host).map(|(k, _)| column(k)),
+        text: Some(text_layout(
+            &header, &text, encoding, &filled, trailing, time_note,
+        )),
+        notes,
         warnings,
     })
 }
@@ -670,63 +911,6 @@ mod tests {
         let e = read(text).unwrap_err().to_string();
         assert!(!e.contains('\n'), "multi-line: {e}");
         e
-    }
-
-    #[test]
-    fn header_names_and_units() {
-        for (name, axis, unit) in [
-            ("Acceleration X(g)", Some(0), Some(1.0)),
-            ("Acc Y(g)", Some(1), Some(1.0)),
-            ("AccZ(g)", Some(2), Some(1.0)),
-            ("ax(g)", Some(0), Some(1.0)),
-            ("accel_y [m/s²]", Some(1), Some(1.0 / STANDARD_GRAVITY_MS2)),
-            ("acc_z_g", Some(2), Some(1.0)),
-            ("AX (mg)", Some(0), Some(1e-3)),
-            ("Angle X(°)", None, None),
-            ("Angular velocity X(°/s)", None, None),
-            ("Magnetic field X(uT)", None, None),
-            ("ShiftX(mm)", None, None),
-            ("x", None, None),
-        ] {
-            let n = split_name(name);
-            assert_eq!(accel_axis(&n.compact), axis, "{name}");
-            if axis.is_some() {
-                assert_eq!(n.unit.as_deref().and_then(unit_to_g), unit, "{name}");
-            }
-        }
-        assert_eq!(split_name("Chip Time()").compact, "chiptime");
-        assert_eq!(split_name("Chip Time()").unit, None);
-    }
-
-    #[test]
-    fn times() {
-        assert_eq!(parse_time_of_day("16:44:16.689"), Some(60256.689));
-        assert_eq!(parse_time_of_day("16:44:16:689"), Some(60256.689));
-        assert_eq!(parse_time_of_day("16:44:16"), Some(60256.0));
-        assert_eq!(parse_time_of_day("16:44"), None);
-        assert_eq!(parse_time_of_day("25:00:00"), None);
-        // Days since the epoch: 2024-03-19 is 54 years (13 leap days: 1972..=2020) and
-        // 31 + 29 + 18 days after 1970-01-01.
-        assert_eq!(parse_date("1970-1-1"), Some(0));
-        assert_eq!(parse_date("2024-3-19"), Some(54 * 365 + 13 + 31 + 29 + 18));
-        assert_eq!(parse_date("19/03/2024"), Some(19_801));
-        assert_eq!(parse_date("1969-12-31"), Some(-1));
-        assert_eq!(parse_date("2024-02-30"), None);
-        assert_eq!(parse_date("2023-02-29"), None);
-        assert_eq!(parse_date("24-3-19"), None);
-        let (t, dated) = parse_time("2024-3-19 16:44:16:689", false, 1.0).unwrap();
-        assert!(dated);
-        assert!((t - (19_801.0 * 86_400.0 + 60_256.689)).abs() < 1e-6);
-        let (t2, _) = parse_time("2024-03-19T16:44:16.689", false, 1.0).unwrap();
-        assert_eq!(t, t2);
-        assert_eq!(
-            parse_time(" 16:44:16.689", false, 1.0),
-            Some((60256.689, false))
-        );
-        assert_eq!(parse_time("12,5", true, 1.0), Some((12.5, true)));
-        assert_eq!(parse_time("1500", false, 1e-3), Some((1.5, true)));
-        assert_eq!(parse_time("soon", false, 1.0), None);
-        assert_eq!(parse_time("2024-13-01 10:00:00", false, 1.0), None);
     }
 
     /// The tab-separated export of WitMotion's PC software (header as it writes it).

@@ -1,5 +1,6 @@
-//! Recorded captures: reading rig-capture/1, raw byte captures and WitMotion CSV exports into an
-//! [`AccelRecord`], and writing rig-capture/1.
+//! Recorded captures: reading rig-capture/1, raw byte captures and WitMotion's text exports into
+//! an [`AccelRecord`], writing rig-capture/1, and writing synthetic captures in the layouts of
+//! WitMotion's tools.
 //!
 //! This module owns the file formats of recorded sensor data and everything that can be wrong
 //! with such a file. It does no analysis: every reader ends in an [`AccelRecord`] (samples,
@@ -9,10 +10,16 @@
 //!
 //! - [`rig`]: the `rig-capture/1` JSON Lines format (reader and streaming writer), the format the
 //!   daemon records in.
-//! - [`raw`]: a raw byte capture of the sensor stream (no host times).
-//! - [`csv`]: the CSV/text export of WitMotion's PC software.
-//! - [`read_capture`] / [`read_capture_bytes`]: detect the format (or take the forced one) and
-//!   read.
+//! - [`raw`]: a raw byte capture of the sensor stream (no host times; classic streams may carry
+//!   the sensor's clock in `55 50` time frames).
+//! - [`csv`]: the text exports of WitMotion's PC software (English and Chinese), phone app and
+//!   legacy MiniIMU software.
+//! - [`describe`]: what a reader found ([`Layout`], [`Skipped`], columns, clocks) and
+//!   `rigd analyze --describe`.
+//! - [`layouts`]: a synthetic capture written in each tool's layout (`rigd synth --layout`, the
+//!   test fixtures).
+//! - [`read_capture`] / [`read_capture_bytes`]: detect the format from the content (or take the
+//!   forced one) and read.
 //! - [`write_atomically`]: write a file so that a failure leaves nothing half-written.
 //!
 //! # Errors and warnings
@@ -20,7 +27,9 @@
 //! naming the file, the line and column where known, and what was wrong). Problems that leave the
 //! rest of the data intact are warnings ([`CaptureWarning`], reported beside the analysis):
 //! a truncated last line (a capture cut by a crash or power loss), host times that go backwards,
-//! rows of a second device in a CSV, a CSV without units in its header.
+//! rows of a second device in a CSV, a CSV without units in its header, a few unreadable rows
+//! skipped, rows repeating the reading before them. What was left out is also counted in
+//! [`Capture::skipped`].
 
 use rig_analysis::accel::AccelRecord;
 use std::fmt;
@@ -29,10 +38,13 @@ use std::path::Path;
 
 mod analyze;
 pub mod csv;
+pub mod describe;
+pub mod layouts;
 pub mod raw;
 pub mod rig;
 
 pub use analyze::{analyze_capture, known_gaps};
+pub use describe::{describe_bytes, Layout, Skipped, TextLayout};
 
 pub use rig::{
     CaptureHeader, CaptureLine, CaptureWriter, Fsync, OtherDeviceLine, RigCaptureReader,
@@ -229,6 +241,8 @@ pub struct Capture {
     pub format: Format,
     /// Whether the format was detected (`false`: forced with `--format`).
     pub detected: bool,
+    /// Which tool's layout it is.
+    pub layout: Layout,
     /// The accelerometer samples, for the analysis.
     pub record: AccelRecord,
     /// The rig-capture/1 header, for that format.
@@ -237,6 +251,18 @@ pub struct Capture {
     pub other_lines: Vec<OtherDeviceLine>,
     /// Data units read: chunk lines (rig-capture), rows (CSV) or bytes (raw).
     pub units_read: usize,
+    /// What the reader left out.
+    pub skipped: Skipped,
+    /// Where the sensor's own clock came from (e.g. `column 3 "片上时间()"`, `55 50 time
+    /// frames`), when the record has one.
+    pub sensor_clock: Option<String>,
+    /// Where the host times came from (e.g. `column 1 "时间"`, `the chunk lines' "t"`).
+    pub host_clock: Option<String>,
+    /// A text layout's columns and how it is written.
+    pub text: Option<TextLayout>,
+    /// What the reader noticed that is no problem (a sensor clock never set, unpadded
+    /// milliseconds).
+    pub notes: Vec<String>,
     /// Problems that left the rest of the capture usable.
     pub warnings: Vec<CaptureWarning>,
 }
@@ -246,7 +272,11 @@ impl Capture {
     /// `rig-capture/1 (detected): 5958 samples in 1490 chunks, 30 balance lines kept`.
     pub fn summary(&self) -> String {
         let how = if self.detected { "detected" } else { "forced" };
-        let mut s = format!("{} ({how}): {} samples", self.format, self.record.len());
+        let mut s = format!("{} ({how}", self.format);
+        if !matches!(self.layout, Layout::RigCapture | Layout::OtherText) {
+            s.push_str(&format!(", {}", self.layout));
+        }
+        s.push_str(&format!("): {} samples", self.record.len()));
         match self.format {
             Format::RigCapture => {
                 s.push_str(&format!(" in {} chunks", self.units_read));
@@ -269,6 +299,9 @@ impl Capture {
         }
         if let Some(rate) = self.record.nominal_rate_hz {
             s.push_str(&format!(", nominal {rate} Hz"));
+        }
+        if self.record.has_sensor_clock() {
+            s.push_str(", sensor clock");
         }
         if self.record.arrivals.is_empty() {
             s.push_str(", no host times");
@@ -333,9 +366,10 @@ pub fn read_capture_bytes(
     Ok(capture)
 }
 
-/// Tell the format from the content: rig-capture/1 if the first non-blank character opens a
-/// JSON object; raw if it is a hex dump; WitMotion CSV if it is other text; raw if the bytes
-/// hold WitMotion frames.
+/// Tell the format from the content, never from the file name: rig-capture/1 if the first
+/// non-blank character opens a JSON object; raw if it is a hex dump; WitMotion CSV if it is
+/// other text; raw if the bytes hold WitMotion frames (after a text line or two such as
+/// `ADDR:,HighMode:`, an SD-card logger's `.TXT` file included).
 pub fn detect_format(bytes: &[u8]) -> Option<Format> {
     let body = strip_utf8_bom(bytes);
     let first = body.iter().copied().find(|b| !b.is_ascii_whitespace())?;
@@ -348,7 +382,8 @@ pub fn detect_format(bytes: &[u8]) -> Option<Format> {
     if csv::looks_like_text(bytes) {
         return Some(Format::WitmotionCsv);
     }
-    let head = &bytes[..bytes.len().min(64 * 1024)];
+    let head = raw::after_preamble(bytes).1;
+    let head = &head[..head.len().min(64 * 1024)];
     let mut decoder = firmware_protocol::witmotion::StreamDecoder::new();
     decoder.push(head, |_| {});
     (decoder.stats().frames() > 0).then_some(Format::Raw)

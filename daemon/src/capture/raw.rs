@@ -2,53 +2,162 @@
 //! 20-byte `55 61` or classic 11-byte `55 5x` frames, garbage and cut frames included.
 //!
 //! A hex dump of such a stream (`55 61 fc ff …`, white space anywhere) is read the same way.
+//! Text lines before the first frame (some serial tools start their file with a line such as
+//! `ADDR:,HighMode:`) are skipped and counted ([`after_preamble`]).
 //!
-//! There are no host times in such a file, so the analysis can only put the samples on the
-//! nominal rate's time axis: the rate must be given (`--rate HZ`), and the true rate (real units
-//! run 0.5–1 % under nominal) cannot be measured from it.
+//! Classic streams may carry a `55 50` time frame with every sample group: the sensor's own
+//! clock, which is then the sample clock (rate and gaps without `--rate`). Otherwise there are no
+//! times in such a file (a stream of `55 61` frames, an SD-card logger's `.TXT` file of classic
+//! frames), so the analysis can only put the samples on the nominal rate's time axis: the rate
+//! must be given (`--rate HZ`), and the true rate (real units run 0.5–1 % under nominal) cannot
+//! be measured from it.
 
+use super::describe::{Layout, Skipped};
 use super::{Capture, CaptureError, Format};
+use firmware_protocol::witmotion::FrameFamily;
 use rig_analysis::accel::ByteStreamRecorder;
 
-/// Read a raw byte capture; `rate_hz` is the sensor's nominal rate (required).
+/// Longest text line taken for a preamble, bytes.
+const PREAMBLE_LINE_MAX: usize = 256;
+/// Most preamble lines skipped.
+const PREAMBLE_LINES_MAX: usize = 8;
+
+/// The text lines a binary capture starts with, and the bytes after them: each line is
+/// printable text (UTF-8, tabs) of at most 256 bytes ending in `\n`, followed by more bytes
+/// that are not such a line. A file of text only has no preamble (it is no binary capture).
+pub fn after_preamble(bytes: &[u8]) -> (usize, &[u8]) {
+    let mut rest = bytes;
+    let mut lines = 0;
+    while lines < PREAMBLE_LINES_MAX {
+        let Some(end) = rest
+            .iter()
+            .take(PREAMBLE_LINE_MAX)
+            .position(|&b| b == b'\n')
+        else {
+            break;
+        };
+        let line = &rest[..end];
+        let text = std::str::from_utf8(line).is_ok_and(|t| {
+            !t.trim().is_empty() && t.chars().all(|c| !c.is_control() || c == '\t' || c == '\r')
+        });
+        if !text {
+            break;
+        }
+        rest = &rest[end + 1..];
+        lines += 1;
+    }
+    if lines > 0 && (rest.is_empty() || super::csv::looks_like_text(rest)) {
+        return (0, bytes);
+    }
+    (lines, rest)
+}
+
+/// Read a raw byte capture; `rate_hz` is the sensor's nominal rate (required unless the stream
+/// carries the sensor's clock).
 pub(crate) fn read(
     label: &str,
     bytes: &[u8],
     rate_hz: Option<f64>,
 ) -> Result<Capture, CaptureError> {
-    let Some(rate_hz) = rate_hz else {
+    let decoded = hex_text(bytes);
+    let (preamble_lines, body) = match decoded.as_deref() {
+        Some(d) => (0, d),
+        None => after_preamble(bytes),
+    };
+    let mut recorder = ByteStreamRecorder::new(rate_hz);
+    recorder.push_chunk(None, body);
+    let time_frames = recorder.time_frames();
+    let record = recorder.finish();
+    let layout = match record.decode.family() {
+        Some(FrameFamily::Classic11) if time_frames > 0 => Layout::SerialClassic,
+        Some(FrameFamily::Classic11) => Layout::SdCard,
+        _ => Layout::RawStream,
+    };
+    if !record.has_sensor_clock() && rate_hz.is_none() {
         return Err(CaptureError::NoTiming {
             path: label.to_owned(),
-            what: "a raw byte capture".into(),
+            what: match layout {
+                Layout::SdCard if !record.is_empty() => "a raw capture of classic 11-byte frames \
+                    without 55 50 time frames (an SD-card logger file?)"
+                    .into(),
+                _ => "a raw byte capture".into(),
+            },
         });
-    };
-    let decoded = hex_text(bytes);
-    let bytes = decoded.as_deref().unwrap_or(bytes);
-    let mut recorder = ByteStreamRecorder::new(Some(rate_hz));
-    recorder.push_chunk(None, bytes);
-    let record = recorder.finish();
+    }
     if record.is_empty() {
         return Err(CaptureError::NoAccelFrames {
             path: label.to_owned(),
             detail: format!(
                 "{} bytes hold no 55 61 or 55 5x accelerometer frame ({} register replies, {} \
                  bytes discarded, {} checksum errors)",
-                bytes.len(),
+                body.len(),
                 record.decode.register_frames,
                 record.decode.discarded_bytes,
                 record.decode.checksum_errors
             ),
         });
     }
+    let sensor_clock = record
+        .has_sensor_clock()
+        .then(|| format!("{time_frames} 55 50 time frames"));
+    let mut notes = Vec::new();
+    if let Some(start) = first_time(body) {
+        if record.has_sensor_clock() {
+            let set = start.year >= 2010;
+            notes.push(format!(
+                "the sensor clock starts at {:04}-{:02}-{:02} {:02}:{:02}:{:02}.{:03}{}",
+                start.year,
+                start.month,
+                start.day,
+                start.hour,
+                start.minute,
+                start.second,
+                start.millisecond,
+                if set {
+                    ""
+                } else {
+                    ": it was never set, and is used for intervals only"
+                }
+            ));
+        }
+    }
     Ok(Capture {
         format: Format::Raw,
         detected: true,
+        layout,
         record,
         header: None,
         other_lines: Vec::new(),
         units_read: bytes.len(),
+        skipped: Skipped {
+            preamble_lines,
+            ..Skipped::default()
+        },
+        sensor_clock,
+        host_clock: None,
+        text: None,
+        notes,
         warnings: Vec::new(),
     })
+}
+
+/// The first `55 50` time frame's clock.
+fn first_time(bytes: &[u8]) -> Option<firmware_protocol::witmotion::ClassicTime> {
+    let mut decoder = firmware_protocol::witmotion::StreamDecoder::new();
+    let mut first = None;
+    for chunk in bytes.chunks(4096) {
+        decoder.push(chunk, |f| {
+            if let firmware_protocol::witmotion::Frame::Classic(c) = f {
+                if first.is_none() {
+                    first = c.time();
+                }
+            }
+        });
+        if first.is_some() {
+            break;
+        }
+    }
+    first
 }
 
 /// Is this a hex dump: only hex digits (an even number, at least one) and white space?

@@ -574,13 +574,22 @@ pub(crate) fn read(
             detail,
         });
     }
+    let sensor_clock = record
+        .has_sensor_clock()
+        .then(|| "55 50 time frames in the chunks".to_owned());
     Ok(Capture {
         format: Format::RigCapture,
         detected: true,
+        layout: super::Layout::RigCapture,
         record,
         header: Some(header),
         other_lines,
         units_read: chunk_lines,
+        skipped: super::Skipped::default(),
+        sensor_clock,
+        host_clock: Some("the chunk lines' \"t\"".to_owned()),
+        text: None,
+        notes: Vec::new(),
         warnings,
     })
 }

@@ -1,5 +1,6 @@
 //! `rigd analyze`: read a recorded capture (any format [`crate::capture`] knows), run the
-//! vibration analysis, print the report (text, or one JSON object with `--json`).
+//! vibration analysis, print the report (text, or one JSON object with `--json`); with
+//! `--describe`, print what the reader found instead ([`crate::capture::describe_bytes`]).
 
 use super::CliError;
 use crate::capture::{self, Capture, Format, ReadOptions};
@@ -31,6 +32,10 @@ pub struct Args {
     /// (raw, CSV); overrides a rig-capture header's bandwidth_hz.
     #[arg(long, value_name = "HZ", allow_negative_numbers = true)]
     pub bandwidth: Option<f64>,
+    /// Do not analyse: print what the reader found (format, layout, columns and their meaning,
+    /// clock, rows, what was skipped), also for files that fail to read.
+    #[arg(long)]
+    pub describe: bool,
 }
 
 /// The formats `--format` names (the command line's words for [`Format`]).
@@ -59,6 +64,12 @@ impl From<FormatArg> for Format {
 
 /// Run `rigd analyze`.
 pub fn run(args: Args) -> Result<(), CliError> {
+    if args.describe {
+        // The description is the output; a file that fails to read still exits 1.
+        let (output, error) = describe_to_string(&args)?;
+        print!("{output}");
+        return error.map_or(Ok(()), |e| Err(CliError::new(e)));
+    }
     let output = analyze_to_string(&args)?;
     print!("{output}");
     Ok(())
@@ -118,6 +129,9 @@ pub fn analyze_to_string(args: &Args) -> Result<String, CliError> {
         Ok(text)
     } else {
         let mut text = format!("capture      {label}: {}\n", capture.summary());
+        if !capture.skipped.is_empty() {
+            text.push_str(&format!("skipped      {}\n", capture.skipped.summary()));
+        }
         text.push_str(&report.to_string());
         if !text.ends_with('\n') {
             text.push('\n');
@@ -152,5 +166,50 @@ fn source_json(label: &str, capture: &Capture) -> Value {
     if let Some(header) = &capture.header {
         m.insert("header".into(), Value::Object(header.to_json()));
     }
+    m.insert("layout".into(), Value::from(capture.layout.name()));
+    m.insert(
+        "clock".into(),
+        Value::from(crate::capture::describe::clock_words(capture)),
+    );
+    m.insert("skipped".into(), capture.skipped.to_json());
+    m.insert("notes".into(), Value::from(capture.notes.clone()));
     Value::Object(m)
+}
+
+/// What `rigd analyze --describe` prints (text, or one JSON object with `--json`), and the
+/// error of a file that fails to read (described as far as it goes).
+pub fn describe_to_string(args: &Args) -> Result<(String, Option<String>), CliError> {
+    let options = ReadOptions {
+        format: args.format.map(Format::from),
+        rate_hz: args.rate,
+    };
+    let from_stdin = args.capture.as_os_str() == "-";
+    let label = if from_stdin {
+        STDIN_LABEL.to_owned()
+    } else {
+        args.capture.display().to_string()
+    };
+    let label = label.as_str();
+    let bytes = if from_stdin {
+        let mut bytes = Vec::new();
+        std::io::stdin()
+            .lock()
+            .read_to_end(&mut bytes)
+            .map_err(|e| CliError::new(format!("{label}: cannot read: {e}")))?;
+        bytes
+    } else {
+        std::fs::read(&args.capture)
+            .map_err(|e| CliError::new(format!("{label}: cannot read: {e}")))?
+    };
+    let (text, json) = crate::capture::describe_bytes(label, &bytes, &options);
+    let out = if args.json {
+        let mut t = serde_json::to_string_pretty(&json)
+            .map_err(|e| CliError::new(format!("{label}: cannot serialise: {e}")))?;
+        t.push('\n');
+        t
+    } else {
+        text
+    };
+    let error = json.get("error").and_then(Value::as_str).map(str::to_owned);
+    Ok((out, error))
 }
