@@ -20,8 +20,9 @@
 //! - [`Layout::SdCard`]: the same frames without time frames or text line.
 //! - [`Layout::RigCapture`]: rig-capture/1, one line per chunk as received.
 //!
-//! With [`LayoutOptions::rows_per_s`], text layouts write rows at the software's own pace,
-//! repeating the latest reading until a new one arrives (rows faster than samples).
+//! With [`LayoutOptions::rows_per_s`], text layouts write rows at the software's own pace:
+//! each row the next reading that has arrived, else the last one again (rows faster than
+//! samples).
 
 use super::describe::Layout;
 use super::rig::{CaptureHeader, CaptureWriter, DEFAULT_IMU_DEV};
@@ -52,8 +53,8 @@ pub struct LayoutOptions {
     /// The sensor clock at the capture's start (the sensor's clock reads this plus the sample
     /// times); `None`: never set, counting from 2000-01-01 00:00:00.
     pub sensor_start: Option<DateTime>,
-    /// Rows written per second at the software's own pace (each repeats the latest reading);
-    /// `None`: one row per sample as it arrives.
+    /// Rows written per second at the software's own pace (each the next reading that has
+    /// arrived, else the last one again); `None`: one row per sample as it arrives.
     pub rows_per_s: Option<f64>,
     /// The device's name in text layouts.
     pub device: String,
@@ -130,19 +131,16 @@ fn rows(samples: &[Sample], rows_per_s: Option<f64>) -> Vec<(usize, f64)> {
             let Some(first) = samples.first() else {
                 return Vec::new();
             };
-            let end = samples.last().map_or(first.host_s, |s| s.host_s);
             let mut out = Vec::new();
-            let mut latest = 0;
+            let mut written = 0;
             let mut k = 0u64;
-            loop {
+            while written < samples.len() {
                 let t = first.host_s + k as f64 / rate;
-                if t > end {
-                    break;
+                // The next reading once it has arrived, else the last one again.
+                if samples[written].host_s <= t {
+                    written += 1;
                 }
-                while latest + 1 < samples.len() && samples[latest + 1].host_s <= t {
-                    latest += 1;
-                }
-                out.push((latest, t));
+                out.push((written - 1, t));
                 k += 1;
             }
             out
@@ -448,9 +446,12 @@ mod tests {
         assert_eq!(s.len(), cap.truth.samples);
         let r = rows(&s, Some(200.0));
         // About 200 rows in the second the samples span, each showing a sample that had
-        // arrived, in order.
-        assert!((180..=201).contains(&r.len()), "{}", r.len());
-        assert!(r.windows(2).all(|w| w[0].0 <= w[1].0));
+        // arrived, every sample once or more, in order.
+        assert!((180..=230).contains(&r.len()), "{}", r.len());
+        assert!(r
+            .windows(2)
+            .all(|w| w[1].0 == w[0].0 || w[1].0 == w[0].0 + 1));
+        assert_eq!(r.last().map(|x| x.0), Some(s.len() - 1));
         assert!(r.iter().all(|&(i, t)| s[i].host_s <= t + 1e-12));
     }
 

@@ -2,11 +2,14 @@
 //!
 //! The generator is [`rig_analysis::synth::generate`]; this module picks the spec from a preset and
 //! flags, writes the chunks atomically with [`crate::capture::CaptureWriter`], and puts the truth
-//! both in the header (keys `spec` and `truth`) and on stdout (or in `--truth PATH`).
+//! both in the header (keys `spec` and `truth`) and on stdout (or in `--truth PATH`). With
+//! `--layout` the same samples are written as one of WitMotion's tools writes them
+//! ([`crate::capture::layouts`]); the truth then goes to stdout or `--truth` only.
 
 use super::CliError;
-use crate::capture::{self, CaptureHeader, CaptureWriter};
-use rig_analysis::synth::{self, Link, SynthPreset, SynthSpec};
+use crate::capture::layouts::{self, LayoutOptions};
+use crate::capture::{self, CaptureHeader, CaptureWriter, Layout};
+use rig_analysis::synth::{self, Link, SynthHole, SynthPreset, SynthSpec};
 use serde_json::Value;
 use std::io::Write;
 use std::path::PathBuf;
@@ -65,6 +68,64 @@ pub struct Args {
     /// Write the truth (JSON) to this file instead of printing it.
     #[arg(long, value_name = "PATH")]
     pub truth: Option<PathBuf>,
+    /// Link-loss holes: spans (start and length, s after the first sample) in which nothing
+    /// arrives while the sensor samples on.
+    #[arg(long, value_name = "START:DURATION,...")]
+    pub holes: Option<String>,
+    /// The sensor's low-pass bandwidth setting, Hz (256, 188, 98, 42, 20, 10 or 5): recorded
+    /// and applied to the vibration (a second-order Butterworth model of the sensor's filter).
+    #[arg(long, value_name = "HZ", allow_negative_numbers = true)]
+    pub bandwidth_hz: Option<f64>,
+    /// Write the samples as this tool writes them: rig-capture (default), pc-csv-zh (WitMotion
+    /// PC software, Chinese), app-txt (phone app), miniimu (legacy PC record), serial-classic
+    /// (11-byte frames with 55 50 time frames), sd-card (11-byte frames, no times).
+    #[arg(long, value_name = "NAME")]
+    pub layout: Option<String>,
+    /// Text layouts: the software writes rows at this pace, repeating the latest reading until
+    /// a new one arrives.
+    #[arg(long, value_name = "N", allow_negative_numbers = true)]
+    pub rows_per_s: Option<f64>,
+    /// The sensor's clock (chip time, 55 50 frames) was never set: it counts from 2000-01-01.
+    #[arg(long)]
+    pub sensor_clock_unset: bool,
+}
+
+/// The layout `--layout` names.
+pub fn parse_layout(name: &str) -> Result<Layout, CliError> {
+    layouts::WRITABLE
+        .into_iter()
+        .find(|l| l.name().eq_ignore_ascii_case(name.trim()))
+        .ok_or_else(|| {
+            CliError::new(format!(
+                "--layout {name:?}: not a layout rigd writes (one of {})",
+                layouts::WRITABLE.map(|l| l.name()).join(", ")
+            ))
+        })
+}
+
+/// `--holes START:DURATION,...` as holes.
+pub fn parse_holes(text: &str) -> Result<Vec<SynthHole>, CliError> {
+    text.split(',')
+        .filter(|p| !p.trim().is_empty())
+        .map(|part| {
+            let bad = || {
+                CliError::new(format!(
+                    "--holes: {part:?} is not START:DURATION (seconds, START >= 0, DURATION > 0)"
+                ))
+            };
+            let (a, b) = part.split_once(':').ok_or_else(bad)?;
+            let start_s: f64 = a.trim().parse().map_err(|_| bad())?;
+            let duration_s: f64 = b.trim().parse().map_err(|_| bad())?;
+            if start_s.is_finite() && start_s >= 0.0 && duration_s.is_finite() && duration_s > 0.0 {
+                Ok(SynthHole {
+                    start_s,
+                    duration_s,
+                })
+            } else {
+                Err(bad())
+            }
+        })
+        .collect()
 }
 
 /// Run `rigd synth`.
@@ -80,9 +141,23 @@ pub fn run(args: Args) -> Result<(), CliError> {
             spec.frequency_hz
         );
     }
+    let layout = match &args.layout {
+        Some(name) => parse_layout(name)?,
+        None => Layout::RigCapture,
+    };
+    if let Some(r) = args.rows_per_s {
+        if !(r.is_finite() && r > 0.0) {
+            return Err(CliError::new(format!(
+                "--rows-per-s must be a positive number, not {r}"
+            )));
+        }
+    }
     let capture = synth::generate(&spec);
     let truth = serde_json::to_value(&capture.truth)
         .map_err(|e| CliError::new(format!("cannot serialise the truth: {e}")))?;
+    if layout != Layout::RigCapture {
+        return write_layout(&args, layout, &capture, &truth);
+    }
     let spec_json = serde_json::to_value(&capture.spec)
         .map_err(|e| CliError::new(format!("cannot serialise the spec: {e}")))?;
 
@@ -147,6 +222,55 @@ pub fn run(args: Args) -> Result<(), CliError> {
     Ok(())
 }
 
+/// `rigd synth --layout`: the capture in another tool's layout, then the truth.
+fn write_layout(
+    args: &Args,
+    layout: Layout,
+    capture: &synth::SynthCapture,
+    truth: &Value,
+) -> Result<(), CliError> {
+    let options = LayoutOptions {
+        rows_per_s: args.rows_per_s,
+        sensor_start: if args.sensor_clock_unset {
+            None
+        } else {
+            LayoutOptions::default().sensor_start
+        },
+        ..LayoutOptions::default()
+    };
+    let bytes = layouts::write(layout, capture, &options, None).map_err(CliError::new)?;
+    let out_label = args.out.display().to_string();
+    capture::write_atomically(&args.out, |f| f.write_all(&bytes))
+        .map_err(|e| CliError::new(format!("{out_label}: cannot write the capture: {e}")))?;
+    let mut stdout = std::io::stdout().lock();
+    let _ = writeln!(
+        stdout,
+        "wrote {out_label}: {} ({}), {} bytes, {} samples over {} s at {} Hz nominal ({} Hz true)",
+        layout,
+        layout.description(),
+        bytes.len(),
+        capture.truth.samples,
+        capture.spec.duration_s,
+        capture.spec.nominal_rate_hz,
+        capture.spec.true_rate_hz,
+    );
+    match &args.truth {
+        Some(path) => {
+            let label = path.display().to_string();
+            let mut text = serde_json::to_string_pretty(truth)
+                .map_err(|e| CliError::new(format!("cannot serialise the truth: {e}")))?;
+            text.push('\n');
+            capture::write_atomically(path, |f| f.write_all(text.as_bytes()))
+                .map_err(|e| CliError::new(format!("{label}: cannot write the truth: {e}")))?;
+            let _ = writeln!(stdout, "truth written to {label}");
+        }
+        None => {
+            let _ = writeln!(stdout, "truth {truth}");
+        }
+    }
+    Ok(())
+}
+
 /// The spec the arguments ask for, and the preset it started from (if named).
 pub fn build_spec(args: &Args) -> Result<(SynthSpec, Option<SynthPreset>), CliError> {
     let preset = match &args.preset {
@@ -191,6 +315,12 @@ pub fn build_spec(args: &Args) -> Result<(SynthSpec, Option<SynthPreset>), CliEr
     }
     if let Some(link) = args.link {
         spec.link = link.into();
+    }
+    if let Some(h) = &args.holes {
+        spec.holes = parse_holes(h)?;
+    }
+    if let Some(bw) = args.bandwidth_hz {
+        spec.bandwidth_hz = Some(positive("--bandwidth-hz", bw)?);
     }
     spec.validate().map_err(CliError::new)?;
     Ok((spec, preset))
@@ -258,6 +388,34 @@ mod tests {
             build_spec(&args(&["--preset", "oblique", "--amplitude-mm", "0.1"])).unwrap();
         assert_eq!(spec.amplitude_mm, 0.1);
         assert!(spec.minor_amplitude_mm <= 0.1);
+    }
+
+    #[test]
+    fn holes_bandwidth_and_layout_flags() {
+        let (spec, _) =
+            build_spec(&args(&["--holes", "4:1.5, 10:0.5", "--bandwidth-hz", "20"])).unwrap();
+        assert_eq!(
+            spec.holes,
+            [
+                SynthHole {
+                    start_s: 4.0,
+                    duration_s: 1.5
+                },
+                SynthHole {
+                    start_s: 10.0,
+                    duration_s: 0.5
+                }
+            ]
+        );
+        assert_eq!(spec.bandwidth_hz, Some(20.0));
+        for bad in ["4", "4:0", "-1:2", "a:b", "4:1:2"] {
+            let e = build_spec(&args(&["--holes", bad])).unwrap_err();
+            assert!(e.to_string().starts_with("--holes:"), "{bad}: {e}");
+        }
+        assert!(build_spec(&args(&["--bandwidth-hz", "0"])).is_err());
+        assert_eq!(parse_layout("APP-TXT").unwrap(), Layout::AppTxt);
+        let e = parse_layout("excel").unwrap_err().to_string();
+        assert!(e.contains("pc-csv-zh") && !e.contains('\n'), "{e}");
     }
 
     #[test]
