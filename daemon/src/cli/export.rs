@@ -138,7 +138,7 @@ mod tests {
     }
 
     /// The export's columns, in order: the runs' fields, then an ISO twin of each Unix time.
-    const HEADER: [&str; 59] = [
+    const HEADER: [&str; 62] = [
         "campaign_id",
         "campaign",
         "run_id",
@@ -159,6 +159,9 @@ mod tests {
         "measured_speed_rpm",
         "measured_frequency_hz",
         "measured_amplitude_mm",
+        "measured_speed_rpm_u",
+        "measured_frequency_hz_u",
+        "measured_amplitude_mm_u",
         "excitation_method",
         "live_speed_rpm",
         "live_amplitude_mm",

@@ -70,7 +70,7 @@ pub struct Args {
     pub truth: Option<PathBuf>,
     /// Link-loss holes: spans (start and length, s after the first sample) in which nothing
     /// arrives while the sensor samples on.
-    #[arg(long, value_name = "START:DURATION,...")]
+    #[arg(long, value_name = "START:DURATION,...", allow_hyphen_values = true)]
     pub holes: Option<String>,
     /// The sensor's low-pass bandwidth setting, Hz (256, 188, 98, 42, 20, 10 or 5): recorded
     /// and applied to the vibration (a second-order Butterworth model of the sensor's filter).

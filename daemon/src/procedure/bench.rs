@@ -21,6 +21,12 @@ pub struct Excitation {
     pub speed_rpm: Option<f64>,
     /// Measured peak displacement amplitude, mm.
     pub amplitude_mm: Option<f64>,
+    /// Standard uncertainty of `frequency_hz`, Hz.
+    pub frequency_hz_u: Option<f64>,
+    /// Standard uncertainty of `speed_rpm`, r/min.
+    pub speed_rpm_u: Option<f64>,
+    /// Standard uncertainty of `amplitude_mm`, mm.
+    pub amplitude_mm_u: Option<f64>,
     /// Data-quality flags of the measurement (clipping, gaps, low rate, analysis warnings),
     /// plain words.
     pub quality_flags: Vec<String>,

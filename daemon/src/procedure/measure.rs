@@ -112,6 +112,9 @@ pub fn measure_capture(label: &str, capture: Vec<u8>, vibrates: bool) -> Measure
             excitation.frequency_hz = Some(report.frequency_hz);
             excitation.speed_rpm = Some(report.speed_rpm);
             excitation.amplitude_mm = Some(report.amplitude_mm);
+            excitation.frequency_hz_u = Some(report.frequency_hz_u);
+            excitation.speed_rpm_u = Some(report.speed_rpm_u);
+            excitation.amplitude_mm_u = Some(report.amplitude_mm_u);
             excitation.quality_flags.extend(quality_flags(&report));
             if let Ok(mut json) = serde_json::to_vec_pretty(&report) {
                 json.push(b'\n');
@@ -208,6 +211,9 @@ mod tests {
         assert_eq!(x.amplitude_mm, Some(r.amplitude_mm));
         assert_eq!(x.frequency_hz, Some(r.frequency_hz));
         assert_eq!(x.speed_rpm, Some(r.speed_rpm));
+        assert_eq!(x.amplitude_mm_u, Some(r.amplitude_mm_u));
+        assert_eq!(x.frequency_hz_u, Some(r.frequency_hz_u));
+        assert_eq!(x.speed_rpm_u, Some(r.speed_rpm_u));
         assert_eq!(x.method.as_deref(), Some(METHOD));
         assert!((r.amplitude_mm - 1.2).abs() < 0.012, "{}", r.amplitude_mm);
         // The high preset clips its crest: flagged, with the analysis's share.

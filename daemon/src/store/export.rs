@@ -43,7 +43,8 @@ const EXPORT_SELECT: &str = "SELECT
     t.frequency_hz AS nominal_frequency_hz, t.speed_rpm AS nominal_speed_rpm,
     t.amplitude_mm AS nominal_amplitude_mm,
     r.achieved_speed_rpm, r.measured_speed_rpm, r.measured_frequency_hz,
-    r.measured_amplitude_mm, r.excitation_method, r.live_speed_rpm, r.live_amplitude_mm,
+    r.measured_amplitude_mm, r.measured_speed_rpm_u, r.measured_frequency_hz_u,
+    r.measured_amplitude_mm_u, r.excitation_method, r.live_speed_rpm, r.live_amplitude_mm,
     r.speed_ok, r.amplitude_ok, r.excitation_quality, r.tare_g, r.final_g, r.mass_g,
     r.discharge_cv_percent,
     (SELECT COUNT(*) FROM balance_samples b WHERE b.run_id = r.id) AS balance_readings,
@@ -255,6 +256,40 @@ mod tests {
             store.export(id + 1, false),
             Err(StoreError::NoCampaign(_))
         ));
+    }
+
+    #[test]
+    fn each_run_keeps_the_uncertainty_of_its_excitation_figures() {
+        let (_dir, mut store) = store();
+        let (_, _, id) = stored_campaign(&mut store);
+        let run = begin(&mut store, id, &RunMetadata::default(), T0);
+        let mut rec = record(321.0, T0, Vec::new());
+        rec.excitation.frequency_hz = Some(58.31);
+        rec.excitation.frequency_hz_u = Some(0.002);
+        rec.excitation.speed_rpm = Some(3498.6);
+        rec.excitation.speed_rpm_u = Some(0.12);
+        rec.excitation.amplitude_mm = Some(1.2);
+        rec.excitation.amplitude_mm_u = Some(0.0021);
+        store.run_sink(run).record(&rec).unwrap();
+        let other = begin(&mut store, id, &RunMetadata::default(), T0 + 100.0);
+        store
+            .run_sink(other)
+            .record(&record(300.0, T0 + 100.0, Vec::new()))
+            .unwrap();
+        let t = store.export(id, false).unwrap();
+        for (column, want) in [
+            ("measured_frequency_hz_u", 0.002),
+            ("measured_speed_rpm_u", 0.12),
+            ("measured_amplitude_mm_u", 0.0021),
+        ] {
+            assert_eq!(cell(&t, 0, column), &serde_json::json!(want), "{column}");
+            // Not measured: no uncertainty either.
+            assert_eq!(cell(&t, 1, column), &serde_json::Value::Null, "{column}");
+        }
+        assert_eq!(
+            cell(&t, 0, "measured_amplitude_mm"),
+            &serde_json::json!(1.2)
+        );
     }
 
     #[test]

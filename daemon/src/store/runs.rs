@@ -296,7 +296,9 @@ impl Store {
                     temperature_source = COALESCE(?21, temperature_source),
                     rh_source = COALESCE(?22, rh_source),
                     measured_speed_rpm = ?23, live_speed_rpm = ?24, live_amplitude_mm = ?25,
-                    excitation_method = ?26, hopper_charge_source = ?27
+                    excitation_method = ?26, hopper_charge_source = ?27,
+                    measured_frequency_hz_u = ?28, measured_speed_rpm_u = ?29,
+                    measured_amplitude_mm_u = ?30
                  WHERE id = ?1",
                 params![
                     run_id,
@@ -330,6 +332,9 @@ impl Store {
                     } else {
                         "nominal"
                     },
+                    x.frequency_hz_u,
+                    x.speed_rpm_u,
+                    x.amplitude_mm_u,
                 ],
             )?;
             let mut st = tx.prepare(

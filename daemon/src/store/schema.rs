@@ -2,7 +2,7 @@
 //! `i` to `i + 1`. Append new migrations; never edit an old one.
 
 /// The migrations, in order.
-pub const MIGRATIONS: &[&str] = &[V1, V2, V3];
+pub const MIGRATIONS: &[&str] = &[V1, V2, V3, V4];
 
 /// Schema version 1.
 const V1: &str = r#"
@@ -168,4 +168,12 @@ ALTER TABLE runs ADD COLUMN live_amplitude_mm REAL;
 ALTER TABLE runs ADD COLUMN temperature_source TEXT;
 ALTER TABLE runs ADD COLUMN rh_source TEXT;
 ALTER TABLE runs ADD COLUMN hopper_charge_source TEXT;
+"#;
+
+/// Schema version 4: the standard uncertainty of each measured excitation figure (the analysis'
+/// `frequency_hz_u`, `speed_rpm_u`, `amplitude_mm_u`, same units). Older runs keep NULL there.
+const V4: &str = r#"
+ALTER TABLE runs ADD COLUMN measured_frequency_hz_u REAL;
+ALTER TABLE runs ADD COLUMN measured_speed_rpm_u REAL;
+ALTER TABLE runs ADD COLUMN measured_amplitude_mm_u REAL;
 "#;
