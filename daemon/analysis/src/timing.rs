@@ -587,9 +587,10 @@ fn envelope_slope_u(points: &[(f64, f64)], latency: &[f64], block: f64) -> f64 {
 
 /// The timeline from the sensor's own clock ([`AccelRecord::sensor_time_s`], NaN where a
 /// sample's time is missing); `None` when fewer than 8 samples have a time or the clock does
-/// not advance. See the module doc: each step between timed samples is a whole number of
-/// periods, a step of more than the samples between them is a gap (a hole when it lasts
-/// [`HOLE_MIN_S`] or more), and the period is the least-squares slope. A step backwards (the
+/// not advance with (at least 90 % of) its samples (a per-chunk stamp is no sample clock). See
+/// the module doc: each step between timed samples is a whole number of periods, a step of more
+/// than the samples between them is a gap (a hole when it lasts [`HOLE_MIN_S`] or more), and
+/// the period is the least-squares slope. A step backwards (the
 /// clock was reset) or of zero counts as the samples between them, no gap.
 pub fn from_sensor_clock(times: &[f64]) -> Option<Timeline> {
     let n = times.len();
@@ -600,6 +601,12 @@ pub fn from_sensor_clock(times: &[f64]) -> Option<Timeline> {
         .map(|(i, &t)| (i, t))
         .collect();
     if timed.len() < 8 {
+        return None;
+    }
+    // A sample clock advances with (nearly) every sample; one that repeats across samples is a
+    // per-chunk stamp, no sample clock.
+    let stalled = timed.windows(2).filter(|w| w[1].1 <= w[0].1).count();
+    if stalled * 10 > timed.len() {
         return None;
     }
     let per_sample: Vec<f64> = timed

@@ -62,6 +62,9 @@ const HEADER_SEARCH_LINES: usize = 64;
 /// Unreadable rows tolerated, per row: more and the first one is an error.
 const UNREADABLE_SHARE: f64 = 0.01;
 
+/// Share of steps of a chip-time column that may fail to advance for it to be a sample clock.
+const STALLED_CLOCK_SHARE: f64 = 0.1;
+
 /// Share of rows repeating the reading before them (without a chip time to tell) from which
 /// they are taken for software writing rows faster than the sensor samples. A noisy sensor
 /// printed to 0.1–1 mg repeats itself far more rarely.
@@ -759,7 +762,13 @@ pub(crate) fn read(
     }
     let (host_rel, backwards, first_backwards) = relative_times(&readings, |r| r.host, host_how);
     let (chip_rel, _, _) = relative_times(&readings, |r| r.chip, chip_how);
-    let has_chip = chip_rel.iter().filter(|t| t.is_some()).count() >= 2;
+    // A sample clock advances with every sample: a chip-time column that repeats across
+    // readings (a copy of the host's clock, stamped per chunk) is none.
+    let timed: Vec<f64> = chip_rel.iter().flatten().copied().collect();
+    let stalls = timed.windows(2).filter(|w| w[1] <= w[0]).count();
+    let chip_is_clock =
+        timed.len() >= 2 && (stalls as f64) <= STALLED_CLOCK_SHARE * timed.len() as f64;
+    let has_chip = chip_is_clock;
     let has_host = host_rel.iter().any(Option::is_some);
 
     if !has_host && !has_chip && rate_hz.is_none() {
@@ -858,6 +867,16 @@ pub(crate) fn read(
 
     let column = |k: usize| format!("column {} \"{}\"", k + 1, header.fields[k]);
     let mut notes = Vec::new();
+    if timed.len() >= 2 && !chip_is_clock {
+        if let Some((k, _)) = header.chip {
+            notes.push(format!(
+                "{} repeats across samples ({stalls} of {} steps do not advance): it is no \
+                 per-sample clock and is not used",
+                column(k),
+                timed.len() - 1
+            ));
+        }
+    }
     if has_chip {
         // A chip clock far from the host's date was never set: it still counts intervals.
         let chip_day = readings.iter().find_map(|r| r.chip.and_then(|c| c.day));
