@@ -327,6 +327,13 @@ fn a_sensor_clock_never_set_is_noted_and_still_counts_intervals() {
         "{:?}",
         c.notes
     );
+    assert!(
+        c.notes
+            .iter()
+            .any(|n| n.contains("\"Time(s)\" holds clock times")),
+        "{:?}",
+        c.notes
+    );
     let serial = read(&FIXTURES[5], None);
     assert_eq!(serial.skipped.preamble_lines, 1);
     assert!(

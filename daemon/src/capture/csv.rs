@@ -895,6 +895,15 @@ pub(crate) fn read(
             }
         }
     }
+    if let Some((k, _)) = host_col.filter(|_| has_host) {
+        let clock_times = host_cells.iter().any(|c| c.day.is_some() || !c.dated);
+        if clock_times && header.names[k].unit.as_deref() == Some("s") {
+            notes.push(format!(
+                "{} holds clock times, not seconds: read as times of day",
+                column(k)
+            ));
+        }
+    }
     if let Some(n) = &time_note {
         notes.push(n.clone());
     }
