@@ -206,3 +206,37 @@ fn the_text_report_gives_expanded_intervals() {
     let want = rig_analysis::interval(r.amplitude_mm, 2.0 * r.amplitude_mm_u, 4, "mm");
     assert!(text.contains(&want) && text.contains("(k = 2"), "{text}");
 }
+
+/// With the sensor's own clock the rate and gaps come from it; the host's arrival times are
+/// only compared, and a disagreement beyond the 1 % a sensor's rate drifts is warned of.
+#[test]
+fn the_sensor_clock_is_the_sample_clock_and_a_disagreeing_host_is_warned_of() {
+    let cap = generate(&SynthSpec {
+        duration_s: 10.0,
+        ..SynthPreset::Low.spec()
+    });
+    let mut record = cap.record();
+    // A clock that reads true time to the millisecond.
+    record.sensor_time_s = cap
+        .sample_times_s
+        .iter()
+        .map(|t| (t * 1000.0).floor() / 1000.0)
+        .collect();
+    let r = analyze(&record, &AnalysisOptions::default()).expect("ok");
+    assert_eq!(r.sample_rate_source, rig_analysis::RateSource::SensorClock);
+    assert!((r.sample_rate_hz / cap.truth.sample_rate_hz - 1.0).abs() < 1e-5);
+    let host = r.host_rate_hz.expect("host rate");
+    assert!((host / cap.truth.sample_rate_hz - 1.0).abs() < 1e-3, "{host}");
+    assert!(!r.warnings.iter().any(|w| w.contains("clocks is wrong")));
+    // The same clock 2 % fast (wrong unit, a misread column): used, and warned of.
+    for t in &mut record.sensor_time_s {
+        *t /= 1.02;
+    }
+    let r = analyze(&record, &AnalysisOptions::default()).expect("ok");
+    assert!((r.sample_rate_hz / (1.02 * cap.truth.sample_rate_hz) - 1.0).abs() < 1e-4);
+    assert!(
+        r.warnings.iter().any(|w| w.contains("one of the clocks is wrong")),
+        "{:?}",
+        r.warnings
+    );
+}
