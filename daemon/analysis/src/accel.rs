@@ -35,7 +35,7 @@ pub struct AccelRecord {
     /// Only differences are meaningful (a clock that was never set still counts intervals);
     /// where present it is the sample clock ([`crate::timing::from_sensor_clock`]).
     pub sensor_time_s: Vec<f64>,
-    /// The rate the sensor was set to, if known (header, `--rate`).
+    /// The rate the sensor was set to, if known (header, `--rate-hz`).
     pub nominal_rate_hz: Option<f64>,
     /// The sensor's low-pass bandwidth, if the capture says.
     pub bandwidth_hz: Option<f64>,

@@ -46,7 +46,7 @@
 //!
 //! The headline is the sine fit, unless it failed or the motion is not a steady sine (large fit
 //! residual, or window amplitudes that disagree by over 10 %) and nothing is clipped or lost:
-//! then the integration. See the README, "Vibration analysis".
+//! then the integration. See docs/analysis.md, "The method".
 //!
 //! For a live tachometer, [`analyze_window`] analyses the last seconds of a growing record; a
 //! few seconds at 200 Hz cost well under a millisecond.
@@ -190,7 +190,7 @@ pub enum AnalysisError {
     },
     /// No sensor clock, no host arrival times and no nominal rate: the rate is unknown.
     #[error(
-        "sample rate unknown: the capture has no arrival times and no nominal rate (give --rate)"
+        "sample rate unknown: the capture has no arrival times and no nominal rate (give --rate-hz)"
     )]
     NoRate,
     /// An option is out of range.
@@ -1321,9 +1321,9 @@ fn assess_aliasing(
             advice_setting(frequency_hz)
         )),
         Some(_) => {}
-        None => warnings.push(
-            "sensor bandwidth unknown: a low setting (20 Hz is common) attenuates a 58 Hz vibration heavily; record it in the capture header".to_string(),
-        ),
+        None => warnings.push(format!(
+            "sensor bandwidth unknown: a low setting (20 Hz is common) attenuates the {frequency_hz:.1} Hz vibration measured here heavily; record it in the capture header"
+        )),
     }
     if risk == Risk::High {
         warnings.push(format!("aliasing risk is high: {}", reasons.join("; ")));

@@ -226,7 +226,10 @@ fn the_sensor_clock_is_the_sample_clock_and_a_disagreeing_host_is_warned_of() {
     assert_eq!(r.sample_rate_source, rig_analysis::RateSource::SensorClock);
     assert!((r.sample_rate_hz / cap.truth.sample_rate_hz - 1.0).abs() < 1e-5);
     let host = r.host_rate_hz.expect("host rate");
-    assert!((host / cap.truth.sample_rate_hz - 1.0).abs() < 1e-3, "{host}");
+    assert!(
+        (host / cap.truth.sample_rate_hz - 1.0).abs() < 1e-3,
+        "{host}"
+    );
     assert!(!r.warnings.iter().any(|w| w.contains("clocks is wrong")));
     // The same clock 2 % fast (wrong unit, a misread column): used, and warned of.
     for t in &mut record.sensor_time_s {
@@ -235,7 +238,9 @@ fn the_sensor_clock_is_the_sample_clock_and_a_disagreeing_host_is_warned_of() {
     let r = analyze(&record, &AnalysisOptions::default()).expect("ok");
     assert!((r.sample_rate_hz / (1.02 * cap.truth.sample_rate_hz) - 1.0).abs() < 1e-4);
     assert!(
-        r.warnings.iter().any(|w| w.contains("one of the clocks is wrong")),
+        r.warnings
+            .iter()
+            .any(|w| w.contains("one of the clocks is wrong")),
         "{:?}",
         r.warnings
     );

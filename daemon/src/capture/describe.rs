@@ -226,7 +226,7 @@ pub fn clock_words(c: &Capture) -> String {
             c.record.arrivals.len()
         )
     } else {
-        "none: the nominal rate (--rate) is assumed".into()
+        "none: the nominal rate (--rate-hz) is assumed".into()
     }
 }
 

@@ -199,7 +199,7 @@ pub enum CaptureError {
         detail: String,
     },
     /// Neither host times nor a nominal rate: nothing to put the samples on a time axis.
-    #[error("{path}: {what} has no times: give the sensor's sample rate with --rate HZ")]
+    #[error("{path}: {what} has no times: give the sensor's sample rate with --rate-hz HZ")]
     NoTiming {
         /// The file.
         path: String,
@@ -339,7 +339,7 @@ pub fn read_capture_bytes(
         if !(rate.is_finite() && rate > 0.0) {
             return Err(CaptureError::BadOption {
                 path: label.to_owned(),
-                problem: format!("--rate must be a positive number of Hz, not {rate}"),
+                problem: format!("--rate-hz must be a positive number of Hz, not {rate}"),
             });
         }
     }

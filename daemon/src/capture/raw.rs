@@ -6,10 +6,10 @@
 //! `ADDR:,HighMode:`) are skipped and counted ([`after_preamble`]).
 //!
 //! Classic streams may carry a `55 50` time frame with every sample group: the sensor's own
-//! clock, which is then the sample clock (rate and gaps without `--rate`). Otherwise there are no
+//! clock, which is then the sample clock (rate and gaps without `--rate-hz`). Otherwise there are no
 //! times in such a file (a stream of `55 61` frames, an SD-card logger's `.TXT` file of classic
 //! frames), so the analysis can only put the samples on the nominal rate's time axis: the rate
-//! must be given (`--rate HZ`), and the true rate (real units run 0.5–1 % under nominal) cannot
+//! must be given (`--rate-hz HZ`), and the true rate (real units run 0.5–1 % under nominal) cannot
 //! be measured from it.
 
 use super::describe::{Layout, Skipped};

@@ -523,7 +523,7 @@ pub(crate) fn read(
         (Some(forced), Some(h)) if forced != h => {
             warnings.push(CaptureWarning {
                 at: Location::line(label, 1),
-                message: format!("--rate {forced} Hz overrides the header's rate_hz {h}"),
+                message: format!("--rate-hz {forced} Hz overrides the header's rate_hz {h}"),
             });
             Some(forced)
         }

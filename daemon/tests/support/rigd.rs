@@ -1,0 +1,35 @@
+//! The built `rigd` (Cargo builds it for this package's integration tests and names it in
+//! `CARGO_BIN_EXE_rigd`), scratch folders, and the workspace's fixtures.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+/// Path of the `rigd` binary under test.
+pub const RIGD: &str = env!("CARGO_BIN_EXE_rigd");
+
+/// Run `rigd` with `args` (stdin closed) and collect its output.
+pub fn rigd(args: &[&str]) -> Output {
+    Command::new(RIGD)
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| panic!("{RIGD} does not start: {e}"))
+}
+
+/// Output bytes as text.
+pub fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+/// A fresh scratch folder named after `tag`, removed when dropped.
+pub fn temp_dir(tag: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("rigd-{tag}-"))
+        .tempdir()
+        .unwrap_or_else(|e| panic!("no scratch folder for {tag}: {e}"))
+}
+
+/// A file of the workspace, by its path from the workspace's root (`tests/fixtures/...`).
+pub fn workspace_file(path: &str) -> PathBuf {
+    // This package is `daemon/`, one below the root.
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/..")).join(path)
+}
