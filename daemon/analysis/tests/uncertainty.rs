@@ -8,7 +8,7 @@
 //! docs/analysis.md quotes.
 
 use rig_analysis::accel::AccelRecord;
-use rig_analysis::synth::{generate, Link, SynthPreset, SynthSpec};
+use rig_analysis::synth::{generate, SynthPreset, SynthSpec, Transport};
 use rig_analysis::{analyze, AnalysisOptions};
 
 /// How a case's record is timed.
@@ -99,7 +99,7 @@ fn cases() -> Vec<(&'static str, SynthSpec, Clock)> {
         (
             "low, serial, arrival times",
             SynthSpec {
-                link: Link::Serial,
+                link: Transport::Serial,
                 ..low.clone()
             },
             Clock::Arrivals,

@@ -387,3 +387,63 @@ fn a_few_unreadable_rows_are_skipped_and_named() {
     let r = analyse(&c);
     assert_eq!((r.gaps, r.lost_samples), (1, 1), "{:?}", r.gap_list);
 }
+
+/// The case of rows far faster than samples: 222 rows/s carrying 28 readings/s (a
+/// sensor set to 30 Hz that samples at 28 Hz, shaken at 5 Hz, 0.5 mm). Counting rows would read
+/// the rate 222/28 ≈ 8× too high; collapsed, the readings are the samples, their rate is the
+/// sensor's, and the motion is the truth's. With and without a chip time to tell the repeats.
+#[test]
+fn rows_eight_times_faster_than_samples_collapse_to_the_sensor_s_readings() {
+    let truth_rate_hz = 28.0;
+    let cap = generate(&SynthSpec {
+        frequency_hz: 5.0,
+        amplitude_mm: 0.5,
+        minor_amplitude_mm: 0.0,
+        duration_s: 20.0,
+        nominal_rate_hz: 30.0,
+        true_rate_hz: truth_rate_hz,
+        seed: 28,
+        ..SynthPreset::Low.spec()
+    });
+    let options = LayoutOptions {
+        rows_per_s: Some(222.0),
+        ..LayoutOptions::default()
+    };
+    for layout in [Layout::AppTxt, Layout::PcCsvChinese] {
+        let bytes = layouts::write(layout, &cap, &options, None).expect("writable");
+        let label = layout.name();
+        let c = read_capture_bytes(label, &bytes, &ReadOptions::default()).expect("reads");
+        let rows = c.units_read;
+        // 20 s of rows at 222/s, the readings 28/s.
+        assert!(
+            (rows as f64 / (222.0 * 20.0) - 1.0).abs() < 0.01,
+            "{label}: {rows} rows"
+        );
+        assert_eq!(c.record.len(), cap.truth.samples, "{label}: readings");
+        assert_eq!(c.skipped.repeated_rows, rows - cap.truth.samples, "{label}");
+        assert!(
+            c.warnings.iter().any(|w| w.message.contains("rows repeat")),
+            "{label}: {:?}",
+            c.warnings
+        );
+        let r = analyse(&c);
+        let off = r.sample_rate_hz / truth_rate_hz - 1.0;
+        assert!(off.abs() < 2e-3, "{label}: rate {} Hz", r.sample_rate_hz);
+        assert_eq!(
+            (r.gaps, r.lost_samples),
+            (0, 0),
+            "{label}: {:?}",
+            r.gap_list
+        );
+        assert!(
+            (r.frequency_hz / 5.0 - 1.0).abs() < 2e-3,
+            "{label}: {} Hz",
+            r.frequency_hz
+        );
+        assert!(
+            (r.amplitude_mm / 0.5 - 1.0).abs() < 0.01,
+            "{label}: {} mm",
+            r.amplitude_mm
+        );
+    }
+}
