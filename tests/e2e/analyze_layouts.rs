@@ -3,7 +3,8 @@
 //! layout, encoding, columns and their meaning, clock, what was skipped) without analysing, also
 //! for a file that fails (its columns, then the error, exit 1); synth writes every layout with
 //! link-loss holes and a filtered vibration, and the reader reads each back with the one hole
-//! on any clock.
+//! on any clock; synth's filter at a narrow bandwidth shows in the analysis by its closed-form
+//! gain and is warned of; the text report says what the reader skipped and noticed.
 
 use crate::support::rigd::{rigd, temp_dir, workspace_file};
 use rig_analysis::AnalysisOptions;
@@ -65,6 +66,32 @@ fn describe_says_what_the_reader_found() {
     assert!(err.contains("no acceleration columns"), "{err}");
 }
 
+/// The analysis' text report says what the reader skipped and noticed, per file: the MiniIMU
+/// record's preamble line, its sensor clock never set and its `Time(s)` of clock times; the
+/// sensor clock as the rate's source.
+#[test]
+fn the_report_says_what_was_skipped_and_noticed() {
+    let mini = path("miniimu-record.txt");
+    let o = rigd(&["analyze", mini.to_str().expect("path")]);
+    assert!(o.status.success(), "{o:?}");
+    let text = String::from_utf8(o.stdout).expect("UTF-8");
+    for want in [
+        "(detected, miniimu): 397 samples from 397 rows, sensor clock",
+        "skipped      1 preamble line\n",
+        "note         the sensor clock reads 2000-01-01: it was never set",
+        "note         column 2 \"Time(s)\" holds clock times, not seconds",
+        "(from the sensor clock; host times ",
+    ] {
+        assert!(text.contains(want), "{want:?} not in\n{text}");
+    }
+    let o = rigd(&["analyze", "--json", mini.to_str().expect("path")]);
+    assert!(o.status.success(), "{o:?}");
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("json");
+    assert_eq!(v["sample_rate_source"], "sensor_clock");
+    assert_eq!(v["source"]["skipped"]["preamble_lines"], 1);
+    assert_eq!(v["source"]["layout"], "miniimu");
+}
+
 #[test]
 fn synth_writes_every_layout_and_the_reader_reads_it_back() {
     let dir = temp_dir("layouts");
@@ -112,4 +139,49 @@ fn synth_writes_every_layout_and_the_reader_reads_it_back() {
         Layout::AppTxt.format(),
         "the app export is read by the CSV reader"
     );
+}
+
+/// `rigd synth --bandwidth-hz` filters the vibration as the sensor does and records the setting:
+/// `rigd analyze` of the low treatment (29.17 Hz, 0.2 mm) behind a 42 Hz setting reads the
+/// amplitude low by the second-order Butterworth gain 1/√(1 + (f/f_c)⁴) = 0.9008 and warns,
+/// naming the 98 Hz setting that loses under 1 %; behind 256 Hz it reads the truth, no warning.
+#[test]
+fn synth_s_bandwidth_filter_shows_in_the_analysis_and_is_warned_of() {
+    let dir = temp_dir("bandwidth");
+    for (bandwidth_hz, warned) in [("42", true), ("256", false)] {
+        let out = dir.path().join(format!("bw{bandwidth_hz}.jsonl"));
+        let out_s = out.to_str().expect("path");
+        let o = rigd(&[
+            "synth",
+            "--out",
+            out_s,
+            "--preset",
+            "low",
+            "--seconds",
+            "10",
+            "--bandwidth-hz",
+            bandwidth_hz,
+        ]);
+        assert!(o.status.success(), "{o:?}");
+        let o = rigd(&["analyze", "--json", out_s]);
+        assert!(o.status.success(), "{o:?}");
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("json");
+        let f_c: f64 = bandwidth_hz.parse().expect("number");
+        let f = v["frequency_hz"].as_f64().expect("frequency");
+        let gain = 1.0 / (1.0 + (f / f_c).powi(4)).sqrt();
+        let a = v["amplitude_mm"].as_f64().expect("amplitude");
+        assert!(
+            (a / (0.2 * gain) - 1.0).abs() < 3e-3,
+            "{bandwidth_hz} Hz: {a} mm"
+        );
+        let warnings = v["warnings"].to_string();
+        assert_eq!(
+            warnings.contains("its filter attenuates"),
+            warned,
+            "{bandwidth_hz} Hz: {warnings}"
+        );
+        if warned {
+            assert!(warnings.contains("at least 98 Hz"), "{warnings}");
+        }
+    }
 }

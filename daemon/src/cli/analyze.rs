@@ -161,6 +161,9 @@ pub fn analyze_to_string(args: &Args) -> Result<String, CliError> {
         if !capture.skipped.is_empty() {
             text.push_str(&format!("skipped      {}\n", capture.skipped.summary()));
         }
+        for note in &capture.notes {
+            text.push_str(&format!("note         {note}\n"));
+        }
         text.push_str(&report.to_string());
         if !text.ends_with('\n') {
             text.push('\n');
