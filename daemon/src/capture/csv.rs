@@ -12,14 +12,14 @@
 //!   Chinese-locale exports write `°` in GBK; only ASCII matters there). Line ends LF or CRLF.
 //! - Lines before the header (e.g. `StartTime:` or `#`/`%` comments) are skipped and counted:
 //!   the header is the first line, among the first 64, that names three acceleration axes.
-//! - Column names ([`columns`]): acceleration `Acceleration X(g)`, `Acc X(g)`, `AccX(g)`, `ax(g)`,
+//! - Column names (`columns`): acceleration `Acceleration X(g)`, `Acc X(g)`, `AccX(g)`, `ax(g)`,
 //!   `加速度X(g)`, `accel_x [m/s²]`, `acc_x_g`… in `g`, `mg` or `m/s²` (no unit: g, unless the
 //!   mean looks like 9.8 m/s², with a warning); angular rate `Angular velocity X`, `AsX`, `wx`,
 //!   `角速度X`; host time `Time`, `time`, `时间`, `Time(s)`, `timestamp`, `t`; the sensor's own
 //!   clock `Chip Time()`, `ChipTime`, `片上时间()`; the device `Device name`, `DeviceName`,
 //!   `设备名称`, `address`. `null` is an empty cell; columns empty in every row are ignored and
 //!   listed.
-//! - Times ([`times`]): times of day (`16:44:16.689`, `16:44:16:689` with milliseconds after a
+//! - Times (`times`): times of day (`16:44:16.689`, `16:44:16:689` with milliseconds after a
 //!   colon), dates with times (`2024-3-19 16:44:16.689`, ISO `T`), or seconds (a unit `(ms)` in
 //!   the header means milliseconds); a time of day that drops by over 12 h has passed midnight.
 //!   Milliseconds written without zero padding (the phone app's `21:59:0.50` for 21:59:00.050)

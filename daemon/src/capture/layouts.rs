@@ -35,7 +35,7 @@ use jiff::SignedDuration;
 use rig_analysis::synth::SynthCapture;
 use std::fmt::Write as _;
 
-/// The layouts [`write`] writes.
+/// The layouts [`write()`] writes.
 pub const WRITABLE: [Layout; 6] = [
     Layout::RigCapture,
     Layout::PcCsvChinese,
