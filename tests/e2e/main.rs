@@ -9,6 +9,7 @@ mod support;
 
 mod analyze_bad_input;
 mod analyze_example;
+mod analyze_layouts;
 mod analyze_synth_roundtrip;
 mod campaign;
 mod cli_walkthrough;

@@ -152,7 +152,7 @@ mod tests {
     }
 
     /// The export's columns, in order: the runs' fields, then an ISO twin of each Unix time.
-    const HEADER: [&str; 60] = [
+    const HEADER: [&str; 63] = [
         "campaign_id",
         "campaign",
         "run_id",
@@ -173,6 +173,9 @@ mod tests {
         "measured_speed_rpm",
         "measured_frequency_hz",
         "measured_amplitude_mm",
+        "measured_speed_rpm_u",
+        "measured_frequency_hz_u",
+        "measured_amplitude_mm_u",
         "excitation_method",
         "live_speed_rpm",
         "live_amplitude_mm",

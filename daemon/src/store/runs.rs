@@ -317,7 +317,8 @@ impl Store {
                     rh_source = COALESCE(?22, rh_source),
                     measured_speed_rpm = ?23, live_speed_rpm = ?24, live_amplitude_mm = ?25,
                     excitation_method = ?26, hopper_charge_source = ?27,
-                    excitation_conditions = ?28
+                    excitation_conditions = ?28, measured_frequency_hz_u = ?29,
+                    measured_speed_rpm_u = ?30, measured_amplitude_mm_u = ?31
                  WHERE id = ?1",
                 params![
                     run_id,
@@ -352,6 +353,9 @@ impl Store {
                         "nominal"
                     },
                     conditions,
+                    x.frequency_hz_u,
+                    x.speed_rpm_u,
+                    x.amplitude_mm_u,
                 ],
             )?;
             let mut st = tx.prepare(

@@ -1,5 +1,5 @@
 //! rig-daemon's integration tests, one binary: the library's campaign runner and acquisition,
-//! the real device drivers against the emulators of rig-emulators (on PTYs, embedded-hal buses,
+//! its capture readers on the layouts of WitMotion's tools, the real device drivers against the emulators of rig-emulators (on PTYs, embedded-hal buses,
 //! a fake BlueZ), and rigd processes on the emulated hardware rig. Each module opens with what
 //! it proves; `support` (`../support/`, shared with the workspace's end-to-end tests) holds the
 //! builders they share.
@@ -15,6 +15,7 @@ mod campaign_fault_latch;
 mod campaign_hardware;
 mod campaign_lab_instruments;
 mod campaign_runner;
+mod capture_layouts;
 mod hw_ble;
 mod hw_hx711;
 mod hw_mcu;
