@@ -317,6 +317,141 @@ impl TwinConfig {
     }
 }
 
+/// A `[twin]` key named that does not exist (for setting values by name).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("unknown [twin] key {key:?}: known keys are {}", TwinConfig::KEYS.join(", "))]
+pub struct UnknownTwinKey {
+    /// The name given.
+    pub key: String,
+}
+
+impl TwinMaterial {
+    fn slot(&mut self, field: &str) -> Option<&mut f64> {
+        match field {
+            "density_kg_per_m3" => Some(&mut self.density_kg_per_m3),
+            "shear_modulus_pa" => Some(&mut self.shear_modulus_pa),
+            "poisson_ratio" => Some(&mut self.poisson_ratio),
+            _ => None,
+        }
+    }
+}
+
+impl TwinInteraction {
+    fn slot(&mut self, field: &str) -> Option<&mut f64> {
+        match field {
+            "restitution" => Some(&mut self.restitution),
+            "static_friction" => Some(&mut self.static_friction),
+            "rolling_friction" => Some(&mut self.rolling_friction),
+            "surface_energy_j_per_m2" => Some(&mut self.surface_energy_j_per_m2),
+            _ => None,
+        }
+    }
+}
+
+impl TwinConfig {
+    /// Every numeric `[twin]` key, by its dotted name below `twin.`: the names
+    /// [`TwinConfig::set`] and [`TwinConfig::get`] take (with or without the `twin.` prefix),
+    /// and `rigd calibrate`'s factor names.
+    pub const KEYS: &'static [&'static str] = &[
+        "particle_radius_m",
+        "rayleigh_fraction",
+        "particle.density_kg_per_m3",
+        "particle.shear_modulus_pa",
+        "particle.poisson_ratio",
+        "wall.density_kg_per_m3",
+        "wall.shear_modulus_pa",
+        "wall.poisson_ratio",
+        "particle_particle.restitution",
+        "particle_particle.static_friction",
+        "particle_particle.rolling_friction",
+        "particle_particle.surface_energy_j_per_m2",
+        "particle_wall.restitution",
+        "particle_wall.static_friction",
+        "particle_wall.rolling_friction",
+        "particle_wall.surface_energy_j_per_m2",
+    ];
+
+    fn slot(&mut self, key: &str) -> Option<&mut f64> {
+        let name = key.strip_prefix("twin.").unwrap_or(key);
+        match name.split_once('.') {
+            None => match name {
+                "particle_radius_m" => Some(&mut self.particle_radius_m),
+                "rayleigh_fraction" => Some(&mut self.rayleigh_fraction),
+                _ => None,
+            },
+            Some(("particle", f)) => self.particle.slot(f),
+            Some(("wall", f)) => self.wall.slot(f),
+            Some(("particle_particle", f)) => self.particle_particle.slot(f),
+            Some(("particle_wall", f)) => self.particle_wall.slot(f),
+            Some(_) => None,
+        }
+    }
+
+    /// The value of a key by its dotted name (`particle_wall.rolling_friction`).
+    pub fn get(&self, key: &str) -> Result<f64, UnknownTwinKey> {
+        let mut c = *self;
+        c.slot(key).map(|v| *v).ok_or_else(|| UnknownTwinKey {
+            key: key.to_string(),
+        })
+    }
+
+    /// Set a key by its dotted name. The value is not checked here: [`TwinConfig::check`]
+    /// does that for the whole set.
+    pub fn set(&mut self, key: &str, value: f64) -> Result<(), UnknownTwinKey> {
+        let slot = self.slot(key).ok_or_else(|| UnknownTwinKey {
+            key: key.to_string(),
+        })?;
+        *slot = value;
+        Ok(())
+    }
+
+    /// A TOML `[twin]` fragment setting `keys` to this configuration's values (tables as
+    /// [`TwinConfig::from_toml_str`] reads them; every other key keeps its default), preceded
+    /// by `comment` lines.
+    pub fn toml_fragment(&self, keys: &[&str], comment: &str) -> Result<String, UnknownTwinKey> {
+        let mut top: Vec<(String, f64)> = Vec::new();
+        let mut tables: Vec<(String, Vec<(String, f64)>)> = Vec::new();
+        for key in keys {
+            let v = self.get(key)?;
+            let name = key.strip_prefix("twin.").unwrap_or(key);
+            match name.split_once('.') {
+                None => top.push((name.to_string(), v)),
+                Some((t, f)) => match tables.iter_mut().find(|(n, _)| n == t) {
+                    Some((_, fields)) => fields.push((f.to_string(), v)),
+                    None => tables.push((t.to_string(), vec![(f.to_string(), v)])),
+                },
+            }
+        }
+        let mut out = String::new();
+        for line in comment.lines() {
+            out.push_str("# ");
+            out.push_str(line);
+            out.push('\n');
+        }
+        out.push_str("[twin]\n");
+        for (k, v) in &top {
+            out.push_str(&format!("{k} = {}\n", toml_float(*v)));
+        }
+        for (t, fields) in &tables {
+            out.push_str(&format!("\n[twin.{t}]\n"));
+            for (k, v) in fields {
+                out.push_str(&format!("{k} = {}\n", toml_float(*v)));
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// A float as TOML writes it (always with a decimal point or exponent).
+fn toml_float(v: f64) -> String {
+    let s = format!("{v:?}");
+    if s.contains('.') || s.contains('e') || s.contains("inf") || s.contains("NaN") {
+        s
+    } else {
+        format!("{s}.0")
+    }
+}
+
 impl Default for TwinConfig {
     fn default() -> Self {
         Self::STUDY
@@ -437,6 +572,49 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("rayleigh_fraction"), "{e}");
+    }
+
+    #[test]
+    fn keys_by_name_set_get_and_round_trip_through_a_fragment() {
+        let mut c = TwinConfig::STUDY;
+        for key in TwinConfig::KEYS {
+            let v = c.get(key).unwrap();
+            c.set(key, v * 0.5 + 0.01).unwrap();
+            assert_eq!(
+                c.get(&format!("twin.{key}")).unwrap(),
+                v * 0.5 + 0.01,
+                "{key}"
+            );
+        }
+        let mut d = TwinConfig::STUDY;
+        d.set("particle_wall.rolling_friction", 0.123).unwrap();
+        d.set("twin.particle_particle.restitution", 0.45).unwrap();
+        d.set("rayleigh_fraction", 0.1).unwrap();
+        let text = d
+            .toml_fragment(
+                &[
+                    "particle_wall.rolling_friction",
+                    "particle_particle.restitution",
+                    "rayleigh_fraction",
+                ],
+                "made by a test\nsecond line",
+            )
+            .unwrap();
+        assert!(
+            text.starts_with("# made by a test\n# second line\n[twin]\n"),
+            "{text}"
+        );
+        assert_eq!(TwinConfig::from_toml_str(&text, "fragment").unwrap(), d);
+        let e = d
+            .set("particle_wall.friction", 1.0)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("\"particle_wall.friction\"") && e.contains("particle_wall.static_friction"),
+            "{e}"
+        );
+        assert!(d.get("nozzle.size").is_err());
+        assert!(d.get("particle_particle").is_err());
     }
 
     #[test]

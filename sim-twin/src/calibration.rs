@@ -3,6 +3,9 @@
 //! (particles generated on a polypropylene plate, the plate tilted about its end hinge; the
 //! onset of sliding gives the critical angle). Defaults are the study's set-up and calibrated
 //! parameters (its Tables 1 and 9); the `ci` constructors are small, softer versions for tests.
+//!
+//! For calibration over a design ([`VirtualTest`], [`TestSpec`]): each test's response column,
+//! the study's physical target, a set-up's cache key with the [`ENGINE_REVISION`].
 
 use crate::contact::RollingModel;
 use crate::engine::{LeavePolicy, ParticleInit, SimConfig, Simulation, TimeStep};
@@ -224,6 +227,12 @@ pub struct ReposeResult {
 
 /// Run the repose test.
 pub fn angle_of_repose(spec: &ReposeSpec) -> Result<ReposeResult, SimError> {
+    angle_of_repose_pile(spec).map(|(r, _)| r)
+}
+
+/// Run the repose test and keep the pile: the result and every sphere on the plate at the
+/// end as (x, y, z, radius), m (to render the pile, e.g. for the photo measurement).
+pub fn angle_of_repose_pile(spec: &ReposeSpec) -> Result<(ReposeResult, Vec<[f64; 4]>), SimError> {
     let r = spec.model.radius_m;
     check_nonneg("radius_m", r, true)?;
     check_nonneg("rate_per_s", spec.rate_per_s, true)?;
@@ -282,15 +291,26 @@ pub fn angle_of_repose(spec: &ReposeSpec) -> Result<ReposeResult, SimError> {
     }
     let (radial_angle_deg, height_m, radius_m) = pile_angle(&sim, r)?;
     let angle_deg = silhouette_angle(&sim, r)?;
-    Ok(ReposeResult {
-        angle_deg,
-        radial_angle_deg,
-        height_m,
-        radius_m,
-        particles: sim.active_count(),
-        time_s: sim.time_s(),
-        steps: sim.step_count(),
-    })
+    let p = sim.particles();
+    let pile = (0..p.len())
+        .filter(|&i| p.active[i])
+        .map(|i| {
+            let x = p.position[i];
+            [x[0], x[1], x[2], p.radius[i]]
+        })
+        .collect();
+    Ok((
+        ReposeResult {
+            angle_deg,
+            radial_angle_deg,
+            height_m,
+            radius_m,
+            particles: sim.active_count(),
+            time_s: sim.time_s(),
+            steps: sim.step_count(),
+        },
+        pile,
+    ))
 }
 
 /// Angle of a pile centred on the z axis: the top of the spheres in radial bins one diameter
@@ -625,5 +645,126 @@ pub fn sliding_angle(spec: &SlidingSpec) -> Result<SlidingResult, SimError> {
                 spec.max_angle_deg
             )));
         }
+    }
+}
+
+/// The engine's revision for caches of its results: the crate's version and a number raised
+/// whenever a change moves simulated results (contact law, integrator, a test's set-up or
+/// measurement). Cached virtual-test results keyed by another revision are not reused.
+pub const ENGINE_REVISION: &str = concat!("sim-twin ", env!("CARGO_PKG_VERSION"), " results r1");
+
+/// The study's two virtual calibration tests.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum VirtualTest {
+    /// The angle-of-repose pile ([`angle_of_repose`]).
+    Repose,
+    /// The tilting plate ([`sliding_angle`]).
+    Sliding,
+}
+
+impl VirtualTest {
+    /// Both tests.
+    pub const ALL: [VirtualTest; 2] = [VirtualTest::Repose, VirtualTest::Sliding];
+
+    /// The name on the command line: `repose`, `sliding`.
+    pub fn name(self) -> &'static str {
+        match self {
+            VirtualTest::Repose => "repose",
+            VirtualTest::Sliding => "sliding",
+        }
+    }
+
+    /// The response's column in a results file: `angle_of_repose_deg`, `sliding_angle_deg`.
+    pub fn response(self) -> &'static str {
+        match self {
+            VirtualTest::Repose => "angle_of_repose_deg",
+            VirtualTest::Sliding => "sliding_angle_deg",
+        }
+    }
+
+    /// The study's physical measurement, degrees: 33.23° (its Table 3) and 15.32° (Table 4).
+    pub fn physical_target_deg(self) -> f64 {
+        match self {
+            VirtualTest::Repose => 33.23,
+            VirtualTest::Sliding => 15.32,
+        }
+    }
+
+    /// The relative difference from the physical target that the study's own consistency
+    /// check reached with its calibrated set (Table 10): 1.71 % and 3.98 %.
+    pub fn study_consistency_percent(self) -> f64 {
+        match self {
+            VirtualTest::Repose => 1.71,
+            VirtualTest::Sliding => 3.98,
+        }
+    }
+
+    /// The test at the study's size with a rig file's `[twin]`, with its default seed.
+    pub fn study_size(self, twin: &TwinConfig) -> TestSpec {
+        match self {
+            VirtualTest::Repose => TestSpec::Repose(ReposeSpec::from_twin(twin)),
+            VirtualTest::Sliding => TestSpec::Sliding(SlidingSpec::from_twin(twin)),
+        }
+    }
+}
+
+/// One virtual test, set up: what a design run simulates.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TestSpec {
+    /// A repose pile.
+    Repose(ReposeSpec),
+    /// A tilting plate.
+    Sliding(SlidingSpec),
+}
+
+impl TestSpec {
+    /// Which test.
+    pub fn test(&self) -> VirtualTest {
+        match self {
+            TestSpec::Repose(_) => VirtualTest::Repose,
+            TestSpec::Sliding(_) => VirtualTest::Sliding,
+        }
+    }
+
+    /// The seed of the pour or of the generation.
+    pub fn seed(&self) -> u64 {
+        match self {
+            TestSpec::Repose(s) => s.seed,
+            TestSpec::Sliding(s) => s.seed,
+        }
+    }
+
+    /// The same set-up with another seed.
+    pub fn with_seed(&self, seed: u64) -> Self {
+        let mut s = self.clone();
+        match &mut s {
+            TestSpec::Repose(r) => r.seed = seed,
+            TestSpec::Sliding(r) => r.seed = seed,
+        }
+        s
+    }
+
+    /// The contact model.
+    pub fn model_mut(&mut self) -> &mut CalibrationModel {
+        match self {
+            TestSpec::Repose(s) => &mut s.model,
+            TestSpec::Sliding(s) => &mut s.model,
+        }
+    }
+
+    /// Run it: the angle, degrees.
+    pub fn run(&self) -> Result<f64, SimError> {
+        match self {
+            TestSpec::Repose(s) => angle_of_repose(s).map(|r| r.angle_deg),
+            TestSpec::Sliding(s) => sliding_angle(s).map(|r| r.angle_deg),
+        }
+    }
+
+    /// Everything that decides the result, as text: the engine's revision and every field of
+    /// the set-up (materials, contacts, sizes, rates, criteria, seed; floats in Rust's
+    /// shortest round-trip form). Equal keys give equal results.
+    pub fn cache_key(&self) -> String {
+        format!("{ENGINE_REVISION}; {self:?}")
     }
 }

@@ -1,4 +1,5 @@
-//! rig-analysis: from accelerometer samples to vibration frequency and displacement amplitude.
+//! rig-analysis: from accelerometer samples to vibration frequency and displacement amplitude,
+//! and the lab's two calibration measurements (a pile's photo, the tilting plate's capture).
 //!
 //! A library that depends on nothing of the daemon (only on `firmware-protocol` for the sensor's
 //! frames, `rig-config` for the workspace's PRNG, and `rig-stats` for the mean and median): it
@@ -17,6 +18,10 @@
 //! - [`linalg`]: the little linear algebra of the estimators (a dense solver, the axes of the
 //!   displacement ellipse, a symmetric 3×3 eigen-decomposition) and quantiles.
 //! - [`synth`]: synthetic captures with known truth, for tests, benchmarks and demos.
+//! - [`repose_photo`]: the angle of repose from a side photo of a pile (background separation,
+//!   boundary, least-squares flanks between 20 % and 80 % of the height, scale from the base).
+//! - [`tilt`]: the sliding angle from an accelerometer on the tilting plate (the plate's tilt
+//!   from the gravity vector, the onset marked or detected from the tilt rate).
 //!
 //! # The analysis
 //! [`analyze`] owns everything between an [`AccelRecord`] and a [`VibrationReport`]:
@@ -50,9 +55,11 @@
 
 pub mod accel;
 pub mod linalg;
+pub mod repose_photo;
 pub mod sinefit;
 pub mod spectrum;
 pub mod synth;
+pub mod tilt;
 pub mod timing;
 
 use accel::{AccelRecord, Arrival};

@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 
 pub mod analyze;
+pub mod calibrate;
 pub mod campaign;
 pub mod devices;
 pub mod export;
@@ -34,6 +35,8 @@ pub enum Command {
     Stats(stats::Args),
     /// The DEM digital twin.
     Sim(sim::Args),
+    /// Calibrate the twin's contacts: designs, virtual tests, fits, optimisation, checks.
+    Calibrate(calibrate::Args),
     /// Run a replicate campaign (default: the study's 3 treatments × 20) and manage stored ones.
     Campaign(Box<campaign::Args>),
     /// List stored runs, or show one.
@@ -90,6 +93,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Synth(args) => synth::run(args),
         Command::Stats(args) => stats::run(args),
         Command::Sim(args) => sim::run(args),
+        Command::Calibrate(args) => calibrate::run(args),
         Command::Campaign(args) => campaign::run(*args),
         Command::Runs(args) => runs::run(args),
         Command::Export(args) => export::run(args),

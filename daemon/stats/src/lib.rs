@@ -14,6 +14,9 @@
 //!   simultaneous 95 % intervals;
 //! - [`letters`]: compact letter display (insert-and-absorb);
 //! - [`studentized_range`]: the studentized range distribution (CDF, upper tail, quantile);
+//! - [`normality`]: the Shapiro–Wilk test (Royston's algorithm);
+//! - [`rsm`]: response-surface methodology: central composite designs, the full quadratic
+//!   model fitted by QR with its ANOVA, lack of fit and diagnostics, desirability optimisation;
 //! - [`report`]: everything above for one data set ([`analyze_pairs`], [`analyze_groups`]) and
 //!   its text rendering ([`StatsReport::to_text`]); the JSON form is the serde serialisation of
 //!   [`StatsReport`];
@@ -27,8 +30,10 @@ pub mod anova;
 pub mod descriptive;
 pub mod input;
 pub mod letters;
+pub mod normality;
 pub mod posthoc;
 pub mod report;
+pub mod rsm;
 pub mod studentized_range;
 pub mod variance;
 

@@ -4,4 +4,5 @@
 
 mod properties;
 mod reference;
+mod rsm;
 mod studentized_range;
