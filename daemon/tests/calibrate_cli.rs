@@ -113,15 +113,19 @@ fn fit_reproduces_the_studys_equations_and_tables() {
         (
             "rsm-angle-of-repose.csv",
             ["x1", "x2", "x3"],
-            // Equation (8); −1.225 and 3.675 print as −1.23 and 3.67 in the study
+            // Equation (8). Table 5 prints the responses to 0.1° and Design-Expert fitted the
+            // unrounded ones: from the table, x1*x2 and x2*x3 fall on the rounding point
+            // (−1.2250, 3.6750: printed −1.23, 3.67) and x2² is −3.3345 (printed −3.34), so
+            // the printed equation holds to half a unit plus 0.001 (0.006)
+            0.006,
             vec![
                 ("intercept", "41.38"),
                 ("x1", "-1.46"),
                 ("x2", "9.06"),
                 ("x3", "7.02"),
-                ("x1*x2", "-1.225"),
+                ("x1*x2", "-1.23"),
                 ("x1*x3", "-0.70"),
-                ("x2*x3", "3.675"),
+                ("x2*x3", "3.67"),
                 ("x1^2", "-1.99"),
                 ("x2^2", "-3.34"),
                 ("x3^2", "-2.84"),
@@ -135,6 +139,8 @@ fn fit_reproduces_the_studys_equations_and_tables() {
         (
             "rsm-sliding-angle.csv",
             ["x4", "x5", "x6"],
+            // Equation (9) to its printed precision
+            0.0005,
             vec![
                 ("intercept", "11.272"),
                 ("x4", "-0.108"),
@@ -153,7 +159,7 @@ fn fit_reproduces_the_studys_equations_and_tables() {
             ],
         ),
     ];
-    for (file, labels, eq, table) in cases {
+    for (file, labels, eq_tolerance, eq, table) in cases {
         let j = fit_json(file);
         assert_eq!(j["n"], 17);
         let got: Vec<&str> = j["factors"]
@@ -165,10 +171,11 @@ fn fit_reproduces_the_studys_equations_and_tables() {
         assert_eq!(got, labels);
         assert_eq!(j["coefficients"].as_object().unwrap().len(), 10);
         for (term, p) in eq {
-            printed(
-                num(&j, &["coefficients", term]),
-                p,
-                &format!("{file} {term}"),
+            let b = num(&j, &["coefficients", term]);
+            let expect: f64 = p.parse().unwrap();
+            assert!(
+                (b - expect).abs() <= eq_tolerance * (1.0 + 1e-9),
+                "{file} {term}: {b} vs the printed {p}"
             );
         }
         let got = [
@@ -768,6 +775,7 @@ fn photo_of_the_engines_own_pile_agrees_with_its_silhouette_angle() {
     args.extend(files.iter().map(String::as_str));
     let out = ok(&args);
     let photo = value_of(&out, "angle_of_repose_deg");
+    eprintln!("photo {photo:.2}° engine {:.2}°", r.angle_deg);
     // the engine fits the flanks between 20 % and 80 % of the height above its base layer
     // (2 R), the photo between 20 % and 80 % of the height above the plate: a band 0.4 R
     // lower, on a pile about 14 R high

@@ -211,8 +211,9 @@ pub struct ReposeResult {
     /// silhouette seen from three directions 60° apart, each flank's boundary fitted by least
     /// squares between 20 % and 80 % of the height above the base layer; the mean of the six.
     pub angle_deg: f64,
-    /// The same from the axisymmetric profile (top of the spheres in 1 d radial bins), degrees.
-    pub radial_angle_deg: f64,
+    /// The same from the axisymmetric profile (top of the spheres in 1 d radial bins), degrees
+    /// (`None` where the profile has too few bins in the band, e.g. a narrow tower).
+    pub radial_angle_deg: Option<f64>,
     /// Pile height (top of the highest sphere), m.
     pub height_m: f64,
     /// Radius where the profile falls to 20 % of the height, m.
@@ -315,8 +316,9 @@ pub fn angle_of_repose_pile(spec: &ReposeSpec) -> Result<(ReposeResult, Vec<[f64
 
 /// Angle of a pile centred on the z axis: the top of the spheres in radial bins one diameter
 /// wide, a least-squares line through the bins whose top lies between 20 % and 80 % of the
-/// pile's height (above the plate's monolayer). Returns (angle °, height m, radius m).
-fn pile_angle(sim: &Simulation, r: f64) -> Result<(f64, f64, f64), SimError> {
+/// pile's height (above the plate's monolayer). Returns (angle °, height m, radius m); the angle
+/// is `None` when fewer than 3 bins lie in the band.
+fn pile_angle(sim: &Simulation, r: f64) -> Result<(Option<f64>, f64, f64), SimError> {
     let p = sim.particles();
     let bin = 2.0 * r;
     let mut tops: Vec<f64> = Vec::new();
@@ -355,12 +357,14 @@ fn pile_angle(sim: &Simulation, r: f64) -> Result<(f64, f64, f64), SimError> {
         .filter(|&k| tops[k] >= lo && tops[k] <= hi)
         .map(|k| ((k as f64 + 0.5) * bin, tops[k]))
         .collect();
-    if pts.len() < 3 || h < 4.0 * r {
+    if h < 4.0 * r {
         return Err(SimError::Config(format!(
-            "pile too flat to measure (height {:.2} mm, {} profile bins): more particles",
-            h * 1e3,
-            pts.len()
+            "pile too flat to measure (height {:.2} mm): more particles",
+            h * 1e3
         )));
+    }
+    if pts.len() < 3 {
+        return Ok((None, h, (edge as f64 + 1.0) * bin));
     }
     let nn = pts.len() as f64;
     let mr = pts.iter().map(|p| p.0).sum::<f64>() / nn;
@@ -368,7 +372,11 @@ fn pile_angle(sim: &Simulation, r: f64) -> Result<(f64, f64, f64), SimError> {
     let sxy: f64 = pts.iter().map(|p| (p.0 - mr) * (p.1 - mz)).sum();
     let sxx: f64 = pts.iter().map(|p| (p.0 - mr).powi(2)).sum();
     let slope = sxy / sxx.max(1e-300);
-    Ok(((-slope).atan().to_degrees(), h, (edge as f64 + 1.0) * bin))
+    Ok((
+        Some((-slope).atan().to_degrees()),
+        h,
+        (edge as f64 + 1.0) * bin,
+    ))
 }
 
 /// Least-squares slope (rise per run) of points (x, z).
@@ -383,9 +391,11 @@ fn slope(pts: &[(f64, f64)]) -> f64 {
 
 /// The study's image measurement (section 2.3.1: boundary extracted, slope by least squares,
 /// three directions): for each view direction the silhouette's upper boundary z(u) over the
-/// horizontal image coordinate u (top of every sphere's disc, sampled every R/2); each flank's
-/// boundary points between 20 % and 80 % of the height above the base layer (2R) are fitted by
-/// a straight line; the result is the mean angle of the six flanks, degrees.
+/// horizontal image coordinate u (top of every sphere's disc, sampled every R/2), split at the
+/// summit; each flank's outline (the highest boundary between the pile's edge and each point,
+/// so that a dip between grains or towers is bridged, as a photo's outline does) between 20 %
+/// and 80 % of the height above the base layer (2R) is fitted by a straight line against the
+/// distance from the summit; the result is the mean angle of the six flanks, degrees.
 fn silhouette_angle(sim: &Simulation, r: f64) -> Result<f64, SimError> {
     let p = sim.particles();
     let act: Vec<usize> = (0..p.len()).filter(|&i| p.active[i]).collect();
@@ -425,12 +435,29 @@ fn silhouette_angle(sim: &Simulation, r: f64) -> Result<f64, SimError> {
         let h = top.iter().map(|t| t.1).fold(0.0f64, f64::max);
         let base = 2.0 * r;
         let (lo, hi) = (base + 0.2 * (h - base), base + 0.8 * (h - base));
-        for side in [-1.0f64, 1.0] {
-            // the flank: from the summit outwards, the points in the height band
-            let pts: Vec<(f64, f64)> = top
-                .iter()
-                .filter(|t| t.0 * side >= 0.0 && t.1 >= lo && t.1 <= hi)
-                .map(|t| (t.0 * side, t.1))
+        // the summit: the middle of the samples at the greatest height
+        let at_top: Vec<usize> = (0..top.len()).filter(|&k| top[k].1 >= h).collect();
+        let Some((&first, &last)) = at_top.first().zip(at_top.last()) else {
+            continue;
+        };
+        let m = (first + last) / 2;
+        let um = top[m].0;
+        // each flank as a photo's outline shows it: from the pile's edge towards the summit,
+        // the highest boundary so far (a dip between grains or towers is bridged), its points in
+        // the height band, against the distance from the summit
+        let left = (0..m).scan(f64::NEG_INFINITY, |env, k| {
+            *env = env.max(top[k].1);
+            Some((um - top[k].0, *env))
+        });
+        let right = (m + 1..top.len()).rev().scan(f64::NEG_INFINITY, |env, k| {
+            *env = env.max(top[k].1);
+            Some((top[k].0 - um, *env))
+        });
+        let flanks: [Vec<(f64, f64)>; 2] = [left.collect(), right.collect()];
+        for flank in flanks {
+            let pts: Vec<(f64, f64)> = flank
+                .into_iter()
+                .filter(|t| t.1 >= lo && t.1 <= hi)
                 .collect();
             if pts.len() >= 3 {
                 angles.push((-slope(&pts)).atan().to_degrees());
@@ -651,7 +678,7 @@ pub fn sliding_angle(spec: &SlidingSpec) -> Result<SlidingResult, SimError> {
 /// The engine's revision for caches of its results: the crate's version and a number raised
 /// whenever a change moves simulated results (contact law, integrator, a test's set-up or
 /// measurement). Cached virtual-test results keyed by another revision are not reused.
-pub const ENGINE_REVISION: &str = concat!("sim-twin ", env!("CARGO_PKG_VERSION"), " results r1");
+pub const ENGINE_REVISION: &str = concat!("sim-twin ", env!("CARGO_PKG_VERSION"), " results r2");
 
 /// The study's two virtual calibration tests.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

@@ -96,6 +96,16 @@ pub enum SizeArg {
     Ci,
 }
 
+impl SizeArg {
+    /// The name on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            SizeArg::Study => "study",
+            SizeArg::Ci => "ci",
+        }
+    }
+}
+
 /// The test set up at `size` with the contacts of `twin`.
 pub fn test_spec(
     test: sim_twin::calibration::VirtualTest,

@@ -303,10 +303,10 @@ fn repose(a: ReposeArgs, cfg: &TwinConfig) -> Result<(), CliError> {
     println!("pile_height_m={:.5}", r.height_m);
     println!("pile_radius_m={:.5}", r.radius_m);
     println!("angle_of_repose_deg={:.2}", r.angle_deg);
-    println!(
-        "angle_of_repose_radial_profile_deg={:.2}",
-        r.radial_angle_deg
-    );
+    match r.radial_angle_deg {
+        Some(a) => println!("angle_of_repose_radial_profile_deg={a:.2}"),
+        None => println!("# radial profile: too few bins in the band to fit"),
+    }
     println!("# the study: EDEM 33.80 deg, physical 33.23 deg");
     Ok(())
 }

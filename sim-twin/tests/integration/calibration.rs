@@ -35,7 +35,10 @@ fn mean_pile(spec: &ReposeSpec) -> (f64, f64, f64) {
     let mean = |f: fn(&ReposeResult) -> f64| piles.iter().map(f).sum::<f64>() / piles.len() as f64;
     (
         mean(|p| p.angle_deg),
-        mean(|p| p.radial_angle_deg),
+        mean(|p| {
+            p.radial_angle_deg
+                .expect("the radial profile of a calibrated pile")
+        }),
         mean(|p| p.height_m),
     )
 }

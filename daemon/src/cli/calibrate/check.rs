@@ -20,9 +20,13 @@ pub struct Args {
     /// Which tests (default both).
     #[arg(long, value_enum, value_delimiter = ',')]
     pub tests: Vec<TestArg>,
-    /// Independent pours (generations) per test: seeds 1..=N past each test's default.
+    /// Independent pours (generations) per test.
     #[arg(long, default_value_t = 3)]
     pub seeds: usize,
+    /// The first seed (default: each test's own, 3 for the pile, 5 for the plate); then the
+    /// next ones.
+    #[arg(long)]
+    pub first_seed: Option<u64>,
     /// The tests' size.
     #[arg(long, value_enum, default_value_t = SizeArg::Study)]
     pub size: SizeArg,
@@ -59,18 +63,18 @@ pub fn run(a: Args) -> Result<(), CliError> {
         .iter()
         .map(|&(t, s)| {
             let spec = test_spec(tests[t], a.size, &twin);
-            let seed = spec.seed().wrapping_add(s - 1);
+            let seed = a.first_seed.unwrap_or(spec.seed()).wrapping_add(s - 1);
             spec.with_seed(seed)
         })
         .collect();
     println!(
-        "# rigd calibrate check: {}, size {:?}, {} seed(s) per test, {} thread(s)",
+        "# rigd calibrate check: {}, size {}, {} seed(s) per test, {} thread(s)",
         a.rig_config
             .as_ref()
             .map_or("the default [twin]".to_string(), |p| p
                 .display()
                 .to_string()),
-        a.size,
+        a.size.name(),
         a.seeds,
         a.threads
     );

@@ -125,13 +125,13 @@ pub fn run(a: Args) -> Result<(), CliError> {
         .filter(|p| !done.iter().any(|(r, _)| r.run == p.row.run))
         .collect();
     println!(
-        "# rigd calibrate run: {} ({} runs, {} done, {} to run), test {}, size {:?}, {} thread(s), engine {}",
+        "# rigd calibrate run: {} ({} runs, {} done, {} to run), test {}, size {}, {} thread(s), engine {}",
         design.path,
         points.len(),
         done.len(),
         pending.len(),
         test.name(),
-        a.size,
+        a.size.name(),
         a.threads,
         sim_twin::calibration::ENGINE_REVISION
     );
@@ -161,7 +161,7 @@ pub fn run(a: Args) -> Result<(), CliError> {
                 Ok((v, was_cached)) => {
                     if let (Some(d), false) = (&cache, was_cached) {
                         if let Err(e) = cache_write(d, &key, v) {
-                            bar.println(format!("# cache not written: {e}"));
+                            say(&bar, format!("# cache not written: {e}"));
                         }
                     }
                     let mut s = match state.lock() {
@@ -172,17 +172,20 @@ pub fn run(a: Args) -> Result<(), CliError> {
                     if let Err(e) = write_results(&a.out, &header, &design, &s) {
                         push(&failures, format!("run {}: {e}", p.row.run));
                     }
-                    bar.println(format!(
-                        "run {:>3}: {}={:.3}{}",
-                        p.row.run,
-                        test.response(),
-                        v,
-                        if was_cached {
-                            " (cached)".to_string()
-                        } else {
-                            format!(" ({:.0} s)", t0.elapsed().as_secs_f64())
-                        }
-                    ));
+                    say(
+                        &bar,
+                        format!(
+                            "run {:>3}: {}={:.3}{}",
+                            p.row.run,
+                            test.response(),
+                            v,
+                            if was_cached {
+                                " (cached)".to_string()
+                            } else {
+                                format!(" ({:.0} s)", t0.elapsed().as_secs_f64())
+                            }
+                        ),
+                    );
                 }
                 Err(e) => push(&failures, format!("run {}: {e}", p.row.run)),
             }
@@ -206,6 +209,15 @@ pub fn run(a: Args) -> Result<(), CliError> {
         )));
     }
     Ok(())
+}
+
+/// A line above the progress bar, or on stdout when the bar is hidden (no terminal: a log).
+pub fn say(bar: &indicatif::ProgressBar, line: String) {
+    if bar.is_hidden() {
+        println!("{line}");
+    } else {
+        bar.println(line);
+    }
 }
 
 fn push(v: &Mutex<Vec<String>>, s: String) {
