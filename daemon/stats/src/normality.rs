@@ -44,7 +44,7 @@ pub fn shapiro_wilk(x: &[f64]) -> Result<ShapiroWilk, StatsError> {
     let mut s = x.to_vec();
     s.sort_by(f64::total_cmp);
     let range = s[n - 1] - s[0];
-    if !(range > 0.0) || !range.is_finite() {
+    if range.is_nan() || range <= 0.0 || !range.is_finite() {
         return Err(StatsError::Undefined {
             statistic: "the Shapiro-Wilk test",
             reason: "the values have no spread".into(),

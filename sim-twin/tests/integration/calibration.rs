@@ -1,7 +1,8 @@
 //! The study's calibration tests (angle of repose, sliding plate) in small, softer versions:
-//! each asserts the angle lies in a sensible band and moves the right way with the friction
-//! coefficient that controls it. The full runs (`rigd sim repose`, `rigd sim sliding`) and their
-//! figures are in the README.
+//! with the default `[twin]` each angle lies in a band measured over seeds (the mean ± 3 SD of
+//! independent pours, recorded below and in docs/dem.md), so contacts that move the angle by a
+//! few degrees fail; and each moves the right way with the coefficient that controls it. The
+//! study-size check is `rigd calibrate check` (figures in docs/dem.md).
 
 use sim_twin::calibration::{
     angle_of_repose, sliding_angle, ReposeResult, ReposeSpec, SlidingSpec,
@@ -12,6 +13,18 @@ use sim_twin::calibration::{
 /// 16° to 23° over seeds, so the CI piles have the study's 1000 spheres and the trend is asserted
 /// on the mean of several pours, not on one.
 const PILE_SEEDS: [u64; 3] = [3, 4, 5];
+
+/// The CI pile's angle with the default `[twin]` (`ReposeSpec::ci(1000)`), measured over 8
+/// independent pours, seeds 11–18 (`rigd calibrate check --size ci --tests repose --seeds 8
+/// --first-seed 11`, release build, 2026-12-18): 35.449, 32.604, 32.677, 30.397, 31.102,
+/// 31.808, 33.496, 28.219°; mean and sample SD of one pour.
+const CI_PILE_MEAN_DEG: f64 = 31.97;
+const CI_PILE_SD_DEG: f64 = 2.16;
+
+/// The CI plate's sliding angle with the default `[twin]` (`SlidingSpec::ci()`), measured over 8
+/// seeds, 11–18, the same way: 13.766, 13.824, 13.940, 13.940, 13.998, 13.766, 13.417, 13.766°.
+const CI_SLIDING_MEAN_DEG: f64 = 13.80;
+const CI_SLIDING_SD_DEG: f64 = 0.18;
 
 /// Mean (angle, radial angle, height) of the pile over [`PILE_SEEDS`], poured in parallel.
 fn mean_pile(spec: &ReposeSpec) -> (f64, f64, f64) {
@@ -51,9 +64,11 @@ fn repose_angle_in_band_and_grows_with_rolling_friction() {
     low.model.particle_wall.rolling_friction = 0.1;
     let (low_angle, low_radial, low_height) = mean_pile(&low);
     eprintln!("calibrated {angle:.2}° ({radial:.2}° radial, {height:.5} m), low {low_angle:.2}° ({low_radial:.2}°, {low_height:.5} m)");
+    // the mean of 3 pours within the measured mean ± 3 SD of a mean of 3: ±3.7°
+    let band = 3.0 * CI_PILE_SD_DEG / (PILE_SEEDS.len() as f64).sqrt();
     assert!(
-        (20.0..50.0).contains(&angle),
-        "calibrated mean pile angle {angle}°"
+        (angle - CI_PILE_MEAN_DEG).abs() <= band,
+        "mean pile angle {angle}° outside {CI_PILE_MEAN_DEG} ± {band:.2}°"
     );
     assert!(
         low_angle < angle - 3.0,
@@ -71,9 +86,12 @@ fn sliding_angle_in_band_and_grows_with_static_friction() {
     low.model.particle_wall.static_friction = 0.1;
     let low = sliding_angle(&low).unwrap();
     assert_eq!(calibrated.particles, 20, "{calibrated:?}");
+    // one plate within the measured mean ± 3 SD: ±0.54°
+    let band = 3.0 * CI_SLIDING_SD_DEG;
     assert!(
-        (10.0..30.0).contains(&calibrated.angle_deg),
-        "calibrated sliding angle {calibrated:?}"
+        (calibrated.angle_deg - CI_SLIDING_MEAN_DEG).abs() <= band,
+        "sliding angle {} outside {CI_SLIDING_MEAN_DEG} ± {band:.2}°",
+        calibrated.angle_deg
     );
     assert!(
         low.angle_deg < calibrated.angle_deg - 3.0,
@@ -124,7 +142,7 @@ fn study_calibration_tests_full_size() {
     let t = std::time::Instant::now();
     let r = angle_of_repose(&ReposeSpec::default()).unwrap();
     eprintln!(
-        "repose: silhouette {:.2} deg, radial {:.2} deg, h {:.2} mm, {} spheres, at rest {:.3} s ({:.0} s)",
+        "repose: silhouette {:.2} deg, radial {:?} deg, h {:.2} mm, {} spheres, at rest {:.3} s ({:.0} s)",
         r.angle_deg,
         r.radial_angle_deg,
         r.height_m * 1e3,

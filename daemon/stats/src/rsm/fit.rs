@@ -244,7 +244,7 @@ pub fn fit_quadratic(
     let leverage: Vec<f64> = (0..n).map(|i| q.row(i).norm_squared()).collect();
     let mean = y.iter().sum::<f64>() / n as f64;
     let total_ss: f64 = y.iter().map(|v| (v - mean).powi(2)).sum();
-    if !(total_ss > 0.0) {
+    if total_ss.is_nan() || total_ss <= 0.0 {
         return Err(RsmError::BadData(
             "the response has no spread: nothing to fit".into(),
         ));
@@ -252,7 +252,7 @@ pub fn fit_quadratic(
     let sse: f64 = residuals.iter().map(|e| e * e).sum();
     let dfe = n - p;
     let mse = sse / dfe as f64;
-    if !(sse > 1e-12 * total_ss) {
+    if sse.is_nan() || sse <= 1e-12 * total_ss {
         return Err(RsmError::BadData(
             "the model fits the responses exactly: no residual error to test against".into(),
         ));
@@ -385,7 +385,7 @@ fn lack_of_fit(
             "no lack-of-fit degrees of freedom ({dfe} residual, {df_pe} pure error)"
         )));
     }
-    if !(ss_pe > 0.0) {
+    if ss_pe.is_nan() || ss_pe <= 0.0 {
         return Ok(LackOfFit::NotTestable(
             "the replicated points agree exactly: pure error is zero".into(),
         ));

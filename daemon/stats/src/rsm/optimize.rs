@@ -39,6 +39,9 @@ impl TargetGoal {
     }
 }
 
+/// A response surface: a function of one coded point.
+pub type Surface<'a> = &'a dyn Fn(&[f64]) -> f64;
+
 /// A box: per coordinate (low, high).
 pub type Bounds = [(f64, f64)];
 
@@ -217,7 +220,7 @@ pub fn nearest_on_contour(
     // first crossing along the unit direction u (scaled coordinates), if inside the box
     let crossing = |v: &[f64]| -> Option<f64> {
         let n = v.iter().map(|a| a * a).sum::<f64>().sqrt();
-        if !(n > 0.0) {
+        if n.is_nan() || n <= 0.0 {
             return None;
         }
         let u: Vec<f64> = v.iter().map(|a| a / n).collect();
@@ -280,7 +283,7 @@ pub fn nearest_on_contour(
 
 /// The overall desirability of `surfaces` against `goals` at `x`.
 pub fn overall_desirability(
-    surfaces: &[&dyn Fn(&[f64]) -> f64],
+    surfaces: &[Surface],
     goals: &[TargetGoal],
     x: &[f64],
 ) -> f64 {
@@ -299,7 +302,7 @@ pub fn overall_desirability(
 /// the point of that set nearest the box's centre (the best-supported part of a fitted
 /// surface), found by a second Nelder–Mead on distance² plus an exact penalty on 1 − D.
 pub fn maximise_desirability(
-    surfaces: &[&dyn Fn(&[f64]) -> f64],
+    surfaces: &[Surface],
     goals: &[TargetGoal],
     b: &Bounds,
     starts: usize,
