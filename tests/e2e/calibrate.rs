@@ -4,7 +4,9 @@
 //! to actual values through Table 2's levels (coded 0.356 rolling friction → 0.49); `optimize`
 //! reaches 15.32° and writes a `[twin]` fragment that reads back; `design` makes the study's
 //! constrained 17-run design; `run` simulates a design point by point, resumes, caches, and
-//! refuses a results file of another design; bad input gives one line and writes nothing;
+//! refuses a results file of another design; `optimize` optimises fits that share factors
+//! together (closed forms from the printed Equation (8)); `check` reports the virtual tests
+//! against their targets; bad input gives one line and writes nothing;
 //! `photo` measures drawn piles of known angle (PNG and JPEG) and a rendered image of the
 //! engine's own pile; `tilt` measures synthetic tilting-plate captures.
 
@@ -397,6 +399,149 @@ fn optimize_reaches_the_targets_and_writes_a_twin_fragment() {
     assert!(!none.exists());
 }
 
+/// Equation (8) as the study printed it, at a coded point.
+fn equation_8(x: [f64; 3]) -> f64 {
+    let [a, b, c] = x;
+    41.38 - 1.46 * a + 9.06 * b + 7.02 * c - 1.23 * a * b - 0.70 * a * c + 3.67 * b * c
+        - 1.99 * a * a
+        - 3.34 * b * b
+        - 2.84 * c * c
+}
+
+/// The `desirability=` lines of an `optimize` output.
+fn desirabilities(out: &str) -> Vec<f64> {
+    out.lines()
+        .filter(|l| l.starts_with("desirability="))
+        .map(|l| l["desirability=".len()..].parse().unwrap())
+        .collect()
+}
+
+#[test]
+fn optimize_fits_that_share_factors_together() {
+    let repose = fixture("study-repose-design.csv");
+    let opt = |targets: [&str; 2], second: &str| {
+        ok(&[
+            "calibrate",
+            "optimize",
+            "--fit",
+            &repose,
+            "--target",
+            targets[0],
+            "--fit",
+            second,
+            "--target",
+            targets[1],
+        ])
+    };
+    // one surface twice, one target: one group, met
+    let out = opt(["33.23", "33.23"], &repose);
+    let d = desirabilities(&out);
+    assert_eq!(d.len(), 1, "one group: {out}");
+    assert!(d[0] > 0.9999, "{out}");
+    // two targets 30° and 36° on one surface cannot both be met. Between them
+    // d1 = (U − y)/(U − 30) and d2 = (y − L)/(36 − L) with [L, U] the surface's range over the
+    // cube, so D² = (U − y)(y − L)/((U − 30)(36 − L)) is largest at y = (L + U)/2. L and U from
+    // the printed Equation (8) on a 41³ grid of the cube
+    let grid: Vec<f64> = (0..=40).map(|i| -1.0 + i as f64 / 20.0).collect();
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for &a in &grid {
+        for &b in &grid {
+            for &c in &grid {
+                let y = equation_8([a, b, c]);
+                lo = lo.min(y);
+                hi = hi.max(y);
+            }
+        }
+    }
+    let y_best = (0.5 * (lo + hi)).clamp(30.0, 36.0);
+    let d_best = ((hi - y_best) * (y_best - lo) / ((hi - 30.0) * (36.0 - lo))).sqrt();
+    let out = opt(["30", "36"], &repose);
+    let d = desirabilities(&out);
+    assert_eq!(d.len(), 1, "one group: {out}");
+    assert!(
+        (d[0] - d_best).abs() < 0.01,
+        "D {} vs {d_best:.4}: {out}",
+        d[0]
+    );
+    let predicted: Vec<f64> = out
+        .lines()
+        .filter(|l| l.starts_with("predicted angle_of_repose_deg="))
+        .map(|l| {
+            l["predicted angle_of_repose_deg=".len()..]
+                .split_whitespace()
+                .next()
+                .unwrap()
+                .parse()
+                .unwrap()
+        })
+        .collect();
+    assert_eq!(predicted.len(), 2, "{out}");
+    assert!(
+        predicted.iter().all(|y| (y - y_best).abs() < 0.1),
+        "{predicted:?} vs {y_best:.3}: {out}"
+    );
+    // a shared column with other levels has no one setting for a coded value
+    let scratch = temp_dir("calibrate-shared");
+    let dir = scratch.path();
+    let text = std::fs::read_to_string(&repose).unwrap();
+    let mut shifted = String::new();
+    for (i, line) in text.lines().enumerate() {
+        let mut c: Vec<String> = line.split(',').map(String::from).collect();
+        if i > 0 {
+            c[2] = format!("{:.4}", c[2].parse::<f64>().unwrap() + 0.01);
+        }
+        shifted.push_str(&c.join(","));
+        shifted.push('\n');
+    }
+    let other = dir.join("shifted.csv");
+    std::fs::write(&other, shifted).unwrap();
+    let e = fails(&[
+        "calibrate",
+        "optimize",
+        "--fit",
+        &repose,
+        "--target",
+        "33.23",
+        "--fit",
+        s(&other),
+        "--target",
+        "33.23",
+    ]);
+    assert!(
+        e.contains("x1_particle_particle.restitution") && e.contains("different levels"),
+        "{e}"
+    );
+    // one [twin] key under two columns is optimised apart: --out refuses to write it twice
+    let renamed = dir.join("renamed.csv");
+    std::fs::write(
+        &renamed,
+        text.replacen("x1_", "x7_", 1)
+            .replacen("x2_", "x8_", 1)
+            .replacen("x3_", "x9_", 1),
+    )
+    .unwrap();
+    let toml = dir.join("twice.toml");
+    let e = fails(&[
+        "calibrate",
+        "optimize",
+        "--fit",
+        &repose,
+        "--target",
+        "33.23",
+        "--fit",
+        s(&renamed),
+        "--target",
+        "30",
+        "--out",
+        s(&toml),
+    ]);
+    assert!(
+        e.contains("particle_particle.restitution") && e.contains("x7_"),
+        "{e}"
+    );
+    assert!(!toml.exists());
+}
+
 #[test]
 fn design_makes_the_studys_constrained_seventeen_runs() {
     let scratch = temp_dir("calibrate-design");
@@ -639,6 +784,97 @@ fn run_simulates_resumes_caches_and_refuses_another_design() {
     // only with the replicate — here none, so it says so
     let t = ok(&["calibrate", "fit", s(&results)]);
     assert!(t.contains("lack of fit not testable"), "{t}");
+}
+
+/// `check` at CI's size on the tilting plate: the default `[twin]` within the band measured over
+/// seeds (sim-twin's calibration tests: 13.80° ± 3 × 0.18°), a `[twin]` with a slippery plate
+/// slides earlier, and the report's mean and relative difference are those of its own lines.
+#[test]
+fn check_reports_the_virtual_tests_against_the_targets() {
+    let scratch = temp_dir("calibrate-check");
+    let dir = scratch.path();
+    let seeds = |out: &str| -> Vec<f64> {
+        out.lines()
+            .filter(|l| l.starts_with("sliding seed "))
+            .map(|l| l.rsplit('=').next().unwrap().parse().unwrap())
+            .collect()
+    };
+    let out = ok(&[
+        "calibrate",
+        "check",
+        "--size",
+        "ci",
+        "--tests",
+        "sliding",
+        "--seeds",
+        "2",
+        "--threads",
+        "2",
+    ]);
+    let v = seeds(&out);
+    assert_eq!(v.len(), 2, "{out}");
+    for a in &v {
+        assert!((a - 13.80).abs() <= 3.0 * 0.18, "{a}: {out}");
+    }
+    let mean = 0.5 * (v[0] + v[1]);
+    let rel = 100.0 * (mean - 15.32) / 15.32;
+    let line = out
+        .lines()
+        .find(|l| l.starts_with("sliding_angle_deg: simulated"))
+        .unwrap();
+    // the seeds' lines are rounded to 0.001°: the summary agrees with them to that
+    let after = |key: &str| -> f64 {
+        line.split(key)
+            .nth(1)
+            .unwrap()
+            .split_whitespace()
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    assert!((after("simulated ") - mean).abs() <= 0.006, "{line}");
+    assert!(
+        (after("relative difference ") - rel).abs() <= 0.006 + 0.01,
+        "{line}"
+    );
+    // |rel| against the study's 3.98 %
+    let verdict = if rel.abs() <= 3.98 {
+        "within"
+    } else {
+        "outside"
+    };
+    assert!(line.contains(verdict), "{line}");
+    // a slippery plate (urea-PP static friction 0.1) from a rig file's [twin]
+    let rig = dir.join("rig.toml");
+    std::fs::write(&rig, "[twin.particle_wall]\nstatic_friction = 0.1\n").unwrap();
+    let out = ok(&[
+        "calibrate",
+        "check",
+        "--rig-config",
+        s(&rig),
+        "--size",
+        "ci",
+        "--tests",
+        "sliding",
+        "--seeds",
+        "1",
+        "--targets",
+        "9",
+    ]);
+    let low = seeds(&out);
+    assert_eq!(low.len(), 1, "{out}");
+    assert!(low[0] < v[0].min(v[1]) - 3.0, "{low:?} vs {v:?}");
+    assert!(out.contains("target 9.00"), "{out}");
+    let e = fails(&[
+        "calibrate",
+        "check",
+        "--tests",
+        "sliding",
+        "--targets",
+        "1,2",
+    ]);
+    assert!(e.contains("--targets"), "{e}");
 }
 
 /// Draw a pile of `left` and `right` flank angles, dark grains on a light, noisy background.

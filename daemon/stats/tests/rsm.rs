@@ -410,6 +410,49 @@ fn table_9_points_and_the_optimiser() {
     assert!(r.max.0[1] > 0.5 && r.max.0[2] > 0.5, "{r:?}");
 }
 
+/// Combined desirability of responses that share factors, against closed forms: two planes whose
+/// targets meet at one point of the box (D = 1 there and only there), and two targets on one
+/// line that cannot both be met, whose best compromise is the middle of the limits.
+#[test]
+fn combined_desirability_of_shared_factors() {
+    let cube = [(-1.0, 1.0); 2];
+    // y1 = x1 + x2 and y2 = x1 − x2 both range over [−2, 2] on the square; y1 = 0.5 and
+    // y2 = 0.1 together only at x1 = 0.3, x2 = 0.2
+    let y1 = |x: &[f64]| x[0] + x[1];
+    let y2 = |x: &[f64]| x[0] - x[1];
+    let goals = [
+        TargetGoal {
+            low: -2.0,
+            target: 0.5,
+            high: 2.0,
+        },
+        TargetGoal {
+            low: -2.0,
+            target: 0.1,
+            high: 2.0,
+        },
+    ];
+    let o = maximise_desirability(&[&y1, &y2], &goals, &cube, 12, 1);
+    assert!(o.desirability > 1.0 - 1e-6, "{o:?}");
+    assert!(
+        (o.x[0] - 0.3).abs() < 1e-4 && (o.x[1] - 0.2).abs() < 1e-4,
+        "{o:?}"
+    );
+    // y = x on [−1, 1], targets 0.5 (limits −1, 1) and −0.5 (limits −1, 1): between the targets
+    // d1 = (x + 1)/1.5, d2 = (1 − x)/1.5, so D = √(1 − x²)/1.5, largest at x = 0: D = 2/3
+    let line = [(-1.0, 1.0)];
+    let y = |x: &[f64]| x[0];
+    let goals = [0.5, -0.5].map(|target| TargetGoal {
+        low: -1.0,
+        target,
+        high: 1.0,
+    });
+    let o = maximise_desirability(&[&y, &y], &goals, &line, 12, 1);
+    assert!((o.desirability - 2.0 / 3.0).abs() < 1e-6, "{o:?}");
+    assert!(o.x[0].abs() < 1e-3, "{o:?}");
+    assert!((o.desirabilities[0] - 1.0 / 1.5).abs() < 1e-3, "{o:?}");
+}
+
 #[test]
 fn bad_designs_are_refused_and_missing_replicates_reported() {
     let labels: Vec<String> = ["x1", "x2", "x3"].map(String::from).to_vec();

@@ -105,8 +105,15 @@ pub fn run(a: Args) -> Result<(), CliError> {
         let base = base_twin(a.rig_config.as_deref())?;
         let mut cfg = base;
         let mut keys: Vec<String> = Vec::new();
+        let mut columns: Vec<&str> = Vec::new();
         for g in &results {
             for (column, name, _, actual) in &g.factors {
+                if let Some(k) = keys.iter().position(|k| k == name) {
+                    return Err(CliError::new(format!(
+                        "--out: {name} is factor {} of one fit and {column} of another, optimised apart: name it by one column in both designs to optimise it together",
+                        columns[k]
+                    )));
+                }
                 let v = actual.ok_or_else(|| {
                     CliError::new(format!(
                         "--out: factor {column} has no actual values in its fit: cannot write [twin]"
@@ -115,6 +122,7 @@ pub fn run(a: Args) -> Result<(), CliError> {
                 cfg.set(name, round6(v))
                     .map_err(|e| CliError::new(format!("--out: factor {column}: {e}")))?;
                 keys.push(name.clone());
+                columns.push(column);
             }
         }
         cfg.check()
@@ -152,6 +160,19 @@ pub fn run(a: Args) -> Result<(), CliError> {
 /// Six decimals: what a `[twin]` fragment keeps.
 fn round6(v: f64) -> f64 {
     (v * 1e6).round() / 1e6
+}
+
+/// Two fits' (coded, actual) levels of a factor agree: the same coded values at the same
+/// settings (to the six decimals of a `[twin]` fragment); a fit without actual values agrees with
+/// any.
+fn same_levels(a: &[(f64, f64)], b: &[(f64, f64)]) -> bool {
+    if a.is_empty() || b.is_empty() {
+        return true;
+    }
+    a.len() == b.len()
+        && a.iter()
+            .zip(b)
+            .all(|(p, q)| (p.0 - q.0).abs() <= 1e-9 && (p.1 - q.1).abs() <= 1e-6)
 }
 
 /// Optimise `models` to `targets`: groups of fits linked by shared factor columns.
@@ -199,8 +220,16 @@ pub fn optimise(
         let mut cols: Vec<(String, String, f64, usize, usize)> = Vec::new(); // column, name, α, model, index
         for &m in &members {
             for (k, f) in models[m].factors.iter().enumerate() {
-                if !cols.iter().any(|c| c.0 == f.column) {
-                    cols.push((f.column.clone(), f.name.clone(), f.alpha, m, k));
+                match cols.iter().find(|c| c.0 == f.column) {
+                    None => cols.push((f.column.clone(), f.name.clone(), f.alpha, m, k)),
+                    // one coded value must be one setting in every fit that shares the column
+                    Some(c) if !same_levels(&models[c.3].factors[c.4].levels, &f.levels) => {
+                        return Err(CliError::new(format!(
+                            "factor {}: {} and {} code it with different levels, so a coded optimum has no one setting: fit them over one design",
+                            f.column, models[c.3].source, models[m].source
+                        )));
+                    }
+                    Some(_) => {}
                 }
             }
         }

@@ -282,11 +282,7 @@ pub fn nearest_on_contour(
 }
 
 /// The overall desirability of `surfaces` against `goals` at `x`.
-pub fn overall_desirability(
-    surfaces: &[Surface],
-    goals: &[TargetGoal],
-    x: &[f64],
-) -> f64 {
+pub fn overall_desirability(surfaces: &[Surface], goals: &[TargetGoal], x: &[f64]) -> f64 {
     let m = surfaces.len() as f64;
     surfaces
         .iter()
