@@ -542,6 +542,128 @@ fn optimize_fits_that_share_factors_together() {
     assert!(!toml.exists());
 }
 
+/// Equation (9) as the study printed it, at a coded point.
+fn equation_9(x: [f64; 3]) -> f64 {
+    let [a, b, c] = x;
+    11.272 - 0.108 * a
+        + 4.683 * b
+        + 0.269 * c
+        + 0.901 * a * b
+        + 0.029 * a * c
+        + 1.046 * b * c
+        + 1.027 * a * a
+        + 1.656 * b * b
+        + 1.596 * c * c
+}
+
+/// The largest value of `f` on a 41³ grid of the box ±`h`.
+fn grid_max(f: fn([f64; 3]) -> f64, h: f64) -> f64 {
+    let g: Vec<f64> = (0..=40).map(|i| h * (-1.0 + i as f64 / 20.0)).collect();
+    let mut m = f64::NEG_INFINITY;
+    for &a in &g {
+        for &b in &g {
+            for &c in &g {
+                m = m.max(f([a, b, c]));
+            }
+        }
+    }
+    m
+}
+
+/// `--bounds axial` searches out to the axial points: a target between the largest sliding angle
+/// of Equation (9) over the cube and over ±α is refused in the cube and met outside it.
+#[test]
+fn optimize_axial_region_reaches_past_the_cube() {
+    let (cube, axial) = (grid_max(equation_9, 1.0), grid_max(equation_9, 1.682));
+    assert!(axial > cube + 5.0, "{cube} {axial}");
+    let target = format!("{:.2}", 0.5 * (cube + axial));
+    let file = fixture("rsm-sliding-angle.csv");
+    let e = fails(&["calibrate", "optimize", "--fit", &file, "--target", &target]);
+    assert!(
+        e.contains("cube") && e.contains("nearest reachable value"),
+        "{e}"
+    );
+    // the nearest reachable value is the cube's largest, within the grid's and the fit's rounding
+    let nearest: f64 = e
+        .rsplit("nearest reachable value is ")
+        .next()
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
+    assert!((nearest - cube).abs() < 0.05, "{nearest} vs {cube:.3}: {e}");
+    let out = ok(&[
+        "calibrate",
+        "optimize",
+        "--fit",
+        &file,
+        "--target",
+        &target,
+        "--bounds",
+        "axial",
+    ]);
+    assert!(desirabilities(&out)[0] > 0.9999, "{out}");
+    let coded: Vec<f64> = out
+        .lines()
+        .filter(|l| l.starts_with("coded "))
+        .map(|l| {
+            l.split('=')
+                .nth(1)
+                .unwrap()
+                .split_whitespace()
+                .next()
+                .unwrap()
+                .parse()
+                .unwrap()
+        })
+        .collect();
+    assert_eq!(coded.len(), 3, "{out}");
+    assert!(
+        coded.iter().any(|c| c.abs() > 1.0),
+        "outside the cube: {out}"
+    );
+    assert!(coded.iter().all(|c| c.abs() <= 1.682 + 1e-9), "{out}");
+}
+
+/// `--response` picks the response column; without it the last column is the response.
+#[test]
+fn fit_response_column_by_name() {
+    let scratch = temp_dir("calibrate-response");
+    let dir = scratch.path();
+    let text = std::fs::read_to_string(fixture("rsm-sliding-angle.csv")).unwrap();
+    let mut with_extra = String::new();
+    for (i, line) in text.lines().enumerate() {
+        let extra = if i == 0 {
+            "plate_mass_g".to_string()
+        } else {
+            format!("{}", 100 + i * i % 7)
+        };
+        with_extra.push_str(&format!("{line},{extra}\n"));
+    }
+    let f = dir.join("extra.csv");
+    std::fs::write(&f, with_extra).unwrap();
+    let j: Value = serde_json::from_str(&ok(&[
+        "calibrate",
+        "fit",
+        s(&f),
+        "--response",
+        "sliding_angle_deg",
+        "--json",
+    ]))
+    .unwrap();
+    // Table 8's sliding R² and residual SD
+    printed(num(&j, &["r2"]), "0.9502", "r2 by --response");
+    printed(
+        num(&j, &["residual_sd"]),
+        "1.65",
+        "residual SD by --response",
+    );
+    let t = ok(&["calibrate", "fit", s(&f)]);
+    assert!(t.contains("plate_mass_g"), "the last column: {t}");
+    let e = fails(&["calibrate", "fit", s(&f), "--response", "angle"]);
+    assert!(e.contains("angle") && e.contains("extra.csv"), "{e}");
+}
+
 #[test]
 fn design_makes_the_studys_constrained_seventeen_runs() {
     let scratch = temp_dir("calibrate-design");
@@ -598,6 +720,44 @@ fn design_makes_the_studys_constrained_seventeen_runs() {
             .count(),
         3
     );
+    // --alpha: the axial points at ±1.5 half-ranges from the centre, 0.5 ± 1.5 × 0.1
+    let a = dir.join("alpha.csv");
+    ok(&[
+        "calibrate",
+        "design",
+        "--factors",
+        "particle_wall.static_friction=0.4:0.6",
+        "--alpha",
+        "1.5",
+        "--centre-points",
+        "1",
+        "--out",
+        s(&a),
+    ]);
+    let mut got: Vec<(f64, f64)> = std::fs::read_to_string(&a)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let c: Vec<f64> = l.split(',').map(|c| c.parse().unwrap()).collect();
+            (c[1], c[2])
+        })
+        .collect();
+    got.sort_by(|p, q| p.0.total_cmp(&q.0));
+    let want = [
+        (-1.5, 0.35),
+        (-1.0, 0.4),
+        (0.0, 0.5),
+        (1.0, 0.6),
+        (1.5, 0.65),
+    ];
+    assert_eq!(got.len(), want.len(), "{got:?}");
+    for (g, w) in got.iter().zip(want) {
+        assert!(
+            (g.0 - w.0).abs() < 1e-12 && (g.1 - w.1).abs() < 1e-9,
+            "{got:?}"
+        );
+    }
     // unknown factor names and settings outside the schema: nothing written
     let bad = dir.join("bad.csv");
     let e = fails(&[
