@@ -11,7 +11,7 @@
 //!
 //! # Layout
 //! - [`table`]: design and results files (CSV), each factor's levels (coded ↔ actual);
-//! - [`design`], [`run`], [`fit`] (also `predict` and the fit's JSON), [`optimize`], [`check`],
+//! - [`design`], [`run`](mod@run), [`fit`] (also `predict` and the fit's JSON), [`optimize`], [`check`],
 //!   [`photo`], [`tilt`]: one file per subcommand.
 
 use super::CliError;
@@ -36,7 +36,7 @@ pub struct Args {
 /// The `rigd calibrate` subcommands.
 #[derive(Debug, clap::Subcommand)]
 pub enum CalibrateCommand {
-    /// Write a central composite design over [twin] keys, in a randomised run order.
+    /// Write a central composite design over `[twin]` keys, in a randomised run order.
     Design(design::Args),
     /// Run a virtual test (repose pile or tilting plate) at every point of a design.
     Run(run::Args),
@@ -44,7 +44,7 @@ pub enum CalibrateCommand {
     Fit(fit::Args),
     /// The fitted model's prediction at a point (coded or actual values).
     Predict(fit::PredictArgs),
-    /// Desirability optimisation of one or more fits to their targets; a [twin] fragment.
+    /// Desirability optimisation of one or more fits to their targets; a `[twin]` fragment.
     Optimize(optimize::Args),
     /// Run the virtual tests at a calibrated set against the physical targets.
     Check(check::Args),

@@ -9,7 +9,7 @@ use std::io::Write;
 use std::path::PathBuf;
 
 use rig_config::twin::TwinConfig;
-use rig_stats::rsm::optimize::{maximise_desirability, surface_range, TargetGoal};
+use rig_stats::rsm::optimize::{maximise_desirability, surface_range, Surface, TargetGoal};
 
 use super::fit::{load_model, Model};
 use super::table::fmt_num;
@@ -157,6 +157,9 @@ pub fn run(a: Args) -> Result<(), CliError> {
     Ok(())
 }
 
+/// A fit's surface over a group's coordinates.
+type OwnedSurface<'a> = Box<dyn Fn(&[f64]) -> f64 + 'a>;
+
 /// Six decimals: what a `[twin]` fragment keeps.
 fn round6(v: f64) -> f64 {
     (v * 1e6).round() / 1e6
@@ -251,7 +254,7 @@ pub fn optimise(
                     .collect()
             })
             .collect();
-        let surfaces: Vec<Box<dyn Fn(&[f64]) -> f64 + '_>> = members
+        let surfaces: Vec<OwnedSurface<'_>> = members
             .iter()
             .zip(&maps)
             .map(|(&m, map)| {
@@ -259,7 +262,7 @@ pub fn optimise(
                 Box::new(move |x: &[f64]| {
                     let own: Vec<f64> = map.iter().map(|&i| x[i]).collect();
                     model.predict(&own)
-                }) as Box<dyn Fn(&[f64]) -> f64>
+                }) as OwnedSurface<'_>
             })
             .collect();
         let mut goals = Vec::new();
@@ -285,7 +288,7 @@ pub fn optimise(
                 high: hi,
             });
         }
-        let refs: Vec<&dyn Fn(&[f64]) -> f64> = surfaces.iter().map(|s| s.as_ref()).collect();
+        let refs: Vec<Surface> = surfaces.iter().map(|s| s.as_ref()).collect();
         let o = maximise_desirability(&refs, &goals, &b, starts, seed);
         let factors = cols
             .iter()
