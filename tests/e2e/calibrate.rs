@@ -1081,6 +1081,26 @@ fn photo_measures_drawn_piles_of_known_angle() {
             );
         }
     }
+    // the scale from the base width: a whole cone of 40° flanks on a 150 mm base stands
+    // 75 × tan 40° = 62.93 mm high (piles 0 and 1 run past the image's edges)
+    let out = ok(&[
+        "calibrate",
+        "photo",
+        s(&dir.join("pile2.png")),
+        "--base-width-mm",
+        "150",
+    ]);
+    let height_mm: f64 = out
+        .split(", height ")
+        .nth(1)
+        .and_then(|t| t.split_whitespace().next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no height in mm: {out}"));
+    let expect = 75.0 * 40f64.to_radians().tan();
+    assert!(
+        (height_mm - expect).abs() < 0.02 * expect,
+        "{height_mm} mm vs {expect:.2} mm: {out}"
+    );
     // three directions of one pile: the mean
     let out = ok(&[
         "calibrate",
