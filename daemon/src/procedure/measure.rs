@@ -182,6 +182,9 @@ pub fn measure_capture(label: &str, capture: Vec<u8>, expected: Expected) -> Mea
             excitation.frequency_hz = Some(report.frequency_hz);
             excitation.speed_rpm = Some(report.speed_rpm);
             excitation.amplitude_mm = Some(report.amplitude_mm);
+            excitation.frequency_hz_u = Some(report.frequency_hz_u);
+            excitation.speed_rpm_u = Some(report.speed_rpm_u);
+            excitation.amplitude_mm_u = Some(report.amplitude_mm_u);
             let (facts, warnings) = split_flags(&report, &expected);
             excitation.conditions.extend(facts);
             excitation.quality_flags.extend(warnings);
@@ -354,6 +357,9 @@ mod tests {
         assert_eq!(x.amplitude_mm, Some(r.amplitude_mm));
         assert_eq!(x.frequency_hz, Some(r.frequency_hz));
         assert_eq!(x.speed_rpm, Some(r.speed_rpm));
+        assert_eq!(x.amplitude_mm_u, Some(r.amplitude_mm_u));
+        assert_eq!(x.frequency_hz_u, Some(r.frequency_hz_u));
+        assert_eq!(x.speed_rpm_u, Some(r.speed_rpm_u));
         assert_eq!(x.method.as_deref(), Some(METHOD));
         assert!((r.amplitude_mm - 1.2).abs() < 0.012, "{}", r.amplitude_mm);
         // The high preset clips its crest, as the 58.33 Hz / 1.2 mm treatment does by design:

@@ -2,7 +2,7 @@
 //! `i` to `i + 1`. Append new migrations; never edit an old one.
 
 /// The migrations, in order.
-pub const MIGRATIONS: &[&str] = &[V1, V2, V3, V4, V5];
+pub const MIGRATIONS: &[&str] = &[V1, V2, V3, V4, V5, V6];
 
 /// Schema version 1.
 const V1: &str = r#"
@@ -177,13 +177,21 @@ const V4: &str = r#"
 ALTER TABLE runs ADD COLUMN excitation_conditions TEXT;
 "#;
 
-/// Schema version 5: the digital twin's predictions (`rigd campaign --twin`, `rigd twin run
+/// Schema version 5: the standard uncertainty of each measured excitation figure (the analysis'
+/// `frequency_hz_u`, `speed_rpm_u`, `amplitude_mm_u`, same units). Older runs keep NULL there.
+const V5: &str = r#"
+ALTER TABLE runs ADD COLUMN measured_frequency_hz_u REAL;
+ALTER TABLE runs ADD COLUMN measured_speed_rpm_u REAL;
+ALTER TABLE runs ADD COLUMN measured_amplitude_mm_u REAL;
+"#;
+
+/// Schema version 6: the digital twin's predictions (`rigd campaign --twin`, `rigd twin run
 /// --db`): one row per prediction with its parameters (the case as JSON), the excitation it
 /// simulated (rounded to the cache key's tolerances) and the measured one it came from, the
 /// scaling, the predicted mass, the engine and its version, the wall time, and the cache key
 /// it is found by; its discharge-rate curve in `twin_rate_curve`. `campaign_id` is NULL for a
 /// prediction made by hand; `cached_from` names the row whose result a row reuses.
-const V5: &str = r#"
+const V6: &str = r#"
 CREATE TABLE twin_runs (
     id                    INTEGER PRIMARY KEY,
     campaign_id           INTEGER REFERENCES campaigns(id) ON DELETE CASCADE,
