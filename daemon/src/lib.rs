@@ -16,6 +16,8 @@
 //! - [`procedure`]: the replicate state machine, its driver, the bench port, a simulated bench.
 //! - [`rig`]: the simulated, replay and hardware rigs.
 //! - [`rng`]: the seedable PRNG of the daemon's simulations (the simulated rigs, emulators).
+//! - [`service`]: `rigd serve`, the daemon: the rig and the store owned for its lifetime, one
+//!   campaign at a time, the HTTP API and dashboard of [`rig_web`] implemented.
 //! - [`store`]: SQLite storage of campaigns, runs and captures.
 #![forbid(unsafe_code)]
 
@@ -28,4 +30,5 @@ pub mod devices;
 pub mod procedure;
 pub mod rig;
 pub mod rng;
+pub mod service;
 pub mod store;

@@ -251,6 +251,22 @@ pub enum CampaignError {
     },
 }
 
+impl CampaignError {
+    /// The TOML key at fault (`treatments[1]`, `procedure.settle_s`); `None` for a text that
+    /// does not parse.
+    pub fn key(&self) -> Option<&str> {
+        match self {
+            Self::Toml(_) => None,
+            Self::UnknownTreatment { key, .. }
+            | Self::DuplicateTreatment { key, .. }
+            | Self::ZeroReplicates { key }
+            | Self::NoTreatments { key }
+            | Self::InvalidValue { key, .. } => Some(key),
+            Self::Treatment(t) => Some(t.key()),
+        }
+    }
+}
+
 /// A validated campaign design.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Campaign {

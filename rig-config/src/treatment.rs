@@ -114,6 +114,19 @@ pub enum TreatmentError {
     },
 }
 
+impl TreatmentError {
+    /// The TOML key at fault (`treatment[0].amplitude_mm`).
+    pub fn key(&self) -> &str {
+        match self {
+            Self::NoSpeed { key }
+            | Self::BadNumber { key, .. }
+            | Self::Mismatch { key, .. }
+            | Self::ZeroMix { key }
+            | Self::EmptyName { key } => key,
+        }
+    }
+}
+
 fn check_number(key: String, value: f64) -> Result<f64, TreatmentError> {
     if value.is_finite() && value >= 0.0 {
         Ok(value)

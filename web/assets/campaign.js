@@ -137,6 +137,23 @@
     if (key === lastKey) return;
     lastKey = key;
     const box = document.getElementById("stats");
+    // The statistics need two treatments, each with two valid runs: ask only then (a 422 is
+    // no error of the page's).
+    const valid = {};
+    c.runs.forEach(function (r) {
+      if (r.status === "completed" && r.flagged === false) valid[r.treatment] = (valid[r.treatment] || 0) + 1;
+    });
+    const counts = Object.keys(valid).map(function (t) {
+      return valid[t];
+    });
+    if (counts.length < 2 || counts.some(function (n) {
+      return n < 2;
+    })) {
+      box.dataset.state = "unavailable";
+      document.getElementById("stats-note").textContent = "statistics: once two treatments have two valid runs each";
+      Rig.loadPlot(document.getElementById("plot-masses"));
+      return;
+    }
     try {
       renderStats(await Rig.api("/api/campaigns/" + id + "/stats"));
       box.dataset.state = "ready";

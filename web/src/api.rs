@@ -89,8 +89,9 @@ impl std::fmt::Display for Running {
     }
 }
 
-/// The stored status of a campaign.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+/// The stored status of a campaign: the one type for it, which the daemon's store keeps (as
+/// [`CampaignStatus::as_str`]'s word) and the API serves.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 #[non_exhaustive]
 pub enum CampaignStatus {
@@ -104,6 +105,44 @@ pub enum CampaignStatus {
     Aborted,
     /// Found running after a crash.
     Interrupted,
+}
+
+impl CampaignStatus {
+    /// Every status.
+    pub const ALL: [CampaignStatus; 5] = [
+        Self::Running,
+        Self::Paused,
+        Self::Aborted,
+        Self::Completed,
+        Self::Interrupted,
+    ];
+
+    /// The word stored and served: `running`, `paused`, `aborted`, `completed`, `interrupted`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Running => "running",
+            Self::Paused => "paused",
+            Self::Aborted => "aborted",
+            Self::Completed => "completed",
+            Self::Interrupted => "interrupted",
+        }
+    }
+
+    /// The status a word names (what [`CampaignStatus::as_str`] gives), if any.
+    pub fn from_word(word: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|s| s.as_str() == word)
+    }
+
+    /// Finished for good (completed or aborted): nothing to resume.
+    pub fn is_finished(self) -> bool {
+        matches!(self, Self::Completed | Self::Aborted)
+    }
+}
+
+impl std::fmt::Display for CampaignStatus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
 }
 
 /// A campaign in `GET /api/campaigns`, and the head of its detail.

@@ -5,6 +5,10 @@
 //! Crash safety comes from the store: every transition is committed before its commands run, and
 //! [`Store::claim`] marks a run left `running` by a dead process `interrupted` (its data kept),
 //! so the next [`run_campaign`] repeats that replicate.
+//!
+//! The operator's STOP ([`Control::stopped`], the dashboard's button: the motor was already
+//! stopped by whoever pressed it) aborts the current run with the stop's reason, not as a fault
+//! (its replicate is repeated on resume), and pauses the campaign.
 
 pub mod report;
 
@@ -54,6 +58,12 @@ pub enum CampaignOutcome {
 pub trait Control {
     /// A pending request, if any.
     fn poll(&mut self) -> Option<ControlRequest>;
+    /// The operator pressed STOP (the motor is stopped already): `Some(reason)` from then on.
+    /// The runner aborts the current run with `reason` (not a fault: it is repeated on resume),
+    /// stores it and pauses the campaign. None by default.
+    fn stopped(&mut self) -> Option<String> {
+        None
+    }
 }
 
 /// No control source.
@@ -146,6 +156,9 @@ pub fn run_campaign(
     let outcome = loop {
         // Requests that arrived between runs.
         let mut pause_after = false;
+        if let Some(reason) = parts.control.stopped() {
+            break CampaignOutcome::Paused(format!("{reason} between runs"));
+        }
         let mut between: Option<ControlRequest> = parts.control.poll();
         if between.is_none() {
             between = control_db.take_request(id)?;
@@ -189,6 +202,10 @@ pub fn run_campaign(
             let control = &mut *parts.control;
             let progress = &mut *parts.progress;
             let mut interrupt = || {
+                if let Some(reason) = control.stopped() {
+                    stop_request = Some(ControlRequest::PauseNow);
+                    return Some(reason);
+                }
                 let req = match control.poll() {
                     Some(r) => Some(r),
                     None => match control_db.take_request(id) {
@@ -248,6 +265,19 @@ pub fn run_campaign(
                     ),
                 };
                 parts.progress.run_finished(valid, &line);
+            }
+            ReplicateOutcome::Aborted { .. } if parts.control.stopped().is_some() => {
+                // Whatever the driver saw last (a ramp the hold refused is no device fault), the
+                // operator stopped this run: repeated on resume.
+                let reason = parts.control.stopped().unwrap_or_default();
+                store.abort_run(run_id, &reason, false, parts.bench.now_s())?;
+                parts
+                    .progress
+                    .run_finished(false, &format!("{label}: aborted ({reason})"));
+                break CampaignOutcome::Paused(format!(
+                    "{reason}: run {run_id} ({} replicate {}) will be repeated",
+                    planned.treatment, planned.replicate
+                ));
             }
             ReplicateOutcome::Aborted { reason, fault } => {
                 store.abort_run(run_id, &reason, fault, parts.bench.now_s())?;

@@ -10,6 +10,7 @@ pub mod devices;
 pub mod export;
 pub mod record;
 pub mod runs;
+pub mod serve;
 pub mod sim;
 pub mod stats;
 pub mod synth;
@@ -44,6 +45,8 @@ pub enum Command {
     Devices(devices::Args),
     /// Run the motor and record the raw streams to a rig-capture/1 file.
     Record(record::Args),
+    /// The daemon: own the rig and the database, serve the HTTP API and the dashboard.
+    Serve(serve::Args),
 }
 
 /// The database option.
@@ -95,5 +98,6 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Export(args) => export::run(args),
         Command::Devices(args) => devices::run(args),
         Command::Record(args) => record::run(args),
+        Command::Serve(args) => serve::run(args),
     }
 }

@@ -66,7 +66,7 @@ pub mod witmotion_ble;
 pub mod witmotion_serial;
 
 pub use guard::{MotorGuard, MotorStopper, StopContext};
-pub use motor::{MotorControl, MotorSettings};
+pub use motor::{MotorControl, MotorHold, MotorSettings};
 
 /// What kind of failure a device reported; match on this, not on the message.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

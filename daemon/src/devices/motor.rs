@@ -12,11 +12,19 @@
 //! something else) and changes nothing. When to trim (once a second, after the ramp and the
 //! motor's lag) is the caller's: the acquisition core trims on the data's seconds, so that a
 //! replay trims the same.
+//!
+//! # Hold
+//! [`MotorControl::hold`] hands out the motor's [`MotorHold`], a latch another thread can engage
+//! (the dashboard's STOP does, after firing the stopper): while it is engaged every non-zero
+//! duty is refused, so a ramp or a trim in flight on the runner's thread cannot start the motor
+//! again; stopping is always allowed. It stays engaged until released.
 
 use super::ramp::{self, DutyLimits, Ramp};
 use super::speed_table::SpeedTable;
 use super::{DeviceError, DeviceResult, ErrorKind, Motor, MotorStopper};
 use crate::clock::Clock;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 
 /// Fraction of the duty difference a trim applies.
 pub const TRIM_GAIN: f64 = 0.7;
@@ -51,10 +59,32 @@ impl MotorSettings {
     }
 }
 
+/// The latch that keeps one motor stopped (see the module docs); clones share it.
+#[derive(Debug, Clone, Default)]
+pub struct MotorHold(Arc<AtomicBool>);
+
+impl MotorHold {
+    /// Keep the motor stopped from now on (non-zero duties are refused until [`release`](Self::release)).
+    pub fn engage(&self) {
+        self.0.store(true, Ordering::SeqCst);
+    }
+
+    /// Let the motor run again.
+    pub fn release(&self) {
+        self.0.store(false, Ordering::SeqCst);
+    }
+
+    /// Is the motor held stopped?
+    pub fn engaged(&self) -> bool {
+        self.0.load(Ordering::SeqCst)
+    }
+}
+
 /// A motor driver under its speed table, duty limits, soft-start ramp and closed loop.
 pub struct MotorControl {
     motor: Box<dyn Motor>,
     settings: MotorSettings,
+    hold: MotorHold,
 }
 
 impl std::fmt::Debug for MotorControl {
@@ -74,7 +104,16 @@ impl MotorControl {
 
     /// A boxed `motor` under `settings`.
     pub fn boxed(motor: Box<dyn Motor>, settings: MotorSettings) -> Self {
-        Self { motor, settings }
+        Self {
+            motor,
+            settings,
+            hold: MotorHold::default(),
+        }
+    }
+
+    /// The motor's hold (see the module docs).
+    pub fn hold(&self) -> MotorHold {
+        self.hold.clone()
     }
 
     /// The driver's name.
@@ -97,7 +136,8 @@ impl MotorControl {
         self.settings.ramp_s
     }
 
-    /// Set the duty at once, inside the duty limits (0 or less stops; NaN is refused).
+    /// Set the duty at once, inside the duty limits (0 or less stops; NaN is refused; a
+    /// non-zero duty is refused while the [`MotorHold`] is engaged).
     pub async fn set_duty(&mut self, duty: f64) -> DeviceResult<()> {
         let Some(d) = self.settings.limits.apply(duty) else {
             return Err(DeviceError::new(
@@ -106,6 +146,13 @@ impl MotorControl {
                 "duty is not a number",
             ));
         };
+        if d > 0.0 && self.hold.engaged() {
+            return Err(DeviceError::new(
+                self.name(),
+                ErrorKind::Refused,
+                "held stopped by the operator's STOP (resume the campaign to run it again)",
+            ));
+        }
         self.motor.set_duty(d).await.map(|_| ())
     }
 
@@ -264,6 +311,29 @@ mod tests {
             assert_eq!(rec.last(), 0.0, "a stop is one step");
             let e = m.set_target_rpm(-5.0, &clock).await.unwrap_err();
             assert_eq!(e.kind(), ErrorKind::InvalidArgument);
+        });
+    }
+
+    #[test]
+    fn an_engaged_hold_refuses_every_duty_but_stop_until_released() {
+        let rt = ClockMode::AsFastAsPossible.runtime().unwrap();
+        rt.block_on(async {
+            let clock = Clock::start(ClockMode::AsFastAsPossible);
+            let rec = Recorder::default();
+            let mut m = MotorControl::new(rec.clone(), settings(0.0, 1.0));
+            m.set_duty(0.5).await.unwrap();
+            let hold = m.hold();
+            hold.engage();
+            assert_eq!(m.set_duty(0.6).await.unwrap_err().kind(), ErrorKind::Refused);
+            assert_eq!(rec.last(), 0.5, "the refused duty never reached the driver");
+            // A ramp and a trim in flight are refused too; stopping is not.
+            assert!(m.set_target_rpm(3500.0, &clock).await.is_err());
+            assert!(m.trim(3500.0, 3400.0).await.is_err());
+            m.set_duty(0.0).await.unwrap();
+            assert_eq!(rec.last(), 0.0);
+            hold.release();
+            m.set_duty(0.3).await.unwrap();
+            assert_eq!(rec.last(), 0.3);
         });
     }
 

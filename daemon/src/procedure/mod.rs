@@ -8,6 +8,7 @@
 //! - [`curve`]: the discharge-rate curve and its temporal CV.
 //! - [`measure`]: the run's excitation from the full analysis of its recorded capture.
 //! - [`rig_bench`]: the port over a `rig::Rig`'s devices (the simulated rig, hardware).
+//! - [`tap`]: [`tap::BenchTap`], what a bench tells a live watcher as it happens.
 
 pub mod bench;
 pub mod curve;
@@ -15,6 +16,7 @@ pub mod driver;
 pub mod machine;
 pub mod measure;
 pub mod rig_bench;
+pub mod tap;
 
 pub use bench::{AutoOperator, Bench, Operator};
 pub use driver::{run_replicate, ReplicateOutcome, RunRecord, RunSink};

@@ -15,16 +15,23 @@
 //! asked speed ([`ClockMode::for_simulation`], [`ClockMode::Paced`]: rig time runs as fast as
 //! possible but never ahead of N × wall time, so the simulation is never outrun by its own clock
 //! however slow the machine). The hardware rig runs on the real clock, unpaced.
+//!
+//! A [`BenchTap`] ([`RigBench::set_tap`]) is told the clock, the accelerometer's samples, the
+//! balance readings, the motor's set point and duty and the closed loop's estimates as they
+//! come (the live dashboard of `rigd serve`); [`RigBench::stopper`] and [`RigBench::motor_hold`]
+//! let another thread stop the motor and keep it stopped.
 
 use super::bench::{BalanceSample, Bench, BenchError, CaptureResult, Environment, Excitation};
 use super::measure::{measure_capture, Measured, RunCapture};
+use super::tap::BenchTap;
 use crate::acquisition::tacho::{estimate_tone, RateEstimator};
 use crate::capture::rig::DEFAULT_IMU_DEV;
 use crate::capture::CaptureHeader;
 use crate::clock::{Clock, ClockMode};
 use crate::devices::environment::EnvironmentSensor;
 use crate::devices::{
-    AccelSettings, Accelerometer, Balance, DeviceError, MeteringDrive, MotorControl, MotorStopper,
+    AccelSettings, Accelerometer, Balance, DeviceError, MeteringDrive, MotorControl, MotorHold,
+    MotorStopper,
 };
 use crate::rig::{sim, Rig};
 use rig_config::treatment::Treatment;
@@ -73,6 +80,8 @@ pub struct RigBench {
     capture_from: Option<(usize, usize, f64, f64)>,
     /// Live amplitude estimates made during the capture, mm.
     live_amplitudes_mm: Vec<f64>,
+    /// Who watches live, if anyone.
+    tap: Option<Arc<dyn BenchTap>>,
 }
 
 impl std::fmt::Debug for RigBench {
@@ -167,6 +176,33 @@ impl RigBench {
             last_speed: None,
             capture_from: None,
             live_amplitudes_mm: Vec::new(),
+            tap: None,
+        }
+    }
+
+    /// Tell `tap` what the bench does from now on (see [`BenchTap`]).
+    pub fn set_tap(&mut self, tap: Arc<dyn BenchTap>) {
+        self.tap = Some(tap);
+    }
+
+    /// The motor's synchronous stop handle: stops it from any thread, at once.
+    pub fn stopper(&self) -> MotorStopper {
+        self.stopper.clone()
+    }
+
+    /// The motor's hold: engaged, the motor refuses to start until released.
+    pub fn motor_hold(&self) -> MotorHold {
+        self.motor.hold()
+    }
+
+    /// The duty the motor's driver reads back now (0 when stopped).
+    pub fn motor_duty(&mut self) -> Result<f64, BenchError> {
+        self.rt.block_on(self.motor.duty()).map_err(bench_err)
+    }
+
+    fn tell_motor(&self, duty: f64) {
+        if let Some(tap) = &self.tap {
+            tap.motor(self.target_rpm, duty);
         }
     }
 
@@ -225,6 +261,10 @@ impl RigBench {
         let stream = Arc::clone(&self.stream);
         let active = Arc::new(std::sync::atomic::AtomicBool::new(true));
         self.active = Arc::clone(&active);
+        let tap = self.tap.clone();
+        if let Some(tap) = &tap {
+            tap.accel_stream(Some(got));
+        }
         self.task = Some(self.rt.spawn(async move {
             while active.load(std::sync::atomic::Ordering::Relaxed) {
                 match accel.next_chunk().await {
@@ -236,6 +276,10 @@ impl RigBench {
                         }
                         for x in &chunk.samples {
                             s.samples.push((x.t_est_s, x.acc_raw));
+                        }
+                        drop(s);
+                        if let Some(tap) = &tap {
+                            tap.accel(&chunk.samples);
                         }
                     }
                     Err(e) => {
@@ -261,6 +305,9 @@ impl RigBench {
             .store(false, std::sync::atomic::Ordering::Relaxed);
         if let Ok(accel) = self.rt.block_on(task) {
             self.accelerometer = Some(accel);
+        }
+        if let Some(tap) = &self.tap {
+            tap.accel_stream(None);
         }
     }
 
@@ -329,6 +376,10 @@ impl Bench for RigBench {
         let target = t_s - self.epoch_unix_s;
         let clock = self.clock;
         self.rt.block_on(clock.sleep_until_s(target));
+        if let Some(tap) = &self.tap {
+            let rig_s = self.rig_now();
+            tap.clock(rig_s, self.epoch_unix_s + rig_s);
+        }
     }
 
     fn poll_period_s(&self) -> f64 {
@@ -383,7 +434,11 @@ impl Bench for RigBench {
 
     fn read_balance(&mut self) -> Result<BalanceSample, BenchError> {
         let r = self.rt.block_on(self.balance.read()).map_err(bench_err)?;
-        Ok(r.sample(self.epoch_unix_s))
+        let sample = r.sample(self.epoch_unix_s);
+        if let Some(tap) = &self.tap {
+            tap.balance(&sample);
+        }
+        Ok(sample)
     }
 
     fn hopper_mass_kg(&mut self) -> Result<Option<f64>, BenchError> {
@@ -416,6 +471,12 @@ impl Bench for RigBench {
             self.stopper.stop();
         }
         self.last_trim_s = self.rig_now();
+        let duty = if result.is_ok() {
+            self.motor.duty_for_rpm(rpm)
+        } else {
+            0.0
+        };
+        self.tell_motor(duty);
         result
     }
 
@@ -439,6 +500,9 @@ impl Bench for RigBench {
                 }
                 let rpm = tone.map(|t| t.frequency_hz * 60.0).unwrap_or(0.0);
                 self.last_speed = Some((now, rpm));
+                if let Some(tap) = &self.tap {
+                    tap.speed(now, rpm, tone.as_ref());
+                }
                 rpm
             }
         };
@@ -447,9 +511,13 @@ impl Bench for RigBench {
             && speed > crate::devices::motor::TRIM_MIN_FRACTION * self.target_rpm
         {
             self.last_trim_s = now;
-            self.rt
+            let trimmed = self
+                .rt
                 .block_on(self.motor.trim(self.target_rpm, speed))
                 .map_err(bench_err)?;
+            if let Some(duty) = trimmed {
+                self.tell_motor(duty);
+            }
         }
         Ok(speed)
     }

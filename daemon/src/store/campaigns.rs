@@ -11,48 +11,8 @@ use rusqlite::types::Type;
 use rusqlite::{params, OptionalExtension};
 use serde::Serialize;
 
-/// Status of a campaign.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum CampaignStatus {
-    /// A runner is (or was, before a crash) running it.
-    Running,
-    /// Paused; `rigd campaign resume` goes on.
-    Paused,
-    /// Aborted for good.
-    Aborted,
-    /// All planned runs done.
-    Completed,
-    /// Found running after a crash.
-    Interrupted,
-}
-
-impl CampaignStatus {
-    /// Every status, in the order of the schema's CHECK.
-    const ALL: [CampaignStatus; 5] = [
-        Self::Running,
-        Self::Paused,
-        Self::Aborted,
-        Self::Completed,
-        Self::Interrupted,
-    ];
-
-    /// Stored word.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            CampaignStatus::Running => "running",
-            CampaignStatus::Paused => "paused",
-            CampaignStatus::Aborted => "aborted",
-            CampaignStatus::Completed => "completed",
-            CampaignStatus::Interrupted => "interrupted",
-        }
-    }
-
-    /// The status a stored word names.
-    fn parse(s: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|x| x.as_str() == s)
-    }
-}
+/// Status of a campaign: the API's type (the lower crate's), stored as its word.
+pub use rig_web::CampaignStatus;
 
 /// A stored campaign.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -96,7 +56,7 @@ impl FromRow for CampaignRow {
             id: r.get(0)?,
             name: r.get(1)?,
             created_unix_s: r.get(2)?,
-            status: CampaignStatus::parse(&status)
+            status: CampaignStatus::from_word(&status)
                 .ok_or_else(|| unknown_word(3, "campaign status", &status))?,
             status_note: r.get(4)?,
             run_order: r.get(5)?,
@@ -358,6 +318,11 @@ impl Store {
         self.rows("WHERE t.campaign_id = ?1 ORDER BY t.list_index", [id])
     }
 
+    /// The campaign's planned runs, in run order.
+    pub fn planned(&self, id: i64) -> Result<Vec<PlannedRow>, StoreError> {
+        self.rows("WHERE p.campaign_id = ?1 ORDER BY p.position", [id])
+    }
+
     /// The next planned run still needing a valid run, with the attempt number it would get;
     /// planned runs whose counted attempts (flagged, or aborted by a fault) reached
     /// `max_attempts` are skipped.
@@ -387,6 +352,23 @@ impl Store {
             )?
             .unwrap_or(0);
         Ok(Some((planned, earlier + 1)))
+    }
+
+    /// The planned runs of campaign `id` that are done: with a valid run, or whose counted
+    /// attempts reached `max_attempts` (the ones [`Store::next_planned`] no longer offers).
+    pub fn planned_done(&self, id: i64, max_attempts: u32) -> Result<u32, StoreError> {
+        Ok(self
+            .row_with(
+                "SELECT COUNT(*) FROM planned_runs p WHERE p.campaign_id = ?1
+                   AND (EXISTS (SELECT 1 FROM runs r WHERE r.planned_run_id = p.id
+                                AND r.status = 'completed' AND r.flagged = 0)
+                        OR (SELECT COUNT(*) FROM runs r WHERE r.planned_run_id = p.id
+                            AND ((r.status = 'completed' AND r.flagged = 1)
+                                 OR (r.status = 'aborted' AND r.abort_is_fault = 1))) >= ?2)",
+                params![id, max_attempts],
+                |r| r.get(0),
+            )?
+            .unwrap_or(0))
     }
 
     /// Progress counts of a campaign.
@@ -478,9 +460,7 @@ mod tests {
     fn planned_rows_round_trip_in_position_order() {
         let (_dir, mut store) = store();
         let (_, plan, id) = stored_campaign(&mut store);
-        let rows: Vec<PlannedRow> = store
-            .rows("WHERE p.campaign_id = ?1 ORDER BY p.position", [id])
-            .unwrap();
+        let rows: Vec<PlannedRow> = store.planned(id).unwrap();
         let read: Vec<PlannedRun> = rows
             .iter()
             .map(|p| PlannedRun {

@@ -1,0 +1,193 @@
+//! [`run`]: the server's life. At start: open the database (created and migrated as the CLI
+//! does), mark the campaigns a dead process left `running` as `interrupted` (offered for
+//! resume: `POST /api/campaigns/{id}/resume`), read or make the token file, bind `--listen`,
+//! print `listening on http://ADDR:PORT` (the one line on standard output), serve. On SIGTERM
+//! or SIGINT: the motor first, then the runner stores its run and pauses the campaign, the live
+//! streams are ended, and the process exits 0 within [`EXIT_WITHIN`].
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+use rig_web::{LiveHub, WebConfig};
+
+use super::live::Live;
+use super::rig::RigSpec;
+use super::state::lock;
+use super::{token, Service};
+use crate::store::{CampaignStatus, Store};
+
+/// How long after a shutdown signal the process is gone at the latest (what a service manager
+/// expects of an orderly stop: systemd's `TimeoutStopSec=5`).
+pub const EXIT_WITHIN: Duration = Duration::from_millis(4500);
+
+/// How long the runner gets to store its run after a shutdown signal.
+const RUNNER_GRACE: Duration = Duration::from_secs(3);
+
+/// What `rigd serve` was asked for.
+#[derive(Debug, Clone)]
+pub struct ServeConfig {
+    /// The rig.
+    pub rig: RigSpec,
+    /// The database.
+    pub db: PathBuf,
+    /// Where to listen (port 0: any free port).
+    pub listen: SocketAddr,
+    /// The token file (default: `<db stem>.token` beside the database).
+    pub token_file: Option<PathBuf>,
+    /// Reads need the token on loopback too.
+    pub read_token: bool,
+}
+
+/// Serve until a shutdown signal. Errors are one line for the user.
+pub fn run(cfg: ServeConfig) -> Result<(), String> {
+    let mut store = Store::open(&cfg.db).map_err(|e| e.to_string())?;
+    offer_dead_campaigns(&mut store);
+    drop(store);
+    let token_path = cfg
+        .token_file
+        .clone()
+        .unwrap_or_else(|| token::default_path(&cfg.db));
+    let (token, created) = token::load_or_create(&token_path)?;
+    tracing::info!(
+        token_file = %token_path.display(),
+        token_id = token.id(),
+        "API token {}",
+        if created { "made" } else { "read" }
+    );
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .thread_name("rigd-web")
+        .enable_all()
+        .build()
+        .map_err(|e| format!("cannot start the runtime: {e}"))?;
+    let result = rt.block_on(serve(cfg, token));
+    rt.shutdown_timeout(Duration::from_millis(200));
+    result
+}
+
+/// Campaigns left `running` by a process that is gone: claimed (which marks their running
+/// run `interrupted`, to be repeated) and set `interrupted`, so that the dashboard offers them
+/// for resume. One another live process runs is left alone.
+fn offer_dead_campaigns(store: &mut Store) {
+    let running: Vec<i64> = match store.campaigns() {
+        Ok(all) => all
+            .into_iter()
+            .filter(|c| c.status == CampaignStatus::Running)
+            .map(|c| c.id)
+            .collect(),
+        Err(e) => {
+            tracing::warn!(error = %e, "cannot list the campaigns");
+            return;
+        }
+    };
+    for id in running {
+        match store.claim(id) {
+            Ok(runs) => {
+                let note = "left running by a process that is gone: resume it";
+                match store.set_status(id, CampaignStatus::Interrupted, Some(note)) {
+                    Ok(()) => tracing::warn!(
+                        campaign_id = id,
+                        interrupted_runs = runs,
+                        "campaign {id} was left running by a process that is gone: offered for resume (POST /api/campaigns/{id}/resume)"
+                    ),
+                    Err(e) => tracing::warn!(campaign_id = id, error = %e, "cannot mark campaign {id} interrupted"),
+                }
+            }
+            Err(e) => tracing::info!(campaign_id = id, reason = %e, "campaign {id} is left to its runner"),
+        }
+    }
+}
+
+async fn serve(cfg: ServeConfig, token: rig_web::ApiToken) -> Result<(), String> {
+    let listener = tokio::net::TcpListener::bind(cfg.listen)
+        .await
+        .map_err(|e| format!("--listen {}: {e}", cfg.listen))?;
+    let addr = listener
+        .local_addr()
+        .map_err(|e| format!("--listen {}: {e}", cfg.listen))?;
+    let live = Live::new(LiveHub::default());
+    let publisher = live
+        .spawn_publisher()
+        .map_err(|e| format!("cannot start the live publisher: {e}"))?;
+    let service = Arc::new(Service::new(cfg.rig, cfg.db, Arc::clone(&live))?);
+    let web = WebConfig::new(token, addr).read_token(cfg.read_token);
+    let app = rig_web::router(Arc::clone(&service), web);
+    println!("listening on http://{addr}");
+    tracing::info!(%addr, rig = %service.rig.describe(), db = %service.db_path.display(), "serving");
+
+    let (signalled_tx, mut signalled_rx) = tokio::sync::watch::channel(false);
+    let stopping = Arc::clone(&service);
+    let graceful = async move {
+        let signal = wait_for_signal().await;
+        let _ = signalled_tx.send(true);
+        stopping.shut_down(signal).await;
+    };
+    let server = axum::serve(
+        listener,
+        app.into_make_service_with_connect_info::<SocketAddr>(),
+    )
+    .with_graceful_shutdown(graceful);
+    let deadline = async move {
+        let _ = signalled_rx.wait_for(|s| *s).await;
+        tokio::time::sleep(EXIT_WITHIN).await;
+    };
+    let result = tokio::select! {
+        r = server => r.map_err(|e| format!("serving on {addr}: {e}")),
+        () = deadline => {
+            tracing::warn!("connections still open at the shutdown deadline: closed");
+            Ok(())
+        }
+    };
+    live.close();
+    let _ = publisher.join();
+    tracing::info!("rigd serve stopped");
+    result
+}
+
+/// The first SIGTERM or SIGINT.
+async fn wait_for_signal() -> &'static str {
+    use tokio::signal::unix::{signal, SignalKind};
+    let term = signal(SignalKind::terminate());
+    let int = signal(SignalKind::interrupt());
+    match (term, int) {
+        (Ok(mut term), Ok(mut int)) => tokio::select! {
+            _ = term.recv() => "SIGTERM",
+            _ = int.recv() => "SIGINT",
+        },
+        _ => {
+            tracing::error!("cannot listen for SIGTERM and SIGINT: stop rigd serve with SIGKILL");
+            std::future::pending().await
+        }
+    }
+}
+
+impl Service {
+    /// The shutdown: the job's motor first, then its runner stores the run and pauses the
+    /// campaign (waited for up to [`RUNNER_GRACE`]), then the live streams end.
+    async fn shut_down(&self, signal: &str) {
+        let reason = format!("signal: {signal}");
+        let ended = {
+            let slot = lock(&self.slot);
+            slot.as_ref().map(|job| {
+                if let Some(m) = &job.motor {
+                    m.stop_and_hold();
+                }
+                job.stop.set(&reason);
+                job.ended.clone()
+            })
+        };
+        tracing::warn!(signal, "shutting down: motor stopped");
+        if let Some(mut ended) = ended {
+            match tokio::time::timeout(RUNNER_GRACE, ended.wait_for(Option::is_some)).await {
+                Ok(_) => tracing::info!("the runner stored its run"),
+                Err(_) => tracing::error!(
+                    "the runner did not finish within {} s (the motor is stopped; resume repeats the run)",
+                    RUNNER_GRACE.as_secs()
+                ),
+            }
+        }
+        self.live.close();
+    }
+}

@@ -1,0 +1,306 @@
+//! The dashboard in a real browser: headless Chromium (Debian's `chromium` and
+//! `chromium-driver`) through WebDriver against a real `rigd serve --rig sim`. The token pasted
+//! once; a campaign started from the campaigns page; the live page shows acceleration with data
+//! within 5 s of a run starting; the campaign paused and resumed from its page; STOP stops the
+//! motor and pauses it (the run stored aborted); resumed, it completes and shows its statistics;
+//! the CSV export is downloaded and is the server's; no console error on any page. Screenshots
+//! of each page are kept in `target/browser-screenshots/`. Without Chromium the test prints a
+//! SKIPPED line, unless `CI` is set (then it fails).
+
+#[path = "support/serve.rs"]
+mod support;
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use fantoccini::{Client, ClientBuilder, Locator};
+use serde_json::{json, Value};
+use support::Server;
+
+const CHROMIUM: &str = "/usr/bin/chromium";
+const CHROMEDRIVER: &str = "/usr/bin/chromedriver";
+
+/// chromedriver on a free port; killed when dropped.
+struct Driver {
+    child: Child,
+    url: String,
+}
+
+impl Drop for Driver {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn free_port() -> u16 {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    l.local_addr().unwrap().port()
+}
+
+async fn start_driver() -> Driver {
+    let port = free_port();
+    let child = Command::new(CHROMEDRIVER)
+        .arg(format!("--port={port}"))
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("chromedriver starts");
+    let driver = Driver {
+        child,
+        url: format!("http://127.0.0.1:{port}"),
+    };
+    let http = reqwest::Client::new();
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(30) {
+        if let Ok(r) = http.get(format!("{}/status", driver.url)).send().await {
+            if r.status().is_success() {
+                return driver;
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    panic!("chromedriver did not answer on port {port}");
+}
+
+/// The browser's log since the last call (chromedriver's `goog:loggingPrefs`).
+#[derive(Debug)]
+struct BrowserLog;
+
+impl fantoccini::wd::WebDriverCompatibleCommand for BrowserLog {
+    fn endpoint(
+        &self,
+        base: &url::Url,
+        session: Option<&str>,
+    ) -> Result<url::Url, url::ParseError> {
+        base.join(&format!("session/{}/se/log", session.unwrap_or_default()))
+    }
+
+    fn method_and_body(&self, _url: &url::Url) -> (http::Method, Option<String>) {
+        (http::Method::POST, Some(r#"{"type": "browser"}"#.into()))
+    }
+}
+
+/// Every SEVERE entry of the browser's log (console errors, uncaught exceptions, failed loads).
+async fn console_errors(c: &Client) -> Vec<Value> {
+    let log = c.issue_cmd(BrowserLog).await.unwrap_or(Value::Null);
+    log.as_array()
+        .map(|a| a.iter().filter(|e| e["level"] == "SEVERE").cloned().collect())
+        .unwrap_or_default()
+}
+
+fn shots_dir() -> PathBuf {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .parent()
+        .unwrap_or(Path::new(env!("CARGO_TARGET_TMPDIR")))
+        .join("browser-screenshots");
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+async fn shot(c: &Client, name: &str) {
+    let png = c.screenshot().await.unwrap();
+    std::fs::write(shots_dir().join(format!("{name}.png")), png).unwrap();
+}
+
+async fn attr(c: &Client, css: &str, name: &str) -> Option<String> {
+    match c.find(Locator::Css(css)).await {
+        Ok(e) => e.attr(name).await.ok().flatten(),
+        Err(_) => None,
+    }
+}
+
+/// Wait until the element `css` has attribute `name` for which `ok` holds.
+async fn wait_attr(c: &Client, css: &str, name: &str, timeout: Duration, ok: impl Fn(&str) -> bool) -> String {
+    let start = Instant::now();
+    let mut last = None;
+    while start.elapsed() < timeout {
+        last = attr(c, css, name).await;
+        if last.as_deref().is_some_and(&ok) {
+            return last.unwrap_or_default();
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    shot(c, "failure").await;
+    panic!("{css}[{name}]: last {last:?} after {timeout:?}");
+}
+
+/// Wait until the button `css` is enabled.
+async fn wait_enabled(c: &Client, css: &str) {
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(10) {
+        if let Ok(e) = c.find(Locator::Css(css)).await {
+            if e.attr("disabled").await.ok().flatten().is_none() {
+                return;
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    panic!("{css} stayed disabled");
+}
+
+async fn click(c: &Client, css: &str) {
+    wait_enabled(c, css).await;
+    c.find(Locator::Css(css)).await.unwrap().click().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_dashboard_in_chromium_starts_watches_pauses_stops_and_exports_a_campaign() {
+    if !(Path::new(CHROMIUM).exists() && Path::new(CHROMEDRIVER).exists()) {
+        if std::env::var_os("CI").is_some() {
+            panic!("CI: {CHROMIUM} and {CHROMEDRIVER} are needed (apt-get install chromium chromium-driver)");
+        }
+        println!("SKIPPED: browser tests need {CHROMIUM} and {CHROMEDRIVER} (apt-get install chromium chromium-driver)");
+        return;
+    }
+    let server = Server::start("browser", "20", &[]);
+    let driver = start_driver().await;
+    let profile = server.dir.join("chromium-profile");
+    let downloads = server.dir.join("downloads");
+    std::fs::create_dir_all(&downloads).unwrap();
+    let caps = json!({
+        "browserName": "chrome",
+        "goog:loggingPrefs": {"browser": "ALL"},
+        "goog:chromeOptions": {
+            "binary": CHROMIUM,
+            "args": [
+                "--headless", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+                "--no-first-run", "--disable-background-networking", "--disable-component-update",
+                "--disable-sync", "--window-size=1280,1400",
+                format!("--user-data-dir={}", profile.display()),
+            ],
+            "prefs": {
+                "download.default_directory": downloads.display().to_string(),
+                "download.prompt_for_download": false,
+            },
+        },
+    });
+    let Value::Object(caps) = caps else { unreachable!() };
+    let c = ClientBuilder::new(hyper_util::client::legacy::connect::HttpConnector::new())
+        .capabilities(caps)
+        .connect(&driver.url)
+        .await
+        .expect("a WebDriver session");
+    let mut errors = Vec::new();
+
+    // The live page, idle; the token pasted once.
+    c.goto(&server.url("/")).await.unwrap();
+    wait_attr(&c, "#run-state", "data-state", Duration::from_secs(10), |s| s == "idle").await;
+    c.find(Locator::Css("#token-input"))
+        .await
+        .unwrap()
+        .send_keys(&server.token)
+        .await
+        .unwrap();
+    click(&c, "#token-save").await;
+    wait_attr(&c, "#token-status", "data-token", Duration::from_secs(5), |s| s == "set").await;
+    shot(&c, "live-idle").await;
+    errors.extend(console_errors(&c).await);
+
+    // Start a campaign from the campaigns page (its TOML: 3 treatments × 2, short settle).
+    c.goto(&server.url("/campaigns")).await.unwrap();
+    c.find(Locator::Css("#nc-toml"))
+        .await
+        .unwrap()
+        .send_keys("name = \"browser\"\nreplicates = 2\nseed = 4\n[procedure]\nsettle_s = 2\n")
+        .await
+        .unwrap();
+    shot(&c, "campaigns-form").await;
+    click(&c, "#nc-start").await;
+    let id = wait_attr(&c, "main#campaign", "data-campaign-id", Duration::from_secs(20), |s| !s.is_empty()).await;
+    let id: i64 = id.parse().unwrap();
+    errors.extend(console_errors(&c).await);
+
+    // The live page: a plot with data within 5 s of a run starting.
+    c.goto(&server.url("/")).await.unwrap();
+    let run_started = {
+        let start = Instant::now();
+        loop {
+            let (_, s) = server.get("/api/status").await;
+            if s["running"]["run_id"].is_i64() {
+                break Instant::now();
+            }
+            assert!(start.elapsed() < Duration::from_secs(30), "no run started: {s}");
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    };
+    wait_attr(&c, "#plot-accel", "data-points", Duration::from_secs(5), |n| {
+        n.parse::<u32>().is_ok_and(|n| n > 0)
+    })
+    .await;
+    assert!(run_started.elapsed() <= Duration::from_secs(5) + Duration::from_millis(500));
+    wait_attr(&c, "#run-state", "data-state", Duration::from_secs(10), |s| s == "collect").await;
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    shot(&c, "live-collect").await;
+    errors.extend(console_errors(&c).await);
+
+    // Pause and resume from the campaign's page.
+    c.goto(&server.url(&format!("/campaigns/{id}"))).await.unwrap();
+    wait_attr(&c, "#campaign-status", "data-status", Duration::from_secs(10), |s| s == "running").await;
+    wait_enabled(&c, "button[data-action=\"pause\"]").await;
+    click(&c, "button[data-action=\"pause\"]").await;
+    wait_attr(&c, "#campaign-status", "data-status", Duration::from_secs(60), |s| s == "paused").await;
+    shot(&c, "campaign-paused").await;
+    click(&c, "button[data-action=\"resume\"]").await;
+    wait_attr(&c, "#campaign-status", "data-status", Duration::from_secs(20), |s| s == "running").await;
+    errors.extend(console_errors(&c).await);
+
+    // STOP: motor stopped, run aborted, campaign paused.
+    server
+        .wait_json("/api/status", Duration::from_secs(60), "a run collecting", |v| {
+            v["running"]["state"] == "collect"
+        })
+        .await;
+    click(&c, "#stop").await;
+    wait_attr(&c, "#message", "data-kind", Duration::from_secs(10), |k| k == "ok").await;
+    let message = c.find(Locator::Css("#message")).await.unwrap().text().await.unwrap();
+    assert!(message.starts_with("STOP"), "{message}");
+    wait_attr(&c, "#campaign-status", "data-status", Duration::from_secs(20), |s| s == "paused").await;
+    let (_, status) = server.get("/api/status").await;
+    assert_eq!(status["motor"]["duty"], 0.0, "{status}");
+    let stopped: i64 = server.sql(&format!(
+        "SELECT COUNT(*) FROM runs WHERE campaign_id = {id} AND status = 'aborted' AND abort_reason = 'operator stop'"
+    ));
+    assert_eq!(stopped, 1);
+
+    // Resumed, it completes; its statistics and plot are shown.
+    click(&c, "button[data-action=\"resume\"]").await;
+    wait_attr(&c, "#campaign-status", "data-status", Duration::from_secs(300), |s| s == "completed").await;
+    wait_attr(&c, "#stats", "data-state", Duration::from_secs(20), |s| s == "ready").await;
+    wait_attr(&c, "#plot-masses", "data-loaded", Duration::from_secs(20), |s| s == "true").await;
+    let rows = c.find_all(Locator::Css("#stats-groups tr[data-treatment]")).await.unwrap();
+    assert_eq!(rows.len(), 3);
+    shot(&c, "campaign-completed").await;
+
+    // The export, downloaded with the token: the server's CSV.
+    click(&c, "#export-csv").await;
+    let file = downloads.join(format!("campaign-{id}.csv"));
+    let start = Instant::now();
+    while !file.exists() && start.elapsed() < Duration::from_secs(20) {
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let got = std::fs::read(&file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+    let (_, want) = server.get_bytes(&format!("/api/campaigns/{id}/export.csv")).await;
+    assert_eq!(got, want);
+    errors.extend(console_errors(&c).await);
+
+    // The runs, and one run with its plots.
+    c.goto(&server.url("/runs")).await.unwrap();
+    wait_attr(&c, "#runs-table tr[data-run-id]", "data-status", Duration::from_secs(10), |_| true).await;
+    shot(&c, "runs").await;
+    let run_id: i64 = server.sql(&format!(
+        "SELECT id FROM runs WHERE campaign_id = {id} AND status = 'completed' AND treatment = '58.33Hz/1.2mm' LIMIT 1"
+    ));
+    c.goto(&server.url(&format!("/runs/{run_id}"))).await.unwrap();
+    for plot in ["accel", "spectrum", "balance", "rate"] {
+        wait_attr(&c, &format!("#plot-{plot}"), "data-loaded", Duration::from_secs(20), |s| s == "true").await;
+    }
+    shot(&c, "run").await;
+    errors.extend(console_errors(&c).await);
+
+    assert!(errors.is_empty(), "console errors: {errors:#?}");
+    let _ = c.close().await;
+    drop(driver);
+}
