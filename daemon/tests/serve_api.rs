@@ -103,8 +103,9 @@ async fn pause_pause_now_resume_and_abort_behave_as_the_clis() {
     let paused = server.wait_status(id, "paused", MINUTES).await;
     let runs = paused["runs"].as_array().unwrap();
     assert!(runs.iter().all(|r| r["status"] == "completed"), "{paused}");
-    let (_, status_now) = server.get("/api/status").await;
-    assert!(status_now["running"].is_null(), "{status_now}");
+    server
+        .wait_json("/api/status", MINUTES, "idle", |v| v["running"].is_null())
+        .await;
     // Pausing a paused campaign: nothing to pause.
     assert_eq!(server.control(id, "pause").await.0, 422);
 

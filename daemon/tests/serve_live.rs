@@ -14,7 +14,7 @@ use support::Server;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
 const MINUTES: Duration = Duration::from_secs(60);
-const DESIGN: &str = r#"{"replicates": 2, "seed": 21, "procedure": {"settle_s": 2}}"#;
+const DESIGN: &str = r#"{"replicates": 20, "seed": 21, "procedure": {"settle_s": 2}}"#;
 
 /// Every stored accelerometer capture of campaign `id`, in run order.
 fn captures(server: &Server, id: i64) -> Vec<Vec<u8>> {
@@ -63,7 +63,7 @@ async fn a_stalled_client_and_twenty_readers_lose_no_sample_and_the_stalled_one_
     let id = quiet.start_campaign(DESIGN).await;
     quiet.wait_status(id, "completed", 10 * MINUTES).await;
     let reference = captures(&quiet, id);
-    assert_eq!(reference.len(), 6);
+    assert_eq!(reference.len(), 60);
     drop(quiet);
 
     let busy = Server::start("live-busy", "max", &[]);
@@ -134,7 +134,12 @@ async fn a_stalled_client_and_twenty_readers_lose_no_sample_and_the_stalled_one_
     let read_all = tokio::time::timeout(Duration::from_secs(60), stalled.read_to_end(&mut rest)).await;
     let text = String::from_utf8_lossy(&rest);
     let tail: String = text.chars().rev().take(400).collect::<Vec<_>>().into_iter().rev().collect();
-    assert!(read_all.is_ok(), "the stalled client's stream did not end: …{tail}");
+    assert!(
+        read_all.is_ok(),
+        "the stalled client's stream did not end ({} bytes, {} events): …{tail}",
+        rest.len(),
+        events(&text).len()
+    );
     assert!(text.contains("event: lagged"), "no lagged event: …{tail}");
     let lagged = events(&text)
         .into_iter()

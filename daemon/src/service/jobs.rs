@@ -11,6 +11,7 @@
 //! request; [`WebProgress`] publishes each state change and keeps the status snapshot.
 
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -27,7 +28,7 @@ use crate::procedure::bench::{Bench, Operator, OperatorAnswer};
 use crate::procedure::driver::ReplicateProgress;
 use crate::procedure::machine::State;
 use crate::procedure::rig_bench::RigBench;
-use crate::store::{CampaignStatus, ControlRequest, PlannedRow, Store, StoreError};
+use crate::store::{ControlRequest, PlannedRow, Store, StoreError};
 
 /// The reason a STOP stores with the run it aborts.
 pub const OPERATOR_STOP: &str = "operator stop";
@@ -98,11 +99,24 @@ pub fn api_error(e: StoreError) -> ApiError {
     }
 }
 
+/// How long a start waits for a job that is only stopping its bench (its campaign paused or
+/// done) to leave the slot.
+const LEAVING: Duration = Duration::from_secs(3);
+
 /// Start a job (see the module docs); answers the campaign's id once it is set up.
 pub async fn start(ctx: &Context, order: Order) -> Result<i64, ApiError> {
+    // A job whose runner has returned is leaving: wait for it rather than refuse.
+    let leaving = lock(&ctx.slot)
+        .as_ref()
+        .filter(|j| j.finishing.load(Ordering::SeqCst))
+        .map(|j| j.ended.clone());
+    if let Some(mut ended) = leaving {
+        let _ = tokio::time::timeout(LEAVING, ended.wait_for(Option::is_some)).await;
+    }
     let (ready_tx, ready_rx) = oneshot::channel();
     let (end_tx, end_rx) = watch::channel(None);
     let stop = StopFlag::default();
+    let finishing = Arc::new(AtomicBool::new(false));
     {
         let mut slot = lock(&ctx.slot);
         if let Some(job) = slot.as_ref() {
@@ -121,6 +135,7 @@ pub async fn start(ctx: &Context, order: Order) -> Result<i64, ApiError> {
             stop: stop.clone(),
             motor: None,
             ended: end_rx,
+            finishing: Arc::clone(&finishing),
             started: Instant::now(),
         });
         ctx.live.update(|s| {
@@ -138,7 +153,7 @@ pub async fn start(ctx: &Context, order: Order) -> Result<i64, ApiError> {
     let job_ctx = ctx.clone();
     let spawned = std::thread::Builder::new()
         .name("rigd-campaign".into())
-        .spawn(move || run_job(job_ctx, order, stop, ready_tx, end_tx));
+        .spawn(move || run_job(job_ctx, order, stop, finishing, ready_tx, end_tx));
     if let Err(e) = spawned {
         *lock(&ctx.slot) = None;
         ctx.live.update(|s| s.running = None);
@@ -242,6 +257,7 @@ fn run_job(
     ctx: Context,
     order: Order,
     stop: StopFlag,
+    finishing: Arc<AtomicBool>,
     ready: oneshot::Sender<Result<i64, ApiError>>,
     ended: watch::Sender<Option<JobEnd>>,
 ) {
@@ -315,6 +331,7 @@ fn run_job(
             progress: &mut progress,
         },
     );
+    finishing.store(true, Ordering::SeqCst);
     // The runner stopped the drives; read the motor back before the bench goes (its drop
     // stops the motor once more).
     let duty = bench.motor_duty();
@@ -549,9 +566,4 @@ impl CampaignProgress for WebProgress {
     fn finish(&mut self, outcome: &CampaignOutcome) {
         tracing::info!(campaign_id = self.campaign_id, ?outcome, "campaign runner finished");
     }
-}
-
-/// Whether campaign `status` can take `action` from a server that does not run it.
-pub fn is_running(status: CampaignStatus) -> bool {
-    status == CampaignStatus::Running
 }

@@ -547,7 +547,7 @@ pub fn live_spectrum(samples: &[[f64; 3]], rate_hz: f64, t_end_s: f64) -> Option
         .map(|p| 4.0 * p.sqrt() / m as f64 * STANDARD_GRAVITY_MS2)
         .map(|a| if a.is_finite() { a } else { 0.0 })
         .collect();
-    let peak_hz = find_peak(&sp, 5.0, 95.0.min(0.475 * rate_hz)).map(|p| p.frequency_hz);
+    let peak_hz = find_peak(&sp, 5.0, 95.0_f64.min(0.475 * rate_hz)).map(|p| p.frequency_hz);
     Some(Spectrum {
         t_s: t_end_s,
         resolution_hz: sp.df(),

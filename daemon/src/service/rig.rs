@@ -61,7 +61,6 @@ impl RigSpec {
                 let sim = SimRigConfig::default();
                 (None, SpeedTable::new(sim.speed_table), sim.duty_max)
             }
-            (_, None) => return Err(format!("--rig {}: not a rig rigd serve drives", choice.name())),
         };
         if let RigChoice::Replay(path) = &choice {
             if !path.is_file() {

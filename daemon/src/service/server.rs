@@ -5,11 +5,13 @@
 //! or SIGINT: the motor first, then the runner stores its run and pauses the campaign, the live
 //! streams are ended, and the process exits 0 within [`EXIT_WITHIN`].
 
+use std::future::IntoFuture;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 
+use axum::serve::ListenerExt;
 use rig_web::{LiveHub, WebConfig};
 
 use super::live::Live;
@@ -24,6 +26,12 @@ pub const EXIT_WITHIN: Duration = Duration::from_millis(4500);
 
 /// How long the runner gets to store its run after a shutdown signal.
 const RUNNER_GRACE: Duration = Duration::from_secs(3);
+
+/// The kernel send buffer of every connection, bytes (the kernel doubles it for its own
+/// bookkeeping). Fixed, not autotuned up to megabytes: a live client that stops reading fills
+/// it within seconds, and then its own queue, so it is noticed and dropped (told so) rather
+/// than left holding megabytes of kernel memory.
+const SEND_BUFFER_BYTES: usize = 32 * 1024;
 
 /// What `rigd serve` was asked for.
 #[derive(Debug, Clone)]
@@ -107,6 +115,12 @@ async fn serve(cfg: ServeConfig, token: rig_web::ApiToken) -> Result<(), String>
     let addr = listener
         .local_addr()
         .map_err(|e| format!("--listen {}: {e}", cfg.listen))?;
+    let listener = listener.tap_io(|tcp| {
+        if let Err(e) = rustix::net::sockopt::set_socket_send_buffer_size(&*tcp, SEND_BUFFER_BYTES)
+        {
+            tracing::debug!(error = %e, "cannot set a connection's send buffer");
+        }
+    });
     let live = Live::new(LiveHub::default());
     let publisher = live
         .spawn_publisher()
@@ -128,7 +142,8 @@ async fn serve(cfg: ServeConfig, token: rig_web::ApiToken) -> Result<(), String>
         listener,
         app.into_make_service_with_connect_info::<SocketAddr>(),
     )
-    .with_graceful_shutdown(graceful);
+    .with_graceful_shutdown(graceful)
+    .into_future();
     let deadline = async move {
         let _ = signalled_rx.wait_for(|s| *s).await;
         tokio::time::sleep(EXIT_WITHIN).await;
@@ -158,7 +173,7 @@ async fn wait_for_signal() -> &'static str {
         },
         _ => {
             tracing::error!("cannot listen for SIGTERM and SIGINT: stop rigd serve with SIGKILL");
-            std::future::pending().await
+            std::future::pending::<&'static str>().await
         }
     }
 }

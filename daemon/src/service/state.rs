@@ -2,6 +2,7 @@
 //! STOP flag and motor handles of the job, and the [`Snapshot`] of the rig that the bench's
 //! tap and the job keep up to date and `GET /api/status` reads without asking the rig.
 
+use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::time::{Duration, Instant};
 
@@ -78,6 +79,9 @@ pub struct Job {
     pub motor: Option<MotorHandles>,
     /// Becomes `Some` when the job has ended.
     pub ended: watch::Receiver<Option<JobEnd>>,
+    /// Set when its runner has returned (the campaign's status is stored) and the job only
+    /// stops the bench and leaves the slot.
+    pub finishing: Arc<AtomicBool>,
     /// When it was started.
     pub started: Instant,
 }
