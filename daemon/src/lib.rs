@@ -18,6 +18,7 @@
 //! - [`rng`]: the seedable PRNG of the daemon's simulations (the simulated rigs, emulators).
 //! - [`service`]: `rigd serve`, the daemon: the rig and the store owned for its lifetime, one
 //!   campaign at a time, the HTTP API and dashboard of [`rig_web`] implemented.
+//! - [`shutdown`]: the one shutdown path (SIGINT, SIGTERM) of every process that drives the rig.
 //! - [`store`]: SQLite storage of campaigns, runs and captures.
 #![forbid(unsafe_code)]
 
@@ -31,4 +32,5 @@ pub mod procedure;
 pub mod rig;
 pub mod rng;
 pub mod service;
+pub mod shutdown;
 pub mod store;

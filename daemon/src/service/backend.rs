@@ -51,12 +51,13 @@ fn store_err(e: crate::store::StoreError) -> ApiError {
     api_error(e)
 }
 
-/// The web's summary of a stored run (`position` from 0, as the plan counts).
+/// The web's summary of a stored run (its `position` from 0, as the plan's: the store's
+/// summary counts from 1, as the command line prints it).
 fn run_summary(r: crate::store::RunSummary, flag_reasons: Option<&str>) -> RunSummary {
     RunSummary {
         id: r.id,
         campaign_id: r.campaign_id,
-        position: r.position,
+        position: r.position.saturating_sub(1),
         treatment: r.treatment,
         replicate: r.replicate,
         attempt: r.attempt,

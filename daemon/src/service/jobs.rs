@@ -24,6 +24,7 @@ use super::live::Live;
 use super::rig::RigSpec;
 use super::state::{lock, Job, JobEnd, MotorHandles, RunningNow, StopFlag};
 use crate::campaign::{run_campaign, CampaignOutcome, CampaignProgress, Control, RunnerParts};
+use crate::shutdown::{Shutdown, Signal};
 use crate::procedure::bench::{Bench, Operator, OperatorAnswer};
 use crate::procedure::driver::ReplicateProgress;
 use crate::procedure::machine::State;
@@ -44,6 +45,8 @@ pub struct Context {
     pub live: Arc<Live>,
     /// The one slot.
     pub slot: Arc<Mutex<Option<Job>>>,
+    /// The process's shutdown (SIGTERM, SIGINT).
+    pub shutdown: Shutdown,
 }
 
 /// A new campaign, validated and planned.
@@ -311,12 +314,16 @@ fn run_job(
     tracing::info!(campaign_id = id, what, rig = %bench.describe(), "campaign running");
     let _ = ready.send(Ok(id));
 
-    let mut control = JobControl { stop: stop.clone() };
+    let mut control = JobControl {
+        stop: stop.clone(),
+        shutdown: ctx.shutdown.clone(),
+    };
     let mut operator = WebOperator {
         db: operator_db,
         campaign_id: id,
         live: Arc::clone(&ctx.live),
         stop: stop.clone(),
+        shutdown: ctx.shutdown.clone(),
         run_id: None,
     };
     let mut progress = WebProgress::new(Arc::clone(&ctx.live), id);
@@ -339,6 +346,17 @@ fn run_job(
     let (outcome, paused) = match &result {
         Ok(CampaignOutcome::Completed) => ("completed".to_string(), false),
         Ok(CampaignOutcome::Paused(note)) => (format!("paused: {note}"), true),
+        Ok(CampaignOutcome::Interrupted(i)) => {
+            let run = i
+                .run_id
+                .map(|r| format!("; run {r} stored interrupted, to be repeated"))
+                .unwrap_or_default();
+            let stop = match &i.motor_stop {
+                Ok(()) => String::new(),
+                Err(e) => format!("; the motor's stop was not confirmed: {e}"),
+            };
+            (format!("paused by {}{run}{stop}", i.signal), true)
+        }
         Ok(CampaignOutcome::Aborted(note)) => (format!("aborted: {note}"), false),
         Err(e) => (format!("failed: {e}"), false),
     };
@@ -374,14 +392,20 @@ fn stopped_run(store: &Store, id: i64, reason: &str) -> Option<i64> {
     (last.status == "aborted" && stored == reason).then_some(last.id)
 }
 
-/// The runner's control: requests come through the database; this adds the STOP.
+/// The runner's control: requests come through the database; this adds the STOP and the
+/// process's shutdown signal.
 pub struct JobControl {
     stop: StopFlag,
+    shutdown: Shutdown,
 }
 
 impl Control for JobControl {
     fn poll(&mut self) -> Option<ControlRequest> {
         None
+    }
+
+    fn shutdown_signal(&mut self) -> Option<Signal> {
+        self.shutdown.requested()
     }
 
     fn stopped(&mut self) -> Option<String> {
@@ -391,13 +415,14 @@ impl Control for JobControl {
 
 /// The load prompt on the dashboard: a `prompt` event, answered by a `confirm-load` request in
 /// the database (`POST .../confirm-load`, or `rigd campaign confirm-load`); a pause or abort
-/// request, or the STOP, answers it with an abort of the (not yet started) run, and the
+/// request, the STOP or a shutdown signal answers it with an abort of the (not yet started) run, and the
 /// request is left for the runner to act on between runs.
 pub struct WebOperator {
     db: Store,
     campaign_id: i64,
     live: Arc<Live>,
     stop: StopFlag,
+    shutdown: Shutdown,
     run_id: Option<i64>,
 }
 
@@ -405,6 +430,9 @@ impl WebOperator {
     fn wait(&mut self, since_unix_s: f64) -> Result<OperatorAnswer, StoreError> {
         let id = self.campaign_id;
         loop {
+            if let Some(signal) = self.shutdown.requested() {
+                return Ok(OperatorAnswer::Abort(signal.reason()));
+            }
             if let Some(reason) = self.stop.get() {
                 return Ok(OperatorAnswer::Abort(reason));
             }

@@ -39,6 +39,7 @@ pub use logging::LogFormat;
 pub use rig::RigSpec;
 pub use server::{run, ServeConfig};
 
+use crate::shutdown::Shutdown;
 use crate::store::Store;
 use live::Live;
 use state::Job;
@@ -53,6 +54,8 @@ pub struct Service {
     reads: Arc<Mutex<Store>>,
     /// The connection control requests are written through.
     writes: Arc<Mutex<Store>>,
+    /// The process's shutdown.
+    shutdown: Shutdown,
 }
 
 impl std::fmt::Debug for Service {
@@ -67,7 +70,12 @@ impl std::fmt::Debug for Service {
 impl Service {
     /// A backend for `rig` over the database at `db_path` (opened twice: reads, writes),
     /// publishing into `live`.
-    pub fn new(rig: RigSpec, db_path: PathBuf, live: Arc<Live>) -> Result<Self, String> {
+    pub fn new(
+        rig: RigSpec,
+        db_path: PathBuf,
+        live: Arc<Live>,
+        shutdown: Shutdown,
+    ) -> Result<Self, String> {
         let open = || Store::open(&db_path).map_err(|e| e.to_string());
         Ok(Self {
             reads: Arc::new(Mutex::new(open()?)),
@@ -76,6 +84,7 @@ impl Service {
             db_path,
             live,
             slot: Arc::new(Mutex::new(None)),
+            shutdown,
         })
     }
 
@@ -86,6 +95,7 @@ impl Service {
             db_path: self.db_path.clone(),
             live: Arc::clone(&self.live),
             slot: Arc::clone(&self.slot),
+            shutdown: self.shutdown.clone(),
         }
     }
 }

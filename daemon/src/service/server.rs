@@ -2,8 +2,10 @@
 //! does), mark the campaigns a dead process left `running` as `interrupted` (offered for
 //! resume: `POST /api/campaigns/{id}/resume`), read or make the token file, bind `--listen`,
 //! print `listening on http://ADDR:PORT` (the one line on standard output), serve. On SIGTERM
-//! or SIGINT: the motor first, then the runner stores its run and pauses the campaign, the live
-//! streams are ended, and the process exits 0 within [`EXIT_WITHIN`].
+//! or SIGINT, the one shutdown path of every rig-driving process ([`crate::shutdown`]): the
+//! motor first (the listener halts every motor of the process), then the runner stores its run
+//! `interrupted` and pauses the campaign, the live streams are ended, and the process exits 0
+//! within [`EXIT_WITHIN`].
 
 use std::future::IntoFuture;
 use std::net::SocketAddr;
@@ -18,6 +20,7 @@ use super::live::Live;
 use super::rig::RigSpec;
 use super::state::lock;
 use super::{token, Service};
+use crate::shutdown::{Shutdown, Signal};
 use crate::store::{CampaignStatus, Store};
 
 /// How long after a shutdown signal the process is gone at the latest (what a service manager
@@ -50,6 +53,9 @@ pub struct ServeConfig {
 
 /// Serve until a shutdown signal. Errors are one line for the user.
 pub fn run(cfg: ServeConfig) -> Result<(), String> {
+    // Before anything can move the motor.
+    let shutdown = Shutdown::listen()
+        .map_err(|e| format!("cannot listen for SIGINT and SIGTERM: {e}"))?;
     let mut store = Store::open(&cfg.db).map_err(|e| e.to_string())?;
     offer_dead_campaigns(&mut store);
     drop(store);
@@ -70,7 +76,7 @@ pub fn run(cfg: ServeConfig) -> Result<(), String> {
         .enable_all()
         .build()
         .map_err(|e| format!("cannot start the runtime: {e}"))?;
-    let result = rt.block_on(serve(cfg, token));
+    let result = rt.block_on(serve(cfg, token, shutdown));
     rt.shutdown_timeout(Duration::from_millis(200));
     result
 }
@@ -108,7 +114,11 @@ fn offer_dead_campaigns(store: &mut Store) {
     }
 }
 
-async fn serve(cfg: ServeConfig, token: rig_web::ApiToken) -> Result<(), String> {
+async fn serve(
+    cfg: ServeConfig,
+    token: rig_web::ApiToken,
+    shutdown: Shutdown,
+) -> Result<(), String> {
     let listener = tokio::net::TcpListener::bind(cfg.listen)
         .await
         .map_err(|e| format!("--listen {}: {e}", cfg.listen))?;
@@ -125,7 +135,12 @@ async fn serve(cfg: ServeConfig, token: rig_web::ApiToken) -> Result<(), String>
     let publisher = live
         .spawn_publisher()
         .map_err(|e| format!("cannot start the live publisher: {e}"))?;
-    let service = Arc::new(Service::new(cfg.rig, cfg.db, Arc::clone(&live))?);
+    let service = Arc::new(Service::new(
+        cfg.rig,
+        cfg.db,
+        Arc::clone(&live),
+        shutdown.clone(),
+    )?);
     let web = WebConfig::new(token, addr).read_token(cfg.read_token);
     let app = rig_web::router(Arc::clone(&service), web);
     println!("listening on http://{addr}");
@@ -134,7 +149,7 @@ async fn serve(cfg: ServeConfig, token: rig_web::ApiToken) -> Result<(), String>
     let (signalled_tx, mut signalled_rx) = tokio::sync::watch::channel(false);
     let stopping = Arc::clone(&service);
     let graceful = async move {
-        let signal = wait_for_signal().await;
+        let signal = shutdown.wait().await;
         let _ = signalled_tx.send(true);
         stopping.shut_down(signal).await;
     };
@@ -161,39 +176,22 @@ async fn serve(cfg: ServeConfig, token: rig_web::ApiToken) -> Result<(), String>
     result
 }
 
-/// The first SIGTERM or SIGINT.
-async fn wait_for_signal() -> &'static str {
-    use tokio::signal::unix::{signal, SignalKind};
-    let term = signal(SignalKind::terminate());
-    let int = signal(SignalKind::interrupt());
-    match (term, int) {
-        (Ok(mut term), Ok(mut int)) => tokio::select! {
-            _ = term.recv() => "SIGTERM",
-            _ = int.recv() => "SIGINT",
-        },
-        _ => {
-            tracing::error!("cannot listen for SIGTERM and SIGINT: stop rigd serve with SIGKILL");
-            std::future::pending::<&'static str>().await
-        }
-    }
-}
-
 impl Service {
-    /// The shutdown: the job's motor first, then its runner stores the run and pauses the
-    /// campaign (waited for up to [`RUNNER_GRACE`]), then the live streams end.
-    async fn shut_down(&self, signal: &str) {
-        let reason = format!("signal: {signal}");
+    /// The shutdown: the job's motor first, then its runner (which sees the signal) stores the
+    /// run `interrupted` and pauses the campaign (waited for up to [`RUNNER_GRACE`]), then the
+    /// live streams end.
+    async fn shut_down(&self, signal: Signal) {
         let ended = {
             let slot = lock(&self.slot);
             slot.as_ref().map(|job| {
+                // The signal listener halted the motor already; once more, and held.
                 if let Some(m) = &job.motor {
                     m.stop_and_hold();
                 }
-                job.stop.set(&reason);
                 job.ended.clone()
             })
         };
-        tracing::warn!(signal, "shutting down: motor stopped");
+        tracing::warn!(signal = signal.name(), "shutting down: motor stopped");
         if let Some(mut ended) = ended {
             match tokio::time::timeout(RUNNER_GRACE, ended.wait_for(Option::is_some)).await {
                 Ok(_) => tracing::info!("the runner stored its run"),
