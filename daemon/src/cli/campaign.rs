@@ -87,8 +87,8 @@ pub struct ResumeArgs {
     /// Simulated rig: virtual clock speed, `max` or a factor (N × real time).
     #[arg(long, default_value = "max", value_parser = ClockMode::parse, allow_hyphen_values = true)]
     pub speed: ClockMode,
-    /// The rig file (TOML: the bench's [devices]; on the simulated rig its [devices.motor]
-    /// and [twin]); needed to resume on --rig hardware.
+    /// The rig file (TOML: the bench's `[devices]`; on the simulated rig its `[devices.motor]`
+    /// and `[twin]`); needed to resume on --rig hardware.
     #[arg(long, value_name = "RIG.toml")]
     pub rig_config: Option<PathBuf>,
     /// Simulated rig: have the operator confirm each load (as on the real bench).
@@ -110,8 +110,8 @@ pub struct RunArgs {
     /// clock).
     #[arg(long, default_value = "sim")]
     pub rig: String,
-    /// The rig file (TOML: the bench's [devices], see `rigd devices`; needed by --rig
-    /// hardware; on the simulated rig its [devices.motor] and [twin] are read).
+    /// The rig file (TOML: the bench's `[devices]`, see `rigd devices`; needed by --rig
+    /// hardware; on the simulated rig its `[devices.motor]` and `[twin]` are read).
     #[arg(long, value_name = "RIG.toml")]
     pub rig_config: Option<PathBuf>,
     /// Simulated rig: have the operator confirm each load (as on the real bench) instead of

@@ -9,7 +9,7 @@ use std::path::PathBuf;
 /// Arguments of `rigd devices`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// The rig file (TOML with a [devices] section); default: everything simulated.
+    /// The rig file (TOML with a `[devices]` section); default: everything simulated.
     #[arg(long, value_name = "RIG.toml")]
     pub rig_config: Option<PathBuf>,
     /// Deprecated spelling of --rig-config.

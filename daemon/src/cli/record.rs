@@ -37,7 +37,7 @@ pub struct Args {
     /// replay, real time on hardware.
     #[arg(long, allow_hyphen_values = true)]
     pub speed: Option<String>,
-    /// The rig file (TOML with a [devices] section; needed by --rig hardware).
+    /// The rig file (TOML with a `[devices]` section; needed by --rig hardware).
     #[arg(long, value_name = "RIG.toml")]
     pub rig_config: Option<PathBuf>,
     /// Deprecated spelling of --rig-config.
