@@ -45,7 +45,15 @@ fn start(rigd: &Path, name: &str) -> Server {
     std::fs::create_dir_all(&dir).expect("a temporary folder");
     let db = dir.join("rigd.sqlite");
     let mut child = Command::new(rigd)
-        .args(["serve", "--rig", "sim", "--speed", "max", "--listen", "127.0.0.1:0"])
+        .args([
+            "serve",
+            "--rig",
+            "sim",
+            "--speed",
+            "max",
+            "--listen",
+            "127.0.0.1:0",
+        ])
         .arg("--db")
         .arg(&db)
         .env("RUST_LOG", "warn")
@@ -193,7 +201,9 @@ async fn campaign(rigd: &Path, clients: usize) -> (f64, f64, Vec<Vec<u8>>, u64) 
         0.0
     };
     if let Some((p50, p99)) = latency {
-        println!("GET /api/status, 20 clients, during a campaign: p50 {p50:.2} ms, p99 {p99:.2} ms");
+        println!(
+            "GET /api/status, 20 clients, during a campaign: p50 {p50:.2} ms, p99 {p99:.2} ms"
+        );
     }
     let conn = rusqlite::Connection::open(server.dir.join("rigd.sqlite")).expect("the database");
     let mut st = conn

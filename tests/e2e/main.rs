@@ -1,8 +1,9 @@
 //! The workspace's end-to-end tests, one binary of rig-daemon (its `[[test]] e2e`, so Cargo builds
 //! `rigd` first and names it in `CARGO_BIN_EXE_rigd`): the built `rigd` as a user runs it —
-//! `analyze`, `synth`, `record`, `devices`, `campaign`, `stats` — on the simulated rig, the
-//! committed example capture and the fixtures in `tests/fixtures/`. Each module opens with what it
-//! proves; `support` is the daemon's test support (`daemon/tests/support/`).
+//! `analyze`, `synth`, `record`, `devices`, `campaign`, `stats`, and `serve` (its API over HTTP,
+//! its dashboard in headless Chromium) — on the simulated rig, the committed example capture and
+//! the fixtures in `tests/fixtures/`. Each module opens with what it proves; `support` is the
+//! daemon's test support (`daemon/tests/support/`).
 
 #[path = "../../daemon/tests/support/mod.rs"]
 mod support;
@@ -15,5 +16,9 @@ mod cli_walkthrough;
 mod hw_cli;
 mod record_analyze;
 mod record_paced;
+mod serve_api;
+mod serve_browser;
+mod serve_live;
+mod serve_signals;
 mod stats_cli;
 mod synth_cli;

@@ -165,9 +165,10 @@ window.Rig = (function () {
   };
 
   // Downloads: with a token stored, fetch with it and save the blob; else the plain link.
+  // The blob's own link (clicked below) is left to the browser.
   document.addEventListener("click", async function (ev) {
     const a = ev.target.closest ? ev.target.closest("a[download]") : null;
-    if (!a || !Rig.token()) return;
+    if (!a || !Rig.token() || a.protocol === "blob:") return;
     ev.preventDefault();
     try {
       const blob = await Rig.blob(a.getAttribute("href"));

@@ -351,7 +351,10 @@ mod tests {
             m.set_duty(0.5).await.unwrap();
             let hold = m.hold();
             hold.engage();
-            assert_eq!(m.set_duty(0.6).await.unwrap_err().kind(), ErrorKind::Refused);
+            assert_eq!(
+                m.set_duty(0.6).await.unwrap_err().kind(),
+                ErrorKind::Refused
+            );
             assert_eq!(rec.last(), 0.5, "the refused duty never reached the driver");
             // A ramp and a trim in flight are refused too; stopping is not.
             assert!(m.set_target_rpm(3500.0, &clock).await.is_err());

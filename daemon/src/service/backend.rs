@@ -11,10 +11,10 @@ use std::time::Duration;
 use async_trait::async_trait;
 use rig_web::live::AlarmSeverity;
 use rig_web::{
-    AccelExcerpt, AccelSample, ApiError, BalancePoint, CampaignDesign, CampaignDetail,
-    CampaignRead, CampaignStart, CampaignSummary, Caller, Capture, ControlAction, Created,
-    DeviceStatus, LiveEvent, LiveFeed, MotorStatus, PlannedRun, RatePoint, RunDetail, RunRead,
-    RunSummary, RunTransition, Spectrum, Status, StatusRead, Stopped,
+    AccelExcerpt, AccelSample, ApiError, BalancePoint, Caller, CampaignDesign, CampaignDetail,
+    CampaignRead, CampaignStart, CampaignSummary, Capture, ControlAction, Created, DeviceStatus,
+    LiveEvent, LiveFeed, MotorStatus, PlannedRun, RatePoint, RunDetail, RunRead, RunSummary,
+    RunTransition, Spectrum, Status, StatusRead, Stopped,
 };
 use tokio::sync::broadcast;
 
@@ -239,14 +239,23 @@ impl CampaignRead for Service {
         with_store(&self.reads, move |store| {
             let rows = store.campaigns().map_err(store_err)?;
             rows.iter()
-                .map(|c| campaign_summary(store, c.id, eta.filter(|(id, _)| *id == c.id).and_then(|e| e.1)))
+                .map(|c| {
+                    campaign_summary(
+                        store,
+                        c.id,
+                        eta.filter(|(id, _)| *id == c.id).and_then(|e| e.1),
+                    )
+                })
                 .collect()
         })
         .await
     }
 
     async fn campaign(&self, id: i64) -> Result<CampaignDetail, ApiError> {
-        let eta = self.running_eta().filter(|(c, _)| *c == id).and_then(|e| e.1);
+        let eta = self
+            .running_eta()
+            .filter(|(c, _)| *c == id)
+            .and_then(|e| e.1);
         with_store(&self.reads, move |store| {
             let summary = campaign_summary(store, id, eta)?;
             let order = store
@@ -275,8 +284,8 @@ impl CampaignRead for Service {
             let report = rig_stats::analyze_pairs(&pairs).map_err(|e| {
                 ApiError::unprocessable(format!("campaign {id}: no statistics yet: {e}"))
             })?;
-            serde_json::to_value(&report)
-                .map_err(|e| ApiError::internal(format!("statistics as JSON: {e}")))
+            // The JSON of `rigd stats --campaign ID --json`, verdict line included.
+            Ok(crate::campaign::report::report_json(&report))
         })
         .await
     }
@@ -432,8 +441,9 @@ impl RunRead for Service {
     async fn run_spectrum(&self, id: i64) -> Result<Spectrum, ApiError> {
         with_store(&self.reads, move |store| {
             let (rate, samples) = run_series(store, id)?;
-            let sp = live_spectrum(&samples, rate, 0.0)
-                .ok_or_else(|| ApiError::unprocessable(format!("run {id}'s capture is too short for a spectrum")))?;
+            let sp = live_spectrum(&samples, rate, 0.0).ok_or_else(|| {
+                ApiError::unprocessable(format!("run {id}'s capture is too short for a spectrum"))
+            })?;
             Ok(rig_web::live::downsample_spectrum(&sp, RUN_SPECTRUM_BINS))
         })
         .await
@@ -472,7 +482,10 @@ impl rig_web::Control for Service {
         caller: &Caller,
     ) -> Result<String, ApiError> {
         if action == ControlAction::Resume {
-            with_store(&self.reads, move |store| store.campaign(id).map_err(store_err)).await?;
+            with_store(&self.reads, move |store| {
+                store.campaign(id).map_err(store_err)
+            })
+            .await?;
             jobs::start(&self.jobs(), Order::Resume(id)).await?;
             tracing::info!(who = %caller, campaign_id = id, "campaign resumed");
             return Ok(format!("campaign {id} resumed"));
@@ -632,7 +645,9 @@ impl Service {
         if spec.name.is_none() {
             spec.name = Some(if study { "study-replication" } else { "custom" }.into());
         }
-        let campaign = spec.validate().map_err(|e| ApiError::bad_request(e.to_string()))?;
+        let campaign = spec
+            .validate()
+            .map_err(|e| ApiError::bad_request(e.to_string()))?;
         let spec_toml = spec
             .to_toml()
             .map_err(|e| ApiError::internal(format!("campaign TOML: {e}")))?;

@@ -24,11 +24,11 @@ use super::live::Live;
 use super::rig::RigSpec;
 use super::state::{lock, Job, JobEnd, MotorHandles, RunningNow, StopFlag};
 use crate::campaign::{run_campaign, CampaignOutcome, CampaignProgress, Control, RunnerParts};
-use crate::shutdown::{Shutdown, Signal};
 use crate::procedure::bench::{Bench, Operator, OperatorAnswer};
 use crate::procedure::driver::ReplicateProgress;
 use crate::procedure::machine::State;
 use crate::procedure::rig_bench::RigBench;
+use crate::shutdown::{Shutdown, Signal};
 use crate::store::{ControlRequest, PlannedRow, Store, StoreError};
 
 /// The reason a STOP stores with the run it aborts.
@@ -369,10 +369,15 @@ fn run_job(
         }
     }
     if let Err(e) = &result {
-        ctx.live
-            .alarm(AlarmSeverity::Fault, "procedure", &format!("campaign {id}: {e}"));
+        ctx.live.alarm(
+            AlarmSeverity::Fault,
+            "procedure",
+            &format!("campaign {id}: {e}"),
+        );
     }
-    let stopped_run = stop.get().and_then(|reason| stopped_run(&store, id, &reason));
+    let stopped_run = stop
+        .get()
+        .and_then(|reason| stopped_run(&store, id, &reason));
     ctx.live.idle(duty.unwrap_or(0.0));
     *lock(&ctx.slot) = None;
     let _ = ended.send(Some(JobEnd {
@@ -455,7 +460,11 @@ impl Operator for WebOperator {
     fn confirm_load(&mut self, charge_kg: f64, what: &str) -> OperatorAnswer {
         let since = crate::clock::unix_now_s();
         self.run_id = self.live.snapshot().running.and_then(|r| r.run_id);
-        tracing::info!(campaign_id = self.campaign_id, what, "waiting for the operator to load the hopper");
+        tracing::info!(
+            campaign_id = self.campaign_id,
+            what,
+            "waiting for the operator to load the hopper"
+        );
         self.live
             .prompt(self.campaign_id, self.run_id, charge_kg, true);
         let answer = match self.wait(since) {
@@ -592,6 +601,10 @@ impl CampaignProgress for WebProgress {
     }
 
     fn finish(&mut self, outcome: &CampaignOutcome) {
-        tracing::info!(campaign_id = self.campaign_id, ?outcome, "campaign runner finished");
+        tracing::info!(
+            campaign_id = self.campaign_id,
+            ?outcome,
+            "campaign runner finished"
+        );
     }
 }

@@ -538,8 +538,12 @@ pub fn live_spectrum(samples: &[[f64; 3]], rate_hz: f64, t_end_s: f64) -> Option
     if m < 8 || !(rate_hz.is_finite() && rate_hz > 0.0) {
         return None;
     }
-    let series: [Vec<f64>; 3] =
-        std::array::from_fn(|k| samples.iter().map(|a| a[k] / STANDARD_GRAVITY_MS2).collect());
+    let series: [Vec<f64>; 3] = std::array::from_fn(|k| {
+        samples
+            .iter()
+            .map(|a| a[k] / STANDARD_GRAVITY_MS2)
+            .collect()
+    });
     let sp = spectra(&series, rate_hz);
     let amplitude_m_s2 = sp
         .power

@@ -68,7 +68,9 @@ impl RigSpec {
             }
         }
         if confirm_load && !matches!(choice, RigChoice::Sim(_)) {
-            return Err("--confirm-load is for the simulated rig (the real one always asks)".into());
+            return Err(
+                "--confirm-load is for the simulated rig (the real one always asks)".into(),
+            );
         }
         Ok(Self {
             choice,
@@ -150,7 +152,10 @@ impl RigSpec {
                 Ok(bench)
             }
             (RigChoice::Hardware, Some((path, cfg))) => hardware_bench(path, cfg, seed),
-            (choice, _) => Err(format!("--rig {}: campaigns do not run on it", choice.name())),
+            (choice, _) => Err(format!(
+                "--rig {}: campaigns do not run on it",
+                choice.name()
+            )),
         }
     }
 }
@@ -173,7 +178,11 @@ fn hardware_bench(path: &Path, cfg: &rig_config::RigConfig, seed: u64) -> Result
         .map_err(|e| format!("cannot start the runtime: {e}"))?;
     let clock = rt.block_on(async { crate::clock::Clock::start(mode) });
     let (rig, lab) = rt
-        .block_on(crate::rig::hardware::build_with_lab(&cfg.devices, clock, seed))
+        .block_on(crate::rig::hardware::build_with_lab(
+            &cfg.devices,
+            clock,
+            seed,
+        ))
         .map_err(|e| format!("{}: {e}", path.display()))?;
     let mut bench = RigBench::new(rt, clock, rig, format!("hardware ({})", path.display()));
     bench.set_operator_confirms_load(true);
@@ -216,7 +225,9 @@ mod tests {
         let (field, message) = rig.check_speeds(&fast).unwrap_err();
         assert_eq!(field, "treatments[0]");
         assert!(message.contains("0 (off) to 4000 r/min"), "{message}");
-        let study = rig_config::campaign::CampaignSpec::default().validate().unwrap();
+        let study = rig_config::campaign::CampaignSpec::default()
+            .validate()
+            .unwrap();
         assert_eq!(rig.check_speeds(&study), Ok(()));
     }
 
@@ -225,8 +236,13 @@ mod tests {
         let sim = RigChoice::Sim(AmplitudeSource::MotorSpeed);
         let e = RigSpec::new(RigChoice::Hardware, None, ClockMode::Real, false).unwrap_err();
         assert!(e.contains("--rig-config"), "{e}");
-        let e = RigSpec::new(sim.clone(), Some(Path::new("x.toml")), ClockMode::Real, false)
-            .unwrap_err();
+        let e = RigSpec::new(
+            sim.clone(),
+            Some(Path::new("x.toml")),
+            ClockMode::Real,
+            false,
+        )
+        .unwrap_err();
         assert!(e.contains("--rig-config is for --rig hardware"), "{e}");
         let e = RigSpec::new(
             RigChoice::Replay("/nonexistent/run.jsonl".into()),

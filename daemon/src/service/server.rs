@@ -54,8 +54,8 @@ pub struct ServeConfig {
 /// Serve until a shutdown signal. Errors are one line for the user.
 pub fn run(cfg: ServeConfig) -> Result<(), String> {
     // Before anything can move the motor.
-    let shutdown = Shutdown::listen()
-        .map_err(|e| format!("cannot listen for SIGINT and SIGTERM: {e}"))?;
+    let shutdown =
+        Shutdown::listen().map_err(|e| format!("cannot listen for SIGINT and SIGTERM: {e}"))?;
     let mut store = Store::open(&cfg.db).map_err(|e| e.to_string())?;
     offer_dead_campaigns(&mut store);
     drop(store);
@@ -109,7 +109,9 @@ fn offer_dead_campaigns(store: &mut Store) {
                     Err(e) => tracing::warn!(campaign_id = id, error = %e, "cannot mark campaign {id} interrupted"),
                 }
             }
-            Err(e) => tracing::info!(campaign_id = id, reason = %e, "campaign {id} is left to its runner"),
+            Err(e) => {
+                tracing::info!(campaign_id = id, reason = %e, "campaign {id} is left to its runner")
+            }
         }
     }
 }

@@ -32,8 +32,8 @@ pub fn load_or_create(path: &Path) -> Result<(ApiToken, bool), String> {
                     "token file {shown}: readable by others (mode {mode:04o}); make it private: chmod 600 {shown}"
                 ));
             }
-            let text = std::fs::read_to_string(path)
-                .map_err(|e| format!("token file {shown}: {e}"))?;
+            let text =
+                std::fs::read_to_string(path).map_err(|e| format!("token file {shown}: {e}"))?;
             let token = ApiToken::new(&text).map_err(|e| format!("token file {shown}: {e}"))?;
             Ok((token, false))
         }

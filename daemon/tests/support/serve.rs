@@ -1,7 +1,7 @@
 //! A real `rigd serve` for the tests: the binary spawned on port 0 with a database of its own,
 //! its one `listening on http://…` line read from standard output, its token read from the token
-//! file it made; its log (standard error, JSON lines) kept in a file. Dropped, it is killed.
-#![allow(dead_code)]
+//! file it made; its log (standard error, JSON lines) kept in a file. Dropped, it is killed (and
+//! its scratch folder removed unless [`Server::keep`] kept it for a restart).
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -9,6 +9,8 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
+
+use super::rigd::{temp_dir, RIGD};
 
 /// A running server.
 pub struct Server {
@@ -20,22 +22,17 @@ pub struct Server {
     pub db: PathBuf,
     pub log: PathBuf,
     http: reqwest::Client,
-    keep_dir: bool,
-}
-
-/// A fresh folder for one test.
-pub fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("rigd-serve-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+    /// The scratch folder [`Server::start`] made, removed on drop unless kept.
+    scratch: Option<tempfile::TempDir>,
 }
 
 impl Server {
     /// `rigd serve --rig sim --speed SPEED` with `extra` arguments on a fresh database.
     pub fn start(name: &str, speed: &str, extra: &[&str]) -> Self {
-        let dir = temp_dir(name);
-        Self::start_in(&dir, speed, extra)
+        let scratch = temp_dir(&format!("serve-{name}"));
+        let mut server = Self::start_in(scratch.path(), speed, extra);
+        server.scratch = Some(scratch);
+        server
     }
 
     /// The same in `dir` (its `rigd.sqlite`; a restart finds what the last server left).
@@ -63,7 +60,7 @@ impl Server {
             "json",
         ];
         args.extend_from_slice(extra);
-        let mut child = Command::new(env!("CARGO_BIN_EXE_rigd"))
+        let mut child = Command::new(RIGD)
             .args(&args)
             .env("RUST_LOG", "info")
             .stdin(Stdio::null())
@@ -110,13 +107,15 @@ impl Server {
                 .timeout(Duration::from_secs(30))
                 .build()
                 .unwrap(),
-            keep_dir: false,
+            scratch: None,
         }
     }
 
-    /// Keep the folder after the test (a restart reuses it).
+    /// Keep the folder after this server (a restart reuses it; the caller removes it).
     pub fn keep(&mut self) {
-        self.keep_dir = true;
+        if let Some(scratch) = self.scratch.take() {
+            let _ = scratch.keep();
+        }
     }
 
     pub fn url(&self, path: &str) -> String {
@@ -189,7 +188,10 @@ impl Server {
             last = v;
             tokio::time::sleep(Duration::from_millis(25)).await;
         }
-        panic!("{what}: not within {timeout:?}; last {path}: {last}\nlog:\n{}", self.log_text());
+        panic!(
+            "{what}: not within {timeout:?}; last {path}: {last}\nlog:\n{}",
+            self.log_text()
+        );
     }
 
     /// Wait until campaign `id` has status `status`.
@@ -261,7 +263,7 @@ impl Server {
     pub fn rigd(&self, args: &[&str]) -> std::process::Output {
         let mut all: Vec<&str> = args.to_vec();
         all.extend(["--db", self.db.to_str().unwrap()]);
-        Command::new(env!("CARGO_BIN_EXE_rigd"))
+        Command::new(RIGD)
             .args(&all)
             .stdin(Stdio::null())
             .output()
@@ -272,8 +274,9 @@ impl Server {
 impl Drop for Server {
     fn drop(&mut self) {
         self.kill();
-        if !self.keep_dir && !std::thread::panicking() {
-            let _ = std::fs::remove_dir_all(&self.dir);
+        // A failing test keeps its folder (database, log) to look at.
+        if std::thread::panicking() {
+            self.keep();
         }
     }
 }

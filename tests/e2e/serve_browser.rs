@@ -7,16 +7,13 @@
 //! of each page are kept in `target/browser-screenshots/`. Without Chromium the test prints a
 //! SKIPPED line, unless `CI` is set (then it fails).
 
-#[path = "support/serve.rs"]
-mod support;
-
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+use crate::support::serve::Server;
 use fantoccini::{Client, ClientBuilder, Locator};
 use serde_json::{json, Value};
-use support::Server;
 
 const CHROMIUM: &str = "/usr/bin/chromium";
 const CHROMEDRIVER: &str = "/usr/bin/chromedriver";
@@ -83,11 +80,41 @@ impl fantoccini::wd::WebDriverCompatibleCommand for BrowserLog {
     }
 }
 
+/// A Chrome DevTools command through chromedriver (`goog/cdp/execute`).
+#[derive(Debug)]
+struct Cdp {
+    cmd: &'static str,
+    params: Value,
+}
+
+impl fantoccini::wd::WebDriverCompatibleCommand for Cdp {
+    fn endpoint(
+        &self,
+        base: &url::Url,
+        session: Option<&str>,
+    ) -> Result<url::Url, url::ParseError> {
+        base.join(&format!(
+            "session/{}/goog/cdp/execute",
+            session.unwrap_or_default()
+        ))
+    }
+
+    fn method_and_body(&self, _url: &url::Url) -> (http::Method, Option<String>) {
+        let body = json!({"cmd": self.cmd, "params": self.params});
+        (http::Method::POST, Some(body.to_string()))
+    }
+}
+
 /// Every SEVERE entry of the browser's log (console errors, uncaught exceptions, failed loads).
 async fn console_errors(c: &Client) -> Vec<Value> {
     let log = c.issue_cmd(BrowserLog).await.unwrap_or(Value::Null);
     log.as_array()
-        .map(|a| a.iter().filter(|e| e["level"] == "SEVERE").cloned().collect())
+        .map(|a| {
+            a.iter()
+                .filter(|e| e["level"] == "SEVERE")
+                .cloned()
+                .collect()
+        })
         .unwrap_or_default()
 }
 
@@ -113,7 +140,13 @@ async fn attr(c: &Client, css: &str, name: &str) -> Option<String> {
 }
 
 /// Wait until the element `css` has attribute `name` for which `ok` holds.
-async fn wait_attr(c: &Client, css: &str, name: &str, timeout: Duration, ok: impl Fn(&str) -> bool) -> String {
+async fn wait_attr(
+    c: &Client,
+    css: &str,
+    name: &str,
+    timeout: Duration,
+    ok: impl Fn(&str) -> bool,
+) -> String {
     let start = Instant::now();
     let mut last = None;
     while start.elapsed() < timeout {
@@ -143,7 +176,12 @@ async fn wait_enabled(c: &Client, css: &str) {
 
 async fn click(c: &Client, css: &str) {
     wait_enabled(c, css).await;
-    c.find(Locator::Css(css)).await.unwrap().click().await.unwrap();
+    c.find(Locator::Css(css))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -177,17 +215,34 @@ async fn the_dashboard_in_chromium_starts_watches_pauses_stops_and_exports_a_cam
             },
         },
     });
-    let Value::Object(caps) = caps else { unreachable!() };
+    let Value::Object(caps) = caps else {
+        unreachable!()
+    };
     let c = ClientBuilder::new(hyper_util::client::legacy::connect::HttpConnector::new())
         .capabilities(caps)
         .connect(&driver.url)
         .await
         .expect("a WebDriver session");
+    // Headless Chromium refuses downloads unless told where to put them.
+    c.issue_cmd(Cdp {
+        cmd: "Browser.setDownloadBehavior",
+        params: json!({"behavior": "allow", "downloadPath": downloads.display().to_string()}),
+    })
+    .await
+    .expect("downloads allowed");
     let mut errors = Vec::new();
 
     // The live page, idle; the token pasted once.
     c.goto(&server.url("/")).await.unwrap();
-    wait_attr(&c, "#run-state", "data-state", Duration::from_secs(10), |s| s == "idle").await;
+    wait_attr(
+        &c,
+        "#run-state",
+        "data-state",
+        Duration::from_secs(10),
+        |s| s == "idle",
+    )
+    .await;
+    click(&c, "#token-status").await;
     c.find(Locator::Css("#token-input"))
         .await
         .unwrap()
@@ -195,12 +250,20 @@ async fn the_dashboard_in_chromium_starts_watches_pauses_stops_and_exports_a_cam
         .await
         .unwrap();
     click(&c, "#token-save").await;
-    wait_attr(&c, "#token-status", "data-token", Duration::from_secs(5), |s| s == "set").await;
+    wait_attr(
+        &c,
+        "#token-status",
+        "data-token",
+        Duration::from_secs(5),
+        |s| s == "set",
+    )
+    .await;
     shot(&c, "live-idle").await;
     errors.extend(console_errors(&c).await);
 
     // Start a campaign from the campaigns page (its TOML: 3 treatments × 2, short settle).
     c.goto(&server.url("/campaigns")).await.unwrap();
+    click(&c, "#new-campaign details > summary").await;
     c.find(Locator::Css("#nc-toml"))
         .await
         .unwrap()
@@ -209,7 +272,14 @@ async fn the_dashboard_in_chromium_starts_watches_pauses_stops_and_exports_a_cam
         .unwrap();
     shot(&c, "campaigns-form").await;
     click(&c, "#nc-start").await;
-    let id = wait_attr(&c, "main#campaign", "data-campaign-id", Duration::from_secs(20), |s| !s.is_empty()).await;
+    let id = wait_attr(
+        &c,
+        "main#campaign",
+        "data-campaign-id",
+        Duration::from_secs(20),
+        |s| !s.is_empty(),
+    )
+    .await;
     let id: i64 = id.parse().unwrap();
     errors.extend(console_errors(&c).await);
 
@@ -222,42 +292,98 @@ async fn the_dashboard_in_chromium_starts_watches_pauses_stops_and_exports_a_cam
             if s["running"]["run_id"].is_i64() {
                 break Instant::now();
             }
-            assert!(start.elapsed() < Duration::from_secs(30), "no run started: {s}");
+            assert!(
+                start.elapsed() < Duration::from_secs(30),
+                "no run started: {s}"
+            );
             tokio::time::sleep(Duration::from_millis(20)).await;
         }
     };
-    wait_attr(&c, "#plot-accel", "data-points", Duration::from_secs(5), |n| {
-        n.parse::<u32>().is_ok_and(|n| n > 0)
-    })
+    wait_attr(
+        &c,
+        "#plot-accel",
+        "data-points",
+        Duration::from_secs(5),
+        |n| n.parse::<u32>().is_ok_and(|n| n > 0),
+    )
     .await;
     assert!(run_started.elapsed() <= Duration::from_secs(5) + Duration::from_millis(500));
-    wait_attr(&c, "#run-state", "data-state", Duration::from_secs(10), |s| s == "collect").await;
+    wait_attr(
+        &c,
+        "#run-state",
+        "data-state",
+        Duration::from_secs(10),
+        |s| s == "collect",
+    )
+    .await;
     tokio::time::sleep(Duration::from_millis(1500)).await;
     shot(&c, "live-collect").await;
     errors.extend(console_errors(&c).await);
 
     // Pause and resume from the campaign's page.
-    c.goto(&server.url(&format!("/campaigns/{id}"))).await.unwrap();
-    wait_attr(&c, "#campaign-status", "data-status", Duration::from_secs(10), |s| s == "running").await;
+    c.goto(&server.url(&format!("/campaigns/{id}")))
+        .await
+        .unwrap();
+    wait_attr(
+        &c,
+        "#campaign-status",
+        "data-status",
+        Duration::from_secs(10),
+        |s| s == "running",
+    )
+    .await;
     wait_enabled(&c, "button[data-action=\"pause\"]").await;
     click(&c, "button[data-action=\"pause\"]").await;
-    wait_attr(&c, "#campaign-status", "data-status", Duration::from_secs(60), |s| s == "paused").await;
+    wait_attr(
+        &c,
+        "#campaign-status",
+        "data-status",
+        Duration::from_secs(60),
+        |s| s == "paused",
+    )
+    .await;
     shot(&c, "campaign-paused").await;
     click(&c, "button[data-action=\"resume\"]").await;
-    wait_attr(&c, "#campaign-status", "data-status", Duration::from_secs(20), |s| s == "running").await;
+    wait_attr(
+        &c,
+        "#campaign-status",
+        "data-status",
+        Duration::from_secs(20),
+        |s| s == "running",
+    )
+    .await;
     errors.extend(console_errors(&c).await);
 
     // STOP: motor stopped, run aborted, campaign paused.
     server
-        .wait_json("/api/status", Duration::from_secs(60), "a run collecting", |v| {
-            v["running"]["state"] == "collect"
-        })
+        .wait_json(
+            "/api/status",
+            Duration::from_secs(60),
+            "a run collecting",
+            |v| v["running"]["state"] == "collect",
+        )
         .await;
     click(&c, "#stop").await;
-    wait_attr(&c, "#message", "data-kind", Duration::from_secs(10), |k| k == "ok").await;
-    let message = c.find(Locator::Css("#message")).await.unwrap().text().await.unwrap();
+    wait_attr(&c, "#message", "data-kind", Duration::from_secs(10), |k| {
+        k == "ok"
+    })
+    .await;
+    let message = c
+        .find(Locator::Css("#message"))
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
     assert!(message.starts_with("STOP"), "{message}");
-    wait_attr(&c, "#campaign-status", "data-status", Duration::from_secs(20), |s| s == "paused").await;
+    wait_attr(
+        &c,
+        "#campaign-status",
+        "data-status",
+        Duration::from_secs(20),
+        |s| s == "paused",
+    )
+    .await;
     let (_, status) = server.get("/api/status").await;
     assert_eq!(status["motor"]["duty"], 0.0, "{status}");
     let stopped: i64 = server.sql(&format!(
@@ -267,10 +393,30 @@ async fn the_dashboard_in_chromium_starts_watches_pauses_stops_and_exports_a_cam
 
     // Resumed, it completes; its statistics and plot are shown.
     click(&c, "button[data-action=\"resume\"]").await;
-    wait_attr(&c, "#campaign-status", "data-status", Duration::from_secs(300), |s| s == "completed").await;
-    wait_attr(&c, "#stats", "data-state", Duration::from_secs(20), |s| s == "ready").await;
-    wait_attr(&c, "#plot-masses", "data-loaded", Duration::from_secs(20), |s| s == "true").await;
-    let rows = c.find_all(Locator::Css("#stats-groups tr[data-treatment]")).await.unwrap();
+    wait_attr(
+        &c,
+        "#campaign-status",
+        "data-status",
+        Duration::from_secs(300),
+        |s| s == "completed",
+    )
+    .await;
+    wait_attr(&c, "#stats", "data-state", Duration::from_secs(20), |s| {
+        s == "ready"
+    })
+    .await;
+    wait_attr(
+        &c,
+        "#plot-masses",
+        "data-loaded",
+        Duration::from_secs(20),
+        |s| s == "true",
+    )
+    .await;
+    let rows = c
+        .find_all(Locator::Css("#stats-groups tr[data-treatment]"))
+        .await
+        .unwrap();
     assert_eq!(rows.len(), 3);
     shot(&c, "campaign-completed").await;
 
@@ -281,21 +427,57 @@ async fn the_dashboard_in_chromium_starts_watches_pauses_stops_and_exports_a_cam
     while !file.exists() && start.elapsed() < Duration::from_secs(20) {
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
+    if !file.exists() {
+        shot(&c, "failure").await;
+        let message = c
+            .find(Locator::Css("#message"))
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap();
+        let listed: Vec<_> = std::fs::read_dir(&downloads)
+            .map(|d| d.filter_map(Result::ok).map(|e| e.file_name()).collect())
+            .unwrap_or_default();
+        panic!(
+            "{} not downloaded (the folder holds {listed:?}; the page says {message:?}; console {:?})",
+            file.display(),
+            console_errors(&c).await
+        );
+    }
     let got = std::fs::read(&file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
-    let (_, want) = server.get_bytes(&format!("/api/campaigns/{id}/export.csv")).await;
+    let (_, want) = server
+        .get_bytes(&format!("/api/campaigns/{id}/export.csv"))
+        .await;
     assert_eq!(got, want);
     errors.extend(console_errors(&c).await);
 
     // The runs, and one run with its plots.
     c.goto(&server.url("/runs")).await.unwrap();
-    wait_attr(&c, "#runs-table tr[data-run-id]", "data-status", Duration::from_secs(10), |_| true).await;
+    wait_attr(
+        &c,
+        "#runs-table tr[data-run-id]",
+        "data-status",
+        Duration::from_secs(10),
+        |_| true,
+    )
+    .await;
     shot(&c, "runs").await;
     let run_id: i64 = server.sql(&format!(
         "SELECT id FROM runs WHERE campaign_id = {id} AND status = 'completed' AND treatment = '58.33Hz/1.2mm' LIMIT 1"
     ));
-    c.goto(&server.url(&format!("/runs/{run_id}"))).await.unwrap();
+    c.goto(&server.url(&format!("/runs/{run_id}")))
+        .await
+        .unwrap();
     for plot in ["accel", "spectrum", "balance", "rate"] {
-        wait_attr(&c, &format!("#plot-{plot}"), "data-loaded", Duration::from_secs(20), |s| s == "true").await;
+        wait_attr(
+            &c,
+            &format!("#plot-{plot}"),
+            "data-loaded",
+            Duration::from_secs(20),
+            |s| s == "true",
+        )
+        .await;
     }
     shot(&c, "run").await;
     errors.extend(console_errors(&c).await);

@@ -5,13 +5,10 @@
 //! naming what runs; every mutating endpoint but STOP is 401 without the token; bad input is 400
 //! naming the field; a 10 MB body is 413; ids that are paths are 404.
 
-#[path = "support/serve.rs"]
-mod support;
-
 use std::time::Duration;
 
+use crate::support::serve::Server;
 use serde_json::Value;
-use support::Server;
 
 const MINUTES: Duration = Duration::from_secs(60);
 
@@ -45,7 +42,11 @@ async fn the_study_campaign_over_the_api_completes_with_the_statistics_of_rigd_s
     let (status, api_stats) = server.get(&format!("/api/campaigns/{id}/stats")).await;
     assert_eq!(status, 200, "{api_stats}");
     let cli = server.rigd(&["stats", "--campaign", &id.to_string(), "--json"]);
-    assert!(cli.status.success(), "{}", String::from_utf8_lossy(&cli.stderr));
+    assert!(
+        cli.status.success(),
+        "{}",
+        String::from_utf8_lossy(&cli.stderr)
+    );
     let cli_stats: Value = serde_json::from_slice(&cli.stdout).unwrap();
     assert_eq!(api_stats, cli_stats);
     let groups = api_stats["groups"].as_array().unwrap();
@@ -72,12 +73,17 @@ async fn the_study_campaign_over_the_api_completes_with_the_statistics_of_rigd_s
     assert_eq!(detail["has_capture"], true);
     assert!(detail["transitions"].as_array().unwrap().len() >= 8);
     assert!(detail["analysis"]["frequency_hz"].is_f64(), "{detail}");
-    assert!(detail["metadata"].get("captures").is_none(), "no server paths");
+    assert!(
+        detail["metadata"].get("captures").is_none(),
+        "no server paths"
+    );
     let stored: String = server.sql(&format!(
         "SELECT path FROM captures WHERE run_id = {run_id} AND kind = 'accel'"
     ));
     let file = std::fs::read(server.dir.join(stored)).unwrap();
-    let (status, served) = server.get_bytes(&format!("/api/runs/{run_id}/capture")).await;
+    let (status, served) = server
+        .get_bytes(&format!("/api/runs/{run_id}/capture"))
+        .await;
     assert_eq!(status, 200);
     assert_eq!(served, file);
     let (_, spectrum) = server.get(&format!("/api/runs/{run_id}/spectrum")).await;
@@ -123,13 +129,20 @@ async fn pause_pause_now_resume_and_abort_behave_as_the_clis() {
     let fault: i64 = server.sql(&format!(
         "SELECT abort_is_fault FROM runs WHERE campaign_id = {id} AND status = 'aborted'"
     ));
-    assert_eq!(fault, 0, "a pause-now is no fault: the replicate is repeated");
+    assert_eq!(
+        fault, 0,
+        "a pause-now is no fault: the replicate is repeated"
+    );
 
     // The CLI's pause works on a campaign the server runs.
     assert_eq!(server.control(id, "resume").await.0, 202);
     server.wait_state("settle", MINUTES).await;
     let out = server.rigd(&["campaign", "pause", "--campaign", &id.to_string()]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     server.wait_status(id, "paused", MINUTES).await;
 
     // Abort, for good.
@@ -184,8 +197,12 @@ async fn stop_stops_the_motor_aborts_the_run_and_pauses_the_campaign() {
         .clone();
     assert_eq!(stopped["status"], "aborted");
     let (reason, fault): (String, i64) = (
-        server.sql(&format!("SELECT abort_reason FROM runs WHERE id = {run_id}")),
-        server.sql(&format!("SELECT abort_is_fault FROM runs WHERE id = {run_id}")),
+        server.sql(&format!(
+            "SELECT abort_reason FROM runs WHERE id = {run_id}"
+        )),
+        server.sql(&format!(
+            "SELECT abort_is_fault FROM runs WHERE id = {run_id}"
+        )),
     );
     assert_eq!(reason, "operator stop");
     assert_eq!(fault, 0);
@@ -198,7 +215,10 @@ async fn stop_stops_the_motor_aborts_the_run_and_pauses_the_campaign() {
     assert_eq!(read_back, Some(0.0), "{}", server.log_text());
     // The STOP was logged with who asked.
     assert!(server.log_lines().iter().any(|l| {
-        l["fields"]["action"] == "stop" && l["fields"]["who"].as_str().is_some_and(|w| w.starts_with("loopback"))
+        l["fields"]["action"] == "stop"
+            && l["fields"]["who"]
+                .as_str()
+                .is_some_and(|w| w.starts_with("loopback"))
     }));
     // Resumed, the stopped replicate is run again and the campaign completes.
     assert_eq!(server.control(id, "resume").await.0, 202);
@@ -215,7 +235,13 @@ async fn one_campaign_at_a_time_tokens_fields_limits_and_ids() {
     let (status, v) = server.post("/api/campaigns", "{}", true).await;
     assert_eq!(status, 409, "{v}");
     assert_eq!(v["running"]["campaign_id"], id, "{v}");
-    assert!(v["error"].as_str().unwrap().contains(&format!("campaign {id}")), "{v}");
+    assert!(
+        v["error"]
+            .as_str()
+            .unwrap()
+            .contains(&format!("campaign {id}")),
+        "{v}"
+    );
     // So is resuming another campaign while one runs.
     assert_eq!(server.control(id, "resume").await.0, 409);
 
@@ -244,8 +270,14 @@ async fn one_campaign_at_a_time_tokens_fields_limits_and_ids() {
     let cases = [
         (r#"{"replicates": 0}"#, "replicates"),
         (r#"{"replicates": 1001}"#, "replicates"),
-        (r#"{"treatments": ["58.33Hz/1.2mm", "90Hz/9mm"]}"#, "treatments[1]"),
-        (r#"{"procedure": {"settle_s": "long"}}"#, "procedure.settle_s"),
+        (
+            r#"{"treatments": ["58.33Hz/1.2mm", "90Hz/9mm"]}"#,
+            "treatments[1]",
+        ),
+        (
+            r#"{"procedure": {"settle_s": "long"}}"#,
+            "procedure.settle_s",
+        ),
         (r#"{"procedure": {"collect_s": -3}}"#, "procedure.collect_s"),
         (r#"{"order": "sideways"}"#, "order"),
         (
@@ -261,9 +293,14 @@ async fn one_campaign_at_a_time_tokens_fields_limits_and_ids() {
         assert_eq!(v["field"], field, "{body}: {v}");
     }
     // The twin is refused clearly until it is wired.
-    let (status, v) = server.post("/api/campaigns", r#"{"twin": true}"#, true).await;
+    let (status, v) = server
+        .post("/api/campaigns", r#"{"twin": true}"#, true)
+        .await;
     assert_eq!(status, 422, "{v}");
-    assert!(v["error"].as_str().unwrap().contains("twin not available"), "{v}");
+    assert!(
+        v["error"].as_str().unwrap().contains("twin not available"),
+        "{v}"
+    );
 
     // A 10 MB body is 413.
     let big = "x".repeat(10 * 1024 * 1024);
@@ -291,11 +328,18 @@ async fn one_campaign_at_a_time_tokens_fields_limits_and_ids() {
     // Each control request was logged with who asked.
     server.control(id, "abort").await;
     server.wait_status(id, "aborted", MINUTES).await;
-    assert!(server.log_lines().iter().any(|l| {
-        l["fields"]["action"] == "abort"
-            && l["fields"]["who"]
-                .as_str()
-                .is_some_and(|w| w.starts_with("token "))
-    }), "{}", server.log_text());
-    assert!(!server.log_text().contains(&server.token), "the token is never logged");
+    assert!(
+        server.log_lines().iter().any(|l| {
+            l["fields"]["action"] == "abort"
+                && l["fields"]["who"]
+                    .as_str()
+                    .is_some_and(|w| w.starts_with("token "))
+        }),
+        "{}",
+        server.log_text()
+    );
+    assert!(
+        !server.log_text().contains(&server.token),
+        "the token is never logged"
+    );
 }

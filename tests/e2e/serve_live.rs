@@ -4,13 +4,10 @@
 //! moved); the 20 readers get the documented events; the stalled client is dropped and, when
 //! it reads at last, finds the `lagged` event and the end of its stream.
 
-#[path = "support/serve.rs"]
-mod support;
-
 use std::time::Duration;
 
+use crate::support::serve::Server;
 use futures_util::StreamExt;
-use support::Server;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
 const MINUTES: Duration = Duration::from_secs(60);
@@ -82,17 +79,14 @@ async fn a_stalled_client_and_twenty_readers_lose_no_sample_and_the_stalled_one_
     // Twenty readers.
     let mut readers = Vec::new();
     for _ in 0..20 {
-        let r = busy
-            .http()
-            .get(busy.url("/api/live"))
-            .send()
-            .await
-            .unwrap();
+        let r = busy.http().get(busy.url("/api/live")).send().await.unwrap();
         assert_eq!(r.status().as_u16(), 200);
         readers.push(tokio::spawn(async move {
             let mut text = String::new();
             let mut body = r.bytes_stream();
-            while let Ok(Some(chunk)) = tokio::time::timeout(Duration::from_secs(30), body.next()).await {
+            while let Ok(Some(chunk)) =
+                tokio::time::timeout(Duration::from_secs(30), body.next()).await
+            {
                 match chunk {
                     Ok(bytes) => text.push_str(&String::from_utf8_lossy(&bytes)),
                     Err(_) => break,
@@ -111,7 +105,12 @@ async fn a_stalled_client_and_twenty_readers_lose_no_sample_and_the_stalled_one_
     let watched = captures(&busy, id2);
     assert_eq!(watched.len(), reference.len());
     for (i, (a, b)) in reference.iter().zip(&watched).enumerate() {
-        assert!(a == b, "run {i}'s capture differs with live clients ({} vs {} bytes)", a.len(), b.len());
+        assert!(
+            a == b,
+            "run {i}'s capture differs with live clients ({} vs {} bytes)",
+            a.len(),
+            b.len()
+        );
     }
 
     // The readers got the streams of the campaign.
@@ -119,21 +118,40 @@ async fn a_stalled_client_and_twenty_readers_lose_no_sample_and_the_stalled_one_
         let text = r.await.unwrap();
         let got = events(&text);
         let names: std::collections::BTreeSet<&str> = got.iter().map(|(n, _)| n.as_str()).collect();
-        for want in ["accel", "spectrum", "displacement", "balance", "rate", "state"] {
+        for want in [
+            "accel",
+            "spectrum",
+            "displacement",
+            "balance",
+            "rate",
+            "state",
+        ] {
             assert!(names.contains(want), "a reader missed {want}: {names:?}");
         }
         assert!(!names.contains("lagged"), "a reader that reads was dropped");
         for (name, data) in &got {
-            let v: serde_json::Value = serde_json::from_str(data).unwrap_or_else(|e| panic!("{name}: {e}: {data}"));
-            assert!(v["t_s"].as_f64().is_some_and(|t| t > 1.0e9), "{name}: t_s in Unix s: {data}");
+            let v: serde_json::Value =
+                serde_json::from_str(data).unwrap_or_else(|e| panic!("{name}: {e}: {data}"));
+            assert!(
+                v["t_s"].as_f64().is_some_and(|t| t > 1.0e9),
+                "{name}: t_s in Unix s: {data}"
+            );
         }
     }
 
     // The stalled client was dropped and is told so when it reads at last.
     let mut rest = Vec::new();
-    let read_all = tokio::time::timeout(Duration::from_secs(60), stalled.read_to_end(&mut rest)).await;
+    let read_all =
+        tokio::time::timeout(Duration::from_secs(60), stalled.read_to_end(&mut rest)).await;
     let text = String::from_utf8_lossy(&rest);
-    let tail: String = text.chars().rev().take(400).collect::<Vec<_>>().into_iter().rev().collect();
+    let tail: String = text
+        .chars()
+        .rev()
+        .take(400)
+        .collect::<Vec<_>>()
+        .into_iter()
+        .rev()
+        .collect();
     assert!(
         read_all.is_ok(),
         "the stalled client's stream did not end ({} bytes, {} events): …{tail}",

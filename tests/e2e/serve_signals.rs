@@ -4,13 +4,10 @@
 //! next `rigd serve` offers the campaign for resume (`interrupted`) and a resume over the API
 //! completes it, the interrupted run kept with its data and its replicate repeated.
 
-#[path = "support/serve.rs"]
-mod support;
-
 use std::time::Duration;
 
+use crate::support::serve::Server;
 use rustix::process::Signal;
-use support::Server;
 
 const MINUTES: Duration = Duration::from_secs(60);
 
@@ -35,8 +32,16 @@ async fn signal_during_a_run(signal: Signal, name: &str) {
     let id = server.start_campaign(&quick(3)).await;
     let run = collecting(&server).await;
     let (status, took) = server.signal_and_wait(signal);
-    assert_eq!(status.code(), Some(0), "{name}: {status:?}\n{}", server.log_text());
-    assert!(took < Duration::from_secs(5), "{name}: exited after {took:?}");
+    assert_eq!(
+        status.code(),
+        Some(0),
+        "{name}: {status:?}\n{}",
+        server.log_text()
+    );
+    assert!(
+        took < Duration::from_secs(5),
+        "{name}: exited after {took:?}"
+    );
     let (run_status, reason): (String, String) = (
         server.sql(&format!("SELECT status FROM runs WHERE id = {run}")),
         server.sql(&format!("SELECT abort_reason FROM runs WHERE id = {run}")),
@@ -54,7 +59,11 @@ async fn signal_during_a_run(signal: Signal, name: &str) {
     assert_eq!(read_back, Some(0.0), "{name}: {}", server.log_text());
     // The run's replicate is repeated on resume: rigd campaign resume completes the campaign.
     let out = server.rigd(&["campaign", "resume", "--speed", "max"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let valid: i64 = server.sql(&format!(
         "SELECT COUNT(*) FROM runs WHERE campaign_id = {id} AND status = 'completed' AND flagged = 0"
     ));
@@ -75,16 +84,22 @@ async fn sigint_does_the_same() {
 async fn after_a_sigkill_the_next_server_offers_the_campaign_and_a_resume_completes_it() {
     let mut first = Server::start("sigkill", "50", &[]);
     first.keep();
-    let id = first.start_campaign(r#"{"seed": 3, "procedure": {"settle_s": 2}}"#).await;
+    let id = first
+        .start_campaign(r#"{"seed": 3, "procedure": {"settle_s": 2}}"#)
+        .await;
     // Some runs done, one collecting.
     first
-        .wait_json(&format!("/api/campaigns/{id}"), 5 * MINUTES, "two runs done", |v| {
-            v["valid"].as_i64().is_some_and(|n| n >= 2)
-        })
+        .wait_json(
+            &format!("/api/campaigns/{id}"),
+            5 * MINUTES,
+            "two runs done",
+            |v| v["valid"].as_i64().is_some_and(|n| n >= 2),
+        )
         .await;
     let run = collecting(&first).await;
-    let samples_before: i64 =
-        first.sql(&format!("SELECT COUNT(*) FROM balance_samples WHERE run_id = {run}"));
+    let samples_before: i64 = first.sql(&format!(
+        "SELECT COUNT(*) FROM balance_samples WHERE run_id = {run}"
+    ));
     first.kill();
     let dir = first.dir.clone();
     drop(first);
@@ -111,11 +126,14 @@ async fn after_a_sigkill_the_next_server_offers_the_campaign_and_a_resume_comple
     let runs = done["runs"].as_array().unwrap();
     let kept = runs.iter().find(|r| r["id"] == run).unwrap();
     assert_eq!(kept["status"], "interrupted");
-    let samples_after: i64 =
-        second.sql(&format!("SELECT COUNT(*) FROM balance_samples WHERE run_id = {run}"));
+    let samples_after: i64 = second.sql(&format!(
+        "SELECT COUNT(*) FROM balance_samples WHERE run_id = {run}"
+    ));
     assert_eq!(samples_after, samples_before);
     let repeated = runs.iter().any(|r| {
-        r["position"] == kept["position"] && r["status"] == "completed" && r["id"].as_i64() > Some(run)
+        r["position"] == kept["position"]
+            && r["status"] == "completed"
+            && r["id"].as_i64() > Some(run)
     });
     assert!(repeated, "{done}");
     let _ = std::fs::remove_dir_all(&dir);
