@@ -15,9 +15,13 @@ use super::rigd::{temp_dir, RIGD};
 /// A running server.
 pub struct Server {
     pub child: Child,
-    /// `http://127.0.0.1:PORT`.
+    /// What it printed: `http://ADDR:PORT`.
+    pub listening: String,
+    /// Where requests go: `listening`, with a wildcard address as `127.0.0.1`.
     pub base: String,
     pub token: String,
+    /// The token file it read or made (`--token-file`, or `rigd.token` beside the database).
+    pub token_file: PathBuf,
     pub dir: PathBuf,
     pub db: PathBuf,
     pub log: PathBuf,
@@ -54,12 +58,18 @@ impl Server {
             speed,
             "--db",
             db.to_str().unwrap(),
-            "--listen",
-            "127.0.0.1:0",
             "--log-format",
             "json",
         ];
+        if !extra.contains(&"--listen") {
+            args.extend(["--listen", "127.0.0.1:0"]);
+        }
         args.extend_from_slice(extra);
+        let token_file = extra
+            .iter()
+            .position(|a| *a == "--token-file")
+            .and_then(|i| extra.get(i + 1))
+            .map_or_else(|| dir.join("rigd.token"), PathBuf::from);
         let mut child = Command::new(RIGD)
             .args(&args)
             .env("RUST_LOG", "info")
@@ -87,19 +97,22 @@ impl Server {
                 let log = std::fs::read_to_string(&log).unwrap_or_default();
                 panic!("no listening line from rigd serve; its log:\n{log}")
             });
-        let base = line
+        let listening = line
             .strip_prefix("listening on ")
             .unwrap_or_else(|| panic!("first line {line:?}"))
             .to_string();
-        assert!(base.starts_with("http://127.0.0.1:"), "{base}");
-        let token = std::fs::read_to_string(dir.join("rigd.token"))
-            .expect("the token file beside the database")
+        let base = listening.replace("http://0.0.0.0:", "http://127.0.0.1:");
+        assert!(base.starts_with("http://127.0.0.1:"), "{listening}");
+        let token = std::fs::read_to_string(&token_file)
+            .unwrap_or_else(|e| panic!("the token file {}: {e}", token_file.display()))
             .trim()
             .to_string();
         Self {
             child,
+            listening,
             base,
             token,
+            token_file,
             dir: dir.to_path_buf(),
             db,
             log,
@@ -129,6 +142,20 @@ impl Server {
     /// GET `path` (no token): status and JSON body (`Null` when not JSON).
     pub async fn get(&self, path: &str) -> (u16, Value) {
         let r = self.http.get(self.url(path)).send().await.unwrap();
+        let status = r.status().as_u16();
+        let body = r.text().await.unwrap_or_default();
+        (status, serde_json::from_str(&body).unwrap_or(Value::Null))
+    }
+
+    /// GET `path` with the token: status and JSON body.
+    pub async fn get_with_token(&self, path: &str) -> (u16, Value) {
+        let r = self
+            .http
+            .get(self.url(path))
+            .bearer_auth(&self.token)
+            .send()
+            .await
+            .unwrap();
         let status = r.status().as_u16();
         let body = r.text().await.unwrap_or_default();
         (status, serde_json::from_str(&body).unwrap_or(Value::Null))
@@ -181,7 +208,7 @@ impl Server {
         let start = Instant::now();
         let mut last = Value::Null;
         while start.elapsed() < timeout {
-            let (status, v) = self.get(path).await;
+            let (status, v) = self.get_with_token(path).await;
             if status == 200 && done(&v) {
                 return v;
             }
