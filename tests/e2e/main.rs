@@ -21,6 +21,7 @@ mod serve_api;
 mod serve_browser;
 mod serve_live;
 mod serve_operator;
+mod serve_replay;
 mod serve_signals;
 mod stats_cli;
 mod synth_cli;

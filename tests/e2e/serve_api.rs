@@ -286,6 +286,19 @@ async fn one_campaign_at_a_time_tokens_fields_limits_and_ids() {
         ),
         (r#"{"toml": "replicates = \"x\""}"#, "toml"),
         (r#"{"bogus": 1}"#, "bogus"),
+        (
+            r#"{"procedure": {"settle_s": 5, "bogus": 1}}"#,
+            "procedure.bogus",
+        ),
+        (
+            r#"{"factorial": {"speeds_rpm": [1750], "bogus": 1}}"#,
+            "factorial.bogus",
+        ),
+        (
+            r#"{"metadata": {"operater": "A. Tech"}}"#,
+            "metadata.operater",
+        ),
+        (r#"{"toml": "replicates = 2", "seed": 4}"#, "seed"),
     ];
     for (body, field) in cases {
         let (status, v) = server.post("/api/campaigns", body, true).await;

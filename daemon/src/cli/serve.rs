@@ -70,3 +70,53 @@ pub fn run(args: Args) -> Result<(), CliError> {
     })
     .map_err(CliError::new)
 }
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+
+    use crate::cli::{Cli, Command};
+
+    /// The systemd unit shipped beside the daemon.
+    const UNIT: &str = include_str!("../../systemd/rigd.service");
+
+    /// The value of `key=` in the unit (the last one, as systemd reads it).
+    fn setting(key: &str) -> Option<&'static str> {
+        UNIT.lines()
+            .filter_map(|l| l.strip_prefix(key)?.strip_prefix('='))
+            .last()
+    }
+
+    #[test]
+    fn the_systemd_unit_runs_rigd_serve_with_arguments_it_accepts_and_keeps_its_safety_nets() {
+        let exec = setting("ExecStart").expect("ExecStart");
+        let words: Vec<&str> = exec.split_whitespace().collect();
+        assert!(words[0].ends_with("/rigd"), "{exec}");
+        let cli = Cli::try_parse_from(words).unwrap_or_else(|e| panic!("{exec}: {e}"));
+        let Command::Serve(args) = cli.command else {
+            panic!("the unit runs {exec}, not rigd serve");
+        };
+        assert_eq!(args.rig, ["hardware"]);
+        assert!(args.rig_config.is_some());
+        assert!(
+            args.listen.ip().is_loopback(),
+            "loopback unless the operator opens it"
+        );
+        // The PWM is disabled after the process, whatever ended it.
+        let post = setting("ExecStopPost").expect("ExecStopPost");
+        assert!(
+            post.contains("duty_cycle") && post.contains("enable"),
+            "{post}"
+        );
+        // SIGTERM, with more time than rigd takes to stop.
+        assert_eq!(setting("KillSignal"), Some("SIGTERM"));
+        let timeout_s: f64 = setting("TimeoutStopSec")
+            .and_then(|s| s.parse().ok())
+            .unwrap();
+        assert!(timeout_s <= 5.0);
+        assert!(crate::service::EXIT_WITHIN.as_secs_f64() < timeout_s);
+        // Restarts on failure only, and limited.
+        assert_eq!(setting("Restart"), Some("on-failure"));
+        assert!(setting("StartLimitBurst").is_some());
+    }
+}

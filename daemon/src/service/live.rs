@@ -146,6 +146,11 @@ impl Live {
         self.hub.close();
     }
 
+    /// Has [`Live::close`] been called?
+    pub fn is_closed(&self) -> bool {
+        self.closed.load(Ordering::SeqCst)
+    }
+
     /// Start the publisher thread; it ends after [`Live::close`].
     pub fn spawn_publisher(self: &Arc<Self>) -> std::io::Result<std::thread::JoinHandle<()>> {
         let me = Arc::clone(self);

@@ -19,6 +19,7 @@
 //!   (the load prompt) and progress.
 //! - `live.rs`: the bench's tap and the publisher of live events (decimated acceleration,
 //!   spectrum, displacement, balance, rate; state, prompts, alarms).
+//! - `replay.rs`: `--rig replay PATH`: the capture played into the live view at `--speed`.
 //! - `backend.rs`: the web crate's traits over the snapshot, the store and the jobs.
 //! - `token.rs`: the API token file (made at the first start, mode 0600).
 //! - `logging.rs`: the `tracing` subscriber (human or JSON, `RUST_LOG`).
@@ -27,6 +28,7 @@ mod backend;
 pub mod jobs;
 pub mod live;
 pub mod logging;
+pub mod replay;
 pub mod rig;
 mod server;
 pub mod state;
@@ -37,7 +39,7 @@ use std::sync::{Arc, Mutex};
 
 pub use logging::LogFormat;
 pub use rig::RigSpec;
-pub use server::{run, ServeConfig};
+pub use server::{run, ServeConfig, EXIT_WITHIN};
 
 use crate::shutdown::Shutdown;
 use crate::store::Store;

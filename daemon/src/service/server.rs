@@ -137,6 +137,14 @@ async fn serve(
     let publisher = live
         .spawn_publisher()
         .map_err(|e| format!("cannot start the live publisher: {e}"))?;
+    let replay = match &cfg.rig.choice {
+        crate::rig::RigChoice::Replay(path) => Some(super::replay::start(
+            path,
+            cfg.rig.speed,
+            Arc::clone(&live),
+        )?),
+        _ => None,
+    };
     let service = Arc::new(Service::new(
         cfg.rig,
         cfg.db,
@@ -174,6 +182,9 @@ async fn serve(
     };
     live.close();
     let _ = publisher.join();
+    if let Some(player) = replay {
+        let _ = player.join();
+    }
     tracing::info!("rigd serve stopped");
     result
 }

@@ -31,7 +31,8 @@ pub struct Server {
 }
 
 impl Server {
-    /// `rigd serve --rig sim --speed SPEED` with `extra` arguments on a fresh database.
+    /// `rigd serve --rig sim --speed SPEED` with `extra` arguments on a fresh database (`extra`
+    /// may name another `--rig` or `--listen`).
     pub fn start(name: &str, speed: &str, extra: &[&str]) -> Self {
         let scratch = temp_dir(&format!("serve-{name}"));
         let mut server = Self::start_in(scratch.path(), speed, extra);
@@ -50,17 +51,18 @@ impl Server {
                 .unwrap_or(0)
         ));
         let log_file = std::fs::File::create(&log).unwrap();
-        let mut args = vec![
-            "serve",
-            "--rig",
-            "sim",
+        let mut args = vec!["serve"];
+        if !extra.contains(&"--rig") {
+            args.extend(["--rig", "sim"]);
+        }
+        args.extend([
             "--speed",
             speed,
             "--db",
             db.to_str().unwrap(),
             "--log-format",
             "json",
-        ];
+        ]);
         if !extra.contains(&"--listen") {
             args.extend(["--listen", "127.0.0.1:0"]);
         }
