@@ -3,8 +3,9 @@
 //! once; a campaign started from the campaigns page; the live page shows acceleration with data
 //! within 5 s of a run starting; the campaign paused and resumed from its page; STOP stops the
 //! motor and pauses it (the run stored aborted); resumed, it completes and shows its statistics;
-//! the CSV export is downloaded and is the server's; no console error on any page. Screenshots
-//! of each page are kept in `target/browser-screenshots/`. Without Chromium the test prints a
+//! the CSV export is downloaded and is the server's; at a tablet's 768 px every page fits the
+//! width; no console error on any page. Screenshots of each page are kept in
+//! `target/browser-screenshots/`. Without Chromium the test prints a
 //! SKIPPED line, unless `CI` is set (then it fails).
 
 use std::path::{Path, PathBuf};
@@ -118,6 +119,7 @@ async fn console_errors(c: &Client) -> Vec<Value> {
         .unwrap_or_default()
 }
 
+/// `target/browser-screenshots/`.
 fn shots_dir() -> PathBuf {
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR"))
         .parent()
@@ -192,6 +194,12 @@ async fn the_dashboard_in_chromium_starts_watches_pauses_stops_and_exports_a_cam
         }
         println!("SKIPPED: browser tests need {CHROMIUM} and {CHROMEDRIVER} (apt-get install chromium chromium-driver)");
         return;
+    }
+    // This run's screenshots only.
+    if let Ok(old) = std::fs::read_dir(shots_dir()) {
+        for f in old.filter_map(Result::ok) {
+            let _ = std::fs::remove_file(f.path());
+        }
     }
     let server = Server::start("browser", "20", &[]);
     let driver = start_driver().await;
@@ -364,18 +372,27 @@ async fn the_dashboard_in_chromium_starts_watches_pauses_stops_and_exports_a_cam
         )
         .await;
     click(&c, "#stop").await;
-    wait_attr(&c, "#message", "data-kind", Duration::from_secs(10), |k| {
-        k == "ok"
-    })
-    .await;
-    let message = c
-        .find(Locator::Css("#message"))
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    // The page says what the STOP did (the last message was the resume's).
+    let start = Instant::now();
+    let message = loop {
+        let m = c
+            .find(Locator::Css("#message"))
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap();
+        if m.starts_with("STOP") || start.elapsed() > Duration::from_secs(10) {
+            break m;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
     assert!(message.starts_with("STOP"), "{message}");
+    assert_eq!(
+        attr(&c, "#message", "data-kind").await.as_deref(),
+        Some("ok"),
+        "{message}"
+    );
     wait_attr(
         &c,
         "#campaign-status",
@@ -480,6 +497,31 @@ async fn the_dashboard_in_chromium_starts_watches_pauses_stops_and_exports_a_cam
         .await;
     }
     shot(&c, "run").await;
+    errors.extend(console_errors(&c).await);
+
+    // On a tablet (768 × 1024, portrait): every page fits the width, nothing to scroll sideways.
+    c.set_window_size(768, 1024).await.unwrap();
+    for (page, name) in [
+        ("/".to_string(), "tablet-live"),
+        (format!("/campaigns/{id}"), "tablet-campaign"),
+        (format!("/runs/{run_id}"), "tablet-run"),
+    ] {
+        c.goto(&server.url(&page)).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let widths = c
+            .execute(
+                "return [document.documentElement.scrollWidth, document.documentElement.clientWidth];",
+                vec![],
+            )
+            .await
+            .unwrap();
+        let (scroll, client) = (widths[0].as_f64().unwrap(), widths[1].as_f64().unwrap());
+        shot(&c, name).await;
+        assert!(
+            scroll <= client,
+            "{page} on a tablet: {scroll} px wide in {client} px"
+        );
+    }
     errors.extend(console_errors(&c).await);
 
     assert!(errors.is_empty(), "console errors: {errors:#?}");
