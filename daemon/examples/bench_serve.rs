@@ -3,7 +3,7 @@
 //!
 //! - API latency: `GET /api/status` p50 and p99 with 20 clients (each a fixed number of
 //!   requests, back to back), idle and during a campaign;
-//! - a simulated campaign's wall time (3 treatments × 4 replicates, `--speed max`, 2 s settle)
+//! - a simulated campaign's wall time (the study's 3 treatments × 20 replicates, `--speed max`)
 //!   with 0, 20 and 100 live clients reading `/api/live`, the events each client got a second,
 //!   and whether every run's capture is byte for byte the one with no client (acquisition
 //!   unaffected);
@@ -21,7 +21,8 @@ use std::time::{Duration, Instant};
 
 use futures_util::StreamExt;
 
-const DESIGN: &str = r#"{"replicates": 4, "seed": 8, "procedure": {"settle_s": 2}}"#;
+/// The study's design: 3 treatments × 20 replicates, randomised, its procedure as is.
+const DESIGN: &str = r#"{"seed": 8}"#;
 const STATUS_REQUESTS_PER_CLIENT: usize = 200;
 
 struct Server {
@@ -93,6 +94,22 @@ fn rss_kib(pid: u32) -> (u64, u64) {
     (field("VmRSS:"), field("VmHWM:"))
 }
 
+/// CPU time the process has used, s (user + system, `/proc/PID/stat`, at 100 ticks a second).
+fn cpu_s(pid: u32) -> f64 {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    // The fields after the command name, which is in parentheses and may hold spaces.
+    let rest = text.rsplit_once(')').map_or("", |(_, r)| r);
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let ticks = |i: usize| {
+        fields
+            .get(i)
+            .and_then(|f| f.parse::<f64>().ok())
+            .unwrap_or(0.0)
+    };
+    // utime and stime are fields 14 and 15 of the line, 12 and 13 after the name and state.
+    (ticks(11) + ticks(12)) / 100.0
+}
+
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     if sorted.is_empty() {
         return f64::NAN;
@@ -127,9 +144,18 @@ async fn status_latency(http: &reqwest::Client, base: &str) -> (f64, f64) {
     (percentile(&all, 0.5), percentile(&all, 0.99))
 }
 
-/// A campaign with `clients` live readers: wall time, events a second per client, the
-/// captures, the peak RSS.
-async fn campaign(rigd: &Path, clients: usize) -> (f64, f64, Vec<Vec<u8>>, u64) {
+/// What one campaign gave.
+struct Figures {
+    wall_s: f64,
+    /// The server's CPU time over its life (start, the campaign, its clients), s.
+    cpu_s: f64,
+    per_client_per_s: f64,
+    captures: Vec<Vec<u8>>,
+    peak_kib: u64,
+}
+
+/// A campaign with `clients` live readers.
+async fn campaign(rigd: &Path, clients: usize) -> Figures {
     let server = start(rigd, &format!("campaign-{clients}"));
     let http = reqwest::Client::new();
     let mut readers = Vec::new();
@@ -191,6 +217,7 @@ async fn campaign(rigd: &Path, clients: usize) -> (f64, f64, Vec<Vec<u8>>, u64) 
     }
     let wall_s = t0.elapsed().as_secs_f64();
     let (_, peak) = rss_kib(server.child.id());
+    let cpu = cpu_s(server.child.id());
     let mut events = 0;
     for r in readers {
         events += r.await.unwrap_or(0);
@@ -215,7 +242,13 @@ async fn campaign(rigd: &Path, clients: usize) -> (f64, f64, Vec<Vec<u8>>, u64) 
         .filter_map(Result::ok)
         .map(|p| std::fs::read(server.dir.join(p)).unwrap_or_default())
         .collect();
-    (wall_s, per_client_per_s, captures, peak)
+    Figures {
+        wall_s,
+        cpu_s: cpu,
+        per_client_per_s,
+        captures,
+        peak_kib: peak,
+    }
 }
 
 #[tokio::main]
@@ -233,18 +266,24 @@ async fn main() {
         let (p50, p99) = status_latency(&reqwest::Client::new(), &server.base).await;
         println!("GET /api/status, 20 clients, idle: p50 {p50:.2} ms, p99 {p99:.2} ms");
     }
-    let (quiet_s, _, reference, quiet_peak) = campaign(&rigd, 0).await;
+    let quiet = campaign(&rigd, 0).await;
     println!(
-        "campaign (12 runs), 0 clients: {quiet_s:.1} s wall, peak RSS {:.1} MiB",
-        quiet_peak as f64 / 1024.0
+        "campaign (60 runs), 0 clients: {:.1} s wall, rigd CPU {:.1} s, peak RSS {:.1} MiB",
+        quiet.wall_s,
+        quiet.cpu_s,
+        quiet.peak_kib as f64 / 1024.0
     );
-    for clients in [20, 100] {
-        let (s, per_client, captures, peak) = campaign(&rigd, clients).await;
+    // 0 again last: the order of the runs is no part of the figures.
+    for clients in [20, 100, 0] {
+        let f = campaign(&rigd, clients).await;
         println!(
-            "campaign (12 runs), {clients} clients: {s:.1} s wall, {per_client:.1} events/s a client ({:.0} in all), peak RSS {:.1} MiB, captures {}",
-            per_client * clients as f64,
-            peak as f64 / 1024.0,
-            if captures == reference { "identical to the 0-client run" } else { "DIFFER from the 0-client run" }
+            "campaign (60 runs), {clients} clients: {:.1} s wall, rigd CPU {:.1} s, {:.1} events/s a client ({:.0} in all), peak RSS {:.1} MiB, captures {}",
+            f.wall_s,
+            f.cpu_s,
+            f.per_client_per_s,
+            f.per_client_per_s * clients as f64,
+            f.peak_kib as f64 / 1024.0,
+            if f.captures == quiet.captures { "identical to the first 0-client run" } else { "DIFFER from the first 0-client run" }
         );
     }
 }
