@@ -211,7 +211,7 @@ async fn stop_stops_the_motor_aborts_the_run_and_pauses_the_campaign() {
         .log_lines()
         .into_iter()
         .filter_map(|l| l["fields"]["motor_duty"].as_f64())
-        .last();
+        .next_back();
     assert_eq!(read_back, Some(0.0), "{}", server.log_text());
     // The STOP was logged with who asked.
     assert!(server.log_lines().iter().any(|l| {

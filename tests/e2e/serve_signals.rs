@@ -55,7 +55,7 @@ async fn signal_during_a_run(signal: Signal, name: &str) {
         .log_lines()
         .into_iter()
         .filter_map(|l| l["fields"]["motor_duty"].as_f64())
-        .last();
+        .next_back();
     assert_eq!(read_back, Some(0.0), "{name}: {}", server.log_text());
     // The run's replicate is repeated on resume: rigd campaign resume completes the campaign.
     let out = server.rigd(&["campaign", "resume", "--speed", "max"]);

@@ -84,7 +84,7 @@ mod tests {
     fn setting(key: &str) -> Option<&'static str> {
         UNIT.lines()
             .filter_map(|l| l.strip_prefix(key)?.strip_prefix('='))
-            .last()
+            .next_back()
     }
 
     #[test]

@@ -321,7 +321,7 @@ impl RunRead for Service {
             for id in ids {
                 all.extend(campaign_runs(store, id)?);
             }
-            all.sort_by(|a, b| b.id.cmp(&a.id));
+            all.sort_by_key(|r| std::cmp::Reverse(r.id));
             Ok(all)
         })
         .await
