@@ -3,6 +3,9 @@
 //! (particles generated on a polypropylene plate, the plate tilted about its end hinge; the
 //! onset of sliding gives the critical angle). Defaults are the study's set-up and calibrated
 //! parameters (its Tables 1 and 9); the `ci` constructors are small, softer versions for tests.
+//!
+//! For calibration over a design ([`VirtualTest`], [`TestSpec`]): each test's response column,
+//! the study's physical target, a set-up's cache key with the [`ENGINE_REVISION`].
 
 use crate::contact::RollingModel;
 use crate::engine::{LeavePolicy, ParticleInit, SimConfig, Simulation, TimeStep};
@@ -208,8 +211,9 @@ pub struct ReposeResult {
     /// silhouette seen from three directions 60° apart, each flank's boundary fitted by least
     /// squares between 20 % and 80 % of the height above the base layer; the mean of the six.
     pub angle_deg: f64,
-    /// The same from the axisymmetric profile (top of the spheres in 1 d radial bins), degrees.
-    pub radial_angle_deg: f64,
+    /// The same from the axisymmetric profile (top of the spheres in 1 d radial bins), degrees
+    /// (`None` where the profile has too few bins in the band, e.g. a narrow tower).
+    pub radial_angle_deg: Option<f64>,
     /// Pile height (top of the highest sphere), m.
     pub height_m: f64,
     /// Radius where the profile falls to 20 % of the height, m.
@@ -224,6 +228,12 @@ pub struct ReposeResult {
 
 /// Run the repose test.
 pub fn angle_of_repose(spec: &ReposeSpec) -> Result<ReposeResult, SimError> {
+    angle_of_repose_pile(spec).map(|(r, _)| r)
+}
+
+/// Run the repose test and keep the pile: the result and every sphere on the plate at the
+/// end as (x, y, z, radius), m (to render the pile, e.g. for the photo measurement).
+pub fn angle_of_repose_pile(spec: &ReposeSpec) -> Result<(ReposeResult, Vec<[f64; 4]>), SimError> {
     let r = spec.model.radius_m;
     check_nonneg("radius_m", r, true)?;
     check_nonneg("rate_per_s", spec.rate_per_s, true)?;
@@ -282,21 +292,33 @@ pub fn angle_of_repose(spec: &ReposeSpec) -> Result<ReposeResult, SimError> {
     }
     let (radial_angle_deg, height_m, radius_m) = pile_angle(&sim, r)?;
     let angle_deg = silhouette_angle(&sim, r)?;
-    Ok(ReposeResult {
-        angle_deg,
-        radial_angle_deg,
-        height_m,
-        radius_m,
-        particles: sim.active_count(),
-        time_s: sim.time_s(),
-        steps: sim.step_count(),
-    })
+    let p = sim.particles();
+    let pile = (0..p.len())
+        .filter(|&i| p.active[i])
+        .map(|i| {
+            let x = p.position[i];
+            [x[0], x[1], x[2], p.radius[i]]
+        })
+        .collect();
+    Ok((
+        ReposeResult {
+            angle_deg,
+            radial_angle_deg,
+            height_m,
+            radius_m,
+            particles: sim.active_count(),
+            time_s: sim.time_s(),
+            steps: sim.step_count(),
+        },
+        pile,
+    ))
 }
 
 /// Angle of a pile centred on the z axis: the top of the spheres in radial bins one diameter
 /// wide, a least-squares line through the bins whose top lies between 20 % and 80 % of the
-/// pile's height (above the plate's monolayer). Returns (angle °, height m, radius m).
-fn pile_angle(sim: &Simulation, r: f64) -> Result<(f64, f64, f64), SimError> {
+/// pile's height (above the plate's monolayer). Returns (angle °, height m, radius m); the angle
+/// is `None` when fewer than 3 bins lie in the band.
+fn pile_angle(sim: &Simulation, r: f64) -> Result<(Option<f64>, f64, f64), SimError> {
     let p = sim.particles();
     let bin = 2.0 * r;
     let mut tops: Vec<f64> = Vec::new();
@@ -335,12 +357,14 @@ fn pile_angle(sim: &Simulation, r: f64) -> Result<(f64, f64, f64), SimError> {
         .filter(|&k| tops[k] >= lo && tops[k] <= hi)
         .map(|k| ((k as f64 + 0.5) * bin, tops[k]))
         .collect();
-    if pts.len() < 3 || h < 4.0 * r {
+    if h < 4.0 * r {
         return Err(SimError::Config(format!(
-            "pile too flat to measure (height {:.2} mm, {} profile bins): more particles",
-            h * 1e3,
-            pts.len()
+            "pile too flat to measure (height {:.2} mm): more particles",
+            h * 1e3
         )));
+    }
+    if pts.len() < 3 {
+        return Ok((None, h, (edge as f64 + 1.0) * bin));
     }
     let nn = pts.len() as f64;
     let mr = pts.iter().map(|p| p.0).sum::<f64>() / nn;
@@ -348,7 +372,11 @@ fn pile_angle(sim: &Simulation, r: f64) -> Result<(f64, f64, f64), SimError> {
     let sxy: f64 = pts.iter().map(|p| (p.0 - mr) * (p.1 - mz)).sum();
     let sxx: f64 = pts.iter().map(|p| (p.0 - mr).powi(2)).sum();
     let slope = sxy / sxx.max(1e-300);
-    Ok(((-slope).atan().to_degrees(), h, (edge as f64 + 1.0) * bin))
+    Ok((
+        Some((-slope).atan().to_degrees()),
+        h,
+        (edge as f64 + 1.0) * bin,
+    ))
 }
 
 /// Least-squares slope (rise per run) of points (x, z).
@@ -363,9 +391,11 @@ fn slope(pts: &[(f64, f64)]) -> f64 {
 
 /// The study's image measurement (section 2.3.1: boundary extracted, slope by least squares,
 /// three directions): for each view direction the silhouette's upper boundary z(u) over the
-/// horizontal image coordinate u (top of every sphere's disc, sampled every R/2); each flank's
-/// boundary points between 20 % and 80 % of the height above the base layer (2R) are fitted by
-/// a straight line; the result is the mean angle of the six flanks, degrees.
+/// horizontal image coordinate u (top of every sphere's disc, sampled every R/2), split at the
+/// summit; each flank's outline (the highest boundary between the pile's edge and each point,
+/// so that a dip between grains or towers is bridged, as a photo's outline does) between 20 %
+/// and 80 % of the height above the base layer (2R) is fitted by a straight line against the
+/// distance from the summit; the result is the mean angle of the six flanks, degrees.
 fn silhouette_angle(sim: &Simulation, r: f64) -> Result<f64, SimError> {
     let p = sim.particles();
     let act: Vec<usize> = (0..p.len()).filter(|&i| p.active[i]).collect();
@@ -405,12 +435,29 @@ fn silhouette_angle(sim: &Simulation, r: f64) -> Result<f64, SimError> {
         let h = top.iter().map(|t| t.1).fold(0.0f64, f64::max);
         let base = 2.0 * r;
         let (lo, hi) = (base + 0.2 * (h - base), base + 0.8 * (h - base));
-        for side in [-1.0f64, 1.0] {
-            // the flank: from the summit outwards, the points in the height band
-            let pts: Vec<(f64, f64)> = top
-                .iter()
-                .filter(|t| t.0 * side >= 0.0 && t.1 >= lo && t.1 <= hi)
-                .map(|t| (t.0 * side, t.1))
+        // the summit: the middle of the samples at the greatest height
+        let at_top: Vec<usize> = (0..top.len()).filter(|&k| top[k].1 >= h).collect();
+        let Some((&first, &last)) = at_top.first().zip(at_top.last()) else {
+            continue;
+        };
+        let m = (first + last) / 2;
+        let um = top[m].0;
+        // each flank as a photo's outline shows it: from the pile's edge towards the summit,
+        // the highest boundary so far (a dip between grains or towers is bridged), its points in
+        // the height band, against the distance from the summit
+        let left = (0..m).scan(f64::NEG_INFINITY, |env, k| {
+            *env = env.max(top[k].1);
+            Some((um - top[k].0, *env))
+        });
+        let right = (m + 1..top.len()).rev().scan(f64::NEG_INFINITY, |env, k| {
+            *env = env.max(top[k].1);
+            Some((top[k].0 - um, *env))
+        });
+        let flanks: [Vec<(f64, f64)>; 2] = [left.collect(), right.collect()];
+        for flank in flanks {
+            let pts: Vec<(f64, f64)> = flank
+                .into_iter()
+                .filter(|t| t.1 >= lo && t.1 <= hi)
                 .collect();
             if pts.len() >= 3 {
                 angles.push((-slope(&pts)).atan().to_degrees());
@@ -625,5 +672,126 @@ pub fn sliding_angle(spec: &SlidingSpec) -> Result<SlidingResult, SimError> {
                 spec.max_angle_deg
             )));
         }
+    }
+}
+
+/// The engine's revision for caches of its results: the crate's version and a number raised
+/// whenever a change moves simulated results (contact law, integrator, a test's set-up or
+/// measurement). Cached virtual-test results keyed by another revision are not reused.
+pub const ENGINE_REVISION: &str = concat!("sim-twin ", env!("CARGO_PKG_VERSION"), " results r2");
+
+/// The study's two virtual calibration tests.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum VirtualTest {
+    /// The angle-of-repose pile ([`angle_of_repose`]).
+    Repose,
+    /// The tilting plate ([`sliding_angle`]).
+    Sliding,
+}
+
+impl VirtualTest {
+    /// Both tests.
+    pub const ALL: [VirtualTest; 2] = [VirtualTest::Repose, VirtualTest::Sliding];
+
+    /// The name on the command line: `repose`, `sliding`.
+    pub fn name(self) -> &'static str {
+        match self {
+            VirtualTest::Repose => "repose",
+            VirtualTest::Sliding => "sliding",
+        }
+    }
+
+    /// The response's column in a results file: `angle_of_repose_deg`, `sliding_angle_deg`.
+    pub fn response(self) -> &'static str {
+        match self {
+            VirtualTest::Repose => "angle_of_repose_deg",
+            VirtualTest::Sliding => "sliding_angle_deg",
+        }
+    }
+
+    /// The study's physical measurement, degrees: 33.23° (its Table 3) and 15.32° (Table 4).
+    pub fn physical_target_deg(self) -> f64 {
+        match self {
+            VirtualTest::Repose => 33.23,
+            VirtualTest::Sliding => 15.32,
+        }
+    }
+
+    /// The relative difference from the physical target that the study's own consistency
+    /// check reached with its calibrated set (Table 10): 1.71 % and 3.98 %.
+    pub fn study_consistency_percent(self) -> f64 {
+        match self {
+            VirtualTest::Repose => 1.71,
+            VirtualTest::Sliding => 3.98,
+        }
+    }
+
+    /// The test at the study's size with a rig file's `[twin]`, with its default seed.
+    pub fn study_size(self, twin: &TwinConfig) -> TestSpec {
+        match self {
+            VirtualTest::Repose => TestSpec::Repose(ReposeSpec::from_twin(twin)),
+            VirtualTest::Sliding => TestSpec::Sliding(SlidingSpec::from_twin(twin)),
+        }
+    }
+}
+
+/// One virtual test, set up: what a design run simulates.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TestSpec {
+    /// A repose pile.
+    Repose(ReposeSpec),
+    /// A tilting plate.
+    Sliding(SlidingSpec),
+}
+
+impl TestSpec {
+    /// Which test.
+    pub fn test(&self) -> VirtualTest {
+        match self {
+            TestSpec::Repose(_) => VirtualTest::Repose,
+            TestSpec::Sliding(_) => VirtualTest::Sliding,
+        }
+    }
+
+    /// The seed of the pour or of the generation.
+    pub fn seed(&self) -> u64 {
+        match self {
+            TestSpec::Repose(s) => s.seed,
+            TestSpec::Sliding(s) => s.seed,
+        }
+    }
+
+    /// The same set-up with another seed.
+    pub fn with_seed(&self, seed: u64) -> Self {
+        let mut s = self.clone();
+        match &mut s {
+            TestSpec::Repose(r) => r.seed = seed,
+            TestSpec::Sliding(r) => r.seed = seed,
+        }
+        s
+    }
+
+    /// The contact model.
+    pub fn model_mut(&mut self) -> &mut CalibrationModel {
+        match self {
+            TestSpec::Repose(s) => &mut s.model,
+            TestSpec::Sliding(s) => &mut s.model,
+        }
+    }
+
+    /// Run it: the angle, degrees.
+    pub fn run(&self) -> Result<f64, SimError> {
+        match self {
+            TestSpec::Repose(s) => angle_of_repose(s).map(|r| r.angle_deg),
+            TestSpec::Sliding(s) => sliding_angle(s).map(|r| r.angle_deg),
+        }
+    }
+
+    /// Everything that decides the result, as text: the engine's revision and every field of
+    /// the set-up (materials, contacts, sizes, rates, criteria, seed; floats in Rust's
+    /// shortest round-trip form). Equal keys give equal results.
+    pub fn cache_key(&self) -> String {
+        format!("{ENGINE_REVISION}; {self:?}")
     }
 }

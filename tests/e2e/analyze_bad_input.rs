@@ -143,7 +143,7 @@ fn raw_capture_needs_a_rate_and_unknown_bytes_are_refused() {
         "{line}"
     );
     let line = fails(&[&raw, "--rate", "-200"]);
-    assert!(line.contains("--rate must be a positive"), "{line}");
+    assert!(line.contains("--rate-hz must be a positive"), "{line}");
 
     let junk = dir.join("junk.bin");
     std::fs::write(&junk, [0u8, 1, 2, 3, 0xfe, 0xff, 0x80, 0]).unwrap();
