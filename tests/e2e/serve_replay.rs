@@ -3,7 +3,7 @@
 //! header) shows as `accel` envelopes, a `spectrum` peaking at 58.33 Hz and a `displacement` of
 //! 1.2 mm at that frequency, the accelerometer connected at its 200 Hz in the status; a
 //! recording of the simulated rig with its balance shows its recorded masses, in order, and a
-//! positive discharge rate; passes repeat with time running on. No campaign starts on a replay
+//! positive discharge rate; passes repeat with time running on, never back. No campaign starts on a replay
 //! (422), and a capture that cannot be replayed stops the server before it listens, in one line
 //! naming the file.
 
@@ -69,19 +69,27 @@ fn of<'a>(events: &'a [(String, Value)], name: &str) -> Vec<&'a Value> {
 async fn the_example_capture_plays_into_the_live_view_with_its_tone() {
     let capture = workspace_file("examples/capture-58hz-1.2mm.jsonl");
     let capture = capture.to_str().unwrap();
-    let server = Server::start("replay", "5", &["--rig", "replay", capture]);
+    // 30 s at 15 × real time: a pass every 3 s (2 s and a second's pause, 45 s of bench time).
+    let server = Server::start("replay", "15", &["--rig", "replay", capture]);
+    let span_s = |e: &[(String, Value)]| {
+        let t: Vec<f64> = of(e, "accel")
+            .iter()
+            .filter_map(|a| a["t_s"].as_f64())
+            .collect();
+        t.last().zip(t.first()).map_or(0.0, |(b, a)| b - a)
+    };
     let got = live_events(&server, Duration::from_secs(60), |e| {
-        of(e, "displacement").len() >= 5
-            && of(e, "spectrum").len() >= 3
-            && of(e, "accel").len() >= 20
+        of(e, "displacement").len() >= 5 && of(e, "spectrum").len() >= 3 && span_s(e) > 100.0
     })
     .await;
+    assert!(span_s(&got) > 100.0, "not three passes: {} s", span_s(&got));
     let accel = of(&got, "accel");
     assert!(accel.len() >= 20, "{} accel events", accel.len());
-    // Envelopes of the 200 Hz stream: 80 ms windows of about 16 samples, min ≤ max.
+    // Min/max envelopes of the stream (80 ms windows, merged at this speed).
     for e in &accel {
         let n = e["n"].as_u64().unwrap();
-        assert!((1..=64).contains(&n), "{e}");
+        let dt = e["dt_s"].as_f64().unwrap();
+        assert!(dt > 0.0 && n >= 1, "{e}");
         for k in 0..3 {
             assert!(
                 e["min_m_s2"][k].as_f64() <= e["max_m_s2"][k].as_f64(),
@@ -106,9 +114,14 @@ async fn the_example_capture_plays_into_the_live_view_with_its_tone() {
         assert!((f - 58.33).abs() < 0.5, "{d}");
         assert!((a - 1.2).abs() < 0.12, "{d}: truth 1.2 mm ± 10 %");
     }
-    // Times increase, on the bench's Unix clock.
+    // Times never go back, on the bench's Unix clock, from one pass to the next.
     let times: Vec<f64> = accel.iter().filter_map(|e| e["t_s"].as_f64()).collect();
-    assert!(times.windows(2).all(|w| w[1] > w[0]), "accel times go back");
+    let back: Vec<_> = times.windows(2).filter(|w| w[1] < w[0]).collect();
+    assert!(
+        back.is_empty(),
+        "accel times go back: {back:?} of {}",
+        times.len()
+    );
     assert!(times[0] > 1.0e9);
 
     let (_, status) = server.get("/api/status").await;

@@ -3,9 +3,9 @@
 //! recorded balance readings and the closed loop's tone estimate (the full analysis of the last
 //! second, twice a second of capture time), to [`Live`] at the capture's own times: at `--speed
 //! N` N × real time, over and over with a second between passes; at `--speed max` once, as fast
-//! as it goes. Live times run on from one pass to the next (bench Unix seconds: the start of
-//! the first pass plus the capture's time), so the pages see one stream. No campaign runs on a
-//! replay: the recording cannot obey a motor.
+//! as it goes. Time runs on from one pass to the next (each pass later by the capture's span and
+//! the pause; bench Unix seconds from the start of the first), so the pages see one stream on one
+//! clock. No campaign runs on a replay: the recording cannot obey a motor.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -64,8 +64,14 @@ fn play(rec: &Recording, speed: ClockMode, live: &Live) {
         rate_hz: rec.rate_hz,
         bandwidth_hz: rec.bandwidth_hz,
     };
-    // Capture time t is bench Unix time epoch + t; each pass starts where the last one ended.
-    let mut epoch = unix_now_s() - t0;
+    // Pass k plays capture time t at rig time t + shift, shift growing by the capture's span and
+    // the pause each pass, so that rig time (and the bench Unix time epoch + rig time) only runs
+    // on: one stream, one clock offset, sample indices counting on.
+    let epoch = unix_now_s() - t0;
+    let pause_rig_s = BETWEEN_PASSES.as_secs_f64() * factor.unwrap_or(1.0);
+    let mut shift = 0.0;
+    let mut decoder = ChunkDecoder::new(rec.rate_hz);
+    live.accel_stream(Some(settings));
     let mut passes = 0u64;
     while !live.is_closed() {
         passes += 1;
@@ -74,8 +80,7 @@ fn play(rec: &Recording, speed: ClockMode, live: &Live) {
             capture_s = t_end - t0,
             "replay: playing the capture"
         );
-        live.accel_stream(Some(settings));
-        let mut decoder = ChunkDecoder::new(rec.rate_hz);
+        decoder.new_link();
         let mut recent: Vec<(f64, [i16; 3])> = Vec::new();
         let mut next_tone_s = t0 + TONE_WINDOW_S;
         let mut balance = rec.balance.iter().peekable();
@@ -89,27 +94,28 @@ fn play(rec: &Recording, speed: ClockMode, live: &Live) {
             } else if live.is_closed() {
                 return;
             }
-            live.clock(*t, epoch + t);
-            let chunk = decoder.decode(*t, bytes.clone(), |_| {});
+            let rig_s = t + shift;
+            live.clock(rig_s, epoch + rig_s);
+            let chunk = decoder.decode(rig_s, bytes.clone(), |_| {});
             live.accel(&chunk.samples);
             recent.extend(chunk.samples.iter().map(|s| (s.t_est_s, s.acc_raw)));
             while let Some(b) = balance.next_if(|b| b.t_rig_s <= *t) {
                 live.balance(&BalanceSample {
-                    t_unix_s: epoch + b.t_rig_s,
+                    t_unix_s: epoch + b.t_rig_s + shift,
                     mass_g: b.mass_g,
                     stable: b.stable,
                 });
             }
             if *t >= next_tone_s {
                 next_tone_s = t + TONE_EVERY_S;
-                recent.retain(|(ts, _)| *ts >= t - TONE_WINDOW_S);
+                recent.retain(|(ts, _)| *ts >= rig_s - TONE_WINDOW_S);
                 let window: Vec<[i16; 3]> = recent.iter().map(|(_, a)| *a).collect();
                 if let Some(tone) = estimate_tone(&window, rec.rate_hz, 5.0, 95.0) {
-                    live.speed(*t, tone.frequency_hz * 60.0, Some(&tone));
+                    live.speed(rig_s, tone.frequency_hz * 60.0, Some(&tone));
                 }
             }
         }
-        epoch += t_end - t0 + BETWEEN_PASSES.as_secs_f64() * factor.unwrap_or(1.0);
+        shift += t_end - t0 + pause_rig_s;
         if factor.is_none() {
             tracing::info!("replay: played once (--speed max)");
             return;
