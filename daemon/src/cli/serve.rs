@@ -18,7 +18,7 @@ pub struct Args {
     /// (a recorded capture: no campaigns).
     #[arg(long, num_args = 1..=2, value_names = ["RIG", "PATH"])]
     pub rig: Vec<String>,
-    /// Hardware rig: the rig file (TOML with the bench's [devices]).
+    /// Hardware rig: the rig file (TOML with the bench's `[devices]`).
     #[arg(long, value_name = "RIG.toml")]
     pub rig_config: Option<PathBuf>,
     /// The database.
