@@ -10,6 +10,10 @@
 //! campaign as [`CampaignOutcome::Interrupted`]: the drives are stopped (and the stop confirmed
 //! by the motor's driver), the run it cut short is stored `interrupted` with reason
 //! `signal: SIGINT` (or `SIGTERM`) and repeated on resume, and the campaign is `paused`.
+//!
+//! The operator's STOP ([`Control::stopped`], the dashboard's button: the motor was already
+//! stopped by whoever pressed it) aborts the current run with the stop's reason, not as a fault
+//! (its replicate is repeated on resume), and pauses the campaign.
 
 pub mod report;
 
@@ -92,6 +96,12 @@ pub trait Control {
     fn shutdown_signal(&mut self) -> Option<Signal> {
         None
     }
+    /// The operator pressed STOP (the motor is stopped already): `Some(reason)` from then on.
+    /// The runner aborts the current run with `reason` (not a fault: it is repeated on resume),
+    /// stores it and pauses the campaign. None by default.
+    fn stopped(&mut self) -> Option<String> {
+        None
+    }
 }
 
 /// Another control source, with the process's shutdown signal.
@@ -112,6 +122,9 @@ impl<C: Control> Control for WithShutdown<C> {
             .requested()
             .or_else(|| self.inner.shutdown_signal())
     }
+    fn stopped(&mut self) -> Option<String> {
+        self.inner.stopped()
+    }
 }
 
 impl<C: Control + ?Sized> Control for &mut C {
@@ -121,6 +134,9 @@ impl<C: Control + ?Sized> Control for &mut C {
     fn shutdown_signal(&mut self) -> Option<Signal> {
         (**self).shutdown_signal()
     }
+    fn stopped(&mut self) -> Option<String> {
+        (**self).stopped()
+    }
 }
 
 impl<C: Control + ?Sized> Control for Box<C> {
@@ -129,6 +145,9 @@ impl<C: Control + ?Sized> Control for Box<C> {
     }
     fn shutdown_signal(&mut self) -> Option<Signal> {
         (**self).shutdown_signal()
+    }
+    fn stopped(&mut self) -> Option<String> {
+        (**self).stopped()
     }
 }
 
@@ -245,6 +264,9 @@ pub fn run_campaign(
         }
         // Requests that arrived between runs.
         let mut pause_after = false;
+        if let Some(reason) = parts.control.stopped() {
+            break CampaignOutcome::Paused(format!("{reason} between runs"));
+        }
         let mut between: Option<ControlRequest> = parts.control.poll();
         if between.is_none() {
             between = control_db.take_request(id)?;
@@ -291,6 +313,10 @@ pub fn run_campaign(
             let mut interrupt = || {
                 if let Some(signal) = control.shutdown_signal() {
                     return Some(signal.reason());
+                }
+                if let Some(reason) = control.stopped() {
+                    stop_request = Some(ControlRequest::PauseNow);
+                    return Some(reason);
                 }
                 let req = match control.poll() {
                     Some(r) => Some(r),
@@ -366,6 +392,19 @@ pub fn run_campaign(
                     run_id: Some(run_id),
                     motor_stop,
                 });
+            }
+            ReplicateOutcome::Aborted { .. } if parts.control.stopped().is_some() => {
+                // Whatever the driver saw last (a ramp the hold refused is no device fault), the
+                // operator stopped this run: repeated on resume.
+                let reason = parts.control.stopped().unwrap_or_default();
+                store.abort_run(run_id, &reason, false, parts.bench.now_s())?;
+                parts
+                    .progress
+                    .run_finished(false, &format!("{label}: aborted ({reason})"));
+                break CampaignOutcome::Paused(format!(
+                    "{reason}: run {run_id} ({} replicate {}) will be repeated",
+                    planned.treatment, planned.replicate
+                ));
             }
             ReplicateOutcome::Aborted { reason, fault } => {
                 store.abort_run(run_id, &reason, fault, parts.bench.now_s())?;
