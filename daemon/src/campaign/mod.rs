@@ -16,6 +16,7 @@
 //! (its replicate is repeated on resume), and pauses the campaign.
 
 pub mod report;
+pub mod twin;
 
 use crate::procedure::bench::{Bench, Operator};
 use crate::procedure::driver::{run_replicate, DriverError, ReplicateOutcome, ReplicateProgress};

@@ -17,6 +17,7 @@ pub mod serve;
 pub mod sim;
 pub mod stats;
 pub mod synth;
+pub mod twin;
 
 /// What `rigd --help` opens with: the two commands to start with.
 const START_HERE: &str = "\
@@ -60,6 +61,8 @@ pub enum Command {
     Record(record::Args),
     /// The daemon: own the rig and the database, serve the HTTP API and the dashboard.
     Serve(serve::Args),
+    /// The digital twin of the bench: predictions, the JKR case, LIGGGHTS decks.
+    Twin(twin::Args),
 }
 
 /// The database option.
@@ -237,5 +240,6 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Devices(args) => devices::run(args),
         Command::Record(args) => record::run(args),
         Command::Serve(args) => serve::run(args),
+        Command::Twin(args) => twin::run(args),
     }
 }
