@@ -1,6 +1,6 @@
 //! The [`Bench`] port over a [`Rig`]'s async devices (motor, accelerometer, balance, metering
-//! drive) and the shared [`Clock`]: how the replicate procedure runs on the `hw` simulated rig
-//! (and, unchanged, on hardware rigs).
+//! drive) and the shared [`Clock`]: how the replicate procedure runs on the simulated rig
+//! ([`RigBench::sim`], [`RigBench::sim_with`]) and, unchanged, on hardware rigs.
 //!
 //! The driver is synchronous; this adapter owns a tokio runtime from [`ClockMode::runtime`] and
 //! blocks on each device call. The accelerometer streams in a background task from each motor
@@ -17,14 +17,15 @@
 //! however slow the machine). The hardware rig runs on the real clock, unpaced.
 
 use super::bench::{BalanceSample, Bench, BenchError, CaptureResult, Environment, Excitation};
-use super::measure::{measure_capture, Measured, RunCapture};
+use super::measure::{measure_capture, Expected, Measured, RunCapture};
 use crate::acquisition::tacho::{estimate_tone, RateEstimator};
 use crate::capture::rig::DEFAULT_IMU_DEV;
 use crate::capture::CaptureHeader;
 use crate::clock::{Clock, ClockMode};
 use crate::devices::environment::EnvironmentSensor;
 use crate::devices::{
-    AccelSettings, Accelerometer, Balance, DeviceError, MeteringDrive, MotorControl, MotorStopper,
+    AccelSettings, Accelerometer, Balance, DeviceError, MeteringDrive, MotorControl, MotorGuard,
+    MotorStopper,
 };
 use crate::rig::{sim, Rig};
 use rig_config::treatment::Treatment;
@@ -55,6 +56,9 @@ pub struct RigBench {
     describe: String,
     motor: MotorControl,
     stopper: MotorStopper,
+    /// Armed for the bench's life: stops the motor on a panic of the thread that made the
+    /// bench, and when the process halts its motors ([`crate::devices::guard::halt_all`]).
+    _guard: MotorGuard,
     accelerometer: Option<Box<dyn Accelerometer>>,
     task: Option<tokio::task::JoinHandle<Box<dyn Accelerometer>>>,
     active: Arc<std::sync::atomic::AtomicBool>,
@@ -73,6 +77,9 @@ pub struct RigBench {
     capture_from: Option<(usize, usize, f64, f64)>,
     /// Live amplitude estimates made during the capture, mm.
     live_amplitudes_mm: Vec<f64>,
+    /// What the current treatment shows by design (set by [`Bench::prepare`]; `None` before
+    /// the first: then only the motor's set point says whether anything vibrates).
+    expected: Option<Expected>,
 }
 
 impl std::fmt::Debug for RigBench {
@@ -93,15 +100,31 @@ impl Drop for RigBench {
 impl RigBench {
     /// The simulated rig with `seed`, at the speed of `mode` (see the module docs: the devices
     /// run on the paused virtual clock, paced on the wall clock unless `mode` is
-    /// [`ClockMode::AsFastAsPossible`]).
+    /// [`ClockMode::AsFastAsPossible`]), its amplitude following the motor speed.
     pub fn sim(seed: u64, mode: ClockMode) -> std::io::Result<Self> {
+        Self::sim_with(
+            sim::SimRigConfig {
+                seed,
+                ..sim::SimRigConfig::default()
+            },
+            mode,
+        )
+    }
+
+    /// The simulated rig configured by `cfg` (its hopper starts empty: the procedure loads it),
+    /// at the speed of `mode`. With [`sim::AmplitudeSource::Treatment`] each replicate's
+    /// amplitude is set from its treatment ([`Bench::prepare`]); with
+    /// [`sim::SimRigConfig::lab_probe`] the bench's lab probe is its environment sensor.
+    pub fn sim_with(cfg: sim::SimRigConfig, mode: ClockMode) -> std::io::Result<Self> {
         let virtual_mode = mode.for_simulation();
         let rt = virtual_mode.runtime()?;
         let clock = rt.block_on(async { Clock::start(virtual_mode) });
-        let cfg = sim::SimConfig {
-            seed,
+        let seed = cfg.seed;
+        let name = crate::rig::RigChoice::Sim(cfg.amplitude).name();
+        let lab_probe = cfg.lab_probe;
+        let cfg = sim::SimRigConfig {
             hopper_g: 0.0,
-            ..sim::SimConfig::default()
+            ..cfg
         };
         let rig = {
             let _guard = rt.enter();
@@ -112,18 +135,23 @@ impl RigBench {
             ClockMode::Real => "1".to_string(),
             ClockMode::Faster(f) | ClockMode::Paced(f) => format!("{f}"),
         };
-        Ok(Self::new(
+        let mut bench = Self::new(
             rt,
             clock,
             rig,
-            format!("sim (seed {seed}, speed {speed})"),
-        ))
+            format!("{name} (seed {seed}, speed {speed})"),
+        );
+        if let (true, Some(b)) = (lab_probe, &bench.sim) {
+            bench.environment_sensor = Some(Box::new(b.lab_probe()));
+        }
+        Ok(bench)
     }
 
     /// A bench over `rig`, whose devices run on `clock` inside `rt`.
     pub fn new(rt: tokio::runtime::Runtime, clock: Clock, rig: Rig, describe: String) -> Self {
         let epoch_unix_s = crate::clock::unix_now_s();
         let stopper = rig.motor.stopper();
+        let _guard = MotorGuard::new(stopper.clone());
         Self {
             rt,
             clock,
@@ -131,6 +159,7 @@ impl RigBench {
             describe,
             motor: rig.motor,
             stopper,
+            _guard,
             accelerometer: Some(rig.accelerometer),
             task: None,
             active: Arc::new(std::sync::atomic::AtomicBool::new(false)),
@@ -147,6 +176,7 @@ impl RigBench {
             last_speed: None,
             capture_from: None,
             live_amplitudes_mm: Vec::new(),
+            expected: None,
         }
     }
 
@@ -300,23 +330,17 @@ fn band_hz(rpm: f64) -> (f64, f64) {
     }
 }
 
-fn median(mut v: Vec<f64>) -> Option<f64> {
-    v.retain(|x| x.is_finite());
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        (v[n / 2 - 1] + v[n / 2]) / 2.0
-    })
-}
-
 impl Bench for RigBench {
     fn now_s(&self) -> f64 {
         self.epoch_unix_s + self.rig_now()
+    }
+
+    fn not_before(&mut self, t_unix_s: f64) {
+        // Only a simulated bench's clock runs ahead of the wall clock.
+        let behind = t_unix_s - self.now_s();
+        if self.sim.is_some() && behind.is_finite() && behind > 0.0 {
+            self.epoch_unix_s += behind;
+        }
     }
 
     fn wait_until(&mut self, t_s: f64) {
@@ -348,11 +372,13 @@ impl Bench for RigBench {
         self.describe.clone()
     }
 
-    fn prepare(&mut self, _treatment: &Treatment, _run_key: u64) {
+    fn prepare(&mut self, treatment: &Treatment, _run_key: u64) {
+        self.expected = Some(Expected::of_treatment(treatment));
         self.stop_stream();
         if let Some(b) = &self.sim {
             let _guard = self.rt.enter();
             b.empty_tray();
+            b.set_treatment(treatment.speed_rpm, treatment.amplitude_mm);
         }
     }
 
@@ -503,8 +529,19 @@ impl Bench for RigBench {
             capture.chunk(t - t0, bytes);
         }
         let vibrating = target_rpm > 0.0;
+        let expected = match self.expected {
+            Some(e) if e.vibrates == vibrating => e,
+            // A set point that disagrees with the treatment: nothing is taken as by design.
+            _ if vibrating => Expected {
+                vibrates: true,
+                frequency_hz: target_rpm / 60.0,
+                clips: false,
+                aliasing: rig_analysis::Risk::Low,
+            },
+            _ => Expected::of(0.0, 0.0),
+        };
         let mut measured = match capture.finish() {
-            Ok(bytes) if !chunks.is_empty() => measure_capture("run capture", bytes, vibrating),
+            Ok(bytes) if !chunks.is_empty() => measure_capture("run capture", bytes, expected),
             Ok(_) => Measured {
                 excitation: Excitation {
                     quality_flags: vec!["no accelerometer data during the collection".into()],
@@ -528,7 +565,7 @@ impl Bench for RigBench {
             ));
         }
         measured.excitation.live_amplitude_mm =
-            median(std::mem::take(&mut self.live_amplitudes_mm));
+            rig_stats::descriptive::median(&std::mem::take(&mut self.live_amplitudes_mm));
         Ok(CaptureResult {
             excitation: measured.excitation,
             files: measured.files,
@@ -635,12 +672,18 @@ mod tests {
             assert!(!rec.captures.is_empty());
             assert!(sink.samples > 300);
         }
-        // 1.2 mm at 58.33 Hz is 16.4 g: the crest clips, and the record says so.
+        // 1.2 mm at 58.33 Hz is 16.4 g: the crest clips, and the record says so, as a condition
+        // of the treatment (by design), not as a warning.
         let (out, _, _) = one(0, None);
         let ReplicateOutcome::Recorded(rec) = out else {
             panic!()
         };
         assert!(rec
+            .excitation
+            .conditions
+            .iter()
+            .any(|f| f.contains("clipped")));
+        assert!(!rec
             .excitation
             .quality_flags
             .iter()
@@ -668,8 +711,7 @@ mod tests {
         .unwrap();
         assert_eq!(cap.format, crate::capture::Format::RigCapture);
         let report =
-            crate::analysis::analyze(&cap.record, &crate::analysis::AnalysisOptions::default())
-                .unwrap();
+            rig_analysis::analyze(&cap.record, &rig_analysis::AnalysisOptions::default()).unwrap();
         assert_eq!(rec.excitation.amplitude_mm, Some(report.amplitude_mm));
         assert_eq!(rec.excitation.frequency_hz, Some(report.frequency_hz));
         assert_eq!(rec.excitation.speed_rpm, Some(report.speed_rpm));
