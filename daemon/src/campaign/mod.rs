@@ -6,6 +6,13 @@
 //! [`Store::claim`] marks a run left `running` by a dead process `interrupted` (its data kept),
 //! so the next [`run_campaign`] repeats that replicate.
 //!
+//! Each run's collection is watched for an arch or stall ([`crate::procedure::arch`]): the
+//! runner builds the discharge model ([`RunnerOptions::rom`], the study's Table 14 unless
+//! fitted to the twin) updated with the campaign's completed valid runs so far
+//! ([`Rom::update`]), evaluates it at the treatment's excitation (the mean measured in its
+//! valid runs so far, else its nominal one), the procedure's metering speed and the urea's
+//! cohesion, and tells [`CampaignProgress::alarm`] of an alarm as it is raised.
+//!
 //! A shutdown signal ([`crate::shutdown`], seen through [`Control::shutdown_signal`]) ends the
 //! campaign as [`CampaignOutcome::Interrupted`]: the drives are stopped (and the stop confirmed
 //! by the motor's driver), the run it cut short is stored `interrupted` with reason
@@ -13,14 +20,19 @@
 
 pub mod report;
 
+use crate::procedure::arch::{ArchAlarm, ArchRule, ArchWatch};
 use crate::procedure::bench::{Bench, Operator};
-use crate::procedure::driver::{run_replicate, DriverError, ReplicateOutcome, ReplicateProgress};
+use crate::procedure::driver::{
+    run_replicate_observed, DriverError, ReplicateObserver, ReplicateOutcome, ReplicateProgress,
+};
 use crate::procedure::machine::Replicate;
 use crate::shutdown::{Shutdown, Signal};
 use crate::store::{
     config_version, CampaignStatus, ControlRequest, PlannedRow, RunStart, Store, StoreError,
 };
-use rig_config::campaign::{CampaignError, CampaignSpec};
+use rig_config::campaign::{CampaignError, CampaignSpec, ProcedureSpec};
+use rig_config::treatment::Treatment;
+use sim_twin::twin::rom::{intensity, BenchDischarge, Rom, RomInput};
 
 /// What went wrong running a campaign.
 #[derive(Debug, thiserror::Error)]
@@ -172,6 +184,9 @@ pub trait CampaignProgress {
     fn run_started(&mut self, _planned: &PlannedRow, _attempt: u32, _run_id: i64) {}
     /// Within a run.
     fn replicate(&mut self, _p: ReplicateProgress) {}
+    /// Run `run_id` raised an arch/stall alarm (already stored with the run; the run goes on
+    /// to its end and is flagged). [`ArchAlarm::live`] is its live-page `alarm` event.
+    fn alarm(&mut self, _run_id: i64, _alarm: &ArchAlarm) {}
     /// A run ended; `line` says how.
     fn run_finished(&mut self, _valid: bool, _line: &str) {}
     /// The runner stops.
@@ -196,7 +211,120 @@ pub struct RunnerParts<'a> {
     pub progress: &'a mut dyn CampaignProgress,
 }
 
-/// Run (or resume) campaign `id` in `store` until it completes, pauses or aborts.
+/// How the runner judges each run's discharge (see the module docs).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunnerOptions {
+    /// The discharge model before the campaign's own runs update it: the study's Table 14
+    /// ([`Rom::table_14`], the default) or a fit to the twin ([`Rom::fit_twin`]).
+    pub rom: Rom,
+    /// The urea's particle–particle JKR surface energy, J/m² (the rig file's `[twin]`; 0: no
+    /// cohesion, the study's calibration).
+    pub surface_energy_j_per_m2: f64,
+    /// When to raise the arch/stall alarm; `None` watches nothing.
+    pub arch: Option<ArchRule>,
+}
+
+impl Default for RunnerOptions {
+    fn default() -> Self {
+        Self {
+            rom: Rom::table_14(),
+            surface_energy_j_per_m2: 0.0,
+            arch: Some(ArchRule::STANDARD),
+        }
+    }
+}
+
+/// The campaign's completed valid runs as the discharge model takes them, with their
+/// treatments: measured excitation (nominal where unmeasured), measured wheel speed (the
+/// procedure's where unrecorded), collection time and mass.
+fn bench_discharges(
+    store: &Store,
+    id: i64,
+    treatments: &[Treatment],
+    procedure: &ProcedureSpec,
+    surface_energy_j_per_m2: f64,
+) -> Result<Vec<(String, BenchDischarge)>, StoreError> {
+    let table = store.export(id, true)?;
+    let col = |name: &str| table.columns.iter().position(|c| c == name);
+    let (Some(tr), Some(f), Some(a), Some(n), Some(m), Some(c)) = (
+        col("treatment"),
+        col("measured_frequency_hz"),
+        col("measured_amplitude_mm"),
+        col("metering_speed_rpm"),
+        col("mass_g"),
+        col("collect_s"),
+    ) else {
+        return Ok(Vec::new());
+    };
+    let mut out = Vec::new();
+    for row in &table.rows {
+        let num = |i: usize| row.get(i).and_then(serde_json::Value::as_f64);
+        let Some(name) = row.get(tr).and_then(serde_json::Value::as_str) else {
+            continue;
+        };
+        let (Some(mass_g), Some(collect_s)) = (num(m), num(c)) else {
+            continue;
+        };
+        let nominal = treatments.iter().find(|t| t.name == name);
+        let gamma = match (num(f), num(a)) {
+            (Some(f), Some(a)) => intensity(f, a),
+            _ => nominal.map_or(0.0, |t| intensity(t.frequency_hz, t.amplitude_mm)),
+        };
+        out.push((
+            name.to_string(),
+            BenchDischarge {
+                input: RomInput {
+                    metering_rpm: num(n).unwrap_or(procedure.metering_speed_rpm),
+                    intensity: gamma,
+                    surface_energy_j_per_m2,
+                },
+                collect_s,
+                mass_g,
+            },
+        ));
+    }
+    Ok(out)
+}
+
+/// What the discharge model is asked of a run of `treatment`: the procedure's wheel speed, the
+/// mean intensity its valid runs measured so far (its nominal one before any), the cohesion.
+fn run_input(
+    treatment: &Treatment,
+    procedure: &ProcedureSpec,
+    bench: &[(String, BenchDischarge)],
+    surface_energy_j_per_m2: f64,
+) -> RomInput {
+    let measured: Vec<f64> = bench
+        .iter()
+        .filter(|(name, _)| *name == treatment.name)
+        .map(|(_, d)| d.input.intensity)
+        .collect();
+    let gamma = rig_stats::descriptive::mean(&measured)
+        .unwrap_or_else(|| intensity(treatment.frequency_hz, treatment.amplitude_mm));
+    RomInput {
+        metering_rpm: procedure.metering_speed_rpm,
+        intensity: gamma,
+        surface_energy_j_per_m2,
+    }
+}
+
+/// The runner's observer of one replicate: progress and alarms to the campaign's progress.
+struct RunObserver<'a> {
+    progress: &'a mut dyn CampaignProgress,
+    run_id: i64,
+}
+
+impl ReplicateObserver for RunObserver<'_> {
+    fn progress(&mut self, p: ReplicateProgress) {
+        self.progress.replicate(p);
+    }
+    fn alarm(&mut self, alarm: &ArchAlarm) {
+        self.progress.alarm(self.run_id, alarm);
+    }
+}
+
+/// Run (or resume) campaign `id` in `store` until it completes, pauses or aborts, with the
+/// default [`RunnerOptions`] (the study's discharge model, the standard arch alarm).
 ///
 /// `control_db` is a second connection to the same database, used to poll requests made by
 /// other processes (`rigd campaign pause`) while `store` records the run.
@@ -205,6 +333,17 @@ pub fn run_campaign(
     control_db: &mut Store,
     id: i64,
     parts: RunnerParts<'_>,
+) -> Result<CampaignOutcome, CampaignRunError> {
+    run_campaign_with(store, control_db, id, parts, &RunnerOptions::default())
+}
+
+/// [`run_campaign`] with `options`.
+pub fn run_campaign_with(
+    store: &mut Store,
+    control_db: &mut Store,
+    id: i64,
+    parts: RunnerParts<'_>,
+    options: &RunnerOptions,
 ) -> Result<CampaignOutcome, CampaignRunError> {
     let row = store.campaign(id)?;
     match row.status {
@@ -283,6 +422,14 @@ pub fn run_campaign(
         parts.progress.run_started(&planned, attempt, run_id);
         parts.bench.prepare(treatment, run_id as u64);
         let mut machine = Replicate::new(treatment.clone(), campaign.procedure);
+        if let Some(rule) = options.arch {
+            let cohesion = options.surface_energy_j_per_m2;
+            let bench = bench_discharges(store, id, &treatments, &campaign.procedure, cohesion)?;
+            let runs: Vec<BenchDischarge> = bench.iter().map(|(_, d)| *d).collect();
+            let rom = options.rom.updated(&runs);
+            let input = run_input(treatment, &campaign.procedure, &bench, cohesion);
+            machine = machine.with_arch_watch(ArchWatch::new(rom, input, rule));
+        }
         let mut stop_request: Option<ControlRequest> = None;
         let mut db_error: Option<StoreError> = None;
         let outcome = {
@@ -318,15 +465,15 @@ pub fn run_campaign(
                     Some(ControlRequest::ConfirmLoad) | None => None,
                 }
             };
-            let mut report = |p: ReplicateProgress| progress.replicate(p);
+            let mut observer = RunObserver { progress, run_id };
             let mut sink = store.run_sink(run_id);
-            run_replicate(
+            run_replicate_observed(
                 &mut machine,
                 parts.bench,
                 parts.operator,
                 &mut sink,
                 &mut interrupt,
-                &mut report,
+                &mut observer,
             )?
         };
         if let Some(e) = db_error {
@@ -345,7 +492,7 @@ pub fn run_campaign(
                     (Some(m), true) => format!("{label}: {m:.2} g"),
                     (m, _) => format!(
                         "{label}: FLAGGED ({}){}",
-                        rec.check.reasons.join("; "),
+                        rec.flag_reasons().join("; "),
                         m.map(|m| format!(", {m:.2} g kept out of the statistics"))
                             .unwrap_or_default()
                     ),

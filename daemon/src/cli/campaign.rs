@@ -16,7 +16,7 @@ use crate::clock::ClockMode;
 use crate::procedure::bench::{AutoOperator, Bench, Operator, OperatorAnswer};
 use crate::procedure::driver::ReplicateProgress;
 use crate::procedure::rig_bench::RigBench;
-use crate::rig::sim::SimRigConfig;
+use crate::rig::sim::{ArchInjection, SimRigConfig};
 use crate::rig::RigChoice;
 use crate::shutdown::Shutdown;
 use crate::store::{ControlRequest, PlannedRow, Store};
@@ -94,6 +94,10 @@ pub struct ResumeArgs {
     /// Simulated rig: have the operator confirm each load (as on the real bench).
     #[arg(long)]
     pub confirm_load: bool,
+    /// Simulated rig: in run RUN (its id), from AT_S s after the metering wheel starts, for
+    /// DURATION_S s, nothing leaves the hopper (repeat for more arches).
+    #[arg(long = "inject-arch", value_name = "RUN:AT_S:DURATION_S")]
+    pub inject_arch: Vec<ArchInjection>,
     /// Print the final report as JSON.
     #[arg(long)]
     pub json: bool,
@@ -118,6 +122,11 @@ pub struct RunArgs {
     /// the simulation loading the hopper itself.
     #[arg(long)]
     pub confirm_load: bool,
+    /// Simulated rig: in run RUN (its id, as printed), from AT_S s after the metering wheel
+    /// starts, for DURATION_S s, nothing leaves the hopper: an arch, to see the arch/stall
+    /// alarm (repeat for more arches).
+    #[arg(long = "inject-arch", value_name = "RUN:AT_S:DURATION_S")]
+    pub inject_arch: Vec<ArchInjection>,
     /// Simulated rig: virtual clock speed, `max` or a factor (N × real time).
     #[arg(long, default_value = "max", value_parser = ClockMode::parse, allow_hyphen_values = true)]
     pub speed: ClockMode,
@@ -292,6 +301,8 @@ struct RigSetup<'a> {
     speed: ClockMode,
     rig_config: Option<&'a Path>,
     confirm_load: bool,
+    /// Arches to inject (simulated rigs only).
+    arches: &'a [ArchInjection],
 }
 
 impl RigSetup<'_> {
@@ -315,6 +326,11 @@ fn campaign_rig(kind: &str) -> Result<RigChoice, CliError> {
 fn check_rig(setup: &RigSetup<'_>) -> Result<(), CliError> {
     if let RigChoice::Replay(_) = setup.rig {
         return Err(CliError::new(NOT_REPLAY));
+    }
+    if setup.rig == RigChoice::Hardware && !setup.arches.is_empty() {
+        return Err(CliError::new(
+            "--inject-arch: only the simulated rig arches on request (--rig sim or sim-factorial)",
+        ));
     }
     if setup.rig == RigChoice::Hardware && setup.rig_config.is_none() {
         return Err(CliError::new(
@@ -432,6 +448,7 @@ fn make_bench(setup: &RigSetup<'_>, seed: u64) -> Result<Box<dyn Bench>, CliErro
         let mut bench = RigBench::sim_with(cfg, setup.speed)
             .map_err(|e| CliError::new(format!("starting the simulated rig: {e}")))?;
         bench.set_operator_confirms_load(setup.confirm_load);
+        bench.inject_arches(setup.arches).map_err(CliError::new)?;
         return Ok(Box::new(bench));
     }
     match setup.rig_config {
@@ -459,6 +476,7 @@ fn start(args: RunArgs) -> Result<(), CliError> {
         speed: args.speed,
         rig_config: args.rig_config.as_deref(),
         confirm_load: args.confirm_load,
+        arches: &args.inject_arch,
     };
     check_rig(&choice)?;
     // Everything is validated before the database is touched.
@@ -566,6 +584,7 @@ fn resume(args: ResumeArgs) -> Result<(), CliError> {
         speed: args.speed,
         rig_config: args.rig_config.as_deref(),
         confirm_load: args.confirm_load,
+        arches: &args.inject_arch,
     };
     check_rig(&choice)?;
     let campaign = CampaignSpec::from_toml(&row.spec_toml)
@@ -954,6 +973,17 @@ impl BarProgress {
     }
 }
 
+impl BarProgress {
+    /// A line above the bar (on standard error).
+    fn say(&self, line: &str) {
+        if self.bar.is_hidden() {
+            eprintln!("rigd: {line}");
+        } else {
+            self.bar.println(format!("rigd: {line}"));
+        }
+    }
+}
+
 impl CampaignProgress for BarProgress {
     fn start(&mut self, planned: u32, done: u32) {
         self.bar.set_length(u64::from(planned));
@@ -983,16 +1013,16 @@ impl CampaignProgress for BarProgress {
             .set_message(format!("{}: {}{left}", self.current, p.state.as_str()));
     }
 
+    fn alarm(&mut self, run_id: i64, alarm: &crate::procedure::arch::ArchAlarm) {
+        self.say(&format!("run {run_id}: ALARM {}", alarm.message()));
+    }
+
     fn run_finished(&mut self, valid: bool, line: &str) {
         if valid {
             self.bar.inc(1);
         }
         if !valid {
-            if self.bar.is_hidden() {
-                eprintln!("rigd: {line}");
-            } else {
-                self.bar.println(format!("rigd: {line}"));
-            }
+            self.say(line);
         }
     }
 

@@ -6,6 +6,7 @@
 //! the replicate (motor first); a sink failure stops the drives and ends the run with an error,
 //! since nothing may happen that is not recorded.
 
+use super::arch::ArchAlarm;
 use super::bench::{
     BalanceSample, Bench, BenchError, CaptureFile, Environment, Excitation, Operator,
     OperatorAnswer,
@@ -70,12 +71,24 @@ pub struct RunRecord {
     pub captures: Vec<CaptureFile>,
     /// Lab conditions from sensors.
     pub environment: Environment,
+    /// Arch/stall alarms raised during the collection.
+    pub alarms: Vec<ArchAlarm>,
 }
 
 impl RunRecord {
-    /// Flagged: excitation outside tolerance or no mass.
+    /// Flagged: excitation outside tolerance, no mass, or an arch/stall alarm.
     pub fn flagged(&self) -> bool {
-        !self.check.ok() || self.mass_g.is_none()
+        !self.check.ok() || self.mass_g.is_none() || !self.alarms.is_empty()
+    }
+
+    /// Why it is flagged, in plain words (empty when it is not).
+    pub fn flag_reasons(&self) -> Vec<String> {
+        let mut reasons = self.check.reasons.clone();
+        if self.mass_g.is_none() {
+            reasons.push("no discharged mass".into());
+        }
+        reasons.extend(self.alarms.iter().map(ArchAlarm::flag_reason));
+        reasons
     }
 }
 
@@ -100,6 +113,20 @@ pub struct ReplicateProgress {
     pub state: State,
     /// Seconds left in the state, if it has a deadline (settle countdown, collection).
     pub remaining_s: Option<f64>,
+}
+
+/// Told how a replicate goes: its progress and its alarms as they happen.
+pub trait ReplicateObserver {
+    /// The state and the time left in it.
+    fn progress(&mut self, p: ReplicateProgress);
+    /// An arch/stall alarm was raised (and committed).
+    fn alarm(&mut self, _alarm: &ArchAlarm) {}
+}
+
+impl<F: FnMut(ReplicateProgress)> ReplicateObserver for F {
+    fn progress(&mut self, p: ReplicateProgress) {
+        self(p)
+    }
 }
 
 struct Ctx<'a, B: ?Sized, S: ?Sized> {
@@ -264,7 +291,19 @@ pub fn run_replicate<B: Bench + ?Sized, S: RunSink + ?Sized>(
     operator: &mut dyn Operator,
     sink: &mut S,
     interrupt: &mut dyn FnMut() -> Option<String>,
-    progress: &mut dyn FnMut(ReplicateProgress),
+    mut progress: &mut dyn FnMut(ReplicateProgress),
+) -> Result<ReplicateOutcome, DriverError> {
+    run_replicate_observed(machine, bench, operator, sink, interrupt, &mut progress)
+}
+
+/// [`run_replicate`] telling `observer` of its alarms as well as its progress.
+pub fn run_replicate_observed<B: Bench + ?Sized, S: RunSink + ?Sized>(
+    machine: &mut Replicate,
+    bench: &mut B,
+    operator: &mut dyn Operator,
+    sink: &mut S,
+    interrupt: &mut dyn FnMut() -> Option<String>,
+    observer: &mut dyn ReplicateObserver,
 ) -> Result<ReplicateOutcome, DriverError> {
     let mut ctx = Ctx {
         bench,
@@ -281,7 +320,7 @@ pub fn run_replicate<B: Bench + ?Sized, S: RunSink + ?Sized>(
         requested: false,
         stop_errors: Vec::new(),
     };
-    let result = drive(machine, &mut ctx, interrupt, progress);
+    let result = drive(machine, &mut ctx, interrupt, observer);
     if result.is_err() {
         ctx.emergency_stop();
     }
@@ -292,8 +331,9 @@ fn drive<B: Bench + ?Sized, S: RunSink + ?Sized>(
     machine: &mut Replicate,
     ctx: &mut Ctx<'_, B, S>,
     interrupt: &mut dyn FnMut() -> Option<String>,
-    progress: &mut dyn FnMut(ReplicateProgress),
+    observer: &mut dyn ReplicateObserver,
 ) -> Result<ReplicateOutcome, DriverError> {
+    let mut alarms_told = 0;
     loop {
         if let Some(event) = ctx.pending.pop_front() {
             let now = ctx.bench.now_s();
@@ -301,7 +341,11 @@ fn drive<B: Bench + ?Sized, S: RunSink + ?Sized>(
             if let Some(tr) = &step.transition {
                 ctx.flush()?;
                 ctx.sink.transition(tr)?;
-                progress(ReplicateProgress {
+                for a in &machine.alarms()[alarms_told..] {
+                    observer.alarm(a);
+                }
+                alarms_told = machine.alarms().len();
+                observer.progress(ReplicateProgress {
                     state: tr.to,
                     remaining_s: machine.deadline_s().map(|d| (d - now).max(0.0)),
                 });
@@ -360,7 +404,7 @@ fn drive<B: Bench + ?Sized, S: RunSink + ?Sized>(
             State::Settle => {
                 let step_end = deadline.map_or(now + 1.0, |d| d.min(now + 1.0));
                 ctx.bench.wait_until(step_end);
-                progress(ReplicateProgress {
+                observer.progress(ReplicateProgress {
                     state,
                     remaining_s: deadline.map(|d| (d - step_end).max(0.0)),
                 });
@@ -394,11 +438,14 @@ fn drive<B: Bench + ?Sized, S: RunSink + ?Sized>(
                         ctx.speeds.push(speed);
                         ctx.metering.push(wheel);
                         let remaining = deadline.map(|d| (d - ctx.bench.now_s()).max(0.0));
-                        progress(ReplicateProgress {
+                        observer.progress(ReplicateProgress {
                             state,
                             remaining_s: remaining,
                         });
-                        ctx.pending.push_back(Event::Tick);
+                        ctx.pending.push_back(Event::Weighed {
+                            t_s: r.t_unix_s,
+                            mass_g: r.mass_g,
+                        });
                     }
                     (Err(e), _, _) | (_, Err(e), _) | (_, _, Err(e)) => {
                         ctx.fault = Some(e.to_string());
@@ -446,7 +493,7 @@ fn drive<B: Bench + ?Sized, S: RunSink + ?Sized>(
                 let step = machine.handle(ctx.bench.now_s(), Event::Recorded);
                 if let Some(tr) = &step.transition {
                     ctx.sink.transition(tr)?;
-                    progress(ReplicateProgress {
+                    observer.progress(ReplicateProgress {
                         state: tr.to,
                         remaining_s: None,
                     });
@@ -500,6 +547,7 @@ fn build_record<B: Bench + ?Sized, S: RunSink + ?Sized>(
         discharge_cv_percent: temporal_cv_percent(&rel, collect_s),
         captures: capture.files,
         environment: ctx.bench.environment(),
+        alarms: machine.alarms().to_vec(),
     }
 }
 

@@ -5,7 +5,13 @@
 //! done, or aborted from any active state. The machine never touches a device or a clock: the
 //! driver ([`super::driver`]) feeds it [`Event`]s with the time they happened and executes the
 //! [`Command`]s it returns, after committing the [`Transition`] that came with them.
+//!
+//! With an [`ArchWatch`] ([`Replicate::with_arch_watch`]) the machine also judges the balance
+//! readings of the collection ([`Event::Weighed`]); an arch/stall alarm is a transition from
+//! `collect` to `collect` whose reason is the alarm, committed like any other, and is kept
+//! ([`Replicate::alarms`]) for the run's record.
 
+use super::arch::{ArchAlarm, ArchWatch};
 use rig_config::campaign::{LoadDetection, ProcedureSpec};
 use rig_config::treatment::Treatment;
 use serde::Serialize;
@@ -83,6 +89,14 @@ pub enum Event {
     },
     /// A stable balance reading for the tare, g.
     TareRead {
+        /// Reading, g.
+        mass_g: f64,
+    },
+    /// A balance reading during the collection (stable or not): `mass_g` at `t_s` on the
+    /// driver's clock. Ends the collection when it is due, as [`Event::Tick`] does.
+    Weighed {
+        /// When it was read, s.
+        t_s: f64,
         /// Reading, g.
         mass_g: f64,
     },
@@ -204,6 +218,8 @@ pub struct Replicate {
     deadline_s: Option<f64>,
     measurements: Measurements,
     abort_reason: Option<String>,
+    watch: Option<ArchWatch>,
+    alarms: Vec<ArchAlarm>,
 }
 
 impl Replicate {
@@ -217,7 +233,25 @@ impl Replicate {
             deadline_s: None,
             measurements: Measurements::default(),
             abort_reason: None,
+            watch: None,
+            alarms: Vec::new(),
         }
+    }
+
+    /// Judge the collection's balance readings with `watch` (see the module docs).
+    pub fn with_arch_watch(mut self, watch: ArchWatch) -> Self {
+        self.watch = Some(watch);
+        self
+    }
+
+    /// The arch/stall alarms raised so far (one at most per collection).
+    pub fn alarms(&self) -> &[ArchAlarm] {
+        &self.alarms
+    }
+
+    /// The collection's watch, if it has one.
+    pub fn arch_watch(&self) -> Option<&ArchWatch> {
+        self.watch.as_ref()
     }
 
     /// Current state.
@@ -285,6 +319,9 @@ impl Replicate {
 
     fn start_collect(&mut self, t_s: f64) -> Step {
         self.measurements.collect_start_s = Some(t_s);
+        if let Some(w) = self.watch.as_mut() {
+            w.start(t_s, self.measurements.tare_g.unwrap_or(0.0));
+        }
         self.deadline_s = Some(t_s + self.procedure.collect_s);
         self.go(
             State::Collect,
@@ -366,7 +403,7 @@ impl Replicate {
                 );
                 self.abort(t_s, reason)
             }
-            (State::Collect, Event::Tick) if self.due(t_s) => {
+            (State::Collect, Event::Tick | Event::Weighed { .. }) if self.due(t_s) => {
                 self.measurements.collect_end_s = Some(t_s);
                 self.deadline_s = None;
                 self.go(
@@ -379,6 +416,17 @@ impl Replicate {
                         Command::StopCapture,
                     ],
                 )
+            }
+            (State::Collect, Event::Weighed { t_s: at, mass_g }) => {
+                let alarm = self.watch.as_mut().and_then(|w| w.observe(at, mass_g));
+                match alarm {
+                    Some(a) => {
+                        let reason = a.message();
+                        self.alarms.push(a);
+                        self.go(State::Collect, t_s, Some(reason), vec![])
+                    }
+                    None => Step::default(),
+                }
             }
             (State::Stopping, Event::DrivesStopped) => {
                 self.deadline_s = Some(t_s + self.procedure.stable_timeout_s);
@@ -550,6 +598,73 @@ mod tests {
             State::Settle
         );
         assert_eq!(m.measurements().hopper_charge_kg, Some(1.01));
+    }
+
+    #[test]
+    fn an_arch_alarm_is_a_collect_transition_and_the_collection_still_ends_on_time() {
+        use crate::procedure::arch::{ArchRule, ArchWatch};
+        use sim_twin::twin::rom::{Rom, RomInput};
+        let t = study_treatments()[2].clone();
+        let watch = ArchWatch::new(
+            Rom::table_14(),
+            RomInput::new(30.0, 0.0, 0.0, 0.0),
+            ArchRule::STANDARD,
+        );
+        let mut m = Replicate::new(t, proc()).with_arch_watch(watch);
+        m.handle(0.0, Event::Start);
+        m.handle(1.0, Event::LoadConfirmed);
+        m.handle(151.0, Event::Tick);
+        assert_eq!(
+            to(&m.handle(152.0, Event::TareRead { mass_g: 3.0 })),
+            State::Collect
+        );
+        // The balance stays at the tare: nothing flows. From 5 s in, the alarm, once.
+        let mut alarms = Vec::new();
+        for i in 1..300 {
+            let now = 152.0 + f64::from(i) * 0.1;
+            let s = m.handle(
+                now,
+                Event::Weighed {
+                    t_s: now,
+                    mass_g: 3.0,
+                },
+            );
+            if let Some(tr) = s.transition {
+                assert!(s.commands.is_empty(), "an alarm stops nothing");
+                alarms.push(tr);
+            }
+        }
+        assert_eq!(alarms.len(), 1, "{alarms:?}");
+        let tr = &alarms[0];
+        assert_eq!((tr.from, tr.to, tr.seq), (State::Collect, State::Collect, 4));
+        assert!((tr.t_s - 157.0).abs() < 1e-6, "{tr:?}");
+        assert!(tr.reason.as_deref().unwrap_or("").starts_with("arch/stall alarm 5.0 s"));
+        assert_eq!(m.alarms().len(), 1);
+        // The reading at the deadline ends the collection, alarm or not.
+        let s = m.handle(
+            182.0,
+            Event::Weighed {
+                t_s: 182.0,
+                mass_g: 3.0,
+            },
+        );
+        assert_eq!(to(&s), State::Stopping);
+        assert_eq!(m.measurements().collect_end_s, Some(182.0));
+        // Without a watch, readings only end the collection.
+        let mut plain = Replicate::new(study_treatments()[2].clone(), proc());
+        plain.handle(0.0, Event::Start);
+        plain.handle(1.0, Event::LoadConfirmed);
+        plain.handle(151.0, Event::Tick);
+        plain.handle(152.0, Event::TareRead { mass_g: 3.0 });
+        let quiet = (1..300).all(|i| {
+            let now = 152.0 + f64::from(i) * 0.1;
+            let e = Event::Weighed {
+                t_s: now,
+                mass_g: 3.0,
+            };
+            plain.handle(now, e).transition.is_none()
+        });
+        assert!(quiet && plain.alarms().is_empty());
     }
 
     #[test]

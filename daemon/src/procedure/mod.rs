@@ -2,6 +2,7 @@
 //! the discharged mass.
 //!
 //! - [`machine`]: the pure state machine (states, events, commands, timestamped transitions).
+//! - [`arch`]: the arch/stall alarm, the balance against the discharge model (sans IO).
 //! - [`driver`]: the loop that executes it against a [`bench::Bench`], committing each
 //!   transition to a [`driver::RunSink`] before its commands take effect.
 //! - [`bench`](mod@bench): the port (balance, motors, capture, clock) and operator interfaces.
@@ -9,6 +10,7 @@
 //! - [`measure`]: the run's excitation from the full analysis of its recorded capture.
 //! - [`rig_bench`]: the port over a `rig::Rig`'s devices (the simulated rig, hardware).
 
+pub mod arch;
 pub mod bench;
 pub mod curve;
 pub mod driver;

@@ -80,6 +80,8 @@ pub struct RigBench {
     /// What the current treatment shows by design (set by [`Bench::prepare`]; `None` before
     /// the first: then only the motor's set point says whether anything vibrates).
     expected: Option<Expected>,
+    /// Arches to inject into the simulated rig's runs ([`RigBench::inject_arches`]).
+    arches: Vec<sim::ArchInjection>,
 }
 
 impl std::fmt::Debug for RigBench {
@@ -177,7 +179,22 @@ impl RigBench {
             capture_from: None,
             live_amplitudes_mm: Vec::new(),
             expected: None,
+            arches: Vec::new(),
         }
+    }
+
+    /// Arch the simulated hopper in the runs the injections name (by the run key
+    /// [`Bench::prepare`] gets: the run's id in a campaign). Refused on a bench that is not
+    /// simulated: a real hopper arches when it will.
+    pub fn inject_arches(&mut self, arches: &[sim::ArchInjection]) -> Result<(), String> {
+        if self.sim.is_none() && !arches.is_empty() {
+            return Err(format!(
+                "--inject-arch: rig {} is not simulated (only --rig sim or sim-factorial arches on request)",
+                self.describe
+            ));
+        }
+        self.arches = arches.to_vec();
+        Ok(())
     }
 
     /// Fit a hopper load cell (read as a balance, g), so that loading can be detected
@@ -372,13 +389,20 @@ impl Bench for RigBench {
         self.describe.clone()
     }
 
-    fn prepare(&mut self, treatment: &Treatment, _run_key: u64) {
+    fn prepare(&mut self, treatment: &Treatment, run_key: u64) {
         self.expected = Some(Expected::of_treatment(treatment));
         self.stop_stream();
         if let Some(b) = &self.sim {
             let _guard = self.rt.enter();
             b.empty_tray();
             b.set_treatment(treatment.speed_rpm, treatment.amplitude_mm);
+            let arches: Vec<(f64, f64)> = self
+                .arches
+                .iter()
+                .filter(|a| u64::try_from(a.run).ok() == Some(run_key))
+                .map(|a| (a.at_s, a.duration_s))
+                .collect();
+            b.set_arches(&arches);
         }
     }
 

@@ -19,7 +19,9 @@
 //!   notifications of 1–4 frames with host stalls up to 240 ms;
 //! - discharge: while the metering wheel turns, mass leaves the hopper for the tray at the
 //!   [`discharge`] model's rate for the vibration intensity `Γ = (2πf)²A/g` of the moment, scaled
-//!   by the wheel speed, with one standard-normal draw per wheel start (a replicate);
+//!   by the wheel speed, with one standard-normal draw per wheel start (a replicate); an
+//!   injected arch ([`ArchInjection`], `--inject-arch RUN:AT_S:DURATION_S`) stops it for its
+//!   interval ([`SimBench::set_arches`]);
 //! - balance: tray mass less tare, 0.01 g resolution, stable once no mass arrived for 1 s;
 //! - lab probe: 21 ± 0.5 °C, 45 ± 3 % RH ([`SimBench::lab_probe`]).
 
@@ -50,6 +52,68 @@ pub enum AmplitudeSource {
     /// From each treatment: the eccentric is set so that the treatment's amplitude is reached at
     /// its speed ([`SimBench::set_treatment`]), for factorial designs.
     Treatment,
+}
+
+/// An arch injected into one run of the simulated rig (`--inject-arch RUN:AT_S:DURATION_S`):
+/// in run `run` (its id, as `rigd campaign` and `rigd runs` print it), from `at_s` seconds
+/// after the metering wheel starts, for `duration_s`, nothing leaves the hopper.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArchInjection {
+    /// The run's id.
+    pub run: i64,
+    /// Start, s after the metering wheel started (the collection's start).
+    pub at_s: f64,
+    /// How long the arch holds, s.
+    pub duration_s: f64,
+}
+
+impl ArchInjection {
+    /// The form `--inject-arch` takes.
+    pub const FORM: &'static str = "RUN:AT_S:DURATION_S, e.g. 3:10:5";
+}
+
+impl std::str::FromStr for ArchInjection {
+    type Err = String;
+
+    /// `RUN:AT_S:DURATION_S`: a run id ≥ 1, a start ≥ 0 s and a duration > 0 s; the error is
+    /// one line naming the part that is wrong.
+    fn from_str(text: &str) -> Result<Self, String> {
+        let parts: Vec<&str> = text.split(':').map(str::trim).collect();
+        let [run, at, duration] = parts.as_slice() else {
+            return Err(format!(
+                "{text:?}: three parts separated by colons wanted ({})",
+                Self::FORM
+            ));
+        };
+        let run = run
+            .parse::<i64>()
+            .ok()
+            .filter(|r| *r >= 1)
+            .ok_or_else(|| format!("{text:?}: RUN {run:?} is not a run id (1, 2, …; {})", Self::FORM))?;
+        let seconds = |what: &str, v: &str, zero_ok: bool| {
+            v.parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite() && (*x > 0.0 || (zero_ok && *x == 0.0)))
+                .ok_or_else(|| {
+                    let want = if zero_ok { "0 or more" } else { "more than 0" };
+                    format!(
+                        "{text:?}: {what} {v:?} is not a number of seconds, {want} ({})",
+                        Self::FORM
+                    )
+                })
+        };
+        Ok(Self {
+            run,
+            at_s: seconds("AT_S", at, true)?,
+            duration_s: seconds("DURATION_S", duration, false)?,
+        })
+    }
+}
+
+impl std::fmt::Display for ArchInjection {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}:{}:{}", self.run, self.at_s, self.duration_s)
+    }
 }
 
 /// Knobs of the simulated bench.
@@ -140,6 +204,10 @@ struct State {
     // discharge
     wheel_rpm: f64,
     replicate_z: f64,
+    /// When the metering wheel last started, rig s.
+    wheel_started_s: f64,
+    /// Injected arches of the replicate: (from, to) s after the wheel starts.
+    arches: Vec<(f64, f64)>,
     hopper_g: f64,
     tray_g: f64,
     tare_g: f64,
@@ -151,6 +219,16 @@ struct State {
 impl State {
     fn amplitude_now_mm(&self) -> f64 {
         amplitude_mm(self.motor_rpm, self.amplitude_reference)
+    }
+
+    /// How long of `[a, b]` (rig s) an injected arch holds the discharge up.
+    fn arched_s(&self, a: f64, b: f64) -> f64 {
+        let t0 = self.wheel_started_s;
+        self.arches
+            .iter()
+            .map(|&(from, to)| ((t0 + to).min(b) - (t0 + from).max(a)).max(0.0))
+            .sum::<f64>()
+            .min(b - a)
     }
 
     fn advance_to(&mut self, t: f64) {
@@ -176,7 +254,8 @@ impl State {
                 let gamma = discharge::intensity(drive.frequency_hz, drive.amplitude_mm);
                 let rate = discharge::replicate_mass_g(gamma, self.replicate_z) / 30.0
                     * (self.wheel_rpm / self.cfg.nominal_wheel_rpm.max(1e-6));
-                let dm = (rate * dt).min(self.hopper_g);
+                let flowing = dt - self.arched_s(self.t_s, step_end);
+                let dm = (rate * flowing).min(self.hopper_g);
                 self.hopper_g -= dm;
                 self.tray_g += dm;
                 if dm > 0.0 {
@@ -224,6 +303,8 @@ impl SimBench {
             streaming: false,
             wheel_rpm: 0.0,
             replicate_z: 0.0,
+            wheel_started_s: f64::NEG_INFINITY,
+            arches: Vec::new(),
             hopper_g: cfg.hopper_g,
             tray_g: 0.0,
             tare_g: 0.0,
@@ -246,6 +327,18 @@ impl SimBench {
         if s.cfg.amplitude == AmplitudeSource::Treatment {
             s.amplitude_reference = (speed_rpm, amplitude_mm);
         }
+    }
+
+    /// Arch the hopper in the replicates to come: from each `(at_s, duration_s)` after the
+    /// metering wheel starts, for that long, nothing leaves the hopper (the wheel turns empty
+    /// flutes under the arch). An empty list clears them.
+    pub fn set_arches(&self, arches: &[(f64, f64)]) {
+        let mut s = self.advanced();
+        s.arches = arches
+            .iter()
+            .filter(|(at, d)| at.is_finite() && d.is_finite() && *at >= 0.0 && *d > 0.0)
+            .map(|&(at, d)| (at, at + d))
+            .collect();
     }
 
     /// Hopper displacement amplitude now, mm (truth).
@@ -585,6 +678,7 @@ impl MeteringDrive for SimMeteringDrive {
         let mut s = self.bench.advanced();
         if s.wheel_rpm == 0.0 && rpm > 0.0 {
             s.replicate_z = s.rng.normal();
+            s.wheel_started_s = s.t_s;
         }
         s.wheel_rpm = rpm;
         Ok(())
@@ -777,6 +871,73 @@ mod tests {
             assert!((a - 1.2 * 0.985f64.powf(6f64.log2())).abs() < 0.01, "{a}");
             motor.stop().await.unwrap();
         });
+    }
+
+    #[test]
+    fn an_injected_arch_stops_the_discharge_for_exactly_its_interval() {
+        let rt = ClockMode::AsFastAsPossible.runtime().unwrap();
+        rt.block_on(async {
+            let clock = Clock::start(ClockMode::AsFastAsPossible);
+            let bench = SimBench::new(SimRigConfig::default(), clock);
+            // Two arches: 10–15 s and 20.5–22 s of the 30 s collection, without vibration.
+            bench.set_arches(&[(10.0, 5.0), (20.5, 1.5)]);
+            let (_, _, mut balance, mut wheel) = bench.devices();
+            balance.tare().await.unwrap();
+            wheel.set_speed_rpm(30.0).await.unwrap();
+            let rate = discharge::replicate_mass_g(0.0, bench.replicate_z()) / 30.0;
+            clock.sleep_s(12.0).await;
+            let at_12 = balance.read().await.unwrap().mass_g;
+            clock.sleep_s(2.0).await;
+            let at_14 = balance.read().await.unwrap().mass_g;
+            assert!((at_12 - 10.0 * rate).abs() < 0.02, "{at_12} {rate}");
+            assert_eq!(at_12, at_14, "nothing falls under the arch");
+            clock.sleep_s(16.0).await;
+            wheel.set_speed_rpm(0.0).await.unwrap();
+            let r = balance.read_stable().await.unwrap();
+            // 30 s less the 6.5 s arched.
+            assert!((r.mass_g - 23.5 * rate).abs() < 0.02, "{} {rate}", r.mass_g);
+            // Cleared: the next replicate flows throughout.
+            bench.set_arches(&[]);
+            bench.empty_tray();
+            balance.tare().await.unwrap();
+            wheel.set_speed_rpm(30.0).await.unwrap();
+            let rate = discharge::replicate_mass_g(0.0, bench.replicate_z()) / 30.0;
+            clock.sleep_s(30.0).await;
+            wheel.set_speed_rpm(0.0).await.unwrap();
+            let r = balance.read_stable().await.unwrap();
+            assert!((r.mass_g - 30.0 * rate).abs() < 0.02, "{} {rate}", r.mass_g);
+        });
+    }
+
+    #[test]
+    fn inject_arch_parses_its_three_parts_and_names_what_is_wrong() {
+        let a: ArchInjection = "3:10:5".parse().unwrap();
+        assert_eq!(
+            a,
+            ArchInjection {
+                run: 3,
+                at_s: 10.0,
+                duration_s: 5.0
+            }
+        );
+        assert_eq!(a.to_string().parse::<ArchInjection>(), Ok(a));
+        assert_eq!("1:0:0.5".parse::<ArchInjection>().map(|a| a.at_s), Ok(0.0));
+        for (bad, names) in [
+            ("3:10", "three parts"),
+            ("3:10:5:1", "three parts"),
+            ("x:10:5", "RUN \"x\""),
+            ("0:10:5", "RUN \"0\""),
+            ("-2:10:5", "RUN \"-2\""),
+            ("3:soon:5", "AT_S \"soon\""),
+            ("3:-1:5", "AT_S \"-1\""),
+            ("3:nan:5", "AT_S \"nan\""),
+            ("3:10:0", "DURATION_S \"0\""),
+            ("3:10:inf", "DURATION_S \"inf\""),
+        ] {
+            let e = bad.parse::<ArchInjection>().unwrap_err();
+            assert!(e.contains(names) && e.contains(ArchInjection::FORM), "{bad}: {e}");
+            assert!(!e.contains('\n'), "{e}");
+        }
     }
 
     #[test]

@@ -292,10 +292,7 @@ impl Store {
         files: &[super::captures::StoredCapture],
     ) -> Result<(), StoreError> {
         let m = &rec.measurements;
-        let mut reasons = rec.check.reasons.clone();
-        if rec.mass_g.is_none() {
-            reasons.push("no discharged mass".into());
-        }
+        let reasons = rec.flag_reasons();
         let x = &rec.excitation;
         let quality = serde_json::to_string(&x.quality_flags).unwrap_or_default();
         let conditions = serde_json::to_string(&x.conditions).unwrap_or_default();
@@ -482,6 +479,7 @@ pub(super) mod test_support {
             discharge_cv_percent: Some(3.5),
             captures,
             environment: Default::default(),
+            alarms: Vec::new(),
         };
         r.measurements.tare_g = Some(100.0);
         r.measurements.final_g = Some(100.0 + mass_g);

@@ -62,12 +62,14 @@
 //! - [`geometry`]: hopper, metering box and wheel as meshes, and the slice;
 //! - [`run`]: the model on rigd's engine and [`predict`];
 //! - [`jkr`]: the study's JKR sensitivity case;
-//! - [`liggghts`]: the same case as a LIGGGHTS deck, its runner and its output reader.
+//! - [`liggghts`]: the same case as a LIGGGHTS deck, its runner and its output reader;
+//! - [`rom`]: the reduced-order model of the bench's discharge, fitted to predictions.
 
 pub mod case;
 pub mod geometry;
 pub mod jkr;
 pub mod liggghts;
+pub mod rom;
 pub mod run;
 
 pub use case::{

@@ -20,7 +20,9 @@
 //! and three parameters: the curve passes through every mean and has no residual to judge it by.
 //! A power law with an exponent below 1 says what the study's means show: a little shaking
 //! (Γ < 1, the bed never lifts off) already adds 28 g, and 24 times the intensity adds only 3.6
-//! times as much again.
+//! times as much again. The anchors and the curve are those of rigd's reduced-order model
+//! ([`sim_twin::twin::rom`], its Table 14 default): the simulated bench and what rigd expects of
+//! a bench share them, so on the simulated rig that default is exact in the mean.
 //!
 //! # Scatter
 //! A replicate discharges `m = max(0, m̄(Γ) + σ(Γ) z)` with `z` one standard normal drawn per
@@ -58,73 +60,13 @@
 //! - The hopper never runs dry within a run unless the simulation's hopper holds less than the
 //!   run takes (then it stops at empty).
 
-use firmware_protocol::witmotion::STANDARD_GRAVITY_MS2;
-use std::f64::consts::TAU;
+pub use sim_twin::twin::rom::{intensity, Anchor, TABLE_14, TABLE_14_REPLICATES};
 
-/// One of the study's settings with its bench result (Table 14).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Anchor {
-    /// Motor speed, r/min (0: no vibration).
-    pub speed_rpm: f64,
-    /// Peak displacement amplitude, mm.
-    pub amplitude_mm: f64,
-    /// Mean mass discharged in 30 s over 20 replicates, g.
-    pub mean_g: f64,
-    /// Sample standard deviation of those 20 masses, g.
-    pub sd_g: f64,
-}
-
-impl Anchor {
-    /// The setting's vibration intensity Γ.
-    pub fn intensity(&self) -> f64 {
-        intensity(self.speed_rpm / 60.0, self.amplitude_mm)
-    }
-}
-
-/// The study's three settings and bench results (Table 14), in increasing intensity.
-pub const TABLE_14: [Anchor; 3] = [
-    Anchor {
-        speed_rpm: 0.0,
-        amplitude_mm: 0.0,
-        mean_g: 464.305,
-        sd_g: 19.980,
-    },
-    Anchor {
-        speed_rpm: 1750.0,
-        amplitude_mm: 0.2,
-        mean_g: 492.435,
-        sd_g: 17.630,
-    },
-    Anchor {
-        speed_rpm: 3500.0,
-        amplitude_mm: 1.2,
-        mean_g: 566.808,
-        sd_g: 20.565,
-    },
-];
-
-/// Replicates per treatment behind [`TABLE_14`].
-pub const TABLE_14_REPLICATES: u32 = 20;
-
-/// Vibration intensity Γ = (2πf)²A/g of a vibration at `frequency_hz` with peak displacement
-/// `amplitude_mm`; 0 for negative or non-finite input.
-pub fn intensity(frequency_hz: f64, amplitude_mm: f64) -> f64 {
-    let w = TAU * frequency_hz;
-    let gamma = w * w * amplitude_mm * 1e-3 / STANDARD_GRAVITY_MS2;
-    if gamma.is_finite() && frequency_hz > 0.0 && amplitude_mm > 0.0 {
-        gamma
-    } else {
-        0.0
-    }
-}
-
-/// `(m₀, k, β)` of the mean curve, solved from [`TABLE_14`].
+/// `(m₀, k, β)` of the mean curve, solved from [`TABLE_14`] (the curve the ROM's default is
+/// anchored on too: [`sim_twin::twin::rom::table_14_curve`]).
 fn mean_curve() -> (f64, f64, f64) {
-    let [rest, low, high] = TABLE_14;
-    let (d1, d2) = (low.mean_g - rest.mean_g, high.mean_g - rest.mean_g);
-    let (g1, g2) = (low.intensity(), high.intensity());
-    let beta = (d2 / d1).ln() / (g2 / g1).ln();
-    (rest.mean_g, d1 / g1.powf(beta), beta)
+    let c = sim_twin::twin::rom::table_14_curve();
+    (c.m0_g, c.k_g, c.beta)
 }
 
 /// The exponent β and coefficient k (g) of `m̄(Γ) = m₀ + k Γ^β`.
@@ -171,6 +113,7 @@ pub fn replicate_mass_g(gamma: f64, z: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use firmware_protocol::witmotion::STANDARD_GRAVITY_MS2;
 
     #[test]
     fn the_study_settings_have_the_papers_accelerations() {
