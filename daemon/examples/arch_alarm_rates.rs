@@ -146,7 +146,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             }
         }
         factors.push(Rom::table_14().updated(&valid).bench_factor);
-        eprintln!("session {session} done, {:.0} s", wall.elapsed().as_secs_f64());
+        eprintln!(
+            "session {session} done, {:.0} s",
+            wall.elapsed().as_secs_f64()
+        );
     }
     let lowest = sorted(lowest);
     println!(

@@ -18,7 +18,12 @@ fn bench_rom(c: &mut Criterion) {
     });
     let runs: Vec<BenchDischarge> = (0..60)
         .map(|i| BenchDischarge {
-            input: RomInput::new(30.0, [0.0, 29.17, 58.33][i % 3], [0.0, 0.2, 1.2][i % 3], 0.0),
+            input: RomInput::new(
+                30.0,
+                [0.0, 29.17, 58.33][i % 3],
+                [0.0, 0.2, 1.2][i % 3],
+                0.0,
+            ),
             collect_s: 30.0,
             mass_g: 500.0 + f64::from(i as u32),
         })

@@ -1,16 +1,15 @@
 //! The arch/stall alarm end to end: `rigd campaign --rig sim --inject-arch RUN:AT_S:DURATION_S`
 //! stops that run's discharge for the interval, and rigd raises the alarm in that run — on the
 //! terminal, as a `collect → collect` transition of the run and as its flag — within the
-//! documented delay (the discharge model's expected mass over the 3 s window halves 1.5 s after a
-//! stop; readings are 0.1 s apart), and in no other run; the arched run is kept out of the
+//! stated delay (docs/campaigns.md: an arch of 2 s or more that begins 3.5 s or more into the
+//! collection is raised within 2 s), and in no other run; the arched run is kept out of the
 //! statistics and repeated. Bad `--inject-arch` values, and an arch asked of a rig that is not
 //! simulated, are one-line errors that leave no database behind.
 
 use crate::support::rigd::{rigd, temp_dir, text};
 
-/// The documented detection delay of a stop: half the 3 s window, then the next reading.
-const DELAY_S: f64 = 1.5;
-const READING_S: f64 = 0.1;
+/// The stated detection delay.
+const DELAY_S: f64 = 2.0;
 
 #[test]
 fn an_injected_arch_raises_the_alarm_in_that_run_only_within_the_delay() {
@@ -45,7 +44,9 @@ fn an_injected_arch_raises_the_alarm_in_that_run_only_within_the_delay() {
     );
     assert!(stderr.contains("run 3: #3"), "{stderr}");
     assert!(
-        stderr.lines().any(|l| l.contains("run 3: #3") && l.contains("FLAGGED (arch/stall alarm")),
+        stderr
+            .lines()
+            .any(|l| l.contains("run 3: #3") && l.contains("FLAGGED (arch/stall alarm")),
         "{stderr}"
     );
     // The arched run is repeated: 6 planned, 7 runs, 6 valid.
@@ -83,7 +84,7 @@ fn an_injected_arch_raises_the_alarm_in_that_run_only_within_the_delay() {
         let at = events[0]["t_unix_s"].as_f64().unwrap() - start;
         let delay = at - 10.0;
         assert!(
-            (DELAY_S - 1e-6..=DELAY_S + READING_S + 1e-3).contains(&delay),
+            delay > 0.0 && delay <= DELAY_S,
             "alarm {at:.3} s into the collection: {delay:.3} s after the arch"
         );
         // The 6 s arch cost 6 s of flow: at most 24/30 of the run's mass is in the pan.
@@ -142,6 +143,9 @@ fn bad_inject_arch_values_are_one_line_errors_and_write_nothing() {
     let stderr = text(&out.stderr);
     assert!(!out.status.success(), "{stderr}");
     assert_eq!(stderr.lines().count(), 1, "{stderr}");
-    assert!(stderr.contains("--inject-arch: only the simulated rig"), "{stderr}");
+    assert!(
+        stderr.contains("--inject-arch: only the simulated rig"),
+        "{stderr}"
+    );
     assert!(!db.exists());
 }

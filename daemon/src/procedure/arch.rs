@@ -10,15 +10,17 @@
 //! At every balance reading from [`ArchRule::from_s`] (5 s) into the collection, the mass gained
 //! over the last [`ArchRule::window_s`] (3 s) is compared with the ROM's mass over that window;
 //! below [`ArchRule::threshold`] (50 %) of it, the alarm is raised. A discharge that stops at
-//! `t_a` is seen once the window holds half its expected mass, 1.5 s later, at the next reading
-//! (0.1 s apart): by `max(t_a + 1.5 s, 5 s) + 0.1 s` into the collection, before the balance's
-//! own lag. A partial arch that leaves a fraction `ρ < 0.5` of the flow is seen after
-//! `1.5 s / (1 − ρ)`. Why these figures: the between-replicate scatter of the study's masses is
-//! 4 % (SD over mean, Table 14), and the ROM's level is the bench's own after a few runs, so a
-//! healthy run stays within ~15 % of the model; half is far outside that, yet a stopped flow
-//! crosses it in 1.5 s. The 5 s start leaves the first grains time to reach the pan and the
-//! balance's filter time to follow. The false-alarm rate and detection delay measured on the
-//! simulated rig are in docs/campaigns.md ("Arch alarm").
+//! `t_a` is seen once the window holds less than half the model's mass, `3 − 1.5 / r` s later
+//! for a run at `r` times the model's rate (1.5 s at `r = 1`), at the next reading (0.1 s
+//! apart); a partial arch that leaves a fraction `ρ < 0.5` of the flow after `1.5 s / (1 − ρ)`.
+//! The stated delay: an arch that begins 3.5 s or more into the collection and lasts 2 s or
+//! more raises the alarm within 2 s (before the balance's own lag). Why these figures: the
+//! between-replicate scatter of the study's masses is 4 % (SD over mean, Table 14), and the
+//! ROM's level is the bench's own after a few runs, so a healthy run stays within ~15 % of the
+//! model; half is far outside that, yet a stopped flow crosses it in 1.5 s. The 5 s start leaves
+//! the first grains time to reach the pan and the balance's filter time to follow. The
+//! false-alarm rate and detection delay measured on the simulated rig are in docs/campaigns.md
+//! ("The discharge model and the arch/stall alarm").
 
 use std::collections::VecDeque;
 
@@ -266,7 +268,14 @@ mod tests {
     fn a_stop_is_seen_once_half_the_window_is_missing() {
         // Stopped at 12.03 s: the window [t − 3, t] holds (12.03 − (t − 3)) × rate, below half
         // of 3 × rate once t > 13.53 s: the reading at 13.6 s, with 1.43 s of flow in it.
-        let a = run(|t| if (12.03..20.0).contains(&t) { 0.0 } else { RATE }).unwrap();
+        let a = run(|t| {
+            if (12.03..20.0).contains(&t) {
+                0.0
+            } else {
+                RATE
+            }
+        })
+        .unwrap();
         assert!((a.collect_t_s - 13.6).abs() < 1e-6, "{a:?}");
         assert!((a.t_s - 113.6).abs() < 1e-9);
         assert!((a.expected_g - 3.0 * RATE).abs() < 1e-9);

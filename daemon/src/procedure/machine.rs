@@ -636,9 +636,16 @@ mod tests {
         }
         assert_eq!(alarms.len(), 1, "{alarms:?}");
         let tr = &alarms[0];
-        assert_eq!((tr.from, tr.to, tr.seq), (State::Collect, State::Collect, 4));
+        assert_eq!(
+            (tr.from, tr.to, tr.seq),
+            (State::Collect, State::Collect, 4)
+        );
         assert!((tr.t_s - 157.0).abs() < 1e-6, "{tr:?}");
-        assert!(tr.reason.as_deref().unwrap_or("").starts_with("arch/stall alarm 5.0 s"));
+        assert!(tr
+            .reason
+            .as_deref()
+            .unwrap_or("")
+            .starts_with("arch/stall alarm 5.0 s"));
         assert_eq!(m.alarms().len(), 1);
         // The reading at the deadline ends the collection, alarm or not.
         let s = m.handle(

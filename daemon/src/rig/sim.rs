@@ -85,11 +85,12 @@ impl std::str::FromStr for ArchInjection {
                 Self::FORM
             ));
         };
-        let run = run
-            .parse::<i64>()
-            .ok()
-            .filter(|r| *r >= 1)
-            .ok_or_else(|| format!("{text:?}: RUN {run:?} is not a run id (1, 2, …; {})", Self::FORM))?;
+        let run = run.parse::<i64>().ok().filter(|r| *r >= 1).ok_or_else(|| {
+            format!(
+                "{text:?}: RUN {run:?} is not a run id (1, 2, …; {})",
+                Self::FORM
+            )
+        })?;
         let seconds = |what: &str, v: &str, zero_ok: bool| {
             v.parse::<f64>()
                 .ok()
@@ -935,7 +936,10 @@ mod tests {
             ("3:10:inf", "DURATION_S \"inf\""),
         ] {
             let e = bad.parse::<ArchInjection>().unwrap_err();
-            assert!(e.contains(names) && e.contains(ArchInjection::FORM), "{bad}: {e}");
+            assert!(
+                e.contains(names) && e.contains(ArchInjection::FORM),
+                "{bad}: {e}"
+            );
             assert!(!e.contains('\n'), "{e}");
         }
     }

@@ -331,7 +331,8 @@ impl Rom {
         let n = non_negative(x.metering_rpm);
         let gamma = non_negative(x.intensity);
         let vib = 1.0 + self.vibration_gain * gamma.powf(self.vibration_exponent);
-        let r = self.base_rate_g_per_s * n / self.reference_metering_rpm * vib
+        let r = self.base_rate_g_per_s * n / self.reference_metering_rpm
+            * vib
             * self.cohesion_factor(x.surface_energy_j_per_m2);
         non_negative(r)
     }

@@ -46,11 +46,8 @@ fn scaling(k: f64, surface_energy_j_per_m2: f64) -> Scaling {
 /// energy `gamma`, from a model of coarse graining `k`.
 fn prediction(metering_rpm: f64, f: f64, a: f64, gamma: f64, k: f64) -> Prediction {
     let g = intensity(f, a);
-    let rate = LEVEL_G_PER_S
-        * metering_rpm
-        / 30.0
-        * (1.0 + KAPPA * g.powf(BETA))
-        * cohesion_factor(gamma);
+    let rate =
+        LEVEL_G_PER_S * metering_rpm / 30.0 * (1.0 + KAPPA * g.powf(BETA)) * cohesion_factor(gamma);
     let mass_curve: Vec<MassPoint> = (0..=100)
         .map(|i| {
             let t_s = f64::from(i) * 0.05;
@@ -98,7 +95,11 @@ fn the_fit_recovers_the_twins_shape_and_keeps_the_studys_level() {
     assert!((rom.vibration_gain - KAPPA).abs() < 1e-9, "{rom:?}");
     assert!((rom.vibration_exponent - BETA).abs() < 1e-9, "{rom:?}");
     assert_eq!(rom.cohesion.len(), 3, "{:?}", rom.cohesion);
-    for ((g, h), (wg, wh)) in rom.cohesion.iter().zip([(0.0, 1.0), (0.1, 0.8), (0.3, 0.6)]) {
+    for ((g, h), (wg, wh)) in rom
+        .cohesion
+        .iter()
+        .zip([(0.0, 1.0), (0.1, 0.8), (0.3, 0.6)])
+    {
         assert!((g - wg).abs() < 1e-12 && (h - wh).abs() < 1e-9, "{g} {h}");
     }
     assert!((rom.lag_s - LAG_S).abs() < 1e-9, "{}", rom.lag_s);
@@ -131,7 +132,11 @@ fn one_vibrated_intensity_keeps_the_exponent_and_no_gain_means_none() {
     // κ solves the one point: rate/ref − 1 = κ Γ^β at the study's β.
     let g = intensity(29.17, 0.2);
     let want = KAPPA * g.powf(BETA) / g.powf(table.vibration_exponent);
-    assert!((one.vibration_gain - want).abs() < 1e-9, "{}", one.vibration_gain);
+    assert!(
+        (one.vibration_gain - want).abs() < 1e-9,
+        "{}",
+        one.vibration_gain
+    );
     // The study's cohesion knots stay where the twin ran no cohesion.
     assert_eq!(one.cohesion, table.cohesion);
     // A twin whose shaking discharges no faster than rest: no vibration term.
@@ -148,7 +153,10 @@ fn one_vibrated_intensity_keeps_the_exponent_and_no_gain_means_none() {
 fn unfit_sets_are_refused_with_their_kind() {
     let e = Rom::fit_twin(&set()[1..4]).unwrap_err();
     assert_eq!(e.kind(), RomErrorKind::NoReference, "{e}");
-    assert_eq!(Rom::fit_twin(&[]).unwrap_err().kind(), RomErrorKind::NoReference);
+    assert_eq!(
+        Rom::fit_twin(&[]).unwrap_err().kind(),
+        RomErrorKind::NoReference
+    );
     let mut mixed = set();
     mixed[2] = prediction(45.0, 58.33, 1.2, 0.0, 4.0);
     let e = Rom::fit_twin(&mixed).unwrap_err();
