@@ -85,7 +85,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         for _ in 0..replicates {
             for t in &treatments {
                 key += 1;
-                let arch = (key % 2 == 0).then(|| ArchInjection {
+                let arch = key.is_multiple_of(2).then(|| ArchInjection {
                     run: key as i64,
                     at_s: rng.range(0.0, 24.0),
                     duration_s: rng.range(0.5, 6.0),

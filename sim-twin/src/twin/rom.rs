@@ -408,7 +408,7 @@ impl Rom {
             ));
         }
         let q_ref = refs.iter().map(|s| s.rate).sum::<f64>() / refs.len() as f64;
-        if !(q_ref > 0.0) {
+        if q_ref.is_nan() || q_ref <= 0.0 {
             return Err(RomError::new(
                 RomErrorKind::BadPrediction,
                 format!("rom: the twin's reference discharges nothing ({q_ref} g/s)"),
@@ -475,7 +475,7 @@ impl Rom {
         let mut lags: Vec<f64> = samples.iter().map(|s| s.lag_s).collect();
         lags.sort_by(f64::total_cmp);
         rom.lag_s = lags[lags.len() / 2];
-        if lags.len() % 2 == 0 {
+        if lags.len().is_multiple_of(2) {
             rom.lag_s = 0.5 * (lags[lags.len() / 2 - 1] + lags[lags.len() / 2]);
         }
         rom.source = RomSource::Twin {

@@ -542,7 +542,7 @@ pub fn rate_curve(mass: &[MassPoint], bin_s: f64) -> Vec<RatePoint> {
     let (Some(first), Some(last)) = (mass.first(), mass.last()) else {
         return out;
     };
-    if !(bin_s > 0.0) || last.t_s <= first.t_s {
+    if bin_s.is_nan() || bin_s <= 0.0 || last.t_s <= first.t_s {
         return out;
     }
     let at = |t: f64| -> f64 {

@@ -16,12 +16,11 @@ const BETA: f64 = 0.5;
 const LAG_S: f64 = 0.4;
 
 fn cohesion_factor(gamma_j_per_m2: f64) -> f64 {
-    match gamma_j_per_m2 {
-        g if g == 0.0 => 1.0,
-        g if (g - 0.1).abs() < 1e-12 => 0.8,
-        g if (g - 0.3).abs() < 1e-12 => 0.6,
-        g => panic!("no factor for {g}"),
-    }
+    [(0.0, 1.0), (0.1, 0.8), (0.3, 0.6)]
+        .into_iter()
+        .find(|(g, _)| (g - gamma_j_per_m2).abs() < 1e-12)
+        .map(|(_, h)| h)
+        .unwrap_or_else(|| panic!("no factor for {gamma_j_per_m2}"))
 }
 
 fn scaling(k: f64, surface_energy_j_per_m2: f64) -> Scaling {
