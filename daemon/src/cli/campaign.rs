@@ -971,9 +971,7 @@ impl BarProgress {
             current: String::new(),
         }
     }
-}
 
-impl BarProgress {
     /// A line above the bar (on standard error).
     fn say(&self, line: &str) {
         if self.bar.is_hidden() {
