@@ -1,9 +1,10 @@
 //! The workspace's end-to-end tests, one binary of rig-daemon (its `[[test]] e2e`, so Cargo builds
 //! `rigd` first and names it in `CARGO_BIN_EXE_rigd`): the built `rigd` as a user runs it —
-//! `analyze`, `synth`, `record`, `devices`, `campaign` (with `--twin`), `stats`, `calibrate`, and
-//! `serve` (its API over HTTP, its dashboard in headless Chromium) — on the simulated rig, the
-//! committed example capture and the fixtures in `tests/fixtures/`. Each module opens with what it
-//! proves; `support` is the daemon's test support (`daemon/tests/support/`).
+//! `analyze`, `synth`, `record`, `devices`, `campaign` (with `--twin`, an injected arch too),
+//! `stats`, `calibrate`, and `serve` (its API over HTTP, its dashboard in headless Chromium) — on
+//! the simulated rig, the committed example capture and the fixtures in `tests/fixtures/`. Each
+//! module opens with what it proves; `support` is the daemon's test support
+//! (`daemon/tests/support/`).
 
 #[path = "../../daemon/tests/support/mod.rs"]
 mod support;
@@ -12,6 +13,7 @@ mod analyze_bad_input;
 mod analyze_example;
 mod analyze_layouts;
 mod analyze_synth_roundtrip;
+mod arch_alarm;
 mod calibrate;
 mod campaign;
 mod campaign_twin;

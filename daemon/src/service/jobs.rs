@@ -24,6 +24,7 @@ use super::live::Live;
 use super::rig::RigSpec;
 use super::state::{lock, Job, JobEnd, MotorHandles, RunningNow, StopFlag};
 use crate::campaign::{run_campaign, CampaignOutcome, CampaignProgress, Control, RunnerParts};
+use crate::procedure::arch::ArchAlarm;
 use crate::procedure::bench::{Bench, Operator, OperatorAnswer};
 use crate::procedure::driver::ReplicateProgress;
 use crate::procedure::machine::State;
@@ -569,6 +570,13 @@ impl CampaignProgress for WebProgress {
             p.remaining_s,
             None,
         );
+    }
+
+    fn alarm(&mut self, run_id: i64, alarm: &ArchAlarm) {
+        // On the live stream's clock (the alarm's own t_s is the run's).
+        let message = alarm.message();
+        tracing::warn!(campaign_id = self.campaign_id, run_id, "{message}");
+        self.live.alarm(AlarmSeverity::Warning, "hopper", &message);
     }
 
     fn run_finished(&mut self, valid: bool, line: &str) {
