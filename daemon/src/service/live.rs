@@ -519,9 +519,16 @@ pub fn merge_envelopes(envelopes: &[AccelEnvelope], max: usize) -> Vec<AccelEnve
         .chunks(group)
         .filter_map(|c| {
             let first = c.first()?;
-            let last = c.last()?;
             let mut m = *first;
-            m.dt_s = last.t_s + last.dt_s - first.t_s;
+            // The span from the earliest start to the latest end, whatever the windows' order
+            // (a replay's windows can arrive a window apart out of order at a pass boundary).
+            let start_s = c.iter().map(|e| e.t_s).fold(f64::INFINITY, f64::min);
+            let end_s = c
+                .iter()
+                .map(|e| e.t_s + e.dt_s)
+                .fold(f64::NEG_INFINITY, f64::max);
+            m.t_s = start_s;
+            m.dt_s = end_s - start_s;
             for e in &c[1..] {
                 m.n += e.n;
                 for k in 0..3 {
@@ -609,6 +616,17 @@ mod tests {
         assert_eq!(merged[2].min_m_s2, [-9.0; 3]);
         // Few enough: unchanged.
         assert_eq!(merge_envelopes(&envs[..3], 3), envs[..3].to_vec());
+    }
+
+    #[test]
+    fn merged_envelopes_out_of_order_span_from_the_earliest_start_to_the_latest_end() {
+        // A window a window earlier than the one before it (a replay's pass boundary).
+        let envs = [env(1.08, 16, -1.0, 1.0), env(1.00, 5, -2.0, 2.0)];
+        let merged = merge_envelopes(&envs, 1);
+        assert_eq!(merged.len(), 1);
+        assert!((merged[0].t_s - 1.00).abs() < 1e-12, "{:?}", merged[0]);
+        assert!((merged[0].dt_s - 0.16).abs() < 1e-12, "{:?}", merged[0]);
+        assert_eq!((merged[0].n, merged[0].max_m_s2), (21, [2.0; 3]));
     }
 
     #[test]
