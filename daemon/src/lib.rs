@@ -16,6 +16,8 @@
 //! - [`procedure`]: the replicate state machine, its driver, the bench port, a simulated bench.
 //! - [`rig`]: the simulated, replay and hardware rigs.
 //! - [`rng`]: the seedable PRNG of the daemon's simulations (the simulated rigs, emulators).
+//! - [`service`]: `rigd serve`, the daemon: the rig and the store owned for its lifetime, one
+//!   campaign at a time, the HTTP API and dashboard of [`rig_web`] implemented.
 //! - [`shutdown`]: the one shutdown path (SIGINT, SIGTERM) of every process that drives the rig.
 //! - [`store`]: SQLite storage of campaigns, runs and captures.
 #![forbid(unsafe_code)]
@@ -29,5 +31,6 @@ pub mod devices;
 pub mod procedure;
 pub mod rig;
 pub mod rng;
+pub mod service;
 pub mod shutdown;
 pub mod store;
