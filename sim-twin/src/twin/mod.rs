@@ -43,7 +43,8 @@
 //!   keeps the ratio), and contact durations as its −2/5 power (×6.3, to ~0.4 ms, 1/40 of the
 //!   58.33 Hz period). Its effect on the metered rate is measured, not assumed (docs/dem.md,
 //!   "Effect of the scaling on the discharge rate": about +20 % at /100 against the full
-//!   modulus at k = 3 in the slice case). Cohesion is where
+//!   modulus at k = 3 in the slice case; coarse graining alone, −29 % at k = 3; the rig's two
+//!   together, −15 % against the unscaled model). Cohesion is where
 //!   a soft model departs most: JKR's pull-off force does not depend on E, but its range and
 //!   contact radius do.
 //! - **Hopper slice** (optional, [`TwinGeometry::slice_width_m`]): a walled slab |y| ≤ W/2 of the
