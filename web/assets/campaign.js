@@ -1,6 +1,6 @@
 // rigd dashboard, campaign page: plan and order, progress and ETA, the runs with their flags,
-// the statistics (strip plot with mean and 95 % CI, Tukey letters, ANOVA, Tukey HSD) and the
-// control buttons.
+// the statistics (strip plot with mean and 95 % CI, Tukey letters, ANOVA, Tukey HSD), the
+// digital twin's predictions against the bench, and the control buttons.
 "use strict";
 
 (function () {
@@ -124,6 +124,75 @@
     document.getElementById("stats-note").textContent = undefinedStats.join("; ");
   }
 
+  // The twin: asked on every refresh until it has nothing more to say (no twin running
+  // here, or finished) for the campaign as it stands.
+  let twinKey = null;
+
+  function twinJobLine(j) {
+    if (j.state === "running") {
+      return j.treatment + ": " + j.phase + " " + Rig.num(j.phase_t_s) + " s (" + Rig.num(100 * j.fraction, 0) + " %)";
+    }
+    return j.treatment + ": " + j.state + (j.error ? " (" + j.error + ")" : "");
+  }
+
+  function renderTwin(t) {
+    const box = document.getElementById("twin");
+    const rows = (t.treatments || []).filter(function (x) {
+      return x.twin;
+    });
+    const a = t.alongside;
+    box.dataset.state = a && !a.finished ? "running" : rows.length ? "ready" : "none";
+    const parts = [];
+    if (a) {
+      parts.push(a.finished ? "the twin has finished" : "the twin runs alongside");
+      (a.jobs || []).forEach(function (j) {
+        parts.push(twinJobLine(j));
+      });
+      if (a.error) parts.push(a.error);
+    } else if (!rows.length) {
+      parts.push("no twin prediction for this campaign (start one with the twin to get them)");
+    }
+    (t.failures || []).forEach(function (f) {
+      parts.push("failed: " + f);
+    });
+    document.getElementById("twin-status").textContent = parts.join(" · ");
+    document.querySelector("#twin-table tbody").replaceChildren(
+      ...(t.treatments || []).map(function (x) {
+        const b = x.bench;
+        const bench = b ? Rig.num(b.mean_g, 2) + (b.sd_g === null ? "" : " ± " + Rig.num(b.sd_g, 2)) + " (" + b.n + ")" : "no valid run";
+        const ci = b && b.ci95_g ? Rig.num(b.ci95_g[0], 2) + " – " + Rig.num(b.ci95_g[1], 2) : "–";
+        const twin = x.twin ? Rig.num(x.twin.predicted_mass_g, 2) : "not yet";
+        let diff = "–";
+        if (x.difference_g !== null && b && b.mean_g) {
+          diff = (x.difference_g >= 0 ? "+" : "") + Rig.num(x.difference_g, 2) + " g (" + Rig.num((100 * x.difference_g) / b.mean_g) + " %)";
+          if (x.inside_ci !== null) diff += x.inside_ci ? ", inside the CI" : ", outside the CI";
+        }
+        return Rig.el(
+          "tr",
+          { "data-treatment": x.treatment },
+          td(x.treatment),
+          td(bench),
+          td(ci),
+          td(twin, "twin-predicted"),
+          td(diff, "twin-difference"),
+          td(x.twin ? String(x.twin.id) + (x.twin_runs > 1 ? " (latest of " + x.twin_runs + ")" : "") : "")
+        );
+      })
+    );
+    return a && !a.finished;
+  }
+
+  async function loadTwin(key) {
+    if (twinKey === key) return;
+    try {
+      const running = renderTwin(await Rig.api("/api/campaigns/" + id + "/twin"));
+      twinKey = running ? null : key;
+    } catch (e) {
+      document.getElementById("twin").dataset.state = "none";
+      document.getElementById("twin-status").textContent = "twin: " + e.message;
+    }
+  }
+
   async function load() {
     let c;
     try {
@@ -134,6 +203,7 @@
     }
     renderDetail(c);
     const key = c.status + ":" + c.completed + ":" + c.runs.length;
+    await loadTwin(key);
     if (key === lastKey) return;
     lastKey = key;
     const box = document.getElementById("stats");
@@ -174,6 +244,7 @@
     });
     document.addEventListener("rig-refresh", function () {
       lastKey = null;
+      twinKey = null;
       load();
     });
     load();

@@ -66,6 +66,12 @@ pub trait CampaignRead: Send + Sync {
     async fn campaign_stats(&self, id: i64) -> Result<serde_json::Value, ApiError>;
     /// Its runs as CSV, the same text as `rigd export --csv`.
     async fn campaign_csv(&self, id: i64) -> Result<String, ApiError>;
+    /// Its digital twin, predicted against measured: the `twin` member of `rigd campaign
+    /// --json`'s report (`treatments`, `failures`) with `alongside`, where the twin running
+    /// beside the campaign stands (`null` when none runs in this server). The campaign page
+    /// reads `treatments[].treatment`, `.bench` (`n`, `mean_g`, `sd_g`, `ci95_g`),
+    /// `.twin.predicted_mass_g`, `.difference_g`, `.inside_ci`, and `alongside.jobs[].state`.
+    async fn campaign_twin(&self, id: i64) -> Result<serde_json::Value, ApiError>;
 }
 
 /// The stored runs.

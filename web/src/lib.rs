@@ -45,6 +45,7 @@
 //! | GET | `/api/campaigns/{id}` | read | [`CampaignDetail`] |
 //! | POST | `/api/campaigns/{id}/{pause,pause-now,resume,abort,confirm-load}` | write | 202 [`Accepted`] |
 //! | GET | `/api/campaigns/{id}/stats` | read | the JSON of `rigd stats --json` |
+//! | GET | `/api/campaigns/{id}/twin` | read | the twin against the bench (`rigd campaign --json`'s `twin`, and `alongside`) |
 //! | GET | `/api/campaigns/{id}/export.csv` | read | CSV (`rigd export --csv`) |
 //! | GET | `/api/runs[?campaign=N]` | read | `[`[`RunSummary`]`]` |
 //! | GET | `/api/runs/{id}` | read | [`RunDetail`] |
@@ -91,7 +92,9 @@
 //! confirm-load (enabled as the status allows), `#export-csv`; `#stats` (`data-state`
 //! `loading`/`ready`/`unavailable`), `#plot-masses` (`img` once loaded, `data-loaded`),
 //! `#stats-groups` rows `tr[data-treatment]` with `td.letters`, `#stats-anova`,
-//! `#stats-tukey`; `#runs-table` rows `tr[data-run-id][data-status][data-flagged]`;
+//! `#stats-tukey`; `#twin` (`data-state` `loading`/`none`/`running`/`ready`), `#twin-status`,
+//! `#twin-table` rows `tr[data-treatment]` with `td.twin-predicted`, `td.twin-difference`;
+//! `#runs-table` rows `tr[data-run-id][data-status][data-flagged]`;
 //! `#order-table` rows `tr[data-position]`.
 //!
 //! Runs (`/runs`): `#runs-table` rows `tr[data-run-id][data-status]`. Run (`/runs/{id}`,
@@ -161,6 +164,7 @@ pub fn router<B: Backend>(backend: Arc<B>, config: WebConfig) -> Router {
         .route("/api/campaigns", get(routes::campaigns::list))
         .route("/api/campaigns/{id}", get(routes::campaigns::detail))
         .route("/api/campaigns/{id}/stats", get(routes::campaigns::stats))
+        .route("/api/campaigns/{id}/twin", get(routes::campaigns::twin))
         .route(
             "/api/campaigns/{id}/export.csv",
             get(routes::campaigns::export_csv),

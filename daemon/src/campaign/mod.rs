@@ -11,7 +11,10 @@
 //! fitted to the twin) updated with the campaign's completed valid runs so far
 //! ([`Rom::update`]), evaluates it at the treatment's excitation (the mean measured in its
 //! valid runs so far, else its nominal one), the procedure's metering speed and the urea's
-//! cohesion, and tells [`CampaignProgress::alarm`] of an alarm as it is raised.
+//! cohesion, and tells [`CampaignProgress::alarm`] of an alarm as it is raised. With the twin
+//! alongside ([`RunnerOptions::twin_refit`]) the model's shape is refitted before each run to
+//! the twin's predictions stored so far ([`twin::fit_rom`]): a prediction that arrives
+//! mid-campaign judges the runs after it.
 //!
 //! A shutdown signal ([`crate::shutdown`], seen through [`Control::shutdown_signal`]) ends the
 //! campaign as [`CampaignOutcome::Interrupted`]: the drives are stopped (and the stop confirmed
@@ -242,6 +245,23 @@ pub struct RunnerOptions {
     pub surface_energy_j_per_m2: f64,
     /// When to raise the arch/stall alarm; `None` watches nothing.
     pub arch: Option<ArchRule>,
+    /// Take the model's shape from the campaign's own twin predictions as they are stored
+    /// (`rigd campaign --twin`, `"twin": true`): before each run, [`twin::fit_rom`] on what
+    /// the twin has stored so far, [`RunnerOptions::rom`] while it gives no fit. Each change of
+    /// the model is logged as a `discharge-model` campaign event.
+    pub twin_refit: bool,
+}
+
+impl RunnerOptions {
+    /// The options of a campaign on a rig whose `[twin]` has `surface_energy_j_per_m2` between
+    /// urea particles, with the twin alongside or not.
+    pub fn for_rig(surface_energy_j_per_m2: f64, twin: bool) -> Self {
+        Self {
+            surface_energy_j_per_m2,
+            twin_refit: twin,
+            ..Self::default()
+        }
+    }
 }
 
 impl Default for RunnerOptions {
@@ -250,6 +270,7 @@ impl Default for RunnerOptions {
             rom: Rom::table_14(),
             surface_energy_j_per_m2: 0.0,
             arch: Some(ArchRule::STANDARD),
+            twin_refit: false,
         }
     }
 }
@@ -393,6 +414,8 @@ pub fn run_campaign_with(
     let max_attempts = campaign.procedure.max_attempts;
     let p0 = store.progress(id)?;
     parts.progress.start(p0.planned, p0.done);
+    // The discharge model last logged (twin refits only).
+    let mut model_logged: Option<String> = None;
 
     let outcome = loop {
         if let Some(signal) = parts.control.shutdown_signal() {
@@ -449,7 +472,21 @@ pub fn run_campaign_with(
             let cohesion = options.surface_energy_j_per_m2;
             let bench = bench_discharges(store, id, &treatments, &campaign.procedure, cohesion)?;
             let runs: Vec<BenchDischarge> = bench.iter().map(|(_, d)| *d).collect();
-            let rom = options.rom.updated(&runs);
+            let base = if options.twin_refit {
+                let fit = twin::fit_rom(store, id, campaign.procedure.collect_s)?;
+                let words = fit.describe();
+                if model_logged.as_deref() != Some(words.as_str()) {
+                    store.log_twin_event(id, "discharge-model", &words)?;
+                    model_logged = Some(words);
+                }
+                match fit {
+                    twin::TwinFit::Fitted { rom, .. } => rom,
+                    _ => options.rom.clone(),
+                }
+            } else {
+                options.rom.clone()
+            };
+            let rom = base.updated(&runs);
             let input = run_input(treatment, &campaign.procedure, &bench, cohesion);
             machine = machine.with_arch_watch(ArchWatch::new(rom, input, rule));
         }

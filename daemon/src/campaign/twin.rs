@@ -47,9 +47,10 @@ use std::time::Duration;
 use rig_config::treatment::Treatment;
 use rig_config::twin::{TwinConfig, TwinPrediction};
 use serde::Serialize;
+use sim_twin::twin::rom::Rom;
 use sim_twin::twin::{
-    self, Engine, Excitation, Phase, Prediction, RatePoint, RunControl, TwinCase, TwinError,
-    TwinErrorKind,
+    self, Engine, Excitation, MassPoint, Phase, Prediction, RatePoint, RunControl, TwinCase,
+    TwinError, TwinErrorKind,
 };
 
 use crate::store::{NewTwinRun, Store, StoreError, TwinRunRow};
@@ -446,6 +447,15 @@ impl Shared {
     }
 }
 
+/// The campaign event [`start`] logs, with the twin's size in words: the campaign ran with the
+/// twin alongside (a service resumes such a campaign with its twin).
+pub const TWIN_STARTED: &str = "twin-started";
+
+/// Has campaign `id` ever run with the twin alongside (a [`TWIN_STARTED`] event)?
+pub fn ran_with_twin(store: &Store, id: i64) -> Result<bool, StoreError> {
+    Ok(!store.twin_events(id, TWIN_STARTED)?.is_empty())
+}
+
 /// The twin running alongside campaign `campaign_id` (see the module docs).
 pub struct CampaignTwin {
     shared: Arc<Shared>,
@@ -456,15 +466,33 @@ pub struct CampaignTwin {
 const POLL: Duration = Duration::from_millis(500);
 
 /// Start the twin of campaign `campaign_id` in the database at `db_path`: its watcher and
-/// workers, on their own connections (see the module docs). Refused (nothing started) when the
-/// database cannot be opened or lacks the campaign.
+/// workers, on their own connections (see the module docs), logged as a [`TWIN_STARTED`]
+/// campaign event. Refused (nothing started) when the database cannot be opened or lacks the
+/// campaign.
 pub fn start(
     db_path: &Path,
     campaign_id: i64,
     settings: TwinSettings,
 ) -> Result<CampaignTwin, StoreError> {
-    let store = Store::open(db_path)?;
+    let mut store = Store::open(db_path)?;
     store.campaign(campaign_id)?;
+    let p = &settings.prediction;
+    store.log_twin_event(
+        campaign_id,
+        TWIN_STARTED,
+        &format!(
+            "coarse graining k {}, shear moduli x {}, {} g{}, {} worker(s) of {} thread(s), after {} valid run(s) a treatment",
+            p.coarse_graining,
+            p.shear_modulus_factor,
+            p.charge_g,
+            p.slice_width_mm
+                .map(|w| format!(" in a {w} mm slice"))
+                .unwrap_or_default(),
+            p.workers,
+            p.threads,
+            p.first_runs
+        ),
+    )?;
     let shared = Arc::new(Shared {
         state: Mutex::new(Inner {
             status: TwinStatus::default(),
@@ -890,6 +918,127 @@ fn run_job(
         twin_run_id,
         predicted_mass_g: p.predicted_mass_g,
         cached: false,
+    })
+}
+
+/// The mass curve a stored rate curve integrates to: each bin runs from the end of the one
+/// before (0 for the first) to twice its middle less its start (a last, shorter bin included),
+/// and the mass at its end is the sum of rate × width so far.
+fn mass_curve_of(curve: &[crate::store::StoredRatePoint]) -> Vec<MassPoint> {
+    let mut start = 0.0;
+    let mut mass = 0.0;
+    let mut out = Vec::with_capacity(curve.len());
+    for k in curve {
+        let end = 2.0 * k.t_s - start;
+        if !(end > start && k.rate_g_per_s.is_finite()) {
+            continue;
+        }
+        mass += k.rate_g_per_s * (end - start);
+        out.push(MassPoint {
+            t_s: end,
+            discharged_g: mass,
+        });
+        start = end;
+    }
+    out
+}
+
+/// What the campaign's twin predictions give the arch alarm's discharge model
+/// ([`fit_rom`]).
+#[derive(Debug, Clone, PartialEq)]
+pub enum TwinFit {
+    /// No prediction stored yet.
+    Nothing,
+    /// Predictions are stored, but the model's shape cannot be taken from them (yet): why.
+    Unfit(String),
+    /// The model with the shape of the predictions of these twin runs ([`Rom::fit_twin`]).
+    Fitted {
+        /// The fitted model (the study's level; the bench's runs update it).
+        rom: Rom,
+        /// The twin runs it was fitted to, one per treatment (each treatment's latest).
+        twin_runs: Vec<i64>,
+    },
+}
+
+impl TwinFit {
+    /// The model in words, as the campaign's `discharge-model` event stores it.
+    pub fn describe(&self) -> String {
+        match self {
+            Self::Nothing => "the study's Table 14 (no twin prediction stored yet)".into(),
+            Self::Unfit(why) => format!("the study's Table 14 ({why})"),
+            Self::Fitted { rom, twin_runs } => format!(
+                "fitted to twin runs {}: rate x (1 + {:.4} Γ^{:.4}), cohesion {}, lag {:.2} s",
+                twin_runs
+                    .iter()
+                    .map(|r| r.to_string())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                rom.vibration_gain,
+                rom.vibration_exponent,
+                rom.cohesion
+                    .iter()
+                    .map(|(g, h)| format!("h({g}) {h:.3}"))
+                    .collect::<Vec<_>>()
+                    .join(" "),
+                rom.lag_s
+            ),
+        }
+    }
+}
+
+/// The discharge model's shape from campaign `id`'s stored twin predictions: each treatment's
+/// latest one, fitted with [`Rom::fit_twin`] once every treatment has one, each over at least
+/// 90 % of the collection time `collect_s` (a shorter, smoke-size twin says too little of a
+/// run's discharge to judge the bench by), one of them without vibration or cohesion (the
+/// reference).
+pub fn fit_rom(store: &Store, id: i64, collect_s: f64) -> Result<TwinFit, StoreError> {
+    let rows = store.twin_runs(Some(id))?;
+    if rows.is_empty() {
+        return Ok(TwinFit::Nothing);
+    }
+    let mut latest: BTreeMap<&str, &TwinRunRow> = BTreeMap::new();
+    for r in &rows {
+        latest.insert(r.treatment.as_str(), r);
+    }
+    let treatments = store.treatments(id)?;
+    let missing: Vec<&str> = treatments
+        .iter()
+        .map(|t| t.name.as_str())
+        .filter(|t| !latest.contains_key(t))
+        .collect();
+    if !missing.is_empty() {
+        return Ok(TwinFit::Unfit(format!(
+            "no twin prediction of {} yet",
+            missing.join(", ")
+        )));
+    }
+    let mut predictions = Vec::new();
+    let mut ids = Vec::new();
+    for t in &treatments {
+        let Some(row) = latest.get(t.name.as_str()) else {
+            continue;
+        };
+        if row.duration_s < 0.9 * collect_s {
+            return Ok(TwinFit::Unfit(format!(
+                "twin run {} of {} covers {} s of the {} s collection",
+                row.id, row.treatment, row.duration_s, collect_s
+            )));
+        }
+        let curve = store.twin_rate_curve(row.id)?;
+        let mut p = match prediction_of(row, &curve, &row.treatment) {
+            Ok(p) => p,
+            Err(e) => return Ok(TwinFit::Unfit(e)),
+        };
+        p.mass_curve = mass_curve_of(&curve);
+        predictions.push(p);
+        ids.push(row.id);
+    }
+    Ok(match Rom::fit_twin(&predictions) {
+        Ok(rom) => TwinFit::Fitted {
+            rom,
+            twin_runs: ids,
+        },
+        Err(e) => TwinFit::Unfit(e.to_string()),
     })
 }
 

@@ -10,7 +10,7 @@ use super::{CliError, DbArgs};
 use crate::campaign::report;
 use crate::campaign::twin::{self as campaign_twin, TwinSettings};
 use crate::campaign::{
-    run_campaign, CampaignOutcome, CampaignProgress, Control, Interruption, NoControl, RunnerParts,
+    run_campaign_with, CampaignOutcome, CampaignProgress, Control, Interruption, NoControl, RunnerOptions, RunnerParts,
     WithShutdown,
 };
 use crate::clock::ClockMode;
@@ -352,16 +352,10 @@ fn check_rig(setup: &RigSetup<'_>) -> Result<(), CliError> {
 
 /// The rig file's settings of the simulated rig: its `[devices.motor]` (speed table, duty
 /// limits, ramp) and metering speed, its `[twin]` checked (errors name the file and key).
-fn sim_rig_file(path: &Path, mut cfg: SimRigConfig) -> Result<SimRigConfig, CliError> {
+fn sim_rig_file(path: &Path, cfg: SimRigConfig) -> Result<SimRigConfig, CliError> {
     let rig = super::load_rig_config(path)?;
     rig_config::twin::TwinConfig::load(path).map_err(CliError::new)?;
-    let m = &rig.devices.motor;
-    cfg.speed_table = m.speed_table.clone();
-    cfg.duty_min = m.duty_min;
-    cfg.duty_max = m.duty_max;
-    cfg.ramp_s = m.ramp_s;
-    cfg.nominal_wheel_rpm = rig.devices.metering.rpm.max(1e-3);
-    Ok(cfg)
+    Ok(cfg.with_rig_file(&rig))
 }
 
 /// The description a hardware rig is stored under: `hardware (RIG.toml)`, the file's full path
@@ -537,7 +531,10 @@ fn start(args: RunArgs) -> Result<(), CliError> {
         choice.operator_loads(),
         args.json,
         shutdown,
-        twin,
+        Alongside {
+            options: runner_options(choice.rig_config, twin.is_some())?,
+            twin,
+        },
     )
 }
 
@@ -556,6 +553,27 @@ fn twin_settings(
     let s = TwinSettings::from_rig_file(rig_config).map_err(CliError::new)?;
     s.check(treatments, collect_s).map_err(CliError::new)?;
     Ok(Some(s))
+}
+
+/// How the runner judges the runs: the urea's cohesion from the rig file's `[twin]` (none
+/// without one), the model refitted to the twin's predictions when the twin runs alongside.
+fn runner_options(rig_config: Option<&Path>, twin: bool) -> Result<RunnerOptions, CliError> {
+    let cohesion = match rig_config {
+        Some(path) => {
+            rig_config::twin::TwinConfig::load(path)
+                .map_err(CliError::new)?
+                .particle_particle
+                .surface_energy_j_per_m2
+        }
+        None => 0.0,
+    };
+    Ok(RunnerOptions::for_rig(cohesion, twin))
+}
+
+/// What runs alongside the bench: the runner's options and the twin.
+struct Alongside {
+    options: RunnerOptions,
+    twin: Option<TwinSettings>,
 }
 
 /// Listen for SIGINT and SIGTERM: the campaign's shutdown path.
@@ -647,7 +665,10 @@ fn resume(args: ResumeArgs) -> Result<(), CliError> {
         choice.operator_loads(),
         args.json,
         shutdown,
-        twin,
+        Alongside {
+            options: runner_options(choice.rig_config, twin.is_some())?,
+            twin,
+        },
     )
 }
 
@@ -784,8 +805,9 @@ fn drive(
     operator_loads: bool,
     json: bool,
     shutdown: Shutdown,
-    twin: Option<TwinSettings>,
+    alongside: Alongside,
 ) -> Result<(), CliError> {
+    let Alongside { options, twin } = alongside;
     let mut control_db = Store::open(db_path).map_err(CliError::new)?;
     // The twin watches the database on its own connections and threads (low priority): the
     // acquisition below is the same with or without it.
@@ -827,7 +849,7 @@ fn drive(
         Some(t) => t,
         None => &mut auto,
     };
-    let outcome = run_campaign(
+    let outcome = run_campaign_with(
         &mut store,
         &mut control_db,
         id,
@@ -837,6 +859,7 @@ fn drive(
             control: &mut control,
             progress: &mut progress,
         },
+        &options,
     )
     .map_err(CliError::new)?;
     // The bench goes first: its guard has stopped the motor, its ports close.

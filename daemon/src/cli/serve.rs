@@ -18,7 +18,8 @@ pub struct Args {
     /// (a recorded capture: no campaigns).
     #[arg(long, num_args = 1..=2, value_names = ["RIG", "PATH"])]
     pub rig: Vec<String>,
-    /// Hardware rig: the rig file (TOML with the bench's `[devices]`).
+    /// The rig file: a hardware rig's `[devices]`; on the simulated rig its `[devices.motor]`,
+    /// metering speed and `[twin]` (what the twin alongside a campaign runs with).
     #[arg(long, value_name = "RIG.toml")]
     pub rig_config: Option<PathBuf>,
     /// The database.

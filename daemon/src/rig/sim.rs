@@ -172,6 +172,20 @@ impl Default for SimRigConfig {
     }
 }
 
+impl SimRigConfig {
+    /// This simulated rig with a rig file's motor (`[devices.motor]`: speed table, duty range,
+    /// ramp) and metering speed (`[devices.metering] rpm`): `--rig sim --rig-config RIG.toml`.
+    pub fn with_rig_file(mut self, rig: &rig_config::RigConfig) -> Self {
+        let m = &rig.devices.motor;
+        self.speed_table = m.speed_table.clone();
+        self.duty_min = m.duty_min;
+        self.duty_max = m.duty_max;
+        self.ramp_s = m.ramp_s;
+        self.nominal_wheel_rpm = rig.devices.metering.rpm.max(1e-3);
+        self
+    }
+}
+
 /// The study's motor: 0.2 mm at 1750 r/min (and so 1.2 mm at 3500 r/min), as `(r/min, mm)`.
 pub const STUDY_AMPLITUDE_REFERENCE: (f64, f64) = (1750.0, 0.2);
 

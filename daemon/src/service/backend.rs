@@ -290,6 +290,23 @@ impl CampaignRead for Service {
         .await
     }
 
+    async fn campaign_twin(&self, id: i64) -> Result<serde_json::Value, ApiError> {
+        let alongside = self.twins.status(id);
+        with_store(&self.reads, move |store| {
+            use crate::campaign::twin as campaign_twin;
+            store.campaign(id).map_err(store_err)?;
+            let c = campaign_twin::comparisons(store, id).map_err(store_err)?;
+            let f = campaign_twin::failures(store, id).map_err(store_err)?;
+            // The `twin` member of `rigd campaign --json`'s report, and where the twin
+            // alongside stands.
+            let mut v = campaign_twin::report_json(&c, &f);
+            v["alongside"] = serde_json::to_value(alongside)
+                .map_err(|e| ApiError::internal(format!("twin status: {e}")))?;
+            Ok(v)
+        })
+        .await
+    }
+
     async fn campaign_csv(&self, id: i64) -> Result<String, ApiError> {
         with_store(&self.reads, move |store| {
             let table = store.export(id, false).map_err(store_err)?;
@@ -463,12 +480,15 @@ impl rig_web::Control for Service {
                 self.rig.describe()
             )));
         }
+        let mut new = self.design(start.design)?;
         if start.twin {
-            return Err(ApiError::unprocessable(
-                "twin not available: this rigd runs campaigns on its rig only (the DEM twin is not wired to the server yet)",
-            ));
+            let twin = |e: String| ApiError::invalid("twin", format!("twin: {e}"));
+            let settings = self.rig.twin_settings().map_err(twin)?;
+            settings
+                .check(&new.campaign.treatments, new.campaign.procedure.collect_s)
+                .map_err(|e| twin(e.to_string()))?;
+            new.twin = Some(settings);
         }
-        let new = self.design(start.design)?;
         tracing::info!(who = %caller, name = %new.campaign.name, runs = new.plan.len(), seed = new.seed, "starting a campaign");
         let id = jobs::start(&self.jobs(), Order::Start(Box::new(new))).await?;
         tracing::info!(who = %caller, campaign_id = id, "campaign started");
@@ -657,6 +677,7 @@ impl Service {
             spec_toml,
             seed,
             plan,
+            twin: None,
         })
     }
 }

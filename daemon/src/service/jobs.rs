@@ -9,6 +9,13 @@
 //! API's on one the CLI runs); [`JobControl`] adds the operator's STOP ([`Control::stopped`]);
 //! the load prompt ([`WebOperator`]) is a live `prompt` event answered by a `confirm-load`
 //! request; [`WebProgress`] publishes each state change and keeps the status snapshot.
+//!
+//! A campaign started with `"twin": true` (or resumed after one was) gets the twin alongside
+//! ([`crate::campaign::twin`]), started once the campaign is stored and held in
+//! [`Twins`] beyond the job: the runner then refits the arch alarm's model to the twin's
+//! predictions as they arrive ([`crate::campaign::RunnerOptions::twin_refit`]); when the runner
+//! returns the twin finishes what is due in the background, except after a shutdown signal,
+//! which cancels it (a resume runs it again).
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -23,7 +30,11 @@ use tokio::sync::{oneshot, watch};
 use super::live::Live;
 use super::rig::RigSpec;
 use super::state::{lock, Job, JobEnd, MotorHandles, RunningNow, StopFlag};
-use crate::campaign::{run_campaign, CampaignOutcome, CampaignProgress, Control, RunnerParts};
+use super::twins::Twins;
+use crate::campaign::twin::{self as campaign_twin, TwinSettings};
+use crate::campaign::{
+    run_campaign_with, CampaignOutcome, CampaignProgress, Control, RunnerParts,
+};
 use crate::procedure::arch::ArchAlarm;
 use crate::procedure::bench::{Bench, Operator, OperatorAnswer};
 use crate::procedure::driver::ReplicateProgress;
@@ -48,6 +59,8 @@ pub struct Context {
     pub slot: Arc<Mutex<Option<Job>>>,
     /// The process's shutdown (SIGTERM, SIGINT).
     pub shutdown: Shutdown,
+    /// The twins alongside campaigns.
+    pub twins: Arc<Twins>,
 }
 
 /// A new campaign, validated and planned.
@@ -61,6 +74,9 @@ pub struct NewCampaign {
     pub seed: u64,
     /// The run order.
     pub plan: Vec<PlannedRun>,
+    /// The twin to run alongside (`"twin": true`), its settings checked against the
+    /// treatments.
+    pub twin: Option<TwinSettings>,
 }
 
 /// What a job does.
@@ -180,6 +196,7 @@ struct SetUp {
     store: Store,
     control_db: Store,
     operator_db: Store,
+    twin: Option<TwinSettings>,
 }
 
 fn set_up(ctx: &Context, order: &Order) -> Result<SetUp, ApiError> {
@@ -206,6 +223,7 @@ fn set_up(ctx: &Context, order: &Order) -> Result<SetUp, ApiError> {
                 store,
                 control_db: open()?,
                 operator_db: open()?,
+                twin: new.twin.clone(),
             })
         }
         Order::Resume(id) => {
@@ -228,6 +246,19 @@ fn set_up(ctx: &Context, order: &Order) -> Result<SetUp, ApiError> {
             let campaign = rig_config::campaign::CampaignSpec::from_toml(&row.spec_toml)
                 .and_then(|s| s.validate())
                 .map_err(|e| ApiError::unprocessable(format!("stored campaign {id}: {e}")))?;
+            // A campaign that ran with the twin goes on with it.
+            let twin = if campaign_twin::ran_with_twin(&store, id).map_err(api_error)? {
+                let settings = ctx
+                    .rig
+                    .twin_settings()
+                    .map_err(|e| ApiError::unprocessable(format!("campaign {id}'s twin: {e}")))?;
+                settings
+                    .check(&campaign.treatments, campaign.procedure.collect_s)
+                    .map_err(|e| ApiError::unprocessable(format!("campaign {id}'s twin: {e}")))?;
+                Some(settings)
+            } else {
+                None
+            };
             let bench = ctx.rig.bench(row.seed).map_err(unavailable)?;
             check_load_detection(&bench, &campaign)?;
             // Take it over now, so that a campaign another process runs is a 409 here.
@@ -238,6 +269,7 @@ fn set_up(ctx: &Context, order: &Order) -> Result<SetUp, ApiError> {
                 store,
                 control_db: open()?,
                 operator_db: open()?,
+                twin,
             })
         }
     }
@@ -275,6 +307,7 @@ fn run_job(
         mut store,
         mut control_db,
         operator_db,
+        twin,
     } = match set_up(&ctx, &order) {
         Ok(s) => s,
         Err(e) => {
@@ -313,6 +346,7 @@ fn run_job(
         }
     });
     tracing::info!(campaign_id = id, what, rig = %bench.describe(), "campaign running");
+    let with_twin = start_twin(&ctx, id, twin);
     let _ = ready.send(Ok(id));
 
     let mut control = JobControl {
@@ -328,7 +362,7 @@ fn run_job(
         run_id: None,
     };
     let mut progress = WebProgress::new(Arc::clone(&ctx.live), id);
-    let result = run_campaign(
+    let result = run_campaign_with(
         &mut store,
         &mut control_db,
         id,
@@ -338,6 +372,7 @@ fn run_job(
             control: &mut control,
             progress: &mut progress,
         },
+        &ctx.rig.runner_options(with_twin),
     );
     finishing.store(true, Ordering::SeqCst);
     // The runner stopped the drives; read the motor back before the bench goes (its drop
@@ -380,6 +415,19 @@ fn run_job(
         .get()
         .and_then(|reason| stopped_run(&store, id, &reason));
     ctx.live.idle(duty.unwrap_or(0.0));
+    if with_twin {
+        if matches!(result, Ok(CampaignOutcome::Interrupted(_))) {
+            // A shutdown signal: what the twin had not stored is run again by a resume.
+            drop(ctx.twins.take(id));
+            tracing::info!(campaign_id = id, "twin cancelled");
+        } else {
+            ctx.twins.campaign_ended(id);
+            tracing::info!(
+                campaign_id = id,
+                "the twin finishes its predictions in the background"
+            );
+        }
+    }
     *lock(&ctx.slot) = None;
     let _ = ended.send(Some(JobEnd {
         campaign_id: Some(id),
@@ -387,6 +435,32 @@ fn run_job(
         paused: paused || stopped_run.is_some(),
         stopped_run,
     }));
+}
+
+/// Start the twin of campaign `id` (an earlier one of a resumed campaign cancelled first) and
+/// hold it in the server's [`Twins`]: whether it started (a database that cannot be opened is
+/// a fault on the live stream, and the campaign runs without it).
+fn start_twin(ctx: &Context, id: i64, settings: Option<TwinSettings>) -> bool {
+    let Some(settings) = settings else {
+        return false;
+    };
+    drop(ctx.twins.take(id));
+    match campaign_twin::start(&ctx.db_path, id, settings) {
+        Ok(twin) => {
+            drop(ctx.twins.hold(id, twin));
+            tracing::info!(campaign_id = id, "the twin runs alongside");
+            true
+        }
+        Err(e) => {
+            tracing::error!(campaign_id = id, error = %e, "the twin did not start");
+            ctx.live.alarm(
+                AlarmSeverity::Fault,
+                "twin",
+                &format!("campaign {id}: the twin did not start: {e}"),
+            );
+            false
+        }
+    }
 }
 
 /// The run of campaign `id` that a STOP aborted (its last run, if stored aborted with it).

@@ -21,6 +21,7 @@
 //!   spectrum, displacement, balance, rate; state, prompts, alarms).
 //! - `replay.rs`: `--rig replay PATH`: the capture played into the live view at `--speed`.
 //! - `backend.rs`: the web crate's traits over the snapshot, the store and the jobs.
+//! - `twins.rs`: the twins alongside campaigns, held beyond their jobs.
 //! - `token.rs`: the API token file (made at the first start, mode 0600).
 //! - `logging.rs`: the `tracing` subscriber (human or JSON, `RUST_LOG`).
 
@@ -33,6 +34,7 @@ pub mod rig;
 mod server;
 pub mod state;
 pub mod token;
+pub mod twins;
 
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
@@ -58,6 +60,8 @@ pub struct Service {
     writes: Arc<Mutex<Store>>,
     /// The process's shutdown.
     shutdown: Shutdown,
+    /// The twins alongside campaigns.
+    twins: Arc<twins::Twins>,
 }
 
 impl std::fmt::Debug for Service {
@@ -87,6 +91,7 @@ impl Service {
             live,
             slot: Arc::new(Mutex::new(None)),
             shutdown,
+            twins: Arc::default(),
         })
     }
 
@@ -98,6 +103,7 @@ impl Service {
             live: Arc::clone(&self.live),
             slot: Arc::clone(&self.slot),
             shutdown: self.shutdown.clone(),
+            twins: Arc::clone(&self.twins),
         }
     }
 }

@@ -1,8 +1,10 @@
 //! The rig `rigd serve` drives ([`RigSpec`]): which one (`--rig`), its file (`--rig-config`),
 //! the simulated clock's speed (`--speed`), and how to build its bench for a campaign, the same
 //! bench `rigd campaign` builds ([`RigBench`]: the simulated rig seeded with the campaign's
-//! seed, or the devices of the rig file on the real clock). Its motor's speed range is what a
-//! campaign's treatments are checked against before anything moves.
+//! seed, with the rig file's motor and metering speed when one is given, or the devices of the
+//! rig file on the real clock). Its motor's speed range is what a campaign's treatments are
+//! checked against before anything moves; the rig file's `[twin]` and `[twin.prediction]` are
+//! what the twin runs alongside a campaign with ([`RigSpec::twin_settings`]).
 
 use std::path::{Path, PathBuf};
 
@@ -18,8 +20,11 @@ use rig_config::campaign::Campaign;
 pub struct RigSpec {
     /// Which rig.
     pub choice: RigChoice,
-    /// The rig file of a hardware rig, loaded.
-    hardware: Option<(PathBuf, rig_config::RigConfig)>,
+    /// The rig file (a hardware rig's devices; a simulated rig's motor, metering and twin),
+    /// loaded.
+    rig_file: Option<(PathBuf, rig_config::RigConfig)>,
+    /// Its `[twin]` materials (the study's without a file).
+    twin: rig_config::twin::TwinConfig,
     /// The simulated clock's speed.
     pub speed: ClockMode,
     /// Simulated rig: the operator confirms each load (the dashboard's prompt).
@@ -37,29 +42,39 @@ impl RigSpec {
         speed: ClockMode,
         confirm_load: bool,
     ) -> Result<Self, String> {
-        let (hardware, table, duty_max) = match (&choice, rig_config) {
+        let rig_file = match (&choice, rig_config) {
             (RigChoice::Hardware, None) => {
                 return Err(
                     "--rig hardware needs --rig-config RIG.toml (the [devices] of the bench)"
                         .into(),
                 )
             }
-            (RigChoice::Hardware, Some(path)) => {
+            (RigChoice::Replay(_), Some(_)) => {
+                return Err(
+                    "--rig-config is for --rig hardware, sim or sim-factorial, not a replay".into(),
+                )
+            }
+            (_, Some(path)) => {
                 let cfg = rig_config::RigConfig::load(path).map_err(|e| e.to_string())?;
+                Some((path.to_path_buf(), cfg))
+            }
+            (_, None) => None,
+        };
+        let twin = match rig_config {
+            Some(path) => rig_config::twin::TwinConfig::load(path).map_err(|e| e.to_string())?,
+            None => rig_config::twin::TwinConfig::STUDY,
+        };
+        let (table, duty_max) = match (&choice, &rig_file) {
+            (RigChoice::Hardware, Some((_, cfg))) => {
                 let m = &cfg.devices.motor;
-                let table = SpeedTable::new(m.speed_table.clone());
-                let duty_max = m.duty_max;
-                (Some((path.to_path_buf(), cfg)), table, duty_max)
+                (SpeedTable::new(m.speed_table.clone()), m.duty_max)
             }
-            (_, Some(_)) => {
-                return Err(format!(
-                    "--rig-config is for --rig hardware, not --rig {}",
-                    choice.name()
-                ))
-            }
-            (RigChoice::Sim(_), None) | (RigChoice::Replay(_), None) => {
-                let sim = SimRigConfig::default();
-                (None, SpeedTable::new(sim.speed_table), sim.duty_max)
+            (_, file) => {
+                let mut sim = SimRigConfig::default();
+                if let Some((_, cfg)) = file {
+                    sim = sim.with_rig_file(cfg);
+                }
+                (SpeedTable::new(sim.speed_table), sim.duty_max)
             }
         };
         if let RigChoice::Replay(path) = &choice {
@@ -74,7 +89,8 @@ impl RigSpec {
         }
         Ok(Self {
             choice,
-            hardware,
+            rig_file,
+            twin,
             speed,
             confirm_load,
             table,
@@ -85,7 +101,7 @@ impl RigSpec {
     /// The rig in words, for `GET /api/status`: `sim (speed max)`, `hardware (rig.toml)`,
     /// `replay run.jsonl`.
     pub fn describe(&self) -> String {
-        match (&self.choice, &self.hardware) {
+        match (&self.choice, &self.rig_file) {
             (RigChoice::Hardware, Some((path, _))) => format!("hardware ({})", path.display()),
             (RigChoice::Replay(path), _) => format!("replay {}", path.display()),
             (choice, _) => format!("{} (speed {})", choice.name(), speed_word(self.speed)),
@@ -100,7 +116,7 @@ impl RigSpec {
     /// Is a lab temperature and humidity sensor fitted (the factorial simulation's probe, or a
     /// hardware rig's `[devices.environment]`)?
     pub fn has_environment_sensor(&self) -> bool {
-        match (&self.choice, &self.hardware) {
+        match (&self.choice, &self.rig_file) {
             (RigChoice::Hardware, Some((_, cfg))) => cfg.devices.environment.is_some(),
             (choice, _) => choice.sim_config(0).is_some_and(|c| c.lab_probe),
         }
@@ -135,6 +151,25 @@ impl RigSpec {
         Ok(())
     }
 
+    /// What the twin alongside a campaign runs with: the rig file's `[twin]`,
+    /// `[twin.prediction]` and `[devices.metering] rpm` (the study's and the rig's defaults
+    /// without one).
+    pub fn twin_settings(&self) -> Result<crate::campaign::twin::TwinSettings, String> {
+        crate::campaign::twin::TwinSettings::from_rig_file(
+            self.rig_file.as_ref().map(|(p, _)| p.as_path()),
+        )
+        .map_err(|e| e.to_string())
+    }
+
+    /// How the runner judges a campaign's runs: the `[twin]`'s urea cohesion, the model
+    /// refitted to the twin's predictions when `twin` runs alongside.
+    pub fn runner_options(&self, twin: bool) -> crate::campaign::RunnerOptions {
+        crate::campaign::RunnerOptions::for_rig(
+            self.twin.particle_particle.surface_energy_j_per_m2,
+            twin,
+        )
+    }
+
     /// Whether a stored campaign's rig (its `rig_kind`) is this one.
     pub fn same_rig(&self, rig_kind: &str) -> bool {
         RigChoice::from_stored(rig_kind).is_ok_and(|c| c == self.choice)
@@ -143,9 +178,12 @@ impl RigSpec {
     /// Build the bench for a campaign seeded `seed`, as `rigd campaign` does: call it on the
     /// thread that will run the campaign (the motor's guard belongs to it).
     pub fn bench(&self, seed: u64) -> Result<RigBench, String> {
-        match (&self.choice, &self.hardware) {
-            (RigChoice::Sim(_), _) => {
-                let cfg = self.choice.sim_config(seed).unwrap_or_default();
+        match (&self.choice, &self.rig_file) {
+            (RigChoice::Sim(_), file) => {
+                let mut cfg = self.choice.sim_config(seed).unwrap_or_default();
+                if let Some((_, rig)) = file {
+                    cfg = cfg.with_rig_file(rig);
+                }
                 let mut bench = RigBench::sim_with(cfg, self.speed)
                     .map_err(|e| format!("starting the simulated rig: {e}"))?;
                 bench.set_operator_confirms_load(self.confirm_load);
@@ -237,13 +275,21 @@ mod tests {
         let e = RigSpec::new(RigChoice::Hardware, None, ClockMode::Real, false).unwrap_err();
         assert!(e.contains("--rig-config"), "{e}");
         let e = RigSpec::new(
-            sim.clone(),
+            RigChoice::Replay("run.jsonl".into()),
             Some(Path::new("x.toml")),
             ClockMode::Real,
             false,
         )
         .unwrap_err();
-        assert!(e.contains("--rig-config is for --rig hardware"), "{e}");
+        assert!(e.contains("--rig-config is for --rig hardware, sim"), "{e}");
+        let e = RigSpec::new(
+            sim.clone(),
+            Some(Path::new("/nonexistent/rig.toml")),
+            ClockMode::Real,
+            false,
+        )
+        .unwrap_err();
+        assert!(e.contains("/nonexistent/rig.toml"), "{e}");
         let e = RigSpec::new(
             RigChoice::Replay("/nonexistent/run.jsonl".into()),
             None,

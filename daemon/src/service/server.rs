@@ -214,6 +214,19 @@ impl Service {
                 ),
             }
         }
+        // The twins last: cancelled at their next sample, joined off the runtime.
+        let twins = self.twins.cancel_all();
+        if !twins.is_empty() {
+            let joined = tokio::task::spawn_blocking(move || drop(twins));
+            if tokio::time::timeout(TWIN_GRACE, joined).await.is_err() {
+                tracing::warn!("twin runs still stopping at the shutdown deadline");
+            } else {
+                tracing::info!("twin runs cancelled");
+            }
+        }
         self.live.close();
     }
 }
+
+/// How long the shutdown waits for cancelled twin runs to stop.
+const TWIN_GRACE: Duration = Duration::from_secs(2);

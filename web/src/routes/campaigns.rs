@@ -1,5 +1,5 @@
-//! `GET /api/campaigns`, `POST /api/campaigns`, `GET /api/campaigns/{id}`, its `stats` and its
-//! `export.csv`.
+//! `GET /api/campaigns`, `POST /api/campaigns`, `GET /api/campaigns/{id}`, its `stats`, its
+//! `twin` and its `export.csv`.
 
 use axum::body::Bytes;
 use axum::extract::rejection::{BytesRejection, PathRejection};
@@ -40,6 +40,14 @@ pub(crate) async fn stats(
 ) -> Result<Json<serde_json::Value>, ApiError> {
     let id = campaign_id(path)?;
     Ok(Json(state.backend.campaign_stats(id).await?))
+}
+
+pub(crate) async fn twin(
+    State(state): State<AppState>,
+    path: Result<Path<String>, PathRejection>,
+) -> Result<Json<serde_json::Value>, ApiError> {
+    let id = campaign_id(path)?;
+    Ok(Json(state.backend.campaign_twin(id).await?))
 }
 
 pub(crate) async fn export_csv(

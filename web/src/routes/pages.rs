@@ -270,6 +270,13 @@ pub(crate) async fn campaign(
 </div>
 </section>
 <section class="card wide">
+<h2>Digital twin</h2>
+<div id="twin" data-state="loading">
+<p id="twin-status">…</p>
+<table id="twin-table" class="table"><thead><tr><th>treatment</th><th>bench, g (n)</th><th>bench 95 % CI, g</th><th>twin, g</th><th>twin − bench</th><th>twin run</th></tr></thead><tbody></tbody></table>
+</div>
+</section>
+<section class="card wide">
 <h2>Runs</h2>
 <table id="runs-table" class="table"><thead><tr><th>run</th><th>position</th><th>treatment</th><th>replicate</th><th>attempt</th><th>status</th><th>mass, g</th><th>flags</th></tr></thead><tbody></tbody></table>
 </section>

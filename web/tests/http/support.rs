@@ -35,6 +35,7 @@ pub enum Call {
     Campaigns,
     Campaign(i64),
     Stats(i64),
+    Twin(i64),
     Csv(i64),
     Runs(Option<i64>),
     Run(i64),
@@ -191,6 +192,11 @@ impl CampaignRead for Fake {
         self.record(Call::Stats(id));
         self.campaign_of(id)?;
         Ok(self.stats.clone())
+    }
+    async fn campaign_twin(&self, id: i64) -> Result<serde_json::Value, ApiError> {
+        self.record(Call::Twin(id));
+        self.campaign_of(id)?;
+        Ok(twin_fixture())
     }
     async fn campaign_csv(&self, id: i64) -> Result<String, ApiError> {
         self.record(Call::Csv(id));
@@ -409,6 +415,31 @@ fn fixture() -> (CampaignDetail, Vec<RunSummary>) {
         runs: runs.clone(),
     };
     (detail, runs)
+}
+
+/// Shaped as the daemon's twin view: one treatment predicted, one without a prediction yet,
+/// a twin still running (values typed, not computed: the page only shows them).
+pub fn twin_fixture() -> serde_json::Value {
+    serde_json::json!({
+        "treatments": [
+            {"treatment": "58.33Hz/1.2mm",
+             "bench": {"n": 3, "mean_g": 566.81, "sd_g": 14.2, "ci95_g": [531.5, 602.1],
+                       "collect_s": 30.0, "rate_curve": []},
+             "twin": {"id": 4, "predicted_mass_g": 524.08, "duration_s": 30.0},
+             "twin_rate_curve": [], "difference_g": -42.73, "inside_ci": false, "twin_runs": 1},
+            {"treatment": "no-vibration",
+             "bench": {"n": 1, "mean_g": 464.3, "sd_g": null, "ci95_g": null,
+                       "collect_s": 30.0, "rate_curve": []},
+             "twin": null, "twin_rate_curve": [], "difference_g": null, "inside_ci": null,
+             "twin_runs": 0}
+        ],
+        "failures": [],
+        "alongside": {"jobs": [
+            {"treatment": "58.33Hz/1.2mm", "state": "stored"},
+            {"treatment": "no-vibration", "state": "running", "phase": "metering",
+             "phase_t_s": 12.0, "fraction": 0.4}
+        ], "error": null, "finished": false}
+    })
 }
 
 /// Shaped as `rigd stats --json` (values typed, not computed: the plot only draws them).
