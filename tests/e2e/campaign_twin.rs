@@ -7,18 +7,8 @@
 //! of the same design reuses the stored results (`cached_from`); a twin the model refuses is a
 //! one-line error before any database exists.
 
-use crate::support::rigd::{rigd, temp_dir, text};
+use crate::support::rigd::{rigd, temp_dir, text, CI_TWIN_RIG};
 use std::path::Path;
-
-const CI_TWIN: &str = "\
-[twin.prediction]
-slice_width_mm = 30.0
-charge_g = 20.0
-duration_s = 0.2
-settle_max_s = 0.2
-threads = 1
-first_runs = 1
-";
 
 fn campaign(db: &Path, extra: &[&str]) -> std::process::Output {
     let mut args = vec![
@@ -96,7 +86,7 @@ fn the_twin_runs_beside_the_campaign_without_changing_its_records() {
     let tmp = temp_dir("e2e-campaign-twin");
     let dir = tmp.path();
     let rig = dir.join("rig.toml");
-    std::fs::write(&rig, CI_TWIN).unwrap();
+    std::fs::write(&rig, CI_TWIN_RIG).unwrap();
     let plain = dir.join("plain.sqlite");
     let twin = dir.join("twin.sqlite");
 

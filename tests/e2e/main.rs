@@ -28,5 +28,6 @@ mod serve_live;
 mod serve_operator;
 mod serve_replay;
 mod serve_signals;
+mod serve_twin;
 mod stats_cli;
 mod synth_cli;

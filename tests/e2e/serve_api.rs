@@ -305,16 +305,6 @@ async fn one_campaign_at_a_time_tokens_fields_limits_and_ids() {
         assert_eq!(status, 400, "{body}: {v}");
         assert_eq!(v["field"], field, "{body}: {v}");
     }
-    // The twin is refused clearly until it is wired.
-    let (status, v) = server
-        .post("/api/campaigns", r#"{"twin": true}"#, true)
-        .await;
-    assert_eq!(status, 422, "{v}");
-    assert!(
-        v["error"].as_str().unwrap().contains("twin not available"),
-        "{v}"
-    );
-
     // A 10 MB body is 413.
     let big = "x".repeat(10 * 1024 * 1024);
     let (status, _) = server.post("/api/campaigns", &big, true).await;

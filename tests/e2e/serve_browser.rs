@@ -1,8 +1,10 @@
 //! The dashboard in a real browser: headless Chromium (Debian's `chromium` and
-//! `chromium-driver`) through WebDriver against a real `rigd serve --rig sim`. The token pasted
-//! once; a campaign started from the campaigns page; the live page shows acceleration with data
+//! `chromium-driver`) through WebDriver against a real `rigd serve --rig sim` (with a CI-size
+//! twin in its rig file). The token pasted once; a campaign started from the campaigns page,
+//! with the twin alongside; the live page shows acceleration with data
 //! within 5 s of a run starting; the campaign paused and resumed from its page; STOP stops the
-//! motor and pauses it (the run stored aborted); resumed, it completes and shows its statistics;
+//! motor and pauses it (the run stored aborted); resumed, it completes and shows its statistics
+//! and the twin's prediction of each treatment against the bench;
 //! the CSV export is downloaded and is the server's; at a tablet's 768 px every page fits the
 //! width; no console error on any page. Screenshots of each page are kept in
 //! `target/browser-screenshots/`. Without Chromium the test prints a
@@ -12,6 +14,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+use crate::support::rigd::{temp_dir, CI_TWIN_RIG};
 use crate::support::serve::Server;
 use fantoccini::{Client, ClientBuilder, Locator};
 use serde_json::{json, Value};
@@ -201,7 +204,10 @@ async fn the_dashboard_in_chromium_starts_watches_pauses_stops_and_exports_a_cam
             let _ = std::fs::remove_file(f.path());
         }
     }
-    let server = Server::start("browser", "20", &[]);
+    let files = temp_dir("browser-rig");
+    let rig = files.path().join("rig.toml");
+    std::fs::write(&rig, CI_TWIN_RIG).unwrap();
+    let server = Server::start("browser", "20", &["--rig-config", rig.to_str().unwrap()]);
     let driver = start_driver().await;
     let profile = server.dir.join("chromium-profile");
     let downloads = server.dir.join("downloads");
@@ -278,6 +284,7 @@ async fn the_dashboard_in_chromium_starts_watches_pauses_stops_and_exports_a_cam
         .send_keys("name = \"browser\"\nreplicates = 2\nseed = 4\n[procedure]\nsettle_s = 2\n")
         .await
         .unwrap();
+    click(&c, "#nc-twin").await;
     shot(&c, "campaigns-form").await;
     click(&c, "#nc-start").await;
     let id = wait_attr(
@@ -435,6 +442,28 @@ async fn the_dashboard_in_chromium_starts_watches_pauses_stops_and_exports_a_cam
         .await
         .unwrap();
     assert_eq!(rows.len(), 3);
+    // The twin's predictions, each treatment's against the bench.
+    wait_attr(&c, "#twin", "data-state", Duration::from_secs(120), |s| {
+        s == "ready"
+    })
+    .await;
+    let predicted = c
+        .find_all(Locator::Css("#twin-table tr[data-treatment] td.twin-predicted"))
+        .await
+        .unwrap();
+    assert_eq!(predicted.len(), 3);
+    for cell in predicted {
+        let g = cell.text().await.unwrap();
+        assert!(g.parse::<f64>().is_ok(), "a predicted mass, not {g:?}");
+    }
+    c.execute(
+        "document.getElementById('twin').scrollIntoView()",
+        Vec::new(),
+    )
+    .await
+    .unwrap();
+    shot(&c, "campaign-twin").await;
+    c.execute("window.scrollTo(0, 0)", Vec::new()).await.unwrap();
     shot(&c, "campaign-completed").await;
 
     // The export, downloaded with the token: the server's CSV.

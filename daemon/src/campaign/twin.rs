@@ -122,7 +122,7 @@ impl TwinSettings {
     pub fn check(&self, treatments: &[Treatment], collect_s: f64) -> Result<(), TwinError> {
         for t in treatments {
             self.case(t, None, collect_s).check().map_err(|e| {
-                TwinError::new(e.kind(), format!("--twin, treatment {}: {e}", t.name))
+                TwinError::new(e.kind(), format!("treatment {}: {e}", t.name))
             })?;
         }
         Ok(())

@@ -482,11 +482,11 @@ impl rig_web::Control for Service {
         }
         let mut new = self.design(start.design)?;
         if start.twin {
-            let twin = |e: String| ApiError::invalid("twin", format!("twin: {e}"));
-            let settings = self.rig.twin_settings().map_err(twin)?;
+            // What the model does not cover is bad input, as a speed the motor cannot run.
+            let settings = self.rig.twin_settings().clone();
             settings
                 .check(&new.campaign.treatments, new.campaign.procedure.collect_s)
-                .map_err(|e| twin(e.to_string()))?;
+                .map_err(|e| ApiError::invalid("twin", e.to_string()))?;
             new.twin = Some(settings);
         }
         tracing::info!(who = %caller, name = %new.campaign.name, runs = new.plan.len(), seed = new.seed, "starting a campaign");

@@ -248,10 +248,7 @@ fn set_up(ctx: &Context, order: &Order) -> Result<SetUp, ApiError> {
                 .map_err(|e| ApiError::unprocessable(format!("stored campaign {id}: {e}")))?;
             // A campaign that ran with the twin goes on with it.
             let twin = if campaign_twin::ran_with_twin(&store, id).map_err(api_error)? {
-                let settings = ctx
-                    .rig
-                    .twin_settings()
-                    .map_err(|e| ApiError::unprocessable(format!("campaign {id}'s twin: {e}")))?;
+                let settings = ctx.rig.twin_settings().clone();
                 settings
                     .check(&campaign.treatments, campaign.procedure.collect_s)
                     .map_err(|e| ApiError::unprocessable(format!("campaign {id}'s twin: {e}")))?;

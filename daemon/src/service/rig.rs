@@ -8,6 +8,7 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::campaign::twin::TwinSettings;
 use crate::clock::ClockMode;
 use crate::devices::speed_table::SpeedTable;
 use crate::procedure::rig_bench::RigBench;
@@ -23,8 +24,9 @@ pub struct RigSpec {
     /// The rig file (a hardware rig's devices; a simulated rig's motor, metering and twin),
     /// loaded.
     rig_file: Option<(PathBuf, rig_config::RigConfig)>,
-    /// Its `[twin]` materials (the study's without a file).
-    twin: rig_config::twin::TwinConfig,
+    /// What the twin alongside a campaign runs with (the study's and the rig's defaults
+    /// without a file).
+    twin: TwinSettings,
     /// The simulated clock's speed.
     pub speed: ClockMode,
     /// Simulated rig: the operator confirms each load (the dashboard's prompt).
@@ -60,10 +62,7 @@ impl RigSpec {
             }
             (_, None) => None,
         };
-        let twin = match rig_config {
-            Some(path) => rig_config::twin::TwinConfig::load(path).map_err(|e| e.to_string())?,
-            None => rig_config::twin::TwinConfig::STUDY,
-        };
+        let twin = TwinSettings::from_rig_file(rig_config).map_err(|e| e.to_string())?;
         let (table, duty_max) = match (&choice, &rig_file) {
             (RigChoice::Hardware, Some((_, cfg))) => {
                 let m = &cfg.devices.motor;
@@ -154,18 +153,15 @@ impl RigSpec {
     /// What the twin alongside a campaign runs with: the rig file's `[twin]`,
     /// `[twin.prediction]` and `[devices.metering] rpm` (the study's and the rig's defaults
     /// without one).
-    pub fn twin_settings(&self) -> Result<crate::campaign::twin::TwinSettings, String> {
-        crate::campaign::twin::TwinSettings::from_rig_file(
-            self.rig_file.as_ref().map(|(p, _)| p.as_path()),
-        )
-        .map_err(|e| e.to_string())
+    pub fn twin_settings(&self) -> &TwinSettings {
+        &self.twin
     }
 
     /// How the runner judges a campaign's runs: the `[twin]`'s urea cohesion, the model
     /// refitted to the twin's predictions when `twin` runs alongside.
     pub fn runner_options(&self, twin: bool) -> crate::campaign::RunnerOptions {
         crate::campaign::RunnerOptions::for_rig(
-            self.twin.particle_particle.surface_energy_j_per_m2,
+            self.twin.materials.particle_particle.surface_energy_j_per_m2,
             twin,
         )
     }

@@ -15,6 +15,7 @@ mod campaign_fault_latch;
 mod campaign_hardware;
 mod campaign_lab_instruments;
 mod campaign_runner;
+mod campaign_twin_refit;
 mod capture_layouts;
 mod hw_ble;
 mod hw_hx711;

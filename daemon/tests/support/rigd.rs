@@ -7,6 +7,18 @@ use std::process::{Command, Output};
 /// Path of the `rigd` binary under test.
 pub const RIGD: &str = env!("CARGO_BIN_EXE_rigd");
 
+/// A rig file with a CI-size twin: a 30 mm slice of the hopper holding 20 g, 0.2 s of metering
+/// on one thread, each treatment's prediction after its first valid run.
+pub const CI_TWIN_RIG: &str = "\
+[twin.prediction]
+slice_width_mm = 30.0
+charge_g = 20.0
+duration_s = 0.2
+settle_max_s = 0.2
+threads = 1
+first_runs = 1
+";
+
 /// Run `rigd` with `args` (stdin closed) and collect its output.
 pub fn rigd(args: &[&str]) -> Output {
     Command::new(RIGD)
