@@ -448,7 +448,9 @@ async fn the_dashboard_in_chromium_starts_watches_pauses_stops_and_exports_a_cam
     })
     .await;
     let predicted = c
-        .find_all(Locator::Css("#twin-table tr[data-treatment] td.twin-predicted"))
+        .find_all(Locator::Css(
+            "#twin-table tr[data-treatment] td.twin-predicted",
+        ))
         .await
         .unwrap();
     assert_eq!(predicted.len(), 3);
@@ -463,7 +465,9 @@ async fn the_dashboard_in_chromium_starts_watches_pauses_stops_and_exports_a_cam
     .await
     .unwrap();
     shot(&c, "campaign-twin").await;
-    c.execute("window.scrollTo(0, 0)", Vec::new()).await.unwrap();
+    c.execute("window.scrollTo(0, 0)", Vec::new())
+        .await
+        .unwrap();
     shot(&c, "campaign-completed").await;
 
     // The export, downloaded with the token: the server's CSV.

@@ -92,7 +92,8 @@ async fn the_twin_runs_beside_a_served_campaign_and_fills_its_report_in() {
     assert_eq!(t["failures"], Value::Array(vec![]), "{t}");
     let jobs = t["alongside"]["jobs"].as_array().unwrap();
     assert!(
-        jobs.iter().all(|j| j["state"] == "stored" || j["state"] == "replaced"),
+        jobs.iter()
+            .all(|j| j["state"] == "stored" || j["state"] == "replaced"),
         "{jobs:?}"
     );
 
@@ -114,12 +115,17 @@ async fn the_twin_runs_beside_a_served_campaign_and_fills_its_report_in() {
             .as_array()
             .unwrap()
             .iter()
-            .filter(|r| r["treatment"] == name && r["status"] == "completed" && r["flagged"] == false)
+            .filter(|r| {
+                r["treatment"] == name && r["status"] == "completed" && r["flagged"] == false
+            })
             .map(|r| r["mass_g"].as_f64().unwrap())
             .collect();
         assert_eq!(x["bench"]["n"], masses.len() as i64, "{x}");
         let mean = masses.iter().sum::<f64>() / masses.len() as f64;
-        assert!((x["bench"]["mean_g"].as_f64().unwrap() - mean).abs() < 1e-9, "{x}");
+        assert!(
+            (x["bench"]["mean_g"].as_f64().unwrap() - mean).abs() < 1e-9,
+            "{x}"
+        );
         let predicted = x["twin"]["predicted_mass_g"].as_f64().unwrap();
         assert!(
             (x["difference_g"].as_f64().unwrap() - (predicted - mean)).abs() < 1e-9,
@@ -164,7 +170,10 @@ async fn a_twin_the_model_refuses_is_a_400_naming_twin_and_stores_nothing() {
     assert_eq!(code, 400, "{v}");
     assert_eq!(v["field"], "twin", "{v}");
     let error = v["error"].as_str().unwrap();
-    assert!(error.contains("treatment big") && error.contains("amplitude"), "{error}");
+    assert!(
+        error.contains("treatment big") && error.contains("amplitude"),
+        "{error}"
+    );
     assert_eq!(error.lines().count(), 1, "{error}");
     let (_, list) = server.get("/api/campaigns").await;
     assert_eq!(list, Value::Array(vec![]), "nothing stored");

@@ -121,9 +121,9 @@ impl TwinSettings {
     /// the treatment.
     pub fn check(&self, treatments: &[Treatment], collect_s: f64) -> Result<(), TwinError> {
         for t in treatments {
-            self.case(t, None, collect_s).check().map_err(|e| {
-                TwinError::new(e.kind(), format!("treatment {}: {e}", t.name))
-            })?;
+            self.case(t, None, collect_s)
+                .check()
+                .map_err(|e| TwinError::new(e.kind(), format!("treatment {}: {e}", t.name)))?;
         }
         Ok(())
     }

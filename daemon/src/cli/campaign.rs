@@ -10,8 +10,8 @@ use super::{CliError, DbArgs};
 use crate::campaign::report;
 use crate::campaign::twin::{self as campaign_twin, TwinSettings};
 use crate::campaign::{
-    run_campaign_with, CampaignOutcome, CampaignProgress, Control, Interruption, NoControl, RunnerOptions, RunnerParts,
-    WithShutdown,
+    run_campaign_with, CampaignOutcome, CampaignProgress, Control, Interruption, NoControl,
+    RunnerOptions, RunnerParts, WithShutdown,
 };
 use crate::clock::ClockMode;
 use crate::procedure::bench::{AutoOperator, Bench, Operator, OperatorAnswer};

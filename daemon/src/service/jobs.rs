@@ -32,9 +32,7 @@ use super::rig::RigSpec;
 use super::state::{lock, Job, JobEnd, MotorHandles, RunningNow, StopFlag};
 use super::twins::Twins;
 use crate::campaign::twin::{self as campaign_twin, TwinSettings};
-use crate::campaign::{
-    run_campaign_with, CampaignOutcome, CampaignProgress, Control, RunnerParts,
-};
+use crate::campaign::{run_campaign_with, CampaignOutcome, CampaignProgress, Control, RunnerParts};
 use crate::procedure::arch::ArchAlarm;
 use crate::procedure::bench::{Bench, Operator, OperatorAnswer};
 use crate::procedure::driver::ReplicateProgress;

@@ -161,7 +161,10 @@ impl RigSpec {
     /// refitted to the twin's predictions when `twin` runs alongside.
     pub fn runner_options(&self, twin: bool) -> crate::campaign::RunnerOptions {
         crate::campaign::RunnerOptions::for_rig(
-            self.twin.materials.particle_particle.surface_energy_j_per_m2,
+            self.twin
+                .materials
+                .particle_particle
+                .surface_energy_j_per_m2,
             twin,
         )
     }

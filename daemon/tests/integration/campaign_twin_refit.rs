@@ -17,7 +17,7 @@ use rig_daemon::campaign::{
 use rig_daemon::clock::ClockMode;
 use rig_daemon::procedure::bench::AutoOperator;
 use rig_daemon::procedure::rig_bench::RigBench;
-use rig_daemon::rig::sim::{ArchInjection, AmplitudeSource};
+use rig_daemon::rig::sim::{AmplitudeSource, ArchInjection};
 use rig_daemon::rig::RigChoice;
 use rig_daemon::store::{NewTwinRun, Store};
 use sim_twin::twin::rom::{intensity, Rom, RomInput};
@@ -178,7 +178,10 @@ fn the_alarm_expects_the_shape_of_the_campaigns_twin_predictions() {
     };
     assert_eq!(twin_runs, &[2, 1], "in the campaign's treatment order");
     assert_eq!(events, vec![fit.describe()]);
-    assert!(events[0].starts_with("fitted to twin runs 2, 1"), "{events:?}");
+    assert!(
+        events[0].starts_with("fitted to twin runs 2, 1"),
+        "{events:?}"
+    );
     // The twin's shape: shaking multiplies the rate by 1.5 at the treatment's intensity.
     let g = intensity(3500.0 / 60.0, 1.2);
     let at = |gamma: f64| RomInput {
@@ -186,7 +189,9 @@ fn the_alarm_expects_the_shape_of_the_campaigns_twin_predictions() {
         intensity: gamma,
         surface_energy_j_per_m2: 0.0,
     };
-    assert!((rom.rate_g_per_s(&at(g)) / rom.rate_g_per_s(&at(0.0)) - TWIN_SHAKING_GAIN).abs() < 1e-9);
+    assert!(
+        (rom.rate_g_per_s(&at(g)) / rom.rate_g_per_s(&at(0.0)) - TWIN_SHAKING_GAIN).abs() < 1e-9
+    );
     // The alarm of the arched run expected that, against Table 14's shape without the twin.
     let table = Rom::table_14();
     let table_gain = table.rate_g_per_s(&at(g)) / table.rate_g_per_s(&at(0.0));

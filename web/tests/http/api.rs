@@ -112,6 +112,11 @@ async fn campaigns_have_the_issues_keys() {
         get_json(&server, "/api/campaigns/1/stats").await,
         server.fake.stats
     );
+    // So is the twin's.
+    assert_eq!(
+        get_json(&server, "/api/campaigns/1/twin").await,
+        twin_fixture()
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -140,10 +140,11 @@ async fn status_of(server: &Server, path: &str, with_token: bool) -> u16 {
         .as_u16()
 }
 
-const READS: [&str; 6] = [
+const READS: [&str; 7] = [
     "/api/status",
     "/api/campaigns",
     "/api/campaigns/1/stats",
+    "/api/campaigns/1/twin",
     "/api/runs",
     "/api/runs/11/balance",
     "/plots/runs/11/rate.svg",
@@ -188,6 +189,7 @@ async fn reads_are_open_on_loopback_and_need_the_token_elsewhere() {
             Call::Campaigns,
             Call::Runs(None),
             Call::Stats(1),
+            Call::Twin(1),
         ] {
             assert_eq!(calls.iter().filter(|c| **c == call).count(), 1, "{call:?}");
         }

@@ -10,9 +10,10 @@ use rig_web::{ApiError, Running, STOP_TIMEOUT_S};
 use crate::support::*;
 
 /// Read endpoints with an id, typed from the issue and the crate's table.
-const ID_READS: [&str; 13] = [
+const ID_READS: [&str; 14] = [
     "/api/campaigns/{}",
     "/api/campaigns/{}/stats",
+    "/api/campaigns/{}/twin",
     "/api/campaigns/{}/export.csv",
     "/api/runs/{}",
     "/api/runs/{}/capture",

@@ -148,6 +148,7 @@ async fn the_live_page_has_its_plots_controls_and_uplot() {
         "data-campaign-id=\"1\"",
         "id=\"plot-masses\"",
         "id=\"stats-anova\"",
+        "id=\"twin-table\"",
         "id=\"runs-table\"",
         "data-action=\"resume\"",
         "href=\"/api/campaigns/1/export.csv\"",
