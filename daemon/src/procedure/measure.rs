@@ -25,9 +25,9 @@ use crate::devices::AccelSettings;
 use rig_analysis::{AnalysisError, AnalysisOptions, RateSource, Risk, VibrationReport};
 
 /// The accelerometer's range, g (the WT9011's ±16 g setting).
-pub const FULL_SCALE_G: f64 = 16.0;
+pub const FULL_SCALE_G: f64 = firmware_protocol::witmotion::ACC_FULL_SCALE_G;
 /// Standard gravity, m/s².
-const G_M_PER_S2: f64 = 9.80665;
+const G_M_PER_S2: f64 = firmware_protocol::witmotion::STANDARD_GRAVITY_MS2;
 
 /// What a treatment shows in its capture by design (see the module docs).
 #[derive(Debug, Clone, Copy, PartialEq)]

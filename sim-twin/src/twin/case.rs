@@ -149,10 +149,11 @@ impl Excitation {
     pub fn vibrates(&self) -> bool {
         self.frequency_hz > 0.0 && self.amplitude_mm > 0.0
     }
-    /// Peak acceleration (2πf)²A in g (9.81 m/s²).
+    /// Peak acceleration (2πf)²A in units of standard gravity: the vibration intensity Γ of
+    /// the discharge model ([`super::rom::intensity`], g = 9.80665 m/s²).
     pub fn peak_acceleration_g(&self) -> f64 {
         let w = 2.0 * std::f64::consts::PI * self.frequency_hz;
-        w * w * self.amplitude_mm * 1e-3 / 9.81
+        w * w * self.amplitude_mm * 1e-3 / super::rom::STANDARD_GRAVITY_M_PER_S2
     }
     /// The unit direction with a canonical sign (its largest component positive: ±d is the
     /// same vibration), or None for a zero or non-finite vector.
