@@ -3,7 +3,8 @@
 //! twin (every exported column; times only shifted together, capture files the same by name and
 //! bytes); each treatment gets one prediction stored, with the excitation its first valid run
 //! measured (rounded to the cache key's tolerances); the report sets the twin against the bench;
-//! `rigd export --series twin` exports the predictions with their rate curves; a second campaign
+//! `rigd export --series twin` exports the predictions with their rate curves; the arch alarm's
+//! discharge model is said on the terminal (never fitted to a CI-size twin); a second campaign
 //! of the same design reuses the stored results (`cached_from`); a twin the model refuses is a
 //! one-line error before any database exists.
 
@@ -95,6 +96,13 @@ fn the_twin_runs_beside_the_campaign_without_changing_its_records() {
     let out = campaign(&twin, &["--twin", "--rig-config", rig.to_str().unwrap()]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let report = text(&out.stdout);
+    // The alarm's model is said as it changes; a CI-size twin is never fitted.
+    let log = text(&out.stderr);
+    assert!(
+        log.contains("rigd: the arch alarm's discharge model: the study's Table 14 ("),
+        "{log}"
+    );
+    assert!(!log.contains("discharge model: fitted"), "{log}");
 
     // The bench's records are the same with and without the twin.
     let (a, fa) = bench_records(&plain);

@@ -210,6 +210,10 @@ pub trait CampaignProgress {
     /// Run `run_id` raised an arch/stall alarm (already stored with the run; the run goes on
     /// to its end and is flagged). [`ArchAlarm::live`] is its live-page `alarm` event.
     fn alarm(&mut self, _run_id: i64, _alarm: &ArchAlarm) {}
+    /// The discharge model the alarm judges the runs by changed ([`RunnerOptions::twin_refit`]:
+    /// the twin's predictions were fitted, or the fit was refused); `words` says which, as the
+    /// `discharge-model` campaign event stores it.
+    fn discharge_model(&mut self, _words: &str) {}
     /// A run ended; `line` says how.
     fn run_finished(&mut self, _valid: bool, _line: &str) {}
     /// The runner stops.
@@ -477,6 +481,7 @@ pub fn run_campaign_with(
                 let words = fit.describe();
                 if model_logged.as_deref() != Some(words.as_str()) {
                     store.log_twin_event(id, "discharge-model", &words)?;
+                    parts.progress.discharge_model(&words);
                     model_logged = Some(words);
                 }
                 match fit {

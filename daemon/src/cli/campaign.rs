@@ -1154,6 +1154,10 @@ impl CampaignProgress for BarProgress {
         self.say(&format!("run {run_id}: ALARM {}", alarm.message()));
     }
 
+    fn discharge_model(&mut self, words: &str) {
+        self.say(&format!("the arch alarm's discharge model: {words}"));
+    }
+
     fn run_finished(&mut self, valid: bool, line: &str) {
         if valid {
             self.bar.inc(1);

@@ -1,5 +1,5 @@
 //! Campaign jobs: one at a time, each on a thread of its own that builds the bench, owns it and
-//! the store's connections, and runs the CLI's runner ([`run_campaign`]: the same state machine,
+//! the store's connections, and runs the CLI's runner ([`run_campaign_with`]: the same state machine,
 //! the same database, the same crash recovery). [`start`] reserves the slot (a second start is
 //! 409, saying what runs), spawns the thread and answers once the campaign is stored (or the
 //! resume checked); the campaign then runs on.
@@ -646,6 +646,13 @@ impl CampaignProgress for WebProgress {
         let message = alarm.message();
         tracing::warn!(campaign_id = self.campaign_id, run_id, "{message}");
         self.live.alarm(AlarmSeverity::Warning, "hopper", &message);
+    }
+
+    fn discharge_model(&mut self, words: &str) {
+        tracing::info!(
+            campaign_id = self.campaign_id,
+            "the arch alarm's discharge model: {words}"
+        );
     }
 
     fn run_finished(&mut self, valid: bool, line: &str) {
