@@ -257,11 +257,11 @@ pub struct RunnerOptions {
 }
 
 impl RunnerOptions {
-    /// The options of a campaign on a rig whose `[twin]` has `surface_energy_j_per_m2` between
-    /// urea particles, with the twin alongside or not.
-    pub fn for_rig(surface_energy_j_per_m2: f64, twin: bool) -> Self {
+    /// The options of a campaign on a rig whose `[twin]` is `materials` (its urea–urea surface
+    /// energy is the cohesion the model is evaluated at), with the twin alongside or not.
+    pub fn for_rig(materials: &rig_config::twin::TwinConfig, twin: bool) -> Self {
         Self {
-            surface_energy_j_per_m2,
+            surface_energy_j_per_m2: materials.particle_particle.surface_energy_j_per_m2,
             twin_refit: twin,
             ..Self::default()
         }

@@ -558,16 +558,11 @@ fn twin_settings(
 /// How the runner judges the runs: the urea's cohesion from the rig file's `[twin]` (none
 /// without one), the model refitted to the twin's predictions when the twin runs alongside.
 fn runner_options(rig_config: Option<&Path>, twin: bool) -> Result<RunnerOptions, CliError> {
-    let cohesion = match rig_config {
-        Some(path) => {
-            rig_config::twin::TwinConfig::load(path)
-                .map_err(CliError::new)?
-                .particle_particle
-                .surface_energy_j_per_m2
-        }
-        None => 0.0,
+    let materials = match rig_config {
+        Some(path) => rig_config::twin::TwinConfig::load(path).map_err(CliError::new)?,
+        None => rig_config::twin::TwinConfig::STUDY,
     };
-    Ok(RunnerOptions::for_rig(cohesion, twin))
+    Ok(RunnerOptions::for_rig(&materials, twin))
 }
 
 /// What runs alongside the bench: the runner's options and the twin.

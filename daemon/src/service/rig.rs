@@ -160,13 +160,7 @@ impl RigSpec {
     /// How the runner judges a campaign's runs: the `[twin]`'s urea cohesion, the model
     /// refitted to the twin's predictions when `twin` runs alongside.
     pub fn runner_options(&self, twin: bool) -> crate::campaign::RunnerOptions {
-        crate::campaign::RunnerOptions::for_rig(
-            self.twin
-                .materials
-                .particle_particle
-                .surface_energy_j_per_m2,
-            twin,
-        )
+        crate::campaign::RunnerOptions::for_rig(&self.twin.materials, twin)
     }
 
     /// Whether a stored campaign's rig (its `rig_kind`) is this one.

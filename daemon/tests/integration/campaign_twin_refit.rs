@@ -131,7 +131,7 @@ fn run(
             control: &mut NoControl,
             progress: &mut NoProgress,
         },
-        &RunnerOptions::for_rig(0.0, refit),
+        &RunnerOptions::for_rig(&rig_config::twin::TwinConfig::STUDY, refit),
     )
     .unwrap();
     assert_eq!(outcome, CampaignOutcome::Completed);
