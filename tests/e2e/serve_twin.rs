@@ -5,8 +5,10 @@
 //! campaign has completed, the twin's predictions fill the report in — one per treatment,
 //! predicted against the bench's valid runs (n, mean, difference), the same predictions
 //! `rigd export --series twin` exports — and the runner logged the discharge model it judged
-//! each run by. A twin the model refuses is a 400 naming `twin`, with nothing stored; a bad
-//! `[twin.prediction]` stops `rigd serve` at its start.
+//! each run by. SIGTERM while a twin prediction runs: the process still exits 0 within 5 s, the
+//! campaign paused, no prediction half-written; the next server resumes it with its twin and
+//! the predictions are stored. A twin the model refuses is a 400 naming `twin`, with nothing
+//! stored; a bad `[twin.prediction]` stops `rigd serve` at its start.
 
 use std::time::Duration;
 
@@ -155,6 +157,73 @@ async fn the_twin_runs_beside_a_served_campaign_and_fills_its_report_in() {
 
 /// A treatment of 3 mm at 40 Hz: beyond the twin's 2.5 mm, within the motor's range.
 const BIG: &str = "replicates = 2\ntreatments = [\"big\"]\n[[treatment]]\nname = \"big\"\nspeed_rpm = 2400\namplitude_mm = 3.0\n";
+
+/// A twin that takes a while: 30 s of metering of the 20 g slice.
+const SLOW_TWIN_RIG: &str = "\
+[twin.prediction]
+slice_width_mm = 30.0
+charge_g = 20.0
+duration_s = 30.0
+settle_max_s = 0.2
+threads = 1
+first_runs = 1
+";
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigterm_with_a_twin_running_exits_in_time_and_the_next_server_resumes_with_it() {
+    let files = temp_dir("serve-twin-sigterm-rig");
+    let rig = files.path().join("rig.toml");
+    std::fs::write(&rig, SLOW_TWIN_RIG).unwrap();
+    let rig = rig.to_str().unwrap().to_string();
+    let mut first = Server::start("twin-sigterm", "2", &["--rig-config", &rig]);
+    first.keep();
+    let id = first
+        .start_campaign(
+            r#"{"treatments": ["no-vibration", "58.33Hz/1.2mm"], "replicates": 3, "seed": 5,
+                "procedure": {"settle_s": 5, "collect_s": 10}, "twin": true}"#,
+        )
+        .await;
+    let twin_path = format!("/api/campaigns/{id}/twin");
+    first
+        .wait_json(&twin_path, 3 * MINUTES, "a twin prediction running", |v| {
+            v["alongside"]["jobs"]
+                .as_array()
+                .is_some_and(|j| j.iter().any(|j| j["state"] == "running"))
+        })
+        .await;
+    let (status, took) = first.signal_and_wait(rustix::process::Signal::TERM);
+    assert_eq!(status.code(), Some(0), "{status:?}\n{}", first.log_text());
+    assert!(took < Duration::from_secs(5), "exited after {took:?}");
+    let campaign: String = first.sql(&format!("SELECT status FROM campaigns WHERE id = {id}"));
+    assert_eq!(campaign, "paused", "{}", first.log_text());
+    let half: i64 = first.sql(
+        "SELECT COUNT(*) FROM twin_runs t WHERE NOT EXISTS \
+         (SELECT 1 FROM twin_rate_curve k WHERE k.twin_run_id = t.id)",
+    );
+    assert_eq!(half, 0, "a prediction without its curve");
+    let dir = first.dir.clone();
+    drop(first);
+
+    let second = Server::start_in(&dir, "max", &["--rig-config", &rig]);
+    let (code, v) = second.control(id, "resume").await;
+    assert_eq!(code, 202, "{v}");
+    second.wait_status(id, "completed", 3 * MINUTES).await;
+    let t = second
+        .wait_json(&twin_path, 5 * MINUTES, "every prediction stored", |v| {
+            v["alongside"]["finished"] == true
+                && v["treatments"]
+                    .as_array()
+                    .is_some_and(|a| a.len() == 2 && a.iter().all(|x| x["twin"].is_object()))
+        })
+        .await;
+    assert_eq!(t["failures"], Value::Array(vec![]), "{t}");
+    let started: i64 = second.sql(&format!(
+        "SELECT COUNT(*) FROM campaign_events WHERE campaign_id = {id} AND event = 'twin-started'"
+    ));
+    assert_eq!(started, 2, "started, and again on resume");
+    drop(second);
+    let _ = std::fs::remove_dir_all(&dir);
+}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_twin_the_model_refuses_is_a_400_naming_twin_and_stores_nothing() {

@@ -113,7 +113,14 @@ pub trait Bench {
     /// prompt): a simulated bench paced on the wall clock moves its clock on by as much
     /// (× its speed); real time and as-fast-as-possible benches ignore it.
     fn real_time_passed(&mut self, _wall_s: f64) {}
-    /// A simulated bench loads the hopper itself and returns true; a real one returns false.
+    /// A simulated bench whose simulated operator loads the hopper: how long the pour takes,
+    /// s. The driver waits it out (seeing stops and signals as in any other wait), then calls
+    /// [`Bench::simulate_loading`]. `None` (the default): a bench whose operator loads it.
+    fn simulated_pour_s(&self) -> Option<f64> {
+        None
+    }
+    /// A simulated bench loads the hopper itself, at once, and returns true when no operator
+    /// need confirm it; a real one returns false.
     fn simulate_loading(&mut self, _charge_kg: f64) -> bool {
         false
     }

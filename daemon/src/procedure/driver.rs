@@ -144,6 +144,17 @@ struct Ctx<'a, B: ?Sized, S: ?Sized> {
     faults: u32,
     requested: bool,
     stop_errors: Vec<String>,
+    /// A simulated pour under way ([`Bench::simulated_pour_s`]).
+    pour: Option<Pour>,
+}
+
+/// A simulated operator's pour: when it ends, what it pours, and whether its end confirms the
+/// load (`procedure.load = "confirm"`) or the hopper load cell is to see it.
+#[derive(Debug, Clone, Copy)]
+struct Pour {
+    due_s: f64,
+    charge_kg: f64,
+    confirms: bool,
 }
 
 impl<B: Bench + ?Sized, S: RunSink + ?Sized> Ctx<'_, B, S> {
@@ -202,7 +213,15 @@ impl<B: Bench + ?Sized, S: RunSink + ?Sized> Ctx<'_, B, S> {
     fn execute(&mut self, machine: &Replicate, command: Command) -> Result<(), SinkError> {
         let result: Result<Option<Event>, BenchError> = match command {
             Command::PromptLoad { charge_kg } => {
-                if self.bench.simulate_loading(charge_kg) {
+                if let Some(pour_s) = self.bench.simulated_pour_s() {
+                    // Waited out in the await-load state, where stops and signals are seen.
+                    self.pour = Some(Pour {
+                        due_s: self.bench.now_s() + pour_s,
+                        charge_kg,
+                        confirms: true,
+                    });
+                    Ok(None)
+                } else if self.bench.simulate_loading(charge_kg) {
                     Ok(Some(Event::LoadConfirmed))
                 } else {
                     let what = format!(
@@ -223,7 +242,13 @@ impl<B: Bench + ?Sized, S: RunSink + ?Sized> Ctx<'_, B, S> {
             }
             Command::WatchHopper { .. } => {
                 let charge_kg = machine.procedure().charge_kg;
-                if !self.bench.simulate_loading(charge_kg) {
+                if let Some(pour_s) = self.bench.simulated_pour_s() {
+                    self.pour = Some(Pour {
+                        due_s: self.bench.now_s() + pour_s,
+                        charge_kg,
+                        confirms: false,
+                    });
+                } else if !self.bench.simulate_loading(charge_kg) {
                     let what = format!(
                         "load {charge_kg} kg of urea for {} (the hopper load cell detects it)",
                         machine.treatment().name
@@ -319,6 +344,7 @@ pub fn run_replicate_observed<B: Bench + ?Sized, S: RunSink + ?Sized>(
         faults: 0,
         requested: false,
         stop_errors: Vec::new(),
+        pour: None,
     };
     let result = drive(machine, &mut ctx, interrupt, observer);
     if result.is_err() {
@@ -390,6 +416,18 @@ fn drive<B: Bench + ?Sized, S: RunSink + ?Sized>(
                 });
             }
             State::AwaitLoad => {
+                if let Some(pour) = ctx.pour {
+                    if now < pour.due_s {
+                        ctx.bench.wait_until(pour.due_s.min(now + 1.0));
+                        continue;
+                    }
+                    ctx.pour = None;
+                    ctx.bench.simulate_loading(pour.charge_kg);
+                    if pour.confirms {
+                        ctx.pending.push_back(Event::LoadConfirmed);
+                        continue;
+                    }
+                }
                 ctx.bench.wait_until(now + 1.0);
                 match ctx.bench.hopper_mass_kg() {
                     Ok(Some(kg)) => ctx.pending.push_back(Event::HopperMass { kg }),
@@ -710,5 +748,52 @@ mod tests {
             "{out:?}"
         );
         assert_eq!(sink.transitions.last().map(|t| t.to), Some(State::Aborted));
+    }
+
+    #[test]
+    fn a_stop_during_the_simulated_pour_is_seen_at_once() {
+        // The simulated operator's 40 s pour is waited out where stops and signals are seen
+        // (a second at a time): a stop 5 checks into it aborts the replicate then.
+        let mut bench = RigBench::sim(4, ClockMode::AsFastAsPossible).unwrap();
+        assert_eq!(bench.simulated_pour_s(), Some(40.0));
+        let t = study_treatments()[0].clone();
+        bench.prepare(&t, 1);
+        let mut machine = Replicate::new(t, ProcedureSpec::default());
+        let mut sink = Memory::default();
+        let loading = std::cell::Cell::new(false);
+        let checks = std::cell::Cell::new(0u32);
+        let out = run_replicate(
+            &mut machine,
+            &mut bench,
+            &mut AutoOperator,
+            &mut sink,
+            &mut || {
+                if !loading.get() {
+                    return None;
+                }
+                checks.set(checks.get() + 1);
+                (checks.get() >= 5).then(|| "operator stop".to_string())
+            },
+            &mut |p: ReplicateProgress| {
+                if p.state == State::AwaitLoad {
+                    loading.set(true);
+                }
+            },
+        )
+        .unwrap();
+        assert!(
+            matches!(&out, ReplicateOutcome::Aborted { reason, .. } if reason == "operator stop"),
+            "{out:?}"
+        );
+        let at = |to: State| sink.transitions.iter().find(|t| t.to == to).map(|t| t.t_s);
+        let (Some(load), Some(abort)) = (at(State::AwaitLoad), at(State::Aborted)) else {
+            panic!("{:?}", sink.transitions);
+        };
+        assert!(
+            abort - load < 6.0,
+            "aborted {} s into the pour",
+            abort - load
+        );
+        assert!(at(State::Settle).is_none(), "{:?}", sink.transitions);
     }
 }

@@ -393,6 +393,9 @@ fn band_hz(rpm: f64) -> (f64, f64) {
     }
 }
 
+/// How long the simulated operator takes to empty the pan and pour a charge in, s.
+const SIMULATED_POUR_S: f64 = 40.0;
+
 impl Bench for RigBench {
     fn now_s(&self) -> f64 {
         self.epoch_unix_s + self.rig_now()
@@ -456,22 +459,19 @@ impl Bench for RigBench {
         }
     }
 
+    fn simulated_pour_s(&self) -> Option<f64> {
+        // The simulated operator empties the pan and pours the charge in: about 40 s. (With
+        // the operator confirming, the confirmation takes the time it takes.)
+        (self.sim.is_some() && !self.operator_loads).then_some(SIMULATED_POUR_S)
+    }
+
     fn simulate_loading(&mut self, charge_kg: f64) -> bool {
         let Some(b) = self.sim.clone() else {
             return false;
         };
-        if self.operator_loads {
-            // The pour is simulated; the operator's confirmation takes the time it takes.
-            let _guard = self.rt.enter();
-            b.load_hopper_g(charge_kg * 1000.0);
-            return false;
-        }
-        // The operator empties the pan and pours the charge in: about 40 s.
-        let t = self.now_s() + 40.0;
-        self.wait_until(t);
         let _guard = self.rt.enter();
         b.load_hopper_g(charge_kg * 1000.0);
-        true
+        !self.operator_loads
     }
 
     fn read_balance(&mut self) -> Result<BalanceSample, BenchError> {

@@ -412,8 +412,9 @@ fn run_job(
     ctx.live.idle(duty.unwrap_or(0.0));
     if with_twin {
         if matches!(result, Ok(CampaignOutcome::Interrupted(_))) {
-            // A shutdown signal: what the twin had not stored is run again by a resume.
-            drop(ctx.twins.take(id));
+            // A shutdown signal: what the twin had not stored is run again by a resume. Not
+            // waited for: the shutdown waits for this job.
+            ctx.twins.cancel(id);
             tracing::info!(campaign_id = id, "twin cancelled");
         } else {
             ctx.twins.campaign_ended(id);

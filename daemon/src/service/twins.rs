@@ -45,6 +45,20 @@ impl Twins {
         Some(held.remove(i).1)
     }
 
+    /// Cancel campaign `id`'s twin, if one is held, without waiting: it is told at once and let
+    /// go; a thread of its own joins its threads (a prediction stops at its next sample).
+    pub fn cancel(&self, id: i64) {
+        if let Some(t) = self.take(id) {
+            t.cancel();
+            let joined = std::thread::Builder::new()
+                .name("rigd-twin-cancel".into())
+                .spawn(move || drop(t));
+            if let Err(e) = joined {
+                tracing::warn!(campaign_id = id, error = %e, "cannot join the cancelled twin's threads");
+            }
+        }
+    }
+
     /// Campaign `id`'s runner has returned: its twin runs what is still due, then stops.
     pub fn campaign_ended(&self, id: i64) {
         if let Some((_, t)) = lock(&self.held).iter().find(|(c, _)| *c == id) {

@@ -66,6 +66,9 @@ impl Bench for Latching {
         self.log.push("prepare".into());
         self.inner.prepare(treatment, run_key)
     }
+    fn simulated_pour_s(&self) -> Option<f64> {
+        self.inner.simulated_pour_s()
+    }
     fn simulate_loading(&mut self, charge_kg: f64) -> bool {
         self.inner.simulate_loading(charge_kg)
     }
@@ -287,6 +290,9 @@ impl Bench for LatchOnCapture {
     }
     fn prepare(&mut self, treatment: &Treatment, run_key: u64) {
         self.0.prepare(treatment, run_key)
+    }
+    fn simulated_pour_s(&self) -> Option<f64> {
+        self.0.simulated_pour_s()
     }
     fn simulate_loading(&mut self, charge_kg: f64) -> bool {
         self.0.simulate_loading(charge_kg)

@@ -87,6 +87,9 @@ impl Bench for Wrapped {
     fn prepare(&mut self, treatment: &Treatment, run_key: u64) {
         self.inner.prepare(treatment, run_key)
     }
+    fn simulated_pour_s(&self) -> Option<f64> {
+        self.inner.simulated_pour_s()
+    }
     fn simulate_loading(&mut self, charge_kg: f64) -> bool {
         self.inner.simulate_loading(charge_kg)
     }
