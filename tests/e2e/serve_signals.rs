@@ -2,7 +2,8 @@
 //! motor's duty read back 0), store the run `interrupted` with reason `signal: SIGTERM`, leave
 //! the campaign `paused`, and the process exits 0 within 5 s; after a SIGKILL during a run the
 //! next `rigd serve` offers the campaign for resume (`interrupted`) and a resume over the API
-//! completes it, the interrupted run kept with its data and its replicate repeated.
+//! completes it, the interrupted run kept with its data and its replicate repeated. On the way,
+//! the status of a vibrating run shows the accelerometer's battery as the sensor reports it.
 
 use std::time::Duration;
 
@@ -24,6 +25,12 @@ async fn collecting(server: &Server) -> i64 {
                 && v["motor"]["duty"].as_f64().is_some_and(|d| d > 0.0)
         })
         .await;
+    // The sensor's own report, read as its stream started with the motor.
+    let accel = v["devices"]
+        .as_array()
+        .and_then(|d| d.iter().find(|d| d["name"] == "accelerometer"))
+        .unwrap_or_else(|| panic!("no accelerometer in {v}"));
+    assert_eq!(accel["battery_v"], 3.95, "{v}");
     v["running"]["run_id"].as_i64().unwrap()
 }
 

@@ -260,8 +260,11 @@ impl RigBench {
         self.stream.lock().unwrap_or_else(|e| e.into_inner())
     }
 
-    /// Start the accelerometer stream (if it is not running).
-    fn ensure_stream(&mut self) -> Result<(), BenchError> {
+    /// Start the accelerometer stream (if it is not running); with `read_info`, the stream's
+    /// task first reads what the sensor reports of itself (battery, temperature: a few register
+    /// reads, before the first sample is taken; for the tap) — done as the motor starts, well
+    /// before any capture, never at a capture's start.
+    fn ensure_stream(&mut self, read_info: bool) -> Result<(), BenchError> {
         if self.task.is_some() {
             return Ok(());
         }
@@ -292,6 +295,16 @@ impl RigBench {
             tap.accel_stream(Some(got));
         }
         self.task = Some(self.rt.spawn(async move {
+            if read_info {
+                match accel.info().await {
+                    Ok(info) => {
+                        if let Some(tap) = &tap {
+                            tap.accel_info(&info);
+                        }
+                    }
+                    Err(e) => tracing::debug!(error = %e, "accelerometer info not read"),
+                }
+            }
             while active.load(std::sync::atomic::Ordering::Relaxed) {
                 match accel.next_chunk().await {
                     Ok(chunk) => {
@@ -502,7 +515,7 @@ impl Bench for RigBench {
         self.target_rpm = rpm;
         self.last_speed = None;
         if rpm > 0.0 {
-            self.ensure_stream()?;
+            self.ensure_stream(true)?;
         }
         let clock = self.clock;
         let result = self
@@ -579,7 +592,7 @@ impl Bench for RigBench {
     fn start_capture(&mut self) -> Result<(), BenchError> {
         // Without vibration the motor never started the stream: the capture still records
         // (what the accelerometer sees is the measurement of "no vibration").
-        self.ensure_stream()?;
+        self.ensure_stream(false)?;
         self.trim_stream();
         let now = self.rig_now();
         let s = self.stream();

@@ -5,7 +5,7 @@
 //! without a tap behaves the same, to the sample.
 
 use crate::acquisition::tacho::ToneEstimate;
-use crate::devices::{AccelSample, AccelSettings, BalanceSample};
+use crate::devices::{AccelInfo, AccelSample, AccelSettings, BalanceSample};
 
 /// A live watcher of a bench. Every method has a default that ignores the call.
 pub trait BenchTap: Send + Sync {
@@ -16,6 +16,10 @@ pub trait BenchTap: Send + Sync {
     /// The accelerometer stream started with the settings the sensor reported (`Some`), or
     /// stopped (`None`).
     fn accel_stream(&self, _settings: Option<AccelSettings>) {}
+
+    /// What the accelerometer reported of itself (battery, temperature, firmware), read as its
+    /// stream starts with the motor.
+    fn accel_info(&self, _info: &AccelInfo) {}
 
     /// Samples as the accelerometer delivered them (`t_est_s` on the rig clock).
     fn accel(&self, _samples: &[AccelSample]) {}

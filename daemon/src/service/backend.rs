@@ -181,7 +181,7 @@ impl StatusRead for Service {
                 state: accel_state,
                 rate_hz: s.accel.settings.and(s.accel.rate_hz),
                 bandwidth_hz: s.accel.settings.map(|x| x.bandwidth_hz),
-                battery_v: None,
+                battery_v: s.accel.battery_v,
             },
             DeviceStatus {
                 name: "balance".into(),

@@ -319,6 +319,12 @@ impl BenchTap for Live {
         }
     }
 
+    fn accel_info(&self, info: &crate::devices::AccelInfo) {
+        if info.battery_v.is_some() {
+            lock(&self.snapshot).accel.battery_v = info.battery_v.filter(|v| v.is_finite());
+        }
+    }
+
     fn accel(&self, samples: &[AccelSample]) {
         let Some(last) = samples.last() else {
             return;

@@ -125,6 +125,8 @@ pub struct AccelNow {
     pub heard: Option<Instant>,
     /// Its measured sample rate, Hz.
     pub rate_hz: Option<f64>,
+    /// Its battery, V, as last reported (kept when the stream stops).
+    pub battery_v: Option<f64>,
 }
 
 /// The balance as last heard.
