@@ -5,8 +5,9 @@
 //! measured (rounded to the cache key's tolerances); the report sets the twin against the bench;
 //! `rigd export --series twin` exports the predictions with their rate curves; the arch alarm's
 //! discharge model is said on the terminal (never fitted to a CI-size twin); a second campaign
-//! of the same design reuses the stored results (`cached_from`); a twin the model refuses is a
-//! one-line error before any database exists.
+//! of the same design reuses the stored results (`cached_from`); a campaign interrupted with its
+//! twin is resumed with it, `--twin` or not; a twin the model refuses is a one-line error before
+//! any database exists.
 
 use crate::support::rigd::{rigd, temp_dir, text, CI_TWIN_RIG};
 use std::path::Path;
@@ -250,5 +251,92 @@ fn a_twin_the_model_refuses_is_one_line_before_any_database() {
         text(&out.stderr).contains("--series twin"),
         "{}",
         text(&out.stderr)
+    );
+}
+
+#[test]
+fn a_resumed_campaign_goes_on_with_its_twin() {
+    let tmp = temp_dir("e2e-campaign-twin-resume");
+    let dir = tmp.path();
+    let rig = dir.join("rig.toml");
+    std::fs::write(&rig, CI_TWIN_RIG).unwrap();
+    let db = dir.join("rigd.sqlite");
+    let (rig_s, db_s) = (rig.to_str().unwrap(), db.to_str().unwrap());
+    let count = |sql: &str| -> i64 {
+        rusqlite::Connection::open_with_flags(&db, rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY)
+            .and_then(|c| c.query_row(sql, [], |r| r.get(0)))
+            .unwrap_or(0)
+    };
+    let mut child = std::process::Command::new(crate::support::rigd::RIGD)
+        .args([
+            "campaign",
+            "--rig",
+            "sim",
+            "--speed",
+            "20",
+            "--seed",
+            "11",
+            "--treatment",
+            "58.33Hz/1.2mm",
+            "--treatment",
+            "no-vibration",
+            "--replicates",
+            "2",
+            "--settle-s",
+            "30",
+            "--collect-s",
+            "10",
+            "--twin",
+            "--rig-config",
+            rig_s,
+            "--db",
+            db_s,
+        ])
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Interrupted (Ctrl-C) once a run is done.
+    let start = std::time::Instant::now();
+    while count("SELECT COUNT(*) FROM runs WHERE status = 'completed'") < 1 {
+        assert!(start.elapsed().as_secs() < 120, "no run completed");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let pid = rustix::process::Pid::from_raw(child.id() as i32).unwrap();
+    rustix::process::kill_process(pid, rustix::process::Signal::INT).unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(130), "{}", text(&out.stderr));
+
+    // Resumed without --twin: it goes on with its twin.
+    let out = rigd(&[
+        "campaign",
+        "resume",
+        "--speed",
+        "max",
+        "--rig-config",
+        rig_s,
+        "--db",
+        db_s,
+    ]);
+    let err = text(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains("rigd: campaign 1 ran with the digital twin: it goes on with it"),
+        "{err}"
+    );
+    assert_eq!(
+        count("SELECT COUNT(*) FROM campaign_events WHERE event = 'twin-started'"),
+        2
+    );
+    assert_eq!(
+        count("SELECT COUNT(DISTINCT treatment) FROM twin_runs WHERE campaign_id = 1"),
+        2,
+        "{err}"
+    );
+    assert!(
+        text(&out.stdout).contains("Digital twin, predicted against measured"),
+        "{}",
+        text(&out.stdout)
     );
 }

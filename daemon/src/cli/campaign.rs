@@ -95,7 +95,8 @@ pub struct ResumeArgs {
     /// Simulated rig: have the operator confirm each load (as on the real bench).
     #[arg(long)]
     pub confirm_load: bool,
-    /// Run the digital twin alongside (see `rigd campaign --twin`).
+    /// Run the digital twin alongside (see `rigd campaign --twin`); a campaign that ran with
+    /// the twin goes on with it without this.
     #[arg(long)]
     pub twin: bool,
     /// Simulated rig: in run RUN (its id), from AT_S s after the metering wheel starts, for
@@ -638,8 +639,12 @@ fn resume(args: ResumeArgs) -> Result<(), CliError> {
         .and_then(|s| s.validate())
         .map_err(|e| CliError::new(format!("stored campaign {id}: {e}")))?;
     check_speeds(&campaign.treatments, &motor_settings(&choice, row.seed)?)?;
+    let ran_with_twin = campaign_twin::ran_with_twin(&store, id).map_err(CliError::new)?;
+    if ran_with_twin && !args.twin {
+        eprintln!("rigd: campaign {id} ran with the digital twin: it goes on with it");
+    }
     let twin = twin_settings(
-        args.twin,
+        args.twin || ran_with_twin,
         choice.rig_config,
         &campaign.treatments,
         campaign.procedure.collect_s,
