@@ -267,7 +267,7 @@ fn a_resumed_campaign_goes_on_with_its_twin() {
             .and_then(|c| c.query_row(sql, [], |r| r.get(0)))
             .unwrap_or(0)
     };
-    let mut child = std::process::Command::new(crate::support::rigd::RIGD)
+    let child = std::process::Command::new(crate::support::rigd::RIGD)
         .args([
             "campaign",
             "--rig",
