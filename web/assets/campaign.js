@@ -144,10 +144,8 @@
     box.dataset.state = a && !a.finished ? "running" : rows.length ? "ready" : "none";
     const parts = [];
     if (a) {
-      parts.push(a.finished ? "the twin has finished" : "the twin runs alongside");
-      (a.jobs || []).forEach(function (j) {
-        parts.push(twinJobLine(j));
-      });
+      const jobs = (a.jobs || []).map(twinJobLine).join(", ");
+      parts.push((a.finished ? "the twin has finished" : "the twin runs alongside") + (jobs ? " (its runs here: " + jobs + ")" : ""));
       if (a.error) parts.push(a.error);
     } else if (!rows.length) {
       parts.push("no twin prediction for this campaign (start one with the twin to get them)");
@@ -163,7 +161,11 @@
         const ci = b && b.ci95_g ? Rig.num(b.ci95_g[0], 2) + " – " + Rig.num(b.ci95_g[1], 2) : "–";
         const twin = x.twin ? Rig.num(x.twin.predicted_mass_g, 2) : "not yet";
         let diff = "–";
-        if (x.difference_g !== null && b && b.mean_g) {
+        const d = x.twin ? x.twin.duration_s : null;
+        if (b && d !== null && Math.abs(d - b.collect_s) > 0.01 * b.collect_s) {
+          // Masses over different times do not compare (a smoke-size twin): say so.
+          diff = "not over the same time (" + Rig.num(d) + " s against " + Rig.num(b.collect_s) + " s): compare the rates";
+        } else if (x.difference_g !== null && b && b.mean_g) {
           diff = (x.difference_g >= 0 ? "+" : "") + Rig.num(x.difference_g, 2) + " g (" + Rig.num((100 * x.difference_g) / b.mean_g) + " %)";
           if (x.inside_ci !== null) diff += x.inside_ci ? ", inside the CI" : ", outside the CI";
         }
