@@ -460,12 +460,17 @@ async fn the_dashboard_in_chromium_starts_watches_pauses_stops_and_exports_a_cam
     }
     // The CI-size twin meters 0.2 s of the 30 s collection: no mass difference is claimed.
     for cell in c
-        .find_all(Locator::Css("#twin-table tr[data-treatment] td.twin-difference"))
+        .find_all(Locator::Css(
+            "#twin-table tr[data-treatment] td.twin-difference",
+        ))
         .await
         .unwrap()
     {
         let d = cell.text().await.unwrap();
-        assert!(d.starts_with("not over the same time (0.2 s against 30.0 s)"), "{d}");
+        assert!(
+            d.starts_with("not over the same time (0.2 s against 30.0 s)"),
+            "{d}"
+        );
     }
     c.execute(
         "document.getElementById('twin').scrollIntoView()",
