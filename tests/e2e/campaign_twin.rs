@@ -12,13 +12,14 @@
 use crate::support::rigd::{rigd, temp_dir, text, CI_TWIN_RIG};
 use std::path::Path;
 
-fn campaign(db: &Path, extra: &[&str]) -> std::process::Output {
+/// `rigd campaign` of the tests' design on the simulated rig at `speed`, with `extra`.
+fn campaign_args<'a>(db: &'a Path, speed: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
     let mut args = vec![
         "campaign",
         "--rig",
         "sim",
         "--speed",
-        "max",
+        speed,
         "--seed",
         "11",
         "--treatment",
@@ -35,7 +36,11 @@ fn campaign(db: &Path, extra: &[&str]) -> std::process::Output {
         db.to_str().unwrap(),
     ];
     args.extend_from_slice(extra);
-    rigd(&args)
+    args
+}
+
+fn campaign(db: &Path, extra: &[&str]) -> std::process::Output {
+    rigd(&campaign_args(db, "max", extra))
 }
 
 fn export(db: &Path, extra: &[&str]) -> Vec<serde_json::Value> {
@@ -268,30 +273,7 @@ fn a_resumed_campaign_goes_on_with_its_twin() {
             .unwrap_or(0)
     };
     let child = std::process::Command::new(crate::support::rigd::RIGD)
-        .args([
-            "campaign",
-            "--rig",
-            "sim",
-            "--speed",
-            "20",
-            "--seed",
-            "11",
-            "--treatment",
-            "58.33Hz/1.2mm",
-            "--treatment",
-            "no-vibration",
-            "--replicates",
-            "2",
-            "--settle-s",
-            "30",
-            "--collect-s",
-            "10",
-            "--twin",
-            "--rig-config",
-            rig_s,
-            "--db",
-            db_s,
-        ])
+        .args(campaign_args(&db, "20", &["--twin", "--rig-config", rig_s]))
         .stdin(std::process::Stdio::null())
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::piped())

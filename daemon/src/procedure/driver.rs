@@ -210,16 +210,24 @@ impl<B: Bench + ?Sized, S: RunSink + ?Sized> Ctx<'_, B, S> {
         }
     }
 
+    /// Start the simulated operator's pour of `charge_kg`, if the bench has one (waited out in
+    /// the await-load state, where stops and signals are seen): whether it did.
+    fn start_pour(&mut self, charge_kg: f64, confirms: bool) -> bool {
+        let Some(pour_s) = self.bench.simulated_pour_s() else {
+            return false;
+        };
+        self.pour = Some(Pour {
+            due_s: self.bench.now_s() + pour_s,
+            charge_kg,
+            confirms,
+        });
+        true
+    }
+
     fn execute(&mut self, machine: &Replicate, command: Command) -> Result<(), SinkError> {
         let result: Result<Option<Event>, BenchError> = match command {
             Command::PromptLoad { charge_kg } => {
-                if let Some(pour_s) = self.bench.simulated_pour_s() {
-                    // Waited out in the await-load state, where stops and signals are seen.
-                    self.pour = Some(Pour {
-                        due_s: self.bench.now_s() + pour_s,
-                        charge_kg,
-                        confirms: true,
-                    });
+                if self.start_pour(charge_kg, true) {
                     Ok(None)
                 } else if self.bench.simulate_loading(charge_kg) {
                     Ok(Some(Event::LoadConfirmed))
@@ -242,13 +250,7 @@ impl<B: Bench + ?Sized, S: RunSink + ?Sized> Ctx<'_, B, S> {
             }
             Command::WatchHopper { .. } => {
                 let charge_kg = machine.procedure().charge_kg;
-                if let Some(pour_s) = self.bench.simulated_pour_s() {
-                    self.pour = Some(Pour {
-                        due_s: self.bench.now_s() + pour_s,
-                        charge_kg,
-                        confirms: false,
-                    });
-                } else if !self.bench.simulate_loading(charge_kg) {
+                if !self.start_pour(charge_kg, false) && !self.bench.simulate_loading(charge_kg) {
                     let what = format!(
                         "load {charge_kg} kg of urea for {} (the hopper load cell detects it)",
                         machine.treatment().name
